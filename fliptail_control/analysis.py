@@ -1,0 +1,70 @@
+"""Steady-state measures of a recorded oscillation: mean speed and per-joint harmonic fit."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fliptail_sim.model import FloatArray
+
+
+@dataclass(frozen=True)
+class HarmonicFit:
+    """θ_i(t) ≈ a_i cos(ω t + φ_i) + b_i over a window; phases relative to the last joint."""
+
+    omega: float
+    amplitudes: FloatArray  # rad
+    phases: FloatArray  # rad in [0, 2π), φ_n = 0
+    offsets: FloatArray  # rad
+    residual: float  # rms of what the single harmonic leaves, rad
+
+
+def fit_harmonic(t: FloatArray, y: FloatArray, omega: float) -> HarmonicFit:
+    """Least-squares fit of y[:, i] = A_i cos ωt − B_i sin ωt + c_i, i.e. Re[(A+jB) e^{jωt}] + c."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if y.ndim == 1:
+        y = y[:, None]
+    basis = np.column_stack([np.cos(omega * t), -np.sin(omega * t), np.ones_like(t)])
+    coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
+    zc = coef[0] + 1j * coef[1]
+    zc = zc * np.exp(-1j * np.angle(zc[-1]))
+    resid = y - basis @ coef
+    return HarmonicFit(
+        omega=float(omega),
+        amplitudes=np.abs(zc),
+        phases=np.mod(np.angle(zc), 2 * math.pi),
+        offsets=coef[2],
+        residual=float(np.sqrt(np.mean(resid**2))),
+    )
+
+
+def dominant_frequency(t: FloatArray, y: FloatArray, guess: float) -> float:
+    """Refine the oscillation frequency near ``guess`` (rad/s) from zero crossings of y."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float) - np.mean(y)
+    s = np.signbit(y)
+    idx = np.nonzero(s[:-1] & ~s[1:])[0]  # upward crossings
+    if idx.size < 2:
+        return float(guess)
+    tc = t[idx] - y[idx] * (t[idx + 1] - t[idx]) / (y[idx + 1] - y[idx])
+    return float(2 * math.pi * (idx.size - 1) / (tc[-1] - tc[0]))
+
+
+def last_periods(t: FloatArray, period: float, count: int) -> slice:
+    """Index slice covering the last ``count`` whole periods of the sample times ``t``."""
+    t = np.asarray(t, dtype=float)
+    start = t[-1] - count * period
+    if start < t[0] - 1e-9:
+        raise ValueError(f"the record ({t[-1] - t[0]:.3g} s) is shorter than {count} periods of {period:.3g} s")
+    i0 = int(np.searchsorted(t, start - 1e-9))
+    return slice(i0, t.size)
+
+
+def mean_speed_from_position(t: FloatArray, x: FloatArray, window: slice) -> float:
+    """Average speed over a window as displacement over time (exact for the integrated x_o)."""
+    t_w = t[window]
+    x_w = x[window]
+    return float((x_w[-1] - x_w[0]) / (t_w[-1] - t_w[0]))

@@ -1,0 +1,138 @@
+"""The offline closed loop: the same plant and law objects as the ROS graph, wired directly.
+
+The law is sampled every ``control_period`` and its torque held (zero-order hold) while the
+plant is integrated with RK4 substeps of at most ``plant_step``. This is what the simulator
+and controller nodes do over DDS, without the transport.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fliptail_control.law import EntrainmentLaw
+from fliptail_sim.model import FloatArray
+from fliptail_sim.plant import Plant, rk4_advance
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Samples at the control instants: t (k,), state (k, 2n+2) = (θ, θ', v, x_o), tau (k, n)
+    (the torque applied from t[k] to t[k+1])."""
+
+    t: FloatArray
+    state: FloatArray
+    tau: FloatArray
+
+    @property
+    def n(self) -> int:
+        return int(self.tau.shape[1])
+
+    @property
+    def theta(self) -> FloatArray:
+        return self.state[:, : self.n]
+
+    @property
+    def dtheta(self) -> FloatArray:
+        return self.state[:, self.n : 2 * self.n]
+
+    @property
+    def v(self) -> FloatArray:
+        return self.state[:, 2 * self.n]
+
+    @property
+    def x(self) -> FloatArray:
+        return self.state[:, 2 * self.n + 1]
+
+
+def simulate(
+    plant: Plant,
+    law: EntrainmentLaw | None,
+    state0: FloatArray,
+    duration: float,
+    control_period: float | None = 1e-3,
+    plant_step: float = 1e-3,
+    schedule: list[tuple[float, EntrainmentLaw]] | None = None,
+    record_period: float = 0.01,
+) -> Trajectory:
+    """Run the closed loop for ``duration`` seconds.
+
+    With a ``control_period`` the law is sampled and held (what the ROS graph does) and every
+    control instant is recorded. With ``control_period=None`` the law is evaluated inside every
+    RK4 stage (the continuous-time loop of Theorem 4.1), recorded every ``record_period``.
+    ``schedule`` holds (time, law) pairs: from that time on the new law is used, as when the
+    designer pushes new gains to the controller. ``law=None`` applies zero torque.
+    """
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ValueError(f"duration must be > 0 s, got {duration!r}")
+    if control_period is None:
+        return _simulate_continuous(plant, law, state0, duration, plant_step, schedule, record_period)
+    if not (control_period > 0 and math.isfinite(control_period)):
+        raise ValueError(f"control period must be > 0 s, got {control_period!r}")
+    steps = round(duration / control_period)
+    n = plant.n
+    x = np.asarray(state0, dtype=float).copy()
+    if x.shape != (2 * n + 2,):
+        raise ValueError(f"initial state must have 2n+2 = {2 * n + 2} entries, got {x.shape}")
+    pending = sorted(schedule or [], key=lambda p: p[0])
+    ts = np.arange(steps + 1) * control_period
+    states = np.empty((steps + 1, 2 * n + 2))
+    taus = np.zeros((steps + 1, n))
+    zero = np.zeros(n)
+    for k in range(steps + 1):
+        t = ts[k]
+        while pending and pending[0][0] <= t + 1e-12:
+            law = pending.pop(0)[1]
+        states[k] = x
+        if k == steps:
+            break
+        tau = zero if law is None else law.torque(x[:n], x[n : 2 * n], x[2 * n])
+        taus[k] = tau
+        x = plant.advance(x, tau, control_period, plant_step)
+    taus[steps] = taus[steps - 1]
+    return Trajectory(ts, states, taus)
+
+
+def _simulate_continuous(
+    plant: Plant,
+    law: EntrainmentLaw | None,
+    state0: FloatArray,
+    duration: float,
+    step: float,
+    schedule: list[tuple[float, EntrainmentLaw]] | None,
+    record_period: float,
+) -> Trajectory:
+    n = plant.n
+    zero = np.zeros(n)
+    per_record = max(1, round(record_period / step))
+    h = record_period / per_record
+    records = round(duration / record_period)
+    pending = sorted(schedule or [], key=lambda p: p[0])
+    x = np.asarray(state0, dtype=float).copy()
+    ts = np.arange(records + 1) * record_period
+    states = np.empty((records + 1, 2 * n + 2))
+    taus = np.zeros((records + 1, n))
+    active = [law]
+
+    def torque(s: FloatArray) -> FloatArray:
+        cur = active[0]
+        return zero if cur is None else cur.torque(s[:n], s[n : 2 * n], s[2 * n])
+
+    def closed(s: FloatArray, _tau: object) -> FloatArray:
+        return plant.derivative(s, torque(s))
+
+    for k in range(records + 1):
+        while pending and pending[0][0] <= ts[k] + 1e-12:
+            active[0] = pending.pop(0)[1]
+        states[k] = x
+        taus[k] = torque(x)
+        if k < records:
+            x = rk4_advance(closed, x, zero, record_period, h)
+    return Trajectory(ts, states, taus)
+
+
+def random_initial_state(n: int, rng: np.random.Generator, scale: float = 0.05, v_max: float = 0.2) -> FloatArray:
+    """A small random body state: θ, θ' ~ N(0, scale²) (rad, rad/s), v ~ U(0, v_max), x_o = 0."""
+    return np.concatenate([rng.normal(0.0, scale, n), rng.normal(0.0, scale, n), [rng.uniform(0.0, v_max), 0.0]])

@@ -1,0 +1,251 @@
+"""The consistency condition v_o = f(v_o, α) of Theorem 3.1, exactly and by (10).
+
+For θ ≡ ϑ(t) = Re[z e^{jωt}], the rectifier (2) is the linear T-periodic equation
+v' + ξ(t) v + φ(t) = 0 whose unique periodic solution ℘(t) is (7); f(v_o, α) is its average.
+
+Both ξ(t) and φ(t) are quadratic in ϑ, so they hold only a mean and a second harmonic:
+
+    ξ(t) = Ξ_0 + 2 Re[Ξ_1 e^{j2ωt}],   Ξ_0 = c + ½ Re(zᴴ C z),  Ξ_1 = ¼ zᵀ C z
+    φ(t) = Φ_0 + 2 Re[Φ_1 e^{j2ωt}],   Φ_0 = ½ ω Im(zᴴ Q z),    Φ_1 = ¼ (−2ω² zᵀ S z + jω zᵀ Q z)
+
+and ℘ = Σ_k V_k e^{j2kωt} solves the tridiagonal system
+(j2kω + Ξ_0) V_k + Ξ_1 V_{k−1} + Ξ̄_1 V_{k+1} = −Φ_k. Its coefficients decay faster than
+geometrically, so truncating at |k| ≤ N and doubling N until V_0 stops changing gives f to
+machine precision: an exact evaluation of (7) over one period, with no transient simulated.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.linalg import solve_banded
+from scipy.optimize import brentq
+
+from fliptail_control.oscillation import NaturalOscillation, natural_oscillation
+from fliptail_sim.model import AssumptionViolation, LocomotorModel
+
+Method = Literal["exact", "fbar"]
+METHODS: tuple[str, ...] = ("exact", "fbar")
+
+_MAX_HARMONICS = 4096
+
+
+class InfeasibleTarget(ValueError):
+    """No natural oscillation reaches the requested speed; ``reachable`` is the largest speed that is."""
+
+    def __init__(self, message: str, requested: float, reachable: float | None) -> None:
+        self.requested = requested
+        self.reachable = reachable
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class RectifierHarmonics:
+    """Mean and second-harmonic coefficients of ξ(t) and φ(t) along ϑ (see module docstring)."""
+
+    xi0: float
+    xi1: complex
+    phi0: float
+    phi1: complex
+    omega: float
+
+
+def rectifier_harmonics(model: LocomotorModel, osc: NaturalOscillation) -> RectifierHarmonics:
+    """Ξ_0, Ξ_1, Φ_0, Φ_1 of (9) evaluated on ϑ(t) = Re[z e^{jωt}]."""
+    z = osc.z
+    w = osc.omega
+    zC = model.C @ z
+    zQ = model.Q @ z
+    return RectifierHarmonics(
+        xi0=float(model.c + 0.5 * np.real(np.vdot(z, zC))),
+        xi1=complex(0.25 * (z @ zC)),
+        phi0=float(0.5 * w * np.imag(np.vdot(z, zQ))),
+        phi1=complex(0.25 * (-2.0 * w * w * (z @ (model.S @ z)) + 1j * w * (z @ zQ))),
+        omega=w,
+    )
+
+
+def periodic_solution_coefficients(h: RectifierHarmonics, N: int) -> np.ndarray:
+    """V_{−N..N} of ℘(t) = Σ V_k e^{j2kωt}, truncated at |k| ≤ N (tridiagonal solve)."""
+    k = np.arange(-N, N + 1)
+    ab = np.zeros((3, 2 * N + 1), dtype=complex)
+    ab[0, 1:] = np.conj(h.xi1)  # coefficient of V_{k+1} in row k
+    ab[1] = 1j * 2.0 * h.omega * k + h.xi0
+    ab[2, :-1] = h.xi1  # coefficient of V_{k−1} in row k
+    rhs = np.zeros(2 * N + 1, dtype=complex)
+    rhs[N] = -h.phi0
+    rhs[N + 1] = -h.phi1
+    rhs[N - 1] = -np.conj(h.phi1)
+    return solve_banded((1, 1), ab, rhs)
+
+
+def periodic_mean(h: RectifierHarmonics, rtol: float = 1e-14) -> float:
+    """The average of the periodic solution ℘ of (7), to ``rtol``."""
+    N = 8
+    prev = periodic_solution_coefficients(h, N)[N].real
+    while N < _MAX_HARMONICS:
+        N *= 2
+        cur = periodic_solution_coefficients(h, N)[N].real
+        if abs(cur - prev) <= rtol * max(abs(cur), 1e-300) + 1e-300:
+            return float(cur)
+        prev = cur
+    return float(prev)
+
+
+def average_speed(model: LocomotorModel, v_o: float, alpha: float, osc: NaturalOscillation | None = None) -> float:
+    """f(v_o, α): the exact average of the periodic solution (7) (Theorem 3.1)."""
+    osc = natural_oscillation(model, v_o, alpha) if osc is None else osc.with_amplitude(alpha)
+    return periodic_mean(rectifier_harmonics(model, osc))
+
+
+def average_speed_fbar(model: LocomotorModel, v_o: float, alpha: float, osc: NaturalOscillation | None = None) -> float:
+    """f̄(v_o, α) = ω ẑᵀ Q̃ ẑ / (ẑᵀ C̃ ẑ + 2c/α²), the averaged approximation (10).
+
+    Q̃_ij = Q_ij sin(φ_i − φ_j), C̃_ij = C_ij cos(φ_i − φ_j), ẑ_i = |z_i|/‖z‖.
+    """
+    osc = natural_oscillation(model, v_o, alpha) if osc is None else osc.with_amplitude(alpha)
+    ph = np.angle(osc.z)
+    zh = np.abs(osc.mode_shape)
+    dph = ph[:, None] - ph[None, :]
+    Qt = model.Q * np.sin(dph)
+    Ct = model.C * np.cos(dph)
+    return float(osc.omega * (zh @ Qt @ zh) / (zh @ Ct @ zh + 2.0 * model.c / osc.alpha**2))
+
+
+def speed_function(method: str) -> Callable[..., float]:
+    """f (``'exact'``) or f̄ (``'fbar'``)."""
+    if method == "exact":
+        return average_speed
+    if method == "fbar":
+        return average_speed_fbar
+    raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+
+
+def _first_crossing(g: Callable[[float], float], grid: np.ndarray, rising: bool) -> tuple[float, float] | None:
+    """First bracket [a, b] of the grid where g changes sign upwards (``rising``) or downwards.
+
+    Grid points where Assumption 2.1 fails are skipped (they break the bracket).
+    """
+    prev_x, prev_g = None, None
+    for x in grid:
+        try:
+            gx = g(float(x))
+        except AssumptionViolation:
+            prev_x, prev_g = None, None
+            continue
+        if prev_g is not None and ((prev_g < 0.0 <= gx) if rising else (prev_g > 0.0 >= gx)):
+            return prev_x, float(x)
+        prev_x, prev_g = float(x), gx
+    return None
+
+
+def consistency_amplitude(
+    model: LocomotorModel,
+    v_o: float,
+    method: str = "exact",
+    alpha_max: float = 3.0,
+    grid: int = 60,
+) -> float:
+    """The smallest α in (0, α_max] with v_o = f(v_o, α) (Theorem 3.1).
+
+    Raises
+    ------
+    InfeasibleTarget : no α ≤ α_max is consistent; ``reachable`` is the largest speed that a
+        natural oscillation of amplitude ≤ α_max reaches on this body.
+    AssumptionViolation : Assumption 2.1 fails at v_o.
+    """
+    f = speed_function(method)
+    v_o = float(v_o)
+    if not (math.isfinite(v_o) and v_o > 0.0):
+        raise ValueError(f"target speed v_o must be a finite number > 0 m/s, got {v_o!r}")
+    osc = natural_oscillation(model, v_o, 1.0)
+    g = lambda a: f(model, v_o, a, osc) - v_o
+    alphas = np.linspace(alpha_max / grid, alpha_max, grid)
+    bracket = _first_crossing(g, np.concatenate([[alpha_max / grid / 10.0], alphas]), rising=True)
+    if bracket is None:
+        try:
+            best = consistent_speed(model, alpha_max, method)
+        except InfeasibleTarget:
+            best = None
+        reach = f"at most {best:.3g} m/s" if best is not None else "no positive speed"
+        raise InfeasibleTarget(
+            f"{v_o:g} m/s is not reachable with amplitude α ≤ {alpha_max:g} rad at this stiffness; {reach}",
+            v_o,
+            best,
+        )
+    return float(brentq(g, *bracket, xtol=1e-13, rtol=1e-12))
+
+
+def consistent_speed(
+    model: LocomotorModel,
+    alpha: float,
+    method: str = "exact",
+    v_min: float = 1e-3,
+    v_max: float = 2.0,
+    grid: int = 200,
+) -> float:
+    """The speed v_o > 0 with v_o = f(v_o, α) at fixed α: the intersection of Fig. 7.
+
+    The first intersection in [v_min, v_max] where f(x, α) − x falls through zero (the curve
+    crosses the diagonal from above, as in Fig. 7) is returned. Speeds where Assumption
+    2.1 fails (at low v the eigenvalues of M(v) are real and no oscillation exists) are skipped.
+    """
+    f = speed_function(method)
+    g = lambda v: f(model, v, alpha) - v
+    bracket = _first_crossing(g, np.geomspace(v_min, v_max, grid), rising=False)
+    if bracket is None:
+        raise InfeasibleTarget(
+            f"no speed in [{v_min:g}, {v_max:g}] m/s is consistent with α = {alpha:g} rad on this body",
+            float("nan"),
+            None,
+        )
+    return float(brentq(g, *bracket, xtol=1e-13, rtol=1e-12))
+
+
+def stiffness_for_speed(
+    model: LocomotorModel,
+    v_o: float,
+    alpha: float,
+    k_c_min: float,
+    k_c_max: float,
+    method: str = "exact",
+    grid: int = 24,
+) -> float:
+    """The stiffness compensation k_c in [k_c_min, k_c_max] whose closed-loop body
+    K_o + k_c B Bᵀ reaches v_o at amplitude α (Section V.C, Figs. 7-8).
+
+    Raises
+    ------
+    InfeasibleTarget : v_o is outside the speeds reachable in that k_c range; ``reachable`` is
+        the largest speed reached (at whichever k_c in range gives it).
+    """
+    v_o = float(v_o)
+    if not (math.isfinite(v_o) and v_o > 0.0):
+        raise ValueError(f"target speed v_o must be a finite number > 0 m/s, got {v_o!r}")
+    f = speed_function(method)
+
+    def g(k_c: float) -> float:
+        return f(model.with_stiffness_compensation(k_c), v_o, alpha) - v_o
+
+    ks = np.linspace(k_c_min, k_c_max, grid)
+    bracket = _first_crossing(g, ks, rising=True)
+    if bracket is None:
+        speeds = []
+        for k in ks:
+            try:
+                speeds.append(consistent_speed(model.with_stiffness_compensation(float(k)), alpha, method))
+            except (InfeasibleTarget, AssumptionViolation):
+                continue
+        best = max(speeds) if speeds else None
+        reach = f"at most {best:.3g} m/s" if best is not None else "no positive speed"
+        raise InfeasibleTarget(
+            f"{v_o:g} m/s is not reachable at α = {alpha:g} rad with stiffness compensation in "
+            f"[{k_c_min:.3g}, {k_c_max:.3g}] N·m/rad; {reach}",
+            v_o,
+            best,
+        )
+    return float(brentq(g, *bracket, xtol=1e-14, rtol=1e-12))

@@ -1,0 +1,201 @@
+"""A complete controller design for the fliptail: natural oscillation, consistency, gains.
+
+Three ways to pick the operating point (Section V.B-C):
+
+* ``amplitude`` strategy: the body's own stiffness, α solved from v_o = f(v_o, α) (Table I);
+* ``stiffness`` strategy: α fixed, k_c solved so that the compensated body reaches v_o (Fig. 8);
+* :func:`design_at_stiffness`: α and κ_eff fixed, v_o read off the intersection of Fig. 7.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fliptail_control.consistency import (
+    average_speed,
+    average_speed_fbar,
+    consistency_amplitude,
+    consistent_speed,
+    speed_function,
+    stiffness_for_speed,
+)
+from fliptail_control.law import EntrainmentGains, EntrainmentLaw
+from fliptail_control.oscillation import NaturalOscillation, natural_oscillation
+from fliptail_sim.fliptail import STIFFNESS_PER_KAPPA, FliptailParameters
+from fliptail_sim.model import AssumptionViolation, LocomotorModel
+
+STRATEGIES: tuple[str, ...] = ("amplitude", "stiffness")
+
+#: Default range of closed-loop stiffness κ_eff the stiffness strategy may use.
+DEFAULT_KAPPA_RANGE: tuple[float, float] = (0.5, 10.0)
+#: Default largest amplitude α (rad) the amplitude strategy may use.
+DEFAULT_ALPHA_MAX = 3.0
+
+
+def _positive(name: str, x: float, unit: str) -> float:
+    v = float(x)
+    if not (math.isfinite(v) and v > 0.0):
+        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {x!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Design:
+    """A designed operating point and its gains."""
+
+    body: FliptailParameters
+    strategy: str
+    target_speed: float
+    k_c: float
+    eta: float
+    method: str
+    oscillation: NaturalOscillation
+    alpha_exact: float | None = None
+    alpha_fbar: float | None = None
+    _model: LocomotorModel = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_model", self.body.model())
+
+    @property
+    def model(self) -> LocomotorModel:
+        """The body's model (without compensation)."""
+        return self._model
+
+    @property
+    def kappa_eff(self) -> float:
+        """Closed-loop stiffness κ_eff = κ + k_c / 2.5e-4."""
+        return self.body.kappa + self.k_c / STIFFNESS_PER_KAPPA
+
+    @property
+    def alpha(self) -> float:
+        return self.oscillation.alpha
+
+    @property
+    def compensated_model(self) -> LocomotorModel:
+        return self._model.with_stiffness_compensation(self.k_c)
+
+    @property
+    def predicted_speed(self) -> float:
+        """f(v_o, α) of the design: the average speed the closed loop reaches (Theorem 4.1)."""
+        return average_speed(self.compensated_model, self.oscillation.v_o, self.alpha, self.oscillation)
+
+    @property
+    def predicted_speed_fbar(self) -> float:
+        return average_speed_fbar(self.compensated_model, self.oscillation.v_o, self.alpha, self.oscillation)
+
+    def gains(self) -> EntrainmentGains:
+        return EntrainmentGains.from_design(self._model, self.oscillation, self.eta, self.k_c)
+
+    def law(self) -> EntrainmentLaw:
+        return EntrainmentLaw(self.gains())
+
+    def summary(self) -> dict[str, object]:
+        """A JSON-ready description (SI units, angles in degrees)."""
+        o = self.oscillation
+        return {
+            "strategy": self.strategy,
+            "method": self.method,
+            "target_speed": self.target_speed,
+            "v_o": o.v_o,
+            "predicted_speed": self.predicted_speed,
+            "predicted_speed_fbar": self.predicted_speed_fbar,
+            "kappa_body": self.body.kappa,
+            "kappa_eff": self.kappa_eff,
+            "k_c": self.k_c,
+            "alpha": self.alpha,
+            "alpha_exact": self.alpha_exact,
+            "alpha_fbar": self.alpha_fbar,
+            "eta": self.eta,
+            "period_s": o.period,
+            "omega": o.omega,
+            "rho_o": o.rho_o,
+            "lambda_o": [o.lambda_o.real, o.lambda_o.imag],
+            "phases_deg": np.degrees(o.phases).tolist(),
+            "amplitudes_deg": np.degrees(o.amplitudes).tolist(),
+        }
+
+
+def _alphas(model: LocomotorModel, v_o: float, alpha_max: float) -> tuple[float | None, float | None]:
+    out: list[float | None] = []
+    for m in ("exact", "fbar"):
+        try:
+            out.append(consistency_amplitude(model, v_o, m, alpha_max))
+        except ValueError:
+            out.append(None)
+    return out[0], out[1]
+
+
+def design_amplitude(
+    body: FliptailParameters,
+    v_o: float,
+    eta: float = 2.0,
+    method: str = "exact",
+    alpha_max: float = DEFAULT_ALPHA_MAX,
+    alpha: float | None = None,
+) -> Design:
+    """Amplitude strategy: the body's stiffness, α from v_o = f(v_o, α) (or the given α).
+
+    Raises InfeasibleTarget when no α ≤ α_max is consistent, AssumptionViolation when
+    Assumption 2.1 fails at v_o.
+    """
+    speed_function(method)
+    v_o = _positive("target speed", v_o, "m/s")
+    eta = float(eta)
+    if not (math.isfinite(eta) and eta >= 0):
+        raise ValueError(f"eta must be a finite number ≥ 0, got {eta!r}")
+    model = body.model()
+    a_exact, a_fbar = _alphas(model, v_o, alpha_max)
+    if alpha is None:
+        alpha = consistency_amplitude(model, v_o, method, alpha_max)
+    osc = natural_oscillation(model, v_o, _positive("alpha", alpha, "rad"))
+    return Design(body, "amplitude", v_o, 0.0, eta, method, osc, a_exact, a_fbar)
+
+
+def design_stiffness(
+    body: FliptailParameters,
+    v_o: float,
+    alpha: float,
+    eta: float = 2.0,
+    method: str = "exact",
+    kappa_range: tuple[float, float] = DEFAULT_KAPPA_RANGE,
+) -> Design:
+    """Stiffness strategy: α fixed, k_c such that K_o + k_c B Bᵀ reaches v_o (Figs. 7-8)."""
+    v_o = _positive("target speed", v_o, "m/s")
+    alpha = _positive("alpha", alpha, "rad")
+    lo, hi = (_positive("kappa range bound", k, "") for k in kappa_range)
+    if lo >= hi:
+        raise ValueError(f"kappa range must be increasing, got {kappa_range}")
+    model = body.model()
+    k_c = stiffness_for_speed(
+        model, v_o, alpha, STIFFNESS_PER_KAPPA * (lo - body.kappa), STIFFNESS_PER_KAPPA * (hi - body.kappa), method
+    )
+    osc = natural_oscillation(model.with_stiffness_compensation(k_c), v_o, alpha)
+    return Design(body, "stiffness", v_o, k_c, float(eta), method, osc)
+
+
+def design_at_stiffness(
+    body: FliptailParameters, kappa_eff: float, alpha: float, eta: float = 2.0, method: str = "exact"
+) -> Design:
+    """Fixed α and closed-loop κ_eff: v_o is the intersection of f(x, α) with y = x (Fig. 7)."""
+    kappa_eff = _positive("kappa_eff", kappa_eff, "")
+    alpha = _positive("alpha", alpha, "rad")
+    k_c = STIFFNESS_PER_KAPPA * (kappa_eff - body.kappa)
+    model = body.model().with_stiffness_compensation(k_c)
+    v_o = consistent_speed(model, alpha, method)
+    return Design(body, "stiffness", v_o, k_c, float(eta), method, natural_oscillation(model, v_o, alpha))
+
+
+__all__ = [
+    "DEFAULT_ALPHA_MAX",
+    "DEFAULT_KAPPA_RANGE",
+    "STRATEGIES",
+    "AssumptionViolation",
+    "Design",
+    "design_amplitude",
+    "design_at_stiffness",
+    "design_stiffness",
+]

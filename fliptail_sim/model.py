@@ -1,0 +1,203 @@
+"""The general locomotor class of Section II: oscillation (1) and rectifier (2) equations.
+
+    J θ'' + D θ' + K(v) θ = u,        u = B τ                          (1)
+    v' + ξ(θ) v + φ(θ, θ', θ'') = 0                                     (2)
+    D = μ J,   K(v) = K_o + v Λ
+    ξ(θ) = c + θᵀ C θ,   φ = θ'ᵀ S θ' + θᵀ S θ'' + θ'ᵀ Q θ              (9)
+
+The model is a plain value object; it imports nothing from ROS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: Relative tolerance used to decide that two eigenvalues (or two scores of (5)) coincide.
+TIE_TOLERANCE = 1e-9
+
+
+class ModelError(ValueError):
+    """A model was built from inconsistent data (shapes, non-finite numbers)."""
+
+
+class AssumptionViolation(ValueError):
+    """Assumption 2.1 fails; ``item`` names the failing item ('a' to 'e')."""
+
+    def __init__(self, item: str, reason: str) -> None:
+        self.item = item
+        self.reason = reason
+        super().__init__(f"Assumption 2.1({item}) fails: {reason}")
+
+
+def _square(name: str, value: ArrayLike, n: int | None) -> FloatArray:
+    a = np.array(value, dtype=float)
+    if a.ndim != 2 or a.shape[0] != a.shape[1]:
+        raise ModelError(f"{name} must be a square matrix, got shape {a.shape}")
+    if n is not None and a.shape[0] != n:
+        raise ModelError(f"{name} must be {n}x{n} like J, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ModelError(f"{name} contains NaN or infinity")
+    a.setflags(write=False)
+    return a
+
+
+def _scalar(name: str, value: float) -> float:
+    x = float(value)
+    if not np.isfinite(x):
+        raise ModelError(f"{name} must be a finite number, got {value!r}")
+    return x
+
+
+@dataclass(frozen=True)
+class EigenData:
+    """Spectrum of M(v_o) = J⁻¹K(v_o) with right and left eigenvectors (columns)."""
+
+    eigenvalues: NDArray[np.complex128]
+    right: NDArray[np.complex128]
+    left: NDArray[np.complex128]
+    scores: FloatArray  # Im(λ)/√Re(λ), the objective of (5) without μ
+    index: int  # position of the minimiser λ_o
+
+
+@dataclass(frozen=True)
+class LocomotorModel:
+    """Matrices of (1), (2) and (9). ``n`` is the number of shape variables θ.
+
+    Parameters
+    ----------
+    J : inertia, symmetric positive definite (Assumption 2.1(a)).
+    mu : the scalar with D = μ J (Assumption 2.1(b)).
+    K_o : body stiffness (symmetric positive definite).
+    Lam : skewed stiffness Λ, so that K(v) = K_o + v Λ.
+    B : actuation matrix, u = B τ; must be invertible for τ = B⁻¹u.
+    c, C, S, Q : coefficients of ξ and φ in (9).
+    """
+
+    J: FloatArray
+    mu: float
+    K_o: FloatArray
+    Lam: FloatArray
+    B: FloatArray
+    c: float
+    C: FloatArray
+    S: FloatArray
+    Q: FloatArray
+    _J_inv: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        J = _square("J", self.J, None)
+        n = J.shape[0]
+        if n < 2:
+            raise ModelError(f"the model needs at least 2 shape variables, got {n}")
+        set_ = object.__setattr__
+        set_(self, "J", J)
+        for name in ("K_o", "Lam", "B", "C", "S", "Q"):
+            set_(self, name, _square(name, getattr(self, name), n))
+        set_(self, "mu", _scalar("mu", self.mu))
+        set_(self, "c", _scalar("c", self.c))
+        if abs(np.linalg.det(self.B)) < 1e-300 or np.linalg.cond(self.B) > 1e12:
+            raise ModelError("B must be invertible (τ = B⁻¹u)")
+        try:
+            J_inv = np.linalg.inv(J)
+        except np.linalg.LinAlgError as exc:
+            raise ModelError("J must be invertible") from exc
+        J_inv.setflags(write=False)
+        set_(self, "_J_inv", J_inv)
+
+    @property
+    def n(self) -> int:
+        return int(self.J.shape[0])
+
+    @property
+    def D(self) -> FloatArray:
+        """Damping matrix D = μ J (Assumption 2.1(b))."""
+        return self.mu * self.J
+
+    @property
+    def J_inv(self) -> FloatArray:
+        return self._J_inv
+
+    def K(self, v: float) -> FloatArray:
+        """Stiffness K(v) = K_o + v Λ."""
+        return self.K_o + float(v) * self.Lam
+
+    def M(self, v: float) -> FloatArray:
+        """M(v) = J⁻¹ K(v) (Assumption 2.1(c))."""
+        return self._J_inv @ self.K(v)
+
+    def with_stiffness_compensation(self, k_c: float) -> LocomotorModel:
+        """The closed-loop body under the extra term −k_c B Bᵀ θ in u: K_o → K_o + k_c B Bᵀ."""
+        k_c = _scalar("k_c", k_c)
+        return replace(self, K_o=self.K_o + k_c * (self.B @ self.B.T))
+
+    def xi(self, theta: FloatArray) -> float:
+        """ξ(θ) = c + θᵀ C θ (9)."""
+        return float(self.c + theta @ self.C @ theta)
+
+    def phi(self, theta: FloatArray, dtheta: FloatArray, ddtheta: FloatArray) -> float:
+        """φ(θ, θ', θ'') = θ'ᵀ S θ' + θᵀ S θ'' + θ'ᵀ Q θ (9)."""
+        return float(dtheta @ self.S @ dtheta + theta @ self.S @ ddtheta + dtheta @ self.Q @ theta)
+
+    def check_assumption(self, v_o: float) -> EigenData:
+        """Check Assumption 2.1 at v_o and return the spectrum of M(v_o).
+
+        Raises
+        ------
+        AssumptionViolation
+            naming the item that fails: (a) J not symmetric positive definite, (c) a repeated
+            eigenvalue or one with non-positive real part, (d) a tie in the minimiser of
+            Im(λ)/√Re(λ), (e) c ≤ 0 or C not symmetric positive definite. (b) holds by
+            construction (D is stored as μ).
+        """
+        v_o = _scalar("v_o", v_o)
+        J = self.J
+        if not np.allclose(J, J.T, rtol=1e-12, atol=1e-15 * np.abs(J).max()):
+            raise AssumptionViolation("a", "J is not symmetric")
+        j_min = float(np.linalg.eigvalsh(J).min())
+        if j_min <= 0.0:
+            raise AssumptionViolation("a", f"J is not positive definite (smallest eigenvalue {j_min:.3g})")
+        if self.c <= 0.0:
+            raise AssumptionViolation("e", f"ξ(0) = c must be positive, got c = {self.c:.3g}")
+        C = self.C
+        if not np.allclose(C, C.T, rtol=1e-12, atol=1e-15 * max(np.abs(C).max(), 1e-300)):
+            raise AssumptionViolation("e", "C is not symmetric")
+        c_min = float(np.linalg.eigvalsh(C).min())
+        if c_min <= 0.0:
+            raise AssumptionViolation("e", f"C is not positive definite (smallest eigenvalue {c_min:.3g})")
+        return spectrum(self.M(v_o), v_o)
+
+
+def spectrum(M: FloatArray, v_o: float) -> EigenData:
+    """Eigen-decomposition of M(v_o) with the checks of Assumption 2.1(c) and (d)."""
+    from scipy.linalg import eig
+
+    lam, left, right = eig(M, left=True, right=True)
+    scale = max(float(np.abs(lam).max()), 1e-300)
+    n = lam.size
+    gaps = np.abs(lam[:, None] - lam[None, :]) + np.eye(n) * scale
+    if gaps.min() <= TIE_TOLERANCE * scale:
+        i, j = np.unravel_index(np.argmin(gaps), gaps.shape)
+        raise AssumptionViolation(
+            "c", f"M(v_o) at v_o = {v_o:g} has a repeated eigenvalue {lam[i]:.6g} (and {lam[j]:.6g})"
+        )
+    if lam.real.min() <= 0.0:
+        k = int(np.argmin(lam.real))
+        raise AssumptionViolation(
+            "c", f"eigenvalue {lam[k]:.6g} of M(v_o) at v_o = {v_o:g} has non-positive real part"
+        )
+    scores = lam.imag / np.sqrt(lam.real)
+    order = np.argsort(scores)
+    best, second = scores[order[0]], scores[order[1]]
+    if second - best <= TIE_TOLERANCE * max(np.abs(scores).max(), 1.0):
+        raise AssumptionViolation(
+            "d",
+            f"the minimiser of Im(λ)/√Re(λ) over the eigenvalues of M(v_o) at v_o = {v_o:g} is not "
+            f"unique ({lam[order[0]]:.6g} and {lam[order[1]]:.6g} both give {best:.6g}); "
+            "with all eigenvalues real there is no oscillation to entrain",
+        )
+    return EigenData(lam, right, left, scores, int(order[0]))

@@ -1,0 +1,101 @@
+"""Plants: the bilinear locomotor (1)-(2) integrated with a fixed-step RK4.
+
+A plant holds the state ``x = (θ, θ', v, x_o)`` (length 2n + 2, x_o the head position) and is
+driven by joint torques τ held constant over a call of :meth:`BilinearPlant.advance`. The
+simulator node and the offline closed loop use the same plant objects.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from fliptail_sim.model import FloatArray, LocomotorModel
+
+
+class Plant(Protocol):
+    """What the simulator and the offline loop need from a body model."""
+
+    n: int
+
+    def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray: ...
+
+    def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray: ...
+
+
+def make_state(theta: FloatArray, dtheta: FloatArray, v: float, x: float = 0.0) -> FloatArray:
+    """Pack (θ, θ', v, x_o) into one state vector."""
+    theta = np.asarray(theta, dtype=float)
+    dtheta = np.asarray(dtheta, dtype=float)
+    if theta.shape != dtheta.shape or theta.ndim != 1:
+        raise ValueError(f"θ and θ' must be vectors of equal length, got {theta.shape} and {dtheta.shape}")
+    return np.concatenate([theta, dtheta, [float(v), float(x)]])
+
+
+def rk4_advance(f, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
+    """Integrate x' = f(x, τ) over ``duration`` with equal RK4 substeps no longer than ``step``."""
+    if not (duration >= 0.0 and math.isfinite(duration)):
+        raise ValueError(f"duration must be finite and ≥ 0, got {duration!r}")
+    if not (step > 0.0 and math.isfinite(step)):
+        raise ValueError(f"integration step must be finite and > 0, got {step!r}")
+    if duration == 0.0:
+        return state.copy()
+    k = max(1, math.ceil(duration / step - 1e-9))
+    h = duration / k
+    x = state
+    for _ in range(k):
+        k1 = f(x, tau)
+        k2 = f(x + 0.5 * h * k1, tau)
+        k3 = f(x + 0.5 * h * k2, tau)
+        k4 = f(x + h * k3, tau)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+class BilinearPlant:
+    """The bilinear model (1)-(2) with u = B τ.
+
+    θ'' = J⁻¹(B τ − D θ' − K(v) θ)                                      (1)
+    v'  = −ξ(θ) v − φ(θ, θ', θ'')                                        (2)
+    x_o' = v
+    """
+
+    def __init__(self, model: LocomotorModel) -> None:
+        self.model = model
+        self.n = model.n
+        Ji = model.J_inv
+        self._Jinv_B = Ji @ model.B
+        self._Jinv_Ko = Ji @ model.K_o
+        self._Jinv_Lam = Ji @ model.Lam
+        self._mu = model.mu
+        self._c = model.c
+        self._C = model.C
+        self._S = model.S
+        self._Q = model.Q
+
+    def accelerations(self, state: FloatArray, tau: FloatArray) -> tuple[FloatArray, float]:
+        """(θ'', v') at ``state`` under torques τ."""
+        n = self.n
+        th = state[:n]
+        dth = state[n : 2 * n]
+        v = state[2 * n]
+        ddth = self._Jinv_B @ tau - self._mu * dth - self._Jinv_Ko @ th - v * (self._Jinv_Lam @ th)
+        xi = self._c + th @ (self._C @ th)
+        phi = dth @ (self._S @ dth) + th @ (self._S @ ddth) + dth @ (self._Q @ th)
+        return ddth, float(-xi * v - phi)
+
+    def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
+        n = self.n
+        ddth, dv = self.accelerations(state, tau)
+        out = np.empty(2 * n + 2)
+        out[:n] = state[n : 2 * n]
+        out[n : 2 * n] = ddth
+        out[2 * n] = dv
+        out[2 * n + 1] = state[2 * n]
+        return out
+
+    def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
+        """The state after ``duration`` seconds with τ held constant (zero-order hold)."""
+        return rk4_advance(self.derivative, state, np.asarray(tau, dtype=float), duration, step)

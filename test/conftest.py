@@ -1,0 +1,19 @@
+import numpy as np
+import pytest
+
+from fliptail_sim import FliptailParameters
+
+
+@pytest.fixture(scope="session")
+def body() -> FliptailParameters:
+    return FliptailParameters()
+
+
+@pytest.fixture(scope="session")
+def model(body):
+    return body.model()
+
+
+def wrap_deg(x):
+    """Angle difference in degrees wrapped to (-180, 180]."""
+    return np.degrees(np.angle(np.exp(1j * np.radians(x))))

@@ -1,0 +1,92 @@
+"""Law (12) on the bilinear plant: entrainment (Theorem 4.1) and the effect of η (Fig. 6)."""
+
+import numpy as np
+import pytest
+
+from fliptail_control.analysis import fit_harmonic, last_periods, mean_speed_from_position
+from fliptail_control.closed_loop import random_initial_state, simulate
+from fliptail_control.design import design_amplitude
+from fliptail_control.law import EntrainmentLaw
+from fliptail_sim import BilinearPlant
+
+
+@pytest.fixture(scope="module")
+def design(body):
+    return design_amplitude(body, 0.3, eta=2.0)
+
+
+def _check_limit_cycle(tr, design, amp_tol, phase_tol_deg, speed_tol):
+    osc = design.oscillation
+    w = last_periods(tr.t, osc.period, 10)
+    fit = fit_harmonic(tr.t[w], tr.theta[w], osc.omega)
+    amp_err = fit.amplitudes / osc.amplitudes - 1
+    ph_err = np.degrees(np.angle(np.exp(1j * (fit.phases - osc.phases))))
+    assert np.all(np.abs(amp_err) < amp_tol), amp_err
+    assert np.all(np.abs(ph_err) < phase_tol_deg), ph_err
+    v = mean_speed_from_position(tr.t, tr.x, w)
+    assert v == pytest.approx(design.predicted_speed, abs=speed_tol)
+    assert design.predicted_speed == pytest.approx(0.3, abs=1e-9)  # the design is consistent
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_continuous_loop_entrains_from_random_states(design, seed):
+    plant = BilinearPlant(design.model)
+    x0 = random_initial_state(plant.n, np.random.default_rng(seed))
+    tr = simulate(plant, design.law(), x0, 45.0, control_period=None, plant_step=2e-3, record_period=0.01)
+    _check_limit_cycle(tr, design, 0.01, 1.0, 1e-3)
+
+
+def test_sampled_loop_at_1khz_entrains(design):
+    plant = BilinearPlant(design.model)
+    x0 = random_initial_state(plant.n, np.random.default_rng(5))
+    tr = simulate(plant, design.law(), x0, 45.0, control_period=1e-3, plant_step=1e-3)
+    _check_limit_cycle(tr, design, 0.01, 1.0, 1e-3)
+
+
+def _frequency_error(tr, law, window):
+    Rd = law.gains.R_dagger
+    return np.abs(np.linalg.norm(tr.dtheta[window] @ Rd.T, axis=1) - law.gains.omega)
+
+
+def test_larger_eta_converges_faster(body):
+    """Fig. 6: from the same state, η = 2 settles θ on the orbit faster than η = 0.2."""
+    settle = {}
+    for eta in (0.2, 2.0):
+        d = design_amplitude(body, 0.3, eta=eta)
+        plant = BilinearPlant(d.model)
+        x0 = random_initial_state(plant.n, np.random.default_rng(3))
+        tr = simulate(plant, d.law(), x0, 40.0, control_period=None, plant_step=2e-3, record_period=0.02)
+        osc = d.oscillation
+        # amplitude of θ_1 over sliding single periods, relative to the design
+        per = round(osc.period / 0.02)
+        env = np.array([np.ptp(tr.theta[k : k + per, 0]) / 2 for k in range(0, tr.t.size - per, per)])
+        err = np.abs(env / osc.amplitudes[0] - 1)
+        bad = np.nonzero(err > 0.05)[0]
+        settle[eta] = (bad[-1] + 1) * osc.period if bad.size else 0.0
+    assert settle[2.0] < 0.5 * settle[0.2], settle
+
+
+def test_law_is_feedback_linearising(design):
+    """u = εJθ' + (K(v) − K(v_o))θ − k_c BBᵀθ: check against the matrices directly."""
+    law = design.law()
+    rng = np.random.default_rng(0)
+    m = design.model
+    for _ in range(5):
+        th, dth, v = rng.normal(size=5), rng.normal(size=5), rng.uniform(0, 0.5)
+        eps = law.epsilon(np.linalg.norm(design.oscillation.R_dagger @ dth))
+        u = eps * m.J @ dth + m.K(v) @ th - m.K(design.oscillation.v_o) @ th
+        np.testing.assert_allclose(law.input(th, dth, v), u, atol=1e-12)
+        np.testing.assert_allclose(m.B @ law.torque(th, dth, v), u, atol=1e-12)
+
+
+def test_stiffness_compensation_term(body):
+    from fliptail_control.design import design_at_stiffness
+
+    d = design_at_stiffness(body, 3.0, 1.25)
+    assert d.k_c == pytest.approx(2.5e-4 * (3.0 - 5.0))
+    law = EntrainmentLaw(d.gains())
+    th = np.linspace(0.1, -0.2, 5)
+    dth = np.zeros(5)
+    v = d.oscillation.v_o
+    expected = law.epsilon(0.0) * 0 - d.k_c * d.model.B @ d.model.B.T @ th
+    np.testing.assert_allclose(law.input(th, dth, v), expected, atol=1e-15)

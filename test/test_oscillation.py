@@ -1,0 +1,75 @@
+"""Lemma 3.1, Lemma 6.1, R†R = I and the eigen-structure of the natural oscillation."""
+
+import numpy as np
+import pytest
+
+from fliptail_control.oscillation import (
+    Stability,
+    critical_damping,
+    damped_stability,
+    hurwitz_margin,
+    natural_oscillation,
+)
+
+
+def test_r_dagger_is_left_inverse(model):
+    for alpha in (0.3, 1.0, 1.25):
+        osc = natural_oscillation(model, 0.3, alpha)
+        np.testing.assert_allclose(osc.R_dagger @ osc.R, np.eye(2), atol=1e-12)
+        assert abs(np.vdot(osc.ell, osc.z) - 1) < 1e-12
+        assert np.linalg.norm(osc.z) == pytest.approx(alpha)
+
+
+def test_left_and_right_eigenvectors(model):
+    osc = natural_oscillation(model, 0.3)
+    M = model.M(0.3)
+    np.testing.assert_allclose(M @ osc.z, osc.lambda_o * osc.z, atol=1e-10)
+    np.testing.assert_allclose(np.conj(osc.ell) @ M, osc.lambda_o * np.conj(osc.ell), atol=1e-10)
+
+
+def test_j_omega_solves_characteristic_equation_4(model):
+    osc = natural_oscillation(model, 0.3)
+    s = 1j * osc.omega
+    lhs = (s * s * model.J + s * (model.mu - osc.rho_o) * model.J + model.K(0.3)) @ osc.z
+    assert np.linalg.norm(lhs) < 1e-10 * np.linalg.norm(model.K(0.3))
+
+
+def test_norm_of_r_dagger_theta_dot_is_omega_on_orbit(model):
+    osc = natural_oscillation(model, 0.3, 1.2)
+    for t in np.linspace(0, osc.period, 17):
+        dth = np.real(1j * osc.omega * osc.z * np.exp(1j * osc.omega * t))
+        assert np.linalg.norm(osc.R_dagger @ dth) == pytest.approx(osc.omega, rel=1e-12)
+
+
+@pytest.mark.parametrize("v_o", [0.1, 0.3, 0.5])
+def test_lemma_3_1_three_cases(model, v_o):
+    rho_o, _ = critical_damping(model, v_o)
+    assert damped_stability(model, v_o, rho_o - 0.05) is Stability.STABLE
+    assert damped_stability(model, v_o, rho_o) is Stability.MARGINAL
+    assert damped_stability(model, v_o, rho_o + 0.05) is Stability.UNSTABLE
+
+
+def test_lemma_6_1_against_roots():
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(2000):
+        lam = complex(rng.uniform(0.01, 10), rng.uniform(-10, 10))
+        c = rng.uniform(-1, 8)
+        margin = hurwitz_margin(lam)
+        if abs(c - margin) < 1e-6:
+            continue
+        hurwitz = bool(np.all(np.roots([1.0, c, lam]).real < 0))
+        assert hurwitz == (c > margin), (lam, c, margin)
+        checked += 1
+    assert checked > 1900
+
+
+def test_lemma_6_1_requires_positive_real_part():
+    with pytest.raises(ValueError, match="Re"):
+        hurwitz_margin(-1 + 1j)
+
+
+def test_profile_is_real_part(model):
+    osc = natural_oscillation(model, 0.3, 1.0)
+    t = 0.37
+    np.testing.assert_allclose(osc.profile(t), np.abs(osc.z) * np.cos(osc.omega * t + np.angle(osc.z)))
