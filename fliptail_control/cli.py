@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -134,6 +135,94 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_up(a: argparse.Namespace) -> int:
+    from fliptail_control.launcher import up
+
+    return up(a)
+
+
+def _ros_node(a: argparse.Namespace, name: str):
+    import os
+
+    import rclpy
+    from rclpy.node import Node
+
+    if a.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(a.domain_id)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=[])
+    return Node(name)
+
+
+def cmd_set_speed(a: argparse.Namespace) -> int:
+    import rclpy
+
+    from fliptail_control.graph_client import DESIGN_TOPIC, Latest, decode_design, set_designer_parameters, spin_until
+
+    if not (math.isfinite(a.speed) and a.speed > 0):
+        raise ValueError(f"speed must be a finite number > 0 m/s, got {a.speed}")
+    values: dict[str, object] = {"target_speed": float(a.speed)}
+    if a.strategy:
+        values["strategy"] = a.strategy
+    if a.alpha is not None:
+        values["alpha"] = float(a.alpha)
+    node = _ros_node(a, "fliptail_set_speed")
+    try:
+        latest = Latest(node, DESIGN_TOPIC)
+        spin_until(node, lambda: latest.msg is not None, 5.0)
+        before = latest.count
+        ok, why = set_designer_parameters(node, values, timeout=a.timeout)
+        if not ok:
+            if a.json:
+                print(json.dumps({"accepted": False, "reason": why}))
+            else:
+                print(f"fliptail set-speed: refused: {why}", file=sys.stderr)
+            return 1
+        spin_until(node, lambda: latest.count > before, 5.0)
+        design = decode_design(latest.msg) if latest.msg is not None else {}
+        if a.json:
+            print(json.dumps({"accepted": True, "design": design}, indent=2))
+        else:
+            print("accepted")
+            if design:
+                print(format_design(design))
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def cmd_status(a: argparse.Namespace) -> int:
+    import rclpy
+
+    from fliptail_control.graph_client import DESIGN_TOPIC, SIM_STATUS, Latest, decode_design, decode_status, spin_until
+
+    node = _ros_node(a, "fliptail_status")
+    try:
+        design, status = Latest(node, DESIGN_TOPIC), Latest(node, SIM_STATUS)
+        spin_until(node, lambda: design.msg is not None and status.msg is not None, a.timeout)
+        if design.msg is None and status.msg is None:
+            print("fliptail status: no fliptail graph found in this ROS domain", file=sys.stderr)
+            return 1
+        d = decode_design(design.msg) if design.msg is not None else None
+        s = decode_status(status.msg) if status.msg is not None else None
+        if a.json:
+            print(json.dumps({"design": d, "simulator": s}, indent=2))
+            return 0
+        if d:
+            print(format_design(d))
+        if s:
+            print(f"simulator ({s['mode']}): t = {s['sim_time']:.2f} s, v = {s['speed']:.4f} m/s, average over the last "
+                  f"{s['average_window']:g} s {s['average_speed']:.4f} m/s")
+            print(f"  steps {int(s['steps'])}, commands {int(s['commands'])}, rejected {int(s['rejected'])}, "
+                  f"missing {int(s['missing'])}, late {int(s['late'])}, saturated {int(s['saturated'])}, "
+                  f"timeouts {int(s['timeouts'])}; latency p50 {s['latency_p50_ms']} ms, p99 {s['latency_p99_ms']} ms")
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fliptail", description="Natural-oscillation control of the fliptail swimmer.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -166,6 +255,32 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--plant-step", type=float, default=1e-3, help="RK4 step of the plant in s (default 1e-3)")
     q.add_argument("--seed", type=int, default=0, help="seed of the random initial state (default 0)")
     q.set_defaults(func=cmd_simulate)
+
+    q = sub.add_parser("up", help="start the ROS graph: simulator, controller and designer processes")
+    q.add_argument("--params", default=None, help="ROS parameter file (default config/fliptail.yaml)")
+    q.add_argument("--duration", type=float, default=None, help="simulated seconds (default 60, or the scenario's)")
+    q.add_argument("--scenario", default=None, help="YAML file of timed designer changes (e.g. config/fig8.yaml)")
+    q.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "42")),
+                   help="ROS_DOMAIN_ID for the graph (default $ROS_DOMAIN_ID or 42); discovery stays on localhost")
+    q.add_argument("--mode", choices=("lockstep", "realtime"), default=None, help="simulator mode (default: the file's)")
+    q.add_argument("--control-rate", type=float, default=None, help="control rate in Hz (default: the file's, 200)")
+    q.add_argument("--seed", type=int, default=None, help="seed of the initial state (default: the file's)")
+    q.add_argument("--quiet", action="store_true", help="no live line")
+    q.add_argument("--no-offline", action="store_true", help="skip the offline closed-loop comparison at the end")
+    q.add_argument("--json", action="store_true", help="print the final report as JSON")
+    q.set_defaults(func=cmd_up)
+
+    for name, func, text in (("set-speed", cmd_set_speed, "change the target speed of the running graph"),
+                             ("status", cmd_status, "the running graph's design, speed and loop statistics")):
+        q = sub.add_parser(name, help=text)
+        if name == "set-speed":
+            q.add_argument("speed", type=float, help="target average speed in m/s")
+            q.add_argument("--strategy", choices=("amplitude", "stiffness"), default=None)
+            q.add_argument("--alpha", type=float, default=None, help="fixed amplitude for the stiffness strategy, rad")
+        q.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the graph (default $ROS_DOMAIN_ID)")
+        q.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the graph (default 30)")
+        q.add_argument("--json", action="store_true", help="print JSON")
+        q.set_defaults(func=func)
     return p
 
 

@@ -197,5 +197,28 @@ __all__ = [
     "Design",
     "design_amplitude",
     "design_at_stiffness",
+    "design_from_settings",
     "design_stiffness",
 ]
+
+
+def design_from_settings(
+    body: FliptailParameters,
+    target_speed: float,
+    strategy: str,
+    alpha: float,
+    eta: float,
+    method: str = "exact",
+    kappa_range: tuple[float, float] = DEFAULT_KAPPA_RANGE,
+    alpha_max: float = DEFAULT_ALPHA_MAX,
+) -> Design:
+    """The design the designer node and the controller's start-up compute from their parameters.
+
+    ``amplitude``: α solved at the body's κ (``alpha`` unused); ``stiffness``: α fixed at
+    ``alpha``, k_c solved within ``kappa_range``.
+    """
+    if strategy == "amplitude":
+        return design_amplitude(body, target_speed, eta, method, alpha_max)
+    if strategy == "stiffness":
+        return design_stiffness(body, target_speed, alpha, eta, method, kappa_range)
+    raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")

@@ -1,0 +1,30 @@
+# Parameters of the fliptail stack, shared by every node (REP 103 units).
+# μ_n = 0.5 N·s/m: the printed 0.2 is a misprint (see README, "How we read the paper").
+/**:
+  ros__parameters:
+    use_sim_time: true
+    # body (Section V.A)
+    n: 5
+    m_o: 0.04
+    l_o: 0.05
+    mu_n: 0.5
+    mu_t: 0.01
+    kappa: 5.0
+    # design settings (designer; the controller's start-up gains)
+    target_speed: 0.3
+    strategy: amplitude
+    alpha: 1.25
+    eta: 2.0
+    method: exact
+    kappa_min: 0.5
+    kappa_max: 10.0
+
+/fliptail/simulator:
+  ros__parameters:
+    use_sim_time: false   # the simulator is the clock
+    mode: lockstep
+    control_period: 0.005
+    plant_step: 0.0025
+    seed: 0
+    torque_limit: 0.5     # N·m per joint; the default design peaks at 0.051
+    command_timeout: 0.5

@@ -1,0 +1,360 @@
+"""``fliptail up``: start the simulator, controller and designer as separate processes.
+
+A plain Python entry script, since launch is not pip-installable. It gives the children a
+private discovery range (localhost) and a chosen ROS_DOMAIN_ID, runs a scenario of timed
+designer changes, prints a live line, and stops every child cleanly on Ctrl-C or SIGTERM. A
+child that dies stops the rest, and the script exits non-zero naming it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+NODES = (
+    ("designer", "fliptail_control.designer_node"),
+    ("controller", "fliptail_control.controller_node"),
+    ("simulator", "fliptail_sim.simulator_node"),
+)
+
+
+def config_dir() -> Path:
+    """config/ of the source tree, or share/fliptail/config of an install."""
+    here = Path(__file__).resolve().parents[1] / "config"
+    if here.is_dir():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("fliptail")) / "config"
+    except Exception:
+        return Path(sys.prefix) / "share" / "fliptail" / "config"
+
+
+def load_parameters(path: Path, node: str) -> dict[str, object]:
+    """The parameters a node gets from a ROS parameter file (``/**`` then the node's own key)."""
+    data = yaml.safe_load(path.read_text()) or {}
+    out: dict[str, object] = {}
+    for key in ("/**", node, node.lstrip("/")):
+        out.update((data.get(key) or {}).get("ros__parameters", {}))
+    return out
+
+
+@dataclass
+class Scenario:
+    duration: float | None
+    steps: list[dict[str, object]] = field(default_factory=list)
+
+
+def load_scenario(path: Path) -> Scenario:
+    data = yaml.safe_load(path.read_text()) or {}
+    steps = sorted((dict(s) for s in data.get("steps", [])), key=lambda s: float(s["t"]))
+    for s in steps:
+        t = float(s["t"])
+        if not (math.isfinite(t) and t >= 0):
+            raise ValueError(f"scenario step time must be ≥ 0 s, got {s['t']!r}")
+    dur = data.get("duration")
+    return Scenario(None if dur is None else float(dur), steps)
+
+
+def resolve_step(step: dict[str, object], settings: dict[str, object]) -> dict[str, object]:
+    """Designer parameters for a scenario step; ``kappa_eff`` becomes Fig. 7's speed at that κ."""
+    values = {k: v for k, v in step.items() if k not in ("t", "kappa_eff")}
+    if "kappa_eff" in step:
+        from fliptail_control.design import design_at_stiffness
+        from fliptail_sim.fliptail import FliptailParameters
+
+        body = FliptailParameters(*(settings[k] for k in ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")))  # type: ignore[arg-type]
+        alpha = float(values.get("alpha", settings["alpha"]))  # type: ignore[arg-type]
+        d = design_at_stiffness(body, float(step["kappa_eff"]), alpha, method=str(settings.get("method", "exact")))  # type: ignore[arg-type]
+        values["target_speed"] = d.oscillation.v_o
+        values.setdefault("strategy", "stiffness")
+    for k, v in values.items():
+        if isinstance(v, int) and not isinstance(v, bool) and k != "n":
+            values[k] = float(v)
+    return values
+
+
+class Children:
+    def __init__(self, env: dict[str, str]) -> None:
+        self.env = env
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, module: str, args: list[str]) -> None:
+        cmd = [sys.executable, "-m", module, "--ros-args", *args]
+        self.procs[name] = subprocess.Popen(cmd, env=self.env, start_new_session=True)
+
+    def dead(self) -> tuple[str, int] | None:
+        for name, p in self.procs.items():
+            rc = p.poll()
+            if rc is not None:
+                return name, rc
+        return None
+
+    def stop(self, grace: float = 5.0) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            alive = [p for p in self.procs.values() if p.poll() is None]
+            if not alive:
+                return
+            for p in alive:
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+            end = time.monotonic() + grace
+            while time.monotonic() < end and any(p.poll() is None for p in alive):
+                time.sleep(0.05)
+
+
+class Monitor:
+    """A small node in the entry script: watches speed and position, follows the design."""
+
+    def __init__(self) -> None:
+        from geometry_msgs.msg import PointStamped, TwistStamped
+        from rclpy.node import Node
+
+        from fliptail_control.graph_client import DESIGN_TOPIC, SIM_STATUS, Latest
+        from fliptail_sim import ros_common as rc
+
+        self.node = Node("up_monitor", namespace=rc.NS)
+        self.t = 0.0
+        self.v = float("nan")
+        self.hist: deque[tuple[float, float]] = deque(maxlen=400_000)
+        self.design = Latest(self.node, DESIGN_TOPIC)
+        self.status = Latest(self.node, SIM_STATUS)
+        self.node.create_subscription(PointStamped, f"{rc.NS}/{rc.SIMULATOR}/head_position", self._on_pos, rc.STREAM_QOS)
+        self.node.create_subscription(TwistStamped, rc.HEAD_VELOCITY, self._on_vel, rc.STREAM_QOS)
+        self.joints: deque[tuple[float, list[float]]] = deque(maxlen=20_000)
+        from sensor_msgs.msg import JointState
+
+        self.node.create_subscription(JointState, rc.JOINT_STATES, self._on_joints, rc.STREAM_QOS)
+
+    def _on_joints(self, msg) -> None:
+        self.joints.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, list(msg.position)))
+
+    def joint_errors(self, design: dict[str, object]) -> dict[str, list[float]] | None:
+        """Amplitude (%) and phase (deg) error of each joint over the last 10 periods against the design."""
+        from fliptail_control.analysis import fit_harmonic, last_periods
+
+        if len(self.joints) < 10:
+            return None
+        t = np.array([j[0] for j in self.joints])
+        th = np.array([j[1] for j in self.joints])
+        omega = float(design["omega"])  # type: ignore[arg-type]
+        try:
+            w = last_periods(t, 2 * math.pi / omega, 10)
+        except ValueError:
+            return None
+        fit = fit_harmonic(t[w], th[w], omega)
+        amp = np.radians(np.asarray(design["amplitudes_deg"], dtype=float))
+        ph = np.radians(np.asarray(design["phases_deg"], dtype=float))
+        return {"amplitude_error_pct": (100 * (fit.amplitudes / amp - 1)).tolist(),
+                "phase_error_deg": np.degrees(np.angle(np.exp(1j * (fit.phases - ph)))).tolist()}
+
+    def _on_pos(self, msg) -> None:
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self.t = t
+        self.hist.append((t, msg.point.x))
+
+    def _on_vel(self, msg) -> None:
+        self.v = msg.twist.linear.x
+
+    def design_values(self) -> dict[str, object] | None:
+        from fliptail_control.graph_client import decode_design
+
+        return None if self.design.msg is None else decode_design(self.design.msg)
+
+    def average_speed(self, t_end: float, window: float) -> float:
+        """Displacement over [t_end − window, t_end] divided by the window (from x_o samples)."""
+        if not self.hist:
+            return float("nan")
+        t = np.fromiter((h[0] for h in self.hist), float)
+        x = np.fromiter((h[1] for h in self.hist), float)
+        i1 = int(np.searchsorted(t, t_end + 1e-9)) - 1
+        i0 = int(np.searchsorted(t, t_end - window - 1e-9))
+        if i1 <= i0 or t[i1] - t[i0] < 0.5 * window:
+            return float("nan")
+        return float((x[i1] - x[i0]) / (t[i1] - t[i0]))
+
+
+def offline_reference(settings: dict[str, object], sim: dict[str, object], duration: float) -> float:
+    """The offline closed loop's average speed over the last 10 periods, same settings and seed."""
+    from fliptail_control.analysis import last_periods, mean_speed_from_position
+    from fliptail_control.closed_loop import simulate
+    from fliptail_control.ros_settings import SETTINGS
+    from fliptail_control.ros_settings import design_from_values as dfv
+    from fliptail_sim.fliptail import FliptailParameters
+    from fliptail_sim.plant import BilinearPlant
+    from fliptail_sim.simulator_node import random_initial_state
+
+    body = FliptailParameters(*(settings[k] for k in ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")))  # type: ignore[arg-type]
+    d = dfv(body, {k: settings[k] for k in SETTINGS})
+    x0 = random_initial_state(body.n, int(sim.get("seed", 0)))  # type: ignore[arg-type]
+    tr = simulate(BilinearPlant(body.model()), d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]))  # type: ignore[arg-type]
+    w = last_periods(tr.t, d.oscillation.period, 10)
+    return mean_speed_from_position(tr.t, tr.x, w)
+
+
+def up(args) -> int:
+    """Run the stack; see ``fliptail up --help``."""
+    import rclpy
+
+    from fliptail_control.design import DEFAULT_KAPPA_RANGE
+    from fliptail_control.graph_client import set_designer_parameters
+
+    params_file = Path(args.params) if args.params else config_dir() / "fliptail.yaml"
+    if not params_file.is_file():
+        raise ValueError(f"parameter file {params_file} does not exist")
+    scenario = load_scenario(Path(args.scenario)) if args.scenario else Scenario(None)
+    duration = args.duration if args.duration is not None else (scenario.duration or 60.0)
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"--duration must be > 0 simulated seconds, got {duration}")
+    if not 0 <= args.domain_id <= 232:
+        raise ValueError(f"--domain-id must be in 0..232, got {args.domain_id}")
+    settings = load_parameters(params_file, "/fliptail/designer")
+    settings.setdefault("kappa_min", DEFAULT_KAPPA_RANGE[0])
+    settings.setdefault("kappa_max", DEFAULT_KAPPA_RANGE[1])
+    sim = load_parameters(params_file, "/fliptail/simulator")
+    sim_over = {"duration": float(duration)}
+    if args.mode:
+        sim_over["mode"] = args.mode
+    if args.control_rate:
+        sim_over["control_period"] = 1.0 / args.control_rate
+    if args.seed is not None:
+        sim_over["seed"] = args.seed
+    sim.update(sim_over)
+    pending = [resolve_step(s, settings) | {"__t": float(s["t"])} for s in scenario.steps]
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    children = Children(env)
+    common = ["--params-file", str(params_file)]
+    rclpy.init(args=[])
+    stopping = {"sig": None}
+
+    def on_term(signum, _frame) -> None:
+        stopping["sig"] = signum
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    tty = sys.stdout.isatty() and not args.quiet
+    code = 0
+    mon = None
+    segments: list[tuple[float, dict[str, object]]] = []
+    try:
+        mon = Monitor()
+        for name, module in NODES[:2]:
+            children.start(name, module, common)
+        # scenario steps at t = 0 go in before the first step of the simulation
+        while pending and pending[0]["__t"] <= 0.0:
+            step = pending.pop(0)
+            ok, why = set_designer_parameters(mon.node, {k: v for k, v in step.items() if k != "__t"}, timeout=60.0)
+            if not ok:
+                raise ValueError(f"scenario step at t = 0 refused: {why}")
+        sim_args = [*common] + [a for k, v in sim_over.items() for a in ("-p", f"{k}:={v}")]
+        children.start("simulator", NODES[2][1], sim_args)
+        last_print = 0.0
+        while True:
+            rclpy.spin_once(mon.node, timeout_sec=0.05)
+            dead = children.dead()
+            if dead is not None:
+                name, rc = dead
+                if name == "simulator" and rc == 0:
+                    break
+                print(f"\nfliptail up: the {name} exited with status {rc}; stopping the others", file=sys.stderr)
+                code = 1
+                break
+            if pending and mon.t >= pending[0]["__t"]:
+                step = pending.pop(0)
+                t0 = step.pop("__t")
+                ok, why = set_designer_parameters(mon.node, step)
+                print(("\n" if tty else "") + f"[t = {mon.t:7.2f} s] scenario step at {t0:g} s: {step} "
+                      + ("accepted" if ok else f"REFUSED: {why}"))
+                if ok:
+                    segments.append((mon.t, dict(step)))
+            now = time.monotonic()
+            if not args.quiet and now - last_print > (0.5 if tty else 5.0):
+                last_print = now
+                dv = mon.design_values() or {}
+                period = float(dv.get("period_s", 1.0))  # type: ignore[arg-type]
+                avg = mon.average_speed(mon.t, 10 * period)
+                line = (f"t = {mon.t:7.2f} s   v = {mon.v:+.4f} m/s   average over 10 periods {avg:.4f} m/s   "
+                        f"target {float(dv.get('target_speed', float('nan'))):.4f} m/s")  # type: ignore[arg-type]
+                print("\r" + line, end="", flush=True) if tty else print(line, flush=True)
+        if tty:
+            print()
+        if code == 0:
+            spin_end = time.monotonic() + 1.0
+            while time.monotonic() < spin_end:
+                rclpy.spin_once(mon.node, timeout_sec=0.05)
+            report = final_report(mon, settings, sim, duration, bool(scenario.steps), segments, args)
+            if args.json:
+                print(json.dumps(report, indent=2))
+    except KeyboardInterrupt:
+        if stopping["sig"] is None:
+            print("\nfliptail up: interrupted; stopping every node", file=sys.stderr)
+        code = 130 if stopping["sig"] is None else 143
+    finally:
+        children.stop()
+        signal.signal(signal.SIGTERM, old)
+        if mon is not None:
+            mon.node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def final_report(mon: Monitor, settings, sim, duration, has_scenario, segments, args) -> dict[str, object]:
+    from fliptail_control.graph_client import decode_status
+
+    dv = mon.design_values() or {}
+    period = float(dv.get("period_s", 1.0))
+    avg = mon.average_speed(mon.t, 10 * period)
+    status = decode_status(mon.status.msg) if mon.status.msg is not None else {}
+    errs = mon.joint_errors(dv) if dv else None
+    report: dict[str, object] = {
+        "sim_time": mon.t, "average_speed_last_10_periods": avg, "target_speed": dv.get("target_speed"),
+        "design": dv, "simulator": status, "joint_errors": errs,
+    }
+    print(f"after {mon.t:.1f} simulated seconds: average speed over the last 10 periods {avg:.4f} m/s, "
+          f"target {float(dv.get('target_speed', float('nan'))):.4f} m/s")
+    if errs is not None:
+        print("  joint amplitude error " + " ".join(f"{x:+.2f}" for x in errs["amplitude_error_pct"]) + " %, phase error "
+              + " ".join(f"{x:+.2f}" for x in errs["phase_error_deg"]) + " deg (last 10 periods, against the design)")
+    if not has_scenario and not args.no_offline:
+        ref = offline_reference(settings, sim, duration)
+        report["offline_closed_loop_speed"] = ref
+        print(f"  offline closed loop, same control period {float(sim['control_period']) * 1e3:g} ms and seed: {ref:.4f} m/s"
+              f" (difference {100 * (avg / ref - 1):+.3f} %)")
+    if segments:
+        from fliptail_control.ros_settings import SETTINGS, design_from_values
+        from fliptail_sim.fliptail import FliptailParameters
+
+        body = FliptailParameters(*(settings[k] for k in ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")))
+        vals = {k: settings[k] for k in SETTINGS}
+        rows = []
+        ends = [t for t, _ in segments[1:]] + [mon.t]
+        for (t0, step), t1 in zip(segments, ends, strict=True):
+            vals.update(step)
+            d = design_from_values(body, vals)
+            seg_avg = mon.average_speed(t1, 10 * d.oscillation.period)
+            rows.append({"start": t0, "end": t1, "target_speed": d.target_speed, "kappa_eff": d.kappa_eff,
+                         "average_speed_last_10_periods": seg_avg})
+            print(f"  segment {t0:7.2f}..{t1:7.2f} s: κ_eff {d.kappa_eff:.3g}, target {d.target_speed:.4f} m/s, "
+                  f"average over its last 10 periods {seg_avg:.4f} m/s")
+        report["segments"] = rows
+    if status:
+        print(f"  simulator: {int(status.get('steps', 0))} steps, {int(status.get('rejected', 0))} rejected commands, "
+              f"{int(status.get('missing', 0))} missing, {int(status.get('saturated', 0))} saturated, latency p50 "
+              f"{status.get('latency_p50_ms')} ms p99 {status.get('latency_p99_ms')} ms")
+    return report

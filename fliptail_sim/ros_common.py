@@ -1,0 +1,114 @@
+"""Shared ROS plumbing: topic names, QoS, stamps, parameter declaration, node entry points.
+
+Only the nodes import this module (it imports rclpy); the mathematics never does.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable, Sequence
+
+import rclpy
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from fliptail_sim.fliptail import FliptailParameters
+
+NS = "/fliptail"
+JOINT_STATES = f"{NS}/joint_states"
+HEAD_VELOCITY = f"{NS}/head_velocity"
+TORQUE_COMMAND = f"{NS}/torque_command"
+SIMULATOR = "simulator"
+CONTROLLER = "controller"
+DESIGNER = "designer"
+
+#: State and command streams: RELIABLE so that lockstep never loses the message it waits for.
+STREAM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+)
+#: Latched descriptions (design, status): a late joiner gets the last one.
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+
+
+def joint_names(n: int) -> list[str]:
+    return [f"joint_{i + 1}" for i in range(n)]
+
+
+def stamp_from_ns(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def ns_from_stamp(t: Time) -> int:
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def float_range(lo: float, hi: float, description: str, read_only: bool = False) -> ParameterDescriptor:
+    return ParameterDescriptor(
+        description=description, read_only=read_only, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    )
+
+
+def int_range(lo: int, hi: int, description: str, read_only: bool = False) -> ParameterDescriptor:
+    return ParameterDescriptor(
+        description=description, read_only=read_only, integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)]
+    )
+
+
+def finite_list(values: Sequence[float], n: int, name: str) -> list[float]:
+    """Check a float list parameter: length n, finite entries."""
+    vals = [float(x) for x in values]
+    if len(vals) != n:
+        raise ValueError(f"{name} must have {n} entries, got {len(vals)}")
+    if not all(math.isfinite(x) for x in vals):
+        raise ValueError(f"{name} must be finite")
+    return vals
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spin: Callable[[Node], None] | None = None) -> int:
+    """The ros2/examples main(): init, spin, clean shutdown on Ctrl-C / SIGTERM / external shutdown."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        if spin is None:
+            rclpy.spin(node)
+        else:
+            spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:  # refused configuration: say what and exit non-zero
+        print(f"fliptail: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return code
+
+
+BODY_PARAMETERS = ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")
+
+
+def declare_body(node: Node) -> FliptailParameters:
+    """Declare the read-only body parameters of Section V.A and build the body from them."""
+    d = FliptailParameters()
+    ro = True
+    node.declare_parameter("n", d.n, int_range(2, 64, "links per chain", ro))
+    node.declare_parameter("m_o", d.m_o, float_range(1e-6, 100.0, "link mass, kg", ro))
+    node.declare_parameter("l_o", d.l_o, float_range(1e-6, 10.0, "half link length, m", ro))
+    node.declare_parameter("mu_n", d.mu_n, float_range(1e-9, 100.0, "normal drag, N·s/m (0.5 reproduces Table I)", ro))
+    node.declare_parameter("mu_t", d.mu_t, float_range(0.0, 100.0, "tangential drag, N·s/m", ro))
+    node.declare_parameter("kappa", d.kappa, float_range(1e-6, 1e4, "body stiffness κ, k_o = 2.5e-4 κ N·m/rad", ro))
+    return body_from_node(node)
+
+
+def body_from_node(node: Node) -> FliptailParameters:
+    return FliptailParameters(*(node.get_parameter(k).value for k in BODY_PARAMETERS))

@@ -1,0 +1,320 @@
+"""The simulator node: integrates the plant with the torque held over each control period.
+
+Publishes ``/fliptail/joint_states`` (θ, θ', applied τ), ``/fliptail/head_velocity`` (v in
+linear.x), ``~/head_position`` (x_o in point.x), ``/clock`` and the latched ``~/status``;
+subscribes ``/fliptail/torque_command`` (a JointState whose effort is τ and whose stamp is the
+stamp of the state it answers).
+
+Modes
+-----
+lockstep : publish the state at t_k, wait for the command stamped t_k, advance one control
+    period. Deterministic for a given seed. If no answer comes within ``command_timeout`` wall
+    seconds, the plant runs on with zero torque at real-time pace until answers return.
+realtime : advance on a wall-clock timer with the latest valid command; count late and missing
+    commands; after ``command_timeout`` simulated seconds without a command, zero torque.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped, TwistStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import qos_profile_system_default
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from fliptail_sim import ros_common as rc
+from fliptail_sim.plant import BilinearPlant, make_state
+
+
+def random_initial_state(n: int, seed: int, scale: float = 0.05, v_max: float = 0.2) -> np.ndarray:
+    """The seeded initial state: θ, θ' ~ N(0, scale²), v ~ U(0, v_max), x_o = 0."""
+    rng = np.random.default_rng(seed)
+    return np.concatenate([rng.normal(0.0, scale, n), rng.normal(0.0, scale, n), [rng.uniform(0.0, v_max), 0.0]])
+
+
+class SimulatorNode(Node):
+    def __init__(self) -> None:
+        super().__init__(rc.SIMULATOR, namespace=rc.NS)
+        body = rc.declare_body(self)
+        ro = True
+        self.declare_parameter("model", "bilinear", ParameterDescriptor(description="bilinear", read_only=ro))
+        self.declare_parameter("mode", "lockstep", ParameterDescriptor(description="lockstep | realtime", read_only=ro))
+        self.declare_parameter("control_period", 0.005, rc.float_range(1e-4, 1.0, "torque hold time, s", ro))
+        self.declare_parameter("plant_step", 0.0025, rc.float_range(1e-5, 0.1, "RK4 step, s", ro))
+        self.declare_parameter("seed", 0, rc.int_range(0, 2**31 - 1, "seed of the random initial state", ro))
+        self.declare_parameter("initial_state", [0.0], ParameterDescriptor(
+            description="θ (n), θ' (n), v: overrides the seed when it has 2n+1 entries", read_only=ro))
+        self.declare_parameter("torque_limit", 0.5, rc.float_range(0.0, 1e3, "|τ_i| limit, N·m (0 = none)"))
+        self.declare_parameter("command_timeout", 0.5, rc.float_range(1e-3, 60.0, "s before zero torque"))
+        self.declare_parameter("average_window", 10.0, rc.float_range(0.01, 1e4, "s of sim time behind ~/status average_speed"))
+        self.declare_parameter("duration", 0.0, rc.float_range(0.0, 1e7, "simulated seconds, 0 = run until stopped", ro))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        gp = self.get_parameter
+        model_kind = gp("model").value
+        if model_kind != "bilinear":
+            raise ValueError(f"model must be 'bilinear' (the nonlinear body is not built yet), got {model_kind!r}")
+        self.mode = gp("mode").value
+        if self.mode not in ("lockstep", "realtime"):
+            raise ValueError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
+        self.n = body.n
+        self.names = rc.joint_names(self.n)
+        self.plant = BilinearPlant(body.model())
+        self.period_ns = round(gp("control_period").value * 1e9)
+        self.period = self.period_ns * 1e-9
+        self.plant_step = float(gp("plant_step").value)
+        self.torque_limit = float(gp("torque_limit").value)
+        self.timeout = float(gp("command_timeout").value)
+        self.duration = float(gp("duration").value)
+        self.avg_window = float(gp("average_window").value)
+        self.track: deque[tuple[float, float]] = deque(maxlen=max(2, int(self.avg_window / self.period) + 2))
+        init = list(gp("initial_state").value)
+        if len(init) == 2 * self.n + 1:
+            self.state = make_state(init[: self.n], init[self.n : 2 * self.n], init[-1])
+        elif len(init) <= 1:
+            self.state = random_initial_state(self.n, int(gp("seed").value))
+        else:
+            raise ValueError(f"initial_state must have 2n+1 = {2 * self.n + 1} entries (θ, θ', v), got {len(init)}")
+
+        self.k = 0  # step counter: sim time = k · period
+        self.tau = np.zeros(self.n)
+        self.last_valid_cmd: tuple[int, np.ndarray] | None = None  # (stamp ns, τ)
+        self.pending_cmd: np.ndarray | None = None  # answer to the current state (lockstep/realtime)
+        self.fallback = False
+        self.done = False
+        self.counts = dict(steps=0, commands=0, rejected=0, stale=0, late=0, missing=0, saturated=0, timeouts=0)
+        self.latency = deque(maxlen=5000)
+        self.sent_wall: dict[int, float] = {}
+        self.wait_start = time.monotonic()
+        self.last_send = 0.0
+        self.started = False
+        self.timed_out = False
+
+        self.pub_state = self.create_publisher(JointState, rc.JOINT_STATES, rc.STREAM_QOS)
+        self.pub_vel = self.create_publisher(TwistStamped, rc.HEAD_VELOCITY, rc.STREAM_QOS)
+        self.pub_pos = self.create_publisher(PointStamped, "~/head_position", rc.STREAM_QOS)
+        self.pub_clock = self.create_publisher(Clock, "/clock", qos_profile_system_default)
+        self.pub_status = self.create_publisher(DiagnosticStatus, "~/status", rc.LATCHED_QOS)
+        self.sub_cmd = self.create_subscription(JointState, rc.TORQUE_COMMAND, self._on_command, rc.STREAM_QOS)
+        if self.mode == "lockstep":
+            self.create_timer(0.02, self._lockstep_watchdog)
+        else:
+            self.create_timer(self.period, self._realtime_tick)
+        self.create_timer(1.0, self._publish_status)
+        self.get_logger().info(
+            f"{self.mode} simulation of the bilinear fliptail, n = {self.n}, κ = {body.kappa:g}, control period "
+            f"{self.period * 1e3:g} ms, plant step {self.plant_step * 1e3:g} ms, duration "
+            f"{'unbounded' if self.duration == 0 else f'{self.duration:g} s'}"
+        )
+
+    # ---------------------------------------------------------------- parameters
+    def _on_set_parameters(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+
+        for p in params:
+            if p.name == "torque_limit":
+                self.torque_limit = float(p.value)
+            elif p.name == "command_timeout":
+                self.timeout = float(p.value)
+        return SetParametersResult(successful=True)
+
+    # ---------------------------------------------------------------- helpers
+    @property
+    def stamp_ns(self) -> int:
+        return self.k * self.period_ns
+
+    def _publish_state(self) -> None:
+        ns = self.stamp_ns
+        stamp = rc.stamp_from_ns(ns)
+        n = self.n
+        x = self.state
+        self.pub_clock.publish(Clock(clock=stamp))
+        self.track.append((ns * 1e-9, float(x[2 * n + 1])))
+        vel = TwistStamped()
+        vel.header.stamp = stamp
+        vel.header.frame_id = "world"
+        vel.twist.linear.x = float(x[2 * n])
+        self.pub_vel.publish(vel)
+        pos = PointStamped()
+        pos.header = vel.header
+        pos.point.x = float(x[2 * n + 1])
+        self.pub_pos.publish(pos)
+        js = JointState()
+        js.header.stamp = stamp
+        js.name = self.names
+        js.position = x[:n].tolist()
+        js.velocity = x[n : 2 * n].tolist()
+        js.effort = self.tau.tolist()
+        now = time.monotonic()
+        self.sent_wall[ns] = now
+        if len(self.sent_wall) > 2000:
+            for key in sorted(self.sent_wall)[:1000]:
+                del self.sent_wall[key]
+        self.pub_state.publish(js)
+        self.last_send = now
+
+    def _validate(self, msg: JointState) -> np.ndarray | None:
+        n = self.n
+        reason = None
+        if len(msg.effort) != n:
+            reason = f"effort has {len(msg.effort)} entries, the body has {n} joints"
+        elif list(msg.name) and list(msg.name) != self.names:
+            reason = f"joint names {list(msg.name)} do not match {self.names}"
+        else:
+            tau = np.asarray(msg.effort, dtype=float)
+            if not np.all(np.isfinite(tau)):
+                reason = "effort contains NaN or infinity"
+        if reason is not None:
+            self.counts["rejected"] += 1
+            self.get_logger().warning(f"rejected torque command (stamp {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}): "
+                                      f"{reason}; it does not reach the plant")
+            return None
+        return tau
+
+    def _saturate(self, tau: np.ndarray) -> np.ndarray:
+        lim = self.torque_limit
+        if lim > 0.0 and np.any(np.abs(tau) > lim):
+            self.counts["saturated"] += 1
+            self.get_logger().warning(f"torque saturated at ±{lim:g} N·m (|τ| max {np.abs(tau).max():.3g})",
+                                      throttle_duration_sec=5.0)
+            return np.clip(tau, -lim, lim)
+        return tau
+
+    def _advance(self, tau: np.ndarray) -> None:
+        self.tau = self._saturate(tau)
+        self.state = self.plant.advance(self.state, self.tau, self.period, self.plant_step)
+        self.k += 1
+        self.counts["steps"] += 1
+        if self.duration > 0 and self.k * self.period >= self.duration - 1e-12:
+            self._publish_state()
+            self._publish_status()
+            self.get_logger().info(f"reached the duration {self.duration:g} s after {self.counts['steps']} steps")
+            self.done = True
+            return
+        self._publish_state()
+        self.wait_start = time.monotonic()
+
+    # ---------------------------------------------------------------- commands
+    def _on_command(self, msg: JointState) -> None:
+        if self.done:
+            return
+        ns = rc.ns_from_stamp(msg.header.stamp)
+        tau = self._validate(msg)
+        if tau is None:
+            return
+        sent = self.sent_wall.get(ns)
+        if ns != self.stamp_ns:
+            self.counts["stale"] += 1
+            return
+        if sent is not None:
+            self.latency.append(time.monotonic() - sent)
+        self.counts["commands"] += 1
+        self.last_valid_cmd = (ns, tau)
+        if self.timed_out:
+            self.timed_out = False
+            self.get_logger().info("torque commands are back: resuming")
+        if self.mode == "lockstep":
+            self.fallback = False
+            self._advance(tau)
+        else:
+            self.pending_cmd = tau
+
+    def _lockstep_watchdog(self) -> None:
+        if self.done:
+            return
+        now = time.monotonic()
+        if not self.started:
+            if self.sub_cmd.get_publisher_count() > 0 and self.pub_state.get_subscription_count() > 0:
+                self.started = True
+                self.wait_start = now
+                self._publish_state()
+            return
+        waited = now - self.wait_start
+        if waited > self.timeout:
+            if not self.timed_out:
+                self.timed_out = True
+                self.counts["timeouts"] += 1
+                self.get_logger().warning(f"no torque command for {waited:.2f} s: applying zero torque until commands return")
+            # run on with zero torque at real-time pace (one period per period of wall time)
+            steps = max(1, int((now - self.last_send) / self.period))
+            for _ in range(min(steps, 20)):
+                self.counts["missing"] += 1
+                self._advance(np.zeros(self.n))
+                if self.done:
+                    return
+            self.wait_start = now - self.timeout - 1e-3  # stay in fall-back until an answer arrives
+        elif now - self.last_send > 0.5:
+            self._publish_state()  # re-send: the first states may precede discovery
+
+    def _realtime_tick(self) -> None:
+        if self.done:
+            return
+        if not self.started:
+            self.started = True
+            self._publish_state()
+            return
+        if self.pending_cmd is not None:
+            tau = self.pending_cmd
+        else:
+            self.counts["missing"] += 1
+            last = self.last_valid_cmd
+            if last is not None and (self.stamp_ns - last[0]) * 1e-9 <= self.timeout:
+                self.counts["late"] += 1
+                tau = last[1]
+            else:
+                if not self.timed_out and last is not None:
+                    self.timed_out = True
+                    self.counts["timeouts"] += 1
+                    self.get_logger().warning(f"no torque command for {self.timeout:g} s: applying zero torque")
+                tau = np.zeros(self.n)
+        self.pending_cmd = None
+        self._advance(tau)
+
+    # ---------------------------------------------------------------- status
+    def status_values(self) -> dict[str, str]:
+        lat = np.array(self.latency) * 1e3
+        vals = {k: str(v) for k, v in self.counts.items()}
+        (t0, x0), (t1, x1) = (self.track[0], self.track[-1]) if self.track else ((0.0, 0.0), (0.0, 0.0))
+        vals.update(
+            average_speed=f"{(x1 - x0) / (t1 - t0):.6f}" if t1 > t0 else "nan",
+            average_window=f"{t1 - t0:.6f}",
+            mode=self.mode,
+            sim_time=f"{self.k * self.period:.6f}",
+            speed=f"{self.state[2 * self.n]:.6f}",
+            head_position=f"{self.state[2 * self.n + 1]:.6f}",
+            latency_p50_ms=f"{np.percentile(lat, 50):.4f}" if lat.size else "nan",
+            latency_p99_ms=f"{np.percentile(lat, 99):.4f}" if lat.size else "nan",
+            fallback=str(self.timed_out),
+        )
+        return vals
+
+    def _publish_status(self) -> None:
+        st = DiagnosticStatus(name="fliptail/simulator", hardware_id="fliptail_sim")
+        st.level = DiagnosticStatus.WARN if self.timed_out else DiagnosticStatus.OK
+        st.message = "zero torque: commands timed out" if self.timed_out else "running"
+        st.values = [KeyValue(key=k, value=v) for k, v in self.status_values().items()]
+        self.pub_status.publish(st)
+
+
+def _spin(node: SimulatorNode) -> None:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    while rclpy.ok() and not node.done:
+        ex.spin_once(timeout_sec=0.05)
+
+
+def main(args: list[str] | None = None) -> int:
+    return rc.run_node(SimulatorNode, args, _spin)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
