@@ -262,6 +262,7 @@ def up(args) -> int:
             ok, why = set_designer_parameters(mon.node, {k: v for k, v in step.items() if k != "__t"}, timeout=60.0)
             if not ok:
                 raise ValueError(f"scenario step at t = 0 refused: {why}")
+            segments.append((0.0, {k: v for k, v in step.items() if k != "__t"}))
         sim_args = [*common] + [a for k, v in sim_over.items() for a in ("-p", f"{k}:={v}")]
         children.start("simulator", NODES[2][1], sim_args)
         last_print = 0.0

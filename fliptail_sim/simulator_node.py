@@ -236,7 +236,8 @@ class SimulatorNode(Node):
                 self._publish_state()
             return
         waited = now - self.wait_start
-        if waited > self.timeout:
+        # Before the first answer the plant has not started: wait (re-sending) without a timeout.
+        if self.last_valid_cmd is not None and waited > self.timeout:
             if not self.timed_out:
                 self.timed_out = True
                 self.counts["timeouts"] += 1
@@ -249,8 +250,8 @@ class SimulatorNode(Node):
                 if self.done:
                     return
             self.wait_start = now - self.timeout - 1e-3  # stay in fall-back until an answer arrives
-        elif now - self.last_send > 0.5:
-            self._publish_state()  # re-send: the first states may precede discovery
+        elif now - self.last_send > 0.2:
+            self._publish_state()  # re-send: a state may precede discovery of its reader
 
     def _realtime_tick(self) -> None:
         if self.done:

@@ -1,0 +1,79 @@
+"""Start fliptail processes on a private ROS domain and clean every one of them up."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PARAMS = ROOT / "config" / "fliptail.yaml"
+_next_domain = [100 + (os.getpid() % 50) * 2]
+
+
+def private_domain() -> int:
+    """A ROS_DOMAIN_ID used by no other test of this run (and unlikely by another run)."""
+    _next_domain[0] += 1
+    return 100 + (_next_domain[0] % 130)
+
+
+def graph_env(domain: int) -> dict[str, str]:
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+
+
+class Procs:
+    """Processes started by a test; ``close`` stops all of them (SIGINT, then SIGTERM, SIGKILL)."""
+
+    def __init__(self, domain: int) -> None:
+        self.domain = domain
+        self.env = graph_env(domain)
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, cmd: list[str], **kw) -> subprocess.Popen:
+        p = subprocess.Popen(cmd, env=self.env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, **kw)
+        self.procs[name] = p
+        return p
+
+    def node(self, name: str, module: str, *params: str) -> subprocess.Popen:
+        args = [sys.executable, "-m", module, "--ros-args", "--params-file", str(PARAMS)]
+        for p in params:
+            args += ["-p", p]
+        return self.start(name, args)
+
+    def cli(self, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "fliptail_control.cli", *args], env=self.env, capture_output=True,
+                              text=True, timeout=timeout)
+
+    def status(self) -> dict:
+        p = self.cli("status", "--json", "--timeout", "10")
+        return json.loads(p.stdout) if p.returncode == 0 else {}
+
+    def wait_sim_time(self, t: float, timeout: float = 300) -> dict:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            s = self.status().get("simulator") or {}
+            if float(s.get("sim_time", -1)) >= t:
+                return s
+            time.sleep(0.5)
+        raise AssertionError(f"simulation did not reach t = {t} s within {timeout} s")
+
+    def close(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            alive = [p for p in self.procs.values() if p.poll() is None]
+            for p in alive:
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+            end = time.monotonic() + 5
+            while time.monotonic() < end and any(p.poll() is None for p in alive):
+                time.sleep(0.05)
+        for p in self.procs.values():
+            for s in (p.stdout, p.stderr):
+                if s:
+                    s.close()

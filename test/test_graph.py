@@ -1,0 +1,116 @@
+"""Tests that start the real ROS graph (private ROS_DOMAIN_ID, localhost discovery, all cleaned up)."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sys
+import time
+
+import pytest
+from graph_helpers import ROOT, Procs, private_domain
+
+pytestmark = pytest.mark.graph
+
+
+@pytest.fixture
+def procs():
+    p = Procs(private_domain())
+    yield p
+    p.close()
+
+
+def _up(procs: Procs, *args: str, timeout: float = 600) -> dict:
+    p = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain),
+                           "--quiet", "--json", *args])
+    out, err = p.communicate(timeout=timeout)
+    assert p.returncode == 0, err[-3000:]
+    return json.loads(out[out.index("{\n"):])
+
+
+def test_lockstep_matches_offline_and_design(procs):
+    rep = _up(procs, "--duration", "30")
+    avg, ref = rep["average_speed_last_10_periods"], rep["offline_closed_loop_speed"]
+    assert abs(avg / ref - 1) < 0.005, (avg, ref)
+    errs = rep["joint_errors"]
+    assert max(abs(x) for x in errs["amplitude_error_pct"]) < 2.0, errs
+    assert rep["simulator"]["rejected"] == 0 and rep["simulator"]["missing"] == 0
+
+
+def test_set_speed_mid_run_and_refusal(procs):
+    up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain),
+                            "--quiet", "--json", "--duration", "70", "--no-offline"])
+    procs.wait_sim_time(10.0)
+    refused = procs.cli("set-speed", "0.8", "--json")
+    assert refused.returncode == 1
+    why = json.loads(refused.stdout)["reason"]
+    assert "not reachable" in why and "at most" in why
+    assert procs.status()["design"]["target_speed"] == pytest.approx(0.3)  # the old target stays in force
+    bad = procs.cli("set-speed", "nan")
+    assert bad.returncode == 2 and "speed" in bad.stderr
+    ok = procs.cli("set-speed", "0.2", "--json")
+    assert ok.returncode == 0, ok.stderr
+    design = json.loads(ok.stdout)["design"]
+    assert design["target_speed"] == pytest.approx(0.2)
+    out, err = up.communicate(timeout=600)
+    assert up.returncode == 0, err[-3000:]
+    rep = json.loads(out[out.index("{\n"):])
+    assert rep["target_speed"] == pytest.approx(0.2)
+    assert rep["average_speed_last_10_periods"] == pytest.approx(design["predicted_speed"], abs=0.004)
+
+
+def test_malformed_command_rejected_and_controller_restart(procs):
+    procs.node("designer", "fliptail_control.designer_node")
+    procs.node("controller", "fliptail_control.controller_node")
+    procs.node("simulator", "fliptail_sim.simulator_node", "duration:=0.0", "command_timeout:=0.3")
+    s = procs.wait_sim_time(15.0)
+    assert s["fallback"] == "False"
+    # malformed commands from a foreign publisher: wrong length, NaN, wrong names
+    pub = procs.start("pub", [sys.executable, "-c", _BAD_PUBLISHER])
+    assert pub.wait(timeout=60) == 0, pub.stderr.read()
+    s = procs.status()["simulator"]
+    assert s["rejected"] >= 3, s
+    t_before = s["sim_time"]
+    time.sleep(1.0)
+    assert procs.status()["simulator"]["sim_time"] > t_before  # the run continues
+    # kill the controller: zero torque after the timeout
+    procs.procs["controller"].send_signal(signal.SIGKILL)
+    procs.procs["controller"].wait(timeout=10)
+    time.sleep(4.0)
+    s = procs.status()["simulator"]
+    assert s["fallback"] == "True" and s["timeouts"] >= 1 and s["missing"] > 0, s
+    # restart: it re-entrains
+    procs.node("controller2", "fliptail_control.controller_node")
+    t0 = procs.wait_sim_time(0.0)["sim_time"]
+    s = procs.wait_sim_time(t0 + 35.0, timeout=600)
+    assert s["fallback"] == "False"
+    assert s["average_speed"] == pytest.approx(0.3, abs=0.01), s
+
+
+_BAD_PUBLISHER = """
+import math, time, rclpy
+from sensor_msgs.msg import JointState
+from fliptail_sim import ros_common as rc
+rclpy.init()
+n = rclpy.create_node('bad_publisher')
+pub = n.create_publisher(JointState, rc.TORQUE_COMMAND, rc.STREAM_QOS)
+end = time.monotonic() + 10
+while pub.get_subscription_count() == 0 and time.monotonic() < end:
+    rclpy.spin_once(n, timeout_sec=0.1)
+for effort, names in (([0.0] * 3, []), ([math.nan] * 5, []), ([0.0] * 5, ['a', 'b', 'c', 'd', 'e'])):
+    m = JointState(); m.effort = effort; m.name = names
+    pub.publish(m)
+    rclpy.spin_once(n, timeout_sec=0.2)
+time.sleep(1.0)
+n.destroy_node(); rclpy.shutdown()
+"""
+
+
+def test_fig8_scenario_speeds(procs):
+    rep = _up(procs, "--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", timeout=1200)
+    segs = rep["segments"]
+    assert [round(s["kappa_eff"], 6) for s in segs] == [3.0, 5.0, 1.0]
+    for seg, fig7 in zip(segs, (0.26, 0.30, 0.16), strict=True):
+        assert seg["average_speed_last_10_periods"] == pytest.approx(fig7, abs=0.01), segs
+        assert not math.isnan(seg["average_speed_last_10_periods"])
