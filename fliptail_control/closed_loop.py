@@ -14,7 +14,9 @@ import numpy as np
 
 from fliptail_control.law import EntrainmentLaw
 from fliptail_sim.model import FloatArray
-from fliptail_sim.plant import Plant, rk4_advance
+from fliptail_sim.plant import Plant, random_initial_state, rk4_advance
+
+__all__ = ["Trajectory", "random_initial_state", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -131,8 +133,3 @@ def _simulate_continuous(
         if k < records:
             x = rk4_advance(closed, x, zero, record_period, h)
     return Trajectory(ts, states, taus)
-
-
-def random_initial_state(n: int, rng: np.random.Generator, scale: float = 0.05, v_max: float = 0.2) -> FloatArray:
-    """A small random body state: θ, θ' ~ N(0, scale²) (rad, rad/s), v ~ U(0, v_max), x_o = 0."""
-    return np.concatenate([rng.normal(0.0, scale, n), rng.normal(0.0, scale, n), [rng.uniform(0.0, v_max), 0.0]])

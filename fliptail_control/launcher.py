@@ -195,8 +195,7 @@ def offline_reference(settings: dict[str, object], sim: dict[str, object], durat
     from fliptail_control.ros_settings import SETTINGS
     from fliptail_control.ros_settings import design_from_values as dfv
     from fliptail_sim.fliptail import FliptailParameters
-    from fliptail_sim.plant import BilinearPlant
-    from fliptail_sim.simulator_node import random_initial_state
+    from fliptail_sim.plant import BilinearPlant, random_initial_state
 
     body = FliptailParameters(*(settings[k] for k in ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")))  # type: ignore[arg-type]
     d = dfv(body, {k: settings[k] for k in SETTINGS})

@@ -34,6 +34,15 @@ def make_state(theta: FloatArray, dtheta: FloatArray, v: float, x: float = 0.0) 
     return np.concatenate([theta, dtheta, [float(v), float(x)]])
 
 
+def random_initial_state(n: int, seed: int | np.random.Generator, scale: float = 0.05, v_max: float = 0.2) -> FloatArray:
+    """A small random body state: θ, θ' ~ N(0, scale²) (rad, rad/s), v ~ U(0, v_max), x_o = 0.
+
+    The simulator node's ``seed`` parameter and the offline loop draw the same state from the same seed.
+    """
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    return np.concatenate([rng.normal(0.0, scale, n), rng.normal(0.0, scale, n), [rng.uniform(0.0, v_max), 0.0]])
+
+
 def rk4_advance(f, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
     """Integrate x' = f(x, τ) over ``duration`` with equal RK4 substeps no longer than ``step``."""
     if not (duration >= 0.0 and math.isfinite(duration)):

@@ -29,13 +29,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from fliptail_sim import ros_common as rc
-from fliptail_sim.plant import BilinearPlant, make_state
-
-
-def random_initial_state(n: int, seed: int, scale: float = 0.05, v_max: float = 0.2) -> np.ndarray:
-    """The seeded initial state: θ, θ' ~ N(0, scale²), v ~ U(0, v_max), x_o = 0."""
-    rng = np.random.default_rng(seed)
-    return np.concatenate([rng.normal(0.0, scale, n), rng.normal(0.0, scale, n), [rng.uniform(0.0, v_max), 0.0]])
+from fliptail_sim.plant import BilinearPlant, make_state, random_initial_state
 
 
 class SimulatorNode(Node):
@@ -95,6 +89,7 @@ class SimulatorNode(Node):
         self.last_send = 0.0
         self.started = False
         self.timed_out = False
+        self.first_step_wall = self.last_step_wall = 0.0
 
         self.pub_state = self.create_publisher(JointState, rc.JOINT_STATES, rc.STREAM_QOS)
         self.pub_vel = self.create_publisher(TwistStamped, rc.HEAD_VELOCITY, rc.STREAM_QOS)
@@ -191,6 +186,9 @@ class SimulatorNode(Node):
         self.state = self.plant.advance(self.state, self.tau, self.period, self.plant_step)
         self.k += 1
         self.counts["steps"] += 1
+        if self.counts["steps"] == 1:
+            self.first_step_wall = time.monotonic()
+        self.last_step_wall = time.monotonic()
         if self.duration > 0 and self.k * self.period >= self.duration - 1e-12:
             self._publish_state()
             self._publish_status()
@@ -286,6 +284,8 @@ class SimulatorNode(Node):
             average_speed=f"{(x1 - x0) / (t1 - t0):.6f}" if t1 > t0 else "nan",
             average_window=f"{t1 - t0:.6f}",
             mode=self.mode,
+            steps_per_second=(f"{(self.counts['steps'] - 1) / (self.last_step_wall - self.first_step_wall):.2f}"
+                              if self.last_step_wall > self.first_step_wall else "nan"),
             sim_time=f"{self.k * self.period:.6f}",
             speed=f"{self.state[2 * self.n]:.6f}",
             head_position=f"{self.state[2 * self.n + 1]:.6f}",

@@ -1,0 +1,133 @@
+"""Benchmark of the ROS graph (issue 3). Prints figures measured in one run.
+
+1. Lockstep closed-loop steps per second against a bare rclpy two-process echo of the same
+   messages (JointState + TwistStamped out, JointState back, RELIABLE): ratio, target ≥ 0.8.
+2. Realtime mode at the default rate for 60 s: p50/p99 state-to-command latency, share of late
+   or missing commands.
+3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
+   average speed and amplitude error against the continuous-time design at 1 kHz, 200 Hz, 100 Hz.
+
+Run: .venv/bin/python benchmarks/bench_graph.py [--lockstep-seconds 20] [--realtime-seconds 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+ECHO = r"""
+import sys, time, rclpy
+from sensor_msgs.msg import JointState
+from geometry_msgs.msg import TwistStamped
+from fliptail_sim import ros_common as rc
+role, count = sys.argv[1], int(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node('echo_' + role)
+if role == 'b':
+    pub = node.create_publisher(JointState, '/bench/cmd', rc.STREAM_QOS)
+    vel = {}
+    def on_vel(m): vel[m.header.stamp.nanosec] = m
+    def on_state(m):
+        out = JointState(); out.header.stamp = m.header.stamp; out.name = m.name; out.effort = list(m.position)
+        pub.publish(out)
+    node.create_subscription(TwistStamped, '/bench/vel', on_vel, rc.STREAM_QOS)
+    node.create_subscription(JointState, '/bench/state', on_state, rc.STREAM_QOS)
+    try:
+        rclpy.spin(node)
+    except Exception:
+        pass
+else:
+    ps = node.create_publisher(JointState, '/bench/state', rc.STREAM_QOS)
+    pv = node.create_publisher(TwistStamped, '/bench/vel', rc.STREAM_QOS)
+    got = [0]
+    def on_cmd(m): got[0] += 1
+    node.create_subscription(JointState, '/bench/cmd', on_cmd, rc.STREAM_QOS)
+    while ps.get_subscription_count() == 0 or node.count_publishers('/bench/cmd') == 0:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    time.sleep(1.0)
+    names = rc.joint_names(5)
+    t0 = time.monotonic()
+    for k in range(count):
+        v = TwistStamped(); v.header.stamp = rc.stamp_from_ns(k); pv.publish(v)
+        s = JointState(); s.header.stamp = v.header.stamp; s.name = names; s.position = [0.1] * 5; s.velocity = [0.2] * 5
+        s.effort = [0.0] * 5
+        ps.publish(s)
+        while got[0] <= k:
+            rclpy.spin_once(node, timeout_sec=1.0)
+    print(count / (time.monotonic() - t0))
+"""
+
+
+def env(domain: int) -> dict[str, str]:
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+
+
+def echo_rate(count: int, domain: int) -> float:
+    b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0"], env=env(domain))
+    try:
+        out = subprocess.run([sys.executable, "-c", ECHO, "a", str(count)], env=env(domain), capture_output=True, text=True,
+                             timeout=600, check=True)
+        return float(out.stdout.strip().splitlines()[-1])
+    finally:
+        b.terminate()
+        b.wait(timeout=10)
+
+
+def up(domain: int, *args: str) -> dict:
+    p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(domain), "--quiet", "--json",
+                        "--no-offline", *args], capture_output=True, text=True, timeout=1800, check=True)
+    return json.loads(p.stdout[p.stdout.index("{\n"):])
+
+
+def control_period_effect() -> list[tuple[str, float, float, float]]:
+    from fliptail_control.analysis import fit_harmonic, last_periods, mean_speed_from_position
+    from fliptail_control.closed_loop import simulate
+    from fliptail_control.design import design_amplitude
+    from fliptail_sim import BilinearPlant, FliptailParameters
+    from fliptail_sim.plant import random_initial_state
+
+    d = design_amplitude(FliptailParameters(), 0.3)
+    plant = BilinearPlant(d.model)
+    osc = d.oscillation
+    rows = []
+    for label, period in (("continuous", None), ("1 kHz", 1e-3), ("200 Hz", 5e-3), ("100 Hz", 1e-2)):
+        step = 1e-3 if period is None else min(period, 2.5e-3)
+        tr = simulate(plant, d.law(), random_initial_state(5, 0), 60.0, period, step)
+        w = last_periods(tr.t, osc.period, 10)
+        fit = fit_harmonic(tr.t[w], tr.theta[w], osc.omega)
+        amp = np.max(np.abs(fit.amplitudes / osc.amplitudes - 1)) * 100
+        rows.append((label, mean_speed_from_position(tr.t, tr.x, w), amp, d.predicted_speed))
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--lockstep-seconds", type=float, default=20.0)
+    ap.add_argument("--realtime-seconds", type=float, default=60.0)
+    ap.add_argument("--domain-id", type=int, default=171)
+    a = ap.parse_args()
+    rep = up(a.domain_id, "--duration", str(a.lockstep_seconds))
+    lock = float(rep["simulator"]["steps_per_second"])
+    echo = echo_rate(int(max(2000, lock * 5)), a.domain_id + 1)
+    print(f"lockstep closed loop: {lock:.0f} steps/s; bare two-process echo of the same messages: {echo:.0f} round trips/s;"
+          f" ratio {lock / echo:.2f} (target ≥ 0.8)")
+    t0 = time.monotonic()
+    rt = up(a.domain_id + 2, "--mode", "realtime", "--duration", str(a.realtime_seconds))
+    s = rt["simulator"]
+    steps = max(1.0, float(s["steps"]))
+    print(f"realtime at 200 Hz for {a.realtime_seconds:g} s (wall {time.monotonic() - t0:.0f} s): latency p50 {s['latency_p50_ms']} ms,"
+          f" p99 {s['latency_p99_ms']} ms; late {100 * float(s['late']) / steps:.2f} %, missing {100 * float(s['missing']) / steps:.2f} %")
+    print("control period against the continuous-time design (offline loop = lockstep):")
+    for label, v, amp, target in control_period_effect():
+        print(f"  {label:>10}: average speed {v:.4f} m/s (design {target:.4f}, {100 * (v / target - 1):+.2f} %),"
+              f" worst joint amplitude error {amp:.2f} %")
+
+
+if __name__ == "__main__":
+    main()
