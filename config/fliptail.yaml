@@ -24,7 +24,8 @@
     use_sim_time: false   # the simulator is the clock
     mode: lockstep
     control_period: 0.005
-    plant_step: 0.0025
+    plant_step: 0.005     # one RK4 step per period: same speed as 1 ms to 1e-8 m/s
+    clock_period: 0.02    # /clock every 20 ms of sim time
     seed: 0
     torque_limit: 0.5     # N·m per joint; the default design peaks at 0.051
     command_timeout: 0.5

@@ -14,6 +14,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -121,7 +122,7 @@ class Monitor:
     """A small node in the entry script: watches speed and position, follows the design."""
 
     def __init__(self) -> None:
-        from geometry_msgs.msg import PointStamped, TwistStamped
+        from geometry_msgs.msg import TwistStamped
         from rclpy.node import Node
 
         from fliptail_control.graph_client import DESIGN_TOPIC, SIM_STATUS, Latest
@@ -133,7 +134,6 @@ class Monitor:
         self.hist: deque[tuple[float, float]] = deque(maxlen=400_000)
         self.design = Latest(self.node, DESIGN_TOPIC)
         self.status = Latest(self.node, SIM_STATUS)
-        self.node.create_subscription(PointStamped, f"{rc.NS}/{rc.SIMULATOR}/head_position", self._on_pos, rc.STREAM_QOS)
         self.node.create_subscription(TwistStamped, rc.HEAD_VELOCITY, self._on_vel, rc.STREAM_QOS)
         self.joints: deque[tuple[float, list[float]]] = deque(maxlen=20_000)
         from sensor_msgs.msg import JointState
@@ -162,13 +162,10 @@ class Monitor:
         return {"amplitude_error_pct": (100 * (fit.amplitudes / amp - 1)).tolist(),
                 "phase_error_deg": np.degrees(np.angle(np.exp(1j * (fit.phases - ph)))).tolist()}
 
-    def _on_pos(self, msg) -> None:
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        self.t = t
-        self.hist.append((t, msg.point.x))
-
     def _on_vel(self, msg) -> None:
+        self.t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         self.v = msg.twist.linear.x
+        self.hist.append((self.t, self.v))
 
     def design_values(self) -> dict[str, object] | None:
         from fliptail_control.graph_client import decode_design
@@ -176,21 +173,25 @@ class Monitor:
         return None if self.design.msg is None else decode_design(self.design.msg)
 
     def average_speed(self, t_end: float, window: float) -> float:
-        """Displacement over [t_end − window, t_end] divided by the window (from x_o samples)."""
+        """Mean of v over [t_end − window, t_end] (trapezoid over the head-velocity samples)."""
         if not self.hist:
             return float("nan")
         t = np.fromiter((h[0] for h in self.hist), float)
-        x = np.fromiter((h[1] for h in self.hist), float)
-        i1 = int(np.searchsorted(t, t_end + 1e-9)) - 1
-        i0 = int(np.searchsorted(t, t_end - window - 1e-9))
-        if i1 <= i0 or t[i1] - t[i0] < 0.5 * window:
-            return float("nan")
-        return float((x[i1] - x[i0]) / (t[i1] - t[i0]))
+        v = np.fromiter((h[1] for h in self.hist), float)
+        return window_mean(t, v, t_end, window)
+
+
+def window_mean(t: np.ndarray, v: np.ndarray, t_end: float, window: float) -> float:
+    """Time average of samples v(t) over [t_end − window, t_end]; NaN if they cover less than half of it."""
+    i1 = int(np.searchsorted(t, t_end + 1e-9)) - 1
+    i0 = int(np.searchsorted(t, t_end - window - 1e-9))
+    if i1 <= i0 or t[i1] - t[i0] < 0.5 * window:
+        return float("nan")
+    return float(np.trapezoid(v[i0 : i1 + 1], t[i0 : i1 + 1]) / (t[i1] - t[i0]))
 
 
 def offline_reference(settings: dict[str, object], sim: dict[str, object], duration: float) -> float:
     """The offline closed loop's average speed over the last 10 periods, same settings and seed."""
-    from fliptail_control.analysis import last_periods, mean_speed_from_position
     from fliptail_control.closed_loop import simulate
     from fliptail_control.ros_settings import SETTINGS
     from fliptail_control.ros_settings import design_from_values as dfv
@@ -201,8 +202,7 @@ def offline_reference(settings: dict[str, object], sim: dict[str, object], durat
     d = dfv(body, {k: settings[k] for k in SETTINGS})
     x0 = random_initial_state(body.n, int(sim.get("seed", 0)))  # type: ignore[arg-type]
     tr = simulate(BilinearPlant(body.model()), d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]))  # type: ignore[arg-type]
-    w = last_periods(tr.t, d.oscillation.period, 10)
-    return mean_speed_from_position(tr.t, tr.x, w)
+    return window_mean(tr.t, tr.v, tr.t[-1], 10 * d.oscillation.period)
 
 
 def up(args) -> int:
@@ -262,8 +262,10 @@ def up(args) -> int:
             if not ok:
                 raise ValueError(f"scenario step at t = 0 refused: {why}")
             segments.append((0.0, {k: v for k, v in step.items() if k != "__t"}))
-        sim_args = [*common] + [a for k, v in sim_over.items() for a in ("-p", f"{k}:={v}")]
-        children.start("simulator", NODES[2][1], sim_args)
+        # Node-specific entries of the file outrank a wildcard ``-p``: overrides go in a second file under the node's name.
+        override = Path(tempfile.mkdtemp(prefix="fliptail-up-")) / "overrides.yaml"
+        override.write_text(yaml.safe_dump({"/fliptail/simulator": {"ros__parameters": sim_over}}))
+        children.start("simulator", NODES[2][1], [*common, "--params-file", str(override)])
         last_print = 0.0
         while True:
             rclpy.spin_once(mon.node, timeout_sec=0.05)

@@ -1,7 +1,7 @@
 """The simulator node: integrates the plant with the torque held over each control period.
 
 Publishes ``/fliptail/joint_states`` (θ, θ', applied τ), ``/fliptail/head_velocity`` (v in
-linear.x), ``~/head_position`` (x_o in point.x), ``/clock`` and the latched ``~/status``;
+linear.x), ``/clock`` (every ``clock_period`` of sim time) and the latched ``~/status``;
 subscribes ``/fliptail/torque_command`` (a JointState whose effort is τ and whose stamp is the
 stamp of the state it answers).
 
@@ -10,8 +10,9 @@ Modes
 lockstep : publish the state at t_k, wait for the command stamped t_k, advance one control
     period. Deterministic for a given seed. If no answer comes within ``command_timeout`` wall
     seconds, the plant runs on with zero torque at real-time pace until answers return.
-realtime : advance on a wall-clock timer with the latest valid command; count late and missing
-    commands; after ``command_timeout`` simulated seconds without a command, zero torque.
+realtime : advance on a wall-clock timer. A tick without the answer to the previous state is
+    counted ``missing`` and holds the last command; an answer arriving after its tick is counted
+    ``late`` (and dropped); after ``command_timeout`` simulated seconds without a command, zero torque.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PointStamped, TwistStamped
+from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_system_default
@@ -40,12 +41,13 @@ class SimulatorNode(Node):
         self.declare_parameter("model", "bilinear", ParameterDescriptor(description="bilinear", read_only=ro))
         self.declare_parameter("mode", "lockstep", ParameterDescriptor(description="lockstep | realtime", read_only=ro))
         self.declare_parameter("control_period", 0.005, rc.float_range(1e-4, 1.0, "torque hold time, s", ro))
-        self.declare_parameter("plant_step", 0.0025, rc.float_range(1e-5, 0.1, "RK4 step, s", ro))
+        self.declare_parameter("plant_step", 0.005, rc.float_range(1e-5, 0.1, "RK4 step, s", ro))
         self.declare_parameter("seed", 0, rc.int_range(0, 2**31 - 1, "seed of the random initial state", ro))
         self.declare_parameter("initial_state", [0.0], ParameterDescriptor(
             description="θ (n), θ' (n), v: overrides the seed when it has 2n+1 entries", read_only=ro))
         self.declare_parameter("torque_limit", 0.5, rc.float_range(0.0, 1e3, "|τ_i| limit, N·m (0 = none)"))
         self.declare_parameter("command_timeout", 0.5, rc.float_range(1e-3, 60.0, "s before zero torque"))
+        self.declare_parameter("clock_period", 0.02, rc.float_range(0.0, 1.0, "sim s between /clock messages (0 = every step)", ro))
         self.declare_parameter("average_window", 10.0, rc.float_range(0.01, 1e4, "s of sim time behind ~/status average_speed"))
         self.declare_parameter("duration", 0.0, rc.float_range(0.0, 1e7, "simulated seconds, 0 = run until stopped", ro))
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -67,6 +69,8 @@ class SimulatorNode(Node):
         self.timeout = float(gp("command_timeout").value)
         self.duration = float(gp("duration").value)
         self.avg_window = float(gp("average_window").value)
+        self.clock_period_ns = round(float(gp("clock_period").value) * 1e9)
+        self.next_clock_ns = 0
         self.track: deque[tuple[float, float]] = deque(maxlen=max(2, int(self.avg_window / self.period) + 2))
         init = list(gp("initial_state").value)
         if len(init) == 2 * self.n + 1:
@@ -90,10 +94,10 @@ class SimulatorNode(Node):
         self.started = False
         self.timed_out = False
         self.first_step_wall = self.last_step_wall = 0.0
+        self.last_answered_ns = -1
 
         self.pub_state = self.create_publisher(JointState, rc.JOINT_STATES, rc.STREAM_QOS)
         self.pub_vel = self.create_publisher(TwistStamped, rc.HEAD_VELOCITY, rc.STREAM_QOS)
-        self.pub_pos = self.create_publisher(PointStamped, "~/head_position", rc.STREAM_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", qos_profile_system_default)
         self.pub_status = self.create_publisher(DiagnosticStatus, "~/status", rc.LATCHED_QOS)
         self.sub_cmd = self.create_subscription(JointState, rc.TORQUE_COMMAND, self._on_command, rc.STREAM_QOS)
@@ -129,17 +133,15 @@ class SimulatorNode(Node):
         stamp = rc.stamp_from_ns(ns)
         n = self.n
         x = self.state
-        self.pub_clock.publish(Clock(clock=stamp))
+        if ns >= self.next_clock_ns:
+            self.pub_clock.publish(Clock(clock=stamp))
+            self.next_clock_ns = ns + self.clock_period_ns
         self.track.append((ns * 1e-9, float(x[2 * n + 1])))
         vel = TwistStamped()
         vel.header.stamp = stamp
         vel.header.frame_id = "world"
         vel.twist.linear.x = float(x[2 * n])
         self.pub_vel.publish(vel)
-        pos = PointStamped()
-        pos.header = vel.header
-        pos.point.x = float(x[2 * n + 1])
-        self.pub_pos.publish(pos)
         js = JointState()
         js.header.stamp = stamp
         js.name = self.names
@@ -207,11 +209,13 @@ class SimulatorNode(Node):
         if tau is None:
             return
         sent = self.sent_wall.get(ns)
+        if sent is not None and ns > self.last_answered_ns:
+            self.latency.append(time.monotonic() - sent)  # every first answer, on time or not
+            self.last_answered_ns = ns
         if ns != self.stamp_ns:
-            self.counts["stale"] += 1
+            # an answer to an earlier state: a repeat (lockstep re-send) or too late (realtime)
+            self.counts["late" if self.mode == "realtime" and ns == self.stamp_ns - self.period_ns else "stale"] += 1
             return
-        if sent is not None:
-            self.latency.append(time.monotonic() - sent)
         self.counts["commands"] += 1
         self.last_valid_cmd = (ns, tau)
         if self.timed_out:
@@ -261,10 +265,10 @@ class SimulatorNode(Node):
         if self.pending_cmd is not None:
             tau = self.pending_cmd
         else:
+            # no answer to the state published one period ago: hold the last command until the timeout
             self.counts["missing"] += 1
             last = self.last_valid_cmd
             if last is not None and (self.stamp_ns - last[0]) * 1e-9 <= self.timeout:
-                self.counts["late"] += 1
                 tau = last[1]
             else:
                 if not self.timed_out and last is not None:
@@ -307,10 +311,14 @@ def _spin(node: SimulatorNode) -> None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    # (rclpy.experimental.EventsExecutor is ~9 % faster here but stalled the controller in trials.)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
-    while rclpy.ok() and not node.done:
-        ex.spin_once(timeout_sec=0.05)
+    try:
+        while rclpy.ok() and not node.done:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        ex.shutdown()
 
 
 def main(args: list[str] | None = None) -> int:
