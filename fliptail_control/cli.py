@@ -145,12 +145,14 @@ def _ros_node(a: argparse.Namespace, name: str):
     import os
 
     import rclpy
+    import rclpy.signals
     from rclpy.node import Node
 
     if a.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(a.domain_id)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rclpy.init(args=[])
+    # Python's own Ctrl-C handling (KeyboardInterrupt), so the children are stopped in order
+    rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     return Node(name)
 
 

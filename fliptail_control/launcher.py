@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -208,6 +209,7 @@ def offline_reference(settings: dict[str, object], sim: dict[str, object], durat
 def up(args) -> int:
     """Run the stack; see ``fliptail up --help``."""
     import rclpy
+    import rclpy.signals
 
     from fliptail_control.design import DEFAULT_KAPPA_RANGE
     from fliptail_control.graph_client import set_designer_parameters
@@ -239,7 +241,8 @@ def up(args) -> int:
     os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     children = Children(env)
     common = ["--params-file", str(params_file)]
-    rclpy.init(args=[])
+    # Python's own Ctrl-C handling (KeyboardInterrupt), so the children are stopped in order
+    rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     stopping = {"sig": None}
 
     def on_term(signum, _frame) -> None:
@@ -250,6 +253,7 @@ def up(args) -> int:
     tty = sys.stdout.isatty() and not args.quiet
     code = 0
     mon = None
+    tmp: str | None = None
     segments: list[tuple[float, dict[str, object]]] = []
     try:
         mon = Monitor()
@@ -263,7 +267,8 @@ def up(args) -> int:
                 raise ValueError(f"scenario step at t = 0 refused: {why}")
             segments.append((0.0, {k: v for k, v in step.items() if k != "__t"}))
         # Node-specific entries of the file outrank a wildcard ``-p``: overrides go in a second file under the node's name.
-        override = Path(tempfile.mkdtemp(prefix="fliptail-up-")) / "overrides.yaml"
+        tmp = tempfile.mkdtemp(prefix="fliptail-up-")
+        override = Path(tmp) / "overrides.yaml"
         override.write_text(yaml.safe_dump({"/fliptail/simulator": {"ros__parameters": sim_over}}))
         children.start("simulator", NODES[2][1], [*common, "--params-file", str(override)])
         last_print = 0.0
@@ -309,6 +314,8 @@ def up(args) -> int:
         code = 130 if stopping["sig"] is None else 143
     finally:
         children.stop()
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         signal.signal(signal.SIGTERM, old)
         if mon is not None:
             mon.node.destroy_node()

@@ -77,3 +77,19 @@ class Procs:
             for s in (p.stdout, p.stderr):
                 if s:
                     s.close()
+
+
+def graph_pids(domain: int, module: str = "fliptail") -> list[int]:
+    """PIDs of live processes running ``module`` with ROS_DOMAIN_ID = domain (read from /proc)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            env = (d / "environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if module in cmd and f"ROS_DOMAIN_ID={domain}".encode() in env and "pytest" not in cmd:
+            out.append(int(d.name))
+    return out

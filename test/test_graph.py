@@ -114,3 +114,41 @@ def test_fig8_scenario_speeds(procs):
     for seg, fig7 in zip(segs, (0.26, 0.30, 0.16), strict=True):
         assert seg["average_speed_last_10_periods"] == pytest.approx(fig7, abs=0.01), segs
         assert not math.isnan(seg["average_speed_last_10_periods"])
+
+
+def test_realtime_mode_keeps_wall_clock_pace(procs):
+    t0 = time.monotonic()
+    rep = _up(procs, "--mode", "realtime", "--duration", "12", "--no-offline")
+    wall = time.monotonic() - t0
+    s = rep["simulator"]
+    assert s["mode"] == "realtime" and s["steps"] == 2400
+    assert wall >= 12.0  # it cannot run faster than real time
+    assert s["commands"] > 0.5 * s["steps"], s  # the controller answers most ticks in time
+    assert s["missing"] + s["commands"] >= s["steps"] - 1
+
+
+def test_up_stops_every_child_on_sigint(procs):
+    from graph_helpers import graph_pids
+
+    up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet",
+                            "--duration", "1000", "--no-offline"])
+    procs.wait_sim_time(2.0)
+    assert len(graph_pids(procs.domain, "_node")) == 3
+    up.send_signal(signal.SIGINT)
+    assert up.wait(timeout=30) == 130
+    assert graph_pids(procs.domain, "_node") == []
+
+
+def test_up_exits_nonzero_naming_a_dead_child(procs):
+    from graph_helpers import graph_pids
+
+    up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet",
+                            "--duration", "1000", "--no-offline"])
+    procs.wait_sim_time(2.0)
+    (pid,) = graph_pids(procs.domain, "fliptail_control.controller_node")
+    import os
+
+    os.kill(pid, signal.SIGKILL)
+    assert up.wait(timeout=30) == 1
+    assert "the controller exited" in up.stderr.read()
+    assert graph_pids(procs.domain, "_node") == []
