@@ -96,13 +96,14 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     """Offline closed loop: design, run law (12) on the bilinear plant, compare with f(v_o, α)."""
     from fliptail_control.analysis import fit_harmonic, last_periods, mean_speed_from_position
     from fliptail_control.closed_loop import random_initial_state, simulate
+    from fliptail_sim.nonlinear import NonlinearFliptail
     from fliptail_sim.plant import BilinearPlant
 
     if not (a.duration > 0 and math.isfinite(a.duration)):
         raise ValueError(f"--duration must be > 0 s, got {a.duration}")
     d = _design_from_args(a)
     osc = d.oscillation
-    plant = BilinearPlant(d.model)
+    plant = BilinearPlant(d.model) if a.model == "bilinear" else NonlinearFliptail(d.body)
     x0 = random_initial_state(d.body.n, np.random.default_rng(a.seed))
     period = None if a.control_rate == 0 else 1.0 / a.control_rate
     tr = simulate(plant, d.law(), x0, a.duration, period, a.plant_step)
@@ -126,12 +127,25 @@ def cmd_simulate(a: argparse.Namespace) -> int:
         return 0
     print(format_design(d.summary()))
     rate = "continuous-time law" if period is None else f"law sampled at {a.control_rate:g} Hz"
-    print(f"closed loop, {a.duration:g} s from a random state (seed {a.seed}), {rate}:")
+    print(f"closed loop on the {a.model} body, {a.duration:g} s from a random state (seed {a.seed}), {rate}:")
     print(
         f"  average speed over the last {round((tr.t[w][-1] - tr.t[w][0]) / osc.period)} periods"
         f" {v_avg:.4f} m/s   target {d.target_speed:.4f} m/s   f(v_o, α) {d.predicted_speed:.4f} m/s"
     )
     print(f"  joint amplitude error {np.array2string(amp_err, precision=2)} %   phase error {np.array2string(ph_err, precision=2)} deg")
+    return 0
+
+
+def cmd_study(a: argparse.Namespace) -> int:
+    from fliptail_control.study import large_amplitude_study, write_study
+
+    alphas = tuple(a.alphas)
+    if not alphas or not all(math.isfinite(x) and x > 0 for x in alphas):
+        raise ValueError(f"--alphas must be positive amplitudes in rad, got {a.alphas}")
+    rows = large_amplitude_study(alphas, a.eta, a.duration, a.plant_step, a.kappa)
+    res = write_study(Path(a.out), rows)
+    print(res["table"])
+    print("wrote " + ", ".join(res["files"]))  # type: ignore[arg-type]
     return 0
 
 
@@ -256,7 +270,17 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--control-rate", type=float, default=1000.0, help="law sampling rate in Hz, 0 = continuous (default 1000)")
     q.add_argument("--plant-step", type=float, default=1e-3, help="RK4 step of the plant in s (default 1e-3)")
     q.add_argument("--seed", type=int, default=0, help="seed of the random initial state (default 0)")
+    q.add_argument("--model", choices=("bilinear", "nonlinear"), default="bilinear", help="the body to drive (default bilinear)")
     q.set_defaults(func=cmd_simulate)
+
+    q = sub.add_parser("study", help="Table II: designs for several α applied to the nonlinear body (μ_t = 0)")
+    q.add_argument("--out", default="study-out", help="directory for table_ii.md, study.json, study.png")
+    q.add_argument("--alphas", type=float, nargs="+", default=[0.27, 0.53, 1.07, 1.6], help="amplitudes α in rad")
+    q.add_argument("--eta", type=float, default=2.0)
+    q.add_argument("--kappa", type=float, default=5.0)
+    q.add_argument("--duration", type=float, default=120.0, help="simulated seconds per case (default 120)")
+    q.add_argument("--plant-step", type=float, default=2e-3)
+    q.set_defaults(func=cmd_study)
 
     q = sub.add_parser("up", help="start the ROS graph: simulator, controller and designer processes")
     q.add_argument("--params", default=None, help="ROS parameter file (default config/fliptail.yaml)")
@@ -267,6 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--mode", choices=("lockstep", "realtime"), default=None, help="simulator mode (default: the file's)")
     q.add_argument("--control-rate", type=float, default=None, help="control rate in Hz (default: the file's, 200)")
     q.add_argument("--seed", type=int, default=None, help="seed of the initial state (default: the file's)")
+    q.add_argument("--model", choices=("bilinear", "nonlinear"), default=None, help="the simulated body (default: the file's)")
     q.add_argument("--quiet", action="store_true", help="no live line")
     q.add_argument("--no-offline", action="store_true", help="skip the offline closed-loop comparison at the end")
     q.add_argument("--json", action="store_true", help="print the final report as JSON")

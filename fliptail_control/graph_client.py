@@ -28,7 +28,7 @@ def decode_status(msg: DiagnosticStatus) -> dict[str, object]:
     out: dict[str, object] = {}
     for kv in msg.values:
         try:
-            out[kv.key] = float(kv.value) if kv.key not in ("mode", "fallback") else kv.value
+            out[kv.key] = float(kv.value) if kv.key not in ("mode", "model", "fallback") else kv.value
         except ValueError:
             out[kv.key] = kv.value
     return out

@@ -234,6 +234,8 @@ def up(args) -> int:
         sim_over["control_period"] = 1.0 / args.control_rate
     if args.seed is not None:
         sim_over["seed"] = args.seed
+    if getattr(args, "model", None):
+        sim_over["model"] = args.model
     sim.update(sim_over)
     pending = [resolve_step(s, settings) | {"__t": float(s["t"])} for s in scenario.steps]
 

@@ -151,8 +151,9 @@ class LocomotorModel:
         AssumptionViolation
             naming the item that fails: (a) J not symmetric positive definite, (c) a repeated
             eigenvalue or one with non-positive real part, (d) a tie in the minimiser of
-            Im(λ)/√Re(λ), (e) c ≤ 0 or C not symmetric positive definite. (b) holds by
-            construction (D is stored as μ).
+            Im(λ)/√Re(λ), (e) ξ(θ) = c + θᵀCθ not positive for all θ ≠ 0. (b) holds by
+            construction (D is stored as μ). c = 0 (no drag on the straight body, μ_t = 0) is
+            allowed when C is positive definite, as (e) only asks ξ(θ) > 0 for θ ≠ 0.
         """
         v_o = _scalar("v_o", v_o)
         J = self.J
@@ -161,14 +162,17 @@ class LocomotorModel:
         j_min = float(np.linalg.eigvalsh(J).min())
         if j_min <= 0.0:
             raise AssumptionViolation("a", f"J is not positive definite (smallest eigenvalue {j_min:.3g})")
-        if self.c <= 0.0:
-            raise AssumptionViolation("e", f"ξ(0) = c must be positive, got c = {self.c:.3g}")
         C = self.C
         if not np.allclose(C, C.T, rtol=1e-12, atol=1e-15 * max(np.abs(C).max(), 1e-300)):
             raise AssumptionViolation("e", "C is not symmetric")
         c_min = float(np.linalg.eigvalsh(C).min())
-        if c_min <= 0.0:
-            raise AssumptionViolation("e", f"C is not positive definite (smallest eigenvalue {c_min:.3g})")
+        # ξ(θ) = c + θᵀCθ > 0 for every θ ≠ 0: c ≥ 0 with C positive definite, or c > 0 with C ⪰ 0
+        if self.c < 0.0:
+            raise AssumptionViolation("e", f"ξ(0) = c must not be negative, got c = {self.c:.3g}")
+        if c_min < 0.0:
+            raise AssumptionViolation("e", f"C is not positive definite (smallest eigenvalue {c_min:.3g}), so ξ(θ) is not positive")
+        if self.c == 0.0 and c_min <= 1e-14 * max(np.abs(C).max(), 1e-300):
+            raise AssumptionViolation("e", "with c = 0, C must be positive definite for ξ(θ) > 0")
         return spectrum(self.M(v_o), v_o)
 
 

@@ -30,6 +30,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from fliptail_sim import ros_common as rc
+from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, make_state, random_initial_state
 
 
@@ -38,7 +39,7 @@ class SimulatorNode(Node):
         super().__init__(rc.SIMULATOR, namespace=rc.NS)
         body = rc.declare_body(self)
         ro = True
-        self.declare_parameter("model", "bilinear", ParameterDescriptor(description="bilinear", read_only=ro))
+        self.declare_parameter("model", "bilinear", ParameterDescriptor(description="bilinear | nonlinear (Section V.D)", read_only=ro))
         self.declare_parameter("mode", "lockstep", ParameterDescriptor(description="lockstep | realtime", read_only=ro))
         self.declare_parameter("control_period", 0.005, rc.float_range(1e-4, 1.0, "torque hold time, s", ro))
         self.declare_parameter("plant_step", 0.005, rc.float_range(1e-5, 0.1, "RK4 step, s", ro))
@@ -53,15 +54,15 @@ class SimulatorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         gp = self.get_parameter
-        model_kind = gp("model").value
-        if model_kind != "bilinear":
-            raise ValueError(f"model must be 'bilinear' (the nonlinear body is not built yet), got {model_kind!r}")
+        model_kind = self.model_kind = gp("model").value
+        if model_kind not in ("bilinear", "nonlinear"):
+            raise ValueError(f"model must be 'bilinear' or 'nonlinear', got {model_kind!r}")
         self.mode = gp("mode").value
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
         self.n = body.n
         self.names = rc.joint_names(self.n)
-        self.plant = BilinearPlant(body.model())
+        self.plant = BilinearPlant(body.model()) if model_kind == "bilinear" else NonlinearFliptail(body)
         self.period_ns = round(gp("control_period").value * 1e9)
         self.period = self.period_ns * 1e-9
         self.plant_step = float(gp("plant_step").value)
@@ -107,7 +108,7 @@ class SimulatorNode(Node):
             self.create_timer(self.period, self._realtime_tick)
         self.create_timer(1.0, self._publish_status)
         self.get_logger().info(
-            f"{self.mode} simulation of the bilinear fliptail, n = {self.n}, κ = {body.kappa:g}, control period "
+            f"{self.mode} simulation of the {model_kind} fliptail, n = {self.n}, κ = {body.kappa:g}, control period "
             f"{self.period * 1e3:g} ms, plant step {self.plant_step * 1e3:g} ms, duration "
             f"{'unbounded' if self.duration == 0 else f'{self.duration:g} s'}"
         )
@@ -288,6 +289,7 @@ class SimulatorNode(Node):
             average_speed=f"{(x1 - x0) / (t1 - t0):.6f}" if t1 > t0 else "nan",
             average_window=f"{t1 - t0:.6f}",
             mode=self.mode,
+            model=self.model_kind,
             steps_per_second=(f"{(self.counts['steps'] - 1) / (self.last_step_wall - self.first_step_wall):.2f}"
                               if self.last_step_wall > self.first_step_wall else "nan"),
             sim_time=f"{self.k * self.period:.6f}",

@@ -70,7 +70,10 @@ def test_assumption_items_named():
     with pytest.raises(AssumptionViolation, match=r"2\.1\(e\).*C is not positive definite"):
         LocomotorModel(**m).check_assumption(0.1)
     m = _matrices()
-    m["c"] = 0.0
+    m["c"] = -0.1
+    with pytest.raises(AssumptionViolation, match=r"2\.1\(e\).*negative"):
+        LocomotorModel(**m).check_assumption(0.1)
+    m["c"], m["C"] = 0.0, np.diag([1.0, 0.0, 1.0])  # ξ(θ) = 0 for θ = e_2
     with pytest.raises(AssumptionViolation, match=r"2\.1\(e\)"):
         LocomotorModel(**m).check_assumption(0.1)
     m = _matrices()

@@ -1,0 +1,153 @@
+"""The large-amplitude study of Section V.D (Table II): designs from the bilinear model applied
+to the fully nonlinear body.
+
+μ_t = 0, as in the paper, so that c = 0 and the natural oscillation profile (and f̄) does not
+depend on α: the same v_o is designed at every amplitude, and what changes is only how far the
+nonlinear body departs from the bilinear model it was designed on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods, mean_speed_from_position
+from fliptail_control.closed_loop import simulate
+from fliptail_control.consistency import consistent_speed
+from fliptail_control.law import EntrainmentGains, EntrainmentLaw
+from fliptail_control.oscillation import natural_oscillation
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.nonlinear import NonlinearFliptail
+from fliptail_sim.plant import BilinearPlant, make_state
+
+DEFAULT_ALPHAS: tuple[float, ...] = (0.27, 0.53, 1.07, 1.6)
+
+
+@dataclass(frozen=True)
+class StudyRow:
+    alpha: float
+    designed_speed: float  # v_o = f(v_o, α), exact
+    bilinear_speed: float
+    nonlinear_speed: float
+    speed_error_pct: float  # nonlinear against designed
+    omega_design: float
+    omega_nonlinear: float
+    amplitude_error_pct: list[float]  # per joint, nonlinear against design
+    phase_error_deg: list[float]
+    harmonic_share_pct: list[float]  # per joint: AC power outside the fundamental
+    diverged: bool
+
+
+def harmonic_share(t: np.ndarray, y: np.ndarray, omega: float) -> np.ndarray:
+    """Per column: 1 − (power of the fitted fundamental) / (AC power), in %."""
+    fit = fit_harmonic(t, y, omega)
+    ac = np.var(y, axis=0)
+    return 100.0 * np.clip(1.0 - 0.5 * fit.amplitudes**2 / ac, 0.0, 1.0)
+
+
+def run_case(body: FliptailParameters, alpha: float, eta: float, duration: float, step: float) -> StudyRow:
+    model = body.model()
+    v_o = consistent_speed(model, alpha, "exact")
+    osc = natural_oscillation(model, v_o, alpha)
+    law = EntrainmentLaw(EntrainmentGains.from_design(model, osc, eta))
+    x0 = make_state(osc.profile(0.0), np.real(1j * osc.omega * osc.z), v_o)  # on the designed orbit
+    speeds = {}
+    fits = None
+    diverged = False
+    for name, plant in (("bilinear", BilinearPlant(model)), ("nonlinear", NonlinearFliptail(body))):
+        with np.errstate(all="ignore"):
+            tr = simulate(plant, law, x0, duration, None, step, record_period=0.02)
+        if not np.all(np.isfinite(tr.state)):
+            diverged = True
+            speeds[name] = math.nan
+            continue
+        w = last_periods(tr.t, osc.period, 10)
+        speeds[name] = mean_speed_from_position(tr.t, tr.x, w)
+        if name == "nonlinear":
+            om = dominant_frequency(tr.t[w], tr.theta[w, -1], osc.omega)
+            fit = fit_harmonic(tr.t[w], tr.theta[w], om)
+            fits = (om, fit, harmonic_share(tr.t[w], tr.theta[w], om))
+    if fits is None:
+        nan = [math.nan] * body.n
+        return StudyRow(alpha, v_o, speeds["bilinear"], math.nan, math.nan, osc.omega, math.nan, nan, nan, nan, True)
+    om, fit, share = fits
+    return StudyRow(
+        alpha=alpha,
+        designed_speed=v_o,
+        bilinear_speed=speeds["bilinear"],
+        nonlinear_speed=speeds["nonlinear"],
+        speed_error_pct=100 * (speeds["nonlinear"] / v_o - 1),
+        omega_design=osc.omega,
+        omega_nonlinear=om,
+        amplitude_error_pct=(100 * (fit.amplitudes / osc.amplitudes - 1)).tolist(),
+        phase_error_deg=np.degrees(np.angle(np.exp(1j * (fit.phases - osc.phases)))).tolist(),
+        harmonic_share_pct=share.tolist(),
+        diverged=diverged,
+    )
+
+
+def large_amplitude_study(
+    alphas: tuple[float, ...] = DEFAULT_ALPHAS, eta: float = 2.0, duration: float = 120.0, step: float = 2e-3, kappa: float = 5.0
+) -> list[StudyRow]:
+    body = FliptailParameters(mu_t=0.0, kappa=kappa)
+    return [run_case(body, a, eta, duration, step) for a in alphas]
+
+
+def format_table(rows: list[StudyRow]) -> str:
+    head = ("| α rad | v_o designed m/s | bilinear m/s | nonlinear m/s | speed error % | ω design / nonlinear rad/s "
+            "| max amplitude error % | max phase error ° | max harmonic share % |")
+    lines = [head, "|" + "---|" * 9]
+    for r in rows:
+        lines.append(
+            f"| {r.alpha:.2f} | {r.designed_speed:.4f} | {r.bilinear_speed:.4f} | {r.nonlinear_speed:.4f} | {r.speed_error_pct:+.1f} "
+            f"| {r.omega_design:.3f} / {r.omega_nonlinear:.3f} | {np.nanmax(np.abs(r.amplitude_error_pct)):.1f} "
+            f"| {np.nanmax(np.abs(r.phase_error_deg)):.1f} | {np.nanmax(r.harmonic_share_pct):.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def plot_study(rows: list[StudyRow], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    a = [r.alpha for r in rows]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    axes[0].plot(a, [r.designed_speed for r in rows], "k--o", label="designed v_o")
+    axes[0].plot(a, [r.bilinear_speed for r in rows], "b-s", label="bilinear body")
+    axes[0].plot(a, [r.nonlinear_speed for r in rows], "r-^", label="nonlinear body")
+    axes[0].set_xlabel("amplitude α [rad]")
+    axes[0].set_ylabel("average speed [m/s]")
+    axes[0].legend()
+    n = len(rows[0].amplitude_error_pct)
+    for i in range(n):
+        axes[1].plot(a, [r.amplitude_error_pct[i] for r in rows], "-o", label=f"joint {i + 1}")
+        axes[2].plot(a, [r.harmonic_share_pct[i] for r in rows], "-o", label=f"joint {i + 1}")
+    axes[1].set_xlabel("amplitude α [rad]")
+    axes[1].set_ylabel("amplitude error, nonlinear vs design [%]")
+    axes[2].set_xlabel("amplitude α [rad]")
+    axes[2].set_ylabel("AC power outside the fundamental [%]")
+    axes[1].legend(fontsize=7)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle("Large-amplitude study (Section V.D, μ_t = 0): the bilinear design on the nonlinear body")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_study(out: Path, rows: list[StudyRow]) -> dict[str, object]:
+    import json
+
+    out.mkdir(parents=True, exist_ok=True)
+    table = format_table(rows)
+    (out / "table_ii.md").write_text("# Table II (reproduced): bilinear design on the nonlinear fliptail, μ_t = 0\n\n" + table + "\n")
+    data = {"rows": [asdict(r) for r in rows]}
+    (out / "study.json").write_text(json.dumps(data, indent=2))
+    plot_study(rows, out / "study.png")
+    return {"table": table, "files": [str(out / n) for n in ("table_ii.md", "study.json", "study.png")]}
