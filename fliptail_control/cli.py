@@ -149,6 +149,25 @@ def cmd_study(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_record(a: argparse.Namespace) -> int:
+    import subprocess
+
+    if a.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(a.domain_id)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if Path(a.bag).exists() and not a.overwrite:
+        raise ValueError(f"{a.bag} exists; refusing to overwrite it (pass --overwrite)")
+    args = ["-p", f"bag:={a.bag}", "-p", f"storage:={a.storage}", "-p", "use_sim_time:=true",
+            "-p", f"split_seconds:={a.split_seconds}", "-p", f"overwrite:={str(a.overwrite).lower()}"]
+    if a.topics:
+        args += ["-p", "topics:=[" + ",".join(f'"{t}"' for t in a.topics) + "]"]
+    p = subprocess.Popen([sys.executable, "-m", "fliptail_control.recorder_node", "--ros-args", *args])
+    try:
+        return p.wait()
+    except KeyboardInterrupt:
+        return p.wait()
+
+
 def cmd_up(a: argparse.Namespace) -> int:
     from fliptail_control.launcher import up
 
@@ -282,6 +301,15 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--plant-step", type=float, default=2e-3)
     q.set_defaults(func=cmd_study)
 
+    q = sub.add_parser("record", help="record the stack's topics (or --topics) into a rosbag2 bag")
+    q.add_argument("bag", help="bag directory to create")
+    q.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    q.add_argument("--topics", nargs="+", default=None, help="topics to record (default: the stack's)")
+    q.add_argument("--split-seconds", type=float, default=1.0, help="wall seconds per closed split (default 1)")
+    q.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    q.add_argument("--domain-id", type=int, default=None)
+    q.set_defaults(func=cmd_record)
+
     q = sub.add_parser("up", help="start the ROS graph: simulator, controller and designer processes")
     q.add_argument("--params", default=None, help="ROS parameter file (default config/fliptail.yaml)")
     q.add_argument("--duration", type=float, default=None, help="simulated seconds (default 60, or the scenario's)")
@@ -295,6 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--quiet", action="store_true", help="no live line")
     q.add_argument("--no-offline", action="store_true", help="skip the offline closed-loop comparison at the end")
     q.add_argument("--json", action="store_true", help="print the final report as JSON")
+    q.add_argument("--record", default=None, metavar="BAG", help="also record the run into this rosbag2 bag (MCAP)")
+    q.add_argument("--overwrite", action="store_true", help="with --record: replace an existing bag")
     q.set_defaults(func=cmd_up)
 
     for name, func, text in (("set-speed", cmd_set_speed, "change the target speed of the running graph"),

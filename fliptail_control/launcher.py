@@ -104,7 +104,16 @@ class Children:
                 return name, rc
         return None
 
-    def stop(self, grace: float = 5.0) -> None:
+    def stop(self, grace: float = 5.0, order: tuple[str, ...] = ()) -> None:
+        """SIGINT, then SIGTERM, then SIGKILL to every live child; children named in ``order`` go in that order."""
+        for name in order:
+            p = self.procs.get(name)
+            if p is not None and p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+                try:
+                    p.wait(timeout=grace)
+                except subprocess.TimeoutExpired:
+                    pass
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             alive = [p for p in self.procs.values() if p.poll() is None]
             if not alive:
@@ -257,10 +266,19 @@ def up(args) -> int:
     mon = None
     tmp: str | None = None
     segments: list[tuple[float, dict[str, object]]] = []
+    record = getattr(args, "record", None)
+    if record and Path(record).exists() and not args.overwrite:
+        raise ValueError(f"{record} exists; refusing to overwrite it (pass --overwrite)")
     try:
         mon = Monitor()
         for name, module in NODES[:2]:
             children.start(name, module, common)
+        readers = 2  # controller and this monitor
+        if record:
+            children.start("recorder", "fliptail_control.recorder_node",
+                           ["-p", f"bag:={record}", "-p", "use_sim_time:=true", "-p", f"overwrite:={str(args.overwrite).lower()}"])
+            readers += 1
+        sim_over["wait_for_subscribers"] = readers  # lockstep starts when every reader is matched: nothing is lost
         # scenario steps at t = 0 go in before the first step of the simulation
         while pending and pending[0]["__t"] <= 0.0:
             step = pending.pop(0)
@@ -315,7 +333,7 @@ def up(args) -> int:
             print("\nfliptail up: interrupted; stopping every node", file=sys.stderr)
         code = 130 if stopping["sig"] is None else 143
     finally:
-        children.stop()
+        children.stop(order=("simulator", "controller", "designer", "recorder"))
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
         signal.signal(signal.SIGTERM, old)

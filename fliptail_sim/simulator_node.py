@@ -1,7 +1,8 @@
 """The simulator node: integrates the plant with the torque held over each control period.
 
 Publishes ``/fliptail/joint_states`` (θ, θ', applied τ), ``/fliptail/head_velocity`` (v in
-linear.x), ``/clock`` (every ``clock_period`` of sim time) and the latched ``~/status``;
+linear.x), ``/clock`` (every ``clock_period`` of sim time), ``~/markers`` (the body as a
+visualization_msgs/MarkerArray in frame ``world``, every ``marker_period``) and the latched ``~/status``;
 subscribes ``/fliptail/torque_command`` (a JointState whose effort is τ and whose stamp is the
 stamp of the state it answers).
 
@@ -22,16 +23,42 @@ from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import Point, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_system_default
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
 
 from fliptail_sim import ros_common as rc
+from fliptail_sim.geometry import chain_points
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, make_state, random_initial_state
+
+
+def body_markers(theta: np.ndarray, x_o: float, l_o: float, stamp) -> MarkerArray:
+    """The body for RViz/Foxglove: both chains as line strips and the head as a sphere, frame ``world``."""
+    pts = chain_points(theta, x_o, l_o)
+    arr = MarkerArray()
+    for i, sign in enumerate((1.0, -1.0)):
+        m = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, id=i, ns="fliptail_chain")
+        m.header.stamp = stamp
+        m.header.frame_id = "world"
+        m.scale.x = 0.2 * l_o
+        m.color.r, m.color.g, m.color.b, m.color.a = 0.1, 0.4, 0.9, 1.0
+        m.pose.orientation.w = 1.0
+        m.points = [Point(x=float(px), y=float(sign * py), z=0.0) for px, py in pts]
+        arr.markers.append(m)
+    head = Marker(type=Marker.SPHERE, action=Marker.ADD, id=2, ns="fliptail_head")
+    head.header.stamp = stamp
+    head.header.frame_id = "world"
+    head.pose.position.x = float(x_o)
+    head.pose.orientation.w = 1.0
+    head.scale.x = head.scale.y = head.scale.z = 0.8 * l_o
+    head.color.r, head.color.g, head.color.b, head.color.a = 0.9, 0.3, 0.1, 1.0
+    arr.markers.append(head)
+    return arr
 
 
 class SimulatorNode(Node):
@@ -49,6 +76,8 @@ class SimulatorNode(Node):
         self.declare_parameter("torque_limit", 0.5, rc.float_range(0.0, 1e3, "|τ_i| limit, N·m (0 = none)"))
         self.declare_parameter("command_timeout", 0.5, rc.float_range(1e-3, 60.0, "s before zero torque"))
         self.declare_parameter("clock_period", 0.02, rc.float_range(0.0, 1.0, "sim s between /clock messages (0 = every step)", ro))
+        self.declare_parameter("marker_period", 0.05, rc.float_range(0.0, 10.0, "sim s between ~/markers (0 = off)", ro))
+        self.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "joint_states readers to wait for before t = 0", ro))
         self.declare_parameter("average_window", 10.0, rc.float_range(0.01, 1e4, "s of sim time behind ~/status average_speed"))
         self.declare_parameter("duration", 0.0, rc.float_range(0.0, 1e7, "simulated seconds, 0 = run until stopped", ro))
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -72,6 +101,10 @@ class SimulatorNode(Node):
         self.avg_window = float(gp("average_window").value)
         self.clock_period_ns = round(float(gp("clock_period").value) * 1e9)
         self.next_clock_ns = 0
+        self.marker_period_ns = round(float(gp("marker_period").value) * 1e9)
+        self.next_marker_ns = 0
+        self.wait_for_subscribers = int(gp("wait_for_subscribers").value)
+        self.l_o = body.l_o
         self.track: deque[tuple[float, float]] = deque(maxlen=max(2, int(self.avg_window / self.period) + 2))
         init = list(gp("initial_state").value)
         if len(init) == 2 * self.n + 1:
@@ -101,6 +134,7 @@ class SimulatorNode(Node):
         self.pub_vel = self.create_publisher(TwistStamped, rc.HEAD_VELOCITY, rc.STREAM_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", qos_profile_system_default)
         self.pub_status = self.create_publisher(DiagnosticStatus, "~/status", rc.LATCHED_QOS)
+        self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 10)
         self.sub_cmd = self.create_subscription(JointState, rc.TORQUE_COMMAND, self._on_command, rc.STREAM_QOS)
         if self.mode == "lockstep":
             self.create_timer(0.02, self._lockstep_watchdog)
@@ -134,6 +168,9 @@ class SimulatorNode(Node):
         stamp = rc.stamp_from_ns(ns)
         n = self.n
         x = self.state
+        if self.marker_period_ns and ns >= self.next_marker_ns:
+            self.pub_markers.publish(body_markers(x[:n], float(x[2 * n + 1]), self.l_o, stamp))
+            self.next_marker_ns = ns + self.marker_period_ns
         if ns >= self.next_clock_ns:
             self.pub_clock.publish(Clock(clock=stamp))
             self.next_clock_ns = ns + self.clock_period_ns
@@ -233,7 +270,7 @@ class SimulatorNode(Node):
             return
         now = time.monotonic()
         if not self.started:
-            if self.sub_cmd.get_publisher_count() > 0 and self.pub_state.get_subscription_count() > 0:
+            if self.sub_cmd.get_publisher_count() > 0 and self.pub_state.get_subscription_count() >= self.wait_for_subscribers:
                 self.started = True
                 self.wait_start = now
                 self._publish_state()
@@ -319,6 +356,12 @@ def _spin(node: SimulatorNode) -> None:
     try:
         while rclpy.ok() and not node.done:
             ex.spin_once(timeout_sec=0.05)
+        if node.done:
+            # deliver the last states and the final status to every reader before the process goes
+            from rclpy.duration import Duration
+
+            for pub in (node.pub_state, node.pub_vel, node.pub_status):
+                pub.wait_for_all_acked(Duration(seconds=2.0))
     finally:
         ex.shutdown()
 

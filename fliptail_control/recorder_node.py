@@ -1,0 +1,102 @@
+"""The recorder node: raw subscriptions written unchanged into a rosbag2 bag (rosbags).
+
+Timestamps are the node's clock: simulated time when the graph runs on /clock (use_sim_time).
+It closes the bag on Ctrl-C and SIGTERM; after SIGKILL everything up to the last closed split
+(one second of wall time by default) reads back (see :mod:`fliptail_control.bagfile`).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from fliptail_control.bagfile import SplitBagWriter
+from fliptail_sim import ros_common as rc
+
+#: The stack's topics: name -> (type, latched).
+STACK_TOPICS: dict[str, tuple[str, bool]] = {
+    rc.JOINT_STATES: ("sensor_msgs/msg/JointState", False),
+    rc.HEAD_VELOCITY: ("geometry_msgs/msg/TwistStamped", False),
+    rc.TORQUE_COMMAND: ("sensor_msgs/msg/JointState", False),
+    f"{rc.NS}/{rc.DESIGNER}/natural_oscillation": ("diagnostic_msgs/msg/DiagnosticStatus", True),
+    f"{rc.NS}/{rc.SIMULATOR}/status": ("diagnostic_msgs/msg/DiagnosticStatus", True),
+    f"{rc.NS}/{rc.SIMULATOR}/markers": ("visualization_msgs/msg/MarkerArray", False),
+    "/clock": ("rosgraph_msgs/msg/Clock", False),
+}
+
+
+def get_message(msgtype: str) -> type:
+    """The Python class of ``pkg/msg/Name`` (what rosidl_runtime_py does; not on the pip path)."""
+    import importlib
+
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+class RecorderNode(Node):
+    def __init__(self) -> None:
+        super().__init__("recorder", namespace=rc.NS)
+        self.declare_parameter("bag", "")
+        self.declare_parameter("storage", "mcap")
+        self.declare_parameter("topics", [""])
+        self.declare_parameter("split_seconds", 1.0)
+        self.declare_parameter("overwrite", False)
+        g = self.get_parameter
+        bag = str(g("bag").value)
+        if not bag:
+            raise ValueError("the recorder needs a bag directory: -p bag:=DIR")
+        self.writer = SplitBagWriter(bag, str(g("storage").value), float(g("split_seconds").value), bool(g("overwrite").value))
+        wanted = [t for t in g("topics").value if t] or list(STACK_TOPICS)
+        self.pending = {t: STACK_TOPICS.get(t) for t in wanted}
+        self.count = 0
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.2, self._tick, clock=wall)
+        self._tick()
+        self.get_logger().info(f"recording {len(wanted)} topics into {bag} ({self.writer.storage})")
+
+    def _subscribe(self, topic: str, msgtype: str, latched: bool) -> None:
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        self.writer.add_topic(topic, msgtype)
+        cls = get_message(msgtype)
+
+        def on_msg(data: bytes, topic: str = topic) -> None:
+            self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+            self.count += 1
+
+        self.create_subscription(cls, topic, on_msg, qos, raw=True)
+
+    def _tick(self) -> None:
+        """Subscribe to topics as their types become known; rotate the open split."""
+        if any(v is None for v in self.pending.values()):
+            known = dict(self.get_topic_names_and_types())
+            for topic, info in list(self.pending.items()):
+                if info is None and topic in known:
+                    pubs = self.get_publishers_info_by_topic(topic)
+                    latched = any(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
+                    self.pending[topic] = (known[topic][0], latched)
+        for topic, info in list(self.pending.items()):
+            if info is not None:
+                self._subscribe(topic, *info)
+                del self.pending[topic]
+        self.writer.maybe_rotate()
+
+    def destroy_node(self) -> None:
+        self.writer.close()
+        print(f"[recorder] closed {self.writer.path} with {self.count} messages", file=sys.stderr)  # the context may be gone
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    try:
+        return rc.run_node(RecorderNode, args)
+    except FileExistsError as exc:
+        print(f"fliptail record: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
