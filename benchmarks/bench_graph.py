@@ -85,8 +85,8 @@ def up(domain: int, *args: str) -> dict:
     return json.loads(p.stdout[p.stdout.index("{\n"):])
 
 
-def control_period_effect() -> list[tuple[str, float, float, float]]:
-    from fliptail_control.analysis import fit_harmonic, last_periods, mean_speed_from_position
+def control_period_effect() -> list[tuple[str, float, float, float, float]]:
+    from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods, mean_speed_from_position
     from fliptail_control.closed_loop import simulate
     from fliptail_control.design import design_amplitude
     from fliptail_sim import BilinearPlant, FliptailParameters
@@ -100,9 +100,10 @@ def control_period_effect() -> list[tuple[str, float, float, float]]:
         step = 1e-3 if period is None else min(period, 2.5e-3)
         tr = simulate(plant, d.law(), random_initial_state(5, 0), 60.0, period, step)
         w = last_periods(tr.t, osc.period, 10)
-        fit = fit_harmonic(tr.t[w], tr.theta[w], osc.omega)
+        om = dominant_frequency(tr.t[w], tr.theta[w, -1], osc.omega)
+        fit = fit_harmonic(tr.t[w], tr.theta[w], om)
         amp = np.max(np.abs(fit.amplitudes / osc.amplitudes - 1)) * 100
-        rows.append((label, mean_speed_from_position(tr.t, tr.x, w), amp, d.predicted_speed))
+        rows.append((label, mean_speed_from_position(tr.t, tr.x, w), amp, d.predicted_speed, 100 * (om / osc.omega - 1)))
     return rows
 
 
@@ -124,9 +125,9 @@ def main() -> None:
     print(f"realtime at 200 Hz for {a.realtime_seconds:g} s (wall {time.monotonic() - t0:.0f} s): latency p50 {s['latency_p50_ms']} ms,"
           f" p99 {s['latency_p99_ms']} ms; late {100 * float(s['late']) / steps:.2f} %, missing {100 * float(s['missing']) / steps:.2f} %")
     print("control period against the continuous-time design (offline loop = lockstep):")
-    for label, v, amp, target in control_period_effect():
+    for label, v, amp, target, dfreq in control_period_effect():
         print(f"  {label:>10}: average speed {v:.4f} m/s (design {target:.4f}, {100 * (v / target - 1):+.2f} %),"
-              f" worst joint amplitude error {amp:.2f} %")
+              f" frequency {dfreq:+.2f} %, worst joint amplitude error {amp:.2f} % (fitted at the measured frequency)")
 
 
 if __name__ == "__main__":

@@ -68,3 +68,12 @@ def mean_speed_from_position(t: FloatArray, x: FloatArray, window: slice) -> flo
     t_w = t[window]
     x_w = x[window]
     return float((x_w[-1] - x_w[0]) / (t_w[-1] - t_w[0]))
+
+
+def window_mean(t: np.ndarray, v: np.ndarray, t_end: float, window: float) -> float:
+    """Time average of samples v(t) over [t_end − window, t_end]; NaN if they cover less than half of it."""
+    i1 = int(np.searchsorted(t, t_end + 1e-9)) - 1
+    i0 = int(np.searchsorted(t, t_end - window - 1e-9))
+    if i1 <= i0 or t[i1] - t[i0] < 0.5 * window:
+        return float("nan")
+    return float(np.trapezoid(v[i0 : i1 + 1], t[i0 : i1 + 1]) / (t[i1] - t[i0]))

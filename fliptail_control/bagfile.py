@@ -61,6 +61,7 @@ class SplitBagWriter:
         self.counts: dict[str, int] = {}
         self.split: _Split | None = None
         self.next_index = 0
+        self.last_ns = -1
         self.closed = False
         self._write_metadata()
 
@@ -97,7 +98,11 @@ class SplitBagWriter:
         if conn is None:
             conn = sp.writer.add_connection(topic, msgtype, typestore=self.typestore)
             sp.connections[topic] = conn
-        sp.writer.write(conn, int(timestamp_ns), data)
+        # strictly increasing log times: /clock is decimated, so many messages share a receive time, and
+        # readers merge the split files by log time; one nanosecond apart keeps the arrival order
+        ts = max(int(timestamp_ns), self.last_ns + 1)
+        self.last_ns = ts
+        sp.writer.write(conn, ts, data)
         self.counts[topic] += 1
         self.maybe_rotate()
 

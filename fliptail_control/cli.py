@@ -149,23 +149,53 @@ def cmd_study(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_analyze(a: argparse.Namespace) -> int:
+    from fliptail_control.bag_analysis import analyze, format_reports, load_run, reports_json
+
+    if not Path(a.bag).exists():
+        raise ValueError(f"no bag at {a.bag}")
+    run = load_run(a.bag)
+    reps = analyze(run, a.periods)
+    if not reps:
+        raise ValueError(f"{a.bag} holds too few states to analyse")
+    if a.out:
+        from fliptail_control import plots
+
+        out = Path(a.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "analysis.json").write_text(json.dumps(reports_json(reps), indent=2))
+        plots.fig4_joint_angles(run, reps[-1], out / "fig4.png")
+        plots.fig5_speed([(Path(a.bag).name, run, reps)], out / "fig5.png")
+        plots.fig8_tracking(run, reps, out / "fig8.png")
+        plots.fig3_snapshots(run, reps[-1], a.half_length, out / "fig3.png")
+    print(json.dumps(reports_json(reps), indent=2) if a.json else format_reports(reps))
+    return 0
+
+
+def cmd_reproduce(a: argparse.Namespace) -> int:
+    from fliptail_control.reproduce import reproduce
+
+    path = reproduce(Path(a.out), a.domain_id)
+    print(path.read_text())
+    print(f"wrote {path} and the figures beside it")
+    return 0
+
+
 def cmd_record(a: argparse.Namespace) -> int:
-    import subprocess
+    """Run the recorder node in this process: Ctrl-C and SIGTERM close the bag (rclpy's handlers)."""
+    from fliptail_control import recorder_node
 
     if a.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(a.domain_id)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if Path(a.bag).exists() and not a.overwrite:
         raise ValueError(f"{a.bag} exists; refusing to overwrite it (pass --overwrite)")
-    args = ["-p", f"bag:={a.bag}", "-p", f"storage:={a.storage}", "-p", "use_sim_time:=true",
+    sim = "true" if a.clock == "sim" else "false"
+    args = ["fliptail", "--ros-args", "-p", f"bag:={a.bag}", "-p", f"storage:={a.storage}", "-p", f"use_sim_time:={sim}",
             "-p", f"split_seconds:={a.split_seconds}", "-p", f"overwrite:={str(a.overwrite).lower()}"]
     if a.topics:
-        args += ["-p", "topics:=[" + ",".join(f'"{t}"' for t in a.topics) + "]"]
-    p = subprocess.Popen([sys.executable, "-m", "fliptail_control.recorder_node", "--ros-args", *args])
-    try:
-        return p.wait()
-    except KeyboardInterrupt:
-        return p.wait()
+        args += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in a.topics) + "]"]
+    return recorder_node.main(args)
 
 
 def cmd_up(a: argparse.Namespace) -> int:
@@ -301,12 +331,26 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--plant-step", type=float, default=2e-3)
     q.set_defaults(func=cmd_study)
 
+    q = sub.add_parser("analyze", help="per-segment analysis of a recorded bag (MCAP or sqlite3)")
+    q.add_argument("bag", help="rosbag2 bag directory")
+    q.add_argument("--out", default=None, help="also write analysis.json and the figures here")
+    q.add_argument("--periods", type=int, default=10, help="averaging window in periods (default 10)")
+    q.add_argument("--half-length", type=float, default=0.05, help="l_o of the recorded body, for the snapshots")
+    q.add_argument("--json", action="store_true")
+    q.set_defaults(func=cmd_analyze)
+
+    q = sub.add_parser("reproduce", help="run the paper's cases through the ROS graph, record, write figures and report")
+    q.add_argument("--out", default="reproduce-out")
+    q.add_argument("--domain-id", type=int, default=60, help="first ROS_DOMAIN_ID (one per case)")
+    q.set_defaults(func=cmd_reproduce)
+
     q = sub.add_parser("record", help="record the stack's topics (or --topics) into a rosbag2 bag")
     q.add_argument("bag", help="bag directory to create")
     q.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
     q.add_argument("--topics", nargs="+", default=None, help="topics to record (default: the stack's)")
     q.add_argument("--split-seconds", type=float, default=1.0, help="wall seconds per closed split (default 1)")
     q.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    q.add_argument("--clock", choices=("sim", "wall"), default="sim", help="bag timestamps: /clock time (default) or wall clock")
     q.add_argument("--domain-id", type=int, default=None)
     q.set_defaults(func=cmd_record)
 

@@ -155,7 +155,7 @@ class Monitor:
 
     def joint_errors(self, design: dict[str, object]) -> dict[str, list[float]] | None:
         """Amplitude (%) and phase (deg) error of each joint over the last 10 periods against the design."""
-        from fliptail_control.analysis import fit_harmonic, last_periods
+        from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods
 
         if len(self.joints) < 10:
             return None
@@ -166,7 +166,7 @@ class Monitor:
             w = last_periods(t, 2 * math.pi / omega, 10)
         except ValueError:
             return None
-        fit = fit_harmonic(t[w], th[w], omega)
+        fit = fit_harmonic(t[w], th[w], dominant_frequency(t[w], th[w, -1], omega))  # at the measured frequency
         amp = np.radians(np.asarray(design["amplitudes_deg"], dtype=float))
         ph = np.radians(np.asarray(design["phases_deg"], dtype=float))
         return {"amplitude_error_pct": (100 * (fit.amplitudes / amp - 1)).tolist(),
@@ -188,20 +188,14 @@ class Monitor:
             return float("nan")
         t = np.fromiter((h[0] for h in self.hist), float)
         v = np.fromiter((h[1] for h in self.hist), float)
+        from fliptail_control.analysis import window_mean
+
         return window_mean(t, v, t_end, window)
-
-
-def window_mean(t: np.ndarray, v: np.ndarray, t_end: float, window: float) -> float:
-    """Time average of samples v(t) over [t_end − window, t_end]; NaN if they cover less than half of it."""
-    i1 = int(np.searchsorted(t, t_end + 1e-9)) - 1
-    i0 = int(np.searchsorted(t, t_end - window - 1e-9))
-    if i1 <= i0 or t[i1] - t[i0] < 0.5 * window:
-        return float("nan")
-    return float(np.trapezoid(v[i0 : i1 + 1], t[i0 : i1 + 1]) / (t[i1] - t[i0]))
 
 
 def offline_reference(settings: dict[str, object], sim: dict[str, object], duration: float) -> float:
     """The offline closed loop's average speed over the last 10 periods, same settings and seed."""
+    from fliptail_control.analysis import window_mean
     from fliptail_control.closed_loop import simulate
     from fliptail_control.ros_settings import SETTINGS
     from fliptail_control.ros_settings import design_from_values as dfv

@@ -1,0 +1,239 @@
+"""Analysis of a recorded run: any rosbag2 bag (MCAP or sqlite3) with the stack's topics.
+
+Per segment between target changes (the designer's latched ``natural_oscillation`` messages):
+average speed against the target, speed ripple, oscillation frequency, each joint's amplitude
+and phase against the designed natural oscillation, time to settle within 1 %, torque RMS and
+peak, and the loop latency (bag time of each command minus the stamp of the state it answers,
+plus the simulator's own wall-clock latency from its ``~/status``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fliptail_control.analysis import dominant_frequency, fit_harmonic, window_mean
+
+JOINT_STATES = "/fliptail/joint_states"
+HEAD_VELOCITY = "/fliptail/head_velocity"
+TORQUE_COMMAND = "/fliptail/torque_command"
+DESIGN = "/fliptail/designer/natural_oscillation"
+STATUS = "/fliptail/simulator/status"
+
+
+def _stamp(h) -> float:
+    return h.stamp.sec + h.stamp.nanosec * 1e-9
+
+
+@dataclass
+class RunData:
+    """The signals of a run, on the sim-time axis of the state stamps."""
+
+    t: np.ndarray  # state stamps, s
+    theta: np.ndarray  # (k, n) rad
+    dtheta: np.ndarray
+    tau: np.ndarray  # applied torque, N·m
+    tv: np.ndarray  # head-velocity stamps
+    v: np.ndarray  # m/s
+    cmd_stamp: np.ndarray  # stamps of the commands (= the answered state's)
+    cmd_log: np.ndarray  # bag time of the commands
+    state_log: np.ndarray = field(default_factory=lambda: np.zeros(0))  # bag time of the states
+    designs: list[tuple[float, dict]] = field(default_factory=list)  # (bag time, design summary)
+    status: list[tuple[float, dict]] = field(default_factory=list)
+    names: list[str] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return int(self.theta.shape[1]) if self.theta.ndim == 2 else 0
+
+
+def load_run(bag: Path | str) -> RunData:
+    """Read a bag with rosbags (no ROS needed); messages are deserialized with the Jazzy typestore."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    t, th, dth, tau, tv, v, cs, cl, sl = [], [], [], [], [], [], [], [], []
+    designs, status, names = [], [], []
+    with AnyReader([Path(bag)], default_typestore=ts) as reader:
+        conns = [c for c in reader.connections if c.topic in (JOINT_STATES, HEAD_VELOCITY, TORQUE_COMMAND, DESIGN, STATUS)]
+        if not any(c.topic == JOINT_STATES for c in conns):
+            raise ValueError(f"{bag} has no {JOINT_STATES} topic: not a fliptail run")
+        for conn, logtime, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == JOINT_STATES:
+                t.append(_stamp(msg.header))
+                sl.append(logtime * 1e-9)
+                th.append(np.asarray(msg.position, dtype=float))
+                dth.append(np.asarray(msg.velocity, dtype=float))
+                tau.append(np.asarray(msg.effort, dtype=float))
+                if not names:
+                    names = list(msg.name)
+            elif conn.topic == HEAD_VELOCITY:
+                tv.append(_stamp(msg.header))
+                v.append(msg.twist.linear.x)
+            elif conn.topic == TORQUE_COMMAND:
+                cs.append(_stamp(msg.header))
+                cl.append(logtime * 1e-9)
+            elif conn.topic == DESIGN:
+                designs.append((logtime * 1e-9, {kv.key: json.loads(kv.value) for kv in msg.values}))
+            else:
+                status.append((logtime * 1e-9, {kv.key: kv.value for kv in msg.values}))
+    # one message per stamp: lockstep re-sends a state (same stamp, same content) until it is answered
+    order = np.unique(np.asarray(t), return_index=True)[1]
+    vorder = np.unique(np.asarray(tv), return_index=True)[1]
+    return RunData(
+        t=np.asarray(t)[order], theta=np.asarray(th)[order], dtheta=np.asarray(dth)[order], tau=np.asarray(tau)[order],
+        tv=np.asarray(tv)[vorder], v=np.asarray(v)[vorder], cmd_stamp=np.asarray(cs), cmd_log=np.asarray(cl),
+        state_log=np.asarray(sl)[order],
+        designs=designs, status=status, names=names,
+    )
+
+
+@dataclass
+class SegmentReport:
+    start: float
+    end: float
+    target_speed: float | None
+    designed_speed: float | None
+    average_speed: float
+    speed_ripple_pp: float  # max − min of v over the window, m/s
+    speed_ripple_std: float
+    frequency_hz: float
+    designed_frequency_hz: float | None
+    amplitudes_deg: list[float]
+    phases_deg: list[float]
+    amplitude_error_pct: list[float] | None
+    phase_error_deg: list[float] | None
+    settle_time_s: float  # after the segment start, one-period average within 1 % of the final
+    torque_rms: list[float]
+    torque_peak: list[float]
+    latency_bag_p50_ms: float
+    latency_bag_p99_ms: float
+    latency_wall_p50_ms: float | None
+    latency_wall_p99_ms: float | None
+    window_s: float
+
+
+def moving_average(t: np.ndarray, y: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """Trailing average of y over ``window`` seconds, at the samples whose window is covered."""
+    c = np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))])
+    i0 = np.searchsorted(t, t - window + 1e-12)
+    ok = t - t[0] >= window - 1e-9
+    idx = np.nonzero(ok)[0]
+    return t[idx], (c[idx] - c[i0[idx]]) / (t[idx] - t[i0[idx]])
+
+
+def settle_time(t: np.ndarray, v: np.ndarray, final: float, window: float, tol: float = 0.01) -> float:
+    """First time after which the trailing ``window`` average of v stays within ``tol`` of ``final``."""
+    tm, m = moving_average(t, v, window)
+    if tm.size == 0:
+        return math.nan
+    bad = np.nonzero(np.abs(m - final) > tol * abs(final))[0]
+    if bad.size == 0:
+        return float(tm[0] - t[0])
+    if bad[-1] + 1 >= tm.size:
+        return math.nan  # never settled
+    return float(tm[bad[-1] + 1] - t[0])
+
+
+def _segments(run: RunData) -> list[tuple[float, float, dict | None]]:
+    end = float(run.t[-1])
+    ds = sorted(run.designs, key=lambda d: d[0])
+    if not ds:
+        return [(float(run.t[0]), end, None)]
+    out = []
+    for i, (t0, d) in enumerate(ds):
+        t1 = ds[i + 1][0] if i + 1 < len(ds) else end
+        t0 = max(t0, float(run.t[0]))
+        if t1 > t0:
+            out.append((t0, t1, d))
+    return out
+
+
+def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
+    reports = []
+    for t0, t1, d in _segments(run):
+        sel = (run.t >= t0) & (run.t <= t1)
+        selv = (run.tv >= t0) & (run.tv <= t1)
+        t, th, tau = run.t[sel], run.theta[sel], run.tau[sel]
+        tv, v = run.tv[selv], run.v[selv]
+        if t.size < 10 or tv.size < 10:
+            continue
+        omega0 = float(d["omega"]) if d else dominant_frequency(t, th[:, -1], 1.0)
+        period = 2 * math.pi / omega0
+        window = min(periods * period, t[-1] - t[0])
+        w = t >= t[-1] - window
+        omega = dominant_frequency(t[w], th[w, -1], omega0)  # measured on the window only (steady state)
+        wv = tv >= tv[-1] - window
+        avg = window_mean(tv, v, float(tv[-1]), window)
+        fit = fit_harmonic(t[w], th[w], omega)
+        amp_err = ph_err = None
+        if d:
+            a_d = np.radians(np.asarray(d["amplitudes_deg"], dtype=float))
+            p_d = np.radians(np.asarray(d["phases_deg"], dtype=float))
+            amp_err = (100 * (fit.amplitudes / a_d - 1)).tolist()
+            ph_err = np.degrees(np.angle(np.exp(1j * (fit.phases - p_d)))).tolist()
+        # lag of each command behind the state it answers (same stamp), both in the recorder's bag time
+        cm = (run.cmd_stamp >= t0) & (run.cmd_stamp <= t1)
+        k = np.searchsorted(run.t, run.cmd_stamp[cm])
+        k = np.clip(k, 0, run.t.size - 1)
+        same = np.abs(run.t[k] - run.cmd_stamp[cm]) < 1e-9
+        lat = (run.cmd_log[cm][same] - run.state_log[k[same]]) * 1e3 if run.state_log.size else np.zeros(0)
+        st = [s for ts_, s in run.status if t0 <= ts_ <= t1 + 1.0]
+        last = st[-1] if st else {}
+
+        def wall(key: str, last: dict = last) -> float | None:
+            try:
+                return float(last[key])
+            except (KeyError, ValueError):
+                return None
+
+        reports.append(SegmentReport(
+            start=t0, end=t1,
+            target_speed=float(d["target_speed"]) if d else None,
+            designed_speed=float(d["predicted_speed"]) if d else None,
+            average_speed=avg,
+            speed_ripple_pp=float(np.ptp(v[wv])), speed_ripple_std=float(np.std(v[wv])),
+            frequency_hz=omega / (2 * math.pi), designed_frequency_hz=omega0 / (2 * math.pi) if d else None,
+            amplitudes_deg=np.degrees(fit.amplitudes).tolist(), phases_deg=np.degrees(fit.phases).tolist(),
+            amplitude_error_pct=amp_err, phase_error_deg=ph_err,
+            settle_time_s=settle_time(tv, v, avg, period),
+            torque_rms=np.sqrt(np.mean(tau[w] ** 2, axis=0)).tolist(), torque_peak=np.max(np.abs(tau[w]), axis=0).tolist(),
+            latency_bag_p50_ms=float(np.percentile(lat, 50)) if lat.size else math.nan,
+            latency_bag_p99_ms=float(np.percentile(lat, 99)) if lat.size else math.nan,
+            latency_wall_p50_ms=wall("latency_p50_ms"), latency_wall_p99_ms=wall("latency_p99_ms"),
+            window_s=float(window),
+        ))
+    return reports
+
+
+def format_reports(reports: list[SegmentReport]) -> str:
+    lines = []
+    for i, r in enumerate(reports):
+        tgt = "—" if r.target_speed is None else f"{r.target_speed:.4f}"
+        lines.append(f"segment {i + 1}: {r.start:.2f}..{r.end:.2f} s (averages over the last {r.window_s:.1f} s)")
+        lines.append(f"  speed     average {r.average_speed:.4f} m/s   target {tgt} m/s   ripple {r.speed_ripple_pp:.4f} m/s p-p"
+                     f" ({r.speed_ripple_std:.4f} std)   settled within 1 % after {r.settle_time_s:.1f} s")
+        df = "" if r.designed_frequency_hz is None else f"   designed {r.designed_frequency_hz:.4f} Hz"
+        lines.append(f"  frequency {r.frequency_hz:.4f} Hz{df}")
+        lines.append("  joint     " + " ".join(f"{k + 1:>8d}" for k in range(len(r.amplitudes_deg))))
+        lines.append("  amp deg   " + " ".join(f"{x:8.2f}" for x in r.amplitudes_deg))
+        if r.amplitude_error_pct is not None:
+            lines.append("  amp err % " + " ".join(f"{x:+8.2f}" for x in r.amplitude_error_pct))
+            lines.append("  phase err " + " ".join(f"{x:+8.2f}" for x in r.phase_error_deg))  # type: ignore[union-attr]
+        lines.append("  τ rms mN·m" + " ".join(f"{1e3 * x:8.3f}" for x in r.torque_rms))
+        lines.append("  τ peak    " + " ".join(f"{1e3 * x:8.3f}" for x in r.torque_peak))
+        wall = ("" if r.latency_wall_p50_ms is None
+                else f"; wall clock (simulator) p50 {r.latency_wall_p50_ms:.3f} p99 {r.latency_wall_p99_ms:.3f} ms")
+        lines.append(f"  latency   command behind its state, bag time p50 {r.latency_bag_p50_ms:.3f}"
+                     f" p99 {r.latency_bag_p99_ms:.3f} ms{wall}")
+    return "\n".join(lines)
+
+
+def reports_json(reports: list[SegmentReport]) -> list[dict]:
+    return [asdict(r) for r in reports]

@@ -1,0 +1,135 @@
+"""The recorder as a process: round trip, SIGTERM and SIGKILL mid-run, a recorded lockstep run."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+from graph_helpers import Procs, private_domain
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+
+pytestmark = pytest.mark.graph
+TS = get_typestore(Stores.ROS2_JAZZY)
+
+PUBLISHER = """
+import sys, time, rclpy, numpy as np
+from sensor_msgs.msg import JointState
+from fliptail_sim import ros_common as rc
+count, rate = int(sys.argv[1]), float(sys.argv[2])
+rclpy.init()
+n = rclpy.create_node('test_publisher')
+pub = n.create_publisher(JointState, '/test/js', rc.STREAM_QOS)
+while pub.get_subscription_count() == 0:
+    rclpy.spin_once(n, timeout_sec=0.05)
+time.sleep(1.0)
+rng = np.random.default_rng(11)
+for k in range(count):
+    m = JointState()
+    m.header.frame_id = str(k)
+    m.header.stamp = rc.stamp_from_ns(time.time_ns())
+    m.name = ['a', 'b']
+    m.position = rng.normal(size=2).tolist()
+    pub.publish(m)
+    time.sleep(1.0 / rate)
+pub.wait_for_all_acked()
+print('published', count, flush=True)
+time.sleep(float(sys.argv[3]) if len(sys.argv) > 3 else 0.0)
+"""
+
+
+@pytest.fixture
+def procs():
+    p = Procs(private_domain())
+    yield p
+    p.close()
+
+
+def _read(path):
+    with Reader(path) as r:
+        return [TS.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages()]
+
+
+def _record(procs, bag, storage="mcap"):
+    return procs.start("rec", [sys.executable, "-m", "fliptail_control.cli", "record", str(bag), "--topics", "/test/js",
+                               "--storage", storage, "--clock", "wall"])
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_recorded_messages_read_back_intact(procs, tmp_path, storage):
+    bag = tmp_path / "bag"
+    rec = _record(procs, bag, storage)
+    pub = procs.start("pub", [sys.executable, "-c", PUBLISHER, "400", "200"])
+    assert pub.wait(timeout=120) == 0, pub.stderr.read()
+    time.sleep(1.0)
+    rec.send_signal(signal.SIGINT)
+    assert rec.wait(timeout=30) == 0, rec.stderr.read()
+    msgs = _read(bag)
+    rng = np.random.default_rng(11)
+    assert len(msgs) == 400
+    for k, m in enumerate(msgs):  # order and content exactly as published
+        assert m.header.frame_id == str(k)
+        assert list(m.name) == ["a", "b"]
+        np.testing.assert_array_equal(m.position, rng.normal(size=2))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_killed_recorder_leaves_a_readable_bag(procs, tmp_path, sig):
+    bag = tmp_path / "bag"
+    rec = _record(procs, bag)
+    pub = procs.start("pub", [sys.executable, "-c", PUBLISHER, "1500", "100"])
+    time.sleep(6.0)
+    killed_at = time.time()
+    rec.send_signal(sig)
+    rec.wait(timeout=30)
+    msgs = _read(bag)  # readable
+    seq = [int(m.header.frame_id) for m in msgs]
+    assert seq == list(range(len(seq)))  # a gap-free prefix of what was published
+    last = msgs[-1].header.stamp.sec + msgs[-1].header.stamp.nanosec * 1e-9
+    if sig == signal.SIGTERM:
+        assert killed_at - last < 0.5  # closed properly: everything up to the signal
+    else:
+        assert killed_at - last < 2.5  # everything up to the last closed 1 s split
+    assert len(seq) > 100
+    pub.kill()
+
+
+def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
+    import json
+
+    from fliptail_control.bag_analysis import analyze, load_run
+    from fliptail_control.closed_loop import simulate
+    from fliptail_control.design import design_amplitude
+    from fliptail_sim import BilinearPlant, FliptailParameters
+    from fliptail_sim.geometry import chain_points
+    from fliptail_sim.plant import random_initial_state
+
+    bag = tmp_path / "run"
+    p = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet",
+                           "--json", "--duration", "25", "--no-offline", "--record", str(bag)])
+    out, err = p.communicate(timeout=600)
+    assert p.returncode == 0, err[-2000:]
+    run = load_run(bag)
+    assert run.t.size == 5001 and run.tv.size == 5001 and run.cmd_stamp.size == 5001  # nothing lost
+    (rep,) = analyze(run)
+    d = design_amplitude(FliptailParameters(), 0.3)
+    tr = simulate(BilinearPlant(d.model), d.law(), random_initial_state(5, 0), 25.0, 5e-3, 5e-3)
+    np.testing.assert_array_equal(run.theta, tr.theta)  # the same numbers, bit for bit
+    w = tr.t >= 25.0 - rep.window_s - 1e-9  # the samples of the last 10 design periods
+    assert rep.average_speed == pytest.approx(np.trapezoid(tr.v[w], tr.t[w]) / (tr.t[w][-1] - tr.t[w][0]), abs=1e-12)
+    assert rep.average_speed == pytest.approx(json.loads(out[out.index("{\n"):])["average_speed_last_10_periods"], abs=1e-9)
+    # the live body picture: markers follow the recorded joints
+    with Reader(bag) as r:
+        conns = [c for c in r.connections if c.topic == "/fliptail/simulator/markers"]
+        markers = [TS.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages(connections=conns)]
+    assert len(markers) == pytest.approx(25.0 / 0.05, abs=2)
+    m = markers[-1]
+    t = m.markers[0].header.stamp.sec + m.markers[0].header.stamp.nanosec * 1e-9
+    k = int(np.argmin(np.abs(tr.t - t)))
+    pts = chain_points(tr.theta[k], tr.x[k], 0.05)
+    got = np.array([[q.x, q.y] for q in m.markers[0].points])
+    np.testing.assert_allclose(got, pts, atol=1e-12)
+    assert m.markers[2].pose.position.x == pytest.approx(tr.x[k])
