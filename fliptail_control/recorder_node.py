@@ -58,7 +58,7 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording {len(wanted)} topics into {bag} ({self.writer.storage})")
 
     def _subscribe(self, topic: str, msgtype: str, latched: bool) -> None:
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+        qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
         self.writer.add_topic(topic, msgtype)
         cls = get_message(msgtype)

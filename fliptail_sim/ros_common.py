@@ -26,9 +26,11 @@ SIMULATOR = "simulator"
 CONTROLLER = "controller"
 DESIGNER = "designer"
 
-#: State and command streams: RELIABLE so that lockstep never loses the message it waits for.
+#: State and command streams: RELIABLE so that lockstep never loses the message it waits for, and
+#: a deep history (10 s at 200 Hz) so that a slower reader (recorder, monitor) loses nothing either:
+#: with KEEP_LAST a reliable writer drops what its slowest reader has not acknowledged past the depth.
 STREAM_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+    history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
 )
 #: Latched descriptions (design, status): a late joiner gets the last one.
 LATCHED_QOS = QoSProfile(
