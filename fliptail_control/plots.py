@@ -6,7 +6,6 @@ can check the axes without parsing pixels.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -123,7 +122,3 @@ def fig3_snapshots(run: RunData, seg: SegmentReport, l_o: float, path: Path, lab
     axes[0].set_ylabel("y [m]")
     fig.suptitle(f"Fig. 3: natural oscillation snapshots every 1/4 cycle {label}".strip())
     return _save(fig, path)
-
-
-def period_of(seg: SegmentReport) -> float:
-    return 1.0 / seg.frequency_hz if seg.frequency_hz > 0 else math.nan

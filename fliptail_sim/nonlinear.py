@@ -56,10 +56,10 @@ import numpy as np
 
 from fliptail_sim.fliptail import FliptailParameters, chain_matrices
 from fliptail_sim.model import FloatArray
-from fliptail_sim.plant import rk4_advance
+from fliptail_sim.plant import SecondOrderPlant
 
 
-class NonlinearFliptail:
+class NonlinearFliptail(SecondOrderPlant):
     """The exact fliptail equations above; state (θ, θ', v = ẋ_o, x_o), input τ (n joint torques)."""
 
     def __init__(self, params: FliptailParameters | None = None) -> None:
@@ -156,19 +156,6 @@ class NonlinearFliptail:
         ax = self._lW @ (c * dth * dth)
         mo = p.m_o
         return float((fx.sum() - mo * ax.sum() - mo * (Jx @ ddth).sum()) / self._m)
-
-    def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
-        n = self.n
-        ddth, dv = self.accelerations(state, tau)
-        out = np.empty(2 * n + 2)
-        out[:n] = state[n : 2 * n]
-        out[n : 2 * n] = ddth
-        out[2 * n] = dv
-        out[2 * n + 1] = state[2 * n]
-        return out
-
-    def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
-        return rk4_advance(self.derivative, state, np.asarray(tau, dtype=float), duration, step)
 
     # -- energy balance ------------------------------------------------------------------
     def energy(self, state: FloatArray) -> float:

@@ -63,7 +63,30 @@ def rk4_advance(f, state: FloatArray, tau: FloatArray, duration: float, step: fl
     return x
 
 
-class BilinearPlant:
+class SecondOrderPlant:
+    """A plant given by its accelerations (θ'', v'): packs x' = (θ', θ'', v', v) and integrates it."""
+
+    n: int
+
+    def accelerations(self, state: FloatArray, tau: FloatArray) -> tuple[FloatArray, float]:
+        raise NotImplementedError
+
+    def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
+        n = self.n
+        ddth, dv = self.accelerations(state, tau)
+        out = np.empty(2 * n + 2)
+        out[:n] = state[n : 2 * n]
+        out[n : 2 * n] = ddth
+        out[2 * n] = dv
+        out[2 * n + 1] = state[2 * n]
+        return out
+
+    def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
+        """The state after ``duration`` seconds with τ held constant (zero-order hold)."""
+        return rk4_advance(self.derivative, state, np.asarray(tau, dtype=float), duration, step)
+
+
+class BilinearPlant(SecondOrderPlant):
     """The bilinear model (1)-(2) with u = B τ.
 
     θ'' = J⁻¹(B τ − D θ' − K(v) θ)                                      (1)
@@ -94,17 +117,3 @@ class BilinearPlant:
         xi = self._c + th @ (self._C @ th)
         phi = dth @ (self._S @ dth) + th @ (self._S @ ddth) + dth @ (self._Q @ th)
         return ddth, float(-xi * v - phi)
-
-    def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
-        n = self.n
-        ddth, dv = self.accelerations(state, tau)
-        out = np.empty(2 * n + 2)
-        out[:n] = state[n : 2 * n]
-        out[n : 2 * n] = ddth
-        out[2 * n] = dv
-        out[2 * n + 1] = state[2 * n]
-        return out
-
-    def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
-        """The state after ``duration`` seconds with τ held constant (zero-order hold)."""
-        return rk4_advance(self.derivative, state, np.asarray(tau, dtype=float), duration, step)

@@ -5,7 +5,6 @@ Only the nodes import this module (it imports rclpy); the mathematics never does
 
 from __future__ import annotations
 
-import math
 import sys
 from collections.abc import Callable, Sequence
 
@@ -60,16 +59,6 @@ def int_range(lo: int, hi: int, description: str, read_only: bool = False) -> Pa
     return ParameterDescriptor(
         description=description, read_only=read_only, integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)]
     )
-
-
-def finite_list(values: Sequence[float], n: int, name: str) -> list[float]:
-    """Check a float list parameter: length n, finite entries."""
-    vals = [float(x) for x in values]
-    if len(vals) != n:
-        raise ValueError(f"{name} must have {n} entries, got {len(vals)}")
-    if not all(math.isfinite(x) for x in vals):
-        raise ValueError(f"{name} must be finite")
-    return vals
 
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spin: Callable[[Node], None] | None = None) -> int:
