@@ -113,7 +113,8 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     out, err = p.communicate(timeout=600)
     assert p.returncode == 0, err[-2000:]
     run = load_run(bag)
-    assert run.t.size == 5001 and run.tv.size == 5001 and run.cmd_stamp.size == 5001  # nothing lost
+    # nothing lost (a re-sent initial state may be answered twice: count stamps)
+    assert run.t.size == 5001 and run.tv.size == 5001 and np.unique(run.cmd_stamp).size == 5001
     (rep,) = analyze(run)
     d = design_amplitude(FliptailParameters(), 0.3)
     tr = simulate(BilinearPlant(d.model), d.law(), random_initial_state(5, 0), 25.0, 5e-3, 5e-3)
