@@ -41,6 +41,13 @@ def fit_harmonic(t: FloatArray, y: FloatArray, omega: float) -> HarmonicFit:
     )
 
 
+def profile_errors(fit: HarmonicFit, amplitudes: FloatArray, phases: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Per joint: amplitude error in % and phase error in degrees wrapped to (−180, 180], against a design."""
+    amp = 100.0 * (fit.amplitudes / np.asarray(amplitudes, dtype=float) - 1.0)
+    ph = np.degrees(np.angle(np.exp(1j * (fit.phases - np.asarray(phases, dtype=float)))))
+    return amp, ph
+
+
 def dominant_frequency(t: FloatArray, y: FloatArray, guess: float) -> float:
     """Refine the oscillation frequency near ``guess`` (rad/s) from zero crossings of y."""
     t = np.asarray(t, dtype=float)

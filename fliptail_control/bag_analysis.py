@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fliptail_control.analysis import dominant_frequency, fit_harmonic, window_mean
+from fliptail_control.analysis import dominant_frequency, fit_harmonic, profile_errors, window_mean
 
 JOINT_STATES = "/fliptail/joint_states"
 HEAD_VELOCITY = "/fliptail/head_velocity"
@@ -174,10 +174,8 @@ def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
         fit = fit_harmonic(t[w], th[w], omega)
         amp_err = ph_err = None
         if d:
-            a_d = np.radians(np.asarray(d["amplitudes_deg"], dtype=float))
-            p_d = np.radians(np.asarray(d["phases_deg"], dtype=float))
-            amp_err = (100 * (fit.amplitudes / a_d - 1)).tolist()
-            ph_err = np.degrees(np.angle(np.exp(1j * (fit.phases - p_d)))).tolist()
+            a, p = profile_errors(fit, np.radians(d["amplitudes_deg"]), np.radians(d["phases_deg"]))
+            amp_err, ph_err = a.tolist(), p.tolist()
         # lag of each command behind the state it answers (same stamp), both in the recorder's bag time
         cm = (run.cmd_stamp >= t0) & (run.cmd_stamp <= t1)
         k = np.searchsorted(run.t, run.cmd_stamp[cm])

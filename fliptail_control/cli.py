@@ -94,7 +94,7 @@ def cmd_paper(a: argparse.Namespace) -> int:
 
 def cmd_simulate(a: argparse.Namespace) -> int:
     """Offline closed loop: design, run law (12) on the bilinear plant, compare with f(v_o, α)."""
-    from fliptail_control.analysis import fit_harmonic, last_periods, mean_speed_from_position
+    from fliptail_control.analysis import fit_harmonic, last_periods, mean_speed_from_position, profile_errors
     from fliptail_control.closed_loop import random_initial_state, simulate
     from fliptail_sim.nonlinear import NonlinearFliptail
     from fliptail_sim.plant import BilinearPlant
@@ -110,8 +110,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     w = last_periods(tr.t, osc.period, min(10, int(a.duration / osc.period) - 1))
     v_avg = mean_speed_from_position(tr.t, tr.x, w)
     fit = fit_harmonic(tr.t[w], tr.theta[w], osc.omega)
-    amp_err = 100 * (fit.amplitudes / osc.amplitudes - 1)
-    ph_err = np.degrees(np.angle(np.exp(1j * (fit.phases - osc.phases))))
+    amp_err, ph_err = profile_errors(fit, osc.amplitudes, osc.phases)
     res = {
         "design": d.summary(),
         "duration_s": a.duration,
@@ -185,9 +184,7 @@ def cmd_record(a: argparse.Namespace) -> int:
     """Run the recorder node in this process: Ctrl-C and SIGTERM close the bag (rclpy's handlers)."""
     from fliptail_control import recorder_node
 
-    if a.domain_id is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(a.domain_id)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    _use_graph_domain(a.domain_id)
     if Path(a.bag).exists() and not a.overwrite:
         raise ValueError(f"{a.bag} exists; refusing to overwrite it (pass --overwrite)")
     sim = "true" if a.clock == "sim" else "false"
@@ -204,17 +201,20 @@ def cmd_up(a: argparse.Namespace) -> int:
     return up(a)
 
 
-def _ros_node(a: argparse.Namespace, name: str):
-    import os
+def _use_graph_domain(domain_id: int | None) -> None:
+    """Talk to the graph's domain (default: $ROS_DOMAIN_ID), discovery on localhost unless set."""
+    if domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(domain_id)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+
+def _ros_node(a: argparse.Namespace, name: str):
     import rclpy
     import rclpy.signals
     from rclpy.node import Node
 
-    if a.domain_id is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(a.domain_id)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    # Python's own Ctrl-C handling (KeyboardInterrupt), so the children are stopped in order
+    _use_graph_domain(a.domain_id)
+    # Python's own Ctrl-C handling (KeyboardInterrupt)
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     return Node(name)
 

@@ -77,7 +77,7 @@ def resolve_step(step: dict[str, object], settings: dict[str, object]) -> dict[s
         from fliptail_control.design import design_at_stiffness
         from fliptail_sim.fliptail import FliptailParameters
 
-        body = FliptailParameters(*(settings[k] for k in ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")))  # type: ignore[arg-type]
+        body = FliptailParameters.from_mapping(settings)
         alpha = float(values.get("alpha", settings["alpha"]))  # type: ignore[arg-type]
         d = design_at_stiffness(body, float(step["kappa_eff"]), alpha, method=str(settings.get("method", "exact")))  # type: ignore[arg-type]
         values["target_speed"] = d.oscillation.v_o
@@ -155,7 +155,7 @@ class Monitor:
 
     def joint_errors(self, design: dict[str, object]) -> dict[str, list[float]] | None:
         """Amplitude (%) and phase (deg) error of each joint over the last 10 periods against the design."""
-        from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods
+        from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods, profile_errors
 
         if len(self.joints) < 10:
             return None
@@ -167,10 +167,8 @@ class Monitor:
         except ValueError:
             return None
         fit = fit_harmonic(t[w], th[w], dominant_frequency(t[w], th[w, -1], omega))  # at the measured frequency
-        amp = np.radians(np.asarray(design["amplitudes_deg"], dtype=float))
-        ph = np.radians(np.asarray(design["phases_deg"], dtype=float))
-        return {"amplitude_error_pct": (100 * (fit.amplitudes / amp - 1)).tolist(),
-                "phase_error_deg": np.degrees(np.angle(np.exp(1j * (fit.phases - ph)))).tolist()}
+        amp, ph = profile_errors(fit, np.radians(design["amplitudes_deg"]), np.radians(design["phases_deg"]))
+        return {"amplitude_error_pct": amp.tolist(), "phase_error_deg": ph.tolist()}
 
     def _on_vel(self, msg) -> None:
         self.t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -202,7 +200,7 @@ def offline_reference(settings: dict[str, object], sim: dict[str, object], durat
     from fliptail_sim.fliptail import FliptailParameters
     from fliptail_sim.plant import BilinearPlant, random_initial_state
 
-    body = FliptailParameters(*(settings[k] for k in ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")))  # type: ignore[arg-type]
+    body = FliptailParameters.from_mapping(settings)
     d = dfv(body, {k: settings[k] for k in SETTINGS})
     x0 = random_initial_state(body.n, int(sim.get("seed", 0)))  # type: ignore[arg-type]
     tr = simulate(BilinearPlant(body.model()), d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]))  # type: ignore[arg-type]
@@ -363,7 +361,7 @@ def final_report(mon: Monitor, settings, sim, duration, has_scenario, segments, 
         from fliptail_control.ros_settings import SETTINGS, design_from_values
         from fliptail_sim.fliptail import FliptailParameters
 
-        body = FliptailParameters(*(settings[k] for k in ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")))
+        body = FliptailParameters.from_mapping(settings)
         vals = {k: settings[k] for k in SETTINGS}
         rows = []
         ends = [t for t, _ in segments[1:]] + [mon.t]

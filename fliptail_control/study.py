@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods, mean_speed_from_position
+from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods, mean_speed_from_position, profile_errors
 from fliptail_control.closed_loop import simulate
 from fliptail_control.consistency import consistent_speed
 from fliptail_control.law import EntrainmentGains, EntrainmentLaw
@@ -74,6 +74,7 @@ def run_case(body: FliptailParameters, alpha: float, eta: float, duration: float
         nan = [math.nan] * body.n
         return StudyRow(alpha, v_o, speeds["bilinear"], math.nan, math.nan, osc.omega, math.nan, nan, nan, nan, True)
     om, fit, share = fits
+    amp_err, ph_err = profile_errors(fit, osc.amplitudes, osc.phases)
     return StudyRow(
         alpha=alpha,
         designed_speed=v_o,
@@ -82,8 +83,8 @@ def run_case(body: FliptailParameters, alpha: float, eta: float, duration: float
         speed_error_pct=100 * (speeds["nonlinear"] / v_o - 1),
         omega_design=osc.omega,
         omega_nonlinear=om,
-        amplitude_error_pct=(100 * (fit.amplitudes / osc.amplitudes - 1)).tolist(),
-        phase_error_deg=np.degrees(np.angle(np.exp(1j * (fit.phases - osc.phases)))).tolist(),
+        amplitude_error_pct=amp_err.tolist(),
+        phase_error_deg=ph_err.tolist(),
         harmonic_share_pct=share.tolist(),
         diverged=diverged,
     )

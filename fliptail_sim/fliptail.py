@@ -16,7 +16,9 @@ joint stiffness k_o = 2.5e-4 κ N·m/rad, resistive coefficients μ_n (normal), 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -52,6 +54,14 @@ class FliptailParameters:
                 f"mu_t must be smaller than mu_n (anisotropic drag drives the swimmer), got "
                 f"mu_t = {self.mu_t:g}, mu_n = {self.mu_n:g}"
             )
+
+    #: Field names, as the ROS parameters of every node call them.
+    FIELDS: ClassVar[tuple[str, ...]] = ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, object]) -> FliptailParameters:
+        """From a parameter mapping with the keys of FIELDS (extra keys are ignored)."""
+        return cls(*(values[k] for k in cls.FIELDS))  # type: ignore[arg-type]
 
     @property
     def k_o(self) -> float:

@@ -85,8 +85,6 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spi
     return code
 
 
-BODY_PARAMETERS = ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")
-
 
 def declare_body(node: Node) -> FliptailParameters:
     """Declare the read-only body parameters of Section V.A and build the body from them."""
@@ -102,4 +100,4 @@ def declare_body(node: Node) -> FliptailParameters:
 
 
 def body_from_node(node: Node) -> FliptailParameters:
-    return FliptailParameters(*(node.get_parameter(k).value for k in BODY_PARAMETERS))
+    return FliptailParameters.from_mapping({k: node.get_parameter(k).value for k in FliptailParameters.FIELDS})
