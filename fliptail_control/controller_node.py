@@ -47,12 +47,28 @@ class ControllerNode(Node):
         self._vel: OrderedDict[int, float] = OrderedDict()
         self._pending: OrderedDict[int, JointState] = OrderedDict()
         self.answered = 0
+        ro = ParameterDescriptor(read_only=True, description="torque_command readers to match before the state "
+                                 "subscriptions open (simulator, plus a recorder): no command is published unread")
+        self.declare_parameter("wait_for_command_readers", 1, ro)
+        self.command_readers = int(self.get_parameter("wait_for_command_readers").value)
+        if not 0 <= self.command_readers <= 100:
+            raise ValueError(f"wait_for_command_readers = {self.command_readers}: allowed 0..100")
         self.pub = self.create_publisher(JointState, rc.TORQUE_COMMAND, rc.STREAM_QOS)
-        self.create_subscription(JointState, rc.JOINT_STATES, self._on_state, rc.STREAM_QOS)
-        self.create_subscription(TwistStamped, rc.HEAD_VELOCITY, self._on_velocity, rc.STREAM_QOS)
+        # A lockstep simulator starts when it has matched this node's state subscription, so opening it only
+        # after the command's readers are matched means that the first command already reaches all of them.
+        self._gate = rc.wall_timer(self, 0.01, self._open_when_matched)
+        self._open_when_matched()
         g = self.law.gains
         self.get_logger().info(f"law (12) armed: v_o = {g.v_o:.4g} m/s, k_c = {g.k_c:.4g} N·m/rad, ρ_o = {g.rho_o:.4g}, "
                                f"ω = {g.omega:.4g} rad/s, η = {g.eta:g}")
+
+    def _open_when_matched(self) -> None:
+        if self._gate is None or self.pub.get_subscription_count() < self.command_readers:
+            return
+        self.destroy_timer(self._gate)
+        self._gate = None
+        self.create_subscription(JointState, rc.JOINT_STATES, self._on_state, rc.STREAM_QOS)
+        self.create_subscription(TwistStamped, rc.HEAD_VELOCITY, self._on_velocity, rc.STREAM_QOS)
 
     def _gain_values(self, overrides: dict[str, object] | None = None) -> dict[str, object]:
         vals = {name: self.get_parameter(name).value for name in GAIN_NAMES}

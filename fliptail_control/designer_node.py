@@ -55,10 +55,13 @@ class DesignerNode(Node):
         self.declare_parameter("push_timeout", 3.0, rc.float_range(0.1, 60.0, "s to wait for the controller"))
         self.design = design_from_values(self.body, settings_from_node(self))
         self._group = ReentrantCallbackGroup()
+        # One push at a time, newest design wins: the initial push must not overwrite a request that came first.
+        self._push_lock = threading.Lock()
+        self._pushed = False
         self.client = self.create_client(SetParametersAtomically, CONTROLLER_SET, callback_group=self._group)
         self.pub = self.create_publisher(DiagnosticStatus, "~/natural_oscillation", rc.LATCHED_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._initial_push = self.create_timer(0.2, self._push_initial, callback_group=self._group)
+        self._initial_push = rc.wall_timer(self, 0.2, self._push_initial, callback_group=self._group)
         self.pub.publish(design_message(self.design))
         self._log_design("initial design")
 
@@ -87,7 +90,13 @@ class DesignerNode(Node):
 
     def _push_initial(self) -> None:
         self._initial_push.cancel()
-        err = self._push(self.design, float(self.get_parameter("push_timeout").value) * 10)
+        timeout = float(self.get_parameter("push_timeout").value) * 10
+        self.client.wait_for_service(timeout_sec=timeout)
+        with self._push_lock:
+            if self._pushed:  # a set_parameters request has already pushed a newer design
+                return
+            err = self._push(self.design, timeout)
+            self._pushed = err is None
         if err is not None:
             self.get_logger().error(f"initial gains not pushed: {err}")
 
@@ -103,12 +112,14 @@ class DesignerNode(Node):
             reason = f"refused {changes}: {exc}"
             self.get_logger().warning(reason)
             return SetParametersResult(successful=False, reason=reason)
-        err = self._push(design, float(self.get_parameter("push_timeout").value))
-        if err is not None:
-            self.get_logger().warning(f"refused {changes}: {err}")
-            return SetParametersResult(successful=False, reason=err)
-        self.design = design
-        self.pub.publish(design_message(design))
+        with self._push_lock:
+            err = self._push(design, float(self.get_parameter("push_timeout").value))
+            if err is not None:
+                self.get_logger().warning(f"refused {changes}: {err}")
+                return SetParametersResult(successful=False, reason=err)
+            self.design = design
+            self._pushed = True
+            self.pub.publish(design_message(design))
         self._log_design("new design")
         return SetParametersResult(successful=True)
 

@@ -264,7 +264,9 @@ def up(args) -> int:
     try:
         mon = Monitor()
         for name, module in NODES[:2]:
-            children.start(name, module, common)
+            # with a recorder the controller's commands have two readers: open only when both are matched
+            children.start(name, module, [*common, "-p", f"wait_for_command_readers:={2 if record else 1}"]
+                           if name == "controller" else common)
         readers = 2  # controller and this monitor
         if record:
             children.start("recorder", "fliptail_control.recorder_node",

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import sys
 
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -52,8 +51,7 @@ class RecorderNode(Node):
         wanted = [t for t in g("topics").value if t] or list(STACK_TOPICS)
         self.pending = {t: STACK_TOPICS.get(t) for t in wanted}
         self.count = 0
-        wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.2, self._tick, clock=wall)
+        rc.wall_timer(self, 0.2, self._tick)
         self._tick()
         self.get_logger().info(f"recording {len(wanted)} topics into {bag} ({self.writer.storage})")
 

@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -47,6 +48,15 @@ def stamp_from_ns(ns: int) -> Time:
 
 def ns_from_stamp(t: Time) -> int:
     return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def wall_timer(node: Node, period: float, callback: Callable[[], None], **kwargs):
+    """A timer on the steady clock: it fires even while /clock stands still (before the simulation starts).
+
+    A plain ``create_timer`` follows ``use_sim_time`` and would wait for the first /clock message, which in
+    lockstep only comes after the very start-up this timer is waiting for.
+    """
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME), **kwargs)
 
 
 def float_range(lo: float, hi: float, description: str, read_only: bool = False) -> ParameterDescriptor:

@@ -77,7 +77,7 @@ class SimulatorNode(Node):
         self.declare_parameter("command_timeout", 0.5, rc.float_range(1e-3, 60.0, "s before zero torque"))
         self.declare_parameter("clock_period", 0.02, rc.float_range(0.0, 1.0, "sim s between /clock messages (0 = every step)", ro))
         self.declare_parameter("marker_period", 0.05, rc.float_range(0.0, 10.0, "sim s between ~/markers (0 = off)", ro))
-        self.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "joint_states readers to wait for before t = 0", ro))
+        self.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "readers of both state topics to match before t = 0", ro))
         self.declare_parameter("average_window", 10.0, rc.float_range(0.01, 1e4, "s of sim time behind ~/status average_speed"))
         self.declare_parameter("duration", 0.0, rc.float_range(0.0, 1e7, "simulated seconds, 0 = run until stopped", ro))
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -137,10 +137,10 @@ class SimulatorNode(Node):
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 10)
         self.sub_cmd = self.create_subscription(JointState, rc.TORQUE_COMMAND, self._on_command, rc.STREAM_QOS)
         if self.mode == "lockstep":
-            self.create_timer(0.02, self._lockstep_watchdog)
+            rc.wall_timer(self, 0.02, self._lockstep_watchdog)
         else:
-            self.create_timer(self.period, self._realtime_tick)
-        self.create_timer(1.0, self._publish_status)
+            rc.wall_timer(self, self.period, self._realtime_tick)
+        rc.wall_timer(self, 1.0, self._publish_status)
         self.get_logger().info(
             f"{self.mode} simulation of the {model_kind} fliptail, n = {self.n}, κ = {body.kappa:g}, control period "
             f"{self.period * 1e3:g} ms, plant step {self.plant_step * 1e3:g} ms, duration "
@@ -270,7 +270,8 @@ class SimulatorNode(Node):
             return
         now = time.monotonic()
         if not self.started:
-            if self.sub_cmd.get_publisher_count() > 0 and self.pub_state.get_subscription_count() >= self.wait_for_subscribers:
+            matched = min(self.pub_state.get_subscription_count(), self.pub_vel.get_subscription_count())
+            if self.sub_cmd.get_publisher_count() > 0 and matched >= self.wait_for_subscribers:
                 self.started = True
                 self.wait_start = now
                 self._publish_state()
