@@ -53,7 +53,7 @@ class ControllerNode(Node):
         self.command_readers = int(self.get_parameter("wait_for_command_readers").value)
         if not 0 <= self.command_readers <= 100:
             raise ValueError(f"wait_for_command_readers = {self.command_readers}: allowed 0..100")
-        self.pub = self.create_publisher(JointState, rc.TORQUE_COMMAND, rc.STREAM_QOS)
+        self.pub = rc.publisher(self, JointState, rc.TORQUE_COMMAND, rc.STREAM_QOS)
         # A lockstep simulator starts when it has matched this node's state subscription, so opening it only
         # after the command's readers are matched means that the first command already reaches all of them.
         self._gate = rc.wall_timer(self, 0.01, self._open_when_matched)
@@ -67,8 +67,8 @@ class ControllerNode(Node):
             return
         self.destroy_timer(self._gate)
         self._gate = None
-        self.create_subscription(JointState, rc.JOINT_STATES, self._on_state, rc.STREAM_QOS)
-        self.create_subscription(TwistStamped, rc.HEAD_VELOCITY, self._on_velocity, rc.STREAM_QOS)
+        rc.subscription(self, JointState, rc.JOINT_STATES, self._on_state, rc.STREAM_QOS)
+        rc.subscription(self, TwistStamped, rc.HEAD_VELOCITY, self._on_velocity, rc.STREAM_QOS)
 
     def _gain_values(self, overrides: dict[str, object] | None = None) -> dict[str, object]:
         vals = {name: self.get_parameter(name).value for name in GAIN_NAMES}

@@ -16,7 +16,8 @@ from rclpy.parameter import Parameter
 from fliptail_sim import ros_common as rc
 
 DESIGNER = f"{rc.NS}/{rc.DESIGNER}"
-SIM_STATUS = f"{rc.NS}/{rc.SIMULATOR}/status"
+SIMULATOR = f"{rc.NS}/{rc.SIMULATOR}"
+SIM_STATUS = f"{SIMULATOR}/status"
 DESIGN_TOPIC = f"{DESIGNER}/natural_oscillation"
 
 
@@ -45,24 +46,24 @@ def spin_until(node: Node, cond, timeout: float) -> bool:
     return bool(cond())
 
 
-def set_designer_parameters(node: Node, values: dict[str, object], timeout: float = 30.0) -> tuple[bool, str]:
-    """Set designer parameters: one through ``set_parameters``, several atomically. (ok, reason)."""
+def set_node_parameters(node: Node, target: str, values: dict[str, object], timeout: float = 30.0) -> tuple[bool, str]:
+    """Set parameters of the node ``target`` (full name): one through ``set_parameters``, several atomically. (ok, reason)."""
     import rclpy
 
     params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
     if len(params) == 1:
-        cli = node.create_client(SetParameters, f"{DESIGNER}/set_parameters")
+        cli = node.create_client(SetParameters, f"{target}/set_parameters")
         req = SetParameters.Request(parameters=params)
     else:
-        cli = node.create_client(SetParametersAtomically, f"{DESIGNER}/set_parameters_atomically")
+        cli = node.create_client(SetParametersAtomically, f"{target}/set_parameters_atomically")
         req = SetParametersAtomically.Request(parameters=params)
     try:
         if not cli.wait_for_service(timeout_sec=min(timeout, 10.0)):
-            return False, f"the designer ({DESIGNER}) is not running in this ROS domain"
+            return False, f"{target} is not running in this ROS domain"
         fut = cli.call_async(req)
         rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
         if not fut.done():
-            return False, f"the designer did not answer within {timeout:g} s"
+            return False, f"{target} did not answer within {timeout:g} s"
         res = fut.result()
         results = res.results if hasattr(res, "results") else [res.result]
         for r in results:
@@ -71,6 +72,14 @@ def set_designer_parameters(node: Node, values: dict[str, object], timeout: floa
         return True, ""
     finally:
         node.destroy_client(cli)
+
+
+def set_designer_parameters(node: Node, values: dict[str, object], timeout: float = 30.0) -> tuple[bool, str]:
+    """Set designer parameters (see ``set_node_parameters``); the reason names the designer when it is missing."""
+    ok, why = set_node_parameters(node, DESIGNER, values, timeout)
+    if why == f"{DESIGNER} is not running in this ROS domain":
+        why = f"the designer ({DESIGNER}) is not running in this ROS domain"
+    return ok, why
 
 
 class Latest:

@@ -129,32 +129,71 @@ class Children:
 
 
 class Monitor:
-    """A small node in the entry script: watches speed and position, follows the design."""
+    """A small node in the entry script: follows the simulator's status and the design.
+
+    It reads no high-rate topic for most of the run (a third reader of every state would slow the
+    lockstep loop by about a fifth): speeds and averages come from the simulator's ``~/status``, whose
+    averaging window the monitor keeps at 10 periods of the current design. Only for the final
+    10 periods does it subscribe to the joint states, to compare the joints with the design.
+    """
 
     def __init__(self) -> None:
-        from geometry_msgs.msg import TwistStamped
         from rclpy.node import Node
 
         from fliptail_control.graph_client import DESIGN_TOPIC, SIM_STATUS, Latest
         from fliptail_sim import ros_common as rc
 
         self.node = Node("up_monitor", namespace=rc.NS)
-        self.t = 0.0
-        self.v = float("nan")
-        self.hist: deque[tuple[float, float]] = deque(maxlen=400_000)
         self.design = Latest(self.node, DESIGN_TOPIC)
         self.status = Latest(self.node, SIM_STATUS)
-        self.node.create_subscription(TwistStamped, rc.HEAD_VELOCITY, self._on_vel, rc.STREAM_QOS)
-        self.joints: deque[tuple[float, list[float]]] = deque(maxlen=20_000)
+        self.joints: deque[tuple[float, list[float]]] = deque(maxlen=200_000)
+        self.joint_sub = None
+
+    def values(self) -> dict[str, object]:
+        from fliptail_control.graph_client import decode_status
+
+        return decode_status(self.status.msg) if self.status.msg is not None else {}
+
+    def _num(self, key: str) -> float:
+        try:
+            return float(self.values().get(key, "nan"))  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            return float("nan")
+
+    @property
+    def t(self) -> float:
+        t = self._num("sim_time")
+        return 0.0 if math.isnan(t) else t
+
+    @property
+    def v(self) -> float:
+        return self._num("speed")
+
+    @property
+    def average(self) -> float:
+        """The simulator's average speed over its window (x_o difference over the window: exact mean of v)."""
+        return self._num("average_speed")
+
+    @property
+    def held(self) -> bool:
+        return self.values().get("held") == "True"
+
+    def watch_joints(self) -> None:
         from sensor_msgs.msg import JointState
 
-        self.node.create_subscription(JointState, rc.JOINT_STATES, self._on_joints, rc.STREAM_QOS)
+        from fliptail_sim import ros_common as rc
+
+        if self.joint_sub is None:
+            self.joint_sub = rc.subscription(self.node, JointState, rc.JOINT_STATES, self._on_joints, rc.STREAM_QOS)
 
     def _on_joints(self, msg) -> None:
         self.joints.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, list(msg.position)))
 
     def joint_errors(self, design: dict[str, object]) -> dict[str, list[float]] | None:
-        """Amplitude (%) and phase (deg) error of each joint over the last 10 periods against the design."""
+        """Amplitude (%) and phase (deg) error of each joint over the last 10 periods against the design.
+
+        None when the received joint states do not cover the last 10 periods.
+        """
         from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods, profile_errors
 
         if len(self.joints) < 10:
@@ -170,25 +209,55 @@ class Monitor:
         amp, ph = profile_errors(fit, np.radians(design["amplitudes_deg"]), np.radians(design["phases_deg"]))
         return {"amplitude_error_pct": amp.tolist(), "phase_error_deg": ph.tolist()}
 
-    def _on_vel(self, msg) -> None:
-        self.t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        self.v = msg.twist.linear.x
-        self.hist.append((self.t, self.v))
-
     def design_values(self) -> dict[str, object] | None:
         from fliptail_control.graph_client import decode_design
 
         return None if self.design.msg is None else decode_design(self.design.msg)
 
-    def average_speed(self, t_end: float, window: float) -> float:
-        """Mean of v over [t_end − window, t_end] (trapezoid over the head-velocity samples)."""
-        if not self.hist:
-            return float("nan")
-        t = np.fromiter((h[0] for h in self.hist), float)
-        v = np.fromiter((h[1] for h in self.hist), float)
-        from fliptail_control.analysis import window_mean
+    def period(self) -> float:
+        dv = self.design_values() or {}
+        return float(dv.get("period_s", float("nan")))  # type: ignore[arg-type]
 
-        return window_mean(t, v, t_end, window)
+
+class Holds:
+    """Where a lockstep run pauses (the simulator's ``hold_at``): at each scenario step, so that it takes
+    effect at exactly its time, and one period before the final 10, where the monitor starts reading
+    the joints. Also keeps the simulator's averaging window at 10 periods of the current design."""
+
+    def __init__(self, duration: float, lockstep: bool, pending: list[dict[str, object]]) -> None:
+        self.duration = duration
+        self.lockstep = lockstep
+        self.pending = pending  # the scenario steps still to come (the caller pops them)
+        self.period = float("nan")
+        self.joint_time = 0.0
+        self.handled = -1.0  # sim time of the last hold dealt with
+        self.sent: dict[str, float] | None = None
+
+    def design_changed(self, mon: Monitor) -> None:
+        self.period = mon.period()
+        self.joint_time = self.duration - 11 * self.period
+
+    def next_hold(self, mon: Monitor) -> float:
+        if not self.lockstep:
+            return 0.0
+        times = [float(self.pending[0]["__t"])] if self.pending else []  # type: ignore[arg-type]
+        if mon.joint_sub is None and self.joint_time > 0.0:
+            times.append(self.joint_time)
+        times = [t for t in times if t > self.handled + 1e-9]
+        return min(times) if times else 0.0
+
+    def sim_parameters(self, mon: Monitor) -> dict[str, float]:
+        return {"average_window": 10 * self.period, "hold_at": self.next_hold(mon)}
+
+    def sync(self, mon: Monitor) -> None:
+        from fliptail_control.graph_client import SIMULATOR, set_node_parameters
+
+        vals = self.sim_parameters(mon)
+        if vals != self.sent:
+            ok, why = set_node_parameters(mon.node, SIMULATOR, vals, timeout=30.0)
+            if not ok:
+                raise RuntimeError(f"could not set the simulator's {vals}: {why}")
+            self.sent = vals
 
 
 def offline_reference(settings: dict[str, object], sim: dict[str, object], duration: float) -> float:
@@ -213,7 +282,7 @@ def up(args) -> int:
     import rclpy.signals
 
     from fliptail_control.design import DEFAULT_KAPPA_RANGE
-    from fliptail_control.graph_client import set_designer_parameters
+    from fliptail_control.graph_client import set_designer_parameters, spin_until
 
     params_file = Path(args.params) if args.params else config_dir() / "fliptail.yaml"
     if not params_file.is_file():
@@ -258,6 +327,7 @@ def up(args) -> int:
     mon = None
     tmp: str | None = None
     segments: list[tuple[float, dict[str, object]]] = []
+    seg_averages: list[float] = []
     record = getattr(args, "record", None)
     if record and Path(record).exists() and not args.overwrite:
         raise ValueError(f"{record} exists; refusing to overwrite it (pass --overwrite)")
@@ -267,7 +337,7 @@ def up(args) -> int:
             # with a recorder the controller's commands have two readers: open only when both are matched
             children.start(name, module, [*common, "-p", f"wait_for_command_readers:={2 if record else 1}"]
                            if name == "controller" else common)
-        readers = 2  # controller and this monitor
+        readers = 1  # the controller (this monitor reads the joints only for the final window)
         if record:
             children.start("recorder", "fliptail_control.recorder_node",
                            ["-p", f"bag:={record}", "-p", "use_sim_time:=true", "-p", f"overwrite:={str(args.overwrite).lower()}"])
@@ -280,12 +350,22 @@ def up(args) -> int:
             if not ok:
                 raise ValueError(f"scenario step at t = 0 refused: {why}")
             segments.append((0.0, {k: v for k, v in step.items() if k != "__t"}))
+        if not spin_until(mon.node, lambda: mon.design.msg is not None, 60.0):
+            raise RuntimeError("the designer published no design within 60 s")
+        lockstep = sim.get("mode", "lockstep") == "lockstep"
+        runs = Holds(duration, lockstep, pending)
+        runs.design_changed(mon)
+        if runs.joint_time <= 0.0:
+            mon.watch_joints()  # a run shorter than the final window: read the joints throughout
+        runs.sent = runs.sim_parameters(mon)
+        sim_over.update(status_period=0.2, **runs.sent)
         # Node-specific entries of the file outrank a wildcard ``-p``: overrides go in a second file under the node's name.
         tmp = tempfile.mkdtemp(prefix="fliptail-up-")
         override = Path(tmp) / "overrides.yaml"
         override.write_text(yaml.safe_dump({"/fliptail/simulator": {"ros__parameters": sim_over}}))
         children.start("simulator", NODES[2][1], [*common, "--params-file", str(override)])
         last_print = 0.0
+        seen_design = mon.design.count
         while True:
             rclpy.spin_once(mon.node, timeout_sec=0.05)
             dead = children.dead()
@@ -296,30 +376,56 @@ def up(args) -> int:
                 print(f"\nfliptail up: the {name} exited with status {rc}; stopping the others", file=sys.stderr)
                 code = 1
                 break
-            if pending and mon.t >= pending[0]["__t"]:
-                step = pending.pop(0)
-                t0 = step.pop("__t")
-                ok, why = set_designer_parameters(mon.node, step)
-                print(("\n" if tty else "") + f"[t = {mon.t:7.2f} s] scenario step at {t0:g} s: {step} "
-                      + ("accepted" if ok else f"REFUSED: {why}"))
-                if ok:
-                    segments.append((mon.t, dict(step)))
+            if mon.design.count != seen_design:  # a new design (a scenario step or a set-speed call)
+                seen_design = mon.design.count
+                runs.design_changed(mon)
+                runs.sync(mon)
+            t = mon.t
+            if lockstep and not (mon.held and t != runs.handled):
+                t_due = None  # lockstep acts only at a hold, at exactly its time
+            else:
+                t_due = t
+            if t_due is not None:
+                acted = False
+                if mon.joint_sub is None and t_due >= runs.joint_time - (0.0 if lockstep else 1.0):
+                    mon.watch_joints()
+                    spin_until(mon.node, lambda: mon.joint_sub.get_publisher_count() > 0, 10.0)
+                    acted = True
+                if pending and t_due >= pending[0]["__t"] - 1e-9:
+                    step = pending.pop(0)
+                    t0 = step.pop("__t")
+                    seg_average = mon.average  # the ending segment's last 10 periods
+                    count = mon.design.count
+                    ok, why = set_designer_parameters(mon.node, step)
+                    print(("\n" if tty else "") + f"[t = {t:7.2f} s] scenario step at {t0:g} s: {step} "
+                          + ("accepted" if ok else f"REFUSED: {why}"))
+                    if ok:
+                        segments.append((t, dict(step)))
+                        seg_averages.append(seg_average)
+                        spin_until(mon.node, lambda c=count: mon.design.count > c, 10.0)
+                        seen_design = mon.design.count
+                        runs.design_changed(mon)
+                    acted = True
+                if lockstep:
+                    runs.handled = t
+                    runs.sync(mon)  # release the hold
+                elif acted:
+                    runs.sync(mon)
             now = time.monotonic()
             if not args.quiet and now - last_print > (0.5 if tty else 5.0):
                 last_print = now
                 dv = mon.design_values() or {}
-                period = float(dv.get("period_s", 1.0))  # type: ignore[arg-type]
-                avg = mon.average_speed(mon.t, 10 * period)
-                line = (f"t = {mon.t:7.2f} s   v = {mon.v:+.4f} m/s   average over 10 periods {avg:.4f} m/s   "
+                line = (f"t = {mon.t:7.2f} s   v = {mon.v:+.4f} m/s   average over 10 periods {mon.average:.4f} m/s   "
                         f"target {float(dv.get('target_speed', float('nan'))):.4f} m/s")  # type: ignore[arg-type]
                 print("\r" + line, end="", flush=True) if tty else print(line, flush=True)
         if tty:
             print()
         if code == 0:
-            spin_end = time.monotonic() + 1.0
+            spin_until(mon.node, lambda: mon.values().get("sim_time") is not None and mon.t >= duration - 1e-9, 5.0)
+            spin_end = time.monotonic() + 0.5
             while time.monotonic() < spin_end:
                 rclpy.spin_once(mon.node, timeout_sec=0.05)
-            report = final_report(mon, settings, sim, duration, bool(scenario.steps), segments, args)
+            report = final_report(mon, settings, sim, duration, bool(scenario.steps), segments, seg_averages, args)
             if args.json:
                 print(json.dumps(report, indent=2))
     except KeyboardInterrupt:
@@ -337,13 +443,10 @@ def up(args) -> int:
     return code
 
 
-def final_report(mon: Monitor, settings, sim, duration, has_scenario, segments, args) -> dict[str, object]:
-    from fliptail_control.graph_client import decode_status
-
+def final_report(mon: Monitor, settings, sim, duration, has_scenario, segments, seg_averages, args) -> dict[str, object]:
     dv = mon.design_values() or {}
-    period = float(dv.get("period_s", 1.0))
-    avg = mon.average_speed(mon.t, 10 * period)
-    status = decode_status(mon.status.msg) if mon.status.msg is not None else {}
+    avg = mon.average
+    status = mon.values()
     errs = mon.joint_errors(dv) if dv else None
     report: dict[str, object] = {
         "sim_time": mon.t, "average_speed_last_10_periods": avg, "target_speed": dv.get("target_speed"),
@@ -367,10 +470,9 @@ def final_report(mon: Monitor, settings, sim, duration, has_scenario, segments, 
         vals = {k: settings[k] for k in SETTINGS}
         rows = []
         ends = [t for t, _ in segments[1:]] + [mon.t]
-        for (t0, step), t1 in zip(segments, ends, strict=True):
+        for (t0, step), t1, seg_avg in zip(segments, ends, [*seg_averages, avg], strict=True):
             vals.update(step)
             d = design_from_values(body, vals)
-            seg_avg = mon.average_speed(t1, 10 * d.oscillation.period)
             rows.append({"start": t0, "end": t1, "target_speed": d.target_speed, "kappa_eff": d.kappa_eff,
                          "average_speed_last_10_periods": seg_avg})
             print(f"  segment {t0:7.2f}..{t1:7.2f} s: κ_eff {d.kappa_eff:.3g}, target {d.target_speed:.4f} m/s, "

@@ -12,6 +12,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -48,6 +49,34 @@ def stamp_from_ns(ns: int) -> Time:
 
 def ns_from_stamp(t: Time) -> int:
     return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def _incompatible_qos_warning(node: Node, topic: str, other: str) -> Callable[[object], None]:
+    def warn(event) -> None:
+        node.get_logger().warning(f"a {other} on {topic} has an incompatible QoS ({event.last_policy_kind}): "
+                                  "no messages pass between us")
+
+    return warn
+
+
+def publisher(node: Node, msg_type, topic: str, qos: QoSProfile | int):
+    """``create_publisher`` with one event handler (incompatible QoS, logged) instead of rclpy's default two.
+
+    Every event handler is a waitable that the executor adds to its wait set on every wake-up; in a
+    lockstep loop of about a thousand wake-ups a second that bookkeeping is a visible share of the
+    step (see benchmarks/bench_graph.py). What goes unreported is rclpy's second default: a peer using
+    another message *type* under one of our topic names.
+    """
+    ev = PublisherEventCallbacks(incompatible_qos=_incompatible_qos_warning(node, topic, "subscription"),
+                                 use_default_callbacks=False)
+    return node.create_publisher(msg_type, topic, qos, event_callbacks=ev)
+
+
+def subscription(node: Node, msg_type, topic: str, callback: Callable, qos: QoSProfile, **kwargs):
+    """``create_subscription`` with one event handler (incompatible QoS, logged); see ``publisher``."""
+    ev = SubscriptionEventCallbacks(incompatible_qos=_incompatible_qos_warning(node, topic, "publisher"),
+                                    use_default_callbacks=False)
+    return node.create_subscription(msg_type, topic, callback, qos, event_callbacks=ev, **kwargs)
 
 
 def wall_timer(node: Node, period: float, callback: Callable[[], None], **kwargs):

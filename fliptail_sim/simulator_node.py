@@ -79,6 +79,9 @@ class SimulatorNode(Node):
         self.declare_parameter("marker_period", 0.05, rc.float_range(0.0, 10.0, "sim s between ~/markers (0 = off)", ro))
         self.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "readers of both state topics to match before t = 0", ro))
         self.declare_parameter("average_window", 10.0, rc.float_range(0.01, 1e4, "s of sim time behind ~/status average_speed"))
+        self.declare_parameter("hold_at", 0.0, rc.float_range(0.0, 1e7, "lockstep: pause at this sim time, before publishing its "
+                                                                "state, until the value is moved on (0 = never)"))
+        self.declare_parameter("status_period", 1.0, rc.float_range(0.01, 60.0, "wall s between ~/status messages", ro))
         self.declare_parameter("duration", 0.0, rc.float_range(0.0, 1e7, "simulated seconds, 0 = run until stopped", ro))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -99,13 +102,15 @@ class SimulatorNode(Node):
         self.timeout = float(gp("command_timeout").value)
         self.duration = float(gp("duration").value)
         self.avg_window = float(gp("average_window").value)
+        self.hold_at = float(gp("hold_at").value)
+        self.held = False
         self.clock_period_ns = round(float(gp("clock_period").value) * 1e9)
         self.next_clock_ns = 0
         self.marker_period_ns = round(float(gp("marker_period").value) * 1e9)
         self.next_marker_ns = 0
         self.wait_for_subscribers = int(gp("wait_for_subscribers").value)
         self.l_o = body.l_o
-        self.track: deque[tuple[float, float]] = deque(maxlen=max(2, int(self.avg_window / self.period) + 2))
+        self.track: deque[tuple[float, float]] = deque(maxlen=max(2, round(self.avg_window / self.period) + 1))
         init = list(gp("initial_state").value)
         if len(init) == 2 * self.n + 1:
             self.state = make_state(init[: self.n], init[self.n : 2 * self.n], init[-1])
@@ -130,17 +135,17 @@ class SimulatorNode(Node):
         self.first_step_wall = self.last_step_wall = 0.0
         self.last_answered_ns = -1
 
-        self.pub_state = self.create_publisher(JointState, rc.JOINT_STATES, rc.STREAM_QOS)
-        self.pub_vel = self.create_publisher(TwistStamped, rc.HEAD_VELOCITY, rc.STREAM_QOS)
-        self.pub_clock = self.create_publisher(Clock, "/clock", qos_profile_system_default)
-        self.pub_status = self.create_publisher(DiagnosticStatus, "~/status", rc.LATCHED_QOS)
-        self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 10)
-        self.sub_cmd = self.create_subscription(JointState, rc.TORQUE_COMMAND, self._on_command, rc.STREAM_QOS)
+        self.pub_state = rc.publisher(self, JointState, rc.JOINT_STATES, rc.STREAM_QOS)
+        self.pub_vel = rc.publisher(self, TwistStamped, rc.HEAD_VELOCITY, rc.STREAM_QOS)
+        self.pub_clock = rc.publisher(self, Clock, "/clock", qos_profile_system_default)
+        self.pub_status = rc.publisher(self, DiagnosticStatus, "~/status", rc.LATCHED_QOS)
+        self.pub_markers = rc.publisher(self, MarkerArray, "~/markers", 10)
+        self.sub_cmd = rc.subscription(self, JointState, rc.TORQUE_COMMAND, self._on_command, rc.STREAM_QOS)
         if self.mode == "lockstep":
             rc.wall_timer(self, 0.02, self._lockstep_watchdog)
         else:
             rc.wall_timer(self, self.period, self._realtime_tick)
-        rc.wall_timer(self, 1.0, self._publish_status)
+        rc.wall_timer(self, float(gp("status_period").value), self._publish_status)
         self.get_logger().info(
             f"{self.mode} simulation of the {model_kind} fliptail, n = {self.n}, κ = {body.kappa:g}, control period "
             f"{self.period * 1e3:g} ms, plant step {self.plant_step * 1e3:g} ms, duration "
@@ -156,7 +161,19 @@ class SimulatorNode(Node):
                 self.torque_limit = float(p.value)
             elif p.name == "command_timeout":
                 self.timeout = float(p.value)
+            elif p.name == "average_window":
+                self.avg_window = float(p.value)
+                self.track = deque(self.track, maxlen=max(2, round(self.avg_window / self.period) + 1))
+            elif p.name == "hold_at":
+                self.hold_at = float(p.value)
+                if self.held and not self._hold_reached():
+                    self.held = False
+                    self._publish_state()  # go on: the state at the hold time goes out now
+                    self.wait_start = time.monotonic()
         return SetParametersResult(successful=True)
+
+    def _hold_reached(self) -> bool:
+        return self.mode == "lockstep" and self.hold_at > 0.0 and self.k * self.period >= self.hold_at - 1e-12
 
     # ---------------------------------------------------------------- helpers
     @property
@@ -235,6 +252,10 @@ class SimulatorNode(Node):
             self.get_logger().info(f"reached the duration {self.duration:g} s after {self.counts['steps']} steps")
             self.done = True
             return
+        if self._hold_reached():
+            self.held = True  # the state at this time is published when hold_at moves on
+            self._publish_status()
+            return
         self._publish_state()
         self.wait_start = time.monotonic()
 
@@ -266,7 +287,7 @@ class SimulatorNode(Node):
             self.pending_cmd = tau
 
     def _lockstep_watchdog(self) -> None:
-        if self.done:
+        if self.done or self.held:
             return
         now = time.monotonic()
         if not self.started:
@@ -324,7 +345,7 @@ class SimulatorNode(Node):
         vals = {k: str(v) for k, v in self.counts.items()}
         (t0, x0), (t1, x1) = (self.track[0], self.track[-1]) if self.track else ((0.0, 0.0), (0.0, 0.0))
         vals.update(
-            average_speed=f"{(x1 - x0) / (t1 - t0):.6f}" if t1 > t0 else "nan",
+            average_speed=f"{(x1 - x0) / (t1 - t0):.12g}" if t1 > t0 else "nan",
             average_window=f"{t1 - t0:.6f}",
             mode=self.mode,
             model=self.model_kind,
@@ -336,6 +357,7 @@ class SimulatorNode(Node):
             latency_p50_ms=f"{np.percentile(lat, 50):.4f}" if lat.size else "nan",
             latency_p99_ms=f"{np.percentile(lat, 99):.4f}" if lat.size else "nan",
             fallback=str(self.timed_out),
+            held=str(self.held),
         )
         return vals
 
