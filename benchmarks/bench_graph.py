@@ -7,7 +7,7 @@
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
    average speed and amplitude error against the continuous-time design at 1 kHz, 200 Hz, 100 Hz.
 
-Run: .venv/bin/python benchmarks/bench_graph.py [--lockstep-seconds 20] [--realtime-seconds 60]
+Run: .venv/bin/python benchmarks/bench_graph.py [--lockstep-seconds 60] [--realtime-seconds 60]
 """
 
 from __future__ import annotations
@@ -109,15 +109,18 @@ def control_period_effect() -> list[tuple[str, float, float, float, float]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--lockstep-seconds", type=float, default=20.0)
+    ap.add_argument("--lockstep-seconds", type=float, default=60.0)
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--domain-id", type=int, default=171)
     a = ap.parse_args()
+    # the echo before and after the closed loop: their mean is the baseline (the machine drifts)
+    before = echo_rate(4000, a.domain_id + 1)
     rep = up(a.domain_id, "--duration", str(a.lockstep_seconds))
     lock = float(rep["simulator"]["steps_per_second"])
-    echo = echo_rate(int(max(2000, lock * 5)), a.domain_id + 1)
-    print(f"lockstep closed loop: {lock:.0f} steps/s; bare two-process echo of the same messages: {echo:.0f} round trips/s;"
-          f" ratio {lock / echo:.2f} (target ≥ 0.8)")
+    after = echo_rate(4000, a.domain_id + 1)
+    echo = 0.5 * (before + after)
+    print(f"lockstep closed loop (fliptail up): {lock:.0f} steps/s; bare two-process echo of the same messages: {before:.0f}"
+          f" before, {after:.0f} after; ratio {lock / echo:.2f} (target ≥ 0.8)")
     t0 = time.monotonic()
     rt = up(a.domain_id + 2, "--mode", "realtime", "--duration", str(a.realtime_seconds))
     s = rt["simulator"]
