@@ -1,7 +1,8 @@
 """Benchmark of the ROS graph (issue 3). Prints figures measured in one run.
 
 1. Lockstep closed-loop steps per second against a bare rclpy two-process echo of the same
-   messages (JointState + TwistStamped out, JointState back, RELIABLE): ratio, target ≥ 0.8.
+   messages (JointState + TwistStamped out, JointState back, RELIABLE): ratio, target ≥ 0.8;
+   for `fliptail up` (all nodes and the monitor) and for the simulator and controller alone.
 2. Realtime mode at the default rate for 60 s: p50/p99 state-to-command latency, share of late
    or missing commands.
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
@@ -79,6 +80,24 @@ def echo_rate(count: int, domain: int) -> float:
         b.wait(timeout=10)
 
 
+def closed_loop_rate(seconds: float, domain: int) -> float:
+    """Steps/s of the simulator and controller alone (no designer, no monitor): the loop itself."""
+    import re
+    from pathlib import Path
+
+    params = str(Path(__file__).resolve().parents[1] / "config" / "fliptail.yaml")
+    ctl = subprocess.Popen([sys.executable, "-m", "fliptail_control.controller_node", "--ros-args", "--params-file", params],
+                           env=env(domain), stderr=subprocess.DEVNULL)
+    try:
+        sim = subprocess.run([sys.executable, "-m", "fliptail_sim.simulator_node", "--ros-args", "--params-file", params,
+                              "-p", f"duration:={float(seconds)}"], env=env(domain), capture_output=True, text=True, timeout=1800,
+                             check=True)
+    finally:
+        ctl.terminate()
+        ctl.wait(timeout=10)
+    return float(re.findall(r"\(([0-9.]+) steps/s\)", sim.stderr)[-1])
+
+
 def up(domain: int, *args: str) -> dict:
     p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(domain), "--quiet", "--json",
                         "--no-offline", *args], capture_output=True, text=True, timeout=1800, check=True)
@@ -113,14 +132,16 @@ def main() -> None:
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--domain-id", type=int, default=171)
     a = ap.parse_args()
-    # the echo before and after the closed loop: their mean is the baseline (the machine drifts)
-    before = echo_rate(4000, a.domain_id + 1)
-    rep = up(a.domain_id, "--duration", str(a.lockstep_seconds))
-    lock = float(rep["simulator"]["steps_per_second"])
-    after = echo_rate(4000, a.domain_id + 1)
-    echo = 0.5 * (before + after)
-    print(f"lockstep closed loop (fliptail up): {lock:.0f} steps/s; bare two-process echo of the same messages: {before:.0f}"
-          f" before, {after:.0f} after; ratio {lock / echo:.2f} (target ≥ 0.8)")
+    # each closed-loop figure against the mean of the echoes measured just before and just after it (the machine drifts)
+    e1 = echo_rate(4000, a.domain_id + 1)
+    lock = float(up(a.domain_id, "--duration", str(a.lockstep_seconds))["simulator"]["steps_per_second"])
+    e2 = echo_rate(4000, a.domain_id + 1)
+    alone = closed_loop_rate(a.lockstep_seconds, a.domain_id + 3)
+    e3 = echo_rate(4000, a.domain_id + 1)
+    print(f"bare two-process echo of the same messages: {e1:.0f}, {e2:.0f}, {e3:.0f} round trips/s (before, between, after)")
+    print(f"lockstep closed loop, fliptail up (all nodes and the monitor): {lock:.0f} steps/s; ratio {2 * lock / (e1 + e2):.2f}"
+          " (target ≥ 0.8)")
+    print(f"lockstep closed loop, simulator + controller alone: {alone:.0f} steps/s; ratio {2 * alone / (e2 + e3):.2f}")
     t0 = time.monotonic()
     rt = up(a.domain_id + 2, "--mode", "realtime", "--duration", str(a.realtime_seconds))
     s = rt["simulator"]

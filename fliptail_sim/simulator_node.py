@@ -249,7 +249,8 @@ class SimulatorNode(Node):
         if self.duration > 0 and self.k * self.period >= self.duration - 1e-12:
             self._publish_state()
             self._publish_status()
-            self.get_logger().info(f"reached the duration {self.duration:g} s after {self.counts['steps']} steps")
+            self.get_logger().info(f"reached the duration {self.duration:g} s after {self.counts['steps']} steps "
+                                   f"({self.status_values()['steps_per_second']} steps/s)")
             self.done = True
             return
         if self._hold_reached():
