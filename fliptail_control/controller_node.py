@@ -47,12 +47,10 @@ class ControllerNode(Node):
         self._vel: OrderedDict[int, float] = OrderedDict()
         self._pending: OrderedDict[int, JointState] = OrderedDict()
         self.answered = 0
-        ro = ParameterDescriptor(read_only=True, description="torque_command readers to match before the state "
-                                 "subscriptions open (simulator, plus a recorder): no command is published unread")
-        self.declare_parameter("wait_for_command_readers", 1, ro)
+        self.declare_parameter("wait_for_command_readers", 1, rc.int_range(
+            0, 100, "torque_command readers to match before the state subscriptions open (simulator, plus a recorder): "
+            "no command is published unread", read_only=True))
         self.command_readers = int(self.get_parameter("wait_for_command_readers").value)
-        if not 0 <= self.command_readers <= 100:
-            raise ValueError(f"wait_for_command_readers = {self.command_readers}: allowed 0..100")
         self.pub = rc.publisher(self, JointState, rc.TORQUE_COMMAND, rc.STREAM_QOS)
         # A lockstep simulator starts when it has matched this node's state subscription, so opening it only
         # after the command's readers are matched means that the first command already reaches all of them.

@@ -46,8 +46,13 @@ def spin_until(node: Node, cond, timeout: float) -> bool:
     return bool(cond())
 
 
-def set_node_parameters(node: Node, target: str, values: dict[str, object], timeout: float = 30.0) -> tuple[bool, str]:
-    """Set parameters of the node ``target`` (full name): one through ``set_parameters``, several atomically. (ok, reason)."""
+def set_node_parameters(node: Node, target: str, values: dict[str, object], timeout: float = 30.0,
+                        label: str | None = None) -> tuple[bool, str]:
+    """Set parameters of the node ``target`` (full name): one through ``set_parameters``, several atomically. (ok, reason).
+
+    ``label`` names the node in the reasons (default: its full name).
+    """
+    label = label or target
     import rclpy
 
     params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
@@ -59,11 +64,11 @@ def set_node_parameters(node: Node, target: str, values: dict[str, object], time
         req = SetParametersAtomically.Request(parameters=params)
     try:
         if not cli.wait_for_service(timeout_sec=min(timeout, 10.0)):
-            return False, f"{target} is not running in this ROS domain"
+            return False, f"{label} is not running in this ROS domain"
         fut = cli.call_async(req)
         rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
         if not fut.done():
-            return False, f"{target} did not answer within {timeout:g} s"
+            return False, f"{label} did not answer within {timeout:g} s"
         res = fut.result()
         results = res.results if hasattr(res, "results") else [res.result]
         for r in results:
@@ -75,11 +80,8 @@ def set_node_parameters(node: Node, target: str, values: dict[str, object], time
 
 
 def set_designer_parameters(node: Node, values: dict[str, object], timeout: float = 30.0) -> tuple[bool, str]:
-    """Set designer parameters (see ``set_node_parameters``); the reason names the designer when it is missing."""
-    ok, why = set_node_parameters(node, DESIGNER, values, timeout)
-    if why == f"{DESIGNER} is not running in this ROS domain":
-        why = f"the designer ({DESIGNER}) is not running in this ROS domain"
-    return ok, why
+    """Set designer parameters (see ``set_node_parameters``)."""
+    return set_node_parameters(node, DESIGNER, values, timeout, label=f"the designer ({DESIGNER})")
 
 
 class Latest:

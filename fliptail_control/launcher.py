@@ -148,11 +148,15 @@ class Monitor:
         self.status = Latest(self.node, SIM_STATUS)
         self.joints: deque[tuple[float, list[float]]] = deque(maxlen=200_000)
         self.joint_sub = None
+        self._decoded: tuple[int, dict[str, object]] = (0, {})
 
     def values(self) -> dict[str, object]:
+        """The last status, decoded once per message."""
         from fliptail_control.graph_client import decode_status
 
-        return decode_status(self.status.msg) if self.status.msg is not None else {}
+        if self._decoded[0] != self.status.count:
+            self._decoded = (self.status.count, decode_status(self.status.msg))  # type: ignore[arg-type]
+        return self._decoded[1]
 
     def _num(self, key: str) -> float:
         try:
@@ -366,6 +370,15 @@ def up(args) -> int:
         children.start("simulator", NODES[2][1], [*common, "--params-file", str(override)])
         last_print = 0.0
         seen_design = mon.design.count
+
+        def follow_design() -> None:
+            """Take up a new design (a scenario step or a set-speed call): window and holds follow it."""
+            nonlocal seen_design
+            if mon.design.count != seen_design:
+                seen_design = mon.design.count
+                runs.design_changed(mon)
+                runs.sync(mon)
+
         while True:
             rclpy.spin_once(mon.node, timeout_sec=0.05)
             dead = children.dead()
@@ -376,22 +389,15 @@ def up(args) -> int:
                 print(f"\nfliptail up: the {name} exited with status {rc}; stopping the others", file=sys.stderr)
                 code = 1
                 break
-            if mon.design.count != seen_design:  # a new design (a scenario step or a set-speed call)
-                seen_design = mon.design.count
-                runs.design_changed(mon)
-                runs.sync(mon)
+            follow_design()
             t = mon.t
-            if lockstep and not (mon.held and t != runs.handled):
-                t_due = None  # lockstep acts only at a hold, at exactly its time
-            else:
-                t_due = t
-            if t_due is not None:
+            if not lockstep or (mon.held and t != runs.handled):  # lockstep acts only at a hold, at exactly its time
                 acted = False
-                if mon.joint_sub is None and t_due >= runs.joint_time - (0.0 if lockstep else 1.0):
+                if mon.joint_sub is None and t >= runs.joint_time - (0.0 if lockstep else 1.0):
                     mon.watch_joints()
                     spin_until(mon.node, lambda: mon.joint_sub.get_publisher_count() > 0, 10.0)
                     acted = True
-                if pending and t_due >= pending[0]["__t"] - 1e-9:
+                if pending and t >= pending[0]["__t"] - 1e-9:
                     step = pending.pop(0)
                     t0 = step.pop("__t")
                     seg_average = mon.average  # the ending segment's last 10 periods
@@ -403,8 +409,7 @@ def up(args) -> int:
                         segments.append((t, dict(step)))
                         seg_averages.append(seg_average)
                         spin_until(mon.node, lambda c=count: mon.design.count > c, 10.0)
-                        seen_design = mon.design.count
-                        runs.design_changed(mon)
+                        follow_design()
                     acted = True
                 if lockstep:
                     runs.handled = t

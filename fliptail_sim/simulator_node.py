@@ -110,7 +110,7 @@ class SimulatorNode(Node):
         self.next_marker_ns = 0
         self.wait_for_subscribers = int(gp("wait_for_subscribers").value)
         self.l_o = body.l_o
-        self.track: deque[tuple[float, float]] = deque(maxlen=max(2, round(self.avg_window / self.period) + 1))
+        self.track: deque[tuple[float, float]] = deque(maxlen=self._track_length())
         init = list(gp("initial_state").value)
         if len(init) == 2 * self.n + 1:
             self.state = make_state(init[: self.n], init[self.n : 2 * self.n], init[-1])
@@ -163,7 +163,7 @@ class SimulatorNode(Node):
                 self.timeout = float(p.value)
             elif p.name == "average_window":
                 self.avg_window = float(p.value)
-                self.track = deque(self.track, maxlen=max(2, round(self.avg_window / self.period) + 1))
+                self.track = deque(self.track, maxlen=self._track_length())
             elif p.name == "hold_at":
                 self.hold_at = float(p.value)
                 if self.held and not self._hold_reached():
@@ -171,6 +171,10 @@ class SimulatorNode(Node):
                     self._publish_state()  # go on: the state at the hold time goes out now
                     self.wait_start = time.monotonic()
         return SetParametersResult(successful=True)
+
+    def _track_length(self) -> int:
+        """Samples of (t, x_o) spanning ``average_window`` (to the nearest control period)."""
+        return max(2, round(self.avg_window / self.period) + 1)
 
     def _hold_reached(self) -> bool:
         return self.mode == "lockstep" and self.hold_at > 0.0 and self.k * self.period >= self.hold_at - 1e-12
@@ -248,9 +252,9 @@ class SimulatorNode(Node):
         self.last_step_wall = time.monotonic()
         if self.duration > 0 and self.k * self.period >= self.duration - 1e-12:
             self._publish_state()
-            self._publish_status()
+            final = self._publish_status()
             self.get_logger().info(f"reached the duration {self.duration:g} s after {self.counts['steps']} steps "
-                                   f"({self.status_values()['steps_per_second']} steps/s)")
+                                   f"({final['steps_per_second']} steps/s)")
             self.done = True
             return
         if self._hold_reached():
@@ -362,12 +366,15 @@ class SimulatorNode(Node):
         )
         return vals
 
-    def _publish_status(self) -> None:
+    def _publish_status(self) -> dict[str, str]:
+        """Publish ``~/status``; returns the values it carried."""
         st = DiagnosticStatus(name="fliptail/simulator", hardware_id="fliptail_sim")
         st.level = DiagnosticStatus.WARN if self.timed_out else DiagnosticStatus.OK
         st.message = "zero torque: commands timed out" if self.timed_out else "running"
-        st.values = [KeyValue(key=k, value=v) for k, v in self.status_values().items()]
+        vals = self.status_values()
+        st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
         self.pub_status.publish(st)
+        return vals
 
 
 def _spin(node: SimulatorNode) -> None:
