@@ -95,7 +95,7 @@ def closed_loop_rate(seconds: float, domain: int) -> float:
     finally:
         ctl.terminate()
         ctl.wait(timeout=10)
-    return float(re.findall(r"\(([0-9.]+) steps/s\)", sim.stderr)[-1])
+    return float(re.findall(r"\(([0-9.]+) steps/s", sim.stderr)[-1])
 
 
 def up(domain: int, *args: str) -> dict:

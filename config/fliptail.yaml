@@ -29,3 +29,9 @@
     seed: 0
     torque_limit: 0.5     # N·m per joint; the default design peaks at 0.051
     command_timeout: 0.5
+
+/fliptail/designer:
+  ros__parameters:
+    # The designer keeps no time of its own (it answers requests), so it does not follow /clock: on sim
+    # time its multi-threaded executor would wake for every /clock message, about half a core in lockstep.
+    use_sim_time: false

@@ -65,8 +65,8 @@ class ControllerNode(Node):
             return
         self.destroy_timer(self._gate)
         self._gate = None
-        rc.subscription(self, JointState, rc.JOINT_STATES, self._on_state, rc.STREAM_QOS)
         rc.subscription(self, TwistStamped, rc.HEAD_VELOCITY, self._on_velocity, rc.STREAM_QOS)
+        rc.subscription(self, JointState, rc.JOINT_STATES, self._on_state, rc.STREAM_QOS)
 
     def _gain_values(self, overrides: dict[str, object] | None = None) -> dict[str, object]:
         vals = {name: self.get_parameter(name).value for name in GAIN_NAMES}
@@ -125,8 +125,15 @@ class ControllerNode(Node):
         self.answered += 1
 
 
+def _spin(node: ControllerNode) -> None:
+    # the two state streams and /clock (use_sim_time) on the fast lane; parameters (the designer's pushes)
+    # and timers through the executor
+    with rc.FastLane(node, (rc.JOINT_STATES, rc.HEAD_VELOCITY, "/clock")) as lane:
+        lane.spin_until()
+
+
 def main(args: list[str] | None = None) -> int:
-    return rc.run_node(ControllerNode, args)
+    return rc.run_node(ControllerNode, args, _spin)
 
 
 if __name__ == "__main__":

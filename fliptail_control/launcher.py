@@ -138,12 +138,15 @@ class Monitor:
     """
 
     def __init__(self) -> None:
+        import rclpy
         from rclpy.node import Node
 
         from fliptail_control.graph_client import DESIGN_TOPIC, SIM_STATUS, Latest
         from fliptail_sim import ros_common as rc
 
         self.node = Node("up_monitor", namespace=rc.NS)
+        # the joints (final window only) on a fast lane; ``rclpy.spin_once(node)`` elsewhere shares its executor
+        self.lane = rc.FastLane(self.node, (rc.JOINT_STATES,), executor=rclpy.get_global_executor())
         self.design = Latest(self.node, DESIGN_TOPIC)
         self.status = Latest(self.node, SIM_STATUS)
         self.joints: deque[tuple[float, list[float]]] = deque(maxlen=200_000)
@@ -380,7 +383,7 @@ def up(args) -> int:
                 runs.sync(mon)
 
         while True:
-            rclpy.spin_once(mon.node, timeout_sec=0.05)
+            mon.lane.spin_once(0.05)
             dead = children.dead()
             if dead is not None:
                 name, rc = dead
@@ -443,6 +446,7 @@ def up(args) -> int:
             shutil.rmtree(tmp, ignore_errors=True)
         signal.signal(signal.SIGTERM, old)
         if mon is not None:
+            mon.lane.close()
             mon.node.destroy_node()
         rclpy.try_shutdown()
     return code

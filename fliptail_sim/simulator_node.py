@@ -2,7 +2,8 @@
 
 Publishes ``/fliptail/joint_states`` (θ, θ', applied τ), ``/fliptail/head_velocity`` (v in
 linear.x), ``/clock`` (every ``clock_period`` of sim time), ``~/markers`` (the body as a
-visualization_msgs/MarkerArray in frame ``world``, every ``marker_period``) and the latched ``~/status``;
+visualization_msgs/MarkerArray in frame ``world``, every ``marker_period`` while the topic has a
+reader) and the latched ``~/status``;
 subscribes ``/fliptail/torque_command`` (a JointState whose effort is τ and whose stamp is the
 stamp of the state it answers).
 
@@ -18,6 +19,7 @@ realtime : advance on a wall-clock timer. A tick without the answer to the previ
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 
@@ -61,6 +63,10 @@ def body_markers(theta: np.ndarray, x_o: float, l_o: float, stamp) -> MarkerArra
     return arr
 
 
+#: Wall seconds between lockstep watchdog checks (start-up, command timeout, re-send): the timeout's resolution.
+WATCHDOG_PERIOD = 0.05
+
+
 class SimulatorNode(Node):
     def __init__(self) -> None:
         super().__init__(rc.SIMULATOR, namespace=rc.NS)
@@ -74,7 +80,8 @@ class SimulatorNode(Node):
         self.declare_parameter("initial_state", [0.0], ParameterDescriptor(
             description="θ (n), θ' (n), v: overrides the seed when it has 2n+1 entries", read_only=ro))
         self.declare_parameter("torque_limit", 0.5, rc.float_range(0.0, 1e3, "|τ_i| limit, N·m (0 = none)"))
-        self.declare_parameter("command_timeout", 0.5, rc.float_range(1e-3, 60.0, "s before zero torque"))
+        self.declare_parameter("command_timeout", 0.5, rc.float_range(
+            1e-3, 60.0, f"s before zero torque (lockstep: wall s, checked every {WATCHDOG_PERIOD:g} s; realtime: sim s)"))
         self.declare_parameter("clock_period", 0.02, rc.float_range(0.0, 1.0, "sim s between /clock messages (0 = every step)", ro))
         self.declare_parameter("marker_period", 0.05, rc.float_range(0.0, 10.0, "sim s between ~/markers (0 = off)", ro))
         self.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "readers of both state topics to match before t = 0", ro))
@@ -133,6 +140,7 @@ class SimulatorNode(Node):
         self.started = False
         self.timed_out = False
         self.first_step_wall = self.last_step_wall = 0.0
+        self.first_step_cpu = 0.0
         self.last_answered_ns = -1
 
         self.pub_state = rc.publisher(self, JointState, rc.JOINT_STATES, rc.STREAM_QOS)
@@ -142,7 +150,7 @@ class SimulatorNode(Node):
         self.pub_markers = rc.publisher(self, MarkerArray, "~/markers", 10)
         self.sub_cmd = rc.subscription(self, JointState, rc.TORQUE_COMMAND, self._on_command, rc.STREAM_QOS)
         if self.mode == "lockstep":
-            rc.wall_timer(self, 0.02, self._lockstep_watchdog)
+            rc.wall_timer(self, WATCHDOG_PERIOD, self._lockstep_watchdog)
         else:
             rc.wall_timer(self, self.period, self._realtime_tick)
         rc.wall_timer(self, float(gp("status_period").value), self._publish_status)
@@ -190,7 +198,8 @@ class SimulatorNode(Node):
         n = self.n
         x = self.state
         if self.marker_period_ns and ns >= self.next_marker_ns:
-            self.pub_markers.publish(body_markers(x[:n], float(x[2 * n + 1]), self.l_o, stamp))
+            if self.pub_markers.get_subscription_count() > 0:  # built only for a viewer (RViz, Foxglove, a recorder)
+                self.pub_markers.publish(body_markers(x[:n], float(x[2 * n + 1]), self.l_o, stamp))
             self.next_marker_ns = ns + self.marker_period_ns
         if ns >= self.next_clock_ns:
             self.pub_clock.publish(Clock(clock=stamp))
@@ -217,25 +226,24 @@ class SimulatorNode(Node):
 
     def _validate(self, msg: JointState) -> np.ndarray | None:
         n = self.n
+        effort = msg.effort
         reason = None
-        if len(msg.effort) != n:
-            reason = f"effort has {len(msg.effort)} entries, the body has {n} joints"
-        elif list(msg.name) and list(msg.name) != self.names:
+        if len(effort) != n:
+            reason = f"effort has {len(effort)} entries, the body has {n} joints"
+        elif msg.name and list(msg.name) != self.names:
             reason = f"joint names {list(msg.name)} do not match {self.names}"
-        else:
-            tau = np.asarray(msg.effort, dtype=float)
-            if not np.all(np.isfinite(tau)):
-                reason = "effort contains NaN or infinity"
+        elif not all(map(math.isfinite, effort)):  # on the message's own array: ten times cheaper than numpy here
+            reason = "effort contains NaN or infinity"
         if reason is not None:
             self.counts["rejected"] += 1
             self.get_logger().warning(f"rejected torque command (stamp {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}): "
                                       f"{reason}; it does not reach the plant")
             return None
-        return tau
+        return np.asarray(effort, dtype=float)
 
     def _saturate(self, tau: np.ndarray) -> np.ndarray:
         lim = self.torque_limit
-        if lim > 0.0 and np.any(np.abs(tau) > lim):
+        if lim > 0.0 and max(map(abs, tau)) > lim:
             self.counts["saturated"] += 1
             self.get_logger().warning(f"torque saturated at ±{lim:g} N·m (|τ| max {np.abs(tau).max():.3g})",
                                       throttle_duration_sec=5.0)
@@ -249,12 +257,13 @@ class SimulatorNode(Node):
         self.counts["steps"] += 1
         if self.counts["steps"] == 1:
             self.first_step_wall = time.monotonic()
+            self.first_step_cpu = time.process_time()
         self.last_step_wall = time.monotonic()
         if self.duration > 0 and self.k * self.period >= self.duration - 1e-12:
             self._publish_state()
             final = self._publish_status()
             self.get_logger().info(f"reached the duration {self.duration:g} s after {self.counts['steps']} steps "
-                                   f"({final['steps_per_second']} steps/s)")
+                                   f"({final['steps_per_second']} steps/s, {final['cpu_per_step_us']} µs of CPU per step)")
             self.done = True
             return
         if self._hold_reached():
@@ -356,6 +365,8 @@ class SimulatorNode(Node):
             model=self.model_kind,
             steps_per_second=(f"{(self.counts['steps'] - 1) / (self.last_step_wall - self.first_step_wall):.2f}"
                               if self.last_step_wall > self.first_step_wall else "nan"),
+            cpu_per_step_us=(f"{1e6 * (time.process_time() - self.first_step_cpu) / (self.counts['steps'] - 1):.1f}"
+                             if self.counts["steps"] > 1 else "nan"),
             sim_time=f"{self.k * self.period:.6f}",
             speed=f"{self.state[2 * self.n]:.6f}",
             head_position=f"{self.state[2 * self.n + 1]:.6f}",
@@ -379,22 +390,26 @@ class SimulatorNode(Node):
 
 def _spin(node: SimulatorNode) -> None:
     import rclpy
+    from rclpy.duration import Duration
     from rclpy.executors import SingleThreadedExecutor
 
-    # (rclpy.experimental.EventsExecutor is ~9 % faster here but stalled the controller in trials.)
-    ex = SingleThreadedExecutor()
-    ex.add_node(node)
-    try:
-        while rclpy.ok() and not node.done:
-            ex.spin_once(timeout_sec=0.05)
-        if node.done:
-            # deliver the last states and the final status to every reader before the process goes
-            from rclpy.duration import Duration
-
-            for pub in (node.pub_state, node.pub_vel, node.pub_status):
-                pub.wait_for_all_acked(Duration(seconds=2.0))
-    finally:
-        ex.shutdown()
+    if node.mode == "lockstep":
+        # the command stream on the fast lane; services, parameters and timers through the executor
+        with rc.FastLane(node, (rc.TORQUE_COMMAND,)) as lane:
+            lane.spin_until(lambda: node.done)
+    else:
+        # realtime is paced by its tick timer, which the ordinary executor serves on time
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        try:
+            while rclpy.ok() and not node.done:
+                ex.spin_once(timeout_sec=0.05)
+        finally:
+            ex.shutdown()
+    if node.done:
+        # deliver the last states and the final status to every reader before the process goes
+        for pub in (node.pub_state, node.pub_vel, node.pub_status):
+            pub.wait_for_all_acked(Duration(seconds=2.0))
 
 
 def main(args: list[str] | None = None) -> int:
