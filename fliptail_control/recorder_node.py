@@ -49,6 +49,7 @@ class RecorderNode(Node):
             raise ValueError("the recorder needs a bag directory: -p bag:=DIR")
         self.writer = SplitBagWriter(bag, str(g("storage").value), float(g("split_seconds").value), bool(g("overwrite").value))
         wanted = [t for t in g("topics").value if t] or list(STACK_TOPICS)
+        self.topics = wanted
         self.pending = {t: STACK_TOPICS.get(t) for t in wanted}
         self.count = 0
         rc.wall_timer(self, 0.2, self._tick)
@@ -88,9 +89,15 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
+def _spin(node: RecorderNode) -> None:
+    # every recorded topic and /clock (the bag's time) on the fast lane: several messages a control step
+    with rc.FastLane(node, (*node.topics, "/clock")) as lane:
+        lane.spin_until()
+
+
 def main(args: list[str] | None = None) -> int:
     try:
-        return rc.run_node(RecorderNode, args)
+        return rc.run_node(RecorderNode, args, _spin)
     except FileExistsError as exc:
         print(f"fliptail record: {exc}", file=sys.stderr)
         return 2
