@@ -1,8 +1,10 @@
 """Benchmark of the ROS graph (issue 3). Prints figures measured in one run.
 
 1. Lockstep closed-loop steps per second against a bare rclpy two-process echo of the same
-   messages (JointState + TwistStamped out, JointState back, RELIABLE): ratio, target ≥ 0.8;
-   for `fliptail up` (all nodes and the monitor) and for the simulator and controller alone.
+   messages (JointState + TwistStamped out, JointState back, RELIABLE, spun by rclpy's executor):
+   ratio, target ≥ 0.8; for `fliptail up` (all nodes and the monitor) and for the simulator and
+   controller alone. For reference, the same echo spun on the fast lane the nodes use
+   (``ros_common.FastLane``): how much of the loop's speed is that technique's.
 2. Realtime mode at the default rate for 60 s: p50/p99 state-to-command latency, share of late
    or missing commands.
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
@@ -27,9 +29,12 @@ import sys, time, rclpy
 from sensor_msgs.msg import JointState
 from geometry_msgs.msg import TwistStamped
 from fliptail_sim import ros_common as rc
-role, count = sys.argv[1], int(sys.argv[2])
+role, count, lane = sys.argv[1], int(sys.argv[2]), sys.argv[3] == 'lane'
 rclpy.init()
 node = rclpy.create_node('echo_' + role)
+topics = ('/bench/cmd',) if role == 'a' else ('/bench/vel', '/bench/state')
+fast = rc.FastLane(node, topics) if lane else None
+spin_once = (lambda: fast.spin_once(1.0)) if lane else (lambda: rclpy.spin_once(node, timeout_sec=1.0))
 if role == 'b':
     pub = node.create_publisher(JointState, '/bench/cmd', rc.STREAM_QOS)
     vel = {}
@@ -40,7 +45,7 @@ if role == 'b':
     node.create_subscription(TwistStamped, '/bench/vel', on_vel, rc.STREAM_QOS)
     node.create_subscription(JointState, '/bench/state', on_state, rc.STREAM_QOS)
     try:
-        rclpy.spin(node)
+        fast.spin_until() if lane else rclpy.spin(node)
     except Exception:
         pass
 else:
@@ -50,7 +55,7 @@ else:
     def on_cmd(m): got[0] += 1
     node.create_subscription(JointState, '/bench/cmd', on_cmd, rc.STREAM_QOS)
     while ps.get_subscription_count() == 0 or node.count_publishers('/bench/cmd') == 0:
-        rclpy.spin_once(node, timeout_sec=0.05)
+        spin_once()
     time.sleep(1.0)
     names = rc.joint_names(5)
     t0 = time.monotonic()
@@ -60,7 +65,7 @@ else:
         s.effort = [0.0] * 5
         ps.publish(s)
         while got[0] <= k:
-            rclpy.spin_once(node, timeout_sec=1.0)
+            spin_once()
     print(count / (time.monotonic() - t0))
 """
 
@@ -69,10 +74,11 @@ def env(domain: int) -> dict[str, str]:
     return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
-def echo_rate(count: int, domain: int) -> float:
-    b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0"], env=env(domain))
+def echo_rate(count: int, domain: int, spin: str = "executor") -> float:
+    """Round trips/s of the two-process echo; ``spin`` = executor (plain rclpy: the baseline) or lane (ros_common.FastLane)."""
+    b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0", spin], env=env(domain))
     try:
-        out = subprocess.run([sys.executable, "-c", ECHO, "a", str(count)], env=env(domain), capture_output=True, text=True,
+        out = subprocess.run([sys.executable, "-c", ECHO, "a", str(count), spin], env=env(domain), capture_output=True, text=True,
                              timeout=600, check=True)
         return float(out.stdout.strip().splitlines()[-1])
     finally:
@@ -138,10 +144,14 @@ def main() -> None:
     e2 = echo_rate(4000, a.domain_id + 1)
     alone = closed_loop_rate(a.lockstep_seconds, a.domain_id + 3)
     e3 = echo_rate(4000, a.domain_id + 1)
-    print(f"bare two-process echo of the same messages: {e1:.0f}, {e2:.0f}, {e3:.0f} round trips/s (before, between, after)")
+    lane = echo_rate(4000, a.domain_id + 1, "lane")
+    e4 = echo_rate(4000, a.domain_id + 1)
+    print(f"bare two-process echo of the same messages: {e1:.0f}, {e2:.0f}, {e3:.0f}, {e4:.0f} round trips/s (before, between, after)")
     print(f"lockstep closed loop, fliptail up (all nodes and the monitor): {lock:.0f} steps/s; ratio {2 * lock / (e1 + e2):.2f}"
           " (target ≥ 0.8)")
     print(f"lockstep closed loop, simulator + controller alone: {alone:.0f} steps/s; ratio {2 * alone / (e2 + e3):.2f}")
+    print(f"for reference, the same echo spun on fliptail's fast lane (as the nodes are): {lane:.0f} round trips/s,"
+          f" {2 * lane / (e3 + e4):.2f} × the plain one; fliptail up against it: {lock / lane:.2f}")
     t0 = time.monotonic()
     rt = up(a.domain_id + 2, "--mode", "realtime", "--duration", str(a.realtime_seconds))
     s = rt["simulator"]
