@@ -163,11 +163,14 @@ class FastLane:
         for add, handle in self._handles:
             add(handle)
         ws.wait(max(0, round(min(timeout_sec, self._next_drain - now) * 1e9)))
+        context = self.node.context
+        if not context.ok():  # Ctrl-C or SIGTERM during the wait: no callback may publish into a shut context
+            raise ExternalShutdownException()
         ready = ws.get_ready_entities("subscription")
         for sub in self._subs:
             if sub.handle.pointer in ready:
                 with sub.handle:
-                    while (info := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                    while context.ok() and (info := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                         sub.callback(info[0])
         if (len(ready) > sum(s.handle.pointer in ready for s in self._subs) or ws.get_ready_entities("timer")
                 or ws.get_ready_entities("service") or ws.get_ready_entities("client")):
@@ -217,6 +220,10 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spi
             spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise
+        # a signal shut the context down while a callback was publishing: that is a shutdown, not a failure
     except ValueError as exc:  # refused configuration: say what and exit non-zero
         print(f"fliptail: {exc}", file=sys.stderr)
         code = 2

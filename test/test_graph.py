@@ -143,6 +143,21 @@ def test_up_stops_every_child_on_sigint(procs):
     assert graph_pids(procs.domain, "_node") == []
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_nodes_stop_cleanly_on_a_signal_mid_run(procs, sig):
+    """A signal while the lockstep loop runs at full speed: every node exits 0, with no traceback."""
+    procs.node("controller", "fliptail_control.controller_node")
+    procs.node("simulator", "fliptail_sim.simulator_node", "duration:=0.0")
+    procs.wait_sim_time(3.0)
+    for name in ("simulator", "controller"):
+        procs.procs[name].send_signal(sig)
+    for name in ("simulator", "controller"):
+        p = procs.procs[name]
+        assert p.wait(timeout=30) == 0, f"{name}: exit {p.returncode}"
+        err = p.stderr.read()
+        assert "Traceback" not in err, err[-3000:]
+
+
 def test_up_exits_nonzero_naming_a_dead_child(procs):
     from graph_helpers import graph_pids
 
