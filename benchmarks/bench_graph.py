@@ -51,21 +51,27 @@ if role == 'b':
 else:
     ps = node.create_publisher(JointState, '/bench/state', rc.STREAM_QOS)
     pv = node.create_publisher(TwistStamped, '/bench/vel', rc.STREAM_QOS)
-    got = [0]
-    def on_cmd(m): got[0] += 1
+    answered = [-1]
+    def on_cmd(m): answered[0] = max(answered[0], m.header.stamp.nanosec)
     node.create_subscription(JointState, '/bench/cmd', on_cmd, rc.STREAM_QOS)
     while ps.get_subscription_count() == 0 or node.count_publishers('/bench/cmd') == 0:
         spin_once()
     time.sleep(1.0)
     names = rc.joint_names(5)
-    t0 = time.monotonic()
-    for k in range(count):
+    def send(k):
         v = TwistStamped(); v.header.stamp = rc.stamp_from_ns(k); pv.publish(v)
         s = JointState(); s.header.stamp = v.header.stamp; s.name = names; s.position = [0.1] * 5; s.velocity = [0.2] * 5
         s.effort = [0.0] * 5
         ps.publish(s)
-        while got[0] <= k:
+    t0 = time.monotonic()
+    for k in range(count):
+        send(k)
+        sent = time.monotonic()
+        while answered[0] < k:
             spin_once()
+            if time.monotonic() - sent > 1.0:  # sent before the reader matched: again (as the simulator re-sends)
+                send(k)
+                sent = time.monotonic()
     print(count / (time.monotonic() - t0))
 """
 
@@ -83,7 +89,11 @@ def echo_rate(count: int, domain: int, spin: str = "executor") -> float:
         return float(out.stdout.strip().splitlines()[-1])
     finally:
         b.terminate()
-        b.wait(timeout=10)
+        try:
+            b.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            b.kill()
+            b.wait()
 
 
 def closed_loop_rate(seconds: float, domain: int) -> float:
