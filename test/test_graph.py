@@ -39,8 +39,9 @@ def test_lockstep_matches_offline_and_design(procs):
 
 
 def test_set_speed_mid_run_and_refusal(procs):
+    duration = 200.0  # lockstep runs at several times real time: room for the CLI calls and the new design's settling
     up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain),
-                            "--quiet", "--json", "--duration", "70", "--no-offline"])
+                            "--quiet", "--json", "--duration", str(duration), "--no-offline"])
     procs.wait_sim_time(10.0)
     refused = procs.cli("set-speed", "0.8", "--json")
     assert refused.returncode == 1
@@ -53,6 +54,8 @@ def test_set_speed_mid_run_and_refusal(procs):
     assert ok.returncode == 0, ok.stderr
     design = json.loads(ok.stdout)["design"]
     assert design["target_speed"] == pytest.approx(0.2)
+    t_set = float(procs.status()["simulator"]["sim_time"])
+    assert t_set < duration - 30 * design["period_s"], f"set-speed took effect at t = {t_set} s, too late to judge the new design"
     out, err = up.communicate(timeout=600)
     assert up.returncode == 0, err[-3000:]
     rep = json.loads(out[out.index("{\n"):])
