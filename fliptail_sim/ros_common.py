@@ -108,8 +108,10 @@ class FastLane:
     """Spin a node with a fast lane for its high-rate subscriptions: those on the topics ``hot``.
 
     rclpy's executor rebuilds its whole wait set (every subscription, timer, service and event handler
-    of the node, in Python) on every wake-up and takes one message per wake-up; in a lockstep loop of
-    about a thousand messages a second that rebuild costs about as much as the messages themselves.
+    of the node, in Python) on every wake-up and takes one message per wake-up; in the simulator and
+    controller (a dozen entities each, a thousand wake-ups a second in lockstep) that bookkeeping was a
+    large share of the step. A bare two-endpoint echo gains nothing from the lane within the noise
+    (``benchmarks/bench_graph.py`` prints both); the nodes here do.
 
     The lane keeps one wait set of the node's handles, rebuilt only when the node's entities change.
     When a hot subscription is ready, every message it holds is taken and its callback run at once (the
