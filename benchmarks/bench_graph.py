@@ -80,6 +80,16 @@ def env(domain: int) -> dict[str, str]:
     return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
+def stop(p: subprocess.Popen) -> None:
+    """SIGTERM, and SIGKILL if it has not gone within 10 s."""
+    p.terminate()
+    try:
+        p.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait()
+
+
 def echo_rate(count: int, domain: int, spin: str = "executor") -> float:
     """Round trips/s of the two-process echo; ``spin`` = executor (plain rclpy: the baseline) or lane (ros_common.FastLane)."""
     b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0", spin], env=env(domain))
@@ -88,12 +98,7 @@ def echo_rate(count: int, domain: int, spin: str = "executor") -> float:
                              timeout=600, check=True)
         return float(out.stdout.strip().splitlines()[-1])
     finally:
-        b.terminate()
-        try:
-            b.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            b.kill()
-            b.wait()
+        stop(b)
 
 
 def closed_loop_rate(seconds: float, domain: int) -> float:
@@ -109,8 +114,7 @@ def closed_loop_rate(seconds: float, domain: int) -> float:
                               "-p", f"duration:={float(seconds)}"], env=env(domain), capture_output=True, text=True, timeout=1800,
                              check=True)
     finally:
-        ctl.terminate()
-        ctl.wait(timeout=10)
+        stop(ctl)
     return float(re.findall(r"\(([0-9.]+) steps/s", sim.stderr)[-1])
 
 

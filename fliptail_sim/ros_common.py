@@ -66,10 +66,10 @@ def _incompatible_qos_warning(node: Node, topic: str, other: str) -> Callable[[o
 def publisher(node: Node, msg_type, topic: str, qos: QoSProfile | int):
     """``create_publisher`` with one event handler (incompatible QoS, logged) instead of rclpy's default two.
 
-    Every event handler is a waitable that the executor adds to its wait set on every wake-up; in a
-    lockstep loop of about a thousand wake-ups a second that bookkeeping is a visible share of the
-    step (see benchmarks/bench_graph.py). What goes unreported is rclpy's second default: a peer using
-    another message *type* under one of our topic names.
+    Every event handler is a waitable that rclpy's executor adds to its wait set on every wake-up (in
+    the nodes on a ``FastLane``, at every drain; in the designer, at every wake-up), so one per endpoint
+    is kept, not two. What goes unreported is rclpy's second default: a peer using another message
+    *type* under one of our topic names.
     """
     ev = PublisherEventCallbacks(incompatible_qos=_incompatible_qos_warning(node, topic, "subscription"),
                                  use_default_callbacks=False)
@@ -134,6 +134,7 @@ class FastLane:
         self._sigint = SignalHandlerGuardCondition(context=node.context)
         self._key: tuple = ()
         self._subs: list[Subscription] = []
+        self._hot_pointers: set[int] = set()
         self._handles: list[tuple[Callable, object]] = []
         self._wait_set = None
         self._next_drain = 0.0  # first call: drain (the executor's own guard condition, timers not yet due)
@@ -147,6 +148,7 @@ class FastLane:
         self._key = key
         subs, timers, services, clients, guards = key
         self._subs = [s for s in subs if s.topic_name in self.hot]
+        self._hot_pointers = {s.handle.pointer for s in self._subs}
         ws = _rclpy.WaitSet(len(subs), len(guards) + 1, len(timers), len(clients), len(services), 0, n.context.handle)
         self._handles = ([(ws.add_subscription, s.handle) for s in subs] + [(ws.add_timer, t.handle) for t in timers]
                          + [(ws.add_service, s.handle) for s in services] + [(ws.add_client, c.handle) for c in clients]
@@ -174,7 +176,7 @@ class FastLane:
                 with sub.handle:
                     while context.ok() and (info := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                         sub.callback(info[0])
-        if (len(ready) > sum(s.handle.pointer in ready for s in self._subs) or ws.get_ready_entities("timer")
+        if (any(p not in self._hot_pointers for p in ready) or ws.get_ready_entities("timer")
                 or ws.get_ready_entities("service") or ws.get_ready_entities("client")):
             self.drain()
         elif ws.get_ready_entities("guard_condition"):
