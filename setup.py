@@ -24,9 +24,9 @@ setup(
     entry_points={
         "console_scripts": [
             "fliptail = fliptail_control.cli:main",
-            "simulator = fliptail_sim.simulator_node:main",
-            "controller = fliptail_control.controller_node:main",
-            "designer = fliptail_control.designer_node:main",
+            "simulator = fliptail_sim.ros.simulator_node:main",
+            "controller = fliptail_control.ros.controller_node:main",
+            "designer = fliptail_control.ros.designer_node:main",
         ],
     },
 )

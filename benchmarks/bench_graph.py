@@ -28,7 +28,7 @@ ECHO = r"""
 import sys, time, rclpy
 from sensor_msgs.msg import JointState
 from geometry_msgs.msg import TwistStamped
-from fliptail_sim import ros_common as rc
+from fliptail_sim.ros import plumbing as rc
 role, count, lane = sys.argv[1], int(sys.argv[2]), sys.argv[3] == 'lane'
 rclpy.init()
 node = rclpy.create_node('echo_' + role)
@@ -107,10 +107,10 @@ def closed_loop_rate(seconds: float, domain: int) -> float:
     from pathlib import Path
 
     params = str(Path(__file__).resolve().parents[1] / "config" / "fliptail.yaml")
-    ctl = subprocess.Popen([sys.executable, "-m", "fliptail_control.controller_node", "--ros-args", "--params-file", params],
+    ctl = subprocess.Popen([sys.executable, "-m", "fliptail_control.ros.controller_node", "--ros-args", "--params-file", params],
                            env=env(domain), stderr=subprocess.DEVNULL)
     try:
-        sim = subprocess.run([sys.executable, "-m", "fliptail_sim.simulator_node", "--ros-args", "--params-file", params,
+        sim = subprocess.run([sys.executable, "-m", "fliptail_sim.ros.simulator_node", "--ros-args", "--params-file", params,
                               "-p", f"duration:={float(seconds)}"], env=env(domain), capture_output=True, text=True, timeout=1800,
                              check=True)
     finally:
@@ -125,9 +125,9 @@ def up(domain: int, *args: str) -> dict:
 
 
 def control_period_effect() -> list[tuple[str, float, float, float, float]]:
-    from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods, mean_speed_from_position
-    from fliptail_control.closed_loop import simulate
-    from fliptail_control.design import design_amplitude
+    from fliptail_control.analysis.steady_state import dominant_frequency, fit_harmonic, last_periods, mean_speed_from_position
+    from fliptail_control.offline.closed_loop import simulate
+    from fliptail_control.theory.design import design_amplitude
     from fliptail_sim import BilinearPlant, FliptailParameters
     from fliptail_sim.plant import random_initial_state
 

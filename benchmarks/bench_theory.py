@@ -16,10 +16,10 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from fliptail_control.consistency import average_speed, periodic_mean, rectifier_harmonics
-from fliptail_control.design import design_amplitude
-from fliptail_control.oscillation import natural_oscillation
-from fliptail_control.paper import fig7_curves
+from fliptail_control.offline.paper import fig7_curves
+from fliptail_control.theory.consistency import average_speed, periodic_mean, rectifier_harmonics
+from fliptail_control.theory.design import design_amplitude
+from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_sim import FliptailParameters
 
 

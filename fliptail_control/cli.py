@@ -35,7 +35,7 @@ def body_from_args(a: argparse.Namespace) -> FliptailParameters:
 
 
 def _design_from_args(a: argparse.Namespace):
-    from fliptail_control.design import design_amplitude, design_stiffness
+    from fliptail_control.theory.design import design_amplitude, design_stiffness
 
     body = body_from_args(a)
     if a.strategy == "stiffness":
@@ -71,7 +71,7 @@ def cmd_design(a: argparse.Namespace) -> int:
 
 
 def cmd_paper(a: argparse.Namespace) -> int:
-    from fliptail_control.paper import format_fig7, format_table_i, reproduce
+    from fliptail_control.offline.paper import format_fig7, format_table_i, reproduce
 
     out = Path(a.out)
     res = reproduce(out, body_from_args(a))
@@ -94,8 +94,8 @@ def cmd_paper(a: argparse.Namespace) -> int:
 
 def cmd_simulate(a: argparse.Namespace) -> int:
     """Offline closed loop: design, run law (12) on the bilinear plant, compare with f(v_o, α)."""
-    from fliptail_control.analysis import fit_harmonic, last_periods, mean_speed_from_position, profile_errors
-    from fliptail_control.closed_loop import random_initial_state, simulate
+    from fliptail_control.analysis.steady_state import fit_harmonic, last_periods, mean_speed_from_position, profile_errors
+    from fliptail_control.offline.closed_loop import random_initial_state, simulate
     from fliptail_sim.nonlinear import NonlinearFliptail
     from fliptail_sim.plant import BilinearPlant
 
@@ -136,7 +136,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
 
 
 def cmd_study(a: argparse.Namespace) -> int:
-    from fliptail_control.study import large_amplitude_study, write_study
+    from fliptail_control.offline.study import large_amplitude_study, write_study
 
     alphas = tuple(a.alphas)
     if not alphas or not all(math.isfinite(x) and x > 0 for x in alphas):
@@ -149,7 +149,7 @@ def cmd_study(a: argparse.Namespace) -> int:
 
 
 def cmd_analyze(a: argparse.Namespace) -> int:
-    from fliptail_control.bag_analysis import analyze, format_reports, load_run, reports_json
+    from fliptail_control.runs.run_analysis import analyze, format_reports, load_run, reports_json
 
     if not Path(a.bag).exists():
         raise ValueError(f"no bag at {a.bag}")
@@ -158,7 +158,7 @@ def cmd_analyze(a: argparse.Namespace) -> int:
     if not reps:
         raise ValueError(f"{a.bag} holds too few states to analyse")
     if a.out:
-        from fliptail_control import plots
+        from fliptail_control.runs import plots
 
         out = Path(a.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -172,7 +172,7 @@ def cmd_analyze(a: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
-    from fliptail_control.reproduce import reproduce
+    from fliptail_control.app.reproduce import reproduce
 
     path = reproduce(Path(a.out), a.domain_id)
     print(path.read_text())
@@ -182,7 +182,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
 
 def cmd_record(a: argparse.Namespace) -> int:
     """Run the recorder node in this process: Ctrl-C and SIGTERM close the bag (rclpy's handlers)."""
-    from fliptail_control import recorder_node
+    from fliptail_control.ros import recorder_node
 
     _use_graph_domain(a.domain_id)
     if Path(a.bag).exists() and not a.overwrite:
@@ -196,7 +196,7 @@ def cmd_record(a: argparse.Namespace) -> int:
 
 
 def cmd_up(a: argparse.Namespace) -> int:
-    from fliptail_control.launcher import up
+    from fliptail_control.app.up import up
 
     return up(a)
 
@@ -222,7 +222,7 @@ def _ros_node(a: argparse.Namespace, name: str):
 def cmd_set_speed(a: argparse.Namespace) -> int:
     import rclpy
 
-    from fliptail_control.graph_client import DESIGN_TOPIC, Latest, decode_design, set_designer_parameters, spin_until
+    from fliptail_control.ros.graph_client import DESIGN_TOPIC, Latest, decode_design, set_designer_parameters, spin_until
 
     if not (math.isfinite(a.speed) and a.speed > 0):
         raise ValueError(f"speed must be a finite number > 0 m/s, got {a.speed}")
@@ -260,7 +260,7 @@ def cmd_set_speed(a: argparse.Namespace) -> int:
 def cmd_status(a: argparse.Namespace) -> int:
     import rclpy
 
-    from fliptail_control.graph_client import DESIGN_TOPIC, SIM_STATUS, Latest, decode_design, decode_status, spin_until
+    from fliptail_control.ros.graph_client import DESIGN_TOPIC, SIM_STATUS, Latest, decode_design, decode_status, spin_until
 
     node = _ros_node(a, "fliptail_status")
     try:

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from fliptail_control.consistency import InfeasibleTarget, consistency_amplitude
-from fliptail_control.design import design_amplitude, design_stiffness
-from fliptail_control.law import EntrainmentGains, GainError
-from fliptail_control.oscillation import natural_oscillation
+from fliptail_control.theory.consistency import InfeasibleTarget, consistency_amplitude
+from fliptail_control.theory.design import design_amplitude, design_stiffness
+from fliptail_control.theory.law import EntrainmentGains, GainError
+from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_sim import AssumptionViolation, FliptailParameters, LocomotorModel, ModelError
 
 

@@ -10,8 +10,8 @@ import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from fliptail_control.bag_analysis import analyze, load_run
-from fliptail_control.bagfile import BagExistsError, SplitBagWriter
+from fliptail_control.runs.bag_writer import BagExistsError, SplitBagWriter
+from fliptail_control.runs.run_analysis import analyze, load_run
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -115,7 +115,7 @@ def test_split_writer_reads_back_and_refuses_overwrite(tmp_path):
 def test_plots_from_a_bag(tmp_path):
     from PIL import Image
 
-    from fliptail_control import plots
+    from fliptail_control.runs import plots
 
     write_synthetic(tmp_path / "bag", "mcap")
     run = load_run(tmp_path / "bag")

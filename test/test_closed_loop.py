@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from fliptail_control.analysis import fit_harmonic, last_periods, mean_speed_from_position
-from fliptail_control.closed_loop import random_initial_state, simulate
-from fliptail_control.design import design_amplitude
-from fliptail_control.law import EntrainmentLaw
+from fliptail_control.analysis.steady_state import fit_harmonic, last_periods, mean_speed_from_position
+from fliptail_control.offline.closed_loop import random_initial_state, simulate
+from fliptail_control.theory.design import design_amplitude
+from fliptail_control.theory.law import EntrainmentLaw
 from fliptail_sim import BilinearPlant
 
 
@@ -80,7 +80,7 @@ def test_law_is_feedback_linearising(design):
 
 
 def test_stiffness_compensation_term(body):
-    from fliptail_control.design import design_at_stiffness
+    from fliptail_control.theory.design import design_at_stiffness
 
     d = design_at_stiffness(body, 3.0, 1.25)
     assert d.k_c == pytest.approx(2.5e-4 * (3.0 - 5.0))

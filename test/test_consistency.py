@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fliptail_control.consistency import average_speed, average_speed_fbar, rectifier_harmonics
-from fliptail_control.oscillation import natural_oscillation
+from fliptail_control.theory.consistency import average_speed, average_speed_fbar, rectifier_harmonics
+from fliptail_control.theory.oscillation import natural_oscillation
 
 
 def _phi_xi(model, osc):

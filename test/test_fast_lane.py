@@ -19,7 +19,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Int64
 from std_srvs.srv import Trigger
 
-from fliptail_sim import ros_common as rc
+from fliptail_sim.ros import plumbing as rc
 
 HOT, COLD, LATE = "/lane_test/hot", "/lane_test/cold", "/lane_test/late"
 

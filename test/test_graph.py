@@ -64,9 +64,9 @@ def test_set_speed_mid_run_and_refusal(procs):
 
 
 def test_malformed_command_rejected_and_controller_restart(procs):
-    procs.node("designer", "fliptail_control.designer_node")
-    procs.node("controller", "fliptail_control.controller_node")
-    procs.node("simulator", "fliptail_sim.simulator_node", "duration:=0.0", "command_timeout:=0.3")
+    procs.node("designer", "fliptail_control.ros.designer_node")
+    procs.node("controller", "fliptail_control.ros.controller_node")
+    procs.node("simulator", "fliptail_sim.ros.simulator_node", "duration:=0.0", "command_timeout:=0.3")
     s = procs.wait_sim_time(15.0)
     assert s["fallback"] == "False"
     # malformed commands from a foreign publisher: wrong length, NaN, wrong names
@@ -84,7 +84,7 @@ def test_malformed_command_rejected_and_controller_restart(procs):
     s = procs.status()["simulator"]
     assert s["fallback"] == "True" and s["timeouts"] >= 1 and s["missing"] > 0, s
     # restart: it re-entrains
-    procs.node("controller2", "fliptail_control.controller_node")
+    procs.node("controller2", "fliptail_control.ros.controller_node")
     t0 = procs.wait_sim_time(0.0)["sim_time"]
     s = procs.wait_sim_time(t0 + 35.0, timeout=600)
     assert s["fallback"] == "False"
@@ -94,7 +94,7 @@ def test_malformed_command_rejected_and_controller_restart(procs):
 _BAD_PUBLISHER = """
 import math, time, rclpy
 from sensor_msgs.msg import JointState
-from fliptail_sim import ros_common as rc
+from fliptail_sim.ros import plumbing as rc
 rclpy.init()
 n = rclpy.create_node('bad_publisher')
 pub = n.create_publisher(JointState, rc.TORQUE_COMMAND, rc.STREAM_QOS)
@@ -149,8 +149,8 @@ def test_up_stops_every_child_on_sigint(procs):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_nodes_stop_cleanly_on_a_signal_mid_run(procs, sig):
     """A signal while the lockstep loop runs at full speed: every node exits 0, with no traceback."""
-    procs.node("controller", "fliptail_control.controller_node")
-    procs.node("simulator", "fliptail_sim.simulator_node", "duration:=0.0")
+    procs.node("controller", "fliptail_control.ros.controller_node")
+    procs.node("simulator", "fliptail_sim.ros.simulator_node", "duration:=0.0")
     procs.wait_sim_time(3.0)
     for name in ("simulator", "controller"):
         procs.procs[name].send_signal(sig)
@@ -167,7 +167,7 @@ def test_up_exits_nonzero_naming_a_dead_child(procs):
     up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet",
                             "--duration", "1000", "--no-offline"])
     procs.wait_sim_time(2.0)
-    (pid,) = graph_pids(procs.domain, "fliptail_control.controller_node")
+    (pid,) = graph_pids(procs.domain, "fliptail_control.ros.controller_node")
     import os
 
     os.kill(pid, signal.SIGKILL)

@@ -98,10 +98,10 @@ def test_mass_matrix_is_symmetric_positive_definite_and_reduces_to_J():
 
 def test_small_amplitude_closed_loops_agree_on_speed():
     """α = 0.1 (μ_t = 0, the study's body): nonlinear and bilinear bodies under the same law (12)."""
-    from fliptail_control.closed_loop import simulate
-    from fliptail_control.consistency import average_speed, consistent_speed
-    from fliptail_control.law import EntrainmentGains, EntrainmentLaw
-    from fliptail_control.oscillation import natural_oscillation
+    from fliptail_control.offline.closed_loop import simulate
+    from fliptail_control.theory.consistency import average_speed, consistent_speed
+    from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw
+    from fliptail_control.theory.oscillation import natural_oscillation
     from fliptail_sim.plant import BilinearPlant, make_state
 
     body = FliptailParameters(mu_t=0.0)
@@ -121,7 +121,7 @@ def test_small_amplitude_closed_loops_agree_on_speed():
 
 
 def test_study_writes_table_and_plot(tmp_path):
-    from fliptail_control.study import large_amplitude_study, write_study
+    from fliptail_control.offline.study import large_amplitude_study, write_study
 
     rows = large_amplitude_study((0.27, 1.07), duration=40.0, step=5e-3)
     res = write_study(tmp_path, rows)

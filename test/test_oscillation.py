@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fliptail_control.oscillation import (
+from fliptail_control.theory.oscillation import (
     Stability,
     critical_damping,
     damped_stability,

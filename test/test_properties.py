@@ -4,9 +4,9 @@ import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from fliptail_control.consistency import average_speed, average_speed_fbar
-from fliptail_control.law import EntrainmentGains, EntrainmentLaw
-from fliptail_control.oscillation import Stability, damped_stability, natural_oscillation
+from fliptail_control.theory.consistency import average_speed, average_speed_fbar
+from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw
+from fliptail_control.theory.oscillation import Stability, damped_stability, natural_oscillation
 from fliptail_sim import AssumptionViolation, LocomotorModel
 
 

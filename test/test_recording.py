@@ -18,7 +18,7 @@ TS = get_typestore(Stores.ROS2_JAZZY)
 PUBLISHER = """
 import sys, time, rclpy, numpy as np
 from sensor_msgs.msg import JointState
-from fliptail_sim import ros_common as rc
+from fliptail_sim.ros import plumbing as rc
 count, rate = int(sys.argv[1]), float(sys.argv[2])
 rclpy.init()
 n = rclpy.create_node('test_publisher')
@@ -100,9 +100,9 @@ def test_killed_recorder_leaves_a_readable_bag(procs, tmp_path, sig):
 def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     import json
 
-    from fliptail_control.bag_analysis import analyze, load_run
-    from fliptail_control.closed_loop import simulate
-    from fliptail_control.design import design_amplitude
+    from fliptail_control.offline.closed_loop import simulate
+    from fliptail_control.runs.run_analysis import analyze, load_run
+    from fliptail_control.theory.design import design_amplitude
     from fliptail_sim import BilinearPlant, FliptailParameters
     from fliptail_sim.geometry import chain_points
     from fliptail_sim.plant import random_initial_state

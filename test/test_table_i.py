@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from conftest import wrap_deg
 
-from fliptail_control.consistency import consistency_amplitude, consistent_speed
-from fliptail_control.oscillation import natural_oscillation
+from fliptail_control.theory.consistency import consistency_amplitude, consistent_speed
+from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_sim import FliptailParameters
 
 # (v_o, κ, period, φ_1..φ_4, |z_1..5| deg at the paper's α, paper's α); row 3's period is the

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.linalg import solve_banded
 from scipy.optimize import brentq
 
-from fliptail_control.oscillation import NaturalOscillation, natural_oscillation
+from fliptail_control.theory.oscillation import NaturalOscillation, natural_oscillation
 from fliptail_sim.model import AssumptionViolation, LocomotorModel
 
 Method = Literal["exact", "fbar"]

@@ -33,10 +33,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from fliptail_sim import ros_common as rc
 from fliptail_sim.geometry import chain_points
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, make_state, random_initial_state
+from fliptail_sim.ros import plumbing as rc
 
 
 def body_markers(theta: np.ndarray, x_o: float, l_o: float, stamp) -> MarkerArray:

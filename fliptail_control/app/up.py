@@ -25,15 +25,15 @@ import numpy as np
 import yaml
 
 NODES = (
-    ("designer", "fliptail_control.designer_node"),
-    ("controller", "fliptail_control.controller_node"),
-    ("simulator", "fliptail_sim.simulator_node"),
+    ("designer", "fliptail_control.ros.designer_node"),
+    ("controller", "fliptail_control.ros.controller_node"),
+    ("simulator", "fliptail_sim.ros.simulator_node"),
 )
 
 
 def config_dir() -> Path:
     """config/ of the source tree, or share/fliptail/config of an install."""
-    here = Path(__file__).resolve().parents[1] / "config"
+    here = Path(__file__).resolve().parents[2] / "config"
     if here.is_dir():
         return here
     try:
@@ -74,7 +74,7 @@ def resolve_step(step: dict[str, object], settings: dict[str, object]) -> dict[s
     """Designer parameters for a scenario step; ``kappa_eff`` becomes Fig. 7's speed at that κ."""
     values = {k: v for k, v in step.items() if k not in ("t", "kappa_eff")}
     if "kappa_eff" in step:
-        from fliptail_control.design import design_at_stiffness
+        from fliptail_control.theory.design import design_at_stiffness
         from fliptail_sim.fliptail import FliptailParameters
 
         body = FliptailParameters.from_mapping(settings)
@@ -141,8 +141,8 @@ class Monitor:
         import rclpy
         from rclpy.node import Node
 
-        from fliptail_control.graph_client import DESIGN_TOPIC, SIM_STATUS, Latest
-        from fliptail_sim import ros_common as rc
+        from fliptail_control.ros.graph_client import DESIGN_TOPIC, SIM_STATUS, Latest
+        from fliptail_sim.ros import plumbing as rc
 
         self.node = Node("up_monitor", namespace=rc.NS)
         # the joints (final window only) on a fast lane; ``rclpy.spin_once(node)`` elsewhere shares its executor
@@ -155,7 +155,7 @@ class Monitor:
 
     def values(self) -> dict[str, object]:
         """The last status, decoded once per message."""
-        from fliptail_control.graph_client import decode_status
+        from fliptail_control.ros.graph_client import decode_status
 
         if self._decoded[0] != self.status.count:
             self._decoded = (self.status.count, decode_status(self.status.msg))  # type: ignore[arg-type]
@@ -188,7 +188,7 @@ class Monitor:
     def watch_joints(self) -> None:
         from sensor_msgs.msg import JointState
 
-        from fliptail_sim import ros_common as rc
+        from fliptail_sim.ros import plumbing as rc
 
         if self.joint_sub is None:
             self.joint_sub = rc.subscription(self.node, JointState, rc.JOINT_STATES, self._on_joints, rc.STREAM_QOS)
@@ -201,7 +201,7 @@ class Monitor:
 
         None when the received joint states do not cover the last 10 periods.
         """
-        from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods, profile_errors
+        from fliptail_control.analysis.steady_state import dominant_frequency, fit_harmonic, last_periods, profile_errors
 
         if len(self.joints) < 10:
             return None
@@ -217,7 +217,7 @@ class Monitor:
         return {"amplitude_error_pct": amp.tolist(), "phase_error_deg": ph.tolist()}
 
     def design_values(self) -> dict[str, object] | None:
-        from fliptail_control.graph_client import decode_design
+        from fliptail_control.ros.graph_client import decode_design
 
         return None if self.design.msg is None else decode_design(self.design.msg)
 
@@ -257,7 +257,7 @@ class Holds:
         return {"average_window": 10 * self.period, "hold_at": self.next_hold(mon)}
 
     def sync(self, mon: Monitor) -> None:
-        from fliptail_control.graph_client import SIMULATOR, set_node_parameters
+        from fliptail_control.ros.graph_client import SIMULATOR, set_node_parameters
 
         vals = self.sim_parameters(mon)
         if vals != self.sent:
@@ -269,10 +269,10 @@ class Holds:
 
 def offline_reference(settings: dict[str, object], sim: dict[str, object], duration: float) -> float:
     """The offline closed loop's average speed over the last 10 periods, same settings and seed."""
-    from fliptail_control.analysis import window_mean
-    from fliptail_control.closed_loop import simulate
-    from fliptail_control.ros_settings import SETTINGS
-    from fliptail_control.ros_settings import design_from_values as dfv
+    from fliptail_control.analysis.steady_state import window_mean
+    from fliptail_control.offline.closed_loop import simulate
+    from fliptail_control.ros.settings import SETTINGS
+    from fliptail_control.ros.settings import design_from_values as dfv
     from fliptail_sim.fliptail import FliptailParameters
     from fliptail_sim.plant import BilinearPlant, random_initial_state
 
@@ -288,8 +288,8 @@ def up(args) -> int:
     import rclpy
     import rclpy.signals
 
-    from fliptail_control.design import DEFAULT_KAPPA_RANGE
-    from fliptail_control.graph_client import set_designer_parameters, spin_until
+    from fliptail_control.ros.graph_client import set_designer_parameters, spin_until
+    from fliptail_control.theory.design import DEFAULT_KAPPA_RANGE
 
     params_file = Path(args.params) if args.params else config_dir() / "fliptail.yaml"
     if not params_file.is_file():
@@ -346,7 +346,7 @@ def up(args) -> int:
                            if name == "controller" else common)
         readers = 1  # the controller (this monitor reads the joints only for the final window)
         if record:
-            children.start("recorder", "fliptail_control.recorder_node",
+            children.start("recorder", "fliptail_control.ros.recorder_node",
                            ["-p", f"bag:={record}", "-p", "use_sim_time:=true", "-p", f"overwrite:={str(args.overwrite).lower()}"])
             readers += 1
         sim_over["wait_for_subscribers"] = readers  # lockstep starts when every reader is matched: nothing is lost
@@ -472,7 +472,7 @@ def final_report(mon: Monitor, settings, sim, duration, has_scenario, segments, 
         print(f"  offline closed loop, same control period {float(sim['control_period']) * 1e3:g} ms and seed: {ref:.4f} m/s"
               f" (difference {100 * (avg / ref - 1):+.3f} %)")
     if segments:
-        from fliptail_control.ros_settings import SETTINGS, design_from_values
+        from fliptail_control.ros.settings import SETTINGS, design_from_values
         from fliptail_sim.fliptail import FliptailParameters
 
         body = FliptailParameters.from_mapping(settings)

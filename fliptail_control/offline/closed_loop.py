@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fliptail_control.law import EntrainmentLaw
+from fliptail_control.theory.law import EntrainmentLaw
 from fliptail_sim.model import FloatArray
 from fliptail_sim.plant import Plant, random_initial_state, rk4_advance
 

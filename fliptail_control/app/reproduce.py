@@ -19,9 +19,9 @@ from pathlib import Path
 
 import yaml
 
-from fliptail_control.bag_analysis import analyze, load_run, reports_json
-from fliptail_control.launcher import config_dir
-from fliptail_control.paper import FIG7_PRINTED, TABLE_I_PRINTED
+from fliptail_control.app.up import config_dir
+from fliptail_control.offline.paper import FIG7_PRINTED, TABLE_I_PRINTED
+from fliptail_control.runs.run_analysis import analyze, load_run, reports_json
 
 CASES = (
     ("v03_k5_eta2", {"target_speed": 0.3, "kappa": 5.0, "eta": 2.0}, 60.0, None),
@@ -64,7 +64,7 @@ def run_case(name: str, overrides: dict[str, float], duration: float | None, sce
 
 
 def reproduce(out: Path, domain: int = 60) -> Path:
-    from fliptail_control import plots
+    from fliptail_control.runs import plots
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "bags").mkdir(exist_ok=True)

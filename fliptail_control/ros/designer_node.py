@@ -26,9 +26,9 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from fliptail_control.design import Design
-from fliptail_control.ros_settings import SETTINGS, declare_body, declare_settings, design_from_values, settings_from_node
-from fliptail_sim import ros_common as rc
+from fliptail_control.ros.settings import SETTINGS, declare_body, declare_settings, design_from_values, settings_from_node
+from fliptail_control.theory.design import Design
+from fliptail_sim.ros import plumbing as rc
 
 CONTROLLER_SET = f"{rc.NS}/{rc.CONTROLLER}/set_parameters_atomically"
 

@@ -21,9 +21,9 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from fliptail_control.law import GAIN_NAMES, EntrainmentGains, EntrainmentLaw, GainError
-from fliptail_control.ros_settings import declare_body, declare_settings, design_from_values, settings_from_node
-from fliptail_sim import ros_common as rc
+from fliptail_control.ros.settings import declare_body, declare_settings, design_from_values, settings_from_node
+from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains, EntrainmentLaw, GainError
+from fliptail_sim.ros import plumbing as rc
 
 
 class ControllerNode(Node):

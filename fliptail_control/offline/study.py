@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from fliptail_control.analysis import dominant_frequency, fit_harmonic, last_periods, mean_speed_from_position, profile_errors
-from fliptail_control.closed_loop import simulate
-from fliptail_control.consistency import consistent_speed
-from fliptail_control.law import EntrainmentGains, EntrainmentLaw
-from fliptail_control.oscillation import natural_oscillation
+from fliptail_control.analysis.steady_state import dominant_frequency, fit_harmonic, last_periods, mean_speed_from_position, profile_errors
+from fliptail_control.offline.closed_loop import simulate
+from fliptail_control.theory.consistency import consistent_speed
+from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw
+from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, make_state

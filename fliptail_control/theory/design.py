@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fliptail_control.consistency import (
+from fliptail_control.theory.consistency import (
     average_speed,
     average_speed_fbar,
     consistency_amplitude,
@@ -22,8 +22,8 @@ from fliptail_control.consistency import (
     speed_function,
     stiffness_for_speed,
 )
-from fliptail_control.law import EntrainmentGains, EntrainmentLaw
-from fliptail_control.oscillation import NaturalOscillation, natural_oscillation
+from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw
+from fliptail_control.theory.oscillation import NaturalOscillation, natural_oscillation
 from fliptail_sim.fliptail import STIFFNESS_PER_KAPPA, FliptailParameters
 from fliptail_sim.model import AssumptionViolation, LocomotorModel
 

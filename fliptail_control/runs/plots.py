@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fliptail_control.bag_analysis import RunData, SegmentReport
+from fliptail_control.runs.run_analysis import RunData, SegmentReport
 
 
 def _plt():
@@ -80,7 +80,7 @@ def fig6_convergence(runs: list[tuple[str, RunData]], path: Path, seconds: float
 
 def fig8_tracking(run: RunData, reps: list[SegmentReport], path: Path) -> dict[str, object]:
     """Set-point tracking through the stiffness: v(t), its one-period average and each segment's target (Fig. 8)."""
-    from fliptail_control.bag_analysis import moving_average
+    from fliptail_control.runs.run_analysis import moving_average
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(9, 4))

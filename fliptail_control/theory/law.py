@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fliptail_control.oscillation import NaturalOscillation
+from fliptail_control.theory.oscillation import NaturalOscillation
 from fliptail_sim.model import FloatArray, LocomotorModel
 
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fliptail_control.consistency import average_speed, average_speed_fbar, consistency_amplitude, consistent_speed
-from fliptail_control.oscillation import natural_oscillation
+from fliptail_control.theory.consistency import average_speed, average_speed_fbar, consistency_amplitude, consistent_speed
+from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.model import AssumptionViolation
 

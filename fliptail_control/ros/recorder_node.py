@@ -2,7 +2,7 @@
 
 Timestamps are the node's clock: simulated time when the graph runs on /clock (use_sim_time).
 It closes the bag on Ctrl-C and SIGTERM; after SIGKILL everything up to the last closed split
-(one second of wall time by default) reads back (see :mod:`fliptail_control.bagfile`).
+(one second of wall time by default) reads back (see :mod:`fliptail_control.runs.bag_writer`).
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import sys
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from fliptail_control.bagfile import SplitBagWriter
-from fliptail_sim import ros_common as rc
+from fliptail_control.runs.bag_writer import SplitBagWriter
+from fliptail_sim.ros import plumbing as rc
 
 #: The stack's topics: name -> (type, latched).
 STACK_TOPICS: dict[str, tuple[str, bool]] = {

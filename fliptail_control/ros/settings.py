@@ -8,10 +8,10 @@ from __future__ import annotations
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from fliptail_control.design import DEFAULT_KAPPA_RANGE, STRATEGIES, Design, design_from_settings
-from fliptail_sim import ros_common as rc
+from fliptail_control.theory.design import DEFAULT_KAPPA_RANGE, STRATEGIES, Design, design_from_settings
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.ros_common import body_from_node, declare_body
+from fliptail_sim.ros import plumbing as rc
+from fliptail_sim.ros.plumbing import body_from_node, declare_body
 
 __all__ = ["body_from_node", "declare_body", "declare_settings", "design_from_values", "settings_from_node"]
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fliptail_control.analysis import dominant_frequency, fit_harmonic, profile_errors, window_mean
+from fliptail_control.analysis.steady_state import dominant_frequency, fit_harmonic, profile_errors, window_mean
 
 JOINT_STATES = "/fliptail/joint_states"
 HEAD_VELOCITY = "/fliptail/head_velocity"

@@ -13,7 +13,7 @@ from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from fliptail_sim import ros_common as rc
+from fliptail_sim.ros import plumbing as rc
 
 DESIGNER = f"{rc.NS}/{rc.DESIGNER}"
 SIMULATOR = f"{rc.NS}/{rc.SIMULATOR}"
