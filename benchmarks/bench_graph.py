@@ -18,22 +18,27 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
 
 import numpy as np
 
+from fliptail_control.app.processes import stop_processes
+
 ECHO = r"""
 import sys, time, rclpy
 from sensor_msgs.msg import JointState
 from geometry_msgs.msg import TwistStamped
+from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
+from fliptail_sim.ros import spinning
 role, count, lane = sys.argv[1], int(sys.argv[2]), sys.argv[3] == 'lane'
 rclpy.init()
 node = rclpy.create_node('echo_' + role)
 topics = ('/bench/cmd',) if role == 'a' else ('/bench/vel', '/bench/state')
-fast = rc.FastLane(node, topics) if lane else None
+fast = spinning.FastLane(node, topics) if lane else None
 spin_once = (lambda: fast.spin_once(1.0)) if lane else (lambda: rclpy.spin_once(node, timeout_sec=1.0))
 if role == 'b':
     pub = node.create_publisher(JointState, '/bench/cmd', rc.STREAM_QOS)
@@ -57,7 +62,7 @@ else:
     while ps.get_subscription_count() == 0 or node.count_publishers('/bench/cmd') == 0:
         spin_once()
     time.sleep(1.0)
-    names = rc.joint_names(5)
+    names = wire.joint_names(5)
     def send(k):
         v = TwistStamped(); v.header.stamp = rc.stamp_from_ns(k); pv.publish(v)
         s = JointState(); s.header.stamp = v.header.stamp; s.name = names; s.position = [0.1] * 5; s.velocity = [0.2] * 5
@@ -82,17 +87,12 @@ def env(domain: int) -> dict[str, str]:
 
 def stop(p: subprocess.Popen) -> None:
     """SIGTERM, and SIGKILL if it has not gone within 10 s."""
-    p.terminate()
-    try:
-        p.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.wait()
+    stop_processes([p], grace=10.0, signals=(signal.SIGTERM, signal.SIGKILL))
 
 
 def echo_rate(count: int, domain: int, spin: str = "executor") -> float:
     """Round trips/s of the two-process echo; ``spin`` = executor (plain rclpy: the baseline) or lane (ros_common.FastLane)."""
-    b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0", spin], env=env(domain))
+    b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0", spin], env=env(domain), start_new_session=True)
     try:
         out = subprocess.run([sys.executable, "-c", ECHO, "a", str(count), spin], env=env(domain), capture_output=True, text=True,
                              timeout=600, check=True)
@@ -108,7 +108,7 @@ def closed_loop_rate(seconds: float, domain: int) -> float:
 
     params = str(Path(__file__).resolve().parents[1] / "config" / "fliptail.yaml")
     ctl = subprocess.Popen([sys.executable, "-m", "fliptail_control.ros.controller_node", "--ros-args", "--params-file", params],
-                           env=env(domain), stderr=subprocess.DEVNULL)
+                           env=env(domain), stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         sim = subprocess.run([sys.executable, "-m", "fliptail_sim.ros.simulator_node", "--ros-args", "--params-file", params,
                               "-p", f"duration:={float(seconds)}"], env=env(domain), capture_output=True, text=True, timeout=1800,
@@ -121,7 +121,7 @@ def closed_loop_rate(seconds: float, domain: int) -> float:
 def up(domain: int, *args: str) -> dict:
     p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(domain), "--quiet", "--json",
                         "--no-offline", *args], capture_output=True, text=True, timeout=1800, check=True)
-    return json.loads(p.stdout[p.stdout.index("{\n"):])
+    return json.loads(p.stdout)
 
 
 def control_period_effect() -> list[tuple[str, float, float, float, float]]:

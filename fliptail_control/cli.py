@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.validation import BagError, ConfigError, FliptailError, positive
 
 
 def add_body_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,7 +41,7 @@ def _design_from_args(a: argparse.Namespace):
     body = body_from_args(a)
     if a.strategy == "stiffness":
         if a.alpha is None:
-            raise ValueError("--strategy stiffness needs --alpha (the fixed amplitude, rad)")
+            raise ConfigError("--strategy stiffness needs --alpha (the fixed amplitude, rad)")
         return design_stiffness(body, a.speed, a.alpha, a.eta, a.method)
     return design_amplitude(body, a.speed, a.eta, a.method, alpha=a.alpha)
 
@@ -100,7 +101,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     from fliptail_sim.plant import BilinearPlant
 
     if not (a.duration > 0 and math.isfinite(a.duration)):
-        raise ValueError(f"--duration must be > 0 s, got {a.duration}")
+        raise ConfigError(f"--duration must be > 0 s, got {a.duration}")
     d = _design_from_args(a)
     osc = d.oscillation
     plant = BilinearPlant(d.model) if a.model == "bilinear" else NonlinearFliptail(d.body)
@@ -140,7 +141,7 @@ def cmd_study(a: argparse.Namespace) -> int:
 
     alphas = tuple(a.alphas)
     if not alphas or not all(math.isfinite(x) and x > 0 for x in alphas):
-        raise ValueError(f"--alphas must be positive amplitudes in rad, got {a.alphas}")
+        raise ConfigError(f"--alphas must be positive amplitudes in rad, got {a.alphas}")
     rows = large_amplitude_study(alphas, a.eta, a.duration, a.plant_step, a.kappa)
     res = write_study(Path(a.out), rows)
     print(res["table"])
@@ -152,11 +153,11 @@ def cmd_analyze(a: argparse.Namespace) -> int:
     from fliptail_control.runs.run_analysis import analyze, format_reports, load_run, reports_json
 
     if not Path(a.bag).exists():
-        raise ValueError(f"no bag at {a.bag}")
+        raise BagError(f"no bag at {a.bag}")
     run = load_run(a.bag)
     reps = analyze(run, a.periods)
     if not reps:
-        raise ValueError(f"{a.bag} holds too few states to analyse")
+        raise BagError(f"{a.bag} holds too few states to analyse")
     if a.out:
         from fliptail_control.runs import plots
 
@@ -184,67 +185,85 @@ def cmd_record(a: argparse.Namespace) -> int:
     """Run the recorder node in this process: Ctrl-C and SIGTERM close the bag (rclpy's handlers)."""
     from fliptail_control.ros import recorder_node
 
-    _use_graph_domain(a.domain_id)
+    dom = client_domain(a)
+    os.environ["ROS_DOMAIN_ID"] = str(dom)  # the node reads the domain from its environment, as `ros2 run` would
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if Path(a.bag).exists() and not a.overwrite:
-        raise ValueError(f"{a.bag} exists; refusing to overwrite it (pass --overwrite)")
+        raise ConfigError(f"{a.bag} exists; refusing to overwrite it (pass --overwrite)")
     sim = "true" if a.clock == "sim" else "false"
     args = ["fliptail", "--ros-args", "-p", f"bag:={a.bag}", "-p", f"storage:={a.storage}", "-p", f"use_sim_time:={sim}",
-            "-p", f"split_seconds:={a.split_seconds}", "-p", f"overwrite:={str(a.overwrite).lower()}"]
+            "-p", f"split_seconds:={positive('--split-seconds', a.split_seconds, 's', ConfigError)}",
+            "-p", f"overwrite:={str(a.overwrite).lower()}"]
     if a.topics:
         args += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in a.topics) + "]"]
     return recorder_node.main(args)
 
 
 def cmd_up(a: argparse.Namespace) -> int:
-    from fliptail_control.app.up import up
+    from fliptail_control.app.up import UpOptions, up
 
-    return up(a)
-
-
-def _use_graph_domain(domain_id: int | None) -> None:
-    """Talk to the graph's domain (default: $ROS_DOMAIN_ID), discovery on localhost unless set."""
-    if domain_id is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(domain_id)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return up(UpOptions(
+        params=Path(a.params) if a.params else None, duration=a.duration, scenario=Path(a.scenario) if a.scenario else None,
+        domain_id=a.domain_id, mode=a.mode, control_rate=a.control_rate, seed=a.seed, model=a.model, quiet=a.quiet,
+        offline=not a.no_offline, json=a.json, record=Path(a.record) if a.record else None, overwrite=a.overwrite,
+        report=Path(a.report) if a.report else None,
+    ))
 
 
-def _ros_node(a: argparse.Namespace, name: str):
-    import rclpy
-    import rclpy.signals
-    from rclpy.node import Node
+def client_domain(a: argparse.Namespace) -> int:
+    """The graph's domain for a client command: --domain-id, else $ROS_DOMAIN_ID, else ROS's default 0."""
+    from fliptail_control.app.config import domain_id
 
-    _use_graph_domain(a.domain_id)
-    # Python's own Ctrl-C handling (KeyboardInterrupt)
-    rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    return Node(name)
+    return domain_id(os.environ, a.domain_id)
+
+
+class _Client:
+    """A GraphClient on the graph's domain, in an rclpy context of its own."""
+
+    def __init__(self, a: argparse.Namespace, name: str) -> None:
+        from rclpy.context import Context
+
+        from fliptail_control.ros.graph_client import GraphClient, ros_init_for_client
+
+        self.domain = client_domain(a)
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # as fliptail up's graph
+        self.context = Context()
+        ros_init_for_client(self.context, self.domain)
+        self.client = GraphClient(name, context=self.context)
+
+    def __enter__(self):
+        return self.client
+
+    def __exit__(self, *exc: object) -> None:
+        import rclpy
+
+        self.client.close()
+        rclpy.try_shutdown(context=self.context)
 
 
 def cmd_set_speed(a: argparse.Namespace) -> int:
-    import rclpy
+    from fliptail_sim import wire
 
-    from fliptail_control.ros.graph_client import DESIGN_TOPIC, Latest, decode_design, set_designer_parameters, spin_until
-
-    if not (math.isfinite(a.speed) and a.speed > 0):
-        raise ValueError(f"speed must be a finite number > 0 m/s, got {a.speed}")
-    values: dict[str, object] = {"target_speed": float(a.speed)}
+    speed = positive("speed", a.speed, "m/s", ConfigError)
+    values: dict[str, object] = {"target_speed": speed}
     if a.strategy:
         values["strategy"] = a.strategy
     if a.alpha is not None:
-        values["alpha"] = float(a.alpha)
-    node = _ros_node(a, "fliptail_set_speed")
-    try:
-        latest = Latest(node, DESIGN_TOPIC)
-        spin_until(node, lambda: latest.msg is not None, 5.0)
+        values["alpha"] = positive("--alpha", a.alpha, "rad", ConfigError)
+    timeout = positive("--timeout", a.timeout, "s", ConfigError)
+    with _Client(a, "fliptail_set_speed") as client:
+        latest = client.latest(wire.DESIGN)
+        client.spin_until(lambda: latest.msg is not None, 5.0)
         before = latest.count
-        ok, why = set_designer_parameters(node, values, timeout=a.timeout)
+        ok, why = client.set_designer(values, timeout=timeout)
         if not ok:
             if a.json:
                 print(json.dumps({"accepted": False, "reason": why}))
             else:
                 print(f"fliptail set-speed: refused: {why}", file=sys.stderr)
             return 1
-        spin_until(node, lambda: latest.count > before, 5.0)
-        design = decode_design(latest.msg) if latest.msg is not None else {}
+        client.spin_until(lambda: latest.count > before, 5.0)
+        design = latest.values()
         if a.json:
             print(json.dumps({"accepted": True, "design": design}, indent=2))
         else:
@@ -252,40 +271,32 @@ def cmd_set_speed(a: argparse.Namespace) -> int:
             if design:
                 print(format_design(design))
         return 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
 
 
 def cmd_status(a: argparse.Namespace) -> int:
-    import rclpy
+    from fliptail_sim import wire
 
-    from fliptail_control.ros.graph_client import DESIGN_TOPIC, SIM_STATUS, Latest, decode_design, decode_status, spin_until
-
-    node = _ros_node(a, "fliptail_status")
-    try:
-        design, status = Latest(node, DESIGN_TOPIC), Latest(node, SIM_STATUS)
-        spin_until(node, lambda: design.msg is not None and status.msg is not None, a.timeout)
+    timeout = positive("--timeout", a.timeout, "s", ConfigError)
+    with _Client(a, "fliptail_status") as client:
+        design, status = client.latest(wire.DESIGN), client.latest(wire.SIM_STATUS)
+        client.spin_until(lambda: design.msg is not None and status.msg is not None, timeout)
         if design.msg is None and status.msg is None:
-            print("fliptail status: no fliptail graph found in this ROS domain", file=sys.stderr)
+            print(f"fliptail status: no fliptail graph found in ROS domain {client_domain(a)}", file=sys.stderr)
             return 1
-        d = decode_design(design.msg) if design.msg is not None else None
-        s = decode_status(status.msg) if status.msg is not None else None
+        d = design.values() or None
+        st = status.values() or None
         if a.json:
-            print(json.dumps({"design": d, "simulator": s}, indent=2))
+            print(json.dumps({"design": d, "simulator": st}, indent=2))
             return 0
         if d:
             print(format_design(d))
-        if s:
-            print(f"simulator ({s['mode']}): t = {s['sim_time']:.2f} s, v = {s['speed']:.4f} m/s, average over the last "
-                  f"{s['average_window']:g} s {s['average_speed']:.4f} m/s")
-            print(f"  steps {int(s['steps'])}, commands {int(s['commands'])}, rejected {int(s['rejected'])}, "
-                  f"missing {int(s['missing'])}, late {int(s['late'])}, saturated {int(s['saturated'])}, "
-                  f"timeouts {int(s['timeouts'])}; latency p50 {s['latency_p50_ms']} ms, p99 {s['latency_p99_ms']} ms")
+        if st:
+            print(f"simulator ({st['mode']}): t = {st['sim_time']:.2f} s, v = {st['speed']:.4f} m/s, average over the last "
+                  f"{st['average_window']:g} s {st['average_speed']:.4f} m/s")
+            print(f"  steps {int(st['steps'])}, commands {int(st['commands'])}, rejected {int(st['rejected'])}, "
+                  f"missing {int(st['missing'])}, late {int(st['late'])}, saturated {int(st['saturated'])}, "
+                  f"timeouts {int(st['timeouts'])}; latency p50 {st['latency_p50_ms']} ms, p99 {st['latency_p99_ms']} ms")
         return 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -358,15 +369,16 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--params", default=None, help="ROS parameter file (default config/fliptail.yaml)")
     q.add_argument("--duration", type=float, default=None, help="simulated seconds (default 60, or the scenario's)")
     q.add_argument("--scenario", default=None, help="YAML file of timed designer changes (e.g. config/fig8.yaml)")
-    q.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "42")),
-                   help="ROS_DOMAIN_ID for the graph (default $ROS_DOMAIN_ID or 42); discovery stays on localhost")
+    q.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID for the graph (default $ROS_DOMAIN_ID, else ROS's default 0); discovery stays on localhost")
     q.add_argument("--mode", choices=("lockstep", "realtime"), default=None, help="simulator mode (default: the file's)")
     q.add_argument("--control-rate", type=float, default=None, help="control rate in Hz (default: the file's, 200)")
     q.add_argument("--seed", type=int, default=None, help="seed of the initial state (default: the file's)")
     q.add_argument("--model", choices=("bilinear", "nonlinear"), default=None, help="the simulated body (default: the file's)")
     q.add_argument("--quiet", action="store_true", help="no live line")
     q.add_argument("--no-offline", action="store_true", help="skip the offline closed-loop comparison at the end")
-    q.add_argument("--json", action="store_true", help="print the final report as JSON")
+    q.add_argument("--json", action="store_true", help="print the final report as one JSON document on stdout (human lines on stderr)")
+    q.add_argument("--report", default=None, metavar="FILE", help="also write the final report (JSON) to FILE")
     q.add_argument("--record", default=None, metavar="BAG", help="also record the run into this rosbag2 bag (MCAP)")
     q.add_argument("--overwrite", action="store_true", help="with --record: replace an existing bag")
     q.set_defaults(func=cmd_up)
@@ -390,7 +402,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = parser.parse_args(argv)
     try:
         return int(a.func(a))
-    except ValueError as exc:  # ModelError, AssumptionViolation, InfeasibleTarget, GainError
+    except FliptailError as exc:  # refused input (ModelError, InfeasibleTarget, ConfigError, ...); bugs keep their traceback
         print(f"fliptail {a.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -15,17 +15,19 @@ joint stiffness k_o = 2.5e-4 κ N·m/rad, resistive coefficients μ_n (normal), 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from fliptail_sim.model import FloatArray, LocomotorModel, ModelError
+from fliptail_sim.model import LocomotorModel
+from fliptail_sim.validation import FloatArray, ModelError, integer, nonnegative, positive
 
 #: k_o = STIFFNESS_PER_KAPPA * κ (N·m/rad), Section V.A.
 STIFFNESS_PER_KAPPA = 2.5e-4
+#: The most links per chain a body may have (the design's eigen-analysis stays fast and well conditioned).
+MAX_LINKS = 64
 
 
 @dataclass(frozen=True)
@@ -40,15 +42,10 @@ class FliptailParameters:
     kappa: float = 5.0
 
     def __post_init__(self) -> None:
-        if isinstance(self.n, bool) or int(self.n) != self.n or self.n < 2:
-            raise ModelError(f"n (links per chain) must be an integer ≥ 2, got {self.n!r}")
-        object.__setattr__(self, "n", int(self.n))
-        for name, allow_zero in (("m_o", False), ("l_o", False), ("mu_n", False), ("mu_t", True), ("kappa", False)):
-            x = float(getattr(self, name))
-            if not math.isfinite(x) or x < 0.0 or (x == 0.0 and not allow_zero):
-                bound = "≥ 0" if allow_zero else "> 0"
-                raise ModelError(f"{name} must be a finite number {bound}, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, x)
+        object.__setattr__(self, "n", integer("n (links per chain)", self.n, 2, MAX_LINKS, ModelError))
+        for name, unit in (("m_o", "kg"), ("l_o", "m"), ("mu_n", "N·s/m"), ("kappa", "")):
+            object.__setattr__(self, name, positive(name, getattr(self, name), unit, ModelError))
+        object.__setattr__(self, "mu_t", nonnegative("mu_t", self.mu_t, "N·s/m", ModelError))
         if self.mu_t >= self.mu_n:
             raise ModelError(
                 f"mu_t must be smaller than mu_n (anisotropic drag drives the swimmer), got "

@@ -13,44 +13,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from fliptail_sim.validation import AssumptionViolation, FloatArray, ModelError, finite, square_matrix
+
+__all__ = ["AssumptionViolation", "EigenData", "FloatArray", "LocomotorModel", "ModelError", "spectrum"]
 
 #: Relative tolerance used to decide that two eigenvalues (or two scores of (5)) coincide.
 TIE_TOLERANCE = 1e-9
-
-
-class ModelError(ValueError):
-    """A model was built from inconsistent data (shapes, non-finite numbers)."""
-
-
-class AssumptionViolation(ValueError):
-    """Assumption 2.1 fails; ``item`` names the failing item ('a' to 'e')."""
-
-    def __init__(self, item: str, reason: str) -> None:
-        self.item = item
-        self.reason = reason
-        super().__init__(f"Assumption 2.1({item}) fails: {reason}")
-
-
-def _square(name: str, value: ArrayLike, n: int | None) -> FloatArray:
-    a = np.array(value, dtype=float)
-    if a.ndim != 2 or a.shape[0] != a.shape[1]:
-        raise ModelError(f"{name} must be a square matrix, got shape {a.shape}")
-    if n is not None and a.shape[0] != n:
-        raise ModelError(f"{name} must be {n}x{n} like J, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ModelError(f"{name} contains NaN or infinity")
-    a.setflags(write=False)
-    return a
-
-
-def _scalar(name: str, value: float) -> float:
-    x = float(value)
-    if not np.isfinite(x):
-        raise ModelError(f"{name} must be a finite number, got {value!r}")
-    return x
 
 
 @dataclass(frozen=True)
@@ -90,16 +60,16 @@ class LocomotorModel:
     _J_inv: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        J = _square("J", self.J, None)
+        J = square_matrix("J", self.J, None, ModelError)
         n = J.shape[0]
         if n < 2:
             raise ModelError(f"the model needs at least 2 shape variables, got {n}")
         set_ = object.__setattr__
         set_(self, "J", J)
         for name in ("K_o", "Lam", "B", "C", "S", "Q"):
-            set_(self, name, _square(name, getattr(self, name), n))
-        set_(self, "mu", _scalar("mu", self.mu))
-        set_(self, "c", _scalar("c", self.c))
+            set_(self, name, square_matrix(name, getattr(self, name), n, ModelError))
+        set_(self, "mu", finite("mu", self.mu, error=ModelError))
+        set_(self, "c", finite("c", self.c, error=ModelError))
         if abs(np.linalg.det(self.B)) < 1e-300 or np.linalg.cond(self.B) > 1e12:
             raise ModelError("B must be invertible (τ = B⁻¹u)")
         try:
@@ -132,7 +102,7 @@ class LocomotorModel:
 
     def with_stiffness_compensation(self, k_c: float) -> LocomotorModel:
         """The closed-loop body under the extra term −k_c B Bᵀ θ in u: K_o → K_o + k_c B Bᵀ."""
-        k_c = _scalar("k_c", k_c)
+        k_c = finite("k_c", k_c, "N·m/rad", ModelError)
         return replace(self, K_o=self.K_o + k_c * (self.B @ self.B.T))
 
     def xi(self, theta: FloatArray) -> float:
@@ -155,7 +125,7 @@ class LocomotorModel:
             construction (D is stored as μ). c = 0 (no drag on the straight body, μ_t = 0) is
             allowed when C is positive definite, as (e) only asks ξ(θ) > 0 for θ ≠ 0.
         """
-        v_o = _scalar("v_o", v_o)
+        v_o = finite("v_o", v_o, "m/s", ModelError)
         J = self.J
         if not np.allclose(J, J.T, rtol=1e-12, atol=1e-15 * np.abs(J).max()):
             raise AssumptionViolation("a", "J is not symmetric")

@@ -12,7 +12,8 @@ from typing import Protocol
 
 import numpy as np
 
-from fliptail_sim.model import FloatArray, LocomotorModel
+from fliptail_sim.model import LocomotorModel
+from fliptail_sim.validation import FloatArray, ModelError, nonnegative, positive
 
 
 class Plant(Protocol):
@@ -30,7 +31,7 @@ def make_state(theta: FloatArray, dtheta: FloatArray, v: float, x: float = 0.0) 
     theta = np.asarray(theta, dtype=float)
     dtheta = np.asarray(dtheta, dtype=float)
     if theta.shape != dtheta.shape or theta.ndim != 1:
-        raise ValueError(f"θ and θ' must be vectors of equal length, got {theta.shape} and {dtheta.shape}")
+        raise ModelError(f"θ and θ' must be vectors of equal length, got {theta.shape} and {dtheta.shape}")
     return np.concatenate([theta, dtheta, [float(v), float(x)]])
 
 
@@ -45,10 +46,8 @@ def random_initial_state(n: int, seed: int | np.random.Generator, scale: float =
 
 def rk4_advance(f, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
     """Integrate x' = f(x, τ) over ``duration`` with equal RK4 substeps no longer than ``step``."""
-    if not (duration >= 0.0 and math.isfinite(duration)):
-        raise ValueError(f"duration must be finite and ≥ 0, got {duration!r}")
-    if not (step > 0.0 and math.isfinite(step)):
-        raise ValueError(f"integration step must be finite and > 0, got {step!r}")
+    duration = nonnegative("duration", duration, "s")
+    step = positive("integration step", step, "s")
     if duration == 0.0:
         return state.copy()
     k = max(1, math.ceil(duration / step - 1e-9))

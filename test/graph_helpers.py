@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from fliptail_control.app.processes import node_command, stop_processes
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "config" / "fliptail.yaml"
@@ -40,7 +41,7 @@ class Procs:
         return p
 
     def node(self, name: str, module: str, *params: str) -> subprocess.Popen:
-        args = [sys.executable, "-m", module, "--ros-args", "--params-file", str(PARAMS)]
+        args = node_command(module, ["--params-file", str(PARAMS)])
         for p in params:
             args += ["-p", p]
         return self.start(name, args)
@@ -63,16 +64,7 @@ class Procs:
         raise AssertionError(f"simulation did not reach t = {t} s within {timeout} s")
 
     def close(self) -> None:
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            alive = [p for p in self.procs.values() if p.poll() is None]
-            for p in alive:
-                try:
-                    os.killpg(p.pid, sig)
-                except ProcessLookupError:
-                    pass
-            end = time.monotonic() + 5
-            while time.monotonic() < end and any(p.poll() is None for p in alive):
-                time.sleep(0.05)
+        stop_processes(self.procs.values())
         for p in self.procs.values():
             for s in (p.stdout, p.stderr):
                 if s:

@@ -111,7 +111,7 @@ def test_gain_validation(body):
     g = design_amplitude(body, 0.3).gains().as_parameters()
     EntrainmentGains.from_parameters(g)
     for key, bad, msg in [("J", g["J"][:-1], "J must have 25"), ("R_dagger", [0.0] * 9, "R_dagger must have 10"),
-                          ("eta", math.nan, "eta must be finite"), ("eta", -1.0, "eta must be ≥ 0"),
+                          ("eta", math.nan, "eta must be a finite number"), ("eta", -1.0, "eta must be ≥ 0"),
                           ("omega", 0.0, "omega must be > 0"), ("n", 2.0, "n must be an integer"),
                           ("Lam", [math.inf] * 25, "Lam contains NaN")]:
         h = dict(g, **{key: bad})

@@ -20,6 +20,7 @@ from std_msgs.msg import Int64
 from std_srvs.srv import Trigger
 
 from fliptail_sim.ros import plumbing as rc
+from fliptail_sim.ros import spinning
 
 HOT, COLD, LATE = "/lane_test/hot", "/lane_test/cold", "/lane_test/late"
 
@@ -66,7 +67,7 @@ def test_every_hot_message_arrives_in_order(context):
 
     node.create_subscription(Int64, HOT, on_hot, rc.STREAM_QOS)
     pub = source.create_publisher(Int64, HOT, rc.STREAM_QOS)
-    with rc.FastLane(node, (HOT,)) as lane:
+    with spinning.FastLane(node, (HOT,)) as lane:
         assert matched(pub, lane)
         for k in range(500):  # a burst: several messages wait in the subscription at each wake-up
             pub.publish(Int64(data=k))
@@ -113,7 +114,7 @@ def test_services_timers_and_other_subscriptions_are_still_served(context):
     thread = threading.Thread(target=peer_spin, daemon=True)
     thread.start()
     try:
-        with rc.FastLane(node, (HOT, LATE)) as lane:
+        with spinning.FastLane(node, (HOT, LATE)) as lane:
             assert matched(pubs[HOT], lane) and matched(pubs[COLD], lane)
             assert spin_lane(lane, lambda: pubs[LATE].get_subscription_count() > 0), "the subscription made in a timer"
             assert client.wait_for_service(timeout_sec=10.0)
@@ -145,7 +146,7 @@ def test_shared_executor_and_done(context):
     ex = SingleThreadedExecutor(context=context)
     fired = [0]
     rc.wall_timer(node, 0.01, lambda: fired.__setitem__(0, fired[0] + 1))
-    with rc.FastLane(node, (HOT,), executor=ex) as lane:
+    with spinning.FastLane(node, (HOT,), executor=ex) as lane:
         lane.spin_until(lambda: fired[0] >= 5)
         assert 5 <= fired[0] <= 6  # stopped at done(), not spinning on
         before = fired[0]

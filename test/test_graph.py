@@ -26,7 +26,7 @@ def _up(procs: Procs, *args: str, timeout: float = 600) -> dict:
                            "--quiet", "--json", *args])
     out, err = p.communicate(timeout=timeout)
     assert p.returncode == 0, err[-3000:]
-    return json.loads(out[out.index("{\n"):])
+    return json.loads(out)
 
 
 def test_lockstep_matches_offline_and_design(procs):
@@ -58,7 +58,7 @@ def test_set_speed_mid_run_and_refusal(procs):
     assert t_set < duration - 30 * design["period_s"], f"set-speed took effect at t = {t_set} s, too late to judge the new design"
     out, err = up.communicate(timeout=600)
     assert up.returncode == 0, err[-3000:]
-    rep = json.loads(out[out.index("{\n"):])
+    rep = json.loads(out)
     assert rep["target_speed"] == pytest.approx(0.2)
     assert rep["average_speed_last_10_periods"] == pytest.approx(design["predicted_speed"], abs=0.004)
 
@@ -68,7 +68,7 @@ def test_malformed_command_rejected_and_controller_restart(procs):
     procs.node("controller", "fliptail_control.ros.controller_node")
     procs.node("simulator", "fliptail_sim.ros.simulator_node", "duration:=0.0", "command_timeout:=0.3")
     s = procs.wait_sim_time(15.0)
-    assert s["fallback"] == "False"
+    assert s["fallback"] is False
     # malformed commands from a foreign publisher: wrong length, NaN, wrong names
     pub = procs.start("pub", [sys.executable, "-c", _BAD_PUBLISHER])
     assert pub.wait(timeout=60) == 0, pub.stderr.read()
@@ -82,22 +82,23 @@ def test_malformed_command_rejected_and_controller_restart(procs):
     procs.procs["controller"].wait(timeout=10)
     time.sleep(4.0)
     s = procs.status()["simulator"]
-    assert s["fallback"] == "True" and s["timeouts"] >= 1 and s["missing"] > 0, s
+    assert s["fallback"] is True and s["timeouts"] >= 1 and s["missing"] > 0, s
     # restart: it re-entrains
     procs.node("controller2", "fliptail_control.ros.controller_node")
     t0 = procs.wait_sim_time(0.0)["sim_time"]
     s = procs.wait_sim_time(t0 + 35.0, timeout=600)
-    assert s["fallback"] == "False"
+    assert s["fallback"] is False
     assert s["average_speed"] == pytest.approx(0.3, abs=0.01), s
 
 
 _BAD_PUBLISHER = """
 import math, time, rclpy
 from sensor_msgs.msg import JointState
+from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 rclpy.init()
 n = rclpy.create_node('bad_publisher')
-pub = n.create_publisher(JointState, rc.TORQUE_COMMAND, rc.STREAM_QOS)
+pub = n.create_publisher(JointState, wire.TORQUE_COMMAND, rc.STREAM_QOS)
 end = time.monotonic() + 10
 while pub.get_subscription_count() == 0 and time.monotonic() < end:
     rclpy.spin_once(n, timeout_sec=0.1)

@@ -122,7 +122,7 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     w = tr.t >= 25.0 - rep.window_s - 1e-9  # the samples of the last 10 design periods
     assert rep.average_speed == pytest.approx(np.trapezoid(tr.v[w], tr.t[w]) / (tr.t[w][-1] - tr.t[w][0]), abs=1e-12)
     # `up` reports the simulator's average: displacement of x_o over its window (the window it states)
-    rep_up = json.loads(out[out.index("{\n"):])
+    rep_up = json.loads(out)
     wx = tr.t >= 25.0 - float(rep_up["simulator"]["average_window"]) - 1e-9
     assert rep_up["average_speed_last_10_periods"] == pytest.approx(
         (tr.x[wx][-1] - tr.x[wx][0]) / (tr.t[wx][-1] - tr.t[wx][0]), abs=1e-9)

@@ -1,4 +1,4 @@
-"""Steady-state measures of a recorded oscillation: mean speed and per-joint harmonic fit."""
+"""Steady-state measures of an oscillation (simulated or recorded): mean speed, per-joint harmonic fit, profile errors."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fliptail_sim.model import FloatArray
+from fliptail_sim.validation import FliptailError, FloatArray
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ def last_periods(t: FloatArray, period: float, count: int) -> slice:
     t = np.asarray(t, dtype=float)
     start = t[-1] - count * period
     if start < t[0] - 1e-9:
-        raise ValueError(f"the record ({t[-1] - t[0]:.3g} s) is shorter than {count} periods of {period:.3g} s")
+        raise FliptailError(f"the record ({t[-1] - t[0]:.3g} s) is shorter than {count} periods of {period:.3g} s")
     i0 = int(np.searchsorted(t, start - 1e-9))
     return slice(i0, t.size)
 
@@ -84,3 +84,42 @@ def window_mean(t: np.ndarray, v: np.ndarray, t_end: float, window: float) -> fl
     if i1 <= i0 or t[i1] - t[i0] < 0.5 * window:
         return float("nan")
     return float(np.trapezoid(v[i0 : i1 + 1], t[i0 : i1 + 1]) / (t[i1] - t[i0]))
+
+
+@dataclass(frozen=True)
+class SteadyProfile:
+    """The joint profile over the last whole periods of a record, fitted at its measured frequency.
+
+    ``amplitude_error_pct`` and ``phase_error_deg`` compare it with a design (None without one).
+    """
+
+    window: slice
+    omega: float  # measured, rad/s
+    fit: HarmonicFit
+    amplitude_error_pct: FloatArray | None
+    phase_error_deg: FloatArray | None
+
+
+def steady_profile(
+    t: FloatArray,
+    theta: FloatArray,
+    omega_design: float,
+    periods: int = 10,
+    amplitudes: FloatArray | None = None,
+    phases: FloatArray | None = None,
+) -> SteadyProfile:
+    """Fit θ over the last ``periods`` design periods at the frequency measured there (zero crossings of θ_n).
+
+    With the design's ``amplitudes`` and ``phases`` (rad) it also gives each joint's amplitude error (%) and
+    phase error (deg) against them. Raises :class:`~fliptail_sim.validation.FliptailError` when the
+    record is shorter than ``periods`` periods.
+    """
+    t = np.asarray(t, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    w = last_periods(t, 2 * math.pi / omega_design, periods)
+    om = dominant_frequency(t[w], theta[w, -1], omega_design)
+    fit = fit_harmonic(t[w], theta[w], om)
+    amp = ph = None
+    if amplitudes is not None and phases is not None:
+        amp, ph = profile_errors(fit, amplitudes, phases)
+    return SteadyProfile(w, om, fit, amp, ph)

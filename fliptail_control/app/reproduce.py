@@ -16,10 +16,11 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import yaml
 
-from fliptail_control.app.up import config_dir
+from fliptail_control.app.config import config_dir
 from fliptail_control.offline.paper import FIG7_PRINTED, TABLE_I_PRINTED
 from fliptail_control.runs.run_analysis import analyze, load_run, reports_json
 
@@ -40,27 +41,27 @@ def _params_file(base: Path, overrides: dict[str, float], out: Path) -> Path:
 
 
 def run_case(name: str, overrides: dict[str, float], duration: float | None, scenario: str | None, out: Path,
-             domain: int, progress: str) -> dict:
+             domain: int, progress: str) -> dict[str, Any]:
+    """One ``fliptail up --record`` run in its own process; its report (``--report``) and bag."""
     cfg = config_dir()
     params = _params_file(cfg / "fliptail.yaml", overrides, out / f"{name}.params.yaml")
     bag = out / "bags" / name
+    report = out / f"{name}.report.json"
     cmd = [sys.executable, "-m", "fliptail_control.cli", "up", "--params", str(params), "--domain-id", str(domain),
-           "--record", str(bag), "--overwrite", "--json", "--no-offline"]
+           "--record", str(bag), "--overwrite", "--report", str(report), "--no-offline"]
     if duration is not None:
         cmd += ["--duration", str(duration)]
     if scenario is not None:
         cmd += ["--scenario", str(cfg / scenario)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines = []
-    for line in p.stdout:  # type: ignore[union-attr]
-        lines.append(line)
+    assert p.stdout is not None and p.stderr is not None
+    for line in p.stdout:
         if line.startswith("t = "):
             print(f"\r{progress} {line.strip()[:60]}", end="", flush=True)
-    err = p.stderr.read()  # type: ignore[union-attr]
+    err = p.stderr.read()
     if p.wait() != 0:
         raise RuntimeError(f"case {name} failed: {err[-2000:]}")
-    out_text = "".join(lines)
-    return {"bag": str(bag), "up": json.loads(out_text[out_text.index("{\n"):])}
+    return {"bag": str(bag), "up": json.loads(report.read_text())}
 
 
 def reproduce(out: Path, domain: int = 60) -> Path:

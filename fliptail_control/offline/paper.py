@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fliptail_control.analysis.figures import new_figure, save
 from fliptail_control.theory.consistency import average_speed, average_speed_fbar, consistency_amplitude, consistent_speed
 from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_sim.fliptail import FliptailParameters
@@ -151,13 +152,8 @@ def format_fig7(curves: list[dict[str, object]]) -> str:
 
 
 def plot_fig2(curves: list[dict[str, object]], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, c in zip(axes, curves, strict=False):
+    fig, axes = new_figure(1, 2, figsize=(10, 4))
+    for ax, c in zip(axes[0], curves, strict=False):
         ax.plot(c["alpha"], c["f_exact"], "k-", lw=2, label="f(v_o, α) exact (7)")
         ax.plot(c["alpha"], c["f_bar"], "b--", lw=1, label="f̄(v_o, α) (10)")
         ax.axhline(c["v_o"], color="gray", ls=":", label=f"v_o = {c['v_o']} m/s")
@@ -168,19 +164,13 @@ def plot_fig2(curves: list[dict[str, object]], path: Path) -> Path:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle("Fig. 2: solution of v_o = f(v_o, α)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
     return path
 
 
 def plot_fig7(curves: list[dict[str, object]], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 5))
+    fig, axes = new_figure(figsize=(6, 5))
+    ax = axes[0, 0]
     for c in curves:
         (line,) = ax.plot(c["x"], c["f_exact"], lw=1.5, label=f"κ = {c['kappa']:g}")
         xi = c["intersection_exact"]
@@ -191,9 +181,7 @@ def plot_fig7(curves: list[dict[str, object]], path: Path) -> Path:
     ax.set_title(f"Fig. 7: v_o = f(v_o, α) at α = {FIG7_ALPHA} for κ = 1..5")
     ax.grid(True, alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
     return path
 
 

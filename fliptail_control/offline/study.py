@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fliptail_control.analysis.steady_state import dominant_frequency, fit_harmonic, last_periods, mean_speed_from_position, profile_errors
+from fliptail_control.analysis.figures import new_figure, save
+from fliptail_control.analysis.steady_state import fit_harmonic, mean_speed_from_position, steady_profile
 from fliptail_control.offline.closed_loop import simulate
 from fliptail_control.theory.consistency import consistent_speed
 from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw
@@ -64,17 +65,17 @@ def run_case(body: FliptailParameters, alpha: float, eta: float, duration: float
             diverged = True
             speeds[name] = math.nan
             continue
-        w = last_periods(tr.t, osc.period, 10)
-        speeds[name] = mean_speed_from_position(tr.t, tr.x, w)
+        prof = steady_profile(tr.t, tr.theta, osc.omega, 10, osc.amplitudes, osc.phases)
+        speeds[name] = mean_speed_from_position(tr.t, tr.x, prof.window)
         if name == "nonlinear":
-            om = dominant_frequency(tr.t[w], tr.theta[w, -1], osc.omega)
-            fit = fit_harmonic(tr.t[w], tr.theta[w], om)
-            fits = (om, fit, harmonic_share(tr.t[w], tr.theta[w], om))
+            w = prof.window
+            fits = (prof, harmonic_share(tr.t[w], tr.theta[w], prof.omega))
     if fits is None:
         nan = [math.nan] * body.n
         return StudyRow(alpha, v_o, speeds["bilinear"], math.nan, math.nan, osc.omega, math.nan, nan, nan, nan, True)
-    om, fit, share = fits
-    amp_err, ph_err = profile_errors(fit, osc.amplitudes, osc.phases)
+    prof, share = fits
+    assert prof.amplitude_error_pct is not None and prof.phase_error_deg is not None
+    om, amp_err, ph_err = prof.omega, prof.amplitude_error_pct, prof.phase_error_deg
     return StudyRow(
         alpha=alpha,
         designed_speed=v_o,
@@ -111,13 +112,9 @@ def format_table(rows: list[StudyRow]) -> str:
 
 
 def plot_study(rows: list[StudyRow], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     a = [r.alpha for r in rows]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    fig, grid = new_figure(1, 3, figsize=(13, 4))
+    axes = grid[0]
     axes[0].plot(a, [r.designed_speed for r in rows], "k--o", label="designed v_o")
     axes[0].plot(a, [r.bilinear_speed for r in rows], "b-s", label="bilinear body")
     axes[0].plot(a, [r.nonlinear_speed for r in rows], "r-^", label="nonlinear body")
@@ -136,9 +133,7 @@ def plot_study(rows: list[StudyRow], path: Path) -> Path:
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.suptitle("Large-amplitude study (Section V.D, μ_t = 0): the bilinear design on the nonlinear body")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
     return path
 
 

@@ -23,12 +23,16 @@ from sensor_msgs.msg import JointState
 
 from fliptail_control.ros.settings import declare_body, declare_settings, design_from_values, settings_from_node
 from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains, EntrainmentLaw, GainError
+from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
+from fliptail_sim.ros import spinning
 
 
 class ControllerNode(Node):
     def __init__(self) -> None:
-        super().__init__(rc.CONTROLLER, namespace=rc.NS)
+        super().__init__(wire.CONTROLLER, namespace=wire.NS)
+        self.containment = rc.Containment(self)
+        rc.contain_parameter_services(self, self.containment)
         body = declare_body(self)
         # η is both a design setting and a gain: the gain parameter serves as the setting
         declare_settings(self, read_only=True, skip=("eta",))
@@ -41,9 +45,10 @@ class ControllerNode(Node):
             self.declare_parameter(name, initial[name], desc)
         self.law = EntrainmentLaw(EntrainmentGains.from_parameters(self._gain_values()))
         if self.law.n != body.n:
-            raise ValueError(f"gains are for n = {self.law.n} joints, the body has n = {body.n}")
+            raise GainError(f"gains are for n = {self.law.n} joints, the body has n = {body.n}")
+        self.spinner = rc.declare_spinner(self)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.names = rc.joint_names(self.law.n)
+        self.names = wire.joint_names(self.law.n)
         self._vel: OrderedDict[int, float] = OrderedDict()
         self._pending: OrderedDict[int, JointState] = OrderedDict()
         self.answered = 0
@@ -51,7 +56,7 @@ class ControllerNode(Node):
             0, 100, "torque_command readers to match before the state subscriptions open (simulator, plus a recorder): "
             "no command is published unread", read_only=True))
         self.command_readers = int(self.get_parameter("wait_for_command_readers").value)
-        self.pub = rc.publisher(self, JointState, rc.TORQUE_COMMAND, rc.STREAM_QOS)
+        self.pub = rc.publisher(self, JointState, wire.TORQUE_COMMAND, rc.STREAM_QOS)
         # A lockstep simulator starts when it has matched this node's state subscription, so opening it only
         # after the command's readers are matched means that the first command already reaches all of them.
         self._gate = rc.wall_timer(self, 0.01, self._open_when_matched)
@@ -65,8 +70,9 @@ class ControllerNode(Node):
             return
         self.destroy_timer(self._gate)
         self._gate = None
-        rc.subscription(self, TwistStamped, rc.HEAD_VELOCITY, self._on_velocity, rc.STREAM_QOS)
-        rc.subscription(self, JointState, rc.JOINT_STATES, self._on_state, rc.STREAM_QOS)
+        guard = self.containment.guard
+        rc.subscription(self, TwistStamped, wire.HEAD_VELOCITY, guard("head velocity", self._on_velocity), rc.STREAM_QOS)
+        rc.subscription(self, JointState, wire.JOINT_STATES, guard("joint state", self._on_state), rc.STREAM_QOS)
 
     def _gain_values(self, overrides: dict[str, object] | None = None) -> dict[str, object]:
         vals = {name: self.get_parameter(name).value for name in GAIN_NAMES}
@@ -82,7 +88,7 @@ class ControllerNode(Node):
             if gains.n != len(self.names):
                 raise GainError(f"n = {gains.n} does not match the body's {len(self.names)} joints")
             law = EntrainmentLaw(gains)
-        except (GainError, ValueError, TypeError) as exc:
+        except GainError as exc:
             self.get_logger().warning(f"refused gain set: {exc}")
             return SetParametersResult(successful=False, reason=f"refused gain set: {exc}")
         self.law = law  # one assignment: the next state sees the whole new set
@@ -91,7 +97,7 @@ class ControllerNode(Node):
 
     # Exact-time pairing of the two state topics (like message_filters' TimeSynchronizer).
     def _on_velocity(self, msg: TwistStamped) -> None:
-        ns = rc.ns_from_stamp(msg.header.stamp)
+        ns = wire.ns_from_stamp(msg.header.stamp)
         self._vel[ns] = msg.twist.linear.x
         while len(self._vel) > 100:
             self._vel.popitem(last=False)
@@ -100,7 +106,7 @@ class ControllerNode(Node):
             self._answer(state, msg.twist.linear.x)
 
     def _on_state(self, msg: JointState) -> None:
-        ns = rc.ns_from_stamp(msg.header.stamp)
+        ns = wire.ns_from_stamp(msg.header.stamp)
         v = self._vel.get(ns)
         if v is None:
             self._pending[ns] = msg
@@ -128,8 +134,7 @@ class ControllerNode(Node):
 def _spin(node: ControllerNode) -> None:
     # the two state streams and /clock (use_sim_time) on the fast lane; parameters (the designer's pushes)
     # and timers through the executor
-    with rc.FastLane(node, (rc.JOINT_STATES, rc.HEAD_VELOCITY, "/clock")) as lane:
-        lane.spin_until()
+    spinning.spin_node(node, node.spinner, (wire.JOINT_STATES, wire.HEAD_VELOCITY, wire.CLOCK))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -15,7 +15,6 @@ Its parameters ``target_speed``, ``strategy`` (amplitude | stiffness), ``alpha``
 
 from __future__ import annotations
 
-import json
 import threading
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -28,9 +27,11 @@ from rclpy.parameter import Parameter
 
 from fliptail_control.ros.settings import SETTINGS, declare_body, declare_settings, design_from_values, settings_from_node
 from fliptail_control.theory.design import Design
+from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
+from fliptail_sim.validation import FliptailError
 
-CONTROLLER_SET = f"{rc.NS}/{rc.CONTROLLER}/set_parameters_atomically"
+CONTROLLER_SET = f"{wire.CONTROLLER_NODE}/set_parameters_atomically"
 
 
 def design_message(design: Design) -> DiagnosticStatus:
@@ -38,7 +39,7 @@ def design_message(design: Design) -> DiagnosticStatus:
     st = DiagnosticStatus(name="fliptail/natural_oscillation", hardware_id="fliptail_designer", level=DiagnosticStatus.OK)
     st.message = (f"v_o {s['v_o']:.4g} m/s, period {s['period_s']:.4g} s, α {s['alpha']:.4g} rad, "
                   f"κ_eff {s['kappa_eff']:.4g} ({s['strategy']})")
-    st.values = [KeyValue(key=k, value=json.dumps(v)) for k, v in s.items()]
+    st.values = [KeyValue(key=k, value=v) for k, v in wire.encode_values(s)]
     return st
 
 
@@ -49,7 +50,9 @@ def gain_parameters(design: Design) -> list:
 
 class DesignerNode(Node):
     def __init__(self) -> None:
-        super().__init__(rc.DESIGNER, namespace=rc.NS)
+        super().__init__(wire.DESIGNER, namespace=wire.NS)
+        self.containment = rc.Containment(self)
+        rc.contain_parameter_services(self, self.containment)
         self.body = declare_body(self)
         declare_settings(self, read_only=False)
         self.declare_parameter("push_timeout", 3.0, rc.float_range(0.1, 60.0, "s to wait for the controller"))
@@ -108,7 +111,7 @@ class DesignerNode(Node):
         values.update(changes)
         try:
             design = design_from_values(self.body, values)
-        except ValueError as exc:
+        except FliptailError as exc:
             reason = f"refused {changes}: {exc}"
             self.get_logger().warning(reason)
             return SetParametersResult(successful=False, reason=reason)

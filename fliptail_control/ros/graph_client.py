@@ -1,97 +1,118 @@
 """Client side of the running graph: what ``ros2 param set`` / ``ros2 topic echo`` would do.
 
-Used by ``fliptail set-speed``, ``fliptail status`` and the entry script's monitor.
+A :class:`GraphClient` is a node of its own with plain blocking methods (in the manner of
+nav2_simple_commander), spun by one executor that it owns. ``fliptail set-speed``,
+``fliptail status`` and the entry script's monitor use it.
 """
 
 from __future__ import annotations
 
-import json
 import time
+from collections.abc import Callable
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
-
-DESIGNER = f"{rc.NS}/{rc.DESIGNER}"
-SIMULATOR = f"{rc.NS}/{rc.SIMULATOR}"
-SIM_STATUS = f"{SIMULATOR}/status"
-DESIGN_TOPIC = f"{DESIGNER}/natural_oscillation"
-
-
-def decode_design(msg: DiagnosticStatus) -> dict[str, object]:
-    return {kv.key: json.loads(kv.value) for kv in msg.values}
-
-
-def decode_status(msg: DiagnosticStatus) -> dict[str, object]:
-    out: dict[str, object] = {}
-    for kv in msg.values:
-        try:
-            out[kv.key] = float(kv.value) if kv.key not in ("mode", "model", "fallback") else kv.value
-        except ValueError:
-            out[kv.key] = kv.value
-    return out
-
-
-def spin_until(node: Node, cond, timeout: float) -> bool:
-    import rclpy
-
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        rclpy.spin_once(node, timeout_sec=0.05)
-    return bool(cond())
-
-
-def set_node_parameters(node: Node, target: str, values: dict[str, object], timeout: float = 30.0,
-                        label: str | None = None) -> tuple[bool, str]:
-    """Set parameters of the node ``target`` (full name): one through ``set_parameters``, several atomically. (ok, reason).
-
-    ``label`` names the node in the reasons (default: its full name).
-    """
-    label = label or target
-    import rclpy
-
-    params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-    if len(params) == 1:
-        cli = node.create_client(SetParameters, f"{target}/set_parameters")
-        req = SetParameters.Request(parameters=params)
-    else:
-        cli = node.create_client(SetParametersAtomically, f"{target}/set_parameters_atomically")
-        req = SetParametersAtomically.Request(parameters=params)
-    try:
-        if not cli.wait_for_service(timeout_sec=min(timeout, 10.0)):
-            return False, f"{label} is not running in this ROS domain"
-        fut = cli.call_async(req)
-        rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
-        if not fut.done():
-            return False, f"{label} did not answer within {timeout:g} s"
-        res = fut.result()
-        results = res.results if hasattr(res, "results") else [res.result]
-        for r in results:
-            if not r.successful:
-                return False, r.reason
-        return True, ""
-    finally:
-        node.destroy_client(cli)
-
-
-def set_designer_parameters(node: Node, values: dict[str, object], timeout: float = 30.0) -> tuple[bool, str]:
-    """Set designer parameters (see ``set_node_parameters``)."""
-    return set_node_parameters(node, DESIGNER, values, timeout, label=f"the designer ({DESIGNER})")
+from fliptail_sim.ros.spinning import make_executor
 
 
 class Latest:
-    """Keeps the last message of a latched DiagnosticStatus topic."""
+    """Keeps the last message of a latched DiagnosticStatus topic, and how many came."""
 
     def __init__(self, node: Node, topic: str) -> None:
         self.msg: DiagnosticStatus | None = None
         self.count = 0
+        self._decoded: tuple[int, dict[str, Any]] = (0, {})
         node.create_subscription(DiagnosticStatus, topic, self._cb, rc.LATCHED_QOS)
 
     def _cb(self, msg: DiagnosticStatus) -> None:
         self.msg = msg
         self.count += 1
+
+    def values(self) -> dict[str, Any]:
+        """The last message's values (decoded once per message); empty before the first."""
+        if self.msg is None:
+            return {}
+        if self._decoded[0] != self.count:
+            self._decoded = (self.count, wire.decode_values(self.msg.values))
+        return self._decoded[1]
+
+
+class GraphClient:
+    """A node that talks to the fliptail graph: parameters of its nodes, its latched descriptions."""
+
+    def __init__(self, name: str, namespace: str = "", context: Context | None = None) -> None:
+        self.node = Node(name, namespace=namespace, context=context)
+        self.executor = make_executor("events", self.node.context)
+        self.executor.add_node(self.node)
+
+    def spin_once(self, timeout: float = 0.05) -> None:
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
+        """Spin until ``cond()`` holds or ``timeout`` seconds pass; whether it holds."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.spin_once(min(0.05, max(0.0, end - time.monotonic())))
+        return bool(cond())
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.spin_once(min(0.05, max(0.0, end - time.monotonic())))
+
+    def latest(self, topic: str) -> Latest:
+        return Latest(self.node, topic)
+
+    def set_parameters(self, target: str, values: dict[str, object], timeout: float = 30.0,
+                       label: str | None = None) -> tuple[bool, str]:
+        """Set parameters of the node ``target`` (full name): one through ``set_parameters``, several
+        through ``set_parameters_atomically``. Returns (accepted, reason); ``label`` names the node in reasons."""
+        label = label or target
+        params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        cli: Any
+        if len(params) == 1:
+            cli = self.node.create_client(SetParameters, f"{target}/set_parameters")
+            req: Any = SetParameters.Request(parameters=params)
+        else:
+            cli = self.node.create_client(SetParametersAtomically, f"{target}/set_parameters_atomically")
+            req = SetParametersAtomically.Request(parameters=params)
+        try:
+            if not cli.wait_for_service(timeout_sec=min(timeout, 10.0)):
+                return False, f"{label} is not running in this ROS domain"
+            fut = cli.call_async(req)
+            self.executor.spin_until_future_complete(fut, timeout_sec=timeout)
+            if not fut.done():
+                return False, f"{label} did not answer within {timeout:g} s"
+            res = fut.result()
+            results = res.results if hasattr(res, "results") else [res.result]
+            for r in results:
+                if not r.successful:
+                    return False, r.reason
+            return True, ""
+        finally:
+            self.node.destroy_client(cli)
+
+    def set_designer(self, values: dict[str, object], timeout: float = 30.0) -> tuple[bool, str]:
+        """Set designer parameters (see :meth:`set_parameters`)."""
+        return self.set_parameters(wire.DESIGNER_NODE, values, timeout, label=f"the designer ({wire.DESIGNER_NODE})")
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def ros_init_for_client(context: Context, domain: int) -> None:
+    """rclpy.init of ``context`` on ``domain`` for a command-line client: Python's own Ctrl-C handling (KeyboardInterrupt)."""
+    import rclpy
+    import rclpy.signals
+
+    rclpy.init(args=[], context=context, domain_id=domain, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)

@@ -13,18 +13,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from fliptail_control.runs.bag_writer import SplitBagWriter
+from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
-
-#: The stack's topics: name -> (type, latched).
-STACK_TOPICS: dict[str, tuple[str, bool]] = {
-    rc.JOINT_STATES: ("sensor_msgs/msg/JointState", False),
-    rc.HEAD_VELOCITY: ("geometry_msgs/msg/TwistStamped", False),
-    rc.TORQUE_COMMAND: ("sensor_msgs/msg/JointState", False),
-    f"{rc.NS}/{rc.DESIGNER}/natural_oscillation": ("diagnostic_msgs/msg/DiagnosticStatus", True),
-    f"{rc.NS}/{rc.SIMULATOR}/status": ("diagnostic_msgs/msg/DiagnosticStatus", True),
-    f"{rc.NS}/{rc.SIMULATOR}/markers": ("visualization_msgs/msg/MarkerArray", False),
-    "/clock": ("rosgraph_msgs/msg/Clock", False),
-}
+from fliptail_sim.ros import spinning
+from fliptail_sim.validation import ConfigError
 
 
 def get_message(msgtype: str) -> type:
@@ -37,20 +29,24 @@ def get_message(msgtype: str) -> type:
 
 class RecorderNode(Node):
     def __init__(self) -> None:
-        super().__init__("recorder", namespace=rc.NS)
+        super().__init__(wire.RECORDER, namespace=wire.NS)
+        self.containment = rc.Containment(self)
+        rc.contain_parameter_services(self, self.containment)
         self.declare_parameter("bag", "")
         self.declare_parameter("storage", "mcap")
         self.declare_parameter("topics", [""])
         self.declare_parameter("split_seconds", 1.0)
         self.declare_parameter("overwrite", False)
+        self.spinner = rc.declare_spinner(self)
         g = self.get_parameter
         bag = str(g("bag").value)
         if not bag:
-            raise ValueError("the recorder needs a bag directory: -p bag:=DIR")
+            raise ConfigError("the recorder needs a bag directory: -p bag:=DIR")
         self.writer = SplitBagWriter(bag, str(g("storage").value), float(g("split_seconds").value), bool(g("overwrite").value))
-        wanted = [t for t in g("topics").value if t] or list(STACK_TOPICS)
+        wanted = [t for t in g("topics").value if t] or [t.name for t in wire.STACK_TOPICS]
         self.topics = wanted
-        self.pending = {t: STACK_TOPICS.get(t) for t in wanted}
+        known = {t.name: (t.msgtype, t.latched) for t in wire.STACK_TOPICS}
+        self.pending = {t: known.get(t) for t in wanted}
         self.count = 0
         rc.wall_timer(self, 0.2, self._tick)
         self._tick()
@@ -66,7 +62,7 @@ class RecorderNode(Node):
             self.writer.write(topic, self.get_clock().now().nanoseconds, data)
             self.count += 1
 
-        self.create_subscription(cls, topic, on_msg, qos, raw=True)
+        self.create_subscription(cls, topic, self.containment.guard(f"recording {topic}", on_msg), qos, raw=True)
 
     def _tick(self) -> None:
         """Subscribe to topics as their types become known; rotate the open split."""
@@ -91,16 +87,11 @@ class RecorderNode(Node):
 
 def _spin(node: RecorderNode) -> None:
     # every recorded topic and /clock (the bag's time) on the fast lane: several messages a control step
-    with rc.FastLane(node, (*node.topics, "/clock")) as lane:
-        lane.spin_until()
+    spinning.spin_node(node, node.spinner, (*node.topics, wire.CLOCK))
 
 
 def main(args: list[str] | None = None) -> int:
-    try:
-        return rc.run_node(RecorderNode, args, _spin)
-    except FileExistsError as exc:
-        print(f"fliptail record: {exc}", file=sys.stderr)
-        return 2
+    return rc.run_node(RecorderNode, args, _spin)
 
 
 if __name__ == "__main__":

@@ -21,10 +21,12 @@ from pathlib import Path
 
 from ruamel.yaml import YAML
 
+from fliptail_sim.validation import BagError, ConfigError, positive
+
 STORAGES = ("mcap", "sqlite3")
 
 
-class BagExistsError(FileExistsError):
+class BagExistsError(ConfigError):
     """The bag directory exists and overwriting was not asked for."""
 
 
@@ -43,9 +45,8 @@ class SplitBagWriter:
         from rosbags.typesys import Stores, get_typestore
 
         if storage not in STORAGES:
-            raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
-        if not split_seconds > 0:
-            raise ValueError(f"split_seconds must be > 0, got {split_seconds}")
+            raise ConfigError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+        split_seconds = positive("split_seconds", split_seconds, "s", ConfigError)
         self.path = Path(path)
         if self.path.exists():
             if not overwrite:
@@ -68,10 +69,10 @@ class SplitBagWriter:
     def add_topic(self, topic: str, msgtype: str) -> None:
         if topic in self.topics:
             if self.topics[topic] != msgtype:
-                raise ValueError(f"{topic} is already recorded as {self.topics[topic]}, not {msgtype}")
+                raise BagError(f"{topic} is already recorded as {self.topics[topic]}, not {msgtype}")
             return
         if msgtype not in self.typestore.types:
-            raise ValueError(f"unknown message type {msgtype} (not in the ROS 2 Jazzy typestore)")
+            raise BagError(f"unknown message type {msgtype} (not in the ROS 2 Jazzy typestore)")
         self.topics[topic] = msgtype
         self.counts[topic] = 0
 
@@ -92,7 +93,7 @@ class SplitBagWriter:
             raise RuntimeError("the bag is closed")
         msgtype = self.topics.get(topic)
         if msgtype is None:
-            raise ValueError(f"topic {topic} was not added to the bag")
+            raise BagError(f"topic {topic} was not added to the bag")
         sp = self.split or self._open_split()
         conn = sp.connections.get(topic)
         if conn is None:

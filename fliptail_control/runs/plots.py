@@ -10,32 +10,16 @@ from pathlib import Path
 
 import numpy as np
 
+from fliptail_control.analysis.figures import FigureInfo, new_figure, save
 from fliptail_control.runs.run_analysis import RunData, SegmentReport
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> dict[str, object]:
-    labels = [{"title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel()} for ax in fig.axes]
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    _plt().close(fig)
-    return {"path": str(path), "axes": labels}
-
-
-def fig4_joint_angles(run: RunData, seg: SegmentReport, path: Path, periods: float = 3.0) -> dict[str, object]:
+def fig4_joint_angles(run: RunData, seg: SegmentReport, path: Path, periods: float = 3.0) -> FigureInfo:
     """θ_i(t) in steady state over the last periods of a segment, with the designed amplitudes (Fig. 4)."""
-    plt = _plt()
     period = 1.0 / seg.frequency_hz
     sel = (run.t >= seg.end - periods * period) & (run.t <= seg.end)
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, axes = new_figure(figsize=(8, 4.5))
+    ax = axes[0, 0]
     for i in range(run.n):
         ax.plot(run.t[sel], np.degrees(run.theta[sel, i]), label=f"θ_{i + 1}  ({seg.amplitudes_deg[i]:.1f}°)")
     ax.set_xlabel("time [s]")
@@ -43,13 +27,12 @@ def fig4_joint_angles(run: RunData, seg: SegmentReport, path: Path, periods: flo
     ax.set_title("Fig. 4: closed-loop oscillations in steady state")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, ncol=2)
-    return _save(fig, path)
+    return save(fig, path)
 
 
-def fig5_speed(runs: list[tuple[str, RunData, list[SegmentReport]]], path: Path) -> dict[str, object]:
+def fig5_speed(runs: list[tuple[str, RunData, list[SegmentReport]]], path: Path) -> FigureInfo:
     """v(t) with the target, one panel per run (Fig. 5)."""
-    plt = _plt()
-    fig, axes = plt.subplots(len(runs), 1, figsize=(8, 3.2 * len(runs)), squeeze=False)
+    fig, axes = new_figure(len(runs), 1, figsize=(8, 3.2 * len(runs)))
     for ax, (label, run, reps) in zip(axes[:, 0], runs, strict=True):
         ax.plot(run.tv, run.v, lw=0.8, label="head speed v(t)")
         for r in reps:
@@ -61,13 +44,12 @@ def fig5_speed(runs: list[tuple[str, RunData, list[SegmentReport]]], path: Path)
         ax.set_title(f"Fig. 5: {label}")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
-    return _save(fig, path)
+    return save(fig, path)
 
 
-def fig6_convergence(runs: list[tuple[str, RunData]], path: Path, seconds: float = 20.0) -> dict[str, object]:
+def fig6_convergence(runs: list[tuple[str, RunData]], path: Path, seconds: float = 20.0) -> FigureInfo:
     """θ_1(t) from the start for controllers with different η (Fig. 6)."""
-    plt = _plt()
-    fig, axes = plt.subplots(len(runs), 1, figsize=(8, 2.8 * len(runs)), squeeze=False, sharex=True)
+    fig, axes = new_figure(len(runs), 1, figsize=(8, 2.8 * len(runs)), sharex=True)
     for ax, (label, run) in zip(axes[:, 0], runs, strict=True):
         sel = run.t <= run.t[0] + seconds
         ax.plot(run.t[sel], np.degrees(run.theta[sel, 0]), lw=1)
@@ -75,15 +57,15 @@ def fig6_convergence(runs: list[tuple[str, RunData]], path: Path, seconds: float
         ax.set_title(f"Fig. 6: {label}")
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
-    return _save(fig, path)
+    return save(fig, path)
 
 
-def fig8_tracking(run: RunData, reps: list[SegmentReport], path: Path) -> dict[str, object]:
+def fig8_tracking(run: RunData, reps: list[SegmentReport], path: Path) -> FigureInfo:
     """Set-point tracking through the stiffness: v(t), its one-period average and each segment's target (Fig. 8)."""
     from fliptail_control.runs.run_analysis import moving_average
 
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, axes = new_figure(figsize=(9, 4))
+    ax = axes[0, 0]
     ax.plot(run.tv, run.v, lw=0.5, color="0.6", label="v(t)")
     period = 1.0 / reps[0].frequency_hz if reps else 1.0
     tm, m = moving_average(run.tv, run.v, period)
@@ -98,16 +80,16 @@ def fig8_tracking(run: RunData, reps: list[SegmentReport], path: Path) -> dict[s
     ax.set_title("Fig. 8: set-point tracking of the speed through κ (targets dashed)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save(fig, path)
 
 
-def fig3_snapshots(run: RunData, seg: SegmentReport, l_o: float, path: Path, label: str = "") -> dict[str, object]:
+def fig3_snapshots(run: RunData, seg: SegmentReport, l_o: float, path: Path, label: str = "") -> FigureInfo:
     """Body snapshots every quarter cycle in the last period of a segment, in the head frame (Fig. 3)."""
     from fliptail_sim.geometry import chain_points
 
-    plt = _plt()
     period = 1.0 / seg.frequency_hz
-    fig, axes = plt.subplots(1, 4, figsize=(12, 3), sharey=True)
+    fig, grid = new_figure(1, 4, figsize=(12, 3), sharey=True)
+    axes = grid[0]
     for k, ax in enumerate(axes):
         t = seg.end - period + k * period / 4
         i = int(np.argmin(np.abs(run.t - t)))
@@ -121,4 +103,4 @@ def fig3_snapshots(run: RunData, seg: SegmentReport, l_o: float, path: Path, lab
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("y [m]")
     fig.suptitle(f"Fig. 3: natural oscillation snapshots every 1/4 cycle {label}".strip())
-    return _save(fig, path)
+    return save(fig, path)

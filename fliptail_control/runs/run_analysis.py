@@ -9,24 +9,23 @@ plus the simulator's own wall-clock latency from its ``~/status``).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from fliptail_control.analysis.steady_state import dominant_frequency, fit_harmonic, profile_errors, window_mean
+from fliptail_sim import wire
+from fliptail_sim.validation import BagError
 
-JOINT_STATES = "/fliptail/joint_states"
-HEAD_VELOCITY = "/fliptail/head_velocity"
-TORQUE_COMMAND = "/fliptail/torque_command"
-DESIGN = "/fliptail/designer/natural_oscillation"
-STATUS = "/fliptail/simulator/status"
+JOINT_STATES, HEAD_VELOCITY, TORQUE_COMMAND, DESIGN, STATUS = (wire.JOINT_STATES, wire.HEAD_VELOCITY, wire.TORQUE_COMMAND,
+                                                                 wire.DESIGN, wire.SIM_STATUS)
 
 
-def _stamp(h) -> float:
-    return h.stamp.sec + h.stamp.nanosec * 1e-9
+def _stamp(h: Any) -> float:
+    return wire.seconds_from_stamp(h.stamp)
 
 
 @dataclass
@@ -62,7 +61,7 @@ def load_run(bag: Path | str) -> RunData:
     with AnyReader([Path(bag)], default_typestore=ts) as reader:
         conns = [c for c in reader.connections if c.topic in (JOINT_STATES, HEAD_VELOCITY, TORQUE_COMMAND, DESIGN, STATUS)]
         if not any(c.topic == JOINT_STATES for c in conns):
-            raise ValueError(f"{bag} has no {JOINT_STATES} topic: not a fliptail run")
+            raise BagError(f"{bag} has no {JOINT_STATES} topic: not a fliptail run")
         for conn, logtime, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
             if conn.topic == JOINT_STATES:
@@ -80,9 +79,9 @@ def load_run(bag: Path | str) -> RunData:
                 cs.append(_stamp(msg.header))
                 cl.append(logtime * 1e-9)
             elif conn.topic == DESIGN:
-                designs.append((logtime * 1e-9, {kv.key: json.loads(kv.value) for kv in msg.values}))
+                designs.append((logtime * 1e-9, wire.decode_values(msg.values)))
             else:
-                status.append((logtime * 1e-9, {kv.key: kv.value for kv in msg.values}))
+                status.append((logtime * 1e-9, wire.decode_values(msg.values)))
     # one message per stamp: lockstep re-sends a state (same stamp, same content) until it is answered
     order = np.unique(np.asarray(t), return_index=True)[1]
     vorder = np.unique(np.asarray(tv), return_index=True)[1]
@@ -188,7 +187,7 @@ def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
         def wall(key: str, last: dict = last) -> float | None:
             try:
                 return float(last[key])
-            except (KeyError, ValueError):
+            except (KeyError, TypeError, ValueError):
                 return None
 
         reports.append(SegmentReport(

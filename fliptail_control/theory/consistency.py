@@ -16,7 +16,6 @@ machine precision: an exact evaluation of (7) over one period, with no transient
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -26,21 +25,24 @@ from scipy.linalg import solve_banded
 from scipy.optimize import brentq
 
 from fliptail_control.theory.oscillation import NaturalOscillation, natural_oscillation
-from fliptail_sim.model import AssumptionViolation, LocomotorModel
+from fliptail_sim.model import LocomotorModel
+from fliptail_sim.validation import AssumptionViolation, InfeasibleTarget, choice, positive
+
+__all__ = [
+    "METHODS",
+    "InfeasibleTarget",
+    "average_speed",
+    "average_speed_fbar",
+    "consistency_amplitude",
+    "consistent_speed",
+    "speed_function",
+    "stiffness_for_speed",
+]
 
 Method = Literal["exact", "fbar"]
 METHODS: tuple[str, ...] = ("exact", "fbar")
 
 _MAX_HARMONICS = 4096
-
-
-class InfeasibleTarget(ValueError):
-    """No natural oscillation reaches the requested speed; ``reachable`` is the largest speed that is."""
-
-    def __init__(self, message: str, requested: float, reachable: float | None) -> None:
-        self.requested = requested
-        self.reachable = reachable
-        super().__init__(message)
 
 
 @dataclass(frozen=True)
@@ -118,11 +120,7 @@ def average_speed_fbar(model: LocomotorModel, v_o: float, alpha: float, osc: Nat
 
 def speed_function(method: str) -> Callable[..., float]:
     """f (``'exact'``) or f̄ (``'fbar'``)."""
-    if method == "exact":
-        return average_speed
-    if method == "fbar":
-        return average_speed_fbar
-    raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    return average_speed if choice("method", method, METHODS) == "exact" else average_speed_fbar
 
 
 def _first_crossing(g: Callable[[float], float], grid: np.ndarray, rising: bool) -> tuple[float, float] | None:
@@ -159,9 +157,7 @@ def consistency_amplitude(
     AssumptionViolation : Assumption 2.1 fails at v_o.
     """
     f = speed_function(method)
-    v_o = float(v_o)
-    if not (math.isfinite(v_o) and v_o > 0.0):
-        raise ValueError(f"target speed v_o must be a finite number > 0 m/s, got {v_o!r}")
+    v_o = positive("target speed v_o", v_o, "m/s")
     osc = natural_oscillation(model, v_o, 1.0)
     g = lambda a: f(model, v_o, a, osc) - v_o
     alphas = np.linspace(alpha_max / grid, alpha_max, grid)
@@ -223,9 +219,7 @@ def stiffness_for_speed(
     InfeasibleTarget : v_o is outside the speeds reachable in that k_c range; ``reachable`` is
         the largest speed reached (at whichever k_c in range gives it).
     """
-    v_o = float(v_o)
-    if not (math.isfinite(v_o) and v_o > 0.0):
-        raise ValueError(f"target speed v_o must be a finite number > 0 m/s, got {v_o!r}")
+    v_o = positive("target speed v_o", v_o, "m/s")
     f = speed_function(method)
 
     def g(k_c: float) -> float:

@@ -9,7 +9,6 @@ Three ways to pick the operating point (Section V.B-C):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,7 +24,8 @@ from fliptail_control.theory.consistency import (
 from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw
 from fliptail_control.theory.oscillation import NaturalOscillation, natural_oscillation
 from fliptail_sim.fliptail import STIFFNESS_PER_KAPPA, FliptailParameters
-from fliptail_sim.model import AssumptionViolation, LocomotorModel
+from fliptail_sim.model import LocomotorModel
+from fliptail_sim.validation import AssumptionViolation, FliptailError, choice, increasing_pair, nonnegative, positive
 
 STRATEGIES: tuple[str, ...] = ("amplitude", "stiffness")
 
@@ -33,13 +33,6 @@ STRATEGIES: tuple[str, ...] = ("amplitude", "stiffness")
 DEFAULT_KAPPA_RANGE: tuple[float, float] = (0.5, 10.0)
 #: Default largest amplitude α (rad) the amplitude strategy may use.
 DEFAULT_ALPHA_MAX = 3.0
-
-
-def _positive(name: str, x: float, unit: str) -> float:
-    v = float(x)
-    if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {x!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -124,7 +117,7 @@ def _alphas(model: LocomotorModel, v_o: float, alpha_max: float) -> tuple[float 
     for m in ("exact", "fbar"):
         try:
             out.append(consistency_amplitude(model, v_o, m, alpha_max))
-        except ValueError:
+        except FliptailError:
             out.append(None)
     return out[0], out[1]
 
@@ -143,15 +136,13 @@ def design_amplitude(
     Assumption 2.1 fails at v_o.
     """
     speed_function(method)
-    v_o = _positive("target speed", v_o, "m/s")
-    eta = float(eta)
-    if not (math.isfinite(eta) and eta >= 0):
-        raise ValueError(f"eta must be a finite number ≥ 0, got {eta!r}")
+    v_o = positive("target speed", v_o, "m/s")
+    eta = nonnegative("eta", eta)
     model = body.model()
     a_exact, a_fbar = _alphas(model, v_o, alpha_max)
     if alpha is None:
         alpha = consistency_amplitude(model, v_o, method, alpha_max)
-    osc = natural_oscillation(model, v_o, _positive("alpha", alpha, "rad"))
+    osc = natural_oscillation(model, v_o, positive("alpha", alpha, "rad"))
     return Design(body, "amplitude", v_o, 0.0, eta, method, osc, a_exact, a_fbar)
 
 
@@ -164,11 +155,9 @@ def design_stiffness(
     kappa_range: tuple[float, float] = DEFAULT_KAPPA_RANGE,
 ) -> Design:
     """Stiffness strategy: α fixed, k_c such that K_o + k_c B Bᵀ reaches v_o (Figs. 7-8)."""
-    v_o = _positive("target speed", v_o, "m/s")
-    alpha = _positive("alpha", alpha, "rad")
-    lo, hi = (_positive("kappa range bound", k, "") for k in kappa_range)
-    if lo >= hi:
-        raise ValueError(f"kappa range must be increasing, got {kappa_range}")
+    v_o = positive("target speed", v_o, "m/s")
+    alpha = positive("alpha", alpha, "rad")
+    lo, hi = increasing_pair("kappa range", kappa_range)
     model = body.model()
     k_c = stiffness_for_speed(
         model, v_o, alpha, STIFFNESS_PER_KAPPA * (lo - body.kappa), STIFFNESS_PER_KAPPA * (hi - body.kappa), method
@@ -181,8 +170,8 @@ def design_at_stiffness(
     body: FliptailParameters, kappa_eff: float, alpha: float, eta: float = 2.0, method: str = "exact"
 ) -> Design:
     """Fixed α and closed-loop κ_eff: v_o is the intersection of f(x, α) with y = x (Fig. 7)."""
-    kappa_eff = _positive("kappa_eff", kappa_eff, "")
-    alpha = _positive("alpha", alpha, "rad")
+    kappa_eff = positive("kappa_eff", kappa_eff, "")
+    alpha = positive("alpha", alpha, "rad")
     k_c = STIFFNESS_PER_KAPPA * (kappa_eff - body.kappa)
     model = body.model().with_stiffness_compensation(k_c)
     v_o = consistent_speed(model, alpha, method)
@@ -217,8 +206,8 @@ def design_from_settings(
     ``amplitude``: α solved at the body's κ (``alpha`` unused); ``stiffness``: α fixed at
     ``alpha``, k_c solved within ``kappa_range``.
     """
-    if strategy == "amplitude":
+    if choice("strategy", strategy, STRATEGIES) == "amplitude":
         return design_amplitude(body, target_speed, eta, method, alpha_max)
     if strategy == "stiffness":
         return design_stiffness(body, target_speed, alpha, eta, method, kappa_range)
-    raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+    raise AssertionError("unreachable")

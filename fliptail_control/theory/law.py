@@ -20,11 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from fliptail_control.theory.oscillation import NaturalOscillation
-from fliptail_sim.model import FloatArray, LocomotorModel
+from fliptail_sim.model import LocomotorModel
+from fliptail_sim.validation import FloatArray, GainError, finite, matrix
 
-
-class GainError(ValueError):
-    """A gain set for law (12) is inconsistent (lengths, shapes, non-finite numbers)."""
+__all__ = ["GAIN_NAMES", "EntrainmentGains", "EntrainmentLaw", "GainError"]
 
 
 #: Names of the gains, in the order of :meth:`EntrainmentGains.as_parameters`.
@@ -32,22 +31,11 @@ GAIN_NAMES: tuple[str, ...] = ("n", "J", "Lam", "B", "v_o", "k_c", "rho_o", "ome
 
 
 def _matrix(name: str, values: Sequence[float] | FloatArray, rows: int, cols: int) -> FloatArray:
-    a = np.asarray(values, dtype=float)
-    if a.size != rows * cols:
-        raise GainError(f"{name} must have {rows}x{cols} = {rows * cols} entries, got {a.size}")
-    if not np.all(np.isfinite(a)):
-        raise GainError(f"{name} contains NaN or infinity")
-    return a.reshape(rows, cols).copy()
+    return matrix(name, values, rows, cols, GainError).copy()
 
 
-def _finite(name: str, value: float) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError) as exc:
-        raise GainError(f"{name} must be a number, got {value!r}") from exc
-    if not math.isfinite(x):
-        raise GainError(f"{name} must be finite, got {value!r}")
-    return x
+def _finite(name: str, value: object) -> float:
+    return finite(name, value, error=GainError)
 
 
 @dataclass(frozen=True)

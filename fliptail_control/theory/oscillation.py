@@ -21,7 +21,8 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
-from fliptail_sim.model import FloatArray, LocomotorModel, ModelError
+from fliptail_sim.model import LocomotorModel
+from fliptail_sim.validation import FliptailError, FloatArray, ModelError, finite, positive
 
 ComplexArray = NDArray[np.complex128]
 
@@ -35,17 +36,11 @@ class Stability(str, Enum):
 
 
 def _check_amplitude(alpha: float) -> float:
-    a = float(alpha)
-    if not (math.isfinite(a) and a > 0.0):
-        raise ValueError(f"amplitude α = ‖z‖ must be a finite number > 0 (rad), got {alpha!r}")
-    return a
+    return positive("amplitude α = ‖z‖", alpha, "rad")
 
 
 def _check_speed(v_o: float) -> float:
-    v = float(v_o)
-    if not math.isfinite(v):
-        raise ValueError(f"v_o must be a finite speed in m/s, got {v_o!r}")
-    return v
+    return finite("v_o", v_o, "m/s")
 
 
 @dataclass(frozen=True)
@@ -140,7 +135,7 @@ def natural_oscillation(model: LocomotorModel, v_o: float, alpha: float = 1.0) -
     Raises
     ------
     AssumptionViolation : Assumption 2.1 fails at v_o.
-    ValueError : v_o or α not finite, α ≤ 0.
+    FliptailError : v_o or α not finite, α ≤ 0.
     """
     v_o = _check_speed(v_o)
     alpha = _check_amplitude(alpha)
@@ -168,7 +163,7 @@ def hurwitz_margin(lam: complex) -> float:
     """|Im λ|/√Re λ: by Lemma 6.1, s² + c s + λ is Hurwitz iff c exceeds this (Re λ > 0)."""
     lam = complex(lam)
     if not lam.real > 0.0:
-        raise ValueError(f"Lemma 6.1 needs Re(λ) > 0, got λ = {lam}")
+        raise FliptailError(f"Lemma 6.1 needs Re(λ) > 0, got λ = {lam}")
     return abs(lam.imag) / math.sqrt(lam.real)
 
 
@@ -189,8 +184,7 @@ def damped_stability(model: LocomotorModel, v_o: float, rho: float, tol: float =
     function does not use ρ_o; it classifies the roots of (6) directly (a root with real part
     within ``tol`` of zero counts as on the axis).
     """
-    if not math.isfinite(float(rho)):
-        raise ModelError(f"ρ must be finite, got {rho!r}")
+    finite("ρ", rho, "1/s", ModelError)
     re = damped_system_poles(model, v_o, rho).real
     if re.max() > tol:
         return Stability.UNSTABLE

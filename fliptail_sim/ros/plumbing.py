@@ -1,58 +1,36 @@
-"""Shared ROS plumbing: topic names, QoS, stamps, parameter declaration, node entry points.
+"""ROS plumbing the nodes share: endpoints with one event handler, steady timers, parameter
+descriptors, the body's parameters, and the ros2/examples ``main``.
 
-Only the nodes import this module (it imports rclpy); the mathematics never does.
+Names, QoS and the status codec are the wire contract's (:mod:`fliptail_sim.wire`).
 """
 
 from __future__ import annotations
 
 import sys
-import time
+import traceback
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor, TimeoutException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerGuardCondition
-from rclpy.subscription import Subscription
+from rclpy.qos import QoSProfile
 
-from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim import wire
+from fliptail_sim.fliptail import MAX_LINKS, FliptailParameters
+from fliptail_sim.validation import ConfigError, FliptailError, choice
 
-NS = "/fliptail"
-JOINT_STATES = f"{NS}/joint_states"
-HEAD_VELOCITY = f"{NS}/head_velocity"
-TORQUE_COMMAND = f"{NS}/torque_command"
-SIMULATOR = "simulator"
-CONTROLLER = "controller"
-DESIGNER = "designer"
-
-#: State and command streams: RELIABLE so that lockstep never loses the message it waits for, and
-#: a deep history (10 s at 200 Hz) so that a slower reader (recorder, monitor) loses nothing either:
-#: with KEEP_LAST a reliable writer drops what its slowest reader has not acknowledged past the depth.
-STREAM_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
-)
-#: Latched descriptions (design, status): a late joiner gets the last one.
-LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
-
-
-def joint_names(n: int) -> list[str]:
-    return [f"joint_{i + 1}" for i in range(n)]
+STREAM_QOS = wire.STREAM_QOS.profile()
+LATCHED_QOS = wire.LATCHED_QOS.profile()
 
 
 def stamp_from_ns(ns: int) -> Time:
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def ns_from_stamp(t: Time) -> int:
-    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+    sec, nanosec = wire.sec_nanosec(ns)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def _incompatible_qos_warning(node: Node, topic: str, other: str) -> Callable[[object], None]:
@@ -104,116 +82,176 @@ def int_range(lo: int, hi: int, description: str, read_only: bool = False) -> Pa
     )
 
 
-class FastLane:
-    """Spin a node with a fast lane for its high-rate subscriptions: those on the topics ``hot``.
+def choice_descriptor(choices: Sequence[str], description: str, read_only: bool = False) -> ParameterDescriptor:
+    """A string parameter that takes one of ``choices``: named in ``additional_constraints``, enforced by
+    :func:`contain_parameter_services` (rclpy itself enforces only ranges)."""
+    return ParameterDescriptor(description=f"{description} (one of {', '.join(choices)})", read_only=read_only,
+                               additional_constraints=f"one of: {', '.join(choices)}")
 
-    rclpy's executor rebuilds its whole wait set (every subscription, timer, service and event handler
-    of the node, in Python) on every wake-up and takes one message per wake-up; in the simulator and
-    controller (a dozen entities each, a thousand wake-ups a second in lockstep) that bookkeeping was a
-    large share of the step. A bare two-endpoint echo gains nothing from the lane within the noise
-    (``benchmarks/bench_graph.py`` prints both); the nodes here do.
 
-    The lane keeps one wait set of the node's handles, rebuilt only when the node's entities change.
-    When a hot subscription is ready, every message it holds is taken and its callback run at once (the
-    way ``rclpy.wait_for_message`` takes one). When anything else is ready (a service request, a due
-    timer, another subscription), the ordinary ``executor`` is drained, so it runs those callbacks as
-    usual; it is also drained every ``waitable_period`` wall seconds for the event handlers (QoS
-    events), which the lane does not wait on. One thread runs both, so callbacks never overlap.
+#: The ParameterType values a request may carry (rcl_interfaces/msg/ParameterType: NOT_SET .. STRING_ARRAY).
+_PARAMETER_TYPES = range(0, 10)
 
-    ``executor`` defaults to a new ``SingleThreadedExecutor``; a caller that also uses
-    ``rclpy.spin_once(node)`` elsewhere passes ``rclpy.get_global_executor()``.
+
+def _choices(desc: ParameterDescriptor) -> list[str] | None:
+    prefix = "one of: "
+    c = desc.additional_constraints
+    return [x.strip() for x in c[len(prefix):].split(",")] if c.startswith(prefix) else None
+
+
+def parameter_refusal(node: Node, msg: Any) -> str | None:
+    """Why a parameter message of a set request is refused before rclpy sees it (None if it may go on).
+
+    Catches what would otherwise kill the node or be answered without a useful reason: an empty or
+    undeclared name, a type code outside ParameterType, a string outside its declared choices.
     """
+    name = msg.name
+    if not name:
+        return "a parameter name must not be empty"
+    if msg.value.type not in _PARAMETER_TYPES:
+        return (f"parameter {name!r}: type {msg.value.type} is not a ParameterType (allowed 0..9: not set, bool, integer, "
+                "double, string, byte/bool/integer/double/string array)")
+    if not node.has_parameter(name):
+        names = ", ".join(sorted(n for n in node._parameters if not n.startswith("qos_overrides")))
+        return f"{node.get_fully_qualified_name()} has no parameter {name!r}; its parameters: {names}"
+    if msg.value.type == 4:  # a string: enforce declared choices
+        choices = _choices(node.describe_parameter(name))
+        if choices is not None and msg.value.string_value not in choices:
+            return f"parameter {name!r} must be one of {', '.join(choices)}, got {msg.value.string_value!r}"
+    return None
 
-    def __init__(self, node: Node, hot: Sequence[str], *, executor=None, waitable_period: float = 0.5) -> None:
+
+class Containment:
+    """Counts and throttled logs of what a node contained (malformed requests, failing callbacks)."""
+
+    def __init__(self, node: Node) -> None:
         self.node = node
-        self.hot = frozenset(hot)
-        self.waitable_period = waitable_period
-        self._own = executor is None
-        self.executor = SingleThreadedExecutor(context=node.context) if executor is None else executor
-        self.executor.add_node(node)
-        self._sigint = SignalHandlerGuardCondition(context=node.context)
-        self._key: tuple = ()
-        self._subs: list[Subscription] = []
-        self._hot_pointers: set[int] = set()
-        self._handles: list[tuple[Callable, object]] = []
-        self._wait_set = None
-        self._next_drain = 0.0  # first call: drain (the executor's own guard condition, timers not yet due)
+        self.counts: dict[str, int] = {"refused_requests": 0, "contained_errors": 0}
 
-    def _refresh(self) -> None:
-        """Rebuild the wait set when a subscription, timer, service, client or guard condition came or went."""
-        n = self.node
-        key = (list(n.subscriptions), list(n.timers), list(n.services), list(n.clients), list(n.guards))
-        if key == self._key:
-            return
-        self._key = key
-        subs, timers, services, clients, guards = key
-        self._subs = [s for s in subs if s.topic_name in self.hot]
-        self._hot_pointers = {s.handle.pointer for s in self._subs}
-        ws = _rclpy.WaitSet(len(subs), len(guards) + 1, len(timers), len(clients), len(services), 0, n.context.handle)
-        self._handles = ([(ws.add_subscription, s.handle) for s in subs] + [(ws.add_timer, t.handle) for t in timers]
-                         + [(ws.add_service, s.handle) for s in services] + [(ws.add_client, c.handle) for c in clients]
-                         + [(ws.add_guard_condition, g.handle) for g in guards] + [(ws.add_guard_condition, self._sigint.handle)])
-        self._wait_set = ws
+    def refused(self, reason: str) -> None:
+        self.counts["refused_requests"] += 1
+        self.node.get_logger().warning(f"refused request: {reason}", throttle_duration_sec=2.0)
 
-    def spin_once(self, timeout_sec: float) -> None:
-        """Wait up to ``timeout_sec``; run the hot messages at once and the rest through the executor."""
-        now = time.monotonic()
-        if now >= self._next_drain:
-            self.drain()
-            self._next_drain = now + self.waitable_period
-        self._refresh()
-        ws = self._wait_set
-        ws.clear_entities()
-        for add, handle in self._handles:
-            add(handle)
-        ws.wait(max(0, round(min(timeout_sec, self._next_drain - now) * 1e9)))
-        context = self.node.context
-        if not context.ok():  # Ctrl-C or SIGTERM during the wait: no callback may publish into a shut context
-            raise ExternalShutdownException()
-        ready = ws.get_ready_entities("subscription")
-        for sub in self._subs:
-            if sub.handle.pointer in ready:
-                with sub.handle:
-                    while context.ok() and (info := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                        sub.callback(info[0])
-        if (any(p not in self._hot_pointers for p in ready) or ws.get_ready_entities("timer")
-                or ws.get_ready_entities("service") or ws.get_ready_entities("client")):
-            self.drain()
-        elif ws.get_ready_entities("guard_condition"):
-            self._next_drain = 0.0  # Ctrl-C or a node's guard condition: let the executor see it
-
-    def spin_until(self, done: Callable[[], bool] = lambda: False) -> None:
-        """Spin until ``done()`` or shutdown."""
-        while rclpy.ok(context=self.node.context) and not done():
-            self.spin_once(self.waitable_period)
-
-    def drain(self, limit: int = 100) -> None:
-        """Run every callback of the executor that is ready now (at most ``limit``), without waiting."""
-        for _ in range(limit):
-            try:
-                handler, _entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=0.0)
-            except TimeoutException:
-                return
-            handler()
-            handler.result()  # re-raise what the callback raised
-
-    def close(self) -> None:
-        self._sigint.destroy()
-        if self._own:
-            self.executor.shutdown()
+    def error(self, where: str, exc: BaseException) -> None:
+        """An exception inside a callback: logged (a traceback unless it is a refusal), counted, the node goes on."""
+        self.counts["contained_errors"] += 1
+        if isinstance(exc, FliptailError):
+            self.node.get_logger().warning(f"{where}: {exc}", throttle_duration_sec=2.0)
         else:
-            self.executor.remove_node(self.node)
+            trace = "".join(traceback.format_exception(exc)).rstrip()
+            self.node.get_logger().error(f"{where} raised; the node goes on:\n{trace}", throttle_duration_sec=2.0)
 
-    def __enter__(self) -> FastLane:
-        return self
+    def guard(self, where: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """``fn`` with every exception contained (see :meth:`error`); the wrapper keeps ``fn``'s arity."""
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        def guarded(*args: Any) -> Any:
+            try:
+                return fn(*args)
+            except Exception as exc:
+                if not self.node.context.ok():
+                    raise  # shutting down: let the spinner see it
+                self.error(where, exc)
+                return None
+
+        return guarded
 
 
-def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spin: Callable[[Node], None] | None = None) -> int:
-    """The ros2/examples main(): init, spin, clean shutdown on Ctrl-C / SIGTERM / external shutdown."""
+def contain_parameter_services(node: Node, containment: Containment) -> None:
+    """Wrap the node's standard parameter services so that no request can take the node down.
+
+    A set request is checked with :func:`parameter_refusal` first (refused with the reason, nothing
+    changed); any exception from rclpy's handler is answered as a failure with its text (set
+    services) or an empty answer (get, describe, list), logged with throttling and counted.
+    """
+    from rcl_interfaces.msg import SetParametersResult
+    from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+
+    for srv in node.services:
+        original = srv.callback
+        kind = srv.srv_type
+        name = srv.srv_name
+
+        if kind is SetParameters:
+            def set_each(request: Any, response: Any, original: Callable = original) -> Any:
+                for p in request.parameters:
+                    why = parameter_refusal(node, p)
+                    if why is None:
+                        try:
+                            sub = SetParameters.Request(parameters=[p])
+                            why = None
+                            result = original(sub, SetParameters.Response()).results[0]
+                        except Exception as exc:
+                            containment.error(f"set_parameters({p.name!r})", exc)
+                            result = SetParametersResult(successful=False, reason=f"malformed request: {exc}")
+                    else:
+                        containment.refused(why)
+                        result = SetParametersResult(successful=False, reason=why)
+                    response.results.append(result)
+                return response
+
+            srv.callback = set_each
+        elif kind is SetParametersAtomically:
+            def set_all(request: Any, response: Any, original: Callable = original) -> Any:
+                for p in request.parameters:
+                    why = parameter_refusal(node, p)
+                    if why is not None:
+                        containment.refused(why)
+                        response.result = SetParametersResult(successful=False, reason=why)
+                        return response
+                try:
+                    return original(request, response)
+                except Exception as exc:
+                    containment.error("set_parameters_atomically", exc)
+                    response.result = SetParametersResult(successful=False, reason=f"malformed request: {exc}")
+                    return response
+
+            srv.callback = set_all
+        else:
+            def answer(request: Any, response: Any, original: Callable = original, name: str = name, kind: Any = kind) -> Any:
+                try:
+                    return original(request, response)
+                except Exception as exc:
+                    containment.error(name, exc)
+                    return kind.Response()
+
+            srv.callback = answer
+
+
+def declare_spinner(node: Node, default: str = "events") -> str:
+    """The read-only ``spinner`` parameter: how the node spins (see :mod:`fliptail_sim.ros.spinning`)."""
+    from fliptail_sim.ros.spinning import SPINNERS
+
+    value = node.declare_parameter("spinner", default, choice_descriptor(SPINNERS, "how the node spins", True)).value
+    return choice("spinner", value, SPINNERS, ConfigError)
+
+
+def declare_body(node: Node) -> FliptailParameters:
+    """Declare the read-only body parameters of Section V.A and build the body from them."""
+    d = FliptailParameters()
+    ro = True
+    node.declare_parameter("n", d.n, int_range(2, MAX_LINKS, "links per chain n (Section V.A)", ro))
+    node.declare_parameter("m_o", d.m_o, float_range(1e-6, 100.0, "link mass m_o, kg", ro))
+    node.declare_parameter("l_o", d.l_o, float_range(1e-6, 10.0, "half link length l_o, m", ro))
+    node.declare_parameter("mu_n", d.mu_n, float_range(1e-9, 100.0, "normal drag μ_n, N·s/m (0.5 reproduces Table I)", ro))
+    node.declare_parameter("mu_t", d.mu_t, float_range(0.0, 100.0, "tangential drag μ_t, N·s/m", ro))
+    node.declare_parameter("kappa", d.kappa, float_range(1e-6, 1e4, "body stiffness κ, k_o = 2.5e-4 κ N·m/rad", ro))
+    return body_from_node(node)
+
+
+def body_from_node(node: Node) -> FliptailParameters:
+    return FliptailParameters.from_mapping({k: node.get_parameter(k).value for k in FliptailParameters.FIELDS})
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spin: Callable[[Any], None] | None = None) -> int:
+    """The ros2/examples main(): init, spin, clean shutdown on Ctrl-C / SIGTERM / external shutdown.
+
+    A refused configuration (a :class:`~fliptail_sim.validation.FliptailError` while the node is built)
+    is one line on stderr and exit status 2; any other exception keeps its traceback.
+    """
+    from fliptail_sim.ros.spinning import interrupted
+
     rclpy.init(args=args)
+    context = rclpy.get_default_context()
     node = None
     code = 0
     try:
@@ -224,34 +262,15 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spi
             spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except _rclpy.RCLError:
-        if rclpy.ok():
-            raise
-        # a signal shut the context down while a callback was publishing: that is a shutdown, not a failure
-    except ValueError as exc:  # refused configuration: say what and exit non-zero
+    except FliptailError as exc:  # refused configuration: say what and exit non-zero
         print(f"fliptail: {exc}", file=sys.stderr)
         code = 2
+    except Exception as exc:
+        if not interrupted(exc, context):
+            raise
+        # a signal shut the context down while a callback was publishing: that is a shutdown, not a failure
     finally:
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
+        rclpy.try_shutdown()
     return code
-
-
-
-def declare_body(node: Node) -> FliptailParameters:
-    """Declare the read-only body parameters of Section V.A and build the body from them."""
-    d = FliptailParameters()
-    ro = True
-    node.declare_parameter("n", d.n, int_range(2, 64, "links per chain", ro))
-    node.declare_parameter("m_o", d.m_o, float_range(1e-6, 100.0, "link mass, kg", ro))
-    node.declare_parameter("l_o", d.l_o, float_range(1e-6, 10.0, "half link length, m", ro))
-    node.declare_parameter("mu_n", d.mu_n, float_range(1e-9, 100.0, "normal drag, N·s/m (0.5 reproduces Table I)", ro))
-    node.declare_parameter("mu_t", d.mu_t, float_range(0.0, 100.0, "tangential drag, N·s/m", ro))
-    node.declare_parameter("kappa", d.kappa, float_range(1e-6, 1e4, "body stiffness κ, k_o = 2.5e-4 κ N·m/rad", ro))
-    return body_from_node(node)
-
-
-def body_from_node(node: Node) -> FliptailParameters:
-    return FliptailParameters.from_mapping({k: node.get_parameter(k).value for k in FliptailParameters.FIELDS})

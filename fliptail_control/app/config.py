@@ -1,0 +1,225 @@
+"""What the entry script reads before it starts anything: parameter files, scenarios, the ROS environment.
+
+Every malformed input is refused here with a :class:`ConfigError` that names the file or variable,
+what was wrong and what is allowed, before a single process starts.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer, positive
+
+#: Designer settings a scenario step may set (``kappa_eff``: a stiffness request, Fig. 7).
+STEP_KEYS: tuple[str, ...] = ("target_speed", "kappa_eff", "strategy", "alpha", "eta", "method", "kappa_min", "kappa_max",
+                              "speed_loop")
+
+#: ROS's default domain when ROS_DOMAIN_ID is unset (rmw).
+DEFAULT_DOMAIN_ID = 0
+#: The largest ROS_DOMAIN_ID that maps to valid ports on every RMW (REP 2000 / DDS port mapping).
+MAX_DOMAIN_ID = 232
+
+
+def config_dir() -> Path:
+    """config/ of the source tree, or share/fliptail/config of an install."""
+    here = Path(__file__).resolve().parents[2] / "config"
+    if here.is_dir():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("fliptail")) / "config"
+    except (ImportError, LookupError, ValueError):
+        return Path(sys.prefix) / "share" / "fliptail" / "config"
+
+
+def read_yaml(path: Path, what: str) -> object:
+    """A YAML document from a file, or a ConfigError naming the file and the problem."""
+    if not path.exists():
+        raise ConfigError(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise ConfigError(f"{what} {path} is not a file")
+    try:
+        return yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"{what} {path} is not valid YAML: {first}") from exc
+
+
+def load_parameters(path: Path, node: str) -> dict[str, Any]:
+    """The parameters a node gets from a ROS parameter file (``/**`` then the node's own key)."""
+    data = read_yaml(path, "parameter file")
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"parameter file {path} must map node names to ros__parameters, got a {type(data).__name__}")
+    out: dict[str, Any] = {}
+    for key in ("/**", node, node.lstrip("/")):
+        entry = data.get(key)
+        if entry is None:
+            continue
+        params = entry.get("ros__parameters") if isinstance(entry, dict) else None
+        if not isinstance(params, dict):
+            raise ConfigError(f"parameter file {path}: {key} must hold a ros__parameters mapping")
+        out.update(params)
+    return out
+
+
+@dataclass(frozen=True)
+class ScenarioStep:
+    """Designer settings applied at sim time ``t``."""
+
+    t: float
+    values: dict[str, object]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    duration: float | None = None
+    steps: list[ScenarioStep] = field(default_factory=list)
+
+
+def _step(path: Path, k: int, raw: object) -> ScenarioStep:
+    where = f"scenario {path}, step {k + 1}"
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where} must be a mapping like {{t: 100.0, kappa_eff: 5.0}}, got {raw!r}")
+    if "t" not in raw:
+        raise ConfigError(f"{where} has no time t (s)")
+    try:
+        t = in_range("t", raw["t"], 0.0, 1e7, "s", ConfigError)
+    except FliptailError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
+    values = {str(k2): v for k2, v in raw.items() if k2 != "t"}
+    unknown = sorted(set(values) - set(STEP_KEYS))
+    if unknown:
+        raise ConfigError(f"{where} sets {', '.join(unknown)}; a step may set {', '.join(STEP_KEYS)}")
+    if not values:
+        raise ConfigError(f"{where} sets nothing; a step may set {', '.join(STEP_KEYS)}")
+    for key, v in values.items():
+        if key in ("strategy", "method"):
+            if not isinstance(v, str):
+                raise ConfigError(f"{where}: {key} must be a string, got {v!r}")
+        elif key == "speed_loop":
+            if not isinstance(v, bool):
+                raise ConfigError(f"{where}: speed_loop must be true or false, got {v!r}")
+        else:
+            try:
+                values[key] = positive(key, v, error=ConfigError) if key != "eta" else float(in_range(key, v, 0.0, 100.0))
+            except FliptailError as exc:
+                raise ConfigError(f"{where}: {exc}") from exc
+    return ScenarioStep(t, values)
+
+
+def load_scenario(path: Path) -> Scenario:
+    """A scenario file: ``duration`` (s, optional) and ``steps``, a list of {t, designer settings}.
+
+    Steps are sorted by time (stable: steps at the same time are applied in file order).
+    """
+    data = read_yaml(path, "scenario")
+    if not isinstance(data, dict):
+        raise ConfigError(f"scenario {path} must be a mapping with 'steps' (and optionally 'duration'), got "
+                          f"{'an empty file' if data is None else 'a ' + type(data).__name__}")
+    unknown = sorted(set(data) - {"duration", "steps"})
+    if unknown:
+        raise ConfigError(f"scenario {path} has unknown keys {', '.join(map(str, unknown))}; allowed: duration, steps")
+    raw_steps = data.get("steps", [])
+    if not isinstance(raw_steps, list):
+        raise ConfigError(f"scenario {path}: steps must be a list, got {type(raw_steps).__name__}")
+    steps = sorted((_step(path, k, s) for k, s in enumerate(raw_steps)), key=lambda s: s.t)
+    duration = data.get("duration")
+    if duration is not None:
+        duration = positive("duration", duration, "s", ConfigError) if not isinstance(duration, bool) else None
+        if duration is None:
+            raise ConfigError(f"scenario {path}: duration must be a number of seconds > 0, got {data.get('duration')!r}")
+    return Scenario(duration, steps)
+
+
+def check_steps_fit(scenario: Scenario, duration: float) -> None:
+    """Refuse a step that would come at or after the end of the run (it would never be applied)."""
+    late = [s.t for s in scenario.steps if s.t >= duration - 1e-9 and s.t > 0.0]
+    if late:
+        raise ConfigError(f"scenario steps at t = {', '.join(f'{t:g}' for t in late)} s come at or after the end of the "
+                          f"run ({duration:g} s) and would never be applied; lengthen --duration or drop them")
+
+
+# ---------------------------------------------------------------------------- ROS environment
+
+#: ROS 2 discovery ranges from the narrowest to the widest.
+DISCOVERY_RANGES: tuple[str, ...] = ("OFF", "LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
+
+
+def domain_id(env: Mapping[str, str], override: int | None = None) -> int:
+    """The ROS domain every command uses: ``override`` (--domain-id), else $ROS_DOMAIN_ID, else ROS's default 0."""
+    if override is not None:
+        return integer("--domain-id", override, 0, MAX_DOMAIN_ID, ConfigError)
+    raw = env.get("ROS_DOMAIN_ID", "").strip()
+    if not raw:
+        return DEFAULT_DOMAIN_ID
+    try:
+        value = int(raw)
+    except ValueError:
+        raise ConfigError(f"ROS_DOMAIN_ID must be a whole number in 0..{MAX_DOMAIN_ID}, got {raw!r}") from None
+    if not 0 <= value <= MAX_DOMAIN_ID:
+        raise ConfigError(f"ROS_DOMAIN_ID must be a whole number in 0..{MAX_DOMAIN_ID}, got {raw!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class GraphEnvironment:
+    """The environment the graph's processes get, and what the user should be told about it."""
+
+    env: dict[str, str]
+    domain: int
+    discovery: str
+    warnings: tuple[str, ...]
+
+
+def graph_environment(base: Mapping[str, str], override: int | None = None) -> GraphEnvironment:
+    """The children's environment: the resolved domain, discovery on localhost unless the user set it narrower.
+
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` stays OFF; any wider or unset range becomes LOCALHOST. Static
+    peers (``ROS_STATIC_PEERS``) are kept, as the user set them, and named in a warning: they make the
+    graph discoverable from those hosts.
+    """
+    dom = domain_id(base, override)
+    env = dict(base)
+    env["ROS_DOMAIN_ID"] = str(dom)
+    requested = base.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip().upper()
+    discovery = "OFF" if requested == "OFF" else "LOCALHOST"
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
+    warnings = []
+    if requested and requested not in DISCOVERY_RANGES:
+        warnings.append(f"ROS_AUTOMATIC_DISCOVERY_RANGE={requested!r} is not one of {', '.join(DISCOVERY_RANGES)}; using LOCALHOST")
+    elif requested in ("SUBNET", "SYSTEM_DEFAULT"):
+        warnings.append(f"ROS_AUTOMATIC_DISCOVERY_RANGE={requested} narrowed to LOCALHOST for the graph")
+    peers = base.get("ROS_STATIC_PEERS", "").strip()
+    if peers:
+        warnings.append(f"ROS_STATIC_PEERS={peers} is set: the graph is also discoverable from those peers")
+    return GraphEnvironment(env, dom, discovery, tuple(warnings))
+
+
+def client_environment() -> int:
+    """Point this process's rclpy at the graph's domain (for set-speed, status, record); returns the domain.
+
+    The same rule as ``fliptail up``: $ROS_DOMAIN_ID, else ROS's default; discovery as the user set it,
+    on localhost when unset.
+    """
+    dom = domain_id(os.environ)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return dom
+
+
+def finite_or_none(x: object) -> float | None:
+    try:
+        v = float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None

@@ -1,0 +1,131 @@
+"""The entry script's view of the running graph: the simulator's status, the design, the final joints.
+
+It reads no high-rate topic for most of the run (a third reader of every state would slow the
+lockstep loop by about a fifth): speeds and averages come from the simulator's ``~/status``, whose
+averaging window :class:`Holds` keeps at 10 periods of the current design. Only for the final
+10 periods does it subscribe to the joint states, to compare the joints with the design.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+from rclpy.context import Context
+from sensor_msgs.msg import JointState
+
+from fliptail_control.analysis.steady_state import steady_profile
+from fliptail_control.app.config import ScenarioStep
+from fliptail_control.ros.graph_client import GraphClient
+from fliptail_sim import wire
+from fliptail_sim.ros import plumbing as rc
+from fliptail_sim.validation import FliptailError
+
+
+class Monitor(GraphClient):
+    """Follows ``~/status`` and the latched design; collects the joints when asked."""
+
+    def __init__(self, context: Context | None = None) -> None:
+        super().__init__("up_monitor", namespace=wire.NS, context=context)
+        self.design = self.latest(wire.DESIGN)
+        self.status = self.latest(wire.SIM_STATUS)
+        self.joints: deque[tuple[float, list[float]]] = deque(maxlen=200_000)
+        self.joint_sub: Any = None
+
+    def values(self) -> dict[str, Any]:
+        """The simulator's last status values."""
+        return self.status.values()
+
+    def _num(self, key: str) -> float:
+        v = self.values().get(key)
+        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+
+    @property
+    def t(self) -> float:
+        t = self._num("sim_time")
+        return 0.0 if math.isnan(t) else t
+
+    @property
+    def v(self) -> float:
+        return self._num("speed")
+
+    @property
+    def average(self) -> float:
+        """The simulator's average speed over its window (x_o difference over the window: exact mean of v)."""
+        return self._num("average_speed")
+
+    @property
+    def held(self) -> bool:
+        return self.values().get("held") is True
+
+    def design_values(self) -> dict[str, Any]:
+        return self.design.values()
+
+    def period(self) -> float:
+        p = self.design_values().get("period_s")
+        return float(p) if isinstance(p, (int, float)) else math.nan
+
+    def watch_joints(self) -> None:
+        if self.joint_sub is None:
+            self.joint_sub = rc.subscription(self.node, JointState, wire.JOINT_STATES, self._on_joints, rc.STREAM_QOS)
+
+    def _on_joints(self, msg: JointState) -> None:
+        self.joints.append((wire.seconds_from_stamp(msg.header.stamp), list(msg.position)))
+
+    def joint_errors(self) -> dict[str, list[float]] | None:
+        """Amplitude (%) and phase (deg) error of each joint over the last 10 periods against the design.
+
+        None when the received joint states do not cover the last 10 periods.
+        """
+        d = self.design_values()
+        if len(self.joints) < 10 or "omega" not in d:
+            return None
+        t = np.array([j[0] for j in self.joints])
+        th = np.array([j[1] for j in self.joints])
+        try:
+            prof = steady_profile(t, th, float(d["omega"]), 10, np.radians(d["amplitudes_deg"]), np.radians(d["phases_deg"]))
+        except FliptailError:
+            return None
+        assert prof.amplitude_error_pct is not None and prof.phase_error_deg is not None
+        return {"amplitude_error_pct": prof.amplitude_error_pct.tolist(), "phase_error_deg": prof.phase_error_deg.tolist()}
+
+
+class Holds:
+    """Where a lockstep run pauses (the simulator's ``hold_at``): at each scenario step, so that it takes
+    effect at exactly its time, and one period before the final 10, where the monitor starts reading
+    the joints. Also keeps the simulator's averaging window at 10 periods of the current design."""
+
+    def __init__(self, duration: float, lockstep: bool, pending: list[ScenarioStep]) -> None:
+        self.duration = duration
+        self.lockstep = lockstep
+        self.pending = pending  # the scenario steps still to come (the caller pops them)
+        self.period = math.nan
+        self.joint_time = 0.0
+        self.handled = -1.0  # sim time of the last hold dealt with
+        self.sent: dict[str, float] | None = None
+
+    def design_changed(self, mon: Monitor) -> None:
+        self.period = mon.period()
+        self.joint_time = self.duration - 11 * self.period
+
+    def next_hold(self, mon: Monitor) -> float:
+        if not self.lockstep:
+            return 0.0
+        times = [self.pending[0].t] if self.pending else []
+        if mon.joint_sub is None and self.joint_time > 0.0:
+            times.append(self.joint_time)
+        times = [t for t in times if t > self.handled + 1e-9]
+        return min(times) if times else 0.0
+
+    def sim_parameters(self, mon: Monitor) -> dict[str, float]:
+        return {"average_window": 10 * self.period, "hold_at": self.next_hold(mon)}
+
+    def sync(self, mon: Monitor) -> None:
+        vals = self.sim_parameters(mon)
+        if vals != self.sent:
+            ok, why = mon.set_parameters(wire.SIMULATOR_NODE, vals, timeout=30.0)
+            if not ok:
+                raise RuntimeError(f"could not set the simulator's {vals}: {why}")
+            self.sent = vals

@@ -1,0 +1,83 @@
+"""Child processes of the entry script (and of the tests and benchmarks): start, watch, stop.
+
+Every child runs in its own session (process group), so a signal reaches it and whatever it
+started, and never the parent's terminal group.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterable, Sequence
+
+#: The escalation every stop goes through: a clean shutdown, then a firmer one, then a kill.
+STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
+
+
+def signal_group(p: subprocess.Popen, sig: int) -> None:
+    """Send ``sig`` to the process group of ``p`` (ignored when it is gone)."""
+    try:
+        os.killpg(p.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def stop_processes(procs: Iterable[subprocess.Popen], grace: float = 5.0, signals: Sequence[int] = STOP_SIGNALS) -> None:
+    """Stop every live process: each signal of ``signals`` in turn to its group, ``grace`` seconds apart."""
+    procs = list(procs)
+    for sig in signals:
+        alive = [p for p in procs if p.poll() is None]
+        if not alive:
+            return
+        for p in alive:
+            signal_group(p, sig)
+        end = time.monotonic() + grace
+        while time.monotonic() < end and any(p.poll() is None for p in alive):
+            time.sleep(0.02)
+
+
+def node_command(module: str, ros_args: Sequence[str]) -> list[str]:
+    """The command line of a node run as ``python -m module --ros-args ...``."""
+    return [sys.executable, "-m", module, "--ros-args", *ros_args]
+
+
+class Children:
+    """Named child processes: start, find a dead one, stop all (in an order)."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.env = env
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.commands: dict[str, list[str]] = {}
+
+    def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
+        p = subprocess.Popen(cmd, env=self.env, start_new_session=True)
+        self.procs[name] = p
+        self.commands[name] = cmd
+        return p
+
+    def restart(self, name: str) -> subprocess.Popen:
+        """Start ``name`` again with the same command line."""
+        return self.start(name, self.commands[name])
+
+    def dead(self) -> tuple[str, int] | None:
+        """A child that has exited, and its status."""
+        for name, p in self.procs.items():
+            code = p.poll()
+            if code is not None:
+                return name, code
+        return None
+
+    def stop(self, grace: float = 5.0, order: Sequence[str] = ()) -> None:
+        """Stop every live child; those named in ``order`` first, one at a time (SIGINT, then the escalation)."""
+        for name in order:
+            p = self.procs.get(name)
+            if p is not None and p.poll() is None:
+                signal_group(p, signal.SIGINT)
+                try:
+                    p.wait(timeout=grace)
+                except subprocess.TimeoutExpired:
+                    pass
+        stop_processes(self.procs.values(), grace)

@@ -1,0 +1,400 @@
+"""The simulator's stepping protocol as a plain object: lockstep and realtime, with no ROS.
+
+The simulator node only turns messages into calls of a :class:`Stepper` and its ``publish``
+callback into messages; unit tests drive the same object with synthetic commands and a fake clock.
+
+Protocol
+--------
+lockstep : publish the state at t_k, wait for the command stamped t_k, advance one control period
+    with it (zero-order hold). Deterministic for a given initial state. A state unanswered for
+    0.2 s is published again (it may have preceded its reader's discovery). If no answer comes
+    within ``command_timeout`` wall seconds, the plant runs on with zero torque at real-time pace
+    until answers return. At ``hold_at`` (sim time) it pauses before publishing that state until
+    the hold is moved on, or until ``hold_timeout`` wall seconds pass (then it goes on, with a warning).
+realtime : advance on a wall-clock tick. A tick without the answer to the previous state is counted
+    ``missing`` and holds the last command; an answer arriving after its tick is counted ``late``
+    (and dropped); after ``command_timeout`` simulated seconds without a command, zero torque.
+
+Every command is checked before it can reach the plant (length, joint names, finite values, the
+sender), saturated at ``torque_limit``, and every new state is checked against the
+:class:`Envelope`: a non-finite value or one outside it ends the run safely (zero torque, the last
+good state held, :attr:`Stepper.failure` says what diverged and when).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Literal
+
+import numpy as np
+
+from fliptail_sim.plant import Plant
+from fliptail_sim.validation import FloatArray
+
+Mode = Literal["lockstep", "realtime"]
+MODES: tuple[Mode, ...] = ("lockstep", "realtime")
+
+#: Wall seconds a lockstep state waits unanswered before it is published again.
+RESEND_AFTER = 0.2
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Where a simulated state may be: |θ_i| ≤ theta_max, |θ'_i| ≤ dtheta_max, |v| ≤ speed_max, all finite."""
+
+    theta_max: float = 2 * math.pi
+    dtheta_max: float = 200.0
+    speed_max: float = 10.0
+
+    def violation(self, state: FloatArray, n: int) -> str | None:
+        """None when ``state`` = (θ, θ', v, x_o) is inside; else what left it."""
+        if not np.all(np.isfinite(state)):
+            bad = int(np.nonzero(~np.isfinite(state))[0][0])
+            return f"{_state_name(bad, n)} became {state[bad]}"
+        for lo, hi, bound, label in ((0, n, self.theta_max, "rad"), (n, 2 * n, self.dtheta_max, "rad/s"),
+                                     (2 * n, 2 * n + 1, self.speed_max, "m/s")):
+            seg = np.abs(state[lo:hi])
+            i = int(np.argmax(seg))
+            if seg[i] > bound:
+                return f"{_state_name(lo + i, n)} = {state[lo + i]:.6g} {label} left the envelope ±{bound:g} {label}"
+        return None
+
+
+def _state_name(i: int, n: int) -> str:
+    if i < n:
+        return f"θ_{i + 1}"
+    if i < 2 * n:
+        return f"θ'_{i - n + 1}"
+    return "v" if i == 2 * n else "x_o"
+
+
+@dataclass(frozen=True)
+class SteppingConfig:
+    """How the simulator steps (see the module docstring)."""
+
+    mode: Mode
+    period_ns: int
+    plant_step: float
+    names: tuple[str, ...]
+    duration: float = 0.0  # simulated s; 0 = until stopped
+    command_timeout: float = 0.5  # lockstep: wall s; realtime: sim s
+    torque_limit: float = 0.5  # N·m per joint
+    hold_timeout: float = 60.0  # wall s a hold may last
+    envelope: Envelope = field(default_factory=Envelope)
+
+    @property
+    def period(self) -> float:
+        return self.period_ns * 1e-9
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+
+class Verdict(str, Enum):
+    """What became of a command."""
+
+    APPLIED = "applied"  # lockstep: the plant advanced with it
+    QUEUED = "queued"  # realtime: it will be applied at the next tick
+    STALE = "stale"  # an answer to an earlier state (a re-sent state answered twice), dropped
+    LATE = "late"  # realtime: the answer to the previous state came after its tick, dropped
+    REJECTED = "rejected"  # malformed: it does not reach the plant
+    FOREIGN = "foreign"  # not from the controller: it does not reach the plant
+    IGNORED = "ignored"  # the run is over
+
+
+COUNTERS: tuple[str, ...] = ("steps", "commands", "rejected", "foreign", "stale", "late", "missing", "saturated", "timeouts",
+                             "hold_timeouts")
+
+
+class Stepper:
+    """The protocol's state and transitions.
+
+    Parameters
+    ----------
+    plant : the body, advanced with :meth:`Plant.advance` over one control period per step.
+    state : the initial state (θ, θ', v, x_o).
+    config : see :class:`SteppingConfig`.
+    publish : called with the stamp (ns) whenever the state at that stamp must go out.
+    clock, cpu_clock : wall and CPU time in seconds (injected for tests).
+    """
+
+    def __init__(self, plant: Plant, state: FloatArray, config: SteppingConfig, publish: Callable[[int], None],
+                 clock: Callable[[], float] = time.monotonic, cpu_clock: Callable[[], float] = time.process_time,
+                 average_window: float = 10.0) -> None:
+        if plant.n != config.n:
+            raise ValueError(f"the plant has {plant.n} joints, the configuration names {config.n}")
+        self.plant = plant
+        self.config = config
+        self.state = np.asarray(state, dtype=float).copy()
+        self.publish = publish
+        self.clock = clock
+        self.cpu_clock = cpu_clock
+        self.n = config.n
+        self.k = 0  # step counter: sim time = k · period
+        self.tau = np.zeros(self.n)
+        self.counts = dict.fromkeys(COUNTERS, 0)
+        self.hold_at = 0.0
+        self.held = False
+        self.started = False
+        self.done = False
+        self.failure: str | None = None
+        self.timed_out = False
+        self.last_valid_cmd: tuple[int, FloatArray] | None = None  # (stamp ns, τ)
+        self.pending_cmd: FloatArray | None = None  # realtime: the answer to the current state
+        self.latency: deque[float] = deque(maxlen=5000)  # wall s from a state's first publication to its first answer
+        self.sent_wall: dict[int, float] = {}
+        self.last_answered_ns = -1
+        self.wait_start = clock()
+        self.last_send = 0.0
+        self.hold_start = 0.0
+        self.first_step_wall = self.last_step_wall = self.first_step_cpu = 0.0
+        self.average_window = average_window
+        self.track: deque[tuple[float, float]] = deque(maxlen=self._track_length())
+        self._zero = np.zeros(self.n)
+
+    # ------------------------------------------------------------------ time
+    @property
+    def stamp_ns(self) -> int:
+        return self.k * self.config.period_ns
+
+    @property
+    def t(self) -> float:
+        return self.k * self.config.period
+
+    def set_average_window(self, seconds: float) -> None:
+        """The window (sim s) behind :meth:`average_speed`, rounded to whole control periods."""
+        self.average_window = float(seconds)
+        self.track = deque(self.track, maxlen=self._track_length())
+
+    def _track_length(self) -> int:
+        return max(2, round(self.average_window / self.config.period) + 1)
+
+    def average_speed(self) -> tuple[float, float]:
+        """(x_o displacement over the window / its length, the window's length in s); NaN before two samples."""
+        if len(self.track) < 2:
+            return math.nan, 0.0
+        (t0, x0), (t1, x1) = self.track[0], self.track[-1]
+        return ((x1 - x0) / (t1 - t0), t1 - t0) if t1 > t0 else (math.nan, 0.0)
+
+    # ------------------------------------------------------------------ start and holds
+    def start(self) -> None:
+        """Publish the first state (the node calls it once every reader is matched)."""
+        if self.started:
+            return
+        self.started = True
+        self.wait_start = self.clock()
+        self._send()
+
+    def hold_reached(self) -> bool:
+        return self.config.mode == "lockstep" and self.hold_at > 0.0 and self.t >= self.hold_at - 1e-12
+
+    def set_hold_at(self, t: float) -> None:
+        """Move the lockstep hold (sim s, 0 = none); a hold that no longer applies goes on at once."""
+        self.hold_at = float(t)
+        if self.held and not self.hold_reached():
+            self._release()
+
+    def _release(self) -> None:
+        self.held = False
+        self.wait_start = self.clock()
+        self._send()  # the state at the hold time goes out now
+
+    # ------------------------------------------------------------------ commands
+    def check_command(self, effort: Sequence[float], names: Sequence[str]) -> str | None:
+        """Why a command may not reach the plant (None if it may)."""
+        if len(effort) != self.n:
+            return f"effort has {len(effort)} entries, the body has {self.n} joints"
+        if names and list(names) != list(self.config.names):
+            return f"joint names {list(names)} do not match {list(self.config.names)}"
+        if not all(map(math.isfinite, effort)):  # on the message's own array: ten times cheaper than numpy here
+            return "effort contains NaN or infinity"
+        return None
+
+    def on_command(self, stamp_ns: int, effort: Sequence[float], names: Sequence[str] = (), trusted: bool = True) -> tuple[Verdict, str]:
+        """Take one command; returns what became of it and, for a refusal, why."""
+        if self.done:
+            return Verdict.IGNORED, "the run is over"
+        if not trusted:
+            self.counts["foreign"] += 1
+            return Verdict.FOREIGN, "not signed by the controller"
+        reason = self.check_command(effort, names)
+        if reason is not None:
+            self.counts["rejected"] += 1
+            return Verdict.REJECTED, reason
+        sent = self.sent_wall.get(stamp_ns)
+        if sent is not None and stamp_ns > self.last_answered_ns:
+            self.latency.append(self.clock() - sent)  # every first answer, on time or not
+            self.last_answered_ns = stamp_ns
+        if stamp_ns != self.stamp_ns or self.held:
+            # an answer to an earlier state: a repeat (lockstep re-send) or too late (realtime)
+            late = self.config.mode == "realtime" and stamp_ns == self.stamp_ns - self.config.period_ns
+            self.counts["late" if late else "stale"] += 1
+            return (Verdict.LATE, "came after its tick") if late else (Verdict.STALE, "answers an earlier state")
+        tau = np.asarray(effort, dtype=float)
+        self.counts["commands"] += 1
+        self.last_valid_cmd = (stamp_ns, tau)
+        self.timed_out = False
+        if self.config.mode == "lockstep":
+            self._advance(tau)
+            return Verdict.APPLIED, ""
+        self.pending_cmd = tau
+        return Verdict.QUEUED, ""
+
+    def saturate(self, tau: FloatArray) -> FloatArray:
+        lim = self.config.torque_limit
+        if max(map(abs, tau)) > lim:
+            self.counts["saturated"] += 1
+            return np.clip(tau, -lim, lim)
+        return tau
+
+    # ------------------------------------------------------------------ stepping
+    def _advance(self, tau: FloatArray) -> None:
+        cfg = self.config
+        tau = self.saturate(tau)
+        with np.errstate(all="ignore"):
+            new = self.plant.advance(self.state, tau, cfg.period, cfg.plant_step)
+        why = cfg.envelope.violation(new, self.n)
+        if why is not None:
+            self.fail(f"at t = {self.t + cfg.period:.4f} s {why}; the run is stopped with zero torque and the state at "
+                      f"t = {self.t:.4f} s held")
+            return
+        self.tau = tau
+        self.state = new
+        self.k += 1
+        self.counts["steps"] += 1
+        now = self.clock()
+        if self.counts["steps"] == 1:
+            self.first_step_wall = now
+            self.first_step_cpu = self.cpu_clock()
+        self.last_step_wall = now
+        if cfg.duration > 0 and self.t >= cfg.duration - 1e-12:
+            self._send()
+            self.done = True
+            return
+        if self.hold_reached():
+            self.held = True  # the state at this time is published when the hold moves on
+            self.hold_start = now
+            return
+        self._send()
+        self.wait_start = now
+
+    def fail(self, reason: str) -> None:
+        """End the run safely: zero torque, state held, ``failure`` set."""
+        self.failure = reason
+        self.tau = self._zero.copy()
+        self.done = True
+
+    def _send(self) -> None:
+        ns = self.stamp_ns
+        now = self.clock()
+        self.track.append((ns * 1e-9, float(self.state[2 * self.n + 1])))
+        if ns not in self.sent_wall:
+            self.sent_wall[ns] = now
+            if len(self.sent_wall) > 2000:
+                for key in sorted(self.sent_wall)[:1000]:
+                    del self.sent_wall[key]
+        self.publish(ns)
+        self.last_send = now
+
+    def watchdog(self) -> str | None:
+        """Lockstep housekeeping (call it every few tens of ms): hold expiry, command timeout, re-send.
+
+        Returns a line worth logging when something changed (a timeout began, a hold expired).
+        """
+        if self.done or not self.started:
+            return None
+        now = self.clock()
+        if self.held:
+            if now - self.hold_start > self.config.hold_timeout:
+                self.counts["hold_timeouts"] += 1
+                self.hold_at = 0.0
+                self._release()
+                return (f"the hold at t = {self.t:.3f} s lasted {self.config.hold_timeout:g} s of wall time "
+                        "(hold_timeout): going on")
+            return None
+        waited = now - self.wait_start
+        # Before the first answer the plant has not started: wait (re-sending) without a timeout.
+        if self.last_valid_cmd is not None and waited > self.config.command_timeout:
+            line = None
+            if not self.timed_out:
+                self.timed_out = True
+                self.counts["timeouts"] += 1
+                line = f"no torque command for {waited:.2f} s: applying zero torque until commands return"
+            # run on with zero torque at real-time pace (one period per period of wall time)
+            steps = max(1, int((now - self.last_send) / self.config.period))
+            for _ in range(min(steps, 20)):
+                self.counts["missing"] += 1
+                self._advance(self._zero)
+                if self.done or self.held:
+                    break
+            self.wait_start = now - self.config.command_timeout - 1e-3  # stay in fall-back until an answer arrives
+            return line
+        if now - self.last_send > RESEND_AFTER:
+            self._send()  # re-send: a state may precede discovery of its reader
+        return None
+
+    def tick(self) -> str | None:
+        """Realtime: one control period has passed; returns a line worth logging (a timeout began)."""
+        if self.done:
+            return None
+        if not self.started:
+            self.start()
+            return None
+        line = None
+        if self.pending_cmd is not None:
+            tau = self.pending_cmd
+        else:
+            # no answer to the state published one period ago: hold the last command until the timeout
+            self.counts["missing"] += 1
+            last = self.last_valid_cmd
+            if last is not None and (self.stamp_ns - last[0]) * 1e-9 <= self.config.command_timeout:
+                tau = last[1]
+            else:
+                if not self.timed_out and last is not None:
+                    self.timed_out = True
+                    self.counts["timeouts"] += 1
+                    line = f"no torque command for {self.config.command_timeout:g} s: applying zero torque"
+                tau = self._zero
+        self.pending_cmd = None
+        self._advance(tau)
+        return line
+
+    # ------------------------------------------------------------------ reporting
+    def steps_per_second(self) -> float:
+        steps = self.counts["steps"]
+        dt = self.last_step_wall - self.first_step_wall
+        return (steps - 1) / dt if steps > 1 and dt > 0 else math.nan
+
+    def cpu_per_step_us(self) -> float:
+        steps = self.counts["steps"]
+        return 1e6 * (self.cpu_clock() - self.first_step_cpu) / (steps - 1) if steps > 1 else math.nan
+
+    def status_values(self) -> dict[str, object]:
+        """Counters, speeds and loop statistics (SI units; latencies in ms)."""
+        lat = np.array(self.latency) * 1e3
+        avg, window = self.average_speed()
+        n = self.n
+        vals: dict[str, object] = dict(self.counts)
+        vals.update(
+            average_speed=avg,
+            average_window=window,
+            mode=self.config.mode,
+            steps_per_second=round(self.steps_per_second(), 2),
+            cpu_per_step_us=round(self.cpu_per_step_us(), 1),
+            sim_time=round(self.t, 9),
+            speed=float(self.state[2 * n]),
+            head_position=float(self.state[2 * n + 1]),
+            latency_p50_ms=float(np.percentile(lat, 50)) if lat.size else math.nan,
+            latency_p99_ms=float(np.percentile(lat, 99)) if lat.size else math.nan,
+            fallback=self.timed_out,
+            held=self.held,
+            done=self.done,
+            failure=self.failure or "",
+        )
+        return vals

@@ -1,0 +1,173 @@
+"""The wire contract of the stack: node, topic and joint names, QoS profiles, stamps, the status codec.
+
+Everything that crosses DDS or lands in a bag is named here once; the nodes, the recorder, the
+analysis of bags, the graph client and the tests all read it from this module. It imports no
+rclpy at module level (the analysis of recorded runs uses it without ROS): :meth:`QosSpec.profile`
+builds the rclpy profile when a node asks for it.
+
+Messages (common_interfaces only)
+---------------------------------
+* state ``sensor_msgs/JointState`` on :data:`JOINT_STATES`: names joint_1..joint_n, position θ
+  (rad), velocity θ' (rad/s), effort = the torque applied (N·m), stamp = sim time t_k;
+* head velocity ``geometry_msgs/TwistStamped`` on :data:`HEAD_VELOCITY`: linear.x = v (m/s);
+* command ``sensor_msgs/JointState`` on :data:`TORQUE_COMMAND`: effort = τ, stamp = the stamp of
+  the state it answers;
+* descriptions ``diagnostic_msgs/DiagnosticStatus``: values are ``key`` → JSON text
+  (:func:`encode_values` / :func:`decode_values`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
+
+NS = "/fliptail"
+SIMULATOR = "simulator"
+CONTROLLER = "controller"
+DESIGNER = "designer"
+RECORDER = "recorder"
+
+SIMULATOR_NODE = f"{NS}/{SIMULATOR}"
+CONTROLLER_NODE = f"{NS}/{CONTROLLER}"
+DESIGNER_NODE = f"{NS}/{DESIGNER}"
+
+JOINT_STATES = f"{NS}/joint_states"
+HEAD_VELOCITY = f"{NS}/head_velocity"
+TORQUE_COMMAND = f"{NS}/torque_command"
+CLOCK = "/clock"
+DESIGN = f"{DESIGNER_NODE}/natural_oscillation"
+SIM_STATUS = f"{SIMULATOR_NODE}/status"
+MARKERS = f"{SIMULATOR_NODE}/markers"
+
+#: The frame the head position and the markers are expressed in.
+WORLD_FRAME = "world"
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as data: KEEP_LAST ``depth``, reliable or best effort, volatile or transient local."""
+
+    depth: int
+    reliable: bool = True
+    transient_local: bool = False
+
+    def profile(self) -> QoSProfile:
+        """The rclpy profile."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self.depth,
+            reliability=ReliabilityPolicy.RELIABLE if self.reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if self.transient_local else DurabilityPolicy.VOLATILE,
+        )
+
+
+#: State and command streams: RELIABLE so that lockstep never loses the message it waits for, and
+#: a deep history (10 s at 200 Hz) so that a slower reader (recorder, monitor) loses nothing either:
+#: with KEEP_LAST a reliable writer drops what its slowest reader has not acknowledged past the depth.
+STREAM_QOS = QosSpec(depth=2000)
+#: Latched descriptions (design, status): a late joiner gets the last one.
+LATCHED_QOS = QosSpec(depth=1, transient_local=True)
+#: Visualisation: a viewer that falls behind skips frames.
+MARKER_QOS = QosSpec(depth=10)
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """A topic of the stack: its message type (``pkg/msg/Name``) and the QoS its publisher offers."""
+
+    name: str
+    msgtype: str
+    qos: QosSpec
+
+    @property
+    def latched(self) -> bool:
+        return self.qos.transient_local
+
+
+#: Every topic the stack publishes, as the recorder records them by default.
+STACK_TOPICS: tuple[TopicSpec, ...] = (
+    TopicSpec(JOINT_STATES, "sensor_msgs/msg/JointState", STREAM_QOS),
+    TopicSpec(HEAD_VELOCITY, "geometry_msgs/msg/TwistStamped", STREAM_QOS),
+    TopicSpec(TORQUE_COMMAND, "sensor_msgs/msg/JointState", STREAM_QOS),
+    TopicSpec(DESIGN, "diagnostic_msgs/msg/DiagnosticStatus", LATCHED_QOS),
+    TopicSpec(SIM_STATUS, "diagnostic_msgs/msg/DiagnosticStatus", LATCHED_QOS),
+    TopicSpec(MARKERS, "visualization_msgs/msg/MarkerArray", MARKER_QOS),
+    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", QosSpec(depth=10)),
+)
+TOPICS_BY_NAME: dict[str, TopicSpec] = {t.name: t for t in STACK_TOPICS}
+
+
+def joint_names(n: int) -> list[str]:
+    """joint_1 .. joint_n (joint 1 at the head)."""
+    return [f"joint_{i + 1}" for i in range(n)]
+
+
+class Stamp(Protocol):
+    sec: int
+    nanosec: int
+
+
+def ns_from_stamp(t: Stamp) -> int:
+    """Nanoseconds of a builtin_interfaces/Time (rclpy or rosbags message)."""
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def seconds_from_stamp(t: Stamp) -> float:
+    return t.sec + t.nanosec * 1e-9
+
+
+def sec_nanosec(ns: int) -> tuple[int, int]:
+    """(sec, nanosec) of a time in nanoseconds."""
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+class KeyValueLike(Protocol):
+    key: str
+    value: str
+
+
+def encode_value(value: object) -> str:
+    """JSON text of a status value; NaN and infinity as the JSON strings "NaN", "Infinity"."""
+    return json.dumps(_json_safe(value), allow_nan=False)
+
+
+def _json_safe(value: object) -> object:
+    if isinstance(value, float) and not math.isfinite(value):
+        return "NaN" if math.isnan(value) else ("Infinity" if value > 0 else "-Infinity")
+    if isinstance(value, Mapping):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if hasattr(value, "item") and callable(value.item):  # numpy scalars
+        return _json_safe(value.item())
+    return value
+
+
+_SPECIAL = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
+
+
+def decode_value(text: str) -> Any:
+    """The value of a status entry: JSON (with "NaN"/"Infinity" back to floats); plain text as is."""
+    try:
+        value = json.loads(text)
+    except ValueError:
+        return text
+    return _SPECIAL.get(value, value) if isinstance(value, str) else value
+
+
+def encode_values(values: Mapping[str, object]) -> list[tuple[str, str]]:
+    """(key, JSON text) pairs for a DiagnosticStatus's ``values``."""
+    return [(str(k), encode_value(v)) for k, v in values.items()]
+
+
+def decode_values(values: Iterable[KeyValueLike]) -> dict[str, Any]:
+    """A DiagnosticStatus's ``values`` (rclpy or rosbags message) as a dict."""
+    return {kv.key: decode_value(kv.value) for kv in values}
