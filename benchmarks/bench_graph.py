@@ -1,16 +1,16 @@
-"""Benchmark of the ROS graph (issue 3). Prints figures measured in one run.
+"""Benchmark of the ROS graph. Prints figures measured in one run.
 
-1. Lockstep closed-loop steps per second against a bare rclpy two-process echo of the same
-   messages (JointState + TwistStamped out, JointState back, RELIABLE, spun by rclpy's executor):
-   ratio, target ≥ 0.8; for `fliptail up` (all nodes and the monitor) and for the simulator and
-   controller alone. For reference, the same echo spun on the fast lane the nodes use
-   (``ros_common.FastLane``): how much of the loop's speed is that technique's.
-2. Realtime mode at the default rate for 60 s: p50/p99 state-to-command latency, share of late
-   or missing commands.
+1. Spinners: lockstep closed-loop steps per second with each spinner the nodes can use
+   (``spinner`` parameter: rclpy's EventsExecutor, rclpy's SingleThreadedExecutor), for the simulator
+   and controller alone and for `fliptail up` (all nodes
+   and the monitor), each against the mean of a bare rclpy two-process echo of the same messages
+   (JointState + TwistStamped out, JointState back, RELIABLE, spun by ``rclpy.spin_once``) measured
+   just before and just after it (the machine drifts). Target for `fliptail up`: ≥ 0.9.
+2. Realtime mode at the default rate: p50/p99 state-to-command latency, share of late or missing commands.
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
    average speed and amplitude error against the continuous-time design at 1 kHz, 200 Hz, 100 Hz.
 
-Run: .venv/bin/python benchmarks/bench_graph.py [--lockstep-seconds 60] [--realtime-seconds 60]
+Run: .venv/bin/python benchmarks/bench_graph.py [--lockstep-seconds 30] [--repeats 2] [--realtime-seconds 60]
 """
 
 from __future__ import annotations
@@ -18,14 +18,21 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
+import yaml
 
-from fliptail_control.app.processes import stop_processes
+from fliptail_control.app.processes import node_command, stop_processes
+from fliptail_sim.ros.spinning import SPINNERS
+
+PARAMS = Path(__file__).resolve().parents[1] / "config" / "fliptail.yaml"
 
 ECHO = r"""
 import sys, time, rclpy
@@ -33,13 +40,10 @@ from sensor_msgs.msg import JointState
 from geometry_msgs.msg import TwistStamped
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
-from fliptail_sim.ros import spinning
-role, count, lane = sys.argv[1], int(sys.argv[2]), sys.argv[3] == 'lane'
+role, count = sys.argv[1], int(sys.argv[2])
 rclpy.init()
 node = rclpy.create_node('echo_' + role)
-topics = ('/bench/cmd',) if role == 'a' else ('/bench/vel', '/bench/state')
-fast = spinning.FastLane(node, topics) if lane else None
-spin_once = (lambda: fast.spin_once(1.0)) if lane else (lambda: rclpy.spin_once(node, timeout_sec=1.0))
+spin_once = lambda: rclpy.spin_once(node, timeout_sec=1.0)
 if role == 'b':
     pub = node.create_publisher(JointState, '/bench/cmd', rc.STREAM_QOS)
     vel = {}
@@ -50,7 +54,7 @@ if role == 'b':
     node.create_subscription(TwistStamped, '/bench/vel', on_vel, rc.STREAM_QOS)
     node.create_subscription(JointState, '/bench/state', on_state, rc.STREAM_QOS)
     try:
-        fast.spin_until() if lane else rclpy.spin(node)
+        rclpy.spin(node)
     except Exception:
         pass
 else:
@@ -90,29 +94,34 @@ def stop(p: subprocess.Popen) -> None:
     stop_processes([p], grace=10.0, signals=(signal.SIGTERM, signal.SIGKILL))
 
 
-def echo_rate(count: int, domain: int, spin: str = "executor") -> float:
-    """Round trips/s of the two-process echo; ``spin`` = executor (plain rclpy: the baseline) or lane (ros_common.FastLane)."""
-    b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0", spin], env=env(domain), start_new_session=True)
+def echo_rate(count: int, domain: int) -> float:
+    """Round trips/s of the bare two-process echo (plain ``rclpy.spin_once``): the baseline."""
+    b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0"], env=env(domain), start_new_session=True)
     try:
-        out = subprocess.run([sys.executable, "-c", ECHO, "a", str(count), spin], env=env(domain), capture_output=True, text=True,
+        out = subprocess.run([sys.executable, "-c", ECHO, "a", str(count)], env=env(domain), capture_output=True, text=True,
                              timeout=600, check=True)
         return float(out.stdout.strip().splitlines()[-1])
     finally:
         stop(b)
 
 
-def closed_loop_rate(seconds: float, domain: int) -> float:
-    """Steps/s of the simulator and controller alone (no designer, no monitor): the loop itself."""
-    import re
-    from pathlib import Path
+def params_with_spinner(spinner: str, folder: Path) -> Path:
+    """config/fliptail.yaml with ``spinner`` set for every node."""
+    data = yaml.safe_load(PARAMS.read_text())
+    data["/**"]["ros__parameters"]["spinner"] = spinner
+    path = folder / f"fliptail.{spinner}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
 
-    params = str(Path(__file__).resolve().parents[1] / "config" / "fliptail.yaml")
-    ctl = subprocess.Popen([sys.executable, "-m", "fliptail_control.ros.controller_node", "--ros-args", "--params-file", params],
+
+def closed_loop_rate(seconds: float, domain: int, params: Path) -> float:
+    """Steps/s of the simulator and controller alone (no designer, no monitor): the loop itself."""
+    ctl = subprocess.Popen(node_command("fliptail_control.ros.controller_node", ["--params-file", str(params)]),
                            env=env(domain), stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        sim = subprocess.run([sys.executable, "-m", "fliptail_sim.ros.simulator_node", "--ros-args", "--params-file", params,
-                              "-p", f"duration:={float(seconds)}"], env=env(domain), capture_output=True, text=True, timeout=1800,
-                             check=True)
+        sim = subprocess.run(node_command("fliptail_sim.ros.simulator_node", ["--params-file", str(params),
+                                                                              "-p", f"duration:={float(seconds)}"]),
+                             env=env(domain), capture_output=True, text=True, timeout=1800, check=True)
     finally:
         stop(ctl)
     return float(re.findall(r"\(([0-9.]+) steps/s", sim.stderr)[-1])
@@ -122,6 +131,27 @@ def up(domain: int, *args: str) -> dict:
     p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(domain), "--quiet", "--json",
                         "--no-offline", *args], capture_output=True, text=True, timeout=1800, check=True)
     return json.loads(p.stdout)
+
+
+def spinner_table(seconds: float, repeats: int, domain: int) -> list[tuple[str, str, float, float]]:
+    """(spinner, what, steps/s, ratio to the echo around it) for every spinner, ``repeats`` times, interleaved."""
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        files = {sp: params_with_spinner(sp, Path(tmp)) for sp in SPINNERS}
+        echo = echo_rate(4000, domain + 1)
+        for _ in range(repeats):
+            for sp in SPINNERS:
+                alone = closed_loop_rate(seconds, domain + 2, files[sp])
+                after = echo_rate(4000, domain + 1)
+                rows.append((sp, "simulator + controller", alone, 2 * alone / (echo + after)))
+                echo = after
+                rate = float(up(domain + 3, "--duration", str(seconds), "--params", str(files[sp]))["simulator"]["steps_per_second"])
+                after = echo_rate(4000, domain + 1)
+                rows.append((sp, "fliptail up", rate, 2 * rate / (echo + after)))
+                echo = after
+                print(f"  {sp:>16}: alone {alone:.0f} steps/s ({rows[-2][3]:.2f} × echo), up {rate:.0f} steps/s "
+                      f"({rows[-1][3]:.2f} × echo)", flush=True)
+    return rows
 
 
 def control_period_effect() -> list[tuple[str, float, float, float, float]]:
@@ -148,30 +178,25 @@ def control_period_effect() -> list[tuple[str, float, float, float, float]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--lockstep-seconds", type=float, default=60.0)
+    ap.add_argument("--lockstep-seconds", type=float, default=30.0)
+    ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--domain-id", type=int, default=171)
     a = ap.parse_args()
-    # each closed-loop figure against the mean of the echoes measured just before and just after it (the machine drifts)
-    e1 = echo_rate(4000, a.domain_id + 1)
-    lock = float(up(a.domain_id, "--duration", str(a.lockstep_seconds))["simulator"]["steps_per_second"])
-    e2 = echo_rate(4000, a.domain_id + 1)
-    alone = closed_loop_rate(a.lockstep_seconds, a.domain_id + 3)
-    e3 = echo_rate(4000, a.domain_id + 1)
-    lane = echo_rate(4000, a.domain_id + 1, "lane")
-    e4 = echo_rate(4000, a.domain_id + 1)
-    print(f"bare two-process echo of the same messages: {e1:.0f}, {e2:.0f}, {e3:.0f}, {e4:.0f} round trips/s (before, between, after)")
-    print(f"lockstep closed loop, fliptail up (all nodes and the monitor): {lock:.0f} steps/s; ratio {2 * lock / (e1 + e2):.2f}"
-          " (target ≥ 0.8)")
-    print(f"lockstep closed loop, simulator + controller alone: {alone:.0f} steps/s; ratio {2 * alone / (e2 + e3):.2f}")
-    print(f"for reference, the same echo spun on fliptail's fast lane (as the nodes are): {lane:.0f} round trips/s,"
-          f" {2 * lane / (e3 + e4):.2f} × the plain one; fliptail up against it: {lock / lane:.2f}")
+    print(f"spinners, lockstep {a.lockstep_seconds:g} s per run, each against the bare echo around it:", flush=True)
+    rows = spinner_table(a.lockstep_seconds, a.repeats, a.domain_id)
+    print("\n| spinner | what | steps/s (runs) | × bare echo (runs) |\n|---|---|---|---|")
+    for sp in SPINNERS:
+        for what in ("simulator + controller", "fliptail up"):
+            sel = [r for r in rows if r[0] == sp and r[1] == what]
+            print(f"| {sp} | {what} | {', '.join(f'{r[2]:.0f}' for r in sel)} | {', '.join(f'{r[3]:.2f}' for r in sel)} |")
     t0 = time.monotonic()
-    rt = up(a.domain_id + 2, "--mode", "realtime", "--duration", str(a.realtime_seconds))
+    rt = up(a.domain_id + 4, "--mode", "realtime", "--duration", str(a.realtime_seconds))
     s = rt["simulator"]
     steps = max(1.0, float(s["steps"]))
-    print(f"realtime at 200 Hz for {a.realtime_seconds:g} s (wall {time.monotonic() - t0:.0f} s): latency p50 {s['latency_p50_ms']} ms,"
-          f" p99 {s['latency_p99_ms']} ms; late {100 * float(s['late']) / steps:.2f} %, missing {100 * float(s['missing']) / steps:.2f} %")
+    print(f"\nrealtime at 200 Hz for {a.realtime_seconds:g} s (wall {time.monotonic() - t0:.0f} s): latency p50 "
+          f"{s['latency_p50_ms']:.2f} ms, p99 {s['latency_p99_ms']:.2f} ms; late {100 * float(s['late']) / steps:.2f} %, "
+          f"missing {100 * float(s['missing']) / steps:.2f} %")
     print("control period against the continuous-time design (offline loop = lockstep):")
     for label, v, amp, target, dfreq in control_period_effect():
         print(f"  {label:>10}: average speed {v:.4f} m/s (design {target:.4f}, {100 * (v / target - 1):+.2f} %),"

@@ -10,8 +10,9 @@ import json
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,16 +47,16 @@ def _design_from_args(a: argparse.Namespace):
     return design_amplitude(body, a.speed, a.eta, a.method, alpha=a.alpha)
 
 
-def format_design(s: dict[str, object]) -> str:
-    ph = "  ".join(f"{x:6.1f}" for x in s["phases_deg"])  # type: ignore[union-attr]
-    am = "  ".join(f"{x:6.1f}" for x in s["amplitudes_deg"])  # type: ignore[union-attr]
+def format_design(s: Mapping[str, Any]) -> str:
+    ph = "  ".join(f"{x:6.1f}" for x in s["phases_deg"])
+    am = "  ".join(f"{x:6.1f}" for x in s["amplitudes_deg"])
     ax = s["alpha_exact"]
     af = s["alpha_fbar"]
     lines = [
         f"natural oscillation at v_o = {s['v_o']:.4g} m/s, κ_body = {s['kappa_body']:g}, κ_eff = {s['kappa_eff']:.4g}"
         f" (k_c = {s['k_c']:.4g} N·m/rad), strategy {s['strategy']}",
         f"  period      {s['period_s']:.4f} s   ω = {s['omega']:.4f} rad/s   ρ_o = {s['rho_o']:.4f} 1/s"
-        f"   λ_o = {s['lambda_o'][0]:.4f}{s['lambda_o'][1]:+.4f}j",  # type: ignore[index]
+        f"   λ_o = {s['lambda_o'][0]:.4f}{s['lambda_o'][1]:+.4f}j",
         f"  phases      {ph}  deg (φ_1..φ_n)",
         f"  amplitudes  {am}  deg at α = {s['alpha']:.4f} rad",
         f"  α exact     {'—' if ax is None else f'{ax:.4f}'}   α from f̄ {'—' if af is None else f'{af:.4f}'}"
@@ -77,19 +78,19 @@ def cmd_paper(a: argparse.Namespace) -> int:
     out = Path(a.out)
     res = reproduce(out, body_from_args(a))
     if a.json:
-        slim = {k: v for k, v in res.items() if k not in ("fig2_curves", "fig7_curves")}
+        slim = {k: v for k, v in res.items() if k not in ("fig2_curves", "fig7_curves")}  # the curves are in the figures
         (out / "paper.json").write_text(json.dumps(slim, indent=2))
-    print(format_table_i(res["table_i"]))  # type: ignore[arg-type]
+    print(format_table_i(res["table_i"]))
     print()
-    for c in res["fig2"]:  # type: ignore[union-attr]
+    for c in res["fig2"]:
         print(
             f"Fig. 2: v_o = {c['v_o']} m/s, κ = {c['kappa']:g}: α from f̄ = {c['alpha_fbar']:.3f},"
             f" exact α = {c['alpha_exact']:.3f} (difference {c['alpha_fbar'] - c['alpha_exact']:+.3f} rad)"
         )
     print()
-    print(format_fig7(res["fig7_curves"]))  # type: ignore[arg-type]
+    print(format_fig7(res["fig7_curves"]))
     print()
-    print("wrote " + ", ".join(res["files"] + ([str(out / "paper.json")] if a.json else [])))  # type: ignore[operator]
+    print("wrote " + ", ".join(res["files"] + ([str(out / "paper.json")] if a.json else [])))
     return 0
 
 
@@ -145,7 +146,7 @@ def cmd_study(a: argparse.Namespace) -> int:
     rows = large_amplitude_study(alphas, a.eta, a.duration, a.plant_step, a.kappa)
     res = write_study(Path(a.out), rows)
     print(res["table"])
-    print("wrote " + ", ".join(res["files"]))  # type: ignore[arg-type]
+    print("wrote " + ", ".join(res["files"]))
     return 0
 
 

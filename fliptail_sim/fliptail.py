@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -56,9 +56,9 @@ class FliptailParameters:
     FIELDS: ClassVar[tuple[str, ...]] = ("n", "m_o", "l_o", "mu_n", "mu_t", "kappa")
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, object]) -> FliptailParameters:
-        """From a parameter mapping with the keys of FIELDS (extra keys are ignored)."""
-        return cls(*(values[k] for k in cls.FIELDS))  # type: ignore[arg-type]
+    def from_mapping(cls, values: Mapping[str, Any]) -> FliptailParameters:
+        """From a parameter mapping with the keys of FIELDS (extra keys are ignored; every value is validated)."""
+        return cls(*(values[k] for k in cls.FIELDS))
 
     @property
     def k_o(self) -> float:
@@ -66,9 +66,9 @@ class FliptailParameters:
         return STIFFNESS_PER_KAPPA * self.kappa
 
     @classmethod
-    def from_stiffness(cls, k_o: float, **kwargs: float) -> FliptailParameters:
+    def from_stiffness(cls, k_o: float, **kwargs: Any) -> FliptailParameters:
         """Build from k_o in N·m/rad instead of κ."""
-        return cls(kappa=float(k_o) / STIFFNESS_PER_KAPPA, **kwargs)  # type: ignore[arg-type]
+        return cls(kappa=float(k_o) / STIFFNESS_PER_KAPPA, **kwargs)
 
     def model(self) -> LocomotorModel:
         return fliptail_model(self)

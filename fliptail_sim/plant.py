@@ -11,7 +11,9 @@ import math
 from typing import Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from fliptail_sim.kernels import bilinear_derivative, bilinear_rk4
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.validation import FloatArray, ModelError, nonnegative, positive
 
@@ -26,7 +28,7 @@ class Plant(Protocol):
     def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray: ...
 
 
-def make_state(theta: FloatArray, dtheta: FloatArray, v: float, x: float = 0.0) -> FloatArray:
+def make_state(theta: ArrayLike, dtheta: ArrayLike, v: float, x: float = 0.0) -> FloatArray:
     """Pack (θ, θ', v, x_o) into one state vector."""
     theta = np.asarray(theta, dtype=float)
     dtheta = np.asarray(dtheta, dtype=float)
@@ -44,13 +46,18 @@ def random_initial_state(n: int, seed: int | np.random.Generator, scale: float =
     return np.concatenate([rng.normal(0.0, scale, n), rng.normal(0.0, scale, n), [rng.uniform(0.0, v_max), 0.0]])
 
 
-def rk4_advance(f, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
-    """Integrate x' = f(x, τ) over ``duration`` with equal RK4 substeps no longer than ``step``."""
+def rk4_steps(duration: float, step: float) -> int:
+    """How many equal RK4 substeps no longer than ``step`` cover ``duration`` (0 for a zero duration)."""
     duration = nonnegative("duration", duration, "s")
     step = positive("integration step", step, "s")
-    if duration == 0.0:
+    return 0 if duration == 0.0 else max(1, math.ceil(duration / step - 1e-9))
+
+
+def rk4_advance(f, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
+    """Integrate x' = f(x, τ) over ``duration`` with equal RK4 substeps no longer than ``step``."""
+    k = rk4_steps(duration, step)
+    if k == 0:
         return state.copy()
-    k = max(1, math.ceil(duration / step - 1e-9))
     h = duration / k
     x = state
     for _ in range(k):
@@ -97,17 +104,32 @@ class BilinearPlant(SecondOrderPlant):
         self.model = model
         self.n = model.n
         Ji = model.J_inv
-        self._Jinv_B = Ji @ model.B
-        self._Jinv_Ko = Ji @ model.K_o
-        self._Jinv_Lam = Ji @ model.Lam
-        self._mu = model.mu
-        self._c = model.c
-        self._C = model.C
-        self._S = model.S
-        self._Q = model.Q
+        self._Jinv_B = np.ascontiguousarray(Ji @ model.B)
+        self._Jinv_Ko = np.ascontiguousarray(Ji @ model.K_o)
+        self._Jinv_Lam = np.ascontiguousarray(Ji @ model.Lam)
+        self._mu = float(model.mu)
+        self._c = float(model.c)
+        self._C = np.array(model.C)
+        self._S = np.array(model.S)
+        self._Q = np.array(model.Q)
+
+    def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
+        """x' = (θ', θ'', v', v) of (1)-(2), compiled (:func:`fliptail_sim.kernels.bilinear_derivative`)."""
+        out = np.empty(2 * self.n + 2)
+        bilinear_derivative(np.asarray(state, dtype=float), np.asarray(tau, dtype=float), self._Jinv_B, self._Jinv_Ko,
+                            self._Jinv_Lam, self._mu, self._c, self._C, self._S, self._Q, out)
+        return out
+
+    def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
+        """The state after ``duration`` s with τ held, in equal RK4 steps ≤ ``step`` (compiled: ``kernels.bilinear_rk4``)."""
+        k = rk4_steps(duration, step)
+        if k == 0:
+            return np.array(state, dtype=float)
+        return bilinear_rk4(np.asarray(state, dtype=float), np.asarray(tau, dtype=float), duration / k, k, self._Jinv_B,
+                            self._Jinv_Ko, self._Jinv_Lam, self._mu, self._c, self._C, self._S, self._Q)
 
     def accelerations(self, state: FloatArray, tau: FloatArray) -> tuple[FloatArray, float]:
-        """(θ'', v') at ``state`` under torques τ."""
+        """(θ'', v') at ``state`` under torques τ, in numpy: the reference the compiled kernels are tested against."""
         n = self.n
         th = state[:n]
         dth = state[n : 2 * n]

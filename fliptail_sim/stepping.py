@@ -51,8 +51,16 @@ class Envelope:
     dtheta_max: float = 200.0
     speed_max: float = 10.0
 
+    def inside(self, state: FloatArray, n: int) -> bool:
+        """Whether ``state`` = (θ, θ', v, x_o) is finite and inside (a NaN fails every comparison)."""
+        a = np.abs(state)
+        return bool(a[:n].max() <= self.theta_max and a[n : 2 * n].max() <= self.dtheta_max and a[2 * n] <= self.speed_max
+                    and a[2 * n + 1] < math.inf)
+
     def violation(self, state: FloatArray, n: int) -> str | None:
         """None when ``state`` = (θ, θ', v, x_o) is inside; else what left it."""
+        if self.inside(state, n):
+            return None
         if not np.all(np.isfinite(state)):
             bad = int(np.nonzero(~np.isfinite(state))[0][0])
             return f"{_state_name(bad, n)} became {state[bad]}"
@@ -137,7 +145,7 @@ class Stepper:
         self.cpu_clock = cpu_clock
         self.n = config.n
         self.k = 0  # step counter: sim time = k · period
-        self.tau = np.zeros(self.n)
+        self.tau: FloatArray = np.zeros(self.n)
         self.counts = dict.fromkeys(COUNTERS, 0)
         self.hold_at = 0.0
         self.held = False
@@ -259,7 +267,7 @@ class Stepper:
         tau = self.saturate(tau)
         with np.errstate(all="ignore"):
             new = self.plant.advance(self.state, tau, cfg.period, cfg.plant_step)
-        why = cfg.envelope.violation(new, self.n)
+        why = None if cfg.envelope.inside(new, self.n) else cfg.envelope.violation(new, self.n)
         if why is not None:
             self.fail(f"at t = {self.t + cfg.period:.4f} s {why}; the run is stopped with zero torque and the state at "
                       f"t = {self.t:.4f} s held")

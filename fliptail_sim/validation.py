@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-FloatArray = NDArray[np.float64]
+#: Arrays of real numbers (float64 in practice; numpy's operations are typed as returning any floating kind).
+FloatArray = NDArray[np.floating[Any]]
 
 
 class FliptailError(ValueError):

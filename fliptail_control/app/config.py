@@ -6,7 +6,6 @@ what was wrong and what is allowed, before a single process starts.
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 from collections.abc import Mapping
@@ -78,7 +77,7 @@ class ScenarioStep:
     """Designer settings applied at sim time ``t``."""
 
     t: float
-    values: dict[str, object]
+    values: dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -140,6 +139,17 @@ def load_scenario(path: Path) -> Scenario:
         if duration is None:
             raise ConfigError(f"scenario {path}: duration must be a number of seconds > 0, got {data.get('duration')!r}")
     return Scenario(duration, steps)
+
+
+def pop_due(pending: list[ScenarioStep], t: float) -> list[ScenarioStep]:
+    """Remove from ``pending`` (sorted by time) and return every step due at sim time ``t``, in order.
+
+    Several steps may share a time: all of them are due together.
+    """
+    due = []
+    while pending and t >= pending[0].t - 1e-9:
+        due.append(pending.pop(0))
+    return due
 
 
 def check_steps_fit(scenario: Scenario, duration: float) -> None:
@@ -215,11 +225,3 @@ def client_environment() -> int:
     dom = domain_id(os.environ)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return dom
-
-
-def finite_or_none(x: object) -> float | None:
-    try:
-        v = float(x)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None

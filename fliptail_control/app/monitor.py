@@ -18,10 +18,15 @@ from sensor_msgs.msg import JointState
 
 from fliptail_control.analysis.steady_state import steady_profile
 from fliptail_control.app.config import ScenarioStep
+from fliptail_control.app.report import JointErrors
 from fliptail_control.ros.graph_client import GraphClient
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.validation import FliptailError
+from fliptail_sim.wire import QosSpec
+
+#: The monitor's joint-state reader: best effort, deep enough for the final window at any control rate.
+JOINT_QOS = QosSpec(depth=2000, reliable=False).profile()
 
 
 class Monitor(GraphClient):
@@ -68,13 +73,15 @@ class Monitor(GraphClient):
         return float(p) if isinstance(p, (int, float)) else math.nan
 
     def watch_joints(self) -> None:
+        """Read the joint states from now on, best effort: a reliable writer waits for the acknowledgements of its
+        reliable readers, and this one needs only enough samples for a fit, not every one."""
         if self.joint_sub is None:
-            self.joint_sub = rc.subscription(self.node, JointState, wire.JOINT_STATES, self._on_joints, rc.STREAM_QOS)
+            self.joint_sub = rc.subscription(self.node, JointState, wire.JOINT_STATES, self._on_joints, JOINT_QOS)
 
     def _on_joints(self, msg: JointState) -> None:
         self.joints.append((wire.seconds_from_stamp(msg.header.stamp), list(msg.position)))
 
-    def joint_errors(self) -> dict[str, list[float]] | None:
+    def joint_errors(self) -> JointErrors | None:
         """Amplitude (%) and phase (deg) error of each joint over the last 10 periods against the design.
 
         None when the received joint states do not cover the last 10 periods.

@@ -15,16 +15,18 @@ import json
 import subprocess
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from fliptail_control.analysis.figures import FigureInfo
 from fliptail_control.app.config import config_dir
 from fliptail_control.offline.paper import FIG7_PRINTED, TABLE_I_PRINTED
 from fliptail_control.runs.run_analysis import analyze, load_run, reports_json
 
-CASES = (
+CASES: tuple[tuple[str, dict[str, float], float | None, str | None], ...] = (
     ("v03_k5_eta2", {"target_speed": 0.3, "kappa": 5.0, "eta": 2.0}, 60.0, None),
     ("v03_k5_eta02", {"target_speed": 0.3, "kappa": 5.0, "eta": 0.2}, 60.0, None),
     ("v01_k5_eta2", {"target_speed": 0.1, "kappa": 5.0, "eta": 2.0}, 60.0, None),
@@ -95,7 +97,7 @@ def reproduce(out: Path, domain: int = 60) -> Path:
     return report
 
 
-def write_report(out: Path, results: dict[str, dict], figs: dict[str, dict]) -> Path:
+def write_report(out: Path, results: dict[str, dict], figs: Mapping[str, FigureInfo]) -> Path:
     L = ["# fliptail: the paper's closed-loop results, reproduced through the ROS graph", "",
          "Every number below was measured from a recorded rosbag2 bag (`bags/`) of a lockstep run at 200 Hz",
          "with `fliptail analyze`; averages are over the last 10 periods of each segment. Designs use the exact",

@@ -18,6 +18,7 @@ import tempfile
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -31,6 +32,7 @@ from fliptail_control.app.config import (
     graph_environment,
     load_parameters,
     load_scenario,
+    pop_due,
 )
 from fliptail_control.app.processes import Children, node_command
 from fliptail_control.app.report import UpReport, offline_reference, report_lines, segments_of
@@ -72,19 +74,24 @@ class UpOptions:
     report: Path | None = None
 
 
-def resolve_step(step: ScenarioStep, settings: Mapping[str, Any]) -> dict[str, object]:
+def resolve_step(step: ScenarioStep, settings: Mapping[str, Any]) -> dict[str, Any]:
     """Designer parameters for a scenario step; ``kappa_eff`` becomes Fig. 7's speed at that κ."""
-    values = {k: v for k, v in step.values.items() if k != "kappa_eff"}
+    values: dict[str, Any] = {k: v for k, v in step.values.items() if k != "kappa_eff"}
     if "kappa_eff" in step.values:
         from fliptail_control.theory.design import design_at_stiffness
         from fliptail_sim.fliptail import FliptailParameters
 
         body = FliptailParameters.from_mapping(settings)
-        alpha = float(values.get("alpha", settings["alpha"]))  # type: ignore[arg-type]
-        d = design_at_stiffness(body, float(step.values["kappa_eff"]), alpha, method=str(settings.get("method", "exact")))  # type: ignore[arg-type]
+        alpha = float(values.get("alpha", settings["alpha"]))
+        d = design_at_stiffness(body, float(step.values["kappa_eff"]), alpha, method=str(settings.get("method", "exact")))
         values["target_speed"] = d.oscillation.v_o
         values.setdefault("strategy", "stiffness")
     return values
+
+
+def newer_design(mon: Monitor, count: int) -> bool:
+    """Whether a design newer than the ``count``-th has come."""
+    return mon.design.count > count
 
 
 class _Output:
@@ -190,8 +197,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
             readers += 1
         sim_over["wait_for_subscribers"] = readers  # lockstep starts when every reader is matched: nothing is lost
         # scenario steps at t = 0 go in before the first step of the simulation
-        while pending and pending[0].t <= 0.0:
-            step = pending.pop(0)
+        for step in pop_due(pending, 0.0):
             ok, why = mon.set_designer(step.values, timeout=60.0)
             if not ok:
                 raise ConfigError(f"scenario step at t = 0 refused: {why}")
@@ -246,8 +252,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
                     mon.watch_joints()
                     mon.spin_until(lambda: mon is not None and mon.joint_sub.get_publisher_count() > 0, 10.0)
                     acted = True
-                while pending and t >= pending[0].t - 1e-9:  # every step due now, in order (two may share a time)
-                    step = pending.pop(0)
+                for step in pop_due(pending, t):  # every step due now, in order (two may share a time)
                     seg_average = mon.average  # the ending segment's last 10 periods
                     count = mon.design.count
                     ok, why = mon.set_designer(step.values)
@@ -259,9 +264,9 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
                         else:
                             applied.append((t, step))
                             seg_averages.append(seg_average)
-                        mon.spin_until(lambda c=count: mon is not None and mon.design.count > c, 10.0)
-                        follow_design()
+                        mon.spin_until(partial(newer_design, mon, count), 10.0)
                     acted = True
+                follow_design()  # after every step due now: its sync must not release the hold between two of them
                 if lockstep:
                     runs.handled = t
                     runs.sync(mon)  # release the hold
@@ -303,7 +308,7 @@ def final_report(mon: Monitor, settings: dict[str, Any], sim: dict[str, Any], du
     report: UpReport = {
         "sim_time": mon.t, "duration": duration, "average_speed_last_10_periods": avg,
         "target_speed": dv.get("target_speed"), "design": dv, "simulator": mon.values(),
-        "joint_errors": mon.joint_errors() if dv else None,  # type: ignore[typeddict-item]
+        "joint_errors": mon.joint_errors() if dv else None,
         "domain_id": domain,
     }
     if not scenario.steps and options.offline:

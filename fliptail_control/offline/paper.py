@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -44,10 +45,77 @@ FIG7_PRINTED: tuple[float, ...] = (0.16, 0.22, 0.26, 0.28, 0.30)
 FIG7_ALPHA = 1.25
 
 
-def table_i(base: FliptailParameters | None = None) -> list[dict[str, object]]:
+class PrintedCells(TypedDict):
+    period_s: str
+    phases_deg: tuple[str, ...]
+    amplitudes_deg: tuple[str, ...]
+
+
+class TableIRow(TypedDict):
+    """A reproduced row of Table I beside its printed cells."""
+
+    v_o: float
+    kappa: float
+    period_s: float
+    rho_o: float
+    phases_deg: list[float]
+    amplitudes_deg: list[float]
+    alpha_paper: float
+    alpha_exact: float
+    alpha_fbar: float
+    f_exact_at_paper_alpha: float
+    fbar_at_paper_alpha: float
+    printed: PrintedCells
+    note: str
+
+
+class Fig2Curve(TypedDict):
+    v_o: float
+    kappa: float
+    alpha: list[float]
+    f_exact: list[float]
+    f_bar: list[float]
+    alpha_exact: float
+    alpha_fbar: float
+
+
+class Fig7Curve(TypedDict):
+    kappa: float
+    x: list[float]
+    f_exact: list[float]
+    intersection_exact: float
+    intersection_fbar: float
+
+
+class Fig2Summary(TypedDict):
+    v_o: float
+    kappa: float
+    alpha_exact: float
+    alpha_fbar: float
+
+
+class Fig7Summary(TypedDict):
+    kappa: float
+    intersection_exact: float
+    intersection_fbar: float
+    paper: float
+
+
+class PaperResult(TypedDict):
+    table_i: list[TableIRow]
+    fig2: list[Fig2Summary]
+    fig7: list[Fig7Summary]
+    fig2_curves: list[Fig2Curve]
+    fig7_curves: list[Fig7Curve]
+    files: list[str]
+    mu_n: float
+    note: str
+
+
+def table_i(base: FliptailParameters | None = None) -> list[TableIRow]:
     """Our Table I: the natural oscillation of each printed row, amplitudes at the paper's α."""
     base = base or FliptailParameters()
-    rows = []
+    rows: list[TableIRow] = []
     for pr in TABLE_I_PRINTED:
         p = FliptailParameters(base.n, base.m_o, base.l_o, base.mu_n, base.mu_t, pr.kappa)
         model = p.model()
@@ -72,10 +140,10 @@ def table_i(base: FliptailParameters | None = None) -> list[dict[str, object]]:
     return rows
 
 
-def fig2_curves(base: FliptailParameters | None = None, points: int = 80) -> list[dict[str, object]]:
+def fig2_curves(base: FliptailParameters | None = None, points: int = 80) -> list[Fig2Curve]:
     """f(v_o, α) and f̄(v_o, α) against α for (v_o, κ) = (0.3, 5) and (0.1, 5) (Fig. 2)."""
     base = base or FliptailParameters()
-    out = []
+    out: list[Fig2Curve] = []
     for v_o, a_max in ((0.3, 2.0), (0.1, 1.0)):
         model = base.model()
         osc = natural_oscillation(model, v_o, 1.0)
@@ -94,10 +162,10 @@ def fig2_curves(base: FliptailParameters | None = None, points: int = 80) -> lis
     return out
 
 
-def fig7_curves(base: FliptailParameters | None = None, points: int = 60) -> list[dict[str, object]]:
+def fig7_curves(base: FliptailParameters | None = None, points: int = 60) -> list[Fig7Curve]:
     """y = f(x, 1.25) for κ = 1..5 and its intersection with y = x (Fig. 7)."""
     base = base or FliptailParameters()
-    out = []
+    out7: list[Fig7Curve] = []
     for kappa in (1.0, 2.0, 3.0, 4.0, 5.0):
         p = FliptailParameters(base.n, base.m_o, base.l_o, base.mu_n, base.mu_t, kappa)
         model = p.model()
@@ -108,7 +176,7 @@ def fig7_curves(base: FliptailParameters | None = None, points: int = 60) -> lis
                 xs.append(float(x))
             except AssumptionViolation:
                 continue  # no oscillation at this low speed (all eigenvalues real)
-        out.append(
+        out7.append(
             {
                 "kappa": kappa,
                 "x": xs,
@@ -117,22 +185,22 @@ def fig7_curves(base: FliptailParameters | None = None, points: int = 60) -> lis
                 "intersection_fbar": consistent_speed(model, FIG7_ALPHA, "fbar"),
             }
         )
-    return out
+    return out7
 
 
-def format_table_i(rows: list[dict[str, object]]) -> str:
+def format_table_i(rows: list[TableIRow]) -> str:
     lines = [
         "Table I: natural oscillation profiles (φ_5 = 0), ours beside the paper's printed cells",
         f"{'v_o':>5} {'κ':>3} {'period s':>15} {'φ_1..φ_4 (deg)':>36} {'|z_1|..|z_5| (deg)':>44}",
     ]
     for r in rows:
         pr = r["printed"]
-        ph = " ".join(f"{x:5.1f}" for x in r["phases_deg"][:-1])  # type: ignore[index]
-        am = " ".join(f"{x:5.1f}" for x in r["amplitudes_deg"])  # type: ignore[union-attr]
+        ph = " ".join(f"{x:5.1f}" for x in r["phases_deg"][:-1])
+        am = " ".join(f"{x:5.1f}" for x in r["amplitudes_deg"])
         lines.append(f"{r['v_o']:5.2f} {r['kappa']:3.0f} {r['period_s']:8.3f} ours   {ph:>29}   {am:>37}   ours")
         lines.append(
-            f"{'':9} {pr['period_s']:>8} paper  {' '.join(f'{x:>5}' for x in pr['phases_deg']):>29}"  # type: ignore[index]
-            f"   {' '.join(f'{x:>5}' for x in pr['amplitudes_deg']):>37}   paper"  # type: ignore[index]
+            f"{'':9} {pr['period_s']:>8} paper  {' '.join(f'{x:>5}' for x in pr['phases_deg']):>29}"
+            f"   {' '.join(f'{x:>5}' for x in pr['amplitudes_deg']):>37}   paper"
         )
         lines.append(
             f"{'':9} α paper {r['alpha_paper']:.2f}  α from f̄ {r['alpha_fbar']:.3f}  α exact {r['alpha_exact']:.3f}"
@@ -144,14 +212,14 @@ def format_table_i(rows: list[dict[str, object]]) -> str:
     return "\n".join(lines)
 
 
-def format_fig7(curves: list[dict[str, object]]) -> str:
+def format_fig7(curves: list[Fig7Curve]) -> str:
     lines = [f"Fig. 7: intersections x = f(x, {FIG7_ALPHA}) (m/s)", f"{'κ':>3} {'exact':>7} {'from f̄':>7} {'paper':>6}"]
     for c, printed in zip(curves, FIG7_PRINTED, strict=False):
         lines.append(f"{c['kappa']:3.0f} {c['intersection_exact']:7.3f} {c['intersection_fbar']:7.3f} {printed:6.2f}")
     return "\n".join(lines)
 
 
-def plot_fig2(curves: list[dict[str, object]], path: Path) -> Path:
+def plot_fig2(curves: list[Fig2Curve], path: Path) -> Path:
     fig, axes = new_figure(1, 2, figsize=(10, 4))
     for ax, c in zip(axes[0], curves, strict=False):
         ax.plot(c["alpha"], c["f_exact"], "k-", lw=2, label="f(v_o, α) exact (7)")
@@ -168,7 +236,7 @@ def plot_fig2(curves: list[dict[str, object]], path: Path) -> Path:
     return path
 
 
-def plot_fig7(curves: list[dict[str, object]], path: Path) -> Path:
+def plot_fig7(curves: list[Fig7Curve], path: Path) -> Path:
     fig, axes = new_figure(figsize=(6, 5))
     ax = axes[0, 0]
     for c in curves:
@@ -185,7 +253,7 @@ def plot_fig7(curves: list[dict[str, object]], path: Path) -> Path:
     return path
 
 
-def reproduce(out: Path, base: FliptailParameters | None = None) -> dict[str, object]:
+def reproduce(out: Path, base: FliptailParameters | None = None) -> PaperResult:
     """Compute Table I, Fig. 2 and Fig. 7, write fig2.png and fig7.png into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     rows = table_i(base)
@@ -195,7 +263,7 @@ def reproduce(out: Path, base: FliptailParameters | None = None) -> dict[str, ob
     plot_fig7(f7, out / "fig7.png")
     return {
         "table_i": rows,
-        "fig2": [{k: c[k] for k in ("v_o", "kappa", "alpha_exact", "alpha_fbar")} for c in f2],
+        "fig2": [{"v_o": c["v_o"], "kappa": c["kappa"], "alpha_exact": c["alpha_exact"], "alpha_fbar": c["alpha_fbar"]} for c in f2],
         "fig7": [
             {"kappa": c["kappa"], "intersection_exact": c["intersection_exact"], "intersection_fbar": c["intersection_fbar"],
              "paper": p}

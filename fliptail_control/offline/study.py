@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -137,7 +138,12 @@ def plot_study(rows: list[StudyRow], path: Path) -> Path:
     return path
 
 
-def write_study(out: Path, rows: list[StudyRow]) -> dict[str, object]:
+class StudyFiles(TypedDict):
+    table: str
+    files: list[str]
+
+
+def write_study(out: Path, rows: list[StudyRow]) -> StudyFiles:
     import json
 
     out.mkdir(parents=True, exist_ok=True)

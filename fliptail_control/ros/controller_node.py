@@ -132,9 +132,7 @@ class ControllerNode(Node):
 
 
 def _spin(node: ControllerNode) -> None:
-    # the two state streams and /clock (use_sim_time) on the fast lane; parameters (the designer's pushes)
-    # and timers through the executor
-    spinning.spin_node(node, node.spinner, (wire.JOINT_STATES, wire.HEAD_VELOCITY, wire.CLOCK))
+    spinning.spin_node(node, node.spinner)
 
 
 def main(args: list[str] | None = None) -> int:

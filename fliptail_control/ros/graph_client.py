@@ -8,7 +8,7 @@ nav2_simple_commander), spun by one executor that it owns. ``fliptail set-speed`
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -72,7 +72,7 @@ class GraphClient:
     def latest(self, topic: str) -> Latest:
         return Latest(self.node, topic)
 
-    def set_parameters(self, target: str, values: dict[str, object], timeout: float = 30.0,
+    def set_parameters(self, target: str, values: Mapping[str, object], timeout: float = 30.0,
                        label: str | None = None) -> tuple[bool, str]:
         """Set parameters of the node ``target`` (full name): one through ``set_parameters``, several
         through ``set_parameters_atomically``. Returns (accepted, reason); ``label`` names the node in reasons."""
@@ -101,7 +101,7 @@ class GraphClient:
         finally:
             self.node.destroy_client(cli)
 
-    def set_designer(self, values: dict[str, object], timeout: float = 30.0) -> tuple[bool, str]:
+    def set_designer(self, values: Mapping[str, object], timeout: float = 30.0) -> tuple[bool, str]:
         """Set designer parameters (see :meth:`set_parameters`)."""
         return self.set_parameters(wire.DESIGNER_NODE, values, timeout, label=f"the designer ({wire.DESIGNER_NODE})")
 

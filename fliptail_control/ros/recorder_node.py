@@ -86,8 +86,7 @@ class RecorderNode(Node):
 
 
 def _spin(node: RecorderNode) -> None:
-    # every recorded topic and /clock (the bag's time) on the fast lane: several messages a control step
-    spinning.spin_node(node, node.spinner, (*node.topics, wire.CLOCK))
+    spinning.spin_node(node, node.spinner)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -5,6 +5,9 @@ The parameter file (config/fliptail.yaml) sets them once under ``/**`` for every
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
@@ -38,18 +41,18 @@ def declare_settings(node: Node, read_only: bool, skip: tuple[str, ...] = ()) ->
             node.declare_parameter(name, default, desc)
 
 
-def design_from_values(body: FliptailParameters, values: dict[str, object]) -> Design:
+def design_from_values(body: FliptailParameters, values: Mapping[str, Any]) -> Design:
     """Run the design for a settings mapping (keys of SETTINGS)."""
     return design_from_settings(
         body,
-        float(values["target_speed"]),  # type: ignore[arg-type]
+        float(values["target_speed"]),
         str(values["strategy"]),
-        float(values["alpha"]),  # type: ignore[arg-type]
-        float(values["eta"]),  # type: ignore[arg-type]
+        float(values["alpha"]),
+        float(values["eta"]),
         str(values["method"]),
-        (float(values["kappa_min"]), float(values["kappa_max"])),  # type: ignore[arg-type]
+        (float(values["kappa_min"]), float(values["kappa_max"])),
     )
 
 
-def settings_from_node(node: Node) -> dict[str, object]:
+def settings_from_node(node: Node) -> dict[str, Any]:
     return {k: node.get_parameter(k).value for k in SETTINGS}

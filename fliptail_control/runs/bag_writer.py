@@ -18,7 +18,10 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+from rosbags.interfaces import Connection
+from rosbags.rosbag2 import Writer
 from ruamel.yaml import YAML
 
 from fliptail_sim.validation import BagError, ConfigError, positive
@@ -33,8 +36,8 @@ class BagExistsError(ConfigError):
 @dataclass
 class _Split:
     index: int
-    writer: object
-    connections: dict[str, object]
+    writer: Writer
+    connections: dict[str, Connection]
     opened: float
 
 
@@ -58,7 +61,7 @@ class SplitBagWriter:
         self.split_seconds = float(split_seconds)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.topics: dict[str, str] = {}  # topic -> msgtype, in registration order
-        self.files: list[dict[str, object]] = []
+        self.files: list[dict[str, Any]] = []
         self.counts: dict[str, int] = {}
         self.split: _Split | None = None
         self.next_index = 0
@@ -118,7 +121,7 @@ class SplitBagWriter:
             return
         sp.writer.close()
         tmpdir = sp.writer.path
-        meta = YAML(typ="safe").load((tmpdir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        meta: dict[str, Any] = YAML(typ="safe").load((tmpdir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         for rel in meta["relative_file_paths"]:
             (tmpdir / rel).replace(self.path / rel)
         self.files.append({"meta": meta})
@@ -130,12 +133,12 @@ class SplitBagWriter:
         starts = [m["starting_time"]["nanoseconds_since_epoch"] for m in metas if m["message_count"]]
         ends = [m["starting_time"]["nanoseconds_since_epoch"] + m["duration"]["nanoseconds"] for m in metas if m["message_count"]]
         start = min(starts) if starts else 0
-        topics: dict[str, dict[str, object]] = {}
+        topics: dict[str, dict[str, Any]] = {}
         for m in metas:
             for t in m["topics_with_message_count"]:
                 name = t["topic_metadata"]["name"]
                 entry = topics.setdefault(name, {"topic_metadata": t["topic_metadata"], "message_count": 0})
-                entry["message_count"] += t["message_count"]  # type: ignore[operator]
+                entry["message_count"] += t["message_count"]
         info = {
             "version": 9,
             "storage_identifier": self.storage,

@@ -56,20 +56,30 @@ def load_run(bag: Path | str) -> RunData:
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_JAZZY)
-    t, th, dth, tau, tv, v, cs, cl, sl = [], [], [], [], [], [], [], [], []
-    designs, status, names = [], [], []
+    t: list[float] = []
+    th: list[np.ndarray] = []
+    dth: list[np.ndarray] = []
+    tau: list[np.ndarray] = []
+    tv: list[float] = []
+    v: list[float] = []
+    cs: list[float] = []
+    cl: list[float] = []
+    sl: list[float] = []
+    designs: list[tuple[float, dict[str, Any]]] = []
+    status: list[tuple[float, dict[str, Any]]] = []
+    names: list[str] = []
     with AnyReader([Path(bag)], default_typestore=ts) as reader:
         conns = [c for c in reader.connections if c.topic in (JOINT_STATES, HEAD_VELOCITY, TORQUE_COMMAND, DESIGN, STATUS)]
         if not any(c.topic == JOINT_STATES for c in conns):
             raise BagError(f"{bag} has no {JOINT_STATES} topic: not a fliptail run")
         for conn, logtime, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
+            msg: Any = reader.deserialize(raw, conn.msgtype)
             if conn.topic == JOINT_STATES:
                 t.append(_stamp(msg.header))
                 sl.append(logtime * 1e-9)
-                th.append(np.asarray(msg.position, dtype=float))
-                dth.append(np.asarray(msg.velocity, dtype=float))
-                tau.append(np.asarray(msg.effort, dtype=float))
+                th.append(np.asarray(msg.position, dtype=np.float64))
+                dth.append(np.asarray(msg.velocity, dtype=np.float64))
+                tau.append(np.asarray(msg.effort, dtype=np.float64))
                 if not names:
                     names = list(msg.name)
             elif conn.topic == HEAD_VELOCITY:
@@ -145,7 +155,7 @@ def _segments(run: RunData) -> list[tuple[float, float, dict | None]]:
     ds = sorted(run.designs, key=lambda d: d[0])
     if not ds:
         return [(float(run.t[0]), end, None)]
-    out = []
+    out: list[tuple[float, float, dict | None]] = []
     for i, (t0, d) in enumerate(ds):
         t1 = ds[i + 1][0] if i + 1 < len(ds) else end
         t0 = max(t0, float(run.t[0]))
@@ -220,9 +230,9 @@ def format_reports(reports: list[SegmentReport]) -> str:
         lines.append(f"  frequency {r.frequency_hz:.4f} Hz{df}")
         lines.append("  joint     " + " ".join(f"{k + 1:>8d}" for k in range(len(r.amplitudes_deg))))
         lines.append("  amp deg   " + " ".join(f"{x:8.2f}" for x in r.amplitudes_deg))
-        if r.amplitude_error_pct is not None:
+        if r.amplitude_error_pct is not None and r.phase_error_deg is not None:
             lines.append("  amp err % " + " ".join(f"{x:+8.2f}" for x in r.amplitude_error_pct))
-            lines.append("  phase err " + " ".join(f"{x:+8.2f}" for x in r.phase_error_deg))  # type: ignore[union-attr]
+            lines.append("  phase err " + " ".join(f"{x:+8.2f}" for x in r.phase_error_deg))
         lines.append("  τ rms mN·m" + " ".join(f"{1e3 * x:8.3f}" for x in r.torque_rms))
         lines.append("  τ peak    " + " ".join(f"{1e3 * x:8.3f}" for x in r.torque_peak))
         wall = ("" if r.latency_wall_p50_ms is None

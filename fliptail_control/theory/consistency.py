@@ -128,14 +128,15 @@ def _first_crossing(g: Callable[[float], float], grid: np.ndarray, rising: bool)
 
     Grid points where Assumption 2.1 fails are skipped (they break the bracket).
     """
-    prev_x, prev_g = None, None
+    prev_x: float | None = None
+    prev_g: float | None = None
     for x in grid:
         try:
             gx = g(float(x))
         except AssumptionViolation:
             prev_x, prev_g = None, None
             continue
-        if prev_g is not None and ((prev_g < 0.0 <= gx) if rising else (prev_g > 0.0 >= gx)):
+        if prev_x is not None and prev_g is not None and ((prev_g < 0.0 <= gx) if rising else (prev_g > 0.0 >= gx)):
             return prev_x, float(x)
         prev_x, prev_g = float(x), gx
     return None

@@ -10,6 +10,7 @@ Three ways to pick the operating point (Section V.B-C):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 
@@ -33,6 +34,30 @@ STRATEGIES: tuple[str, ...] = ("amplitude", "stiffness")
 DEFAULT_KAPPA_RANGE: tuple[float, float] = (0.5, 10.0)
 #: Default largest amplitude α (rad) the amplitude strategy may use.
 DEFAULT_ALPHA_MAX = 3.0
+
+
+class DesignSummary(TypedDict):
+    """What a design says of itself (SI units, angles in degrees); the designer's latched message carries it."""
+
+    strategy: str
+    method: str
+    target_speed: float
+    v_o: float
+    predicted_speed: float
+    predicted_speed_fbar: float
+    kappa_body: float
+    kappa_eff: float
+    k_c: float
+    alpha: float
+    alpha_exact: float | None
+    alpha_fbar: float | None
+    eta: float
+    period_s: float
+    omega: float
+    rho_o: float
+    lambda_o: list[float]
+    phases_deg: list[float]
+    amplitudes_deg: list[float]
 
 
 @dataclass(frozen=True)
@@ -86,7 +111,7 @@ class Design:
     def law(self) -> EntrainmentLaw:
         return EntrainmentLaw(self.gains())
 
-    def summary(self) -> dict[str, object]:
+    def summary(self) -> DesignSummary:
         """A JSON-ready description (SI units, angles in degrees)."""
         o = self.oscillation
         return {
@@ -184,6 +209,7 @@ __all__ = [
     "STRATEGIES",
     "AssumptionViolation",
     "Design",
+    "DesignSummary",
     "design_amplitude",
     "design_at_stiffness",
     "design_from_settings",

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -68,7 +69,7 @@ class EntrainmentGains:
         )
 
     @classmethod
-    def validated(cls, **g: object) -> EntrainmentGains:
+    def validated(cls, **g: Any) -> EntrainmentGains:
         """Check every gain (shapes against n = size of J, finiteness, η ≥ 0, ω > 0, B invertible)."""
         J = np.asarray(g["J"], dtype=float)
         n = round(math.sqrt(J.size)) if J.ndim < 2 else J.shape[0]

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +25,7 @@ from numpy.typing import NDArray
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.validation import FliptailError, FloatArray, ModelError, finite, positive
 
-ComplexArray = NDArray[np.complex128]
+ComplexArray = NDArray[np.complexfloating[Any, Any]]
 
 
 class Stability(str, Enum):
@@ -174,7 +175,8 @@ def damped_system_poles(model: LocomotorModel, v_o: float, rho: float) -> Comple
     A[:n, n:] = np.eye(n)
     A[n:, :n] = -model.M(_check_speed(v_o))
     A[n:, n:] = -(model.mu - float(rho)) * np.eye(n)
-    return np.linalg.eigvals(A)
+    poles: ComplexArray = np.linalg.eigvals(A).astype(complex)
+    return poles
 
 
 def damped_stability(model: LocomotorModel, v_o: float, rho: float, tol: float = 1e-7) -> Stability:

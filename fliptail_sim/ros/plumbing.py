@@ -44,10 +44,9 @@ def _incompatible_qos_warning(node: Node, topic: str, other: str) -> Callable[[o
 def publisher(node: Node, msg_type, topic: str, qos: QoSProfile | int):
     """``create_publisher`` with one event handler (incompatible QoS, logged) instead of rclpy's default two.
 
-    Every event handler is a waitable that rclpy's executor adds to its wait set on every wake-up (in
-    the nodes on a ``FastLane``, at every drain; in the designer, at every wake-up), so one per endpoint
-    is kept, not two. What goes unreported is rclpy's second default: a peer using another message
-    *type* under one of our topic names.
+    Every event handler is one more entity for the executor to wait on (rclpy's SingleThreadedExecutor
+    adds each to its wait set at every wake-up), so one per endpoint is kept, not two. What goes
+    unreported is rclpy's second default: a peer using another message *type* under one of our topic names.
     """
     ev = PublisherEventCallbacks(incompatible_qos=_incompatible_qos_warning(node, topic, "subscription"),
                                  use_default_callbacks=False)
@@ -177,9 +176,9 @@ def contain_parameter_services(node: Node, containment: Containment) -> None:
                     why = parameter_refusal(node, p)
                     if why is None:
                         try:
-                            sub = SetParameters.Request(parameters=[p])
-                            why = None
-                            result = original(sub, SetParameters.Response()).results[0]
+                            srv_type: Any = SetParameters
+                            sub = srv_type.Request(parameters=[p])
+                            result = original(sub, srv_type.Response()).results[0]
                         except Exception as exc:
                             containment.error(f"set_parameters({p.name!r})", exc)
                             result = SetParametersResult(successful=False, reason=f"malformed request: {exc}")
@@ -250,7 +249,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spi
     """
     from fliptail_sim.ros.spinning import interrupted
 
-    rclpy.init(args=args)
+    rclpy.init(args=None if args is None else list(args))
     context = rclpy.get_default_context()
     node = None
     code = 0

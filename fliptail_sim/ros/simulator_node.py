@@ -154,11 +154,9 @@ class SimulatorNode(Node):
             return SetParametersResult(successful=False, reason=f"hold_at must be 0 (no hold) or at least one control period "
                                                                 f"({st.config.period:g} s), got {hold!r}")
         cfg = st.config
-        for name, field_name in (("torque_limit", "torque_limit"), ("command_timeout", "command_timeout"),
-                                 ("hold_timeout", "hold_timeout")):
-            if name in changes:
-                cfg = replace(cfg, **{field_name: float(changes[name])})
-        st.config = cfg
+        st.config = replace(cfg, torque_limit=float(changes.get("torque_limit", cfg.torque_limit)),
+                            command_timeout=float(changes.get("command_timeout", cfg.command_timeout)),
+                            hold_timeout=float(changes.get("hold_timeout", cfg.hold_timeout)))
         if "average_window" in changes:
             st.set_average_window(float(changes["average_window"]))
         if hold is not None:
@@ -260,8 +258,7 @@ class SimulatorNode(Node):
 def _spin(node: SimulatorNode) -> None:
     from rclpy.duration import Duration
 
-    # the command stream is the hot topic (fast lane); services, parameters and timers go through an executor
-    spinning.spin_node(node, node.spinner, (wire.TORQUE_COMMAND,), lambda: node.finished)
+    spinning.spin_node(node, node.spinner, lambda: node.finished)
     if node.finished:
         # deliver the last states and the final status to every reader before the process goes
         for pub in (node.pub_state, node.pub_vel, node.pub_status):
