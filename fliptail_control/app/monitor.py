@@ -111,6 +111,7 @@ class Holds:
         self.period = math.nan
         self.joint_time = 0.0
         self.handled = -1.0  # sim time of the last hold dealt with
+        self.joints_ready = False  # the monitor's joint reader is matched: no hold at joint_time needed
         self.sent: dict[str, float] | None = None
 
     def design_changed(self, mon: Monitor) -> None:
@@ -121,7 +122,7 @@ class Holds:
         if not self.lockstep:
             return 0.0
         times = [self.pending[0].t] if self.pending else []
-        if mon.joint_sub is None and self.joint_time > 0.0:
+        if not self.joints_ready and self.joint_time > 0.0:
             times.append(self.joint_time)
         times = [t for t in times if t > self.handled + 1e-9]
         return min(times) if times else 0.0

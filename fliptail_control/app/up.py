@@ -50,6 +50,8 @@ NODE_MODULES: dict[str, str] = {
     "simulator": "fliptail_sim.ros.simulator_node",
     "recorder": "fliptail_control.ros.recorder_node",
 }
+#: Periods before the final window at which the monitor starts reading the joints (discovery takes a while).
+EARLY_JOINT_PERIODS = 3.0
 #: The order in which ``up`` stops its children: the clock first, the recorder (closing the bag) last.
 STOP_ORDER = ("simulator", "controller", "designer", "recorder")
 
@@ -209,6 +211,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
         runs.design_changed(mon)
         if runs.joint_time <= 0.0:
             mon.watch_joints()  # a run shorter than the final window: read the joints throughout
+            runs.joints_ready = True
         runs.sent = runs.sim_parameters(mon)
         sim_over.update(status_period=0.2, **runs.sent)
         # Node-specific entries of the file outrank a wildcard ``-p``: overrides go in a second file under the node's name.
@@ -246,11 +249,14 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
                 break
             follow_design()
             t = mon.t
+            if mon.joint_sub is None and t >= runs.joint_time - EARLY_JOINT_PERIODS * runs.period:
+                mon.watch_joints()  # discovered while the loop runs on, so that the hold at joint_time is short
             if not lockstep or (mon.held and t != runs.handled):  # lockstep acts only at a hold, at exactly its time
                 acted = False
-                if mon.joint_sub is None and t >= runs.joint_time - (0.0 if lockstep else 1.0):
+                if not runs.joints_ready and t >= runs.joint_time - (0.0 if lockstep else 1.0):
                     mon.watch_joints()
                     mon.spin_until(lambda: mon is not None and mon.joint_sub.get_publisher_count() > 0, 10.0)
+                    runs.joints_ready = True
                     acted = True
                 for step in pop_due(pending, t):  # every step due now, in order (two may share a time)
                     seg_average = mon.average  # the ending segment's last 10 periods
