@@ -155,7 +155,7 @@ def spinner_table(seconds: float, repeats: int, domain: int) -> list[tuple[str, 
 
 
 def control_period_effect() -> list[tuple[str, float, float, float, float]]:
-    from fliptail_control.analysis.steady_state import dominant_frequency, fit_harmonic, last_periods, mean_speed_from_position
+    from fliptail_control.analysis.steady_state import mean_speed_from_position, steady_profile
     from fliptail_control.offline.closed_loop import simulate
     from fliptail_control.theory.design import design_amplitude
     from fliptail_sim import BilinearPlant, FliptailParameters
@@ -168,11 +168,11 @@ def control_period_effect() -> list[tuple[str, float, float, float, float]]:
     for label, period in (("continuous", None), ("1 kHz", 1e-3), ("200 Hz", 5e-3), ("100 Hz", 1e-2)):
         step = 1e-3 if period is None else min(period, 2.5e-3)
         tr = simulate(plant, d.law(), random_initial_state(5, 0), 60.0, period, step)
-        w = last_periods(tr.t, osc.period, 10)
-        om = dominant_frequency(tr.t[w], tr.theta[w, -1], osc.omega)
-        fit = fit_harmonic(tr.t[w], tr.theta[w], om)
-        amp = np.max(np.abs(fit.amplitudes / osc.amplitudes - 1)) * 100
-        rows.append((label, mean_speed_from_position(tr.t, tr.x, w), amp, d.predicted_speed, 100 * (om / osc.omega - 1)))
+        prof = steady_profile(tr.t, tr.theta, osc.omega, 10, osc.amplitudes, osc.phases)
+        assert prof.amplitude_error_pct is not None
+        amp = float(np.max(np.abs(prof.amplitude_error_pct)))
+        rows.append((label, mean_speed_from_position(tr.t, tr.x, prof.window), amp, d.predicted_speed,
+                     100 * (prof.omega / osc.omega - 1)))
     return rows
 
 

@@ -96,7 +96,7 @@ def cmd_paper(a: argparse.Namespace) -> int:
 
 def cmd_simulate(a: argparse.Namespace) -> int:
     """Offline closed loop: design, run law (12) on the bilinear plant, compare with f(v_o, α)."""
-    from fliptail_control.analysis.steady_state import fit_harmonic, last_periods, mean_speed_from_position, profile_errors
+    from fliptail_control.analysis.steady_state import mean_speed_from_position, steady_profile
     from fliptail_control.offline.closed_loop import random_initial_state, simulate
     from fliptail_sim.nonlinear import NonlinearFliptail
     from fliptail_sim.plant import BilinearPlant
@@ -109,10 +109,15 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     x0 = random_initial_state(d.body.n, np.random.default_rng(a.seed))
     period = None if a.control_rate == 0 else 1.0 / a.control_rate
     tr = simulate(plant, d.law(), x0, a.duration, period, a.plant_step)
-    w = last_periods(tr.t, osc.period, min(10, int(a.duration / osc.period) - 1))
+    periods = min(10, int(a.duration / osc.period) - 1)
+    if periods < 1:
+        raise ConfigError(f"--duration {a.duration:g} s is shorter than two periods of the design ({osc.period:.3g} s); "
+                          "nothing to measure")
+    prof = steady_profile(tr.t, tr.theta, osc.omega, periods, osc.amplitudes, osc.phases)
+    w = prof.window
     v_avg = mean_speed_from_position(tr.t, tr.x, w)
-    fit = fit_harmonic(tr.t[w], tr.theta[w], osc.omega)
-    amp_err, ph_err = profile_errors(fit, osc.amplitudes, osc.phases)
+    assert prof.amplitude_error_pct is not None and prof.phase_error_deg is not None
+    amp_err, ph_err = prof.amplitude_error_pct, prof.phase_error_deg
     res = {
         "design": d.summary(),
         "duration_s": a.duration,

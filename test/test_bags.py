@@ -12,6 +12,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from fliptail_control.runs.bag_writer import BagExistsError, SplitBagWriter
 from fliptail_control.runs.run_analysis import analyze, load_run
+from fliptail_sim import wire
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -54,10 +55,10 @@ DT, DURATION = 0.005, 40.0
 def write_synthetic(path, storage):
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as w:
-        cj = w.add_connection("/fliptail/joint_states", "sensor_msgs/msg/JointState", typestore=TS)
-        cv = w.add_connection("/fliptail/head_velocity", "geometry_msgs/msg/TwistStamped", typestore=TS)
-        cc = w.add_connection("/fliptail/torque_command", "sensor_msgs/msg/JointState", typestore=TS)
-        cd = w.add_connection("/fliptail/designer/natural_oscillation", "diagnostic_msgs/msg/DiagnosticStatus", typestore=TS)
+        cj = w.add_connection(wire.JOINT_STATES, "sensor_msgs/msg/JointState", typestore=TS)
+        cv = w.add_connection(wire.HEAD_VELOCITY, "geometry_msgs/msg/TwistStamped", typestore=TS)
+        cc = w.add_connection(wire.TORQUE_COMMAND, "sensor_msgs/msg/JointState", typestore=TS)
+        cd = w.add_connection(wire.DESIGN, "diagnostic_msgs/msg/DiagnosticStatus", typestore=TS)
         design = {"omega": OMEGA, "target_speed": 0.3, "predicted_speed": 0.3, "amplitudes_deg": np.degrees(AMPS).tolist(),
                   "phases_deg": np.degrees(PHASES).tolist(), "period_s": 2 * math.pi / OMEGA}
         w.write(cd, 0, TS.serialize_cdr(_design(design), "diagnostic_msgs/msg/DiagnosticStatus"))

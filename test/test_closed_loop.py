@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fliptail_control.analysis.steady_state import fit_harmonic, last_periods, mean_speed_from_position
+from fliptail_control.analysis.steady_state import mean_speed_from_position, steady_profile
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
 from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.law import EntrainmentLaw
@@ -17,12 +17,11 @@ def design(body):
 
 def _check_limit_cycle(tr, design, amp_tol, phase_tol_deg, speed_tol):
     osc = design.oscillation
-    w = last_periods(tr.t, osc.period, 10)
-    fit = fit_harmonic(tr.t[w], tr.theta[w], osc.omega)
-    amp_err = fit.amplitudes / osc.amplitudes - 1
-    ph_err = np.degrees(np.angle(np.exp(1j * (fit.phases - osc.phases))))
-    assert np.all(np.abs(amp_err) < amp_tol), amp_err
-    assert np.all(np.abs(ph_err) < phase_tol_deg), ph_err
+    prof = steady_profile(tr.t, tr.theta, osc.omega, 10, osc.amplitudes, osc.phases)
+    w = prof.window
+    assert prof.omega == pytest.approx(osc.omega, rel=0.01)
+    assert np.all(np.abs(prof.amplitude_error_pct) < 100 * amp_tol), prof.amplitude_error_pct
+    assert np.all(np.abs(prof.phase_error_deg) < phase_tol_deg), prof.phase_error_deg
     v = mean_speed_from_position(tr.t, tr.x, w)
     assert v == pytest.approx(design.predicted_speed, abs=speed_tol)
     assert design.predicted_speed == pytest.approx(0.3, abs=1e-9)  # the design is consistent

@@ -12,6 +12,8 @@ from graph_helpers import Procs, private_domain
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
+from fliptail_sim import wire
+
 pytestmark = pytest.mark.graph
 TS = get_typestore(Stores.ROS2_JAZZY)
 
@@ -129,7 +131,7 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     assert rep.average_speed == pytest.approx(rep_up["average_speed_last_10_periods"], rel=1e-4)  # trapezoid of v vs Δx
     # the live body picture: markers follow the recorded joints
     with Reader(bag) as r:
-        conns = [c for c in r.connections if c.topic == "/fliptail/simulator/markers"]
+        conns = [c for c in r.connections if c.topic == wire.MARKERS]
         markers = [TS.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages(connections=conns)]
     assert len(markers) == pytest.approx(25.0 / 0.05, abs=2)
     m = markers[-1]
