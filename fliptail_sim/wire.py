@@ -120,8 +120,14 @@ def ns_from_stamp(t: Stamp) -> int:
     return int(t.sec) * 1_000_000_000 + int(t.nanosec)
 
 
+def seconds(ns: int) -> float:
+    """Sim time in seconds of a time in nanoseconds: the one conversion every node and the offline loop use,
+    so that a time computed from a stamp and from a step count is the same float."""
+    return ns * 1e-9
+
+
 def seconds_from_stamp(t: Stamp) -> float:
-    return t.sec + t.nanosec * 1e-9
+    return seconds(ns_from_stamp(t))
 
 
 def sec_nanosec(ns: int) -> tuple[int, int]:

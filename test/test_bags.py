@@ -86,8 +86,14 @@ def test_synthetic_bag_analyses_to_known_answers(tmp_path, storage):
     np.testing.assert_allclose(r.amplitudes_deg, np.degrees(AMPS), rtol=1e-4)
     np.testing.assert_allclose(r.amplitude_error_pct, 0.0, atol=1e-2)
     np.testing.assert_allclose(r.phase_error_deg, 0.0, atol=1e-2)
-    # the trailing one-period average of a step from 2v̄ to v̄ at t_s is within 1 % from t_s + 0.99 T on
-    assert r.settle_time_s == pytest.approx(T_S + 0.99 * period, abs=2 * DT)
+    # Settling is judged on gait-period means between upward crossings of v through its centred one-period mean.
+    # From t_s + T/2 on that local mean is exactly v̄, so the crossings are those of cos 2ωt, at 2ωt = 3π/2 mod 2π,
+    # and every gait-period mean starting at one of them is exactly v̄; a mean that reaches back before t_s holds
+    # some 2v̄ and is more than 1 % off. So it settles no sooner than one period after t_s, and no later than one
+    # period after the first exact crossing.
+    first_exact = math.ceil(((T_S + period / 2) * 2 * OMEGA - 1.5 * math.pi) / (2 * math.pi)) * 2 * math.pi / (2 * OMEGA) \
+        + 1.5 * math.pi / (2 * OMEGA)
+    assert T_S + 0.98 * period <= r.settle_time_s <= first_exact + period + 2 * DT
     np.testing.assert_allclose(r.torque_rms, np.abs(TAU), rtol=1e-9)
     np.testing.assert_allclose(r.torque_peak, np.abs(TAU), rtol=1e-9)
     assert r.latency_bag_p50_ms == pytest.approx(1e3 * LAG, abs=1e-6)

@@ -91,7 +91,7 @@ def test_one_domain_rule():
     assert domain_id({"ROS_DOMAIN_ID": "17"}, 42) == 42  # --domain-id isolates a run
     assert domain_id({"ROS_DOMAIN_ID": ""}) == 0
     for bad in ("abc", "-1", "233", "1.5"):
-        with pytest.raises(ConfigError, match="ROS_DOMAIN_ID must be a whole number in 0..232"):
+        with pytest.raises(ConfigError, match=r"ROS_DOMAIN_ID must be a whole number in 0\.\.232"):
             domain_id({"ROS_DOMAIN_ID": bad})
     with pytest.raises(ConfigError, match="--domain-id"):
         domain_id({}, 300)

@@ -123,3 +123,92 @@ def steady_profile(
     if amplitudes is not None and phases is not None:
         amp, ph = profile_errors(fit, amplitudes, phases)
     return SteadyProfile(w, om, fit, amp, ph)
+
+
+# ---------------------------------------------------------------- whole cycles of the speed ripple
+
+def period_mean(t: np.ndarray, v: np.ndarray, t0: float, t1: float) -> float:
+    """Mean over [t0, t1] of the piecewise-linear v(t) through the samples (which must cover the interval)."""
+    inner = (t > t0) & (t < t1)
+    tt = np.concatenate([[t0], t[inner], [t1]])
+    vv = np.concatenate([[np.interp(t0, t, v)], v[inner], [np.interp(t1, t, v)]])
+    return float(np.trapezoid(vv, tt) / (t1 - t0))
+
+
+def local_mean(t: np.ndarray, v: np.ndarray, window: float) -> np.ndarray:
+    """The mean of v over [t − window/2, t + window/2] at every sample (truncated at the ends)."""
+    c = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    lo = np.maximum(t - 0.5 * window, t[0])
+    hi = np.minimum(t + 0.5 * window, t[-1])
+    span = np.maximum(hi - lo, 1e-300)
+    return (np.interp(hi, t, c) - np.interp(lo, t, c)) / span
+
+
+def ripple_crossings(t: np.ndarray, v: np.ndarray, period: float) -> np.ndarray:
+    """Upward crossings of v through its local mean (interpolated times), at least a quarter period apart.
+
+    The head speed of the two-chain fliptail ripples at twice the gait frequency (ξ and φ of (9) hold only
+    a mean and even harmonics along the gait), one upward crossing per ripple cycle. The local mean (over
+    a design period, centred) follows a speed that is still changing, so the cycles are found in a
+    transient too.
+    """
+    if t.size < 4:
+        return np.zeros(0)
+    y = v - local_mean(t, v, period)
+    tiny = 1e-9 * float(np.abs(v).max())  # a flat stretch is not a ripple: rounding noise makes no crossing
+    idx = np.nonzero((y[:-1] < -tiny) & (y[1:] >= 0.0))[0]
+    tc = t[idx] - y[idx] * (t[idx + 1] - t[idx]) / (y[idx + 1] - y[idx])
+    keep: list[float] = []
+    for x in tc:
+        if not keep or x - keep[-1] >= 0.25 * period:
+            keep.append(float(x))
+    return np.asarray(keep)
+
+
+def whole_cycle_mean(t: FloatArray, v: FloatArray, period: float, periods: float = 10.0) -> float:
+    """The mean of v over the last ``periods`` gait periods of whole ripple cycles (two per gait period).
+
+    What the speed loop and the analysis call the average speed: exact for a periodic gait whatever its
+    period, where a window of the design's period leaves a residual of the ripple (a few tenths of a
+    percent to a few percent in a world whose gait period is not the design's). NaN when the record
+    holds fewer cycles.
+    """
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(v, dtype=float)
+    w = t >= t[-1] - (1.6 * periods + 3.0) * period
+    tc = ripple_crossings(t[w], v[w], period)
+    cycles = round(2 * periods)
+    if tc.size <= cycles:
+        return math.nan
+    return period_mean(t, v, float(tc[-1 - cycles]), float(tc[-1]))
+
+
+def gait_period_means(t: FloatArray, v: FloatArray, period: float) -> FloatArray:
+    """(time, mean of v over the gait period ending there) at every upward ripple crossing from the third on."""
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(v, dtype=float)
+    tc = ripple_crossings(t, v, period)
+    rows = [(tc[k], period_mean(t, v, float(tc[k - 2]), float(tc[k]))) for k in range(2, tc.size)]
+    return np.array(rows) if rows else np.zeros((0, 2))
+
+
+def settle_time(t: FloatArray, v: FloatArray, final: float, period: float, tol: float = 0.01) -> float:
+    """Seconds after t[0] from which every gait-period mean of v stays within ``tol`` of ``final`` (NaN: never)."""
+    gm = gait_period_means(t, v, period)
+    if gm.shape[0] == 0:
+        return math.nan
+    bad = np.nonzero(np.abs(gm[:, 1] - final) > tol * abs(final))[0]
+    if bad.size == 0:
+        return float(gm[0, 0] - t[0])
+    if bad[-1] + 1 >= gm.shape[0]:
+        return math.nan
+    return float(gm[bad[-1] + 1, 0] - t[0])
+
+
+def overshoot_pct(t: FloatArray, v: FloatArray, target: float, previous: float, period: float) -> float:
+    """How far the gait-period means of v go beyond ``target`` after a step from ``previous`` (%, ≥ 0)."""
+    gm = gait_period_means(t, v, period)
+    if gm.shape[0] == 0:
+        return math.nan
+    beyond = (gm[:, 1] - target) if target > previous else (target - gm[:, 1])
+    return float(100 * max(0.0, beyond.max() / target))

@@ -7,16 +7,29 @@ and controller nodes do over DDS, without the transport.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from fliptail_control.theory.law import EntrainmentLaw
-from fliptail_sim.model import FloatArray
+from fliptail_control.theory.speed_loop import SpeedLoop
+from fliptail_sim import wire
 from fliptail_sim.plant import Plant, random_initial_state, rk4_advance
+from fliptail_sim.validation import ConfigError, FloatArray, positive
 
 __all__ = ["Trajectory", "random_initial_state", "simulate"]
+
+
+@dataclass(frozen=True)
+class LoopEvent:
+    """An update (or a target change) of the speed loop: when, the target, the new v_cmd, what was measured."""
+
+    t: float
+    target: float
+    v_cmd: float
+    measured: float
+    kappa_eff: float
+    alpha: float
 
 
 @dataclass(frozen=True)
@@ -27,6 +40,7 @@ class Trajectory:
     t: FloatArray
     state: FloatArray
     tau: FloatArray
+    loop: list[LoopEvent] = field(default_factory=list)
 
     @property
     def n(self) -> int:
@@ -58,6 +72,8 @@ def simulate(
     plant_step: float = 1e-3,
     schedule: list[tuple[float, EntrainmentLaw]] | None = None,
     record_period: float = 0.01,
+    speed_loop: SpeedLoop | None = None,
+    targets: list[tuple[float, float]] | None = None,
 ) -> Trajectory:
     """Run the closed loop for ``duration`` seconds.
 
@@ -66,35 +82,56 @@ def simulate(
     RK4 stage (the continuous-time loop of Theorem 4.1), recorded every ``record_period``.
     ``schedule`` holds (time, law) pairs: from that time on the new law is used, as when the
     designer pushes new gains to the controller. ``law=None`` applies zero torque.
+
+    ``speed_loop`` (sampled loops only) closes the outer speed loop: at every control instant t_k,
+    first the target changes of ``targets`` due by then ((time, target) pairs), then the head speed
+    v(t_k) goes to the loop, and a design it returns is in force from t_k on, the order the designer
+    and the controller keep in a lockstep run. Its updates are in ``Trajectory.loop``.
     """
-    if not (duration > 0 and math.isfinite(duration)):
-        raise ValueError(f"duration must be > 0 s, got {duration!r}")
+    duration = positive("duration", duration, "s")
     if control_period is None:
+        if speed_loop is not None:
+            raise ConfigError("the speed loop needs a sampled loop (a control period), as on the ROS graph")
         return _simulate_continuous(plant, law, state0, duration, plant_step, schedule, record_period)
-    if not (control_period > 0 and math.isfinite(control_period)):
-        raise ValueError(f"control period must be > 0 s, got {control_period!r}")
+    control_period = positive("control period", control_period, "s")
+    period_ns = round(control_period * 1e9)
     steps = round(duration / control_period)
+    if steps < 1:
+        raise ConfigError(f"duration {duration:g} s is shorter than one control period ({control_period:g} s)")
     n = plant.n
     x = np.asarray(state0, dtype=float).copy()
     if x.shape != (2 * n + 2,):
-        raise ValueError(f"initial state must have 2n+2 = {2 * n + 2} entries, got {x.shape}")
+        raise ConfigError(f"initial state must have 2n+2 = {2 * n + 2} entries, got {x.shape}")
     pending = sorted(schedule or [], key=lambda p: p[0])
-    ts = np.arange(steps + 1) * control_period
+    pending_targets = sorted(targets or [], key=lambda p: p[0])
+    ts = np.array([wire.seconds(k * period_ns) for k in range(steps + 1)])  # the stamps the simulator node would put out
     states = np.empty((steps + 1, 2 * n + 2))
     taus = np.zeros((steps + 1, n))
     zero = np.zeros(n)
+    events: list[LoopEvent] = []
     for k in range(steps + 1):
-        t = ts[k]
+        t = float(ts[k])
         while pending and pending[0][0] <= t + 1e-12:
             law = pending.pop(0)[1]
         states[k] = x
         if k == steps:
             break
+        if speed_loop is not None:
+            updates = speed_loop.updates
+            changed = None
+            while pending_targets and pending_targets[0][0] <= t + 1e-12:
+                changed = speed_loop.set_target(pending_targets.pop(0)[1]) or changed
+            changed = speed_loop.observe(t, float(x[2 * n])) or changed
+            if changed is not None:
+                law = changed.law()
+            if changed is not None or speed_loop.updates > updates:
+                events.append(LoopEvent(t, speed_loop.target, speed_loop.v_cmd, speed_loop.measured,
+                                        speed_loop.design.kappa_eff, speed_loop.design.alpha))
         tau = zero if law is None else law.torque(x[:n], x[n : 2 * n], x[2 * n])
         taus[k] = tau
         x = plant.advance(x, tau, control_period, plant_step)
     taus[steps] = taus[steps - 1]
-    return Trajectory(ts, states, taus)
+    return Trajectory(ts, states, taus, events)
 
 
 def _simulate_continuous(

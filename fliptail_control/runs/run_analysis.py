@@ -16,7 +16,14 @@ from typing import Any
 
 import numpy as np
 
-from fliptail_control.analysis.steady_state import dominant_frequency, fit_harmonic, profile_errors, window_mean
+from fliptail_control.analysis.steady_state import (
+    dominant_frequency,
+    fit_harmonic,
+    profile_errors,
+    settle_time,
+    whole_cycle_mean,
+    window_mean,
+)
 from fliptail_sim import wire
 from fliptail_sim.validation import BagError
 
@@ -118,7 +125,7 @@ class SegmentReport:
     phases_deg: list[float]
     amplitude_error_pct: list[float] | None
     phase_error_deg: list[float] | None
-    settle_time_s: float  # after the segment start, one-period average within 1 % of the final
+    settle_time_s: float  # after the segment start, every gait-period mean within 1 % of the final
     torque_rms: list[float]
     torque_peak: list[float]
     latency_bag_p50_ms: float
@@ -135,19 +142,6 @@ def moving_average(t: np.ndarray, y: np.ndarray, window: float) -> tuple[np.ndar
     ok = t - t[0] >= window - 1e-9
     idx = np.nonzero(ok)[0]
     return t[idx], (c[idx] - c[i0[idx]]) / (t[idx] - t[i0[idx]])
-
-
-def settle_time(t: np.ndarray, v: np.ndarray, final: float, window: float, tol: float = 0.01) -> float:
-    """First time after which the trailing ``window`` average of v stays within ``tol`` of ``final``."""
-    tm, m = moving_average(t, v, window)
-    if tm.size == 0:
-        return math.nan
-    bad = np.nonzero(np.abs(m - final) > tol * abs(final))[0]
-    if bad.size == 0:
-        return float(tm[0] - t[0])
-    if bad[-1] + 1 >= tm.size:
-        return math.nan  # never settled
-    return float(tm[bad[-1] + 1] - t[0])
 
 
 def _segments(run: RunData) -> list[tuple[float, float, dict | None]]:
@@ -179,7 +173,9 @@ def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
         w = t >= t[-1] - window
         omega = dominant_frequency(t[w], th[w, -1], omega0)  # measured on the window only (steady state)
         wv = tv >= tv[-1] - window
-        avg = window_mean(tv, v, float(tv[-1]), window)
+        avg = whole_cycle_mean(tv, v, period, window / period)  # whole ripple cycles: exact whatever the gait's period
+        if math.isnan(avg):
+            avg = window_mean(tv, v, float(tv[-1]), window)
         fit = fit_harmonic(t[w], th[w], omega)
         amp_err = ph_err = None
         if d:

@@ -154,8 +154,14 @@ def design_amplitude(
     method: str = "exact",
     alpha_max: float = DEFAULT_ALPHA_MAX,
     alpha: float | None = None,
+    k_c: float = 0.0,
+    both_alphas: bool = True,
 ) -> Design:
-    """Amplitude strategy: the body's stiffness, α from v_o = f(v_o, α) (or the given α).
+    """Amplitude strategy: the stiffness fixed (the body's, or K_o + k_c B Bᵀ), α from v_o = f(v_o, α)
+    (Theorem 3.1), or the given α.
+
+    ``both_alphas`` also solves the other method's α for the summary (the exact root and f̄'s); the
+    speed loop, which designs every few periods, skips it.
 
     Raises InfeasibleTarget when no α ≤ α_max is consistent, AssumptionViolation when
     Assumption 2.1 fails at v_o.
@@ -163,12 +169,16 @@ def design_amplitude(
     speed_function(method)
     v_o = positive("target speed", v_o, "m/s")
     eta = nonnegative("eta", eta)
-    model = body.model()
-    a_exact, a_fbar = _alphas(model, v_o, alpha_max)
+    model = body.model().with_stiffness_compensation(k_c) if k_c else body.model()
+    a_exact, a_fbar = _alphas(model, v_o, alpha_max) if both_alphas else (None, None)
     if alpha is None:
         alpha = consistency_amplitude(model, v_o, method, alpha_max)
+        if method == "exact" and a_exact is None:
+            a_exact = alpha
+        elif method == "fbar" and a_fbar is None:
+            a_fbar = alpha
     osc = natural_oscillation(model, v_o, positive("alpha", alpha, "rad"))
-    return Design(body, "amplitude", v_o, 0.0, eta, method, osc, a_exact, a_fbar)
+    return Design(body, "amplitude", v_o, float(k_c), eta, method, osc, a_exact, a_fbar)
 
 
 def design_stiffness(
