@@ -18,6 +18,7 @@
     method: exact
     kappa_min: 0.5
     kappa_max: 10.0
+    alpha_max: 3.0
 
 /fliptail/simulator:
   ros__parameters:

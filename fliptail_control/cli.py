@@ -95,50 +95,69 @@ def cmd_paper(a: argparse.Namespace) -> int:
 
 
 def cmd_simulate(a: argparse.Namespace) -> int:
-    """Offline closed loop: design, run law (12) on the bilinear plant, compare with f(v_o, α)."""
-    from fliptail_control.analysis.steady_state import mean_speed_from_position, steady_profile
+    """Offline closed loop: design on the model, run law (12) on the world (by default the model itself)."""
+    from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
+    from fliptail_control.app.config import parse_world, world_body
     from fliptail_control.offline.closed_loop import random_initial_state, simulate
+    from fliptail_control.theory.speed_loop import SpeedLoop, design_path
     from fliptail_sim.nonlinear import NonlinearFliptail
-    from fliptail_sim.plant import BilinearPlant
+    from fliptail_sim.plant import BilinearPlant, Plant
 
-    if not (a.duration > 0 and math.isfinite(a.duration)):
-        raise ConfigError(f"--duration must be > 0 s, got {a.duration}")
+    duration = positive("--duration", a.duration, "s", ConfigError)
     d = _design_from_args(a)
-    osc = d.oscillation
-    plant = BilinearPlant(d.model) if a.model == "bilinear" else NonlinearFliptail(d.body)
+    world = parse_world(a.world) if a.world else {}
+    model_kind = str(world.pop("model", a.model))
+    simulated = world_body({k: getattr(d.body, k) for k in d.body.FIELDS}, world)
+    plant: Plant = BilinearPlant(simulated.model()) if model_kind == "bilinear" else NonlinearFliptail(simulated)
     x0 = random_initial_state(d.body.n, np.random.default_rng(a.seed))
-    period = None if a.control_rate == 0 else 1.0 / a.control_rate
-    tr = simulate(plant, d.law(), x0, a.duration, period, a.plant_step)
-    periods = min(10, int(a.duration / osc.period) - 1)
+    period = None if a.control_rate == 0 else 1.0 / positive("--control-rate", a.control_rate, "Hz (or 0)", ConfigError)
+    loop = None
+    if a.speed_loop:
+        if period is None:
+            raise ConfigError("--speed-loop needs a sampled loop: give --control-rate > 0")
+        path = design_path(d.body, d.alpha, d.eta, d.method, (0.5, 10.0), (min(0.1, d.alpha), max(3.0, d.alpha)))
+        loop = SpeedLoop(path, d, d.target_speed)
+    tr = simulate(plant, d.law(), x0, duration, period, a.plant_step, speed_loop=loop)
+    final = loop.design if loop is not None else d
+    osc = final.oscillation
+    periods = min(10, int(duration / osc.period) - 1)
     if periods < 1:
-        raise ConfigError(f"--duration {a.duration:g} s is shorter than two periods of the design ({osc.period:.3g} s); "
+        raise ConfigError(f"--duration {duration:g} s is shorter than two periods of the design ({osc.period:.3g} s); "
                           "nothing to measure")
     prof = steady_profile(tr.t, tr.theta, osc.omega, periods, osc.amplitudes, osc.phases)
-    w = prof.window
-    v_avg = mean_speed_from_position(tr.t, tr.x, w)
+    v_avg = whole_cycle_mean(tr.t, tr.v, osc.period, periods)
     assert prof.amplitude_error_pct is not None and prof.phase_error_deg is not None
-    amp_err, ph_err = prof.amplitude_error_pct, prof.phase_error_deg
-    res = {
-        "design": d.summary(),
-        "duration_s": a.duration,
+    res: dict[str, Any] = {
+        "design": final.summary(),
+        "duration_s": duration,
         "control_rate_hz": a.control_rate,
+        "model": model_kind,
+        "world": {k: getattr(simulated, k) for k in simulated.FIELDS},
         "average_speed": v_avg,
         "target_speed": d.target_speed,
-        "predicted_speed": d.predicted_speed,
-        "amplitude_error_pct": amp_err.tolist(),
-        "phase_error_deg": ph_err.tolist(),
+        "predicted_speed": final.predicted_speed,
+        "frequency_shift_pct": 100 * (prof.omega / osc.omega - 1),
+        "amplitude_error_pct": prof.amplitude_error_pct.tolist(),
+        "phase_error_deg": prof.phase_error_deg.tolist(),
+        "speed_loop": loop.state() if loop is not None else {"enabled": False},
     }
     if a.json:
         print(json.dumps(res, indent=2))
         return 0
-    print(format_design(d.summary()))
+    print(format_design(final.summary()))
     rate = "continuous-time law" if period is None else f"law sampled at {a.control_rate:g} Hz"
-    print(f"closed loop on the {a.model} body, {a.duration:g} s from a random state (seed {a.seed}), {rate}:")
-    print(
-        f"  average speed over the last {round((tr.t[w][-1] - tr.t[w][0]) / osc.period)} periods"
-        f" {v_avg:.4f} m/s   target {d.target_speed:.4f} m/s   f(v_o, α) {d.predicted_speed:.4f} m/s"
-    )
-    print(f"  joint amplitude error {np.array2string(amp_err, precision=2)} %   phase error {np.array2string(ph_err, precision=2)} deg")
+    differs = [f"{k} {getattr(simulated, k):g} (model {getattr(d.body, k):g})" for k in d.body.FIELDS
+               if getattr(simulated, k) != getattr(d.body, k)]
+    print(f"closed loop on the {model_kind} body, {duration:g} s from a random state (seed {a.seed}), {rate}"
+          + (f"; the world differs from the model: {', '.join(differs)}" if differs else "") + ":")
+    print(f"  average speed over the last {periods} periods {v_avg:.4f} m/s   target {d.target_speed:.4f} m/s   "
+          f"f(v_o, α) of the design in force {final.predicted_speed:.4f} m/s")
+    if loop is not None:
+        st = loop.state()
+        print(f"  speed loop: v_cmd {st['v_cmd']:.4f} m/s, κ_eff {st['kappa_eff']:.3g}, α {st['alpha']:.3f} rad after "
+              f"{st['updates']} updates; {st['message']}")
+    print(f"  joint amplitude error {np.array2string(prof.amplitude_error_pct, precision=2)} %   phase error "
+          f"{np.array2string(prof.phase_error_deg, precision=2)} deg   frequency {res['frequency_shift_pct']:+.2f} %")
     return 0
 
 
@@ -172,7 +191,10 @@ def cmd_analyze(a: argparse.Namespace) -> int:
         (out / "analysis.json").write_text(json.dumps(reports_json(reps), indent=2))
         plots.fig4_joint_angles(run, reps[-1], out / "fig4.png")
         plots.fig5_speed([(Path(a.bag).name, run, reps)], out / "fig5.png")
-        plots.fig8_tracking(run, reps, out / "fig8.png")
+        if len(reps) > 1:  # set-point tracking needs a set point that moved
+            plots.fig8_tracking(run, reps, out / "fig8.png")
+        if run.speed_loop().size:
+            plots.speed_loop_tracking(run, reps, out / "speed_loop.png")
         plots.fig3_snapshots(run, reps[-1], a.half_length, out / "fig3.png")
     print(json.dumps(reports_json(reps), indent=2) if a.json else format_reports(reps))
     return 0
@@ -212,7 +234,7 @@ def cmd_up(a: argparse.Namespace) -> int:
         params=Path(a.params) if a.params else None, duration=a.duration, scenario=Path(a.scenario) if a.scenario else None,
         domain_id=a.domain_id, mode=a.mode, control_rate=a.control_rate, seed=a.seed, model=a.model, quiet=a.quiet,
         offline=not a.no_offline, json=a.json, record=Path(a.record) if a.record else None, overwrite=a.overwrite,
-        report=Path(a.report) if a.report else None,
+        report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop,
     ))
 
 
@@ -256,6 +278,8 @@ def cmd_set_speed(a: argparse.Namespace) -> int:
         values["strategy"] = a.strategy
     if a.alpha is not None:
         values["alpha"] = positive("--alpha", a.alpha, "rad", ConfigError)
+    if a.speed_loop is not None:
+        values["speed_loop"] = a.speed_loop
     timeout = positive("--timeout", a.timeout, "s", ConfigError)
     with _Client(a, "fliptail_set_speed") as client:
         latest = client.latest(wire.DESIGN)
@@ -337,6 +361,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--plant-step", type=float, default=1e-3, help="RK4 step of the plant in s (default 1e-3)")
     q.add_argument("--seed", type=int, default=0, help="seed of the random initial state (default 0)")
     q.add_argument("--model", choices=("bilinear", "nonlinear"), default="bilinear", help="the body to drive (default bilinear)")
+    q.add_argument("--world", default=None, metavar="SPEC",
+                   help="a world apart from the model (key=value pairs or a YAML file; see fliptail up --help)")
+    q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop (needs --control-rate > 0)")
     q.set_defaults(func=cmd_simulate)
 
     q = sub.add_parser("study", help="Table II: designs for several α applied to the nonlinear body (μ_t = 0)")
@@ -381,6 +408,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--control-rate", type=float, default=None, help="control rate in Hz (default: the file's, 200)")
     q.add_argument("--seed", type=int, default=None, help="seed of the initial state (default: the file's)")
     q.add_argument("--model", choices=("bilinear", "nonlinear"), default=None, help="the simulated body (default: the file's)")
+    q.add_argument("--world", default=None, metavar="SPEC",
+                   help="a simulated world apart from the model: key=value pairs (mu_n=0.75,mu_t=0.03) or a YAML file "
+                        "(config/world_*.yaml); keys m_o, l_o, mu_n, mu_t, kappa, model")
+    q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop from t = 0 (the designer moves v_cmd)")
     q.add_argument("--quiet", action="store_true", help="no live line")
     q.add_argument("--no-offline", action="store_true", help="skip the offline closed-loop comparison at the end")
     q.add_argument("--json", action="store_true", help="print the final report as one JSON document on stdout (human lines on stderr)")
@@ -396,6 +427,11 @@ def build_parser() -> argparse.ArgumentParser:
             q.add_argument("speed", type=float, help="target average speed in m/s")
             q.add_argument("--strategy", choices=("amplitude", "stiffness"), default=None)
             q.add_argument("--alpha", type=float, default=None, help="fixed amplitude for the stiffness strategy, rad")
+            loop = q.add_mutually_exclusive_group()
+            loop.add_argument("--speed-loop", dest="speed_loop", action="store_const", const=True, default=None,
+                              help="also switch the outer speed loop on (it then holds the measured speed at SPEED)")
+            loop.add_argument("--no-speed-loop", dest="speed_loop", action="store_const", const=False,
+                              help="also switch the outer speed loop off (the design in force stays)")
         q.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the graph (default $ROS_DOMAIN_ID)")
         q.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the graph (default 30)")
         q.add_argument("--json", action="store_true", help="print JSON")

@@ -110,10 +110,11 @@ def test_bad_method(model):
 def test_gain_validation(body):
     g = design_amplitude(body, 0.3).gains().as_parameters()
     EntrainmentGains.from_parameters(g)
-    for key, bad, msg in [("J", g["J"][:-1], "J must have 25"), ("R_dagger", [0.0] * 9, "R_dagger must have 10"),
-                          ("eta", math.nan, "eta must be a finite number"), ("eta", -1.0, "eta must be ≥ 0"),
-                          ("omega", 0.0, "omega must be > 0"), ("n", 2.0, "n must be an integer"),
-                          ("Lam", [math.inf] * 25, "Lam contains NaN")]:
+    for key, bad, msg in [("inertia", g["inertia"][:-1], r"inertia \(J\) must have 25"),
+                          ("r_dagger", [0.0] * 9, r"r_dagger \(R_dagger\) must have 10"),
+                          ("eta", math.nan, "eta must be a finite number in"), ("eta", -1.0, r"eta must be a finite number in \[0, 100\]"),
+                          ("omega", 0.0, r"omega must be a finite number in \[0.001"), ("n", 2.0, "n must be an integer"),
+                          ("stiffness_skew", [math.inf] * 25, "stiffness_skew Λ contains NaN")]:
         h = dict(g, **{key: bad})
         with pytest.raises(GainError, match=msg):
             EntrainmentGains.from_parameters(h)
@@ -121,3 +122,44 @@ def test_gain_validation(body):
     del h["k_c"]
     with pytest.raises(GainError, match="missing gains: k_c"):
         EntrainmentGains.from_parameters(h)
+
+
+def _scaled(values, factor):
+    return [factor * x for x in values]
+
+
+@pytest.mark.parametrize("change,names", [
+    ({"v_o": -1.0}, "v_o must be a finite number in"),
+    ({"v_o": 1e308}, "v_o must be a finite number in"),
+    ({"v_o": 0.25}, "rho_o = .* is not the critical damping"),  # v_o alone: the rest is not its oscillation
+    ({"k_c": -1.0}, "no natural oscillation"),
+    ({"k_c": 1e308}, "k_c must be a finite number in"),
+    ({"rho_o": 1e308}, "rho_o must be a finite number in"),
+    ({"rho_o": -1e308}, "rho_o must be a finite number in"),
+    ({"omega": 50.0, "rho_o": 100.0}, "rho_o = 100 is not the critical damping"),
+    ("J", r"inertia \(J\) is not the body's"),
+    ("-B", r"actuation \(B\) is not the body's"),
+    ("Lam", r"stiffness_skew \(Lam\) is not the body's"),
+    ({"r_dagger": [0.0] * 10}, r"r_dagger \(R†\) is not 2 \[Im ℓ, Re ℓ\]ᵀ"),
+])
+def test_gain_sets_that_would_destroy_the_plant_are_refused(body, change, names):
+    """Issue 10: each of these was accepted and left the plant non-finite; each is refused, naming the gain."""
+    from fliptail_control.theory.law import check_gains
+
+    g = design_amplitude(body, 0.3).gains().as_parameters()
+    if change == "J":
+        change = {"inertia": _scaled(g["inertia"], 1e300)}
+    elif change == "-B":
+        change = {"actuation": _scaled(g["actuation"], -1.0)}
+    elif change == "Lam":
+        change = {"stiffness_skew": _scaled(g["stiffness_skew"], 1e300)}
+    with pytest.raises(GainError, match=names):
+        check_gains(EntrainmentGains.from_parameters(dict(g, **change)), body.model())
+
+
+def test_a_consistent_gain_set_passes_and_names_its_amplitude(body):
+    from fliptail_control.theory.design import design_stiffness
+    from fliptail_control.theory.law import check_gains
+
+    for d in (design_amplitude(body, 0.3), design_stiffness(body, 0.26, 1.25)):
+        assert check_gains(d.gains(), body.model()) == pytest.approx(d.alpha, rel=1e-9)

@@ -121,14 +121,29 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     d = design_amplitude(FliptailParameters(), 0.3)
     tr = simulate(BilinearPlant(d.model), d.law(), random_initial_state(5, 0), 25.0, 5e-3, 5e-3)
     np.testing.assert_array_equal(run.theta, tr.theta)  # the same numbers, bit for bit
-    w = tr.t >= 25.0 - rep.window_s - 1e-9  # the samples of the last 10 design periods
-    assert rep.average_speed == pytest.approx(np.trapezoid(tr.v[w], tr.t[w]) / (tr.t[w][-1] - tr.t[w][0]), abs=1e-12)
+    # analyze averages over whole ripple cycles of the last 10 gait periods; independently: the upward crossings of v
+    # through its mean over the last 12 periods (steady: the mean is constant), and the exact displacement of x_o
+    # (integrated with v) between the 21st-last and the last crossing
+    last = tr.t >= 25.0 - 12 * d.oscillation.period
+    t_w, v_w = tr.t[last], tr.v[last]
+    y = v_w - v_w.mean()
+    up = np.nonzero((y[:-1] < 0) & (y[1:] >= 0))[0]
+    tc = t_w[up] - y[up] * (t_w[up + 1] - t_w[up]) / (y[up + 1] - y[up])
+    x_at = np.interp(tc[[-21, -1]], tr.t, tr.x)
+    # the bag has v at 5 ms only: its trapezoid is within h²/12 max|v''| of the exact mean, v'' ≈ ripple (0.031 m/s)
+    # × (2ω)², i.e. 2.3e-5 of the speed
+    v_ripple = 0.5 * np.ptp(v_w)
+    bound = (5e-3) ** 2 / 12 * v_ripple * (2 * d.oscillation.omega) ** 2
+    assert rep.average_speed == pytest.approx((x_at[1] - x_at[0]) / (tc[-1] - tc[-21]), abs=bound)
     # `up` reports the simulator's average: displacement of x_o over its window (the window it states)
     rep_up = json.loads(out)
     wx = tr.t >= 25.0 - float(rep_up["simulator"]["average_window"]) - 1e-9
     assert rep_up["average_speed_last_10_periods"] == pytest.approx(
         (tr.x[wx][-1] - tr.x[wx][0]) / (tr.t[wx][-1] - tr.t[wx][0]), abs=1e-9)
-    assert rep.average_speed == pytest.approx(rep_up["average_speed_last_10_periods"], rel=1e-4)  # trapezoid of v vs Δx
+    # `up`'s whole-cycle average (its monitor reads the head speed, best effort) is analyze's; the window of 10 design
+    # periods is not 20 whole ripple cycles, and differs by at most the ripple over half a cycle in 20
+    assert rep.average_speed == pytest.approx(rep_up["average_speed_whole_cycles"], rel=1e-4)
+    assert rep.average_speed == pytest.approx(rep_up["average_speed_last_10_periods"], abs=v_ripple / 20)
     # the live body picture: markers follow the recorded joints
     with Reader(bag) as r:
         conns = [c for c in r.connections if c.topic == wire.MARKERS]

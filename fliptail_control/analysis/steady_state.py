@@ -136,25 +136,18 @@ def period_mean(t: np.ndarray, v: np.ndarray, t0: float, t1: float) -> float:
 
 
 def local_mean(t: np.ndarray, v: np.ndarray, window: float) -> np.ndarray:
-    """The mean of v over [t − window/2, t + window/2] at every sample (truncated at the ends)."""
+    """The mean of v over a window of length ``window`` around every sample: centred, and shifted inwards at the
+    ends of the record so that it keeps its length (a window cut to half would hold half a ripple cycle)."""
     c = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
-    lo = np.maximum(t - 0.5 * window, t[0])
-    hi = np.minimum(t + 0.5 * window, t[-1])
+    width = min(window, float(t[-1] - t[0]))
+    lo = np.clip(t - 0.5 * width, t[0], t[-1] - width)
+    hi = lo + width
     span = np.maximum(hi - lo, 1e-300)
     return (np.interp(hi, t, c) - np.interp(lo, t, c)) / span
 
 
-def ripple_crossings(t: np.ndarray, v: np.ndarray, period: float) -> np.ndarray:
-    """Upward crossings of v through its local mean (interpolated times), at least a quarter period apart.
-
-    The head speed of the two-chain fliptail ripples at twice the gait frequency (ξ and φ of (9) hold only
-    a mean and even harmonics along the gait), one upward crossing per ripple cycle. The local mean (over
-    a design period, centred) follows a speed that is still changing, so the cycles are found in a
-    transient too.
-    """
-    if t.size < 4:
-        return np.zeros(0)
-    y = v - local_mean(t, v, period)
+def _crossings(t: np.ndarray, v: np.ndarray, window: float, period: float) -> np.ndarray:
+    y = v - local_mean(t, v, window)
     tiny = 1e-9 * float(np.abs(v).max())  # a flat stretch is not a ripple: rounding noise makes no crossing
     idx = np.nonzero((y[:-1] < -tiny) & (y[1:] >= 0.0))[0]
     tc = t[idx] - y[idx] * (t[idx + 1] - t[idx]) / (y[idx + 1] - y[idx])
@@ -163,6 +156,26 @@ def ripple_crossings(t: np.ndarray, v: np.ndarray, period: float) -> np.ndarray:
         if not keep or x - keep[-1] >= 0.25 * period:
             keep.append(float(x))
     return np.asarray(keep)
+
+
+def ripple_crossings(t: np.ndarray, v: np.ndarray, period: float) -> np.ndarray:
+    """Upward crossings of v through its local mean (interpolated times).
+
+    The head speed of the two-chain fliptail ripples at twice the gait frequency (ξ and φ of (9) hold only
+    a mean and even harmonics along the gait), one upward crossing per ripple cycle. The local mean
+    follows a speed that is still changing, so the cycles are found in a transient too. It is taken
+    over two ripple cycles: first as the design's period says, then as the crossings of that first
+    pass measure it, since a world's gait need not keep the design's period and a window that is not
+    a whole number of cycles shifts the crossings near the ends of the record.
+    """
+    if t.size < 4:
+        return np.zeros(0)
+    tc = _crossings(t, v, period, period)
+    if tc.size >= 3:
+        measured = 2.0 * float(np.median(np.diff(tc)))
+        if 0.5 * period < measured < 2.0 * period:
+            tc = _crossings(t, v, measured, measured)
+    return tc
 
 
 def whole_cycle_mean(t: FloatArray, v: FloatArray, period: float, periods: float = 10.0) -> float:

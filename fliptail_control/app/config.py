@@ -6,6 +6,7 @@ what was wrong and what is allowed, before a single process starts.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from collections.abc import Mapping
@@ -15,11 +16,12 @@ from typing import Any
 
 import yaml
 
+from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer, positive
 
 #: Designer settings a scenario step may set (``kappa_eff``: a stiffness request, Fig. 7).
 STEP_KEYS: tuple[str, ...] = ("target_speed", "kappa_eff", "strategy", "alpha", "eta", "method", "kappa_min", "kappa_max",
-                              "speed_loop")
+                              "alpha_max", "speed_loop")
 
 #: ROS's default domain when ROS_DOMAIN_ID is unset (rmw).
 DEFAULT_DOMAIN_ID = 0
@@ -158,6 +160,65 @@ def check_steps_fit(scenario: Scenario, duration: float) -> None:
     if late:
         raise ConfigError(f"scenario steps at t = {', '.join(f'{t:g}' for t in late)} s come at or after the end of the "
                           f"run ({duration:g} s) and would never be applied; lengthen --duration or drop them")
+
+
+# ---------------------------------------------------------------------------- the simulated world
+
+#: What a world may set apart from the model the designer and the controller assume.
+WORLD_KEYS: tuple[str, ...] = ("m_o", "l_o", "mu_n", "mu_t", "kappa", "n", "model")
+MODELS: tuple[str, ...] = ("bilinear", "nonlinear")
+
+
+def parse_world(spec: str) -> dict[str, Any]:
+    """A world from ``--world``: ``key=value`` pairs separated by commas (``mu_n=0.75,mu_t=0.03``), or a YAML file
+    holding such a mapping (or a ROS parameter file: its ``/fliptail/simulator`` entry)."""
+    path = Path(spec)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        data = read_yaml(path, "world file")
+        if isinstance(data, dict) and "/fliptail/simulator" in data:
+            entry = data["/fliptail/simulator"]
+            data = entry.get("ros__parameters") if isinstance(entry, dict) else None
+        if not isinstance(data, dict):
+            raise ConfigError(f"world file {path} must map world parameters ({', '.join(WORLD_KEYS)}) to values")
+        raw: dict[str, Any] = {str(k): v for k, v in data.items()}
+    else:
+        raw = {}
+        for item in (x.strip() for x in spec.split(",")):
+            if not item:
+                continue
+            key, sep, value = item.partition("=")
+            if not sep:
+                raise ConfigError(f"--world takes key=value pairs separated by commas (e.g. mu_n=0.75,mu_t=0.03), got {item!r}")
+            raw[key.strip()] = value.strip()
+    unknown = sorted(set(raw) - set(WORLD_KEYS))
+    if unknown:
+        raise ConfigError(f"--world sets {', '.join(unknown)}; a world may set {', '.join(WORLD_KEYS)}")
+    world: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key == "model":
+            if value not in MODELS:
+                raise ConfigError(f"--world model must be one of {', '.join(MODELS)}, got {value!r}")
+            world[key] = value
+            continue
+        try:
+            number = float(value) if not isinstance(value, bool) else math.nan
+        except (TypeError, ValueError):
+            raise ConfigError(f"--world {key} must be a number, got {value!r}") from None
+        world[key] = int(number) if key == "n" and number.is_integer() else number
+    return world
+
+
+def world_body(model: Mapping[str, Any], world: Mapping[str, Any]) -> FliptailParameters:
+    """The simulated body: the model's parameters with the world's on top. Its links must be the model's."""
+    merged = {k: model[k] for k in FliptailParameters.FIELDS} | {k: v for k, v in world.items() if k in FliptailParameters.FIELDS}
+    try:
+        body = FliptailParameters.from_mapping(merged)
+    except FliptailError as exc:
+        raise ConfigError(f"--world: {exc}") from exc
+    if body.n != int(model["n"]):
+        raise ConfigError(f"--world has n = {body.n} links per chain, the model {model['n']}: the controller's gains are for "
+                          f"{model['n']} joints (a world may differ in m_o, l_o, mu_n, mu_t, kappa and model)")
+    return body
 
 
 # ---------------------------------------------------------------------------- ROS environment

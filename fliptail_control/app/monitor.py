@@ -13,10 +13,11 @@ from collections import deque
 from typing import Any
 
 import numpy as np
+from geometry_msgs.msg import TwistStamped
 from rclpy.context import Context
 from sensor_msgs.msg import JointState
 
-from fliptail_control.analysis.steady_state import steady_profile
+from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.app.config import ScenarioStep
 from fliptail_control.app.report import JointErrors
 from fliptail_control.ros.graph_client import GraphClient
@@ -37,7 +38,9 @@ class Monitor(GraphClient):
         self.design = self.latest(wire.DESIGN)
         self.status = self.latest(wire.SIM_STATUS)
         self.joints: deque[tuple[float, list[float]]] = deque(maxlen=200_000)
+        self.speeds: deque[tuple[float, float]] = deque(maxlen=400_000)
         self.joint_sub: Any = None
+        self.speed_sub: Any = None
 
     def values(self) -> dict[str, Any]:
         """The simulator's last status values."""
@@ -77,6 +80,18 @@ class Monitor(GraphClient):
         reliable readers, and this one needs only enough samples for a fit, not every one."""
         if self.joint_sub is None:
             self.joint_sub = rc.subscription(self.node, JointState, wire.JOINT_STATES, self._on_joints, JOINT_QOS)
+            self.speed_sub = rc.subscription(self.node, TwistStamped, wire.HEAD_VELOCITY, self._on_speed, JOINT_QOS)
+
+    def _on_speed(self, msg: TwistStamped) -> None:
+        self.speeds.append((wire.seconds_from_stamp(msg.header.stamp), msg.twist.linear.x))
+
+    def whole_cycle_average(self, periods: int = 10) -> float:
+        """The mean head speed over the last ``periods`` gait periods of whole ripple cycles (NaN if not covered)."""
+        p = self.period()
+        if len(self.speeds) < 10 or math.isnan(p):
+            return math.nan
+        data = np.array(sorted(set(self.speeds)))
+        return whole_cycle_mean(data[:, 0], data[:, 1], p, periods)
 
     def _on_joints(self, msg: JointState) -> None:
         self.joints.append((wire.seconds_from_stamp(msg.header.stamp), list(msg.position)))
@@ -109,14 +124,21 @@ class Holds:
         self.lockstep = lockstep
         self.pending = pending  # the scenario steps still to come (the caller pops them)
         self.period = math.nan
+        self.target: object = None
         self.joint_time = 0.0
         self.handled = -1.0  # sim time of the last hold dealt with
         self.joints_ready = False  # the monitor's joint reader is matched: no hold at joint_time needed
         self.sent: dict[str, float] | None = None
 
-    def design_changed(self, mon: Monitor) -> None:
-        self.period = mon.period()
+    def design_changed(self, mon: Monitor) -> bool:
+        """Take up a new design; whether the window and the holds moved (the speed loop's redesigns move the
+        period by fractions of a percent: those are let be, so that the loop is not held up by parameter calls)."""
+        period, target = mon.period(), mon.design_values().get("target_speed")
+        if not math.isnan(self.period) and abs(period / self.period - 1) < 0.01 and target == self.target:
+            return False
+        self.period, self.target = period, target
         self.joint_time = self.duration - 11 * self.period
+        return True
 
     def next_hold(self, mon: Monitor) -> float:
         if not self.lockstep:

@@ -8,12 +8,15 @@ from __future__ import annotations
 
 from typing import Any, TypedDict
 
-from fliptail_control.analysis.steady_state import window_mean
-from fliptail_control.app.config import ScenarioStep
-from fliptail_control.offline.closed_loop import simulate
+from fliptail_control.analysis.steady_state import whole_cycle_mean, window_mean
+from fliptail_control.app.config import ScenarioStep, world_body
+from fliptail_control.offline.closed_loop import Trajectory, simulate
 from fliptail_control.ros.settings import SETTINGS, design_from_values
+from fliptail_control.theory.design import Design
+from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, design_path
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.plant import BilinearPlant, random_initial_state
+from fliptail_sim.nonlinear import NonlinearFliptail
+from fliptail_sim.plant import BilinearPlant, Plant, random_initial_state
 
 
 class JointErrors(TypedDict):
@@ -32,23 +35,49 @@ class Segment(TypedDict):
 class UpReport(TypedDict, total=False):
     sim_time: float
     duration: float
-    average_speed_last_10_periods: float
+    average_speed_last_10_periods: float  # the simulator's: x_o over the window of 10 design periods
+    average_speed_whole_cycles: float  # the monitor's: whole ripple cycles of the last 10 gait periods
     target_speed: float | None
     design: dict[str, Any]
     simulator: dict[str, Any]
     joint_errors: JointErrors | None
     offline_closed_loop_speed: float
+    offline_whole_cycles: float
     segments: list[Segment]
     domain_id: int
+    model: dict[str, Any] | None  # the body the designer and the controller assume
+    world: dict[str, Any] | None  # the body the simulator integrates
+    speed_loop: dict[str, Any] | None
 
 
-def offline_reference(settings: dict[str, Any], sim: dict[str, Any], duration: float) -> float:
-    """The offline closed loop's average speed over the last 10 periods, same settings and seed."""
-    body = FliptailParameters.from_mapping(settings)
+def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, world: dict[str, Any] | None = None,
+                speed_loop: bool = False) -> tuple[Trajectory, Design]:
+    """The offline closed loop of a ``fliptail up`` run: same model, world, design, seed, control period and speed loop.
+
+    Returns the trajectory and the design in force at its end.
+    """
+    body = FliptailParameters.from_mapping(settings)  # the model the designer and the controller assume
     d = design_from_values(body, {k: settings[k] for k in SETTINGS})
+    simulated = world_body(settings, world or {})
+    plant: Plant = BilinearPlant(simulated.model()) if sim.get("model", "bilinear") == "bilinear" else NonlinearFliptail(simulated)
+    loop = None
+    if speed_loop:
+        path = design_path(body, d.alpha, d.eta, d.method, (float(settings["kappa_min"]), float(settings["kappa_max"])),
+                           (min(0.1, d.alpha), max(float(settings["alpha_max"]), d.alpha)))
+        loop = SpeedLoop(path, d, d.target_speed, float(settings.get("speed_loop_gain", DEFAULT_GAIN)),
+                         int(settings.get("speed_loop_periods", DEFAULT_UPDATE_PERIODS)))
     x0 = random_initial_state(body.n, int(sim.get("seed", 0)))
-    tr = simulate(BilinearPlant(body.model()), d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]))
-    return window_mean(tr.t, tr.v, float(tr.t[-1]), 10 * d.oscillation.period)
+    tr = simulate(plant, d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]), speed_loop=loop)
+    return tr, (loop.design if loop is not None else d)
+
+
+def offline_reference(settings: dict[str, Any], sim: dict[str, Any], duration: float, world: dict[str, Any] | None = None,
+                      speed_loop: bool = False) -> tuple[float, float]:
+    """The offline closed loop's average speed over the last 10 periods of the design in force at the end: over the
+    window of 10 design periods (as the simulator's status), and over whole ripple cycles of 10 gait periods."""
+    tr, d = offline_run(settings, sim, duration, world, speed_loop)
+    period = d.oscillation.period
+    return window_mean(tr.t, tr.v, float(tr.t[-1]), 10 * period), whole_cycle_mean(tr.t, tr.v, period, 10)
 
 
 def segments_of(settings: dict[str, Any], steps: list[tuple[float, ScenarioStep]], averages: list[float],
@@ -66,20 +95,37 @@ def segments_of(settings: dict[str, Any], steps: list[tuple[float, ScenarioStep]
     return rows
 
 
+def world_differences(model: dict[str, Any] | None, world: dict[str, Any] | None) -> list[str]:
+    """``name world (model value)`` for every body parameter where the simulated world is not the model."""
+    if not model or not world:
+        return []
+    return [f"{k} {world[k]:g} (model {model[k]:g})" for k in model if k in world and world[k] != model[k]]
+
+
 def report_lines(rep: UpReport, control_period: float) -> list[str]:
     """The human summary of a report."""
     avg = rep.get("average_speed_last_10_periods", float("nan"))
+    cycles = rep.get("average_speed_whole_cycles", float("nan"))
     target = rep.get("target_speed")
-    lines = [f"after {rep.get('sim_time', 0.0):.1f} simulated seconds: average speed over the last 10 periods {avg:.4f} m/s, "
-             f"target {float('nan') if target is None else target:.4f} m/s"]
+    lines = [f"after {rep.get('sim_time', 0.0):.1f} simulated seconds: average speed over the last 10 periods {cycles:.4f} m/s, "
+             f"target {float('nan') if target is None else target:.4f} m/s (whole gait periods; over the window of 10 design "
+             f"periods {avg:.4f} m/s)"]
+    diff = world_differences(rep.get("model"), rep.get("world"))
+    if diff:
+        lines.append("  the simulated world differs from the model: " + ", ".join(diff))
+    loop = rep.get("speed_loop") or {}
+    if loop.get("enabled"):
+        lines.append(f"  speed loop: v_cmd {loop['v_cmd']:.4f} m/s at κ_eff {loop['kappa_eff']:.3g}, α {loop['alpha']:.3f} rad "
+                     f"after {loop['updates']} updates; {loop['message']}")
     errs = rep.get("joint_errors")
     if errs:
         lines.append("  joint amplitude error " + " ".join(f"{x:+.2f}" for x in errs["amplitude_error_pct"]) + " %, phase error "
                      + " ".join(f"{x:+.2f}" for x in errs["phase_error_deg"]) + " deg (last 10 periods, against the design)")
     if "offline_closed_loop_speed" in rep:
-        ref = rep["offline_closed_loop_speed"]
-        lines.append(f"  offline closed loop, same control period {control_period * 1e3:g} ms and seed: {ref:.4f} m/s"
-                     f" (difference {100 * (avg / ref - 1):+.3f} %)")
+        ref, ref_cycles = rep["offline_closed_loop_speed"], rep.get("offline_whole_cycles", float("nan"))
+        lines.append(f"  offline closed loop, same control period {control_period * 1e3:g} ms and seed: {ref_cycles:.4f} m/s"
+                     f" (difference {100 * (cycles / ref_cycles - 1):+.3f} %; over the design window {ref:.4f}, "
+                     f"{100 * (avg / ref - 1):+.3f} %)")
     for seg in rep.get("segments", []):
         lines.append(f"  segment {seg['start']:7.2f}..{seg['end']:7.2f} s: κ_eff {seg['kappa_eff']:.3g}, target "
                      f"{seg['target_speed']:.4f} m/s, average over its last 10 periods {seg['average_speed_last_10_periods']:.4f} m/s")

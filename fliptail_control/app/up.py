@@ -32,11 +32,13 @@ from fliptail_control.app.config import (
     graph_environment,
     load_parameters,
     load_scenario,
+    parse_world,
     pop_due,
+    world_body,
 )
 from fliptail_control.app.processes import Children, node_command
 from fliptail_control.app.report import UpReport, offline_reference, report_lines, segments_of
-from fliptail_control.theory.design import DEFAULT_KAPPA_RANGE
+from fliptail_control.ros.settings import DEFAULTS
 from fliptail_sim import wire
 from fliptail_sim.validation import ConfigError, positive
 
@@ -50,8 +52,9 @@ NODE_MODULES: dict[str, str] = {
     "simulator": "fliptail_sim.ros.simulator_node",
     "recorder": "fliptail_control.ros.recorder_node",
 }
-#: Periods before the final window at which the monitor starts reading the joints (discovery takes a while).
-EARLY_JOINT_PERIODS = 3.0
+#: Periods before the final window at which the monitor starts reading the joints and the head speed: discovery takes
+#: a while, and the whole-cycle average of the last 10 periods needs the cycles before them (a world's gait may be slower).
+EARLY_JOINT_PERIODS = 12.0
 #: The order in which ``up`` stops its children: the clock first, the recorder (closing the bag) last.
 STOP_ORDER = ("simulator", "controller", "designer", "recorder")
 
@@ -74,6 +77,8 @@ class UpOptions:
     record: Path | None = None
     overwrite: bool = False
     report: Path | None = None
+    world: str | None = None  # key=value pairs or a YAML file: the simulated body, where it differs from the model
+    speed_loop: bool = False
 
 
 def resolve_step(step: ScenarioStep, settings: Mapping[str, Any]) -> dict[str, Any]:
@@ -139,8 +144,8 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
 
     params_file = options.params or config_dir() / "fliptail.yaml"
     settings = load_parameters(params_file, wire.DESIGNER_NODE)
-    settings.setdefault("kappa_min", DEFAULT_KAPPA_RANGE[0])
-    settings.setdefault("kappa_max", DEFAULT_KAPPA_RANGE[1])
+    for key, value in DEFAULTS.items():
+        settings.setdefault(key, value)
     sim = load_parameters(params_file, wire.SIMULATOR_NODE)
     scenario = load_scenario(options.scenario) if options.scenario else Scenario()
     duration = positive("--duration", options.duration if options.duration is not None else (scenario.duration or 60.0),
@@ -153,20 +158,33 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     for w in graph.warnings:
         print(f"fliptail up: warning: {w}", file=sys.stderr)
 
-    sim_over: dict[str, object] = {"duration": float(duration)}
+    sim_over: dict[str, Any] = {"duration": float(duration)}
     if options.mode:
         sim_over["mode"] = options.mode
     if options.control_rate:
         sim_over["control_period"] = 1.0 / positive("--control-rate", options.control_rate, "Hz", ConfigError)
     if options.seed is not None:
         sim_over["seed"] = options.seed
+    world = parse_world(options.world) if options.world else {}
     if options.model:
-        sim_over["model"] = options.model
+        if world.get("model", options.model) != options.model:
+            raise ConfigError(f"--model {options.model} and --world model={world['model']} disagree; give one")
+        world["model"] = options.model
+    world_body(settings, world)  # refused here, with the reason, if the world is not a body or has other links
+    sim_over.update(world)
     sim.update(sim_over)
+    lockstep = sim.get("mode", "lockstep") == "lockstep"
     pending = [ScenarioStep(s.t, resolve_step(s, settings)) for s in scenario.steps]
 
     children = Children(graph.env)
     common = ["--params-file", str(params_file)]
+    tmp = tempfile.mkdtemp(prefix="fliptail-up-")
+    designer_args = list(common)
+    if options.speed_loop:  # on from t = 0; the barrier keeps lockstep redesigns at their instants (realtime has none)
+        designer_file = Path(tmp) / "designer.yaml"
+        designer_file.write_text(yaml.safe_dump({wire.DESIGNER_NODE: {"ros__parameters": {
+            "speed_loop": True, "redesign_barrier": lockstep}}}))
+        designer_args += ["--params-file", str(designer_file)]
     # Python's own Ctrl-C handling (KeyboardInterrupt), so the children are stopped in order
     import rclpy.signals
 
@@ -182,14 +200,13 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     old = signal.signal(signal.SIGTERM, on_term)
     code = 0
     mon: Monitor | None = None
-    tmp: str | None = None
     applied: list[tuple[float, ScenarioStep]] = []
     seg_averages: list[float] = []
     record = options.record
     try:
         mon = Monitor(context)
         # with a recorder the controller's commands have two readers: open only when both are matched
-        children.start("designer", node_command(NODE_MODULES["designer"], common))
+        children.start("designer", node_command(NODE_MODULES["designer"], designer_args))
         children.start("controller", node_command(NODE_MODULES["controller"],
                                                   [*common, "-p", f"wait_for_command_readers:={2 if record else 1}"]))
         readers = 1  # the controller (this monitor reads the joints only for the final window)
@@ -198,6 +215,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
                 "-p", f"bag:={record}", "-p", "use_sim_time:=true", "-p", f"overwrite:={str(options.overwrite).lower()}"]))
             readers += 1
         sim_over["wait_for_subscribers"] = readers  # lockstep starts when every reader is matched: nothing is lost
+        sim_over["wait_for_velocity_readers"] = readers + (1 if options.speed_loop else 0)  # the designer's speed loop
         # scenario steps at t = 0 go in before the first step of the simulation
         for step in pop_due(pending, 0.0):
             ok, why = mon.set_designer(step.values, timeout=60.0)
@@ -206,16 +224,18 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
             applied.append((0.0, step))
         if not mon.spin_until(lambda: mon is not None and mon.design.msg is not None, 60.0):
             raise RuntimeError("the designer published no design within 60 s")
-        lockstep = sim.get("mode", "lockstep") == "lockstep"
         runs = Holds(duration, lockstep, pending)
         runs.design_changed(mon)
         if runs.joint_time <= 0.0:
             mon.watch_joints()  # a run shorter than the final window: read the joints throughout
             runs.joints_ready = True
+            # a reader before t = 0 counts among the matched ones the simulator starts on: count it, so that it
+            # does not stand in for the recorder's
+            sim_over["wait_for_subscribers"] = int(sim_over["wait_for_subscribers"]) + 1
+            sim_over["wait_for_velocity_readers"] = int(sim_over["wait_for_velocity_readers"]) + 1
         runs.sent = runs.sim_parameters(mon)
         sim_over.update(status_period=0.2, **runs.sent)
         # Node-specific entries of the file outrank a wildcard ``-p``: overrides go in a second file under the node's name.
-        tmp = tempfile.mkdtemp(prefix="fliptail-up-")
         override = Path(tmp) / "overrides.yaml"
         override.write_text(yaml.safe_dump({wire.SIMULATOR_NODE: {"ros__parameters": sim_over}}))
         children.start("simulator", node_command(NODE_MODULES["simulator"], [*common, "--params-file", str(override)]))
@@ -227,8 +247,8 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
             assert mon is not None
             if mon.design.count != seen_design:
                 seen_design = mon.design.count
-                runs.design_changed(mon)
-                runs.sync(mon)
+                if runs.design_changed(mon):
+                    runs.sync(mon)
 
         def live() -> str:
             assert mon is not None
@@ -249,7 +269,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
                 break
             follow_design()
             t = mon.t
-            if mon.joint_sub is None and t >= runs.joint_time - EARLY_JOINT_PERIODS * runs.period:
+            if mon.joint_sub is None and t > 0.0 and t >= runs.joint_time - EARLY_JOINT_PERIODS * runs.period:
                 mon.watch_joints()  # discovered while the loop runs on, so that the hold at joint_time is short
             if not lockstep or (mon.held and t != runs.handled):  # lockstep acts only at a hold, at exactly its time
                 acted = False
@@ -297,8 +317,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
         code = 130 if stopping["sig"] is None else 143
     finally:
         children.stop(order=STOP_ORDER)
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)
         signal.signal(signal.SIGTERM, old)
         if mon is not None:
             mon.close()
@@ -313,12 +332,15 @@ def final_report(mon: Monitor, settings: dict[str, Any], sim: dict[str, Any], du
     avg = mon.average
     report: UpReport = {
         "sim_time": mon.t, "duration": duration, "average_speed_last_10_periods": avg,
+        "average_speed_whole_cycles": mon.whole_cycle_average(10),
         "target_speed": dv.get("target_speed"), "design": dv, "simulator": mon.values(),
         "joint_errors": mon.joint_errors() if dv else None,
-        "domain_id": domain,
+        "domain_id": domain, "model": dv.get("body"), "world": mon.values().get("world"), "speed_loop": dv.get("speed_loop"),
     }
     if not scenario.steps and options.offline:
-        report["offline_closed_loop_speed"] = offline_reference(settings, sim, duration)
+        world: dict[str, Any] = {k: sim[k] for k in ("m_o", "l_o", "mu_n", "mu_t", "kappa", "n") if k in sim}
+        report["offline_closed_loop_speed"], report["offline_whole_cycles"] = offline_reference(
+            settings, sim, duration, world, options.speed_loop)
     if applied:
         report["segments"] = segments_of(settings, applied, [*seg_averages, avg], mon.t)
     return report

@@ -2,10 +2,18 @@
 
 Subscribes ``/fliptail/joint_states`` and ``/fliptail/head_velocity`` (paired by stamp, exact
 time), publishes ``/fliptail/torque_command`` (JointState, effort = τ = B⁻¹u). Its parameters
-are the complete gain set of (12) (``n, J, Lam, B, v_o, k_c, rho_o, omega, eta, R_dagger``);
-a change is accepted only if the whole resulting set is consistent, and the law object is
-swapped in one assignment, so no state is ever answered with a half-updated set. The designer
-uses ``set_parameters_atomically``.
+are the complete gain set of (12) (``inertia`` J, ``stiffness_skew`` Λ, ``actuation`` B, ``v_o``,
+``k_c``, ``rho_o``, ``omega``, ``eta``, ``r_dagger`` R†); a change is accepted only if the whole
+resulting set is law (12)'s for this node's body: J, Λ, B the body's, ρ_o, ω and R† those of the
+natural oscillation of K(v_o) + k_c B Bᵀ (:func:`~fliptail_control.theory.law.check_gains`), and the
+law object is swapped in one assignment, so no state is ever answered with a half-updated set. The
+designer uses ``set_parameters_atomically``.
+
+Redesign barrier (lockstep determinism of the speed loop): with ``gains_due_at`` > 0 the state
+stamped at or after that sim time is answered only when the next request carrying ``gains_due_at``
+arrives (the designer's redesign for that instant, and the time of the next one), or after
+``gains_wait_timeout`` wall seconds with the gains in force. A lockstep simulator waits for that
+answer, so the new gains take effect at exactly the instant the offline loop applies them.
 
 At start-up the gains come from the parameter file if it sets them, else from the design of the
 shared body and settings parameters (the same library call the designer makes).
@@ -13,7 +21,9 @@ shared body and settings parameters (the same library call the designer makes).
 
 from __future__ import annotations
 
+import time
 from collections import OrderedDict
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
@@ -22,10 +32,31 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from fliptail_control.ros.settings import declare_body, declare_settings, design_from_values, settings_from_node
-from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains, EntrainmentLaw, GainError
+from fliptail_control.theory.law import (
+    GAIN_NAMES,
+    GAIN_RANGES,
+    GAIN_UNITS,
+    EntrainmentGains,
+    EntrainmentLaw,
+    GainError,
+    check_gains,
+)
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
+
+#: What each gain parameter is, in the paper's symbols.
+GAIN_DESCRIPTIONS: dict[str, str] = {
+    "inertia": "J of (1), n x n row-major (must be the body's)",
+    "stiffness_skew": "Λ of K(v) = K_o + vΛ, n x n row-major (must be the body's)",
+    "actuation": "B of u = Bτ, n x n row-major (must be the body's)",
+    "v_o": "v_o, the speed the oscillation equation is frozen at in (12), m/s",
+    "k_c": "k_c, stiffness compensation −k_c BBᵀθ in (12), N·m/rad",
+    "rho_o": "ρ_o, critical damping (5) of K(v_o) + k_c BBᵀ, 1/s",
+    "omega": "ω = √Re λ_o, natural frequency, rad/s",
+    "eta": "η, slope of ε(x) = ρ_o + η(ω − x) (15), s",
+    "r_dagger": "R† = 2 [Im ℓ, Re ℓ]ᵀ of (12), 2 x n row-major (ℓ* z = 1, ‖z‖ = α)",
+}
 
 
 class ControllerNode(Node):
@@ -34,24 +65,35 @@ class ControllerNode(Node):
         self.containment = rc.Containment(self)
         rc.contain_parameter_services(self, self.containment)
         body = declare_body(self)
+        self.model = body.model()
         # η is both a design setting and a gain: the gain parameter serves as the setting
         declare_settings(self, read_only=True, skip=("eta",))
-        self.declare_parameter("eta", 2.0, ParameterDescriptor(description="gain eta of law (12): slope of ε (15)"))
+        lo, hi = GAIN_RANGES["eta"]
+        self.declare_parameter("eta", 2.0, rc.float_range(lo, hi, f"gain eta of law (12): {GAIN_DESCRIPTIONS['eta']}"))
         initial = design_from_values(body, settings_from_node(self)).gains().as_parameters()
         for name in GAIN_NAMES:
             if name in ("n", "eta"):  # n: the body's read-only joint count; eta: declared above
                 continue
-            desc = ParameterDescriptor(description=f"gain {name} of law (12) (matrices row-major)")
+            text = f"gain {name} of law (12): {GAIN_DESCRIPTIONS[name]}"
+            desc = (rc.float_range(*GAIN_RANGES[name], f"{text} (in {GAIN_UNITS[name]})") if name in GAIN_RANGES
+                    else ParameterDescriptor(description=text))
             self.declare_parameter(name, initial[name], desc)
-        self.law = EntrainmentLaw(EntrainmentGains.from_parameters(self._gain_values()))
-        if self.law.n != body.n:
-            raise GainError(f"gains are for n = {self.law.n} joints, the body has n = {body.n}")
+        self.declare_parameter("gains_due_at", 0.0, rc.float_range(0.0, 1e7, "redesign barrier: the state stamped at or after "
+                                                                        "this sim time waits for the next gain set (0 = none)"))
+        self.declare_parameter("gains_wait_timeout", 5.0, rc.float_range(0.1, 600.0, "wall s a state waits at the redesign "
+                                                                               "barrier before the gains in force answer it"))
+        gains = EntrainmentGains.from_parameters(self._gain_values())
+        self.alpha = check_gains(gains, self.model)
+        self.law = EntrainmentLaw(gains)
+        self.gains_due_at = float(self.get_parameter("gains_due_at").value)
+        self.gains_wait_timeout = float(self.get_parameter("gains_wait_timeout").value)
+        self.parked: tuple[JointState, float, float] | None = None  # (state, v, wall time) waiting at the barrier
+        self.counts = {"answered": 0, "refused_gain_sets": 0, "barrier_timeouts": 0}
         self.spinner = rc.declare_spinner(self)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.names = wire.joint_names(self.law.n)
         self._vel: OrderedDict[int, float] = OrderedDict()
         self._pending: OrderedDict[int, JointState] = OrderedDict()
-        self.answered = 0
         self.declare_parameter("wait_for_command_readers", 1, rc.int_range(
             0, 100, "torque_command readers to match before the state subscriptions open (simulator, plus a recorder): "
             "no command is published unread", read_only=True))
@@ -59,8 +101,9 @@ class ControllerNode(Node):
         self.pub = rc.publisher(self, JointState, wire.TORQUE_COMMAND, rc.STREAM_QOS)
         # A lockstep simulator starts when it has matched this node's state subscription, so opening it only
         # after the command's readers are matched means that the first command already reaches all of them.
-        self._gate = rc.wall_timer(self, 0.01, self._open_when_matched)
+        self._gate: Any = rc.wall_timer(self, 0.01, self._open_when_matched)
         self._open_when_matched()
+        rc.wall_timer(self, 0.1, self.containment.guard("redesign barrier", self._barrier_watch))
         g = self.law.gains
         self.get_logger().info(f"law (12) armed: v_o = {g.v_o:.4g} m/s, k_c = {g.k_c:.4g} N·m/rad, ρ_o = {g.rho_o:.4g}, "
                                f"ω = {g.omega:.4g} rad/s, η = {g.eta:g}")
@@ -79,20 +122,26 @@ class ControllerNode(Node):
         vals.update(overrides or {})
         return vals
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         changes = {p.name: p.value for p in params if p.name in GAIN_NAMES}
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            gains = EntrainmentGains.from_parameters(self._gain_values(changes))
-            if gains.n != len(self.names):
-                raise GainError(f"n = {gains.n} does not match the body's {len(self.names)} joints")
-            law = EntrainmentLaw(gains)
-        except GainError as exc:
-            self.get_logger().warning(f"refused gain set: {exc}")
-            return SetParametersResult(successful=False, reason=f"refused gain set: {exc}")
-        self.law = law  # one assignment: the next state sees the whole new set
-        self.get_logger().info(f"new gains: v_o = {gains.v_o:.4g} m/s, k_c = {gains.k_c:.4g} N·m/rad, ω = {gains.omega:.4g} rad/s")
+        names = {p.name for p in params}
+        if changes:
+            try:
+                gains = EntrainmentGains.from_parameters(self._gain_values(changes))
+                alpha = check_gains(gains, self.model)
+                law = EntrainmentLaw(gains)
+            except GainError as exc:
+                self.counts["refused_gain_sets"] += 1
+                self.get_logger().warning(f"refused gain set: {exc}", throttle_duration_sec=1.0)
+                return SetParametersResult(successful=False, reason=f"refused gain set: {exc}")
+            self.law, self.alpha = law, alpha  # one assignment: the next state sees the whole new set
+            self.get_logger().info(f"new gains: v_o = {gains.v_o:.4g} m/s, k_c = {gains.k_c:.4g} N·m/rad, ω = {gains.omega:.4g} "
+                                   f"rad/s, α = {alpha:.4g} rad", throttle_duration_sec=5.0)
+        if "gains_wait_timeout" in names:
+            self.gains_wait_timeout = float(next(p.value for p in params if p.name == "gains_wait_timeout"))
+        if "gains_due_at" in names:
+            self.gains_due_at = float(next(p.value for p in params if p.name == "gains_due_at"))
+            self._release()  # the redesign for the parked instant has come (with the time of the next one)
         return SetParametersResult(successful=True)
 
     # Exact-time pairing of the two state topics (like message_filters' TimeSynchronizer).
@@ -116,19 +165,43 @@ class ControllerNode(Node):
         self._answer(msg, v)
 
     def _answer(self, msg: JointState, v: float) -> None:
-        law = self.law
-        n = law.n
+        n = self.law.n
         if len(msg.position) != n or len(msg.velocity) != n:
             self.get_logger().warning(f"ignored joint state with {len(msg.position)} positions for {n} joints",
                                       throttle_duration_sec=5.0)
             return
-        tau = law.torque(np.asarray(msg.position), np.asarray(msg.velocity), v)
+        if self.gains_due_at > 0.0 and wire.seconds_from_stamp(msg.header.stamp) >= self.gains_due_at - 1e-12:
+            if self.parked is None or wire.ns_from_stamp(self.parked[0].header.stamp) != wire.ns_from_stamp(msg.header.stamp):
+                self.parked = (msg, v, time.monotonic())
+            return  # its redesign is on the way
+        self._publish(msg, v)
+
+    def _publish(self, msg: JointState, v: float) -> None:
+        tau = self.law.torque(np.asarray(msg.position), np.asarray(msg.velocity), v)
         cmd = JointState()
         cmd.header.stamp = msg.header.stamp
         cmd.name = self.names
         cmd.effort = tau.tolist()
         self.pub.publish(cmd)
-        self.answered += 1
+        self.counts["answered"] += 1
+
+    def _release(self) -> None:
+        """Answer the parked state with the law in force, if the (new) barrier no longer holds it."""
+        if self.parked is None:
+            return
+        msg, v, _ = self.parked
+        if self.gains_due_at > 0.0 and wire.seconds_from_stamp(msg.header.stamp) >= self.gains_due_at - 1e-12:
+            return
+        self.parked = None
+        self._publish(msg, v)
+
+    def _barrier_watch(self) -> None:
+        if self.parked is not None and time.monotonic() - self.parked[2] > self.gains_wait_timeout:
+            self.counts["barrier_timeouts"] += 1
+            self.get_logger().warning(f"no gain set for the redesign at t = {self.gains_due_at:g} s within "
+                                      f"{self.gains_wait_timeout:g} s: answering with the gains in force and dropping the barrier")
+            self.gains_due_at = 0.0
+            self._release()
 
 
 def _spin(node: ControllerNode) -> None:

@@ -1,51 +1,120 @@
-"""The designer node: target speed in, natural oscillation and gains out.
+"""The designer node: target speed in, natural oscillation and gains out; the outer speed loop.
 
 Its parameters ``target_speed``, ``strategy`` (amplitude | stiffness), ``alpha``, ``eta``,
-``method``, ``kappa_min``/``kappa_max`` are set through the standard parameter services
-(``ros2 param set /fliptail/designer target_speed 0.26`` on a full ROS install, or
+``method``, ``kappa_min``/``kappa_max``, ``alpha_max`` are set through the standard parameter
+services (``ros2 param set /fliptail/designer target_speed 0.26`` on a full ROS install, or
 ``fliptail set-speed 0.26``). Each request is designed in the set-parameters callback:
 
 * an infeasible or invalid request is refused with the reason and changes nothing;
-* a feasible one is pushed to the controller with ``set_parameters_atomically`` (one gain
-  set, applied whole); if the controller refuses or cannot be reached, the request is refused
-  too, so the designer's parameters always describe the gains in force;
+* a feasible one is pushed to the controller with ``set_parameters_atomically`` (one gain set,
+  applied whole); if the controller refuses or cannot be reached, the request is refused too, so
+  the designer's parameters always describe the gains in force;
 * the accepted design is published, latched, on ``~/natural_oscillation``
   (diagnostic_msgs/DiagnosticStatus, values JSON-encoded) and logged.
+
+The speed loop (``speed_loop: true``; :mod:`fliptail_control.theory.speed_loop`): the designer
+reads ``/fliptail/head_velocity`` and moves the design speed v_cmd so that the measured average
+reaches ``target_speed``; every update goes to the controller as one gain set. With
+``redesign_barrier`` (lockstep) each push also names the sim time of the next update
+(``gains_due_at``), and the controller answers that state only with the new gains, so a lockstep
+run matches the offline loop. Disabling the loop keeps the design in force.
+
+Whenever the controller (re)appears, the designer pushes the design in force to it.
 """
 
 from __future__ import annotations
 
+import math
 import threading
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import SetParametersResult
+from geometry_msgs.msg import TwistStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rcl_interfaces.srv import SetParametersAtomically
-from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from fliptail_control.ros.settings import SETTINGS, declare_body, declare_settings, design_from_values, settings_from_node
 from fliptail_control.theory.design import Design
+from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, SpeedLoopState, design_path
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
+from fliptail_sim.ros import spinning
 from fliptail_sim.validation import FliptailError
 
 CONTROLLER_SET = f"{wire.CONTROLLER_NODE}/set_parameters_atomically"
+#: Designer parameters that shape the design (SETTINGS) or the speed loop.
+LOOP_SETTINGS = ("speed_loop", "speed_loop_gain", "speed_loop_periods", "redesign_barrier")
 
 
-def design_message(design: Design) -> DiagnosticStatus:
-    s = design.summary()
+def design_message(design: Design, target_speed: float, loop: SpeedLoopState | None) -> DiagnosticStatus:
+    """The latched description: the design's summary, the user's target, v_cmd and the speed loop's state."""
+    s: dict[str, Any] = dict(design.summary())
+    s["v_cmd"] = s["v_o"]
+    s["target_speed"] = target_speed
+    s["speed_loop"] = loop if loop is not None else {"enabled": False}
+    s["body"] = {k: getattr(design.body, k) for k in design.body.FIELDS}
     st = DiagnosticStatus(name="fliptail/natural_oscillation", hardware_id="fliptail_designer", level=DiagnosticStatus.OK)
-    st.message = (f"v_o {s['v_o']:.4g} m/s, period {s['period_s']:.4g} s, α {s['alpha']:.4g} rad, "
-                  f"κ_eff {s['kappa_eff']:.4g} ({s['strategy']})")
+    st.message = (f"target {target_speed:.4g} m/s, v_cmd {s['v_o']:.4g} m/s, period {s['period_s']:.4g} s, α {s['alpha']:.4g} rad, "
+                  f"κ_eff {s['kappa_eff']:.4g} ({s['strategy']})" + (f"; speed loop: {loop['message']}" if loop else ""))
+    if loop is not None and loop["saturated"] and not loop["on_target"]:
+        st.level = DiagnosticStatus.WARN
     st.values = [KeyValue(key=k, value=v) for k, v in wire.encode_values(s)]
     return st
 
 
-def gain_parameters(design: Design) -> list:
-    """The gain set as parameter messages (``n`` is the body's, read-only, and is not sent)."""
-    return [Parameter(k, value=v).to_parameter_msg() for k, v in design.gains().as_parameters().items() if k != "n"]
+def gain_parameters(design: Design, extra: dict[str, object] | None = None) -> list[Any]:
+    """The gain set as parameter messages (``n`` is the body's, read-only, and is not sent), with ``extra``."""
+    values = {k: v for k, v in design.gains().as_parameters().items() if k != "n"} | (extra or {})
+    return [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+
+
+class ControllerLink:
+    """The designer's line to the controller's ``set_parameters_atomically``: a node and an executor of its own
+    on a thread, so that the designer can wait for the answer inside one of its own callbacks."""
+
+    def __init__(self, context: Context) -> None:
+        self.node = Node("designer_link", namespace=wire.NS, context=context)
+        self.client = self.node.create_client(SetParametersAtomically, CONTROLLER_SET)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name="designer_link", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.node.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self.node.context.ok() and not self._stop.is_set():
+                    raise
+                return
+
+    def ready(self) -> bool:
+        return bool(self.client.service_is_ready())
+
+    def push(self, params: list[Any], timeout: float) -> str | None:
+        """Send one atomic set; None on success, else the reason."""
+        if not self.client.wait_for_service(timeout_sec=timeout):
+            return f"the controller ({CONTROLLER_SET}) is not reachable; nothing was changed"
+        done = threading.Event()
+        fut = self.client.call_async(SetParametersAtomically.Request(parameters=params))
+        fut.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout):
+            fut.cancel()
+            return f"the controller did not answer within {timeout:g} s; nothing was changed"
+        res = fut.result().result
+        return None if res.successful else f"the controller refused the gains: {res.reason}"
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
 
 
 class DesignerNode(Node):
@@ -56,84 +125,165 @@ class DesignerNode(Node):
         self.body = declare_body(self)
         declare_settings(self, read_only=False)
         self.declare_parameter("push_timeout", 3.0, rc.float_range(0.1, 60.0, "s to wait for the controller"))
+        self.declare_parameter("speed_loop", False, ParameterDescriptor(
+            description="the outer speed loop: move the design speed v_cmd until the measured average speed is target_speed"))
+        self.declare_parameter("speed_loop_gain", DEFAULT_GAIN, rc.float_range(
+            0.05, 2.0, "speed loop: fraction of the speed error added to v_cmd per update (integral action)"))
+        self.declare_parameter("speed_loop_periods", DEFAULT_UPDATE_PERIODS,
+                               rc.int_range(1, 20, "speed loop: gait periods between updates"))
+        self.declare_parameter("redesign_barrier", True, ParameterDescriptor(
+            description="speed loop: each redesign names the sim time of the next (the controller's gains_due_at), so a lockstep "
+                        "run applies it at exactly that instant; off in realtime"))
+        self.model = self.body.model()
         self.design = design_from_values(self.body, settings_from_node(self))
-        self._group = ReentrantCallbackGroup()
-        # One push at a time, newest design wins: the initial push must not overwrite a request that came first.
-        self._push_lock = threading.Lock()
-        self._pushed = False
-        self.client = self.create_client(SetParametersAtomically, CONTROLLER_SET, callback_group=self._group)
+        self.target = float(self.get_parameter("target_speed").value)
+        self.loop: SpeedLoop | None = None
+        self.loop_sub: Any = None
+        self.controller_seen = False
+        self.link = ControllerLink(self.context)
         self.pub = self.create_publisher(DiagnosticStatus, "~/natural_oscillation", rc.LATCHED_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._initial_push = rc.wall_timer(self, 0.2, self._push_initial, callback_group=self._group)
-        self.pub.publish(design_message(self.design))
+        guard = self.containment.guard
+        rc.wall_timer(self, 0.2, guard("controller watch", self._watch_controller))
+        if bool(self.get_parameter("speed_loop").value):
+            self._start_loop(self._loop_settings({}))
+        self.publish_design()
         self._log_design("initial design")
+
+    # ------------------------------------------------------------------ describing
+    def loop_state(self) -> SpeedLoopState | None:
+        return None if self.loop is None else self.loop.state()
+
+    def publish_design(self) -> None:
+        self.pub.publish(design_message(self.design, self.target, self.loop_state()))
 
     def _log_design(self, what: str) -> None:
         s = self.design.summary()
+        loop = "" if self.loop is None else f"; speed loop on (gain {self.loop.gain:g}, every {self.loop.update_periods} periods)"
         self.get_logger().info(
-            f"{what}: target {s['target_speed']:.4g} m/s ({s['strategy']}), v_o {s['v_o']:.4g} m/s, period {s['period_s']:.4f} s, "
-            f"α {s['alpha']:.4f} rad, κ_eff {s['kappa_eff']:.4g}, k_c {s['k_c']:.4g} N·m/rad, ρ_o {s['rho_o']:.4f}"
+            f"{what}: target {self.target:.4g} m/s ({s['strategy']}), v_cmd {s['v_o']:.4g} m/s, period {s['period_s']:.4f} s, "
+            f"α {s['alpha']:.4f} rad, κ_eff {s['kappa_eff']:.4g}, k_c {s['k_c']:.4g} N·m/rad, ρ_o {s['rho_o']:.4f}{loop}"
         )
 
-    def _push(self, design: Design, timeout: float) -> str | None:
-        """Send the gains to the controller atomically; None on success, else the reason."""
-        if not self.client.wait_for_service(timeout_sec=timeout):
-            return f"the controller ({CONTROLLER_SET}) is not reachable; nothing was changed"
-        req = SetParametersAtomically.Request(parameters=gain_parameters(design))
-        done = threading.Event()
-        fut = self.client.call_async(req)
-        fut.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            fut.cancel()
-            return f"the controller did not answer within {timeout:g} s; nothing was changed"
-        res = fut.result().result
-        if not res.successful:
-            return f"the controller refused the gains: {res.reason}"
-        return None
+    # ------------------------------------------------------------------ the controller
+    def _barrier(self) -> dict[str, object]:
+        """The redesign barrier to send with a push: the next update's sim time, or none."""
+        if self.loop is not None and bool(self.get_parameter("redesign_barrier").value) and not math.isnan(self.loop.next_update):
+            return {"gains_due_at": float(self.loop.next_update)}
+        return {"gains_due_at": 0.0}
 
-    def _push_initial(self) -> None:
-        self._initial_push.cancel()
-        timeout = float(self.get_parameter("push_timeout").value) * 10
-        self.client.wait_for_service(timeout_sec=timeout)
-        with self._push_lock:
-            if self._pushed:  # a set_parameters request has already pushed a newer design
-                return
-            err = self._push(self.design, timeout)
-            self._pushed = err is None
+    def push(self, design: Design, barrier: dict[str, object] | None = None) -> str | None:
+        return self.link.push(gain_parameters(design, barrier if barrier is not None else self._barrier()),
+                              float(self.get_parameter("push_timeout").value))
+
+    def _watch_controller(self) -> None:
+        """Push the design in force whenever the controller (re)appears: a restarted one starts from the file's gains."""
+        ready = self.link.ready()
+        if ready and not self.controller_seen:
+            err = self.push(self.design)
+            if err is None:
+                self.get_logger().info("the controller is up: the design in force is pushed to it")
+            else:
+                self.get_logger().error(f"the design in force could not be pushed to the controller: {err}")
+                ready = False  # try again at the next tick
+        self.controller_seen = ready
+
+    # ------------------------------------------------------------------ the speed loop
+    def _loop_settings(self, changes: dict[str, Any]) -> dict[str, Any]:
+        vals = {k: self.get_parameter(k).value for k in LOOP_SETTINGS}
+        vals.update({k: v for k, v in changes.items() if k in LOOP_SETTINGS})
+        return vals
+
+    def _start_loop(self, vals: dict[str, Any]) -> None:
+        d = self.design
+        settings = settings_from_node(self)
+        path = design_path(self.body, d.alpha, d.eta, d.method, (float(settings["kappa_min"]), float(settings["kappa_max"])),
+                           (min(0.1, d.alpha), max(float(settings["alpha_max"]), d.alpha)))
+        self.loop = SpeedLoop(path, d, self.target, float(vals["speed_loop_gain"]), int(vals["speed_loop_periods"]))
+        if self.loop_sub is None:
+            self.loop_sub = rc.subscription(self, TwistStamped, wire.HEAD_VELOCITY,
+                                            self.containment.guard("speed loop", self._on_velocity), rc.STREAM_QOS)
+
+    def _stop_loop(self) -> None:
+        self.loop = None
+        if self.loop_sub is not None:
+            self.destroy_subscription(self.loop_sub)
+            self.loop_sub = None
+
+    def _on_velocity(self, msg: TwistStamped) -> None:
+        loop = self.loop
+        if loop is None:
+            return
+        scheduled, updates = loop.next_update, loop.updates
+        new = loop.observe(wire.seconds_from_stamp(msg.header.stamp), msg.twist.linear.x)
+        if new is None and loop.updates == updates and loop.next_update == scheduled:
+            return
+        # an update (moved or not), a postponement or the first schedule: the controller learns the next instant
+        if new is not None:
+            self.design = new
+        err = self.push(self.design)
         if err is not None:
-            self.get_logger().error(f"initial gains not pushed: {err}")
+            self.get_logger().error(f"speed loop: redesign not pushed: {err}", throttle_duration_sec=2.0)
+        if new is not None or loop.updates != updates:
+            self.publish_design()
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        changes = {p.name: p.value for p in params if p.name in SETTINGS}
-        if not changes:
+    # ------------------------------------------------------------------ requests
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        changes = {p.name: p.value for p in params}
+        design_changes = {k: v for k, v in changes.items() if k in SETTINGS}
+        loop_changes = {k: v for k, v in changes.items() if k in LOOP_SETTINGS}
+        if not design_changes and not loop_changes:
             return SetParametersResult(successful=True)
-        values = settings_from_node(self)
-        values.update(changes)
+        vals = self._loop_settings(loop_changes)
+        loop_on = bool(vals["speed_loop"])
+        values = settings_from_node(self) | design_changes
+        target = float(values["target_speed"])
         try:
-            design = design_from_values(self.body, values)
+            if not (0.0 < target):
+                raise FliptailError(f"target_speed must be a finite number > 0 m/s, got {target!r}")
+            only_target = set(design_changes) <= {"target_speed"}
+            if loop_on and self.loop is not None and only_target and set(loop_changes) <= {"speed_loop"}:
+                design = self.loop.path.design(self.loop.v_cmd + (target - self.loop.target))  # the loop's feed-forward
+            elif loop_on and self.loop is not None and not design_changes:
+                design = self.design  # loop settings only: the design in force stays
+            else:
+                design = design_from_values(self.body, values)
         except FliptailError as exc:
             reason = f"refused {changes}: {exc}"
             self.get_logger().warning(reason)
             return SetParametersResult(successful=False, reason=reason)
-        with self._push_lock:
-            err = self._push(design, float(self.get_parameter("push_timeout").value))
-            if err is not None:
-                self.get_logger().warning(f"refused {changes}: {err}")
-                return SetParametersResult(successful=False, reason=err)
-            self.design = design
-            self._pushed = True
-            self.pub.publish(design_message(design))
+        old = (self.design, self.target, self.loop)
+        self.design, self.target = design, target
+        try:
+            if not loop_on:
+                self._stop_loop()
+            elif self.loop is not None and set(design_changes) <= {"target_speed"} and not (set(loop_changes) - {"speed_loop"}):
+                self.loop.set_target(target)
+            else:
+                self._start_loop(vals)  # a new design path from this design (or new loop settings)
+        except FliptailError as exc:
+            self.design, self.target, self.loop = old
+            reason = f"refused {changes}: {exc}"
+            self.get_logger().warning(reason)
+            return SetParametersResult(successful=False, reason=reason)
+        err = self.push(design)
+        if err is not None:
+            self.design, self.target, self.loop = old
+            if old[2] is None:
+                self._stop_loop()
+            self.get_logger().warning(f"refused {changes}: {err}")
+            return SetParametersResult(successful=False, reason=err)
+        self.publish_design()
         self._log_design("new design")
         return SetParametersResult(successful=True)
 
+    def destroy_node(self) -> None:
+        self.link.close()
+        super().destroy_node()
 
-def _spin(node: Node) -> None:
-    ex = MultiThreadedExecutor(num_threads=3)
-    ex.add_node(node)
-    try:
-        ex.spin()
-    finally:
-        ex.shutdown()
+
+def _spin(node: DesignerNode) -> None:
+    spinning.spin_node(node, "events")
 
 
 def main(args: list[str] | None = None) -> int:

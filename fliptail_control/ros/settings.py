@@ -8,32 +8,36 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from fliptail_control.theory.design import DEFAULT_KAPPA_RANGE, STRATEGIES, Design, design_from_settings
+from fliptail_control.theory.consistency import METHODS
+from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, DEFAULT_KAPPA_RANGE, STRATEGIES, Design, design_from_settings
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros.plumbing import body_from_node, declare_body
 
 __all__ = ["body_from_node", "declare_body", "declare_settings", "design_from_values", "settings_from_node"]
 
-SETTINGS = ("target_speed", "strategy", "alpha", "eta", "method", "kappa_min", "kappa_max")
+SETTINGS = ("target_speed", "strategy", "alpha", "eta", "method", "kappa_min", "kappa_max", "alpha_max")
+#: A setting the parameter file leaves out takes the library's default.
+DEFAULTS: dict[str, object] = {"kappa_min": DEFAULT_KAPPA_RANGE[0], "kappa_max": DEFAULT_KAPPA_RANGE[1], "alpha_max": DEFAULT_ALPHA_MAX}
 
 
 def declare_settings(node: Node, read_only: bool, skip: tuple[str, ...] = ()) -> None:
     """Declare the design settings (all of SETTINGS but ``skip``)."""
     lo, hi = DEFAULT_KAPPA_RANGE
-    text = ParameterDescriptor
     table = {
-        "target_speed": (0.3, rc.float_range(0.0, 10.0, "target average speed v_o, m/s", read_only)),
-        "strategy": ("amplitude", text(description=f"one of {STRATEGIES}: amplitude solves α at the body's κ, "
-                                       "stiffness solves k_c at fixed alpha", read_only=read_only)),
-        "alpha": (1.25, rc.float_range(0.0, 10.0, "fixed amplitude α = ‖z‖ of the stiffness strategy, rad", read_only)),
-        "eta": (2.0, rc.float_range(0.0, 100.0, "slope η of ε(x) = ρ_o + η(ω − x) (15)", read_only)),
-        "method": ("exact", text(description="consistency from the exact average (7) or f̄ (10): exact | fbar", read_only=read_only)),
-        "kappa_min": (lo, rc.float_range(1e-3, 1e4, "lowest κ_eff of the stiffness strategy", read_only)),
-        "kappa_max": (hi, rc.float_range(1e-3, 1e4, "highest κ_eff of the stiffness strategy", read_only)),
+        "target_speed": (0.3, rc.float_range(1e-3, 10.0, "target average speed, m/s (the design speed v_o without the speed "
+                                                         "loop; the speed the loop holds with it)", read_only)),
+        "strategy": ("amplitude", rc.choice_descriptor(STRATEGIES, "amplitude solves α at the body's κ, stiffness solves k_c "
+                                                                   "at fixed alpha", read_only)),
+        "alpha": (1.25, rc.float_range(1e-3, 10.0, "fixed amplitude α = ‖z‖ of the stiffness strategy, rad", read_only)),
+        "eta": (2.0, rc.float_range(0.0, 100.0, "slope η of ε(x) = ρ_o + η(ω − x) (15), s", read_only)),
+        "method": ("exact", rc.choice_descriptor(METHODS, "consistency from the exact average (7) or from f̄ (10)", read_only)),
+        "kappa_min": (lo, rc.float_range(1e-3, 1e4, "lowest κ_eff of the stiffness strategy and the speed loop", read_only)),
+        "kappa_max": (hi, rc.float_range(1e-3, 1e4, "highest κ_eff of the stiffness strategy and the speed loop", read_only)),
+        "alpha_max": (DEFAULT_ALPHA_MAX, rc.float_range(0.01, 10.0, "largest amplitude α of the amplitude strategy and the "
+                                                                      "speed loop, rad", read_only)),
     }
     for name in SETTINGS:
         if name not in skip:
@@ -51,6 +55,7 @@ def design_from_values(body: FliptailParameters, values: Mapping[str, Any]) -> D
         float(values["eta"]),
         str(values["method"]),
         (float(values["kappa_min"]), float(values["kappa_max"])),
+        float(values.get("alpha_max", DEFAULT_ALPHA_MAX)),
     )
 
 

@@ -83,6 +83,34 @@ def fig8_tracking(run: RunData, reps: list[SegmentReport], path: Path) -> Figure
     return save(fig, path)
 
 
+def speed_loop_tracking(run: RunData, reps: list[SegmentReport], path: Path) -> FigureInfo:
+    """The speed loop at work: v(t), its gait-period means, the design speed v_cmd it sets and the target."""
+    from fliptail_control.analysis.steady_state import gait_period_means
+
+    loop = run.speed_loop()
+    fig, axes = new_figure(figsize=(9, 4.5))
+    ax = axes[0, 0]
+    ax.plot(run.tv, run.v, lw=0.4, color="0.7", label="v(t)")
+    period = 1.0 / reps[-1].designed_frequency_hz if reps and reps[-1].designed_frequency_hz else 1.0
+    gm = gait_period_means(run.tv, run.v, period)
+    if gm.size:
+        ax.plot(gm[:, 0], gm[:, 1], "-", lw=1.5, color="tab:blue", label="mean over each gait period")
+    if loop.size:
+        t_end = float(run.tv[-1])
+        ax.step(np.append(loop[:, 0], t_end), np.append(loop[:, 2], loop[-1, 2]), where="post", color="tab:orange", lw=1.2,
+                label="design speed v_cmd (speed loop)")
+        ax.step(np.append(loop[:, 0], t_end), np.append(loop[:, 1], loop[-1, 1]), where="post", color="k", ls="--", lw=1,
+                label="target")
+    for r in reps:
+        ax.hlines(r.average_speed, r.end - r.window_s, r.end, colors="tab:red", lw=2)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("speed [m/s]")
+    ax.set_title("The speed loop: measured speed, v_cmd and the target")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    return save(fig, path)
+
+
 def fig3_snapshots(run: RunData, seg: SegmentReport, l_o: float, path: Path, label: str = "") -> FigureInfo:
     """Body snapshots every quarter cycle in the last period of a segment, in the head frame (Fig. 3)."""
     from fliptail_sim.geometry import chain_points

@@ -48,9 +48,15 @@ class RunData:
     cmd_stamp: np.ndarray  # stamps of the commands (= the answered state's)
     cmd_log: np.ndarray  # bag time of the commands
     state_log: np.ndarray = field(default_factory=lambda: np.zeros(0))  # bag time of the states
-    designs: list[tuple[float, dict]] = field(default_factory=list)  # (bag time, design summary)
-    status: list[tuple[float, dict]] = field(default_factory=list)
+    designs: list[tuple[float, dict]] = field(default_factory=list)  # (sim time it took effect, design summary)
+    status: list[tuple[float, dict]] = field(default_factory=list)  # (sim time, simulator status)
     names: list[str] = field(default_factory=list)
+
+    def speed_loop(self) -> np.ndarray:
+        """(sim time, target, v_cmd, measured) of every design message the speed loop sent; empty without the loop."""
+        rows = [(t, d["target_speed"], d.get("v_cmd", d.get("v_o")), (d.get("speed_loop") or {}).get("measured_speed", math.nan))
+                for t, d in self.designs if (d.get("speed_loop") or {}).get("enabled")]
+        return np.array(rows, dtype=float) if rows else np.zeros((0, 4))
 
     @property
     def n(self) -> int:
@@ -99,6 +105,19 @@ def load_run(bag: Path | str) -> RunData:
                 designs.append((logtime * 1e-9, wire.decode_values(msg.values)))
             else:
                 status.append((logtime * 1e-9, wire.decode_values(msg.values)))
+    if not t:
+        raise BagError(f"{bag} holds no {JOINT_STATES} message")
+    # The descriptions carry no stamp: each took effect at the sim time of the first state recorded after it (by the
+    # bag's own log times, whatever clock they are on: sim time as fliptail records, or wall time as ros2 bag does).
+    by_log = np.argsort(np.asarray(sl), kind="stable")
+    logs, stamps = np.asarray(sl)[by_log], np.asarray(t)[by_log]
+
+    def sim_time(logtime: float) -> float:
+        i = int(np.searchsorted(logs, logtime, side="left"))
+        return float(stamps[min(i, stamps.size - 1)])
+
+    designs = [(sim_time(lt), d) for lt, d in designs]
+    status = [(sim_time(lt), s) for lt, s in status]
     # one message per stamp: lockstep re-sends a state (same stamp, same content) until it is answered
     order = np.unique(np.asarray(t), return_index=True)[1]
     vorder = np.unique(np.asarray(tv), return_index=True)[1]
@@ -133,6 +152,10 @@ class SegmentReport:
     latency_wall_p50_ms: float | None
     latency_wall_p99_ms: float | None
     window_s: float
+    v_cmd: float | None = None  # the design speed in force at the end (the speed loop's, when it ran)
+    kappa_eff: float | None = None
+    alpha: float | None = None
+    speed_loop: bool = False
 
 
 def moving_average(t: np.ndarray, y: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
@@ -145,17 +168,35 @@ def moving_average(t: np.ndarray, y: np.ndarray, window: float) -> tuple[np.ndar
 
 
 def _segments(run: RunData) -> list[tuple[float, float, dict | None]]:
+    """(start, end, the design in force at the end) of every stretch between target changes.
+
+    A design message that keeps the target (a speed loop redesign) stays in its segment.
+    """
     end = float(run.t[-1])
     ds = sorted(run.designs, key=lambda d: d[0])
     if not ds:
         return [(float(run.t[0]), end, None)]
+    starts: list[tuple[float, dict]] = []
+    for t0, d in ds:
+        if starts and d.get("target_speed") == starts[-1][1].get("target_speed"):
+            starts[-1] = (starts[-1][0], d)  # the same target: the segment goes on, with the newer design in force
+        else:
+            starts.append((t0, d))
     out: list[tuple[float, float, dict | None]] = []
-    for i, (t0, d) in enumerate(ds):
-        t1 = ds[i + 1][0] if i + 1 < len(ds) else end
+    for i, (t0, d) in enumerate(starts):
+        t1 = starts[i + 1][0] if i + 1 < len(starts) else end
         t0 = max(t0, float(run.t[0]))
         if t1 > t0:
             out.append((t0, t1, d))
     return out
+
+
+def _number(d: dict | None, *keys: str) -> float | None:
+    """The first of ``keys`` the design message holds, as a number (a bag of another version may lack it)."""
+    for k in keys:
+        if d and isinstance(d.get(k), (int, float)):
+            return float(d[k])
+    return None
 
 
 def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
@@ -211,6 +252,8 @@ def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
             latency_bag_p99_ms=float(np.percentile(lat, 99)) if lat.size else math.nan,
             latency_wall_p50_ms=wall("latency_p50_ms"), latency_wall_p99_ms=wall("latency_p99_ms"),
             window_s=float(window),
+            v_cmd=_number(d, "v_cmd", "v_o"), kappa_eff=_number(d, "kappa_eff"), alpha=_number(d, "alpha"),
+            speed_loop=bool((d.get("speed_loop") or {}).get("enabled")) if d else False,
         ))
     return reports
 
@@ -222,6 +265,9 @@ def format_reports(reports: list[SegmentReport]) -> str:
         lines.append(f"segment {i + 1}: {r.start:.2f}..{r.end:.2f} s (averages over the last {r.window_s:.1f} s)")
         lines.append(f"  speed     average {r.average_speed:.4f} m/s   target {tgt} m/s   ripple {r.speed_ripple_pp:.4f} m/s p-p"
                      f" ({r.speed_ripple_std:.4f} std)   settled within 1 % after {r.settle_time_s:.1f} s")
+        if r.v_cmd is not None and r.kappa_eff is not None and r.alpha is not None:
+            lines.append(f"  design    v_cmd {r.v_cmd:.4f} m/s, κ_eff {r.kappa_eff:.4g}, α {r.alpha:.4f} rad"
+                         + ("   (speed loop on: v_cmd is what it settled on)" if r.speed_loop else ""))
         df = "" if r.designed_frequency_hz is None else f"   designed {r.designed_frequency_hz:.4f} Hz"
         lines.append(f"  frequency {r.frequency_hz:.4f} Hz{df}")
         lines.append("  joint     " + " ".join(f"{k + 1:>8d}" for k in range(len(r.amplitudes_deg))))

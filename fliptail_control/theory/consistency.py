@@ -16,6 +16,7 @@ machine precision: an exact evaluation of (7) over one period, with no transient
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -26,7 +27,7 @@ from scipy.optimize import brentq
 
 from fliptail_control.theory.oscillation import NaturalOscillation, natural_oscillation
 from fliptail_sim.model import LocomotorModel
-from fliptail_sim.validation import AssumptionViolation, InfeasibleTarget, choice, positive
+from fliptail_sim.validation import AssumptionViolation, FliptailError, InfeasibleTarget, choice, positive
 
 __all__ = [
     "METHODS",
@@ -35,6 +36,7 @@ __all__ = [
     "average_speed_fbar",
     "consistency_amplitude",
     "consistent_speed",
+    "fastest_consistent_speed",
     "speed_function",
     "stiffness_for_speed",
 ]
@@ -162,19 +164,51 @@ def consistency_amplitude(
     osc = natural_oscillation(model, v_o, 1.0)
     g = lambda a: f(model, v_o, a, osc) - v_o
     alphas = np.linspace(alpha_max / grid, alpha_max, grid)
-    bracket = _first_crossing(g, np.concatenate([[alpha_max / grid / 10.0], alphas]), rising=True)
+    a0 = alpha_max / grid / 10.0
+    bracket = _first_crossing(g, np.concatenate([[a0], alphas]), rising=True)
     if bracket is None:
-        try:
-            best = consistent_speed(model, alpha_max, method)
-        except InfeasibleTarget:
-            best = None
-        reach = f"at most {best:.3g} m/s" if best is not None else "no positive speed"
+        fastest = fastest_consistent_speed(model, a0, alpha_max, method)
+        if fastest is not None and v_o < fastest[1] and g(a0) < 0.0 < g(fastest[0]):
+            return float(brentq(g, a0, fastest[0], xtol=1e-13, rtol=1e-12))  # two roots between grid points, near the peak
+        best = None if fastest is None else fastest[1]
+        # the limit as printed is reachable: rounded down
+        reach = f"at most {math.floor(best * 1e4) / 1e4:.4f} m/s" if best is not None else "no positive speed"
         raise InfeasibleTarget(
             f"{v_o:g} m/s is not reachable with amplitude α ≤ {alpha_max:g} rad at this stiffness; {reach}",
             v_o,
             best,
         )
     return float(brentq(g, *bracket, xtol=1e-13, rtol=1e-12))
+
+
+def fastest_consistent_speed(model: LocomotorModel, alpha_lo: float, alpha_hi: float, method: str = "exact",
+                             grid: int = 7) -> tuple[float, float] | None:
+    """(α, v) of the fastest consistent design with α in [alpha_lo, alpha_hi]: the largest intersection of Fig. 7.
+
+    The consistent speed grows with α and, on a stiff body, peaks inside a wide range (at κ_eff = 10
+    near α = 2.55 rad at the defaults) and falls beyond it. A grid, then a bounded search around its
+    best point. None when no α in the range has a consistent speed.
+    """
+    from scipy.optimize import minimize_scalar
+
+    def speed(a: float) -> float:
+        try:
+            return consistent_speed(model, a, method)
+        except FliptailError:
+            return -math.inf
+
+    alphas = np.linspace(alpha_lo, alpha_hi, grid)
+    speeds = [speed(float(a)) for a in alphas]
+    i = int(np.argmax(speeds))
+    if not math.isfinite(speeds[i]):
+        return None
+    best = (float(alphas[i]), float(speeds[i]))
+    if 0 < i < grid - 1:
+        res = minimize_scalar(lambda a: -speed(float(a)), bounds=(alphas[i - 1], alphas[i + 1]), method="bounded",
+                              options={"xatol": 1e-4})
+        if -res.fun > best[1]:
+            best = (float(res.x), float(-res.fun))
+    return best
 
 
 def consistent_speed(

@@ -22,21 +22,26 @@ import numpy as np
 
 from fliptail_control.theory.oscillation import NaturalOscillation
 from fliptail_sim.model import LocomotorModel
-from fliptail_sim.validation import FloatArray, GainError, finite, matrix
+from fliptail_sim.validation import FliptailError, FloatArray, GainError, in_range, matrix
 
-__all__ = ["GAIN_NAMES", "EntrainmentGains", "EntrainmentLaw", "GainError"]
+__all__ = ["GAIN_NAMES", "GAIN_RANGES", "PARAMETER_OF", "EntrainmentGains", "EntrainmentLaw", "GainError", "check_gains"]
 
-
-#: Names of the gains, in the order of :meth:`EntrainmentGains.as_parameters`.
-GAIN_NAMES: tuple[str, ...] = ("n", "J", "Lam", "B", "v_o", "k_c", "rho_o", "omega", "eta", "R_dagger")
+#: The ROS parameter (snake_case) of each gain of :class:`EntrainmentGains` (the paper's symbols).
+PARAMETER_OF: dict[str, str] = {"J": "inertia", "Lam": "stiffness_skew", "B": "actuation", "v_o": "v_o", "k_c": "k_c",
+                                "rho_o": "rho_o", "omega": "omega", "eta": "eta", "R_dagger": "r_dagger"}
+#: Names of the gain parameters, in the order of :meth:`EntrainmentGains.as_parameters` (n: the joints).
+GAIN_NAMES: tuple[str, ...] = ("n", *PARAMETER_OF.values())
+#: Declared ranges of the scalar gains (their units in :data:`GAIN_UNITS`); a gain set must also be law (12)'s
+#: for the body (:func:`check_gains`).
+GAIN_RANGES: dict[str, tuple[float, float]] = {"v_o": (1e-3, 10.0), "k_c": (-10.0, 10.0), "rho_o": (-1e4, 1e4),
+                                               "omega": (1e-3, 1e4), "eta": (0.0, 100.0)}
+GAIN_UNITS: dict[str, str] = {"v_o": "m/s", "k_c": "N·m/rad", "rho_o": "1/s", "omega": "rad/s", "eta": "s"}
+#: Relative tolerance of the check that ρ_o, ω, R† are the natural oscillation's (they travel as doubles, exactly).
+CONSISTENCY_RTOL = 1e-6
 
 
 def _matrix(name: str, values: Sequence[float] | FloatArray, rows: int, cols: int) -> FloatArray:
     return matrix(name, values, rows, cols, GainError).copy()
-
-
-def _finite(name: str, value: object) -> float:
-    return finite(name, value, error=GainError)
 
 
 @dataclass(frozen=True)
@@ -75,53 +80,80 @@ class EntrainmentGains:
         n = round(math.sqrt(J.size)) if J.ndim < 2 else J.shape[0]
         if n < 2 or n * n != J.size:
             raise GainError(f"J must be an n x n matrix with n ≥ 2, got {J.size} entries")
-        J = _matrix("J", J, n, n)
+        J = _matrix("inertia J", J, n, n)
         if not np.allclose(J, J.T) or np.linalg.eigvalsh(J).min() <= 0:
-            raise GainError("J must be symmetric positive definite")
-        B = _matrix("B", g["B"], n, n)
+            raise GainError("inertia J must be symmetric positive definite")
+        B = _matrix("actuation B", g["B"], n, n)
         if np.linalg.cond(B) > 1e12:
-            raise GainError("B must be invertible (τ = B⁻¹u)")
-        eta = _finite("eta", g["eta"])
-        if eta < 0:
-            raise GainError(f"eta must be ≥ 0 (ε must be decreasing, Theorem 4.1), got {eta}")
-        omega = _finite("omega", g["omega"])
-        if omega <= 0:
-            raise GainError(f"omega must be > 0 rad/s, got {omega}")
-        return cls(
-            J=J, Lam=_matrix("Lam", g["Lam"], n, n), B=B, v_o=_finite("v_o", g["v_o"]),
-            k_c=_finite("k_c", g["k_c"]), rho_o=_finite("rho_o", g["rho_o"]), omega=omega, eta=eta,
-            R_dagger=_matrix("R_dagger", g["R_dagger"], 2, n),
-        )
+            raise GainError("actuation B must be invertible (τ = B⁻¹u)")
+        scalars = {k: in_range(k, g[k], *GAIN_RANGES[k], GAIN_UNITS[k], GainError) for k in GAIN_RANGES}
+        if scalars["omega"] <= 0:
+            raise GainError(f"omega must be > 0 rad/s, got {scalars['omega']}")
+        return cls(J=J, Lam=_matrix("stiffness_skew Λ", g["Lam"], n, n), B=B, R_dagger=_matrix("r_dagger R†", g["R_dagger"], 2, n),
+                   **scalars)
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, object]) -> EntrainmentGains:
-        """From a flat mapping as produced by :meth:`as_parameters` (matrices row-major)."""
+        """From a flat mapping of the gain parameters (:data:`GAIN_NAMES`, matrices row-major), as :meth:`as_parameters` gives."""
         missing = [k for k in GAIN_NAMES if k not in params]
         if missing:
             raise GainError(f"missing gains: {', '.join(missing)}")
         n = params["n"]
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
             raise GainError(f"n must be an integer ≥ 2, got {n!r}")
-        for name, size in (("J", n * n), ("Lam", n * n), ("B", n * n), ("R_dagger", 2 * n)):
+        for field_name, size in (("J", n * n), ("Lam", n * n), ("B", n * n), ("R_dagger", 2 * n)):
+            name = PARAMETER_OF[field_name]
             got = np.asarray(params[name]).size
             if got != size:
-                raise GainError(f"{name} must have {size} entries for n = {n}, got {got}")
-        return cls.validated(**{k: params[k] for k in GAIN_NAMES if k != "n"})
+                raise GainError(f"{name} ({field_name}) must have {size} entries for n = {n}, got {got}")
+        return cls.validated(**{f: params[p] for f, p in PARAMETER_OF.items()})
 
     def as_parameters(self) -> dict[str, object]:
-        """Flat ROS-parameter form: floats and row-major float lists."""
-        return {
-            "n": self.n,
-            "J": self.J.ravel().tolist(),
-            "Lam": self.Lam.ravel().tolist(),
-            "B": self.B.ravel().tolist(),
-            "v_o": self.v_o,
-            "k_c": self.k_c,
-            "rho_o": self.rho_o,
-            "omega": self.omega,
-            "eta": self.eta,
-            "R_dagger": self.R_dagger.ravel().tolist(),
-        }
+        """Flat ROS-parameter form (:data:`GAIN_NAMES`): floats and row-major float lists."""
+        out: dict[str, object] = {"n": self.n}
+        for f, p in PARAMETER_OF.items():
+            value = getattr(self, f)
+            out[p] = value.ravel().tolist() if isinstance(value, np.ndarray) else float(value)
+        return out
+
+
+def check_gains(gains: EntrainmentGains, body: LocomotorModel, alpha_max: float = 10.0) -> float:
+    """Refuse (GainError naming the gain) a set that is not law (12)'s for ``body``; returns its amplitude α.
+
+    J, Λ, B must be the body's (to rounding); the natural oscillation of the compensated body
+    K(v_o) + k_c B Bᵀ at v_o (Lemma 3.1, recomputed) must satisfy Assumption 2.1, and ρ_o, ω and R†
+    must be its critical damping (5), frequency √Re λ_o and 2 [Im ℓ, Re ℓ]ᵀ for an amplitude
+    α in (0, alpha_max] (Theorem 4.1). A set that passes entrains the body it is checked against.
+    """
+    from fliptail_control.theory.oscillation import natural_oscillation
+
+    if gains.n != body.n:
+        raise GainError(f"the gains are for n = {gains.n} joints, the body has {body.n}")
+    for field_name, got, want in (("J", gains.J, body.J), ("Lam", gains.Lam, body.Lam), ("B", gains.B, body.B)):
+        scale = float(np.abs(want).max())
+        if not np.allclose(got, want, rtol=1e-9, atol=1e-12 * scale):
+            worst = float(np.abs(got - want).max())
+            raise GainError(f"{PARAMETER_OF[field_name]} ({field_name}) is not the body's (largest difference {worst:.3g}, "
+                            f"entries up to {scale:.3g})")
+    try:
+        osc = natural_oscillation(body.with_stiffness_compensation(gains.k_c), gains.v_o, 1.0)
+    except FliptailError as exc:
+        raise GainError(f"v_o = {gains.v_o:g} m/s with k_c = {gains.k_c:g} N·m/rad has no natural oscillation: {exc}") from exc
+    for name, value, expected in (("rho_o", gains.rho_o, osc.rho_o), ("omega", gains.omega, osc.omega)):
+        if not math.isclose(value, expected, rel_tol=CONSISTENCY_RTOL):
+            what = "critical damping ρ_o (5)" if name == "rho_o" else "frequency ω = √Re λ_o"
+            raise GainError(f"{name} = {value:.9g} is not the {what} of K(v_o) + k_c B Bᵀ at v_o = {gains.v_o:g} m/s, "
+                            f"k_c = {gains.k_c:g}: {expected:.9g}")
+    unit = osc.R_dagger  # α = 1
+    scale = float(np.vdot(gains.R_dagger, unit) / np.vdot(unit, unit))  # = 1/α
+    residual = float(np.linalg.norm(gains.R_dagger - scale * unit))
+    if scale <= 0.0 or residual > CONSISTENCY_RTOL * float(np.linalg.norm(gains.R_dagger)):
+        raise GainError(f"r_dagger (R†) is not 2 [Im ℓ, Re ℓ]ᵀ of the natural oscillation at v_o = {gains.v_o:g} m/s, "
+                        f"k_c = {gains.k_c:g} for any amplitude")
+    alpha = 1.0 / scale
+    if alpha > alpha_max:
+        raise GainError(f"r_dagger (R†) is for an amplitude α = {alpha:.4g} rad, more than {alpha_max:g} rad")
+    return alpha
 
 
 class EntrainmentLaw:

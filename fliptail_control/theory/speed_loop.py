@@ -38,7 +38,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from fliptail_control.analysis.steady_state import period_mean, ripple_crossings
-from fliptail_control.theory.consistency import consistent_speed, speed_function
+from fliptail_control.theory.consistency import consistent_speed, fastest_consistent_speed, speed_function
 from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, Design, design_amplitude, design_stiffness
 from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_sim.fliptail import STIFFNESS_PER_KAPPA, FliptailParameters
@@ -112,22 +112,14 @@ class DesignPath:
         return STIFFNESS_PER_KAPPA * (kappa_eff - self.body.kappa)
 
     def _fastest(self, kappa_eff: float, a_lo: float, a_hi: float) -> PathPoint:
-        """The fastest design at κ_eff over α in [a_lo, a_hi]: the design speed peaks inside the range on a
-        stiff body (at κ_eff = 10 near α = 2.6 rad at the defaults) and falls beyond, where a larger
-        amplitude no longer swims faster; the amplitude knob stops at the peak."""
-        from scipy.optimize import minimize_scalar
-
-        end = self._point(kappa_eff, a_hi)
-        grid = np.linspace(a_lo, a_hi, 7)
-        speeds = [self._point(kappa_eff, float(a)).speed for a in grid[:-1]] + [end.speed]
-        i = int(np.argmax(speeds))
-        if i == len(grid) - 1:
-            return end
-        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-        res = minimize_scalar(lambda a: -self._point(kappa_eff, float(a)).speed, bounds=(lo, hi), method="bounded",
-                              options={"xatol": 1e-4})
-        best = self._point(kappa_eff, float(res.x))
-        return best if best.speed >= speeds[i] else PathPoint(kappa_eff, float(grid[i]), speeds[i])
+        """The fastest design at κ_eff over α in [a_lo, a_hi]: the amplitude knob stops where a larger amplitude
+        no longer swims faster (:func:`~fliptail_control.theory.consistency.fastest_consistent_speed`)."""
+        model = self.body.model().with_stiffness_compensation(self.k_c(kappa_eff))
+        best = fastest_consistent_speed(model, a_lo, a_hi, self.method)
+        if best is None:
+            raise ConfigError(f"the speed loop's design path has no consistent speed at κ_eff = {kappa_eff:g} for α in "
+                              f"[{a_lo:g}, {a_hi:g}] rad")
+        return PathPoint(kappa_eff, best[0], best[1])
 
     def _point(self, kappa_eff: float, alpha: float) -> PathPoint:
         model = self.body.model().with_stiffness_compensation(self.k_c(kappa_eff))

@@ -83,6 +83,9 @@ class SimulatorNode(Node):
         self.declare_parameter("clock_period", 0.02, rc.float_range(0.0, 1.0, "sim s between /clock messages (0 = every step)", ro))
         self.declare_parameter("marker_period", 0.05, rc.float_range(0.0, 10.0, "sim s between ~/markers (0 = off)", ro))
         self.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "readers of both state topics to match before t = 0", ro))
+        self.declare_parameter("wait_for_velocity_readers", 0, rc.int_range(
+            0, 100, "readers of head_velocity to match before t = 0 (the designer's speed loop reads it alone); 0 = as "
+            "wait_for_subscribers", ro))
         self.declare_parameter("average_window", 10.0, rc.float_range(0.01, 1e4, "s of sim time behind ~/status average_speed"))
         self.declare_parameter("hold_at", 0.0, rc.float_range(0.0, 1e7, "lockstep: pause at this sim time, before publishing its "
                                                                 "state, until the value is moved on (0 = never)"))
@@ -122,6 +125,7 @@ class SimulatorNode(Node):
         self.marker_period_ns = round(float(gp("marker_period").value) * 1e9)
         self.next_marker_ns = 0
         self.wait_for_subscribers = int(gp("wait_for_subscribers").value)
+        self.wait_for_velocity_readers = max(self.wait_for_subscribers, int(gp("wait_for_velocity_readers").value))
         self.finished = False  # the requested duration was reached and reported
         self.failure_reported = False
         self.held_reported = False
@@ -199,8 +203,8 @@ class SimulatorNode(Node):
     def _lockstep_watchdog(self) -> None:
         st = self.stepper
         if not st.started and not st.done:
-            matched = min(self.pub_state.get_subscription_count(), self.pub_vel.get_subscription_count())
-            if self.sub_cmd.get_publisher_count() > 0 and matched >= self.wait_for_subscribers:
+            if (self.sub_cmd.get_publisher_count() > 0 and self.pub_state.get_subscription_count() >= self.wait_for_subscribers
+                    and self.pub_vel.get_subscription_count() >= self.wait_for_velocity_readers):
                 st.start()
             return
         line = st.watchdog()

@@ -1,0 +1,92 @@
+"""The speed loop through the real lockstep graph (private ROS_DOMAIN_ID, localhost discovery, all cleaned up).
+
+Targets are the issue's: within 0.5 % of the target over the last 10 periods, settled (every gait-period
+mean within 1 %) no later than 20 periods after the loop starts; Fig. 8 with the loop: each segment within
+0.5 % of its target. A lockstep run with the loop is the offline loop with the same loop, bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from graph_helpers import PARAMS, ROOT, Procs, private_domain
+
+from fliptail_control.analysis.steady_state import settle_time, whole_cycle_mean
+from fliptail_control.app.config import load_parameters
+from fliptail_control.app.report import offline_run
+from fliptail_control.runs.run_analysis import analyze, load_run
+from fliptail_control.theory.design import design_at_stiffness
+from fliptail_sim import FliptailParameters, wire
+
+pytestmark = pytest.mark.graph
+
+
+@pytest.fixture
+def procs():
+    p = Procs(private_domain())
+    yield p
+    p.close()
+
+
+def _up(procs: Procs, *args: str, timeout: float = 900) -> tuple[dict, str]:
+    p = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet",
+                           "--json", *args])
+    out, err = p.communicate(timeout=timeout)
+    assert p.returncode == 0, err[-3000:]
+    return json.loads(out), err
+
+
+def test_a_mismatched_world_through_the_graph_matches_the_offline_loop(procs, tmp_path):
+    bag = tmp_path / "run"
+    rep, err = _up(procs, "--world", str(ROOT / "config" / "world_mu_t_x3.yaml"), "--speed-loop", "--duration", "70",
+                   "--record", str(bag))
+    # the loop holds 0.3 m/s where the open-loop design swims 0.226 (issue 12)
+    assert rep["average_speed_whole_cycles"] == pytest.approx(0.3, rel=5e-3), rep
+    assert rep["speed_loop"]["enabled"] and rep["speed_loop"]["on_target"]
+    assert rep["world"]["mu_t"] == pytest.approx(0.03) and rep["model"]["mu_t"] == pytest.approx(0.01)
+    assert "the simulated world differs from the model: mu_t 0.03 (model 0.01)" in err
+    # the same numbers as the offline loop with the same world and loop: every redesign at its instant (the barrier)
+    settings = load_parameters(PARAMS, wire.DESIGNER_NODE)
+    sim = load_parameters(PARAMS, wire.SIMULATOR_NODE) | {"mu_t": 0.03}
+    tr, _ = offline_run(settings, sim, 70.0, {"mu_t": 0.03}, speed_loop=True)
+    run = load_run(bag)
+    np.testing.assert_array_equal(run.theta, tr.theta)
+    assert rep["offline_whole_cycles"] == pytest.approx(rep["average_speed_whole_cycles"], rel=1e-9)
+    # the bag shows v_cmd against the measured speed
+    loop = run.speed_loop()
+    assert loop.shape[0] >= 20 and np.all(loop[:, 1] == pytest.approx(0.3))
+    assert loop[-1, 2] == pytest.approx(rep["speed_loop"]["v_cmd"], rel=1e-12)
+    (seg,) = analyze(run)  # one target, one segment, however many redesigns
+    assert seg.speed_loop and seg.v_cmd == pytest.approx(rep["speed_loop"]["v_cmd"], rel=1e-12)
+    assert seg.average_speed == pytest.approx(0.3, rel=5e-3)
+
+
+def test_the_nonlinear_body_of_table_ii_through_the_graph(procs, tmp_path):
+    body = FliptailParameters(mu_t=0.0)
+    target = design_at_stiffness(body, 5.0, 1.6).oscillation.v_o  # the bilinear design speed at α = 1.6
+    params = yaml.safe_load(PARAMS.read_text())
+    params["/**"]["ros__parameters"].update(mu_t=0.0, strategy="stiffness", alpha=1.6, target_speed=target)
+    path = tmp_path / "table_ii.yaml"
+    path.write_text(yaml.safe_dump(params))
+    bag = tmp_path / "run"
+    rep, _ = _up(procs, "--params", str(path), "--model", "nonlinear", "--speed-loop", "--duration", "60", "--record", str(bag),
+                 "--no-offline")
+    assert rep["simulator"]["model"] == "nonlinear"
+    assert rep["average_speed_whole_cycles"] == pytest.approx(target, rel=5e-3), rep
+    run = load_run(bag)
+    period = 2 * np.pi / rep["design"]["omega"]
+    assert whole_cycle_mean(run.tv, run.v, period, 10) == pytest.approx(target, rel=5e-3)
+    assert settle_time(run.tv, run.v, target, period) <= 20 * period  # the loop is on from t = 0
+
+
+def test_fig8_with_the_speed_loop(procs):
+    rep, _ = _up(procs, "--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", "--speed-loop",
+                 timeout=1500)
+    segs = rep["segments"]
+    assert [round(s["kappa_eff"], 6) for s in segs] == [3.0, 5.0, 1.0]  # the targets are Fig. 7's speeds at these κ
+    for seg in segs:
+        assert seg["average_speed_last_10_periods"] == pytest.approx(seg["target_speed"], rel=5e-3), segs
