@@ -167,7 +167,8 @@ def cmd_study(a: argparse.Namespace) -> int:
     alphas = tuple(a.alphas)
     if not alphas or not all(math.isfinite(x) and x > 0 for x in alphas):
         raise ConfigError(f"--alphas must be positive amplitudes in rad, got {a.alphas}")
-    rows = large_amplitude_study(alphas, a.eta, a.duration, a.plant_step, a.kappa)
+    rows = large_amplitude_study(alphas, a.eta, a.duration, a.plant_step, a.kappa, a.speed_loop,
+                                 progress=lambda what: print(f"fliptail study: {what} done", file=sys.stderr))
     res = write_study(Path(a.out), rows)
     print(res["table"])
     print("wrote " + ", ".join(res["files"]))
@@ -372,7 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--eta", type=float, default=2.0)
     q.add_argument("--kappa", type=float, default=5.0)
     q.add_argument("--duration", type=float, default=120.0, help="simulated seconds per case (default 120)")
-    q.add_argument("--plant-step", type=float, default=2e-3)
+    q.add_argument("--plant-step", type=float, default=2e-3, help="RK4 step of the loop-off runs (continuous-time law), s")
+    q.add_argument("--speed-loop", action="store_true", help="also run every case with the speed loop on (law at 200 Hz)")
     q.set_defaults(func=cmd_study)
 
     q = sub.add_parser("analyze", help="per-segment analysis of a recorded bag (MCAP or sqlite3)")

@@ -9,16 +9,24 @@ nonlinear body departs from the bilinear model it was designed on.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TypedDict
 
 import numpy as np
 
 from fliptail_control.analysis.figures import new_figure, save
-from fliptail_control.analysis.steady_state import fit_harmonic, mean_speed_from_position, steady_profile
+from fliptail_control.analysis.steady_state import (
+    fit_harmonic,
+    mean_speed_from_position,
+    settle_time,
+    steady_profile,
+    whole_cycle_mean,
+)
 from fliptail_control.offline.closed_loop import simulate
 from fliptail_control.theory.consistency import consistent_speed
+from fliptail_control.theory.design import design_at_stiffness
 from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw
 from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_sim.fliptail import FliptailParameters
@@ -41,6 +49,20 @@ class StudyRow:
     phase_error_deg: list[float]
     harmonic_share_pct: list[float]  # per joint: AC power outside the fundamental
     diverged: bool
+    loop: LoopRow | None = None  # the same case with the speed loop on (``--speed-loop``)
+
+
+@dataclass(frozen=True)
+class LoopRow:
+    """A Table II case with the speed loop on: nonlinear body, law sampled at 200 Hz, target = the designed speed."""
+
+    speed: float  # whole ripple cycles of the last 10 periods
+    speed_error_pct: float
+    settle_periods: float  # every gait-period mean within 1 % of the target from then on (periods of the final design)
+    kappa_eff: float  # the closed-loop stiffness the loop settled on
+    alpha: float
+    amplitude_error_pct: list[float]  # per joint, against the design in force at the end
+    phase_error_deg: list[float]
 
 
 def harmonic_share(t: np.ndarray, y: np.ndarray, omega: float) -> np.ndarray:
@@ -92,11 +114,43 @@ def run_case(body: FliptailParameters, alpha: float, eta: float, duration: float
     )
 
 
+def loop_case(body: FliptailParameters, alpha: float, eta: float, duration: float, control_period: float = 5e-3) -> LoopRow:
+    """The Table II case at α with the speed loop on from the designed orbit: the nonlinear body held at the design speed."""
+    from fliptail_control.theory.speed_loop import SpeedLoop, design_path
+
+    d = design_at_stiffness(body, body.kappa, alpha, eta)
+    osc = d.oscillation
+    target = osc.v_o
+    loop = SpeedLoop(design_path(body, alpha, eta, "exact", (0.5, 10.0), (min(0.1, alpha), max(3.0, alpha))), d, target)
+    x0 = make_state(osc.profile(0.0), np.real(1j * osc.omega * osc.z), target)
+    tr = simulate(NonlinearFliptail(body), d.law(), x0, duration, control_period, control_period, speed_loop=loop)
+    final = loop.design.oscillation
+    speed = whole_cycle_mean(tr.t, tr.v, final.period, 10)
+    prof = steady_profile(tr.t, tr.theta, final.omega, 10, final.amplitudes, final.phases)
+    assert prof.amplitude_error_pct is not None and prof.phase_error_deg is not None
+    return LoopRow(speed=speed, speed_error_pct=100 * (speed / target - 1),
+                   settle_periods=settle_time(tr.t, tr.v, target, final.period) / final.period,
+                   kappa_eff=loop.design.kappa_eff, alpha=loop.design.alpha,
+                   amplitude_error_pct=prof.amplitude_error_pct.tolist(), phase_error_deg=prof.phase_error_deg.tolist())
+
+
 def large_amplitude_study(
-    alphas: tuple[float, ...] = DEFAULT_ALPHAS, eta: float = 2.0, duration: float = 120.0, step: float = 2e-3, kappa: float = 5.0
+    alphas: tuple[float, ...] = DEFAULT_ALPHAS, eta: float = 2.0, duration: float = 120.0, step: float = 2e-3, kappa: float = 5.0,
+    speed_loop: bool = False, progress: Callable[[str], None] | None = None,
 ) -> list[StudyRow]:
+    """Table II (and with ``speed_loop`` the same cases with the loop on); ``progress`` hears of each case done."""
     body = FliptailParameters(mu_t=0.0, kappa=kappa)
-    return [run_case(body, a, eta, duration, step) for a in alphas]
+    rows = []
+    for a in alphas:
+        row = run_case(body, a, eta, duration, step)
+        if progress:
+            progress(f"α = {a:g} rad, loop off")
+        if speed_loop:
+            row = replace(row, loop=loop_case(body, a, eta, duration))
+            if progress:
+                progress(f"α = {a:g} rad, loop on")
+        rows.append(row)
+    return rows
 
 
 def format_table(rows: list[StudyRow]) -> str:
@@ -109,6 +163,18 @@ def format_table(rows: list[StudyRow]) -> str:
             f"| {r.omega_design:.3f} / {r.omega_nonlinear:.3f} | {np.nanmax(np.abs(r.amplitude_error_pct)):.1f} "
             f"| {np.nanmax(np.abs(r.phase_error_deg)):.1f} | {np.nanmax(r.harmonic_share_pct):.2f} |"
         )
+    loops = [r for r in rows if r.loop is not None]
+    if loops:
+        lines += ["", "With the speed loop (nonlinear body, law at 200 Hz, target = the designed v_o; profile errors against the "
+                      "design the loop settled on):", "",
+                  "| α rad | target m/s | nonlinear m/s | speed error % | settled after periods | κ_eff reached | "
+                  "max amplitude error % | max phase error ° |", "|" + "---|" * 8]
+        for r in loops:
+            lp = r.loop
+            assert lp is not None
+            lines.append(f"| {r.alpha:.2f} | {r.designed_speed:.4f} | {lp.speed:.4f} | {lp.speed_error_pct:+.2f} | "
+                         f"{lp.settle_periods:.1f} | {lp.kappa_eff:.2f} | {np.nanmax(np.abs(lp.amplitude_error_pct)):.1f} | "
+                         f"{np.nanmax(np.abs(lp.phase_error_deg)):.1f} |")
     return "\n".join(lines)
 
 
@@ -116,9 +182,13 @@ def plot_study(rows: list[StudyRow], path: Path) -> Path:
     a = [r.alpha for r in rows]
     fig, grid = new_figure(1, 3, figsize=(13, 4))
     axes = grid[0]
-    axes[0].plot(a, [r.designed_speed for r in rows], "k--o", label="designed v_o")
-    axes[0].plot(a, [r.bilinear_speed for r in rows], "b-s", label="bilinear body")
-    axes[0].plot(a, [r.nonlinear_speed for r in rows], "r-^", label="nonlinear body")
+    # the bilinear body swims the designed v_o: draw it under the design line, which goes on top, open and dashed
+    axes[0].plot(a, [r.bilinear_speed for r in rows], "b-s", ms=4, lw=3, alpha=0.5, label="bilinear body", zorder=2)
+    axes[0].plot(a, [r.designed_speed for r in rows], "k--o", mfc="none", ms=9, lw=1.2, label="designed v_o", zorder=3)
+    axes[0].plot(a, [r.nonlinear_speed for r in rows], "r-^", label="nonlinear body", zorder=2)
+    if all(r.loop is not None for r in rows):
+        axes[0].plot(a, [r.loop.speed for r in rows if r.loop is not None], "g-D", ms=5, label="nonlinear, speed loop on",
+                     zorder=4)
     axes[0].set_xlabel("amplitude α [rad]")
     axes[0].set_ylabel("average speed [m/s]")
     axes[0].legend()
