@@ -321,6 +321,16 @@ def cmd_status(a: argparse.Namespace) -> int:
             return 0
         if d:
             print(format_design(d))
+            loop = d.get("speed_loop") or {}
+            if loop.get("enabled"):
+                print(f"  speed loop: target {loop['target_speed']:.4f} m/s, v_cmd {loop['v_cmd']:.4f} m/s ({loop['knob']} knob), "
+                      f"{loop['updates']} updates; {loop['message']}")
+        if d and st:
+            from fliptail_control.app.report import world_differences
+
+            diff = world_differences(d.get("body"), st.get("world"))
+            if diff:
+                print("  the simulated world differs from the model: " + ", ".join(diff))
         if st:
             print(f"simulator ({st['mode']}): t = {st['sim_time']:.2f} s, v = {st['speed']:.4f} m/s, average over the last "
                   f"{st['average_window']:g} s {st['average_speed']:.4f} m/s")
