@@ -166,3 +166,18 @@ def test_target_steps_settle_without_overshoot(nominal):
         if previous is not None:
             assert settle_time(tr.t[sel], tr.v[sel], target, T) <= 20 * T, target
             assert overshoot_pct(tr.t[sel], tr.v[sel], target, previous, T) <= 2.0
+
+
+def test_fig8_with_the_loop_offline():
+    """Fig. 8's set points (Fig. 7's speeds at κ_eff 3, 5, 1 and α = 1.25) as targets of the loop: each segment within 0.5 %."""
+    from fliptail_control.theory.consistency import consistent_speed
+
+    targets = [consistent_speed(BASE.model().with_stiffness_compensation(2.5e-4 * (k - 5.0)), 1.25) for k in (3.0, 5.0, 1.0)]
+    d = design_at_stiffness(BASE, 3.0, 1.25)
+    loop = _loop_for(BASE, d, targets[0])
+    tr = simulate(BilinearPlant(BASE.model()), d.law(), random_initial_state(5, 0), 300.0, 0.01, 0.01, speed_loop=loop,
+                  targets=[(100.0, targets[1]), (200.0, targets[2])])
+    for k, target in enumerate(targets):
+        sel = (tr.t >= 100.0 * k) & (tr.t <= 100.0 * (k + 1))
+        T = design_at_stiffness(BASE, (3.0, 5.0, 1.0)[k], 1.25).oscillation.period
+        assert whole_cycle_mean(tr.t[sel], tr.v[sel], T, 10) == pytest.approx(target, rel=5e-3), (k, target)
