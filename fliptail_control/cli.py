@@ -7,17 +7,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.validation import BagError, ConfigError, FliptailError, positive
+from fliptail_sim.validation import BagError, ConfigError, FliptailError, in_range, integer, positive
 
 
 def add_body_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,6 +39,8 @@ def _design_from_args(a: argparse.Namespace):
     from fliptail_control.theory.design import design_amplitude, design_stiffness
 
     body = body_from_args(a)
+    if a.alpha is not None:
+        in_range("--alpha", a.alpha, 0.0, 10.0, "rad", ConfigError, lo_open=True)
     if a.strategy == "stiffness":
         if a.alpha is None:
             raise ConfigError("--strategy stiffness needs --alpha (the fixed amplitude, rad)")
@@ -103,21 +104,23 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     from fliptail_sim.nonlinear import NonlinearFliptail
     from fliptail_sim.plant import BilinearPlant, Plant
 
-    duration = positive("--duration", a.duration, "s", ConfigError)
+    duration = in_range("--duration", a.duration, 0.0, 1e4, "s", ConfigError, lo_open=True)
+    plant_step = in_range("--plant-step", a.plant_step, 1e-6, 0.1, "s", ConfigError)
     d = _design_from_args(a)
     world = parse_world(a.world) if a.world else {}
     model_kind = str(world.pop("model", a.model))
     simulated = world_body({k: getattr(d.body, k) for k in d.body.FIELDS}, world)
     plant: Plant = BilinearPlant(simulated.model()) if model_kind == "bilinear" else NonlinearFliptail(simulated)
     x0 = random_initial_state(d.body.n, np.random.default_rng(a.seed))
-    period = None if a.control_rate == 0 else 1.0 / positive("--control-rate", a.control_rate, "Hz (or 0)", ConfigError)
+    period = None if a.control_rate == 0 else 1.0 / in_range("--control-rate", a.control_rate, 1.0, 1e5, "Hz (or 0 for the "
+                                                                                                     "continuous law)", ConfigError)
     loop = None
     if a.speed_loop:
         if period is None:
             raise ConfigError("--speed-loop needs a sampled loop: give --control-rate > 0")
         path = design_path(d.body, d.alpha, d.eta, d.method, (0.5, 10.0), (min(0.1, d.alpha), max(3.0, d.alpha)))
         loop = SpeedLoop(path, d, d.target_speed)
-    tr = simulate(plant, d.law(), x0, duration, period, a.plant_step, speed_loop=loop)
+    tr = simulate(plant, d.law(), x0, duration, period, plant_step, speed_loop=loop)
     final = loop.design if loop is not None else d
     osc = final.oscillation
     periods = min(10, int(duration / osc.period) - 1)
@@ -164,10 +167,12 @@ def cmd_simulate(a: argparse.Namespace) -> int:
 def cmd_study(a: argparse.Namespace) -> int:
     from fliptail_control.offline.study import large_amplitude_study, write_study
 
-    alphas = tuple(a.alphas)
-    if not alphas or not all(math.isfinite(x) and x > 0 for x in alphas):
-        raise ConfigError(f"--alphas must be positive amplitudes in rad, got {a.alphas}")
-    rows = large_amplitude_study(alphas, a.eta, a.duration, a.plant_step, a.kappa, a.speed_loop,
+    alphas = tuple(in_range("--alphas", x, 0.0, 10.0, "rad", ConfigError, lo_open=True) for x in a.alphas)
+    eta = in_range("--eta", a.eta, 0.0, 100.0, "s", ConfigError)
+    duration = in_range("--duration", a.duration, 0.0, 1e5, "s", ConfigError, lo_open=True)
+    step = in_range("--plant-step", a.plant_step, 0.0, 0.1, "s", ConfigError, lo_open=True)
+    kappa = in_range("--kappa", a.kappa, 0.0, 1e4, "", ConfigError, lo_open=True)
+    rows = large_amplitude_study(alphas, eta, duration, step, kappa, a.speed_loop,
                                  progress=lambda what: print(f"fliptail study: {what} done", file=sys.stderr))
     res = write_study(Path(a.out), rows)
     print(res["table"])
@@ -178,10 +183,13 @@ def cmd_study(a: argparse.Namespace) -> int:
 def cmd_analyze(a: argparse.Namespace) -> int:
     from fliptail_control.runs.run_analysis import analyze, format_reports, load_run, reports_json
 
-    if not Path(a.bag).exists():
-        raise BagError(f"no bag at {a.bag}")
+    periods = integer("--periods", a.periods, 1, 1000, ConfigError)
+    half_length = positive("--half-length", a.half_length, "m", ConfigError)
+    out = Path(a.out) if a.out else None
+    if out is not None and out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; give a directory for analysis.json and the figures")
     run = load_run(a.bag)
-    reps = analyze(run, a.periods)
+    reps = analyze(run, periods)
     if not reps:
         raise BagError(f"{a.bag} holds too few states to analyse")
     if a.out:
@@ -196,7 +204,7 @@ def cmd_analyze(a: argparse.Namespace) -> int:
             plots.fig8_tracking(run, reps, out / "fig8.png")
         if run.speed_loop().size:
             plots.speed_loop_tracking(run, reps, out / "speed_loop.png")
-        plots.fig3_snapshots(run, reps[-1], a.half_length, out / "fig3.png")
+        plots.fig3_snapshots(run, reps[-1], half_length, out / "fig3.png")
     print(json.dumps(reports_json(reps), indent=2) if a.json else format_reports(reps))
     return 0
 
@@ -236,6 +244,7 @@ def cmd_up(a: argparse.Namespace) -> int:
         domain_id=a.domain_id, mode=a.mode, control_rate=a.control_rate, seed=a.seed, model=a.model, quiet=a.quiet,
         offline=not a.no_offline, json=a.json, record=Path(a.record) if a.record else None, overwrite=a.overwrite,
         report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop,
+        respawn=tuple(x.strip() for x in a.respawn.split(",") if x.strip()),
     ))
 
 
@@ -340,9 +349,17 @@ def cmd_status(a: argparse.Namespace) -> int:
         return 0
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with the project's refusal: one line on stderr, ``fliptail CMD: error: ...``, exit status 2
+    (argparse's own prints the usage too; ``--help`` still does)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="fliptail", description="Natural-oscillation control of the fliptail swimmer.")
-    sub = p.add_subparsers(dest="command", required=True)
+    p = Parser(prog="fliptail", description="Natural-oscillation control of the fliptail swimmer.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     def design_args(q: argparse.ArgumentParser) -> None:
         q.add_argument("--speed", type=float, default=0.3, help="target average speed v_o in m/s (default 0.3)")
@@ -424,6 +441,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a simulated world apart from the model: key=value pairs (mu_n=0.75,mu_t=0.03) or a YAML file "
                         "(config/world_*.yaml); keys m_o, l_o, mu_n, mu_t, kappa, model")
     q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop from t = 0 (the designer moves v_cmd)")
+    q.add_argument("--respawn", default="", metavar="NODES",
+                   help="restart these children, with the same command line, when they die (comma-separated: controller, "
+                        "designer); without it a dead child stops the rest")
     q.add_argument("--quiet", action="store_true", help="no live line")
     q.add_argument("--no-offline", action="store_true", help="skip the offline closed-loop comparison at the end")
     q.add_argument("--json", action="store_true", help="print the final report as one JSON document on stdout (human lines on stderr)")
@@ -451,9 +471,25 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _negative_numbers_are_values(argv: list[str]) -> list[str]:
+    """argparse reads "-nan", "-inf" and "-1e3" as options; a number is a value: pass it after "--"."""
+    out: list[str] = []
+    for k, arg in enumerate(argv):
+        if arg.startswith("-") and not arg.startswith("--") and k > 0 and not argv[k - 1].startswith("-"):
+            try:
+                float(arg)
+            except ValueError:
+                out.append(arg)
+                continue
+            out += ["--", arg, *argv[k + 1:]]
+            return out
+        out.append(arg)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    a = parser.parse_args(argv)
+    a = parser.parse_args(_negative_numbers_are_values(list(sys.argv[1:] if argv is None else argv)))
     try:
         return int(a.func(a))
     except FliptailError as exc:  # refused input (ModelError, InfeasibleTarget, ConfigError, ...); bugs keep their traceback

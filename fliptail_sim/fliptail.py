@@ -22,12 +22,18 @@ from typing import Any, ClassVar
 import numpy as np
 
 from fliptail_sim.model import LocomotorModel
-from fliptail_sim.validation import FloatArray, ModelError, integer, nonnegative, positive
+from fliptail_sim.validation import FloatArray, ModelError, in_range, integer
 
 #: k_o = STIFFNESS_PER_KAPPA * κ (N·m/rad), Section V.A.
 STIFFNESS_PER_KAPPA = 2.5e-4
 #: The most links per chain a body may have (the design's eigen-analysis stays fast and well conditioned).
 MAX_LINKS = 64
+#: The range and unit of each physical parameter (the nodes declare the same ranges): wide enough for any
+#: swimmer of this kind, narrow enough that J, K and M = J⁻¹K stay finite doubles.
+BODY_RANGES: dict[str, tuple[float, float, str]] = {
+    "m_o": (1e-6, 100.0, "kg"), "l_o": (1e-6, 10.0, "m"), "mu_n": (1e-9, 100.0, "N·s/m"), "mu_t": (0.0, 100.0, "N·s/m"),
+    "kappa": (1e-6, 1e4, ""),
+}
 
 
 @dataclass(frozen=True)
@@ -43,9 +49,8 @@ class FliptailParameters:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "n", integer("n (links per chain)", self.n, 2, MAX_LINKS, ModelError))
-        for name, unit in (("m_o", "kg"), ("l_o", "m"), ("mu_n", "N·s/m"), ("kappa", "")):
-            object.__setattr__(self, name, positive(name, getattr(self, name), unit, ModelError))
-        object.__setattr__(self, "mu_t", nonnegative("mu_t", self.mu_t, "N·s/m", ModelError))
+        for name, (lo, hi, unit) in BODY_RANGES.items():
+            object.__setattr__(self, name, in_range(name, getattr(self, name), lo, hi, unit, ModelError))
         if self.mu_t >= self.mu_n:
             raise ModelError(
                 f"mu_t must be smaller than mu_n (anisotropic drag drives the swimmer), got "

@@ -150,6 +150,8 @@ def spectrum(M: FloatArray, v_o: float) -> EigenData:
     """Eigen-decomposition of M(v_o) with the checks of Assumption 2.1(c) and (d)."""
     from scipy.linalg import eig
 
+    if not np.all(np.isfinite(M)):
+        raise ModelError(f"M(v_o) = J⁻¹K(v_o) at v_o = {v_o:g} is not finite: the body's parameters overflow a double")
     lam, left, right = eig(M, left=True, right=True)
     scale = max(float(np.abs(lam).max()), 1e-300)
     n = lam.size

@@ -18,8 +18,11 @@ Messages (common_interfaces only)
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import json
 import math
+import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
@@ -177,3 +180,40 @@ def encode_values(values: Mapping[str, object]) -> list[tuple[str, str]]:
 def decode_values(values: Iterable[KeyValueLike]) -> dict[str, Any]:
     """A DiagnosticStatus's ``values`` (rclpy or rosbags message) as a dict."""
     return {kv.key: decode_value(kv.value) for kv in values}
+
+
+# ---------------------------------------------------------------------------- command signatures
+
+#: The environment variable that carries a run's command key (hex); ``fliptail up`` draws one per run.
+COMMAND_KEY_ENV = "FLIPTAIL_COMMAND_KEY"
+_SIGNATURE_PREFIX = "hmac-sha256:"
+
+
+def command_key(environ: Mapping[str, str]) -> bytes | None:
+    """The run's command key from the environment, or None when commands are not signed."""
+    raw = environ.get(COMMAND_KEY_ENV, "").strip()
+    if not raw:
+        return None
+    try:
+        key = bytes.fromhex(raw)
+    except ValueError:
+        raise ValueError(f"{COMMAND_KEY_ENV} must be hexadecimal, got {len(raw)} characters that are not") from None
+    if len(key) < 16:
+        raise ValueError(f"{COMMAND_KEY_ENV} must hold at least 16 bytes (32 hex digits), got {len(key)}")
+    return key
+
+
+def sign_command(key: bytes, stamp_ns: int, effort: Iterable[float]) -> str:
+    """The signature a command carries in its ``header.frame_id``: HMAC-SHA256 of its stamp and efforts (16 bytes, hex).
+
+    A command is a JointState whose frame is otherwise meaningless; the signature lets the simulator apply only the
+    controller's commands where DDS cannot say who published a message (rclpy's message info on Jazzy carries no
+    publisher id). On a full ROS install DDS security (SROS2 access control) does the same job at the transport.
+    """
+    values = list(effort)
+    payload = struct.pack(f"<q{len(values)}d", stamp_ns, *values)
+    return _SIGNATURE_PREFIX + hmac.new(key, payload, hashlib.sha256).hexdigest()[:32]
+
+
+def signature_ok(key: bytes, stamp_ns: int, effort: Iterable[float], frame_id: str) -> bool:
+    return hmac.compare_digest(sign_command(key, stamp_ns, effort), frame_id)

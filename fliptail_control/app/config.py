@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import secrets
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -18,6 +19,7 @@ import yaml
 
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer, positive
+from fliptail_sim.wire import COMMAND_KEY_ENV
 
 #: Designer settings a scenario step may set (``kappa_eff``: a stiffness request, Fig. 7).
 STEP_KEYS: tuple[str, ...] = ("target_speed", "kappa_eff", "strategy", "alpha", "eta", "method", "kappa_min", "kappa_max",
@@ -271,6 +273,8 @@ def graph_environment(base: Mapping[str, str], override: int | None = None) -> G
         warnings.append(f"ROS_AUTOMATIC_DISCOVERY_RANGE={requested!r} is not one of {', '.join(DISCOVERY_RANGES)}; using LOCALHOST")
     elif requested in ("SUBNET", "SYSTEM_DEFAULT"):
         warnings.append(f"ROS_AUTOMATIC_DISCOVERY_RANGE={requested} narrowed to LOCALHOST for the graph")
+    if not base.get(COMMAND_KEY_ENV, "").strip():
+        env[COMMAND_KEY_ENV] = secrets.token_hex(16)  # this run's: only the controller's commands reach the plant
     peers = base.get("ROS_STATIC_PEERS", "").strip()
     if peers:
         warnings.append(f"ROS_STATIC_PEERS={peers} is set: the graph is also discoverable from those peers")

@@ -40,7 +40,7 @@ from fliptail_control.app.processes import Children, node_command
 from fliptail_control.app.report import UpReport, offline_reference, report_lines, segments_of
 from fliptail_control.ros.settings import DEFAULTS
 from fliptail_sim import wire
-from fliptail_sim.validation import ConfigError, positive
+from fliptail_sim.validation import ConfigError, in_range, integer
 
 if TYPE_CHECKING:
     from fliptail_control.app.monitor import Monitor
@@ -55,6 +55,9 @@ NODE_MODULES: dict[str, str] = {
 #: Periods before the final window at which the monitor starts reading the joints and the head speed: discovery takes
 #: a while, and the whole-cycle average of the last 10 periods needs the cycles before them (a world's gait may be slower).
 EARLY_JOINT_PERIODS = 12.0
+#: Children ``--respawn`` may name, and how often each may be restarted in one run.
+RESPAWNABLE = ("controller", "designer")
+MAX_RESPAWNS = 5
 #: The order in which ``up`` stops its children: the clock first, the recorder (closing the bag) last.
 STOP_ORDER = ("simulator", "controller", "designer", "recorder")
 
@@ -79,6 +82,7 @@ class UpOptions:
     report: Path | None = None
     world: str | None = None  # key=value pairs or a YAML file: the simulated body, where it differs from the model
     speed_loop: bool = False
+    respawn: tuple[str, ...] = ()  # children restarted, with the same command line, when they die
 
 
 def resolve_step(step: ScenarioStep, settings: Mapping[str, Any]) -> dict[str, Any]:
@@ -94,6 +98,26 @@ def resolve_step(step: ScenarioStep, settings: Mapping[str, Any]) -> dict[str, A
         values["target_speed"] = d.oscillation.v_o
         values.setdefault("strategy", "stiffness")
     return values
+
+
+class Progress:
+    """Whether the simulation still advances: sim time unchanged for ``stall_after`` wall seconds, outside a hold of
+    ``up``'s own, is a stall (the simulator's own holds expire after its ``hold_timeout``)."""
+
+    def __init__(self, stall_after: float, start_after: float = 120.0) -> None:
+        self.stall_after = stall_after
+        self.start_after = start_after  # t = 0 until every reader is matched: start-up takes longer
+        self.last_t = 0.0
+        self.since = time.monotonic()
+
+    def stalled(self, t: float, held: bool) -> float | None:
+        now = time.monotonic()
+        if t != self.last_t:
+            self.last_t, self.since = t, now
+            return None
+        waited = now - self.since
+        allowed = self.start_after if t == 0.0 else self.stall_after
+        return waited if waited > allowed and not held else None
 
 
 def newer_design(mon: Monitor, count: int) -> bool:
@@ -148,9 +172,12 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
         settings.setdefault(key, value)
     sim = load_parameters(params_file, wire.SIMULATOR_NODE)
     scenario = load_scenario(options.scenario) if options.scenario else Scenario()
-    duration = positive("--duration", options.duration if options.duration is not None else (scenario.duration or 60.0),
-                        "simulated s", ConfigError)
+    duration = in_range("--duration", options.duration if options.duration is not None else (scenario.duration or 60.0),
+                        0.0, 1e7, "simulated s", ConfigError, lo_open=True)
     check_steps_fit(scenario, duration)
+    unknown = sorted(set(options.respawn) - set(RESPAWNABLE))
+    if unknown:
+        raise ConfigError(f"--respawn names {', '.join(unknown)}; it may name {', '.join(RESPAWNABLE)} (the simulator is the clock)")
     if options.record and options.record.exists() and not options.overwrite:
         raise ConfigError(f"{options.record} exists; refusing to overwrite it (pass --overwrite)")
     graph = graph_environment(os.environ if environ is None else environ, options.domain_id)
@@ -161,10 +188,10 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     sim_over: dict[str, Any] = {"duration": float(duration)}
     if options.mode:
         sim_over["mode"] = options.mode
-    if options.control_rate:
-        sim_over["control_period"] = 1.0 / positive("--control-rate", options.control_rate, "Hz", ConfigError)
+    if options.control_rate is not None:  # the simulator's control_period: 1e-4 .. 1 s
+        sim_over["control_period"] = 1.0 / in_range("--control-rate", options.control_rate, 1.0, 1e4, "Hz", ConfigError)
     if options.seed is not None:
-        sim_over["seed"] = options.seed
+        sim_over["seed"] = integer("--seed", options.seed, 0, 2**31 - 1, ConfigError)
     world = parse_world(options.world) if options.world else {}
     if options.model:
         if world.get("model", options.model) != options.model:
@@ -192,6 +219,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     rclpy.init(args=[], context=context, domain_id=graph.domain, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", graph.discovery)  # this process's own discovery, like its children's
     stopping: dict[str, int | None] = {"sig": None}
+    respawns: dict[str, int] = {}
 
     def on_term(signum: int, _frame: object) -> None:
         stopping["sig"] = signum
@@ -256,19 +284,45 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
             return (f"t = {mon.t:7.2f} s   v = {mon.v:+.4f} m/s   average over 10 periods {mon.average:.4f} m/s   "
                     f"target {target:.4f} m/s")
 
+        watch = Progress(stall_after=2 * float(sim.get("hold_timeout", 60.0)) + 10.0)
         while True:
             mon.spin_once(0.05)
             dead = children.dead()
             if dead is not None:
                 name, status = dead
                 if name == "simulator" and status == 0:
+                    mon.spin_until(lambda: mon is not None and mon.t >= duration - 1e-9, 5.0)
+                    if mon.t < duration - 1e-9:
+                        out.end_live()
+                        print(f"fliptail up: the simulator ended at t = {mon.t:.3f} s, before the requested {duration:g} s; "
+                              "stopping the others", file=sys.stderr)
+                        code = 1
                     break
+                if name in options.respawn and status != 0 and respawns.get(name, 0) < MAX_RESPAWNS:
+                    respawns[name] = respawns.get(name, 0) + 1
+                    out.say(f"[t = {mon.t:7.2f} s] the {name} exited with status {status}: respawned with the same command line "
+                            f"({respawns[name]} of at most {MAX_RESPAWNS})")
+                    children.restart(name)
+                    continue
                 out.end_live()
                 print(f"fliptail up: the {name} exited with status {status}; stopping the others", file=sys.stderr)
                 code = 1
                 break
+            failure = mon.values().get("failure")
+            if failure:
+                out.end_live()
+                print(f"fliptail up: the simulation diverged: {failure}", file=sys.stderr)
+                code = 3
+                break
             follow_design()
             t = mon.t
+            stalled = watch.stalled(t, mon.held)
+            if stalled is not None:
+                out.end_live()
+                print(f"fliptail up: the simulator has not advanced for {stalled:.0f} s of wall time at t = {t:.3f} s; "
+                      "stopping the graph", file=sys.stderr)
+                code = 1
+                break
             if mon.joint_sub is None and t > 0.0 and t >= runs.joint_time - EARLY_JOINT_PERIODS * runs.period:
                 mon.watch_joints()  # discovered while the loop runs on, so that the hold at joint_time is short
             if not lockstep or (mon.held and t != runs.handled):  # lockstep acts only at a hold, at exactly its time

@@ -15,7 +15,8 @@ from fliptail_control.theory.law import EntrainmentLaw
 from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim import wire
 from fliptail_sim.plant import Plant, random_initial_state, rk4_advance
-from fliptail_sim.validation import ConfigError, FloatArray, positive
+from fliptail_sim.stepping import Envelope
+from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, positive
 
 __all__ = ["Trajectory", "random_initial_state", "simulate"]
 
@@ -63,6 +64,10 @@ class Trajectory:
         return self.state[:, 2 * self.n + 1]
 
 
+#: The most control periods one offline run records (2.8 hours at 1 kHz; 1.4 GB of trajectory for n = 5).
+MAX_STEPS = 10**7
+
+
 def simulate(
     plant: Plant,
     law: EntrainmentLaw | None,
@@ -74,6 +79,7 @@ def simulate(
     record_period: float = 0.01,
     speed_loop: SpeedLoop | None = None,
     targets: list[tuple[float, float]] | None = None,
+    envelope: Envelope | None = None,
 ) -> Trajectory:
     """Run the closed loop for ``duration`` seconds.
 
@@ -87,15 +93,23 @@ def simulate(
     first the target changes of ``targets`` due by then ((time, target) pairs), then the head speed
     v(t_k) goes to the loop, and a design it returns is in force from t_k on, the order the designer
     and the controller keep in a lockstep run. Its updates are in ``Trajectory.loop``.
+
+    A state that leaves ``envelope`` (default: the simulator's, :class:`~fliptail_sim.stepping.Envelope`) or
+    becomes non-finite raises :class:`~fliptail_sim.validation.DivergenceError` naming what diverged and when,
+    as the simulator node stops its run.
     """
+    envelope = envelope or Envelope()
     duration = positive("duration", duration, "s")
     if control_period is None:
         if speed_loop is not None:
             raise ConfigError("the speed loop needs a sampled loop (a control period), as on the ROS graph")
         return _simulate_continuous(plant, law, state0, duration, plant_step, schedule, record_period)
-    control_period = positive("control period", control_period, "s")
+    control_period = in_range("control period", control_period, 1e-6, 10.0, "s", ConfigError)
     period_ns = round(control_period * 1e9)
     steps = round(duration / control_period)
+    if steps > MAX_STEPS:
+        raise ConfigError(f"{steps} control periods ({duration:g} s at {control_period:g} s) is more than this loop runs "
+                          f"({MAX_STEPS}); shorten the duration or lengthen the control period")
     if steps < 1:
         raise ConfigError(f"duration {duration:g} s is shorter than one control period ({control_period:g} s)")
     n = plant.n
@@ -129,7 +143,10 @@ def simulate(
                                         speed_loop.design.kappa_eff, speed_loop.design.alpha))
         tau = zero if law is None else law.torque(x[:n], x[n : 2 * n], x[2 * n])
         taus[k] = tau
-        x = plant.advance(x, tau, control_period, plant_step)
+        with np.errstate(all="ignore"):
+            x = plant.advance(x, tau, control_period, plant_step)
+        if not envelope.inside(x, n):
+            raise DivergenceError(f"at t = {ts[k + 1]:.4f} s {envelope.violation(x, n)}")
     taus[steps] = taus[steps - 1]
     return Trajectory(ts, states, taus, events)
 
@@ -162,11 +179,15 @@ def _simulate_continuous(
     def closed(s: FloatArray, _tau: object) -> FloatArray:
         return plant.derivative(s, torque(s))
 
+    envelope = Envelope()
     for k in range(records + 1):
         while pending and pending[0][0] <= ts[k] + 1e-12:
             active[0] = pending.pop(0)[1]
         states[k] = x
         taus[k] = torque(x)
         if k < records:
-            x = rk4_advance(closed, x, zero, record_period, h)
+            with np.errstate(all="ignore"):
+                x = rk4_advance(closed, x, zero, record_period, h)
+            if not envelope.inside(x, n):
+                raise DivergenceError(f"at t = {ts[k + 1]:.4f} s {envelope.violation(x, n)}")
     return Trajectory(ts, states, taus)

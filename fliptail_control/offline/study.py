@@ -32,6 +32,7 @@ from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, make_state
+from fliptail_sim.validation import DivergenceError
 
 DEFAULT_ALPHAS: tuple[float, ...] = (0.27, 0.53, 1.07, 1.6)
 
@@ -82,9 +83,9 @@ def run_case(body: FliptailParameters, alpha: float, eta: float, duration: float
     fits = None
     diverged = False
     for name, plant in (("bilinear", BilinearPlant(model)), ("nonlinear", NonlinearFliptail(body))):
-        with np.errstate(all="ignore"):
+        try:
             tr = simulate(plant, law, x0, duration, None, step, record_period=0.02)
-        if not np.all(np.isfinite(tr.state)):
+        except DivergenceError:
             diverged = True
             speeds[name] = math.nan
             continue

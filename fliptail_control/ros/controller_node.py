@@ -21,6 +21,7 @@ shared body and settings parameters (the same library call the designer makes).
 
 from __future__ import annotations
 
+import os
 import time
 from collections import OrderedDict
 from typing import Any
@@ -44,6 +45,7 @@ from fliptail_control.theory.law import (
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
+from fliptail_sim.validation import ConfigError
 
 #: What each gain parameter is, in the paper's symbols.
 GAIN_DESCRIPTIONS: dict[str, str] = {
@@ -92,6 +94,10 @@ class ControllerNode(Node):
         self.spinner = rc.declare_spinner(self)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.names = wire.joint_names(self.law.n)
+        try:
+            self.command_key = wire.command_key(os.environ)  # signs every command (see wire.sign_command)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
         self._vel: OrderedDict[int, float] = OrderedDict()
         self._pending: OrderedDict[int, JointState] = OrderedDict()
         self.declare_parameter("wait_for_command_readers", 1, rc.int_range(
@@ -181,7 +187,9 @@ class ControllerNode(Node):
         cmd = JointState()
         cmd.header.stamp = msg.header.stamp
         cmd.name = self.names
-        cmd.effort = tau.tolist()
+        cmd.effort = effort = tau.tolist()
+        if self.command_key is not None:
+            cmd.header.frame_id = wire.sign_command(self.command_key, wire.ns_from_stamp(msg.header.stamp), effort)
         self.pub.publish(cmd)
         self.counts["answered"] += 1
 

@@ -28,17 +28,20 @@ import math
 import threading
 from typing import Any
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rcl_interfaces.srv import SetParametersAtomically
+from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent, SetParametersResult
+from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.qos import qos_profile_parameter_events
 
 from fliptail_control.ros.settings import SETTINGS, declare_body, declare_settings, design_from_values, settings_from_node
-from fliptail_control.theory.design import Design
+from fliptail_control.theory.design import Design, design_from_gains
+from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, SpeedLoopState, design_path
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
@@ -50,8 +53,10 @@ CONTROLLER_SET = f"{wire.CONTROLLER_NODE}/set_parameters_atomically"
 LOOP_SETTINGS = ("speed_loop", "speed_loop_gain", "speed_loop_periods", "redesign_barrier")
 
 
-def design_message(design: Design, target_speed: float, loop: SpeedLoopState | None) -> DiagnosticStatus:
-    """The latched description: the design's summary, the user's target, v_cmd and the speed loop's state."""
+def design_message(design: Design, target_speed: float, loop: SpeedLoopState | None,
+                   foreign: dict[str, float] | None = None) -> DiagnosticStatus:
+    """The latched description: the design's summary, the user's target, v_cmd, the speed loop's state, and the gains in
+    force on the controller when they are not this design (``foreign``, level WARN)."""
     s: dict[str, Any] = dict(design.summary())
     s["v_cmd"] = s["v_o"]
     s["target_speed"] = target_speed
@@ -62,6 +67,10 @@ def design_message(design: Design, target_speed: float, loop: SpeedLoopState | N
                   f"κ_eff {s['kappa_eff']:.4g} ({s['strategy']})" + (f"; speed loop: {loop['message']}" if loop else ""))
     if loop is not None and loop["saturated"] and not loop["on_target"]:
         st.level = DiagnosticStatus.WARN
+    s["gains_in_force"] = foreign if foreign is not None else "this design"
+    if foreign is not None:
+        st.level = DiagnosticStatus.WARN
+        st.message += f"; the controller runs other gains (v_o {foreign['v_o']:.4g} m/s, k_c {foreign['k_c']:.4g} N·m/rad)"
     st.values = [KeyValue(key=k, value=v) for k, v in wire.encode_values(s)]
     return st
 
@@ -79,6 +88,7 @@ class ControllerLink:
     def __init__(self, context: Context) -> None:
         self.node = Node("designer_link", namespace=wire.NS, context=context)
         self.client = self.node.create_client(SetParametersAtomically, CONTROLLER_SET)
+        self.getter = self.node.create_client(GetParameters, f"{wire.CONTROLLER_NODE}/get_parameters")
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self._stop = threading.Event()
@@ -110,6 +120,18 @@ class ControllerLink:
         res = fut.result().result
         return None if res.successful else f"the controller refused the gains: {res.reason}"
 
+    def gains_in_force(self, timeout: float) -> dict[str, object] | None:
+        """The controller's gain parameters (None when it does not answer within ``timeout``)."""
+        if not self.getter.wait_for_service(timeout_sec=timeout):
+            return None
+        names = [k for k in GAIN_NAMES if k != "n"]
+        done = threading.Event()
+        fut = self.getter.call_async(GetParameters.Request(names=names))
+        fut.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout) or fut.result() is None or len(fut.result().values) != len(names):
+            return None
+        return {k: parameter_value_to_python(v) for k, v in zip(names, fut.result().values, strict=True)}
+
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
@@ -137,12 +159,18 @@ class DesignerNode(Node):
         self.model = self.body.model()
         self.design = design_from_values(self.body, settings_from_node(self))
         self.target = float(self.get_parameter("target_speed").value)
+        self.foreign: dict[str, float] | None = None  # gains in force that are not this design (set by someone else)
+        self.controller_gains: dict[str, object] = {}
         self.loop: SpeedLoop | None = None
         self.loop_sub: Any = None
         self.controller_seen = False
         self.link = ControllerLink(self.context)
+        self._adopting = False
+        self._adopt_design_in_force(float(self.get_parameter("push_timeout").value))
         self.pub = self.create_publisher(DiagnosticStatus, "~/natural_oscillation", rc.LATCHED_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_subscription(ParameterEvent, "/parameter_events", self.containment.guard("parameter events", self._on_event),
+                                 qos_profile_parameter_events)
         guard = self.containment.guard
         rc.wall_timer(self, 0.2, guard("controller watch", self._watch_controller))
         if bool(self.get_parameter("speed_loop").value):
@@ -150,12 +178,59 @@ class DesignerNode(Node):
         self.publish_design()
         self._log_design("initial design")
 
+    # ------------------------------------------------------------------ the design in force
+    def _adopt_design_in_force(self, timeout: float) -> None:
+        """A designer that (re)starts beside a running controller takes up the gains in force instead of pushing its
+        file's design over them (a restarted designer must not undo a set-speed)."""
+        values = self.link.gains_in_force(timeout)
+        if values is None:
+            return  # no controller yet: it gets this design when it appears
+        self.controller_gains = values
+        try:
+            gains = EntrainmentGains.from_parameters({"n": self.body.n, **values})
+            if np.allclose(gains.R_dagger, self.design.gains().R_dagger) and gains.v_o == self.design.oscillation.v_o:
+                return
+            design = design_from_gains(self.body, gains, str(self.get_parameter("method").value))
+        except FliptailError as exc:
+            self.get_logger().warning(f"the controller's gains are not a design of this body ({exc}); pushing this node's design")
+            return
+        self.design, self.target = design, design.target_speed
+        self._adopting = True
+        try:
+            self.set_parameters([Parameter("target_speed", value=design.target_speed), Parameter("strategy", value=design.strategy),
+                                 Parameter("alpha", value=design.alpha), Parameter("eta", value=design.eta)])
+        finally:
+            self._adopting = False
+        self.controller_seen = True
+        self.get_logger().info(f"took up the design in force on the controller: v_o {design.target_speed:.4g} m/s, κ_eff "
+                               f"{design.kappa_eff:.4g}, α {design.alpha:.4g} rad")
+
+    def _on_event(self, msg: ParameterEvent) -> None:
+        """Follow the controller's gains; flag a gain set in force that is not this node's design."""
+        if msg.node != wire.CONTROLLER_NODE:
+            return
+        for p in (*msg.new_parameters, *msg.changed_parameters):
+            if p.name in GAIN_NAMES:
+                self.controller_gains[p.name] = parameter_value_to_python(p.value)
+        if not all(k in self.controller_gains for k in GAIN_NAMES if k != "n"):
+            return
+        mine = self.design.gains().as_parameters()
+        same = all(np.allclose(np.asarray(self.controller_gains[k], dtype=float), np.asarray(mine[k], dtype=float), rtol=1e-12,
+                               atol=0.0) for k in GAIN_NAMES if k != "n")
+        foreign = None if same else {k: float(self.controller_gains[k]) for k in ("v_o", "k_c", "rho_o", "omega", "eta")}  # type: ignore[arg-type]
+        if foreign != self.foreign:
+            self.foreign = foreign
+            if foreign is not None:
+                self.get_logger().warning(f"the gains in force on the controller are not this design (someone else set them: "
+                                          f"v_o {foreign['v_o']:.4g} m/s, k_c {foreign['k_c']:.4g} N·m/rad)")
+            self.publish_design()
+
     # ------------------------------------------------------------------ describing
     def loop_state(self) -> SpeedLoopState | None:
         return None if self.loop is None else self.loop.state()
 
     def publish_design(self) -> None:
-        self.pub.publish(design_message(self.design, self.target, self.loop_state()))
+        self.pub.publish(design_message(self.design, self.target, self.loop_state(), self.foreign))
 
     def _log_design(self, what: str) -> None:
         s = self.design.summary()
@@ -229,6 +304,8 @@ class DesignerNode(Node):
 
     # ------------------------------------------------------------------ requests
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        if self._adopting:
+            return SetParametersResult(successful=True)  # the parameters follow the design taken up from the controller
         changes = {p.name: p.value for p in params}
         design_changes = {k: v for k, v in changes.items() if k in SETTINGS}
         loop_changes = {k: v for k, v in changes.items() if k in LOOP_SETTINGS}

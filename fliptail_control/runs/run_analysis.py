@@ -10,6 +10,7 @@ plus the simulator's own wall-clock latency from its ``~/status``).
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -63,8 +64,38 @@ class RunData:
         return int(self.theta.shape[1]) if self.theta.ndim == 2 else 0
 
 
+#: The message type each topic of the stack must have in a bag.
+EXPECTED_TYPES = {t.name: t.msgtype for t in wire.STACK_TOPICS}
+
+
 def load_run(bag: Path | str) -> RunData:
-    """Read a bag with rosbags (no ROS needed); messages are deserialized with the Jazzy typestore."""
+    """Read a bag with rosbags (no ROS needed); messages are deserialized with the Jazzy typestore.
+
+    Raises BagError (one line: what the directory is not, or what it lacks) for a path that is not a
+    readable rosbag2 bag of the stack: missing, not a bag, truncated or garbled storage or metadata, a
+    listed split that is missing, a topic of the stack recorded with another type, no states.
+    """
+    from rosbags.highlevel.anyreader import AnyReaderError
+    from rosbags.rosbag2.errors import ReaderError
+    from rosbags.serde.errors import SerdeError
+    from rosbags.typesys.base import TypesysError
+
+    path = Path(bag)
+    if not path.exists():
+        raise BagError(f"no bag at {path}")
+    if not path.is_dir():
+        raise BagError(f"{path} is not a rosbag2 bag (a bag is a directory with metadata.yaml)")
+    try:
+        return _load_run(path)
+    except (AnyReaderError, ReaderError, SerdeError, TypesysError, OSError, UnicodeDecodeError, KeyError, IndexError,
+            ValueError, OverflowError, struct.error, EOFError, MemoryError) as exc:  # what garbled bytes make a reader raise
+        if isinstance(exc, BagError):
+            raise
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise BagError(f"{path} is not a readable rosbag2 bag: {text[:300]}") from exc
+
+
+def _load_run(bag: Path) -> RunData:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
@@ -85,6 +116,9 @@ def load_run(bag: Path | str) -> RunData:
         conns = [c for c in reader.connections if c.topic in (JOINT_STATES, HEAD_VELOCITY, TORQUE_COMMAND, DESIGN, STATUS)]
         if not any(c.topic == JOINT_STATES for c in conns):
             raise BagError(f"{bag} has no {JOINT_STATES} topic: not a fliptail run")
+        for c in conns:
+            if c.msgtype != EXPECTED_TYPES[c.topic]:
+                raise BagError(f"{bag} records {c.topic} as {c.msgtype}, not {EXPECTED_TYPES[c.topic]}: not a fliptail run")
         for conn, logtime, raw in reader.messages(connections=conns):
             msg: Any = reader.deserialize(raw, conn.msgtype)
             if conn.topic == JOINT_STATES:

@@ -22,7 +22,7 @@ from fliptail_control.theory.consistency import (
     speed_function,
     stiffness_for_speed,
 )
-from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw
+from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw, check_gains
 from fliptail_control.theory.oscillation import NaturalOscillation, natural_oscillation
 from fliptail_sim.fliptail import STIFFNESS_PER_KAPPA, FliptailParameters
 from fliptail_sim.model import LocomotorModel
@@ -222,6 +222,7 @@ __all__ = [
     "DesignSummary",
     "design_amplitude",
     "design_at_stiffness",
+    "design_from_gains",
     "design_from_settings",
     "design_stiffness",
 ]
@@ -247,3 +248,12 @@ def design_from_settings(
     if strategy == "stiffness":
         return design_stiffness(body, target_speed, alpha, eta, method, kappa_range)
     raise AssertionError("unreachable")
+
+
+def design_from_gains(body: FliptailParameters, gains: EntrainmentGains, method: str = "exact") -> Design:
+    """The design a gain set of law (12) is for: the natural oscillation of K(v_o) + k_c B Bᵀ at v_o with the
+    amplitude its R† names (:func:`~fliptail_control.theory.law.check_gains` validates it first)."""
+    alpha = check_gains(gains, body.model())
+    osc = natural_oscillation(body.model().with_stiffness_compensation(gains.k_c), gains.v_o, alpha)
+    strategy = "amplitude" if gains.k_c == 0.0 else "stiffness"
+    return Design(body, strategy, gains.v_o, gains.k_c, gains.eta, method, osc)

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fliptail_sim.model import LocomotorModel
-from fliptail_sim.validation import FliptailError, FloatArray, ModelError, finite, positive
+from fliptail_sim.validation import FliptailError, FloatArray, ModelError, finite, in_range
 
 ComplexArray = NDArray[np.complexfloating[Any, Any]]
 
@@ -36,8 +36,12 @@ class Stability(str, Enum):
     UNSTABLE = "unstable"
 
 
+#: The largest amplitude ‖z‖ the library takes (rad): beyond it the quadratic terms of (9) overflow a double.
+MAX_AMPLITUDE = 1e3
+
+
 def _check_amplitude(alpha: float) -> float:
-    return positive("amplitude α = ‖z‖", alpha, "rad")
+    return in_range("amplitude α = ‖z‖", alpha, 0.0, MAX_AMPLITUDE, "rad", lo_open=True)
 
 
 def _check_speed(v_o: float) -> float:

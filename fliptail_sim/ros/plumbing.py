@@ -21,7 +21,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from fliptail_sim import wire
-from fliptail_sim.fliptail import MAX_LINKS, FliptailParameters
+from fliptail_sim.fliptail import BODY_RANGES, MAX_LINKS, FliptailParameters
 from fliptail_sim.validation import ConfigError, FliptailError, choice
 
 STREAM_QOS = wire.STREAM_QOS.profile()
@@ -229,11 +229,10 @@ def declare_body(node: Node) -> FliptailParameters:
     d = FliptailParameters()
     ro = True
     node.declare_parameter("n", d.n, int_range(2, MAX_LINKS, "links per chain n (Section V.A)", ro))
-    node.declare_parameter("m_o", d.m_o, float_range(1e-6, 100.0, "link mass m_o, kg", ro))
-    node.declare_parameter("l_o", d.l_o, float_range(1e-6, 10.0, "half link length l_o, m", ro))
-    node.declare_parameter("mu_n", d.mu_n, float_range(1e-9, 100.0, "normal drag μ_n, N·s/m (0.5 reproduces Table I)", ro))
-    node.declare_parameter("mu_t", d.mu_t, float_range(0.0, 100.0, "tangential drag μ_t, N·s/m", ro))
-    node.declare_parameter("kappa", d.kappa, float_range(1e-6, 1e4, "body stiffness κ, k_o = 2.5e-4 κ N·m/rad", ro))
+    text = {"m_o": "link mass m_o, kg", "l_o": "half link length l_o, m", "mu_n": "normal drag μ_n, N·s/m (0.5 reproduces Table I)",
+            "mu_t": "tangential drag μ_t, N·s/m", "kappa": "body stiffness κ, k_o = 2.5e-4 κ N·m/rad"}
+    for name, (lo, hi, _unit) in BODY_RANGES.items():
+        node.declare_parameter(name, getattr(d, name), float_range(lo, hi, text[name], ro))
     return body_from_node(node)
 
 

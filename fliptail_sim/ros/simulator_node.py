@@ -11,6 +11,7 @@ node turns messages into its calls and its states into messages.
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 from typing import Any
 
@@ -126,6 +127,13 @@ class SimulatorNode(Node):
         self.next_marker_ns = 0
         self.wait_for_subscribers = int(gp("wait_for_subscribers").value)
         self.wait_for_velocity_readers = max(self.wait_for_subscribers, int(gp("wait_for_velocity_readers").value))
+        try:
+            self.command_key = wire.command_key(os.environ)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
+        if self.command_key is None:
+            self.get_logger().warning(f"torque commands are not signed ({wire.COMMAND_KEY_ENV} unset): any publisher on "
+                                      f"{wire.TORQUE_COMMAND} reaches the plant (fliptail up signs them; see the README)")
         self.finished = False  # the requested duration was reached and reported
         self.failure_reported = False
         self.held_reported = False
@@ -194,7 +202,10 @@ class SimulatorNode(Node):
         self.pub_state.publish(js)
 
     def _on_command(self, msg: JointState) -> None:
-        verdict, reason = self.stepper.on_command(wire.ns_from_stamp(msg.header.stamp), msg.effort, msg.name)
+        ns = wire.ns_from_stamp(msg.header.stamp)
+        key = self.command_key
+        trusted = key is None or (len(msg.effort) == self.n and wire.signature_ok(key, ns, msg.effort, msg.header.frame_id))
+        verdict, reason = self.stepper.on_command(ns, msg.effort, msg.name, trusted)
         if verdict in (Verdict.REJECTED, Verdict.FOREIGN):
             self.get_logger().warning(f"{verdict.value} torque command (stamp {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}): "
                                       f"{reason}; it does not reach the plant", throttle_duration_sec=2.0)
