@@ -319,14 +319,18 @@ def cmd_status(a: argparse.Namespace) -> int:
     timeout = positive("--timeout", a.timeout, "s", ConfigError)
     with _Client(a, "fliptail_status") as client:
         design, status = client.latest(wire.DESIGN), client.latest(wire.SIM_STATUS)
+        diag = client.diagnostics()
+        names = {f"fliptail: {n}" for n in (wire.SIMULATOR, wire.CONTROLLER, wire.DESIGNER)}
         client.spin_until(lambda: design.msg is not None and status.msg is not None, timeout)
+        if design.msg is not None or status.msg is not None:
+            client.spin_until(lambda: names <= set(diag.entries), min(timeout, 2.5))  # /diagnostics comes once a second
         if design.msg is None and status.msg is None:
             print(f"fliptail status: no fliptail graph found in ROS domain {client_domain(a)}", file=sys.stderr)
             return 1
         d = design.values() or None
         st = status.values() or None
         if a.json:
-            print(json.dumps({"design": d, "simulator": st}, indent=2))
+            print(json.dumps({"design": d, "simulator": st, "diagnostics": diag.entries}, indent=2))
             return 0
         if d:
             print(format_design(d))
@@ -346,6 +350,9 @@ def cmd_status(a: argparse.Namespace) -> int:
             print(f"  steps {int(st['steps'])}, commands {int(st['commands'])}, rejected {int(st['rejected'])}, "
                   f"missing {int(st['missing'])}, late {int(st['late'])}, saturated {int(st['saturated'])}, "
                   f"timeouts {int(st['timeouts'])}; latency p50 {st['latency_p50_ms']} ms, p99 {st['latency_p99_ms']} ms")
+        for name in sorted(diag.entries):
+            e = diag.entries[name]
+            print(f"{name}: {e['level']}: {e['message']}")
         return 0
 
 

@@ -47,6 +47,7 @@ CLOCK = "/clock"
 DESIGN = f"{DESIGNER_NODE}/natural_oscillation"
 SIM_STATUS = f"{SIMULATOR_NODE}/status"
 MARKERS = f"{SIMULATOR_NODE}/markers"
+DIAGNOSTICS = "/diagnostics"
 
 #: The frame the head position and the markers are expressed in.
 WORLD_FRAME = "world"
@@ -80,6 +81,8 @@ STREAM_QOS = QosSpec(depth=2000)
 LATCHED_QOS = QosSpec(depth=1, transient_local=True)
 #: Visualisation: a viewer that falls behind skips frames.
 MARKER_QOS = QosSpec(depth=10)
+#: /diagnostics as diagnostic_updater publishes it (reliable, volatile, a short history).
+DIAGNOSTICS_QOS = QosSpec(depth=10)
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,7 @@ STACK_TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(SIM_STATUS, "diagnostic_msgs/msg/DiagnosticStatus", LATCHED_QOS),
     TopicSpec(MARKERS, "visualization_msgs/msg/MarkerArray", MARKER_QOS),
     TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", QosSpec(depth=10)),
+    TopicSpec(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS),
 )
 TOPICS_BY_NAME: dict[str, TopicSpec] = {t.name: t for t in STACK_TOPICS}
 
@@ -186,7 +190,7 @@ def decode_values(values: Iterable[KeyValueLike]) -> dict[str, Any]:
 
 #: The environment variable that carries a run's command key (hex); ``fliptail up`` draws one per run.
 COMMAND_KEY_ENV = "FLIPTAIL_COMMAND_KEY"
-_SIGNATURE_PREFIX = "hmac-sha256:"
+SIGNATURE_PREFIX = "hmac-sha256:"
 
 
 def command_key(environ: Mapping[str, str]) -> bytes | None:
@@ -212,8 +216,77 @@ def sign_command(key: bytes, stamp_ns: int, effort: Iterable[float]) -> str:
     """
     values = list(effort)
     payload = struct.pack(f"<q{len(values)}d", stamp_ns, *values)
-    return _SIGNATURE_PREFIX + hmac.new(key, payload, hashlib.sha256).hexdigest()[:32]
+    return SIGNATURE_PREFIX + hmac.new(key, payload, hashlib.sha256).hexdigest()[:32]
 
 
 def signature_ok(key: bytes, stamp_ns: int, effort: Iterable[float], frame_id: str) -> bool:
     return hmac.compare_digest(sign_command(key, stamp_ns, effort), frame_id)
+
+
+# ---------------------------------------------------------------------------- commands off the wire
+
+@dataclass(frozen=True)
+class Command:
+    """The fields of a torque command (sensor_msgs/JointState) the simulator needs, read straight from its CDR."""
+
+    stamp_ns: int
+    frame_id: str
+    names: list[str]
+    effort: tuple[float, ...]
+
+
+class CdrError(ValueError):
+    """The bytes are not a well-formed little-endian CDR sensor_msgs/JointState."""
+
+
+def parse_joint_state_command(raw: bytes | memoryview) -> Command:
+    """A JointState's stamp, frame, names and efforts from its serialized form (XCDR1, little endian), as
+    ``rclpy.serialization.deserialize_message`` reads it, in a few microseconds instead of about fourteen.
+
+    Layout after the 4-byte encapsulation header (offsets relative to it, each field aligned to its size):
+    int32 sec, uint32 nanosec, string frame_id (uint32 length with the NUL, bytes), sequence<string> name,
+    sequence<double> position, velocity, effort (uint32 count, then the doubles aligned to 8).
+    """
+    buf = bytes(raw)
+    end = len(buf)
+    if end < 16 or buf[0] != 0 or buf[1] != 1:
+        raise CdrError("not little-endian CDR")
+    unpack = struct.unpack_from
+    sec, nanosec, length = unpack("<iII", buf, 4)  # stamp, then frame_id's length (already 4-aligned)
+    pos = 16
+    if length == 0 or pos + length > end:
+        raise CdrError("bad frame_id")
+    frame_id = buf[pos : pos + length - 1].decode("utf-8", "replace")
+    pos += length
+    pos += -(pos - 4) & 3
+    if pos + 4 > end:
+        raise CdrError("truncated")
+    (count,) = unpack("<I", buf, pos)
+    pos += 4
+    if count > 1 << 16:
+        raise CdrError("bad name sequence")
+    names = []
+    for _ in range(count):
+        pos += -(pos - 4) & 3
+        if pos + 4 > end:
+            raise CdrError("truncated")
+        (length,) = unpack("<I", buf, pos)
+        pos += 4
+        if length == 0 or pos + length > end:
+            raise CdrError("bad name")
+        names.append(buf[pos : pos + length - 1].decode("utf-8", "replace"))
+        pos += length
+    effort: tuple[float, ...] = ()
+    for _ in range(3):  # position, velocity, effort: the last one read is kept
+        pos += -(pos - 4) & 3
+        if pos + 4 > end:
+            raise CdrError("truncated")
+        (count,) = unpack("<I", buf, pos)
+        pos += 4
+        if count:
+            pos += -(pos - 4) & 7
+        if count > 1 << 20 or pos + 8 * count > end:
+            raise CdrError("bad double sequence")
+        effort = unpack(f"<{count}d", buf, pos)
+        pos += 8 * count
+    return Command(sec * 1_000_000_000 + nanosec, frame_id, names, effort)

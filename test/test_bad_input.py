@@ -140,7 +140,8 @@ def _scaled(values, factor):
     ("J", r"inertia \(J\) is not the body's"),
     ("-B", r"actuation \(B\) is not the body's"),
     ("Lam", r"stiffness_skew \(Lam\) is not the body's"),
-    ({"r_dagger": [0.0] * 10}, r"r_dagger \(R†\) is not 2 \[Im ℓ, Re ℓ\]ᵀ"),
+    ({"r_dagger": [0.0] * 10}, r"r_dagger \(R†\) must be a finite non-zero"),
+    ("R_huge", r"r_dagger \(R†\) must be a finite non-zero"),  # found by the fuzz: its norm overflowed and passed
 ])
 def test_gain_sets_that_would_destroy_the_plant_are_refused(body, change, names):
     """Issue 10: each of these was accepted and left the plant non-finite; each is refused, naming the gain."""
@@ -153,6 +154,8 @@ def test_gain_sets_that_would_destroy_the_plant_are_refused(body, change, names)
         change = {"actuation": _scaled(g["actuation"], -1.0)}
     elif change == "Lam":
         change = {"stiffness_skew": _scaled(g["stiffness_skew"], 1e300)}
+    elif change == "R_huge":
+        change = {"r_dagger": [5.5e299 if k == 3 else x for k, x in enumerate(g["r_dagger"])]}
     with pytest.raises(GainError, match=names):
         check_gains(EntrainmentGains.from_parameters(dict(g, **change)), body.model())
 

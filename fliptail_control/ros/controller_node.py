@@ -27,6 +27,7 @@ from collections import OrderedDict
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -83,7 +84,8 @@ class ControllerNode(Node):
         self.declare_parameter("gains_due_at", 0.0, rc.float_range(0.0, 1e7, "redesign barrier: the state stamped at or after "
                                                                         "this sim time waits for the next gain set (0 = none)"))
         self.declare_parameter("gains_wait_timeout", 5.0, rc.float_range(0.1, 600.0, "wall s a state waits at the redesign "
-                                                                               "barrier before the gains in force answer it"))
+                                                                               "barrier before the gains in force answer it "
+                                                                               "(read-only: no client can lengthen it)", read_only=True))
         gains = EntrainmentGains.from_parameters(self._gain_values())
         self.alpha = check_gains(gains, self.model)
         self.law = EntrainmentLaw(gains)
@@ -91,6 +93,7 @@ class ControllerNode(Node):
         self.gains_wait_timeout = float(self.get_parameter("gains_wait_timeout").value)
         self.parked: tuple[JointState, float, float] | None = None  # (state, v, wall time) waiting at the barrier
         self.counts = {"answered": 0, "refused_gain_sets": 0, "barrier_timeouts": 0}
+        self._log_refusal, self._log_gains, self._log_state = rc.Throttle(1.0), rc.Throttle(5.0), rc.Throttle(5.0)
         self.spinner = rc.declare_spinner(self)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.names = wire.joint_names(self.law.n)
@@ -110,6 +113,7 @@ class ControllerNode(Node):
         self._gate: Any = rc.wall_timer(self, 0.01, self._open_when_matched)
         self._open_when_matched()
         rc.wall_timer(self, 0.1, self.containment.guard("redesign barrier", self._barrier_watch))
+        self.diagnostics = rc.Diagnostics(self, self._diagnose)
         g = self.law.gains
         self.get_logger().info(f"law (12) armed: v_o = {g.v_o:.4g} m/s, k_c = {g.k_c:.4g} N·m/rad, ρ_o = {g.rho_o:.4g}, "
                                f"ω = {g.omega:.4g} rad/s, η = {g.eta:g}")
@@ -138,13 +142,11 @@ class ControllerNode(Node):
                 law = EntrainmentLaw(gains)
             except GainError as exc:
                 self.counts["refused_gain_sets"] += 1
-                self.get_logger().warning(f"refused gain set: {exc}", throttle_duration_sec=1.0)
+                rc.warn_throttled(self, self._log_refusal, f"refused gain set: {exc}")
                 return SetParametersResult(successful=False, reason=f"refused gain set: {exc}")
             self.law, self.alpha = law, alpha  # one assignment: the next state sees the whole new set
-            self.get_logger().info(f"new gains: v_o = {gains.v_o:.4g} m/s, k_c = {gains.k_c:.4g} N·m/rad, ω = {gains.omega:.4g} "
-                                   f"rad/s, α = {alpha:.4g} rad", throttle_duration_sec=5.0)
-        if "gains_wait_timeout" in names:
-            self.gains_wait_timeout = float(next(p.value for p in params if p.name == "gains_wait_timeout"))
+            rc.warn_throttled(self, self._log_gains, f"new gains: v_o = {gains.v_o:.4g} m/s, k_c = {gains.k_c:.4g} N·m/rad, "
+                                                     f"ω = {gains.omega:.4g} rad/s, α = {alpha:.4g} rad", "info")
         if "gains_due_at" in names:
             self.gains_due_at = float(next(p.value for p in params if p.name == "gains_due_at"))
             self._release()  # the redesign for the parked instant has come (with the time of the next one)
@@ -173,8 +175,7 @@ class ControllerNode(Node):
     def _answer(self, msg: JointState, v: float) -> None:
         n = self.law.n
         if len(msg.position) != n or len(msg.velocity) != n:
-            self.get_logger().warning(f"ignored joint state with {len(msg.position)} positions for {n} joints",
-                                      throttle_duration_sec=5.0)
+            rc.warn_throttled(self, self._log_state, f"ignored joint state with {len(msg.position)} positions for {n} joints")
             return
         if self.gains_due_at > 0.0 and wire.seconds_from_stamp(msg.header.stamp) >= self.gains_due_at - 1e-12:
             if self.parked is None or wire.ns_from_stamp(self.parked[0].header.stamp) != wire.ns_from_stamp(msg.header.stamp):
@@ -210,6 +211,24 @@ class ControllerNode(Node):
                                       f"{self.gains_wait_timeout:g} s: answering with the gains in force and dropping the barrier")
             self.gains_due_at = 0.0
             self._release()
+
+
+    def _diagnose(self) -> tuple[bytes, str, dict[str, object]]:
+        """Gains in force and what was refused or timed out: WARN when a gain set was refused or a barrier timed out."""
+        g = self.law.gains
+        values: dict[str, object] = {"v_o": g.v_o, "k_c": g.k_c, "rho_o": g.rho_o, "omega": g.omega, "eta": g.eta,
+                                     "alpha": self.alpha, "gains_due_at": self.gains_due_at, "parked": self.parked is not None,
+                                     "signed": self.command_key is not None, **self.counts, **self.containment.counts}
+        notes = []
+        if self.counts["refused_gain_sets"]:
+            notes.append(f"{self.counts['refused_gain_sets']} gain sets refused")
+        if self.counts["barrier_timeouts"]:
+            notes.append(f"{self.counts['barrier_timeouts']} redesign barriers timed out")
+        if self.containment.counts["refused_requests"] or self.containment.counts["contained_errors"]:
+            notes.append(f"{self.containment.counts['refused_requests']} requests refused, "
+                         f"{self.containment.counts['contained_errors']} errors contained")
+        message = f"law (12) at v_o {g.v_o:.4g} m/s, k_c {g.k_c:.3g} N·m/rad, α {self.alpha:.4g} rad; {self.counts['answered']} answered"
+        return (DiagnosticStatus.WARN if notes else DiagnosticStatus.OK), "; ".join([message, *notes]), values
 
 
 def _spin(node: ControllerNode) -> None:

@@ -173,6 +173,9 @@ class DesignerNode(Node):
                                  qos_profile_parameter_events)
         guard = self.containment.guard
         rc.wall_timer(self, 0.2, guard("controller watch", self._watch_controller))
+        self.refused = 0
+        self._log_push, self._log_refusal = rc.Throttle(5.0), rc.Throttle(1.0)
+        self.diagnostics = rc.Diagnostics(self, self._diagnose)
         if bool(self.get_parameter("speed_loop").value):
             self._start_loop(self._loop_settings({}))
         self.publish_design()
@@ -209,6 +212,9 @@ class DesignerNode(Node):
         """Follow the controller's gains; flag a gain set in force that is not this node's design."""
         if msg.node != wire.CONTROLLER_NODE:
             return
+        if any(p.name in GAIN_NAMES for p in msg.new_parameters):  # declared: a controller (re)started
+            self.controller_seen = False  # the watch pushes the design in force to it
+            self.controller_gains = {}
         for p in (*msg.new_parameters, *msg.changed_parameters):
             if p.name in GAIN_NAMES:
                 self.controller_gains[p.name] = parameter_value_to_python(p.value)
@@ -252,14 +258,18 @@ class DesignerNode(Node):
                               float(self.get_parameter("push_timeout").value))
 
     def _watch_controller(self) -> None:
-        """Push the design in force whenever the controller (re)appears: a restarted one starts from the file's gains."""
+        """Push the design in force whenever the controller (re)appears: a restarted one starts from the file's gains.
+
+        A restart shows as the controller declaring its parameters again (/parameter_events): DDS may go on listing the
+        dead controller's services for a while, so their presence alone does not tell a new controller from the old.
+        """
         ready = self.link.ready()
         if ready and not self.controller_seen:
-            err = self.push(self.design)
+            err = self.link.push(gain_parameters(self.design, self._barrier()), 1.0)
             if err is None:
                 self.get_logger().info("the controller is up: the design in force is pushed to it")
             else:
-                self.get_logger().error(f"the design in force could not be pushed to the controller: {err}")
+                rc.warn_throttled(self, self._log_push, f"the design in force could not be pushed to the controller yet: {err}")
                 ready = False  # try again at the next tick
         self.controller_seen = ready
 
@@ -298,7 +308,7 @@ class DesignerNode(Node):
             self.design = new
         err = self.push(self.design)
         if err is not None:
-            self.get_logger().error(f"speed loop: redesign not pushed: {err}", throttle_duration_sec=2.0)
+            rc.warn_throttled(self, self._log_push, f"speed loop: redesign not pushed: {err}", "error")
         if new is not None or loop.updates != updates:
             self.publish_design()
 
@@ -327,7 +337,8 @@ class DesignerNode(Node):
                 design = design_from_values(self.body, values)
         except FliptailError as exc:
             reason = f"refused {changes}: {exc}"
-            self.get_logger().warning(reason)
+            self.refused += 1
+            rc.warn_throttled(self, self._log_refusal, reason)
             return SetParametersResult(successful=False, reason=reason)
         old = (self.design, self.target, self.loop)
         self.design, self.target = design, target
@@ -341,18 +352,42 @@ class DesignerNode(Node):
         except FliptailError as exc:
             self.design, self.target, self.loop = old
             reason = f"refused {changes}: {exc}"
-            self.get_logger().warning(reason)
+            self.refused += 1
+            rc.warn_throttled(self, self._log_refusal, reason)
             return SetParametersResult(successful=False, reason=reason)
         err = self.push(design)
         if err is not None:
             self.design, self.target, self.loop = old
             if old[2] is None:
                 self._stop_loop()
-            self.get_logger().warning(f"refused {changes}: {err}")
+            self.refused += 1
+            rc.warn_throttled(self, self._log_refusal, f"refused {changes}: {err}")
             return SetParametersResult(successful=False, reason=err)
         self.publish_design()
         self._log_design("new design")
         return SetParametersResult(successful=True)
+
+    def _diagnose(self) -> tuple[bytes, str, dict[str, object]]:
+        """The design in force, the target and the speed loop: WARN when the controller runs other gains, the loop is
+        out of reach, or requests were refused."""
+        d = self.design
+        loop = self.loop_state()
+        values: dict[str, object] = {"target_speed": self.target, "v_cmd": d.oscillation.v_o, "kappa_eff": d.kappa_eff, "alpha": d.alpha,
+                                     "period_s": d.oscillation.period, "strategy": d.strategy, "controller_up": self.controller_seen,
+                                     "gains_in_force": self.foreign if self.foreign is not None else "this design",
+                                     "speed_loop": loop if loop is not None else {"enabled": False}, "refused": self.refused,
+                                     **self.containment.counts}
+        notes = []
+        if self.foreign is not None:
+            notes.append("the controller runs gains that are not this design")
+        if loop is not None and loop["saturated"] and not loop["on_target"]:
+            notes.append(loop["message"])
+        if not self.controller_seen:
+            notes.append("no controller")
+        if self.refused:
+            notes.append(f"{self.refused} requests refused")
+        message = f"target {self.target:.4g} m/s, v_cmd {d.oscillation.v_o:.4g} m/s, κ_eff {d.kappa_eff:.4g}, α {d.alpha:.4g} rad"
+        return (DiagnosticStatus.WARN if notes else DiagnosticStatus.OK), "; ".join([message, *notes]), values
 
     def destroy_node(self) -> None:
         self.link.close()

@@ -44,6 +44,25 @@ class Latest:
         return self._decoded[1]
 
 
+LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+
+class DiagnosticsListener:
+    """The last entry of every node on ``/diagnostics``: name -> {level, message, values}."""
+
+    def __init__(self, node: Node) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.entries: dict[str, dict[str, Any]] = {}
+        node.create_subscription(DiagnosticArray, wire.DIAGNOSTICS, self._cb, wire.DIAGNOSTICS_QOS.profile())
+
+    def _cb(self, msg: Any) -> None:
+        for st in msg.status:
+            level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+            self.entries[st.name] = {"level": LEVELS.get(level, str(level)), "message": st.message,
+                                     "values": wire.decode_values(st.values)}
+
+
 class GraphClient:
     """A node that talks to the fliptail graph: parameters of its nodes, its latched descriptions."""
 
@@ -71,6 +90,9 @@ class GraphClient:
 
     def latest(self, topic: str) -> Latest:
         return Latest(self.node, topic)
+
+    def diagnostics(self) -> DiagnosticsListener:
+        return DiagnosticsListener(self.node)
 
     def set_parameters(self, target: str, values: Mapping[str, object], timeout: float = 30.0,
                        label: str | None = None) -> tuple[bool, str]:

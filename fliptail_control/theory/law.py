@@ -144,13 +144,16 @@ def check_gains(gains: EntrainmentGains, body: LocomotorModel, alpha_max: float 
             what = "critical damping ρ_o (5)" if name == "rho_o" else "frequency ω = √Re λ_o"
             raise GainError(f"{name} = {value:.9g} is not the {what} of K(v_o) + k_c B Bᵀ at v_o = {gains.v_o:g} m/s, "
                             f"k_c = {gains.k_c:g}: {expected:.9g}")
-    unit = osc.R_dagger  # α = 1
-    scale = float(np.vdot(gains.R_dagger, unit) / np.vdot(unit, unit))  # = 1/α
-    residual = float(np.linalg.norm(gains.R_dagger - scale * unit))
-    if scale <= 0.0 or residual > CONSISTENCY_RTOL * float(np.linalg.norm(gains.R_dagger)):
+    unit = osc.R_dagger  # α = 1: R† = unit / α
+    size, unit_size = float(np.linalg.norm(gains.R_dagger)), float(np.linalg.norm(unit))
+    if not (math.isfinite(size) and size > 0.0):
+        raise GainError(f"r_dagger (R†) must be a finite non-zero 2 x {gains.n} matrix, got norm {size:g}")
+    direction, unit_direction = gains.R_dagger / size, unit / unit_size  # compared as directions: no overflow
+    cosine = float(np.vdot(direction, unit_direction))
+    if cosine <= 0.0 or float(np.linalg.norm(direction - cosine * unit_direction)) > CONSISTENCY_RTOL:
         raise GainError(f"r_dagger (R†) is not 2 [Im ℓ, Re ℓ]ᵀ of the natural oscillation at v_o = {gains.v_o:g} m/s, "
                         f"k_c = {gains.k_c:g} for any amplitude")
-    alpha = 1.0 / scale
+    alpha = unit_size / size
     if alpha > alpha_max:
         raise GainError(f"r_dagger (R†) is for an amplitude α = {alpha:.4g} rad, more than {alpha_max:g} rad")
     return alpha

@@ -7,6 +7,7 @@ Names, QoS and the status codec are the wire contract's (:mod:`fliptail_sim.wire
 from __future__ import annotations
 
 import sys
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -120,25 +121,64 @@ def parameter_refusal(node: Node, msg: Any) -> str | None:
     return None
 
 
+class Throttle:
+    """At most one log line per ``period`` wall seconds, and how many were held back: a clock check per call.
+
+    rclpy's ``throttle_duration_sec`` does its call-site bookkeeping in Python on every call, printed or not
+    (about a millisecond each on this machine): under a flood of 10,000 bad messages that alone starved the loop.
+    """
+
+    def __init__(self, period: float = 2.0) -> None:
+        self.period = period
+        self.next = 0.0
+        self.held_back = 0
+
+    def __call__(self) -> str | None:
+        """None to stay quiet; else a suffix that counts the lines held back since the last one."""
+        now = time.monotonic()
+        if now < self.next:
+            self.held_back += 1
+            return None
+        self.next = now + self.period
+        note = f" ({self.held_back} more like it in the last {self.period:g} s)" if self.held_back else ""
+        self.held_back = 0
+        return note
+
+
+def warn_throttled(node: Node, throttle: Throttle, text: str, level: str = "warning") -> None:
+    """``text`` through the node's logger, at most once per the throttle's period."""
+    note = throttle()
+    if note is None:
+        return
+    # one call site per severity: rclpy refuses a call site whose severity changes between calls
+    if level == "error":
+        node.get_logger().error(text + note)
+    elif level == "info":
+        node.get_logger().info(text + note)
+    else:
+        node.get_logger().warning(text + note)
+
+
 class Containment:
     """Counts and throttled logs of what a node contained (malformed requests, failing callbacks)."""
 
     def __init__(self, node: Node) -> None:
         self.node = node
         self.counts: dict[str, int] = {"refused_requests": 0, "contained_errors": 0}
+        self._refused, self._refusal, self._bug = Throttle(), Throttle(), Throttle()
 
     def refused(self, reason: str) -> None:
         self.counts["refused_requests"] += 1
-        self.node.get_logger().warning(f"refused request: {reason}", throttle_duration_sec=2.0)
+        warn_throttled(self.node, self._refused, f"refused request: {reason}")
 
     def error(self, where: str, exc: BaseException) -> None:
         """An exception inside a callback: logged (a traceback unless it is a refusal), counted, the node goes on."""
         self.counts["contained_errors"] += 1
         if isinstance(exc, FliptailError):
-            self.node.get_logger().warning(f"{where}: {exc}", throttle_duration_sec=2.0)
+            warn_throttled(self.node, self._refusal, f"{where}: {exc}")
         else:
             trace = "".join(traceback.format_exception(exc)).rstrip()
-            self.node.get_logger().error(f"{where} raised; the node goes on:\n{trace}", throttle_duration_sec=2.0)
+            warn_throttled(self.node, self._bug, f"{where} raised; the node goes on:\n{trace}", "error")
 
     def guard(self, where: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         """``fn`` with every exception contained (see :meth:`error`); the wrapper keeps ``fn``'s arity."""
@@ -272,3 +312,33 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spi
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+class Diagnostics:
+    """The node's entry on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, about once a second), as
+    rqt_robot_monitor and Foxglove's diagnostics panel read it.
+
+    ``report`` returns (level, message, values); level is DiagnosticStatus.OK, WARN or ERROR (bytes, as the
+    message defines them); the values are JSON-encoded (:func:`fliptail_sim.wire.encode_values`). The entry is
+    named ``fliptail: <node>``.
+    """
+
+    def __init__(self, node: Node, report: Callable[[], tuple[bytes, str, dict[str, object]]], period: float = 1.0) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.node = node
+        self.report = report
+        self.name = f"fliptail: {node.get_name()}"
+        self.hardware_id = node.get_fully_qualified_name()
+        self.pub = node.create_publisher(DiagnosticArray, wire.DIAGNOSTICS, wire.DIAGNOSTICS_QOS.profile())
+        wall_timer(node, period, self.publish)
+
+    def publish(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        level, message, values = self.report()
+        status = DiagnosticStatus(level=level, name=self.name, message=message, hardware_id=self.hardware_id,
+                                  values=[KeyValue(key=k, value=v) for k, v in wire.encode_values(values)])
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(arr)

@@ -90,7 +90,8 @@ class SimulatorNode(Node):
         self.declare_parameter("average_window", 10.0, rc.float_range(0.01, 1e4, "s of sim time behind ~/status average_speed"))
         self.declare_parameter("hold_at", 0.0, rc.float_range(0.0, 1e7, "lockstep: pause at this sim time, before publishing its "
                                                                 "state, until the value is moved on (0 = never)"))
-        self.declare_parameter("hold_timeout", 60.0, rc.float_range(0.1, 3600.0, "wall s a hold may last before the run goes on"))
+        self.declare_parameter("hold_timeout", 60.0, rc.float_range(0.1, 3600.0, "wall s a hold may last before the run goes on "
+                                                                          "(read-only: no client can lengthen it)", ro))
         self.declare_parameter("status_period", 1.0, rc.float_range(0.01, 60.0, "wall s between ~/status messages", ro))
         self.declare_parameter("duration", 0.0, rc.float_range(0.0, 1e7, "simulated seconds, 0 = run until stopped", ro))
         self.declare_parameter("theta_max", d.theta_max, rc.float_range(0.1, 100.0, "envelope: largest |θ_i|, rad", ro))
@@ -134,6 +135,7 @@ class SimulatorNode(Node):
         if self.command_key is None:
             self.get_logger().warning(f"torque commands are not signed ({wire.COMMAND_KEY_ENV} unset): any publisher on "
                                       f"{wire.TORQUE_COMMAND} reaches the plant (fliptail up signs them; see the README)")
+        self.refusals = rc.Throttle()
         self.finished = False  # the requested duration was reached and reported
         self.failure_reported = False
         self.held_reported = False
@@ -144,12 +146,16 @@ class SimulatorNode(Node):
         self.pub_status = rc.publisher(self, DiagnosticStatus, "~/status", rc.LATCHED_QOS)
         self.pub_markers = rc.publisher(self, MarkerArray, "~/markers", wire.MARKER_QOS.profile())
         guard = self.containment.guard
-        self.sub_cmd = rc.subscription(self, JointState, wire.TORQUE_COMMAND, guard("torque command", self._on_command), rc.STREAM_QOS)
+        # raw: a command is read straight from its CDR (wire.parse_joint_state_command), three times cheaper than rclpy's
+        # deserialisation, which matters under a flood of bad commands
+        self.sub_cmd = rc.subscription(self, JointState, wire.TORQUE_COMMAND, guard("torque command", self._on_command), rc.STREAM_QOS,
+                                       raw=True)
         if mode == "lockstep":
             rc.wall_timer(self, WATCHDOG_PERIOD, guard("lockstep watchdog", self._lockstep_watchdog))
         else:
             rc.wall_timer(self, config.period, guard("realtime tick", self._realtime_tick))
         rc.wall_timer(self, float(gp("status_period").value), guard("status", self._publish_status))
+        self.diagnostics = rc.Diagnostics(self, self._diagnose)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"{mode} simulation of the {self.model_kind} fliptail, n = {self.n}, κ = {body.kappa:g}, μ_n = {body.mu_n:g}, "
@@ -167,8 +173,7 @@ class SimulatorNode(Node):
                                                                 f"({st.config.period:g} s), got {hold!r}")
         cfg = st.config
         st.config = replace(cfg, torque_limit=float(changes.get("torque_limit", cfg.torque_limit)),
-                            command_timeout=float(changes.get("command_timeout", cfg.command_timeout)),
-                            hold_timeout=float(changes.get("hold_timeout", cfg.hold_timeout)))
+                            command_timeout=float(changes.get("command_timeout", cfg.command_timeout)))
         if "average_window" in changes:
             st.set_average_window(float(changes["average_window"]))
         if hold is not None:
@@ -201,14 +206,21 @@ class SimulatorNode(Node):
         js.effort = st.tau.tolist()
         self.pub_state.publish(js)
 
-    def _on_command(self, msg: JointState) -> None:
-        ns = wire.ns_from_stamp(msg.header.stamp)
+    def _on_command(self, raw: bytes) -> None:
+        try:
+            cmd = wire.parse_joint_state_command(raw)
+        except wire.CdrError as exc:
+            self.stepper.counts["rejected"] += 1
+            if (note := self.refusals()) is not None:
+                self.get_logger().warning(f"rejected torque command: {exc}; it does not reach the plant{note}")
+            return
         key = self.command_key
-        trusted = key is None or (len(msg.effort) == self.n and wire.signature_ok(key, ns, msg.effort, msg.header.frame_id))
-        verdict, reason = self.stepper.on_command(ns, msg.effort, msg.name, trusted)
-        if verdict in (Verdict.REJECTED, Verdict.FOREIGN):
-            self.get_logger().warning(f"{verdict.value} torque command (stamp {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}): "
-                                      f"{reason}; it does not reach the plant", throttle_duration_sec=2.0)
+        trusted = key is None or (len(cmd.effort) == self.n and cmd.frame_id.startswith(wire.SIGNATURE_PREFIX)
+                                  and wire.signature_ok(key, cmd.stamp_ns, cmd.effort, cmd.frame_id))
+        verdict, reason = self.stepper.on_command(cmd.stamp_ns, cmd.effort, cmd.names, trusted)
+        if verdict in (Verdict.REJECTED, Verdict.FOREIGN) and (note := self.refusals()) is not None:
+            self.get_logger().warning(f"{verdict.value} torque command (stamp {cmd.stamp_ns * 1e-9:.9f} s): {reason}; it does not "
+                                      f"reach the plant{note}")
         self._after_step()
 
     def _lockstep_watchdog(self) -> None:
@@ -254,16 +266,35 @@ class SimulatorNode(Node):
         vals.update(model=self.model_kind, world={k: getattr(self.body, k) for k in self.body.FIELDS}, **self.containment.counts)
         return vals
 
+    def _level(self) -> tuple[bytes, str]:
+        """The simulator's health: ERROR diverged; WARN zero torque, late or refused commands, saturation, held long."""
+        st = self.stepper
+        c = st.counts
+        steps = max(1, c["steps"])
+        if st.failure is not None:
+            return DiagnosticStatus.ERROR, f"diverged: {st.failure}"
+        if st.timed_out:
+            return DiagnosticStatus.WARN, "zero torque: commands timed out"
+        notes = []
+        if c["late"] + c["missing"] > 0.05 * steps:
+            notes.append(f"{100 * (c['late'] + c['missing']) / steps:.1f} % of commands late or missing")
+        if c["saturated"] > 0.01 * steps:
+            notes.append(f"torque saturated in {100 * c['saturated'] / steps:.1f} % of the steps")
+        if c["rejected"] or c["foreign"]:
+            notes.append(f"{c['rejected']} malformed and {c['foreign']} foreign commands refused")
+        if c["hold_timeouts"]:
+            notes.append(f"{c['hold_timeouts']} holds expired")
+        state = "finished" if st.done else ("held" if st.held else ("waiting for its readers" if not st.started else "running"))
+        return (DiagnosticStatus.WARN if notes else DiagnosticStatus.OK), "; ".join([state, *notes])
+
+    def _diagnose(self) -> tuple[bytes, str, dict[str, object]]:
+        level, message = self._level()
+        return level, message, self.status_values()
+
     def _publish_status(self) -> dict[str, object]:
         """Publish ``~/status``; returns the values it carried."""
-        st = self.stepper
         msg = DiagnosticStatus(name="fliptail/simulator", hardware_id="fliptail_sim")
-        if st.failure is not None:
-            msg.level, msg.message = DiagnosticStatus.ERROR, f"diverged: {st.failure}"
-        elif st.timed_out:
-            msg.level, msg.message = DiagnosticStatus.WARN, "zero torque: commands timed out"
-        else:
-            msg.level, msg.message = DiagnosticStatus.OK, "finished" if st.done else ("held" if st.held else "running")
+        msg.level, msg.message = self._level()
         vals = self.status_values()
         msg.values = [KeyValue(key=k, value=v) for k, v in wire.encode_values(vals)]
         self.pub_status.publish(msg)

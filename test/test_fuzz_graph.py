@@ -1,0 +1,370 @@
+"""Fuzz, part 2: a hostile but legitimate client on the graph's ROS domain (issue 10).
+
+One running lockstep graph (designer, controller, simulator; commands signed, as under ``fliptail up``), and
+from this process, seeded and bounded in time:
+* parameter requests to all three nodes: names declared, read-only, undeclared and empty; type codes in and out
+  of ParameterType (10, 99, 255); NaN, infinities, huge, tiny and wrong-shaped values; partial and inconsistent
+  gain sets;
+* designer requests from concurrent clients, and with the controller absent;
+* torque commands: non-finite, wrong lengths and names, random stamps; a foreign publisher that copies every
+  state's stamp; a flood of 10,000 NaN commands in 2 s.
+It asserts: every node alive; every refusal with a reason; no refused value changed; no non-finite state
+published; no foreign command applied; the loop keeps 80 % of its step rate under the flood; the speed back
+on target afterwards. It prints tried / refused with a reason / contained / reached the plant.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import secrets
+import threading
+import time
+
+import pytest
+import rclpy
+from graph_helpers import Procs, private_domain
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters, SetParametersAtomically
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import parameter_value_to_python
+from rclpy.serialization import serialize_message
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+
+from fliptail_sim import wire
+from fliptail_sim.ros import plumbing as rc
+
+pytestmark = pytest.mark.graph
+SEED = 1213
+NODES = (wire.SIMULATOR_NODE, wire.CONTROLLER_NODE, wire.DESIGNER_NODE)
+
+
+class Tally:
+    def __init__(self) -> None:
+        self.tried = self.refused = self.contained = self.accepted = self.reached_plant = 0
+
+    def line(self, what: str) -> str:
+        return (f"{what}: tried {self.tried}, refused with a reason {self.refused} (of which contained {self.contained}), "
+                f"accepted {self.accepted}, reached the plant {self.reached_plant}")
+
+
+class Client:
+    """The hostile client: a node on its own executor thread, with blocking service calls."""
+
+    def __init__(self, domain: int) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("fuzz", context=self.context)
+        self.ex = SingleThreadedExecutor(context=self.context)
+        self.ex.add_node(self.node)
+        self.states: list[JointState] = []
+        self.non_finite = 0
+        self.node.create_subscription(JointState, wire.JOINT_STATES, self._on_state, rc.STREAM_QOS)
+        self.clients: dict[tuple[str, str], object] = {}
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def _on_state(self, msg: JointState) -> None:
+        if not all(map(math.isfinite, [*msg.position, *msg.velocity, *msg.effort])):
+            self.non_finite += 1
+        self.states.append(msg)
+        if len(self.states) > 4000:
+            del self.states[:2000]
+
+    def call(self, node: str, srv_type, name: str, request, timeout: float = 10.0):
+        key = (node, name)
+        if key not in self.clients:
+            self.clients[key] = self.node.create_client(srv_type, f"{node}/{name}")
+        cli = self.clients[key]
+        assert cli.wait_for_service(timeout_sec=timeout), f"{node}/{name} is gone"
+        fut = cli.call_async(request)
+        end = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < end:
+            time.sleep(0.002)
+        assert fut.done(), f"{node}/{name} did not answer within {timeout} s"
+        return fut.result()
+
+    def get(self, node: str, names: list[str]) -> dict[str, object]:
+        res = self.call(node, GetParameters, "get_parameters", GetParameters.Request(names=names))
+        return {n: parameter_value_to_python(v) for n, v in zip(names, res.values, strict=False)}
+
+    def declared(self, node: str) -> list[str]:
+        res = self.call(node, ListParameters, "list_parameters", ListParameters.Request())
+        return [n for n in res.result.names if not n.startswith("qos_overrides")]
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=5)
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def random_value(rng: random.Random) -> ParameterValue:
+    kind = rng.random()
+    v = ParameterValue()
+    if kind < 0.08:
+        v.type = rng.choice([10, 99, 255, 42])  # not a ParameterType
+        v.double_value = 1.0
+        return v
+    v.type = rng.choice([ParameterType.PARAMETER_DOUBLE] * 5 + [ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_STRING,
+                                                                ParameterType.PARAMETER_BOOL, ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                                                ParameterType.PARAMETER_NOT_SET])
+    if v.type == ParameterType.PARAMETER_DOUBLE:
+        v.double_value = rng.choice([math.nan, math.inf, -math.inf, 1e308, -1e308, 5e-324, 0.0, -1.0, 1e-3, 0.3, 2.0, 1e9,
+                                     rng.gauss(0, 10)])
+    elif v.type == ParameterType.PARAMETER_INTEGER:
+        v.integer_value = rng.choice([-1, 0, 2**62, -(2**62), 7, 1000])
+    elif v.type == ParameterType.PARAMETER_STRING:
+        v.string_value = rng.choice(["", "fast", "nonlinear", "realtime", "x" * 1000, "amplitude", "events", "\x00"])
+    elif v.type == ParameterType.PARAMETER_BOOL:
+        v.bool_value = rng.random() < 0.5
+    elif v.type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+        v.double_array_value = [rng.choice([math.nan, 1.0, 0.0, -1e308]) for _ in range(rng.choice([0, 1, 9, 25, 26]))]
+    return v
+
+
+def fuzz_parameters(client: Client, rng: random.Random, tally: Tally, per_node: int) -> None:
+    for node in NODES:
+        names = client.declared(node)
+        originals = client.get(node, names)
+        for _ in range(per_node):
+            count = rng.choice([1, 1, 1, 2, 3])
+            msgs = []
+            for _ in range(count):
+                name = rng.choice([*names, "", "no_such_parameter", "use_sim_time", "n", " ", "a.b"])
+                msgs.append(ParameterMsg(name=name, value=random_value(rng)))
+            atomic = rng.random() < 0.5
+            asked = [m.name for m in msgs if m.name in names]
+            before = client.get(node, asked) if asked else {}
+            if atomic:
+                res = client.call(node, SetParametersAtomically, "set_parameters_atomically",
+                                  SetParametersAtomically.Request(parameters=msgs))
+                results = [res.result] * len(msgs)
+            else:
+                res = client.call(node, SetParameters, "set_parameters", SetParameters.Request(parameters=msgs))
+                results = list(res.results)
+            after = client.get(node, asked) if asked else {}
+            for m, r in zip(msgs, results, strict=True):
+                tally.tried += 1
+                if r.successful:
+                    tally.accepted += 1
+                    continue
+                assert r.reason.strip(), f"{node}: {m.name!r} refused without a reason"
+                tally.refused += 1
+                tally.contained += "malformed request" in r.reason or "not a ParameterType" in r.reason
+                if m.name in before:
+                    same = before[m.name] == after[m.name] or (isinstance(before[m.name], float) and math.isnan(before[m.name])
+                                                               and math.isnan(after[m.name]))  # type: ignore[arg-type]
+                    assert same, f"{node}: refused {m.name!r} but it changed from {before[m.name]!r} to {after[m.name]!r}"
+        # put back what was accepted (a hostile client's valid changes are the user's to undo)
+        current = client.get(node, names)
+        changed = [n for n in names if current[n] != originals[n]]
+        if changed:
+            msgs = [rclpy.parameter.Parameter(n, value=originals[n]).to_parameter_msg() for n in changed]
+            client.call(node, SetParameters, "set_parameters", SetParameters.Request(parameters=msgs))
+
+
+def fuzz_gain_sets(client: Client, rng: random.Random, tally: Tally, count: int) -> None:
+    """Partial and inconsistent gain sets straight to the controller: each refused, naming a gain."""
+    gains = ["inertia", "stiffness_skew", "actuation", "v_o", "k_c", "rho_o", "omega", "eta", "r_dagger"]
+    current = client.get(wire.CONTROLLER_NODE, gains)
+    for _ in range(count):
+        chosen = rng.sample(gains, rng.randint(1, 4))
+        msgs = []
+        for g in chosen:
+            value = current[g]
+            if isinstance(value, list):
+                value = [x * rng.choice([1.0001, -1.0, 1e300, 0.0]) for x in value]
+            else:
+                value = float(value) * rng.choice([1.01, -1.0, 0.5, 1e3]) + rng.choice([0.0, 1e-3])  # type: ignore[arg-type]
+            msgs.append(rclpy.parameter.Parameter(g, value=value).to_parameter_msg())
+        res = client.call(wire.CONTROLLER_NODE, SetParametersAtomically, "set_parameters_atomically",
+                          SetParametersAtomically.Request(parameters=msgs))
+        tally.tried += 1
+        if res.result.successful:
+            tally.accepted += 1
+        else:
+            assert any(g in res.result.reason for g in chosen), res.result.reason  # the refusal names the gain
+            tally.refused += 1
+    assert client.get(wire.CONTROLLER_NODE, gains) == current  # nothing refused changed the law
+
+
+def fuzz_commands(client: Client, rng: random.Random, tally: Tally, publisher, seconds: float) -> None:
+    """Malformed commands and a foreign publisher copying every state's stamp, with plausible torques."""
+    end = time.monotonic() + seconds
+    seen = 0
+    while time.monotonic() < end:
+        states = client.states[-5:]
+        for s in states:
+            if wire.ns_from_stamp(s.header.stamp) <= seen:
+                continue
+            seen = wire.ns_from_stamp(s.header.stamp)
+            m = JointState()
+            m.header.stamp = s.header.stamp
+            m.name = list(s.name)
+            m.effort = [rng.uniform(-0.4, 0.4) for _ in s.name]  # within the torque limit: it would drive the state off
+            m.header.frame_id = rng.choice(["", "hmac-sha256:" + secrets.token_hex(16), s.header.frame_id])
+            publisher.publish(m)
+            tally.tried += 1
+        bad = JointState()
+        bad.header.stamp = rc.stamp_from_ns(rng.randrange(0, 10**12))
+        kind = rng.randrange(4)
+        bad.effort = ([math.nan] * 5, [0.0] * rng.choice([0, 3, 6]), [math.inf, 0.0, 0.0, 0.0, 0.0], [0.1] * 5)[kind]
+        if kind == 3:
+            bad.name = ["a", "b", "c", "d", "e"]
+        publisher.publish(bad)
+        tally.tried += 1
+        time.sleep(0.002)
+
+
+def sim_values(client: Client) -> dict:
+    """The simulator's latched status, read through a fresh subscription."""
+    from fliptail_control.ros.graph_client import Latest
+
+    latest = Latest(client.node, wire.SIM_STATUS)
+    end = time.monotonic() + 5.0
+    while latest.msg is None and time.monotonic() < end:
+        time.sleep(0.01)
+    return latest.values()
+
+
+def controller_answered(client: Client) -> int:
+    from fliptail_control.ros.graph_client import DiagnosticsListener
+
+    diag = DiagnosticsListener(client.node)
+    end = time.monotonic() + 5.0
+    while "fliptail: controller" not in diag.entries and time.monotonic() < end:
+        time.sleep(0.01)
+    return int(diag.entries["fliptail: controller"]["values"]["answered"])
+
+
+@pytest.fixture
+def graph():
+    p = Procs(private_domain())
+    p.env[wire.COMMAND_KEY_ENV] = secrets.token_hex(16)
+    p.node("designer", "fliptail_control.ros.designer_node")
+    p.node("controller", "fliptail_control.ros.controller_node", "gains_wait_timeout:=0.5")
+    p.node("simulator", "fliptail_sim.ros.simulator_node", "duration:=0.0", "command_timeout:=0.3", "hold_timeout:=2.0",
+           "status_period:=0.2")
+    p.wait_sim_time(5.0)
+    client = Client(p.domain)
+    yield p, client
+    client.close()
+    p.close()
+
+
+def test_a_hostile_client_changes_nothing_it_should_not(graph, capsys):
+    procs, client = graph
+    rng = random.Random(SEED)
+    params, gains, commands = Tally(), Tally(), Tally()
+    fuzz_parameters(client, rng, params, per_node=170)
+    fuzz_gain_sets(client, rng, gains, count=60)
+    # commands: foreign copies of every state, malformed ones; then a flood
+    pub = client.node.create_publisher(JointState, wire.TORQUE_COMMAND, rc.STREAM_QOS)
+    end = time.monotonic() + 10
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        time.sleep(0.05)
+    fuzz_commands(client, rng, commands, pub, seconds=3.0)
+    t0, s0 = time.monotonic(), sim_values(client)
+    time.sleep(2.0)
+    t1, s1 = time.monotonic(), sim_values(client)
+    calm = (s1["steps"] - s0["steps"]) / (t1 - t0)
+    flood = JointState()
+    flood.effort = [math.nan] * 5
+    burst = []  # serialized beforehand: on two cores the flood's own publishing would otherwise be what slows the loop
+    for k in range(10_000):
+        flood.header.stamp = rc.stamp_from_ns(k)
+        burst.append(serialize_message(flood))
+    t0, s0 = time.monotonic(), sim_values(client)
+    for k, raw in enumerate(burst):  # 10,000 in 2 s
+        pub.publish(raw)
+        if k % 500 == 499:
+            time.sleep(max(0.0, t0 + 0.1 * (k + 1) / 500 - time.monotonic()))
+    t1, s1 = time.monotonic(), sim_values(client)
+    flooded = (s1["steps"] - s0["steps"]) / (t1 - t0)
+    commands.tried += 10_000
+    # at a hold nothing moves: every command the simulator applied must be an answer of the controller's (the controller
+    # answers a re-sent state twice, the second answer is stale)
+    time.sleep(1.0)
+    hold = round(float(sim_values(client)["sim_time"]) + 1.0, 3)
+    client.call(wire.SIMULATOR_NODE, SetParameters, "set_parameters", SetParameters.Request(
+        parameters=[rclpy.parameter.Parameter("hold_at", value=hold).to_parameter_msg()]))
+    end = time.monotonic() + 30
+    while not sim_values(client).get("held") and time.monotonic() < end:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    held = sim_values(client)
+    answered = controller_answered(client)
+    client.call(wire.SIMULATOR_NODE, SetParameters, "set_parameters", SetParameters.Request(
+        parameters=[rclpy.parameter.Parameter("hold_at", value=0.0).to_parameter_msg()]))
+    assert held.get("held"), held
+    commands.refused = held["rejected"] + held["foreign"]
+    # a controller answer dropped from the simulator's queue under the flood is answered again after a re-send: the
+    # simulator applies at most what the controller answered, and a foreign command would push it over
+    commands.reached_plant = max(0, held["commands"] - (answered - held["stale"]))
+    # concurrent designer requests: every answer success or a reason; the gains in force are the design after
+    results: list[tuple[bool, str]] = []
+
+    def requester(seed: int) -> None:
+        r = random.Random(seed)
+        for _ in range(6):
+            v = r.choice([0.2, 0.25, 0.3, 0.8, -1.0, math.nan, 0.26, 5.0])
+            res = client.call(wire.DESIGNER_NODE, SetParameters, "set_parameters", SetParameters.Request(
+                parameters=[rclpy.parameter.Parameter("target_speed", value=v).to_parameter_msg()]), timeout=30.0)
+            results.append((res.results[0].successful, res.results[0].reason))
+
+    threads = [threading.Thread(target=requester, args=(SEED + k,)) for k in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(timeout=120)
+    designer = Tally()
+    designer.tried = len(results)
+    designer.accepted = sum(ok for ok, _ in results)
+    designer.refused = sum(not ok for ok, _ in results)
+    assert all(ok or why.strip() for ok, why in results)
+    # the controller absent: requests refused with the reason, nothing changed
+    procs.procs["controller"].kill()
+    procs.procs["controller"].wait(timeout=10)
+    target = client.get(wire.DESIGNER_NODE, ["target_speed"])["target_speed"]
+    res = client.call(wire.DESIGNER_NODE, SetParameters, "set_parameters", SetParameters.Request(
+        parameters=[rclpy.parameter.Parameter("target_speed", value=0.27).to_parameter_msg()]), timeout=30.0)
+    designer.tried += 1
+    why = res.results[0].reason  # DDS may still list the dead controller's service for a while: then it does not answer
+    assert not res.results[0].successful and ("not reachable" in why or "did not answer" in why), why
+    designer.refused += 1
+    assert client.get(wire.DESIGNER_NODE, ["target_speed"])["target_speed"] == target
+    procs.node("controller2", "fliptail_control.ros.controller_node", "gains_wait_timeout:=0.5")
+    # back to the default target, once the new controller answers; it also got the design in force from the designer
+    end = time.monotonic() + 90
+    while True:
+        res = client.call(wire.DESIGNER_NODE, SetParameters, "set_parameters", SetParameters.Request(
+            parameters=[rclpy.parameter.Parameter("target_speed", value=0.3).to_parameter_msg()]), timeout=60.0)
+        if res.results[0].successful or time.monotonic() > end:
+            break
+        time.sleep(1.0)
+    assert res.results[0].successful, res.results[0].reason
+    t_back = float(sim_values(client)["sim_time"])
+    final = procs.wait_sim_time(t_back + 30.0, timeout=300)
+    with capsys.disabled():
+        for what, t in (("parameter requests", params), ("gain sets", gains), ("torque commands", commands),
+                        ("designer requests", designer)):
+            print("\n  fuzz " + t.line(what))
+        print(f"  fuzz loop rate: {calm:.0f} steps/s calm, {flooded:.0f} steps/s under 10,000 NaN commands in "
+              f"{t1 - t0:.1f} s ({flooded / calm:.2f})")
+    assert params.tried + gains.tried + commands.tried + designer.tried >= 1000
+    for name in ("designer", "simulator", "controller2"):
+        assert procs.procs[name].poll() is None, f"the {name} died"
+    assert client.non_finite == 0
+    assert commands.reached_plant == 0, "a command that was not the controller's was applied"
+    assert flooded >= 0.8 * calm, (calm, flooded)
+    assert final["failure"] == "" and final["average_speed"] == pytest.approx(0.3, rel=0.01), final
