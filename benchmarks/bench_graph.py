@@ -9,8 +9,11 @@
 2. Realtime mode at the default rate: p50/p99 state-to-command latency, share of late or missing commands.
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
    average speed and amplitude error against the continuous-time design at 1 kHz, 200 Hz, 100 Hz.
+4. Flood containment (issue 10): the lockstep loop's steps/s in the 2 s before and the 2 s during 10,000 NaN
+   torque commands published from another process (serialized beforehand), per round. Target: ≥ 0.8.
 
 Run: .venv/bin/python benchmarks/bench_graph.py [--lockstep-seconds 30] [--repeats 2] [--realtime-seconds 60]
+     [--flood-rounds 3] [--only flood]
 """
 
 from __future__ import annotations
@@ -82,6 +85,44 @@ else:
                 send(k)
                 sent = time.monotonic()
     print(count / (time.monotonic() - t0))
+"""
+
+
+FLOOD = r"""
+import math, sys, threading, time, rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from fliptail_sim import wire
+from fliptail_sim.ros import plumbing as rc
+rounds = int(sys.argv[1])
+rclpy.init()
+node = rclpy.create_node('flood')
+seen = []
+node.create_subscription(DiagnosticStatus, wire.SIM_STATUS,
+                         lambda m: seen.append((time.monotonic(), wire.decode_values(m.values)['steps'])), rc.LATCHED_QOS)
+pub = node.create_publisher(JointState, wire.TORQUE_COMMAND, rc.STREAM_QOS)
+threading.Thread(target=rclpy.spin, args=(node,), daemon=True).start()
+while len(seen) < 3 or pub.get_subscription_count() == 0:
+    time.sleep(0.05)
+time.sleep(3.0)
+def rate(t0, t1):  # steps/s between the first status at or after t0 and the last at or before t1
+    w = [x for x in seen if t0 <= x[0] <= t1]
+    return (w[-1][1] - w[0][1]) / (w[-1][0] - w[0][0])
+msg = JointState(); msg.effort = [math.nan] * 5
+burst = []
+for k in range(10_000):
+    msg.header.stamp = rc.stamp_from_ns(k)
+    burst.append(serialize_message(msg))
+for r in range(rounds):
+    t0 = time.monotonic(); time.sleep(2.0); t1 = time.monotonic()
+    for k, raw in enumerate(burst):  # 10,000 in 2 s
+        pub.publish(raw)
+        if k % 500 == 499:
+            time.sleep(max(0.0, t1 + 0.1 * (k + 1) / 500 - time.monotonic()))
+    t2 = time.monotonic()
+    print(rate(t0, t1), rate(t1, t2), t2 - t1, flush=True)
+    time.sleep(1.0)
 """
 
 
@@ -176,13 +217,40 @@ def control_period_effect() -> list[tuple[str, float, float, float, float]]:
     return rows
 
 
+def flood_rounds(rounds: int, domain: int) -> list[tuple[float, float, float]]:
+    """(calm steps/s, flooded steps/s, flood seconds) per round, simulator and controller alone, lockstep."""
+    args = ["--params-file", str(PARAMS)]
+    ctl = subprocess.Popen(node_command("fliptail_control.ros.controller_node", args), env=env(domain),
+                           stderr=subprocess.DEVNULL, start_new_session=True)
+    sim = subprocess.Popen(node_command("fliptail_sim.ros.simulator_node", [*args, "-p", "duration:=0.0", "-p",
+                                                                            "status_period:=0.1"]),
+                           env=env(domain), stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        out = subprocess.run([sys.executable, "-c", FLOOD, str(rounds)], env=env(domain), capture_output=True, text=True,
+                             timeout=600, check=True)
+    finally:
+        stop(sim)
+        stop(ctl)
+    return [(float(a), float(b), float(c)) for a, b, c in (line.split() for line in out.stdout.strip().splitlines())]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--lockstep-seconds", type=float, default=30.0)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--domain-id", type=int, default=171)
+    ap.add_argument("--flood-rounds", type=int, default=3)
+    ap.add_argument("--only", choices=["flood"], help="run only this part")
     a = ap.parse_args()
+    if a.only != "flood":
+        others(a)
+    print(f"\nflood: 10,000 NaN torque commands in 2 s from another process, {a.flood_rounds} rounds (target ≥ 0.8):")
+    for calm, flooded, secs in flood_rounds(a.flood_rounds, a.domain_id + 8):
+        print(f"  calm {calm:.0f} steps/s, flooded {flooded:.0f} steps/s over {secs:.2f} s: {flooded / calm:.2f} × calm")
+
+
+def others(a: argparse.Namespace) -> None:
     print(f"spinners, lockstep {a.lockstep_seconds:g} s per run, each against the bare echo around it:", flush=True)
     rows = spinner_table(a.lockstep_seconds, a.repeats, a.domain_id)
     print("\n| spinner | what | steps/s (runs) | × bare echo (runs) |\n|---|---|---|---|")

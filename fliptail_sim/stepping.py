@@ -153,6 +153,8 @@ class Stepper:
         self.done = False
         self.failure: str | None = None
         self.timed_out = False
+        self.timeout_began = 0.0
+        self.resumed: tuple[float, float] | None = None  # set when commands return after a timeout
         self.last_valid_cmd: tuple[int, FloatArray] | None = None  # (stamp ns, τ)
         self.pending_cmd: FloatArray | None = None  # realtime: the answer to the current state
         self.latency: deque[float] = deque(maxlen=5000)  # wall s from a state's first publication to its first answer
@@ -247,6 +249,8 @@ class Stepper:
         tau = np.asarray(effort, dtype=float)
         self.counts["commands"] += 1
         self.last_valid_cmd = (stamp_ns, tau)
+        if self.timed_out:
+            self.resumed = (self.t, self.clock() - self.timeout_began)  # sim time it resumed, wall s of zero torque
         self.timed_out = False
         if self.config.mode == "lockstep":
             self._advance(tau)
@@ -332,6 +336,7 @@ class Stepper:
             line = None
             if not self.timed_out:
                 self.timed_out = True
+                self.timeout_began = now
                 self.counts["timeouts"] += 1
                 line = f"no torque command for {waited:.2f} s: applying zero torque until commands return"
             # run on with zero torque at real-time pace (one period per period of wall time)
@@ -366,6 +371,7 @@ class Stepper:
             else:
                 if not self.timed_out and last is not None:
                     self.timed_out = True
+                    self.timeout_began = self.clock()
                     self.counts["timeouts"] += 1
                     line = f"no torque command for {self.config.command_timeout:g} s: applying zero torque"
                 tau = self._zero

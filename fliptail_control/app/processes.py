@@ -40,8 +40,9 @@ def stop_processes(procs: Iterable[subprocess.Popen], grace: float = 5.0, signal
 
 
 def node_command(module: str, ros_args: Sequence[str]) -> list[str]:
-    """The command line of a node run as ``python -m module --ros-args ...``."""
-    return [sys.executable, "-m", module, "--ros-args", *ros_args]
+    """The command line of a node run as ``python -m fliptail_sim.ros.start module --ros-args ...`` (a signal while
+    the node still imports ends it quietly, see :mod:`fliptail_sim.ros.start`)."""
+    return [sys.executable, "-m", "fliptail_sim.ros.start", module, "--ros-args", *ros_args]
 
 
 class Children:

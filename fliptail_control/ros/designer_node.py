@@ -29,7 +29,7 @@ import threading
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent, SetParametersResult
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
@@ -47,6 +47,8 @@ from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
 from fliptail_sim.validation import FliptailError
+
+CONTROLLER_DIAGNOSTICS = f"fliptail: {wire.CONTROLLER}"  # the controller's entry on /diagnostics
 
 CONTROLLER_SET = f"{wire.CONTROLLER_NODE}/set_parameters_atomically"
 #: Designer parameters that shape the design (SETTINGS) or the speed loop.
@@ -171,6 +173,9 @@ class DesignerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_subscription(ParameterEvent, "/parameter_events", self.containment.guard("parameter events", self._on_event),
                                  qos_profile_parameter_events)
+        self.controller_instance: str | None = None
+        self.create_subscription(DiagnosticArray, wire.DIAGNOSTICS, self.containment.guard("diagnostics", self._on_diagnostics),
+                                 wire.DIAGNOSTICS_QOS.profile())
         guard = self.containment.guard
         rc.wall_timer(self, 0.2, guard("controller watch", self._watch_controller))
         self.refused = 0
@@ -207,6 +212,21 @@ class DesignerNode(Node):
         self.controller_seen = True
         self.get_logger().info(f"took up the design in force on the controller: v_o {design.target_speed:.4g} m/s, κ_eff "
                                f"{design.kappa_eff:.4g}, α {design.alpha:.4g} rad")
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """A restarted controller shows a new ``instance`` on /diagnostics (about once a second). This catches the
+        restarts whose parameter declarations went out before the designer's /parameter_events subscription matched
+        the new process (a volatile topic: those events are simply lost)."""
+        for status in msg.status:
+            if status.name != CONTROLLER_DIAGNOSTICS:
+                continue
+            instance = next((kv.value for kv in status.values if kv.key == "instance"), None)
+            if instance is None:
+                continue
+            if self.controller_instance is not None and instance != self.controller_instance:
+                self.get_logger().info("the controller restarted (a new instance on /diagnostics): pushing the design in force")
+                self.controller_seen = False  # the watch pushes the design in force to it
+            self.controller_instance = instance
 
     def _on_event(self, msg: ParameterEvent) -> None:
         """Follow the controller's gains; flag a gain set in force that is not this node's design."""

@@ -6,6 +6,7 @@ Names, QoS and the status codec are the wire contract's (:mod:`fliptail_sim.wire
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 import traceback
@@ -320,7 +321,8 @@ class Diagnostics:
 
     ``report`` returns (level, message, values); level is DiagnosticStatus.OK, WARN or ERROR (bytes, as the
     message defines them); the values are JSON-encoded (:func:`fliptail_sim.wire.encode_values`). The entry is
-    named ``fliptail: <node>``.
+    named ``fliptail: <node>``. Every entry also carries ``instance``: an id drawn when the process started, so a
+    listener tells a restarted node from the one before it even while DDS still lists the old one.
     """
 
     def __init__(self, node: Node, report: Callable[[], tuple[bytes, str, dict[str, object]]], period: float = 1.0) -> None:
@@ -330,6 +332,7 @@ class Diagnostics:
         self.report = report
         self.name = f"fliptail: {node.get_name()}"
         self.hardware_id = node.get_fully_qualified_name()
+        self.instance = f"{os.getpid()}-{time.time_ns():x}"
         self.pub = node.create_publisher(DiagnosticArray, wire.DIAGNOSTICS, wire.DIAGNOSTICS_QOS.profile())
         wall_timer(node, period, self.publish)
 
@@ -337,6 +340,7 @@ class Diagnostics:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         level, message, values = self.report()
+        values = {**values, "instance": self.instance}
         status = DiagnosticStatus(level=level, name=self.name, message=message, hardware_id=self.hardware_id,
                                   values=[KeyValue(key=k, value=v) for k, v in wire.encode_values(values)])
         arr = DiagnosticArray(status=[status])

@@ -243,6 +243,10 @@ class SimulatorNode(Node):
 
     def _after_step(self) -> None:
         st = self.stepper
+        if st.resumed is not None:
+            t, wall = st.resumed
+            st.resumed = None
+            self.get_logger().info(f"torque commands are back at t = {t:.3f} s after {wall:.2f} s of zero torque")
         if st.held and not self.held_reported:
             self._publish_status()  # tell the waiting client at once that the hold is reached
         self.held_reported = st.held

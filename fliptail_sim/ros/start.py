@@ -1,0 +1,41 @@
+"""Start a node module so that Ctrl-C or SIGTERM at any moment ends it quietly (``python -m fliptail_sim.ros.start
+MODULE ARGS...``), as ``fliptail up`` starts its nodes.
+
+Importing a node (rclpy, numpy, scipy) takes about a second; a signal in that second would otherwise end the
+child with a KeyboardInterrupt traceback from deep inside an import. Here the signal is only noted while the
+module loads; once it has loaded, a noted signal ends the process with 130 (SIGINT) or 143 (SIGTERM) and no output,
+and otherwise the node's ``main`` runs with Python's usual handlers, under which ``run_node`` shuts down cleanly.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+from types import FrameType
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args:
+        print("usage: python -m fliptail_sim.ros.start MODULE [ARGS...]", file=sys.stderr)
+        return 2
+    noted: list[int] = []
+
+    def note(signum: int, _frame: FrameType | None) -> None:
+        noted.append(signum)
+
+    previous = {s: signal.signal(s, note) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        module = importlib.import_module(args[0])
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if noted:
+        return 128 + noted[0]
+    sys.argv = [args[0], *args[1:]]
+    return int(module.main() or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

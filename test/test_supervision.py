@@ -1,0 +1,123 @@
+"""Supervision of the graph by ``fliptail up`` (issue 10): respawns keep the design in force, a killed controller
+means zero torque within the command timeout and the loop re-entrains, a run that diverges or ends early
+exits non-zero, and Ctrl-C at any moment stops everything without a traceback.
+
+Private ROS_DOMAIN_ID, localhost discovery, every process cleaned up.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import re
+import signal
+import sys
+import time
+
+import pytest
+import yaml
+from graph_helpers import PARAMS, Procs, graph_pids, private_domain
+
+from fliptail_control.analysis.steady_state import settle_time
+from fliptail_control.runs.run_analysis import load_run
+
+pytestmark = pytest.mark.graph
+
+
+@pytest.fixture
+def procs():
+    p = Procs(private_domain())
+    yield p
+    p.close()
+
+
+def _up(procs: Procs, *args: str):
+    return procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet", *args])
+
+
+def _pid(procs: Procs, module: str) -> int:
+    end = time.monotonic() + 30
+    while time.monotonic() < end:
+        pids = graph_pids(procs.domain, module)
+        if len(pids) == 1:
+            return pids[0]
+        time.sleep(0.1)
+    raise AssertionError(f"no single {module} process")
+
+
+def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
+    """--respawn controller,designer: kill each; zero torque within the command timeout, the design in force survives
+    both restarts, and the body swims its design again within 10 periods of the controller's restart."""
+    import os
+
+    bag = tmp_path / "run"
+    up = _up(procs, "--duration", "150", "--respawn", "controller,designer", "--no-offline", "--record", str(bag), "--json")
+    procs.wait_sim_time(15.0)
+    ok = procs.cli("set-speed", "0.22", "--json")
+    assert ok.returncode == 0, ok.stderr
+    predicted = json.loads(ok.stdout)["design"]["predicted_speed"]
+    procs.wait_sim_time(float(procs.status()["simulator"]["sim_time"]) + 20.0)
+    # the designer dies and comes back: it takes up the design in force (0.22), it does not push its file's 0.3
+    os.kill(_pid(procs, "fliptail_control.ros.designer_node"), signal.SIGKILL)
+    time.sleep(1.0)
+    end = time.monotonic() + 60
+    while time.monotonic() < end:
+        st = procs.status()
+        if st.get("design") and st["design"]["target_speed"] == pytest.approx(0.22) and len(graph_pids(procs.domain, "designer_node")) == 1:
+            break
+        time.sleep(0.5)
+    assert st["design"]["target_speed"] == pytest.approx(0.22), st.get("design")
+    # the controller dies and comes back: zero torque meanwhile, then the designer pushes the design in force to it
+    t_kill = float(procs.status()["simulator"]["sim_time"])
+    os.kill(_pid(procs, "fliptail_control.ros.controller_node"), signal.SIGKILL)
+    out, err = up.communicate(timeout=900)
+    assert up.returncode == 0, err[-3000:]
+    rep = json.loads(out)
+    assert rep["target_speed"] == pytest.approx(0.22)
+    waited = [float(x) for x in re.findall(r"no torque command for ([0-9.]+) s: applying zero torque", err)]
+    assert waited and waited[-1] <= 0.5 + 0.05 + 0.02, waited  # command_timeout 0.5 s, checked every 50 ms
+    back = re.findall(r"torque commands are back at t = ([0-9.]+) s after ([0-9.]+) s of zero torque", err)
+    assert back, err[-3000:]
+    t_back = float(back[-1][0])
+    assert t_back > t_kill
+    assert "the controller exited with status -9: respawned" in err and "the designer exited with status -9: respawned" in err
+    run = load_run(bag)
+    period = 2 * 3.141592653589793 / rep["design"]["omega"]
+    after = run.tv >= t_back
+    settled = settle_time(run.tv[after], run.v[after], predicted, period)
+    assert settled <= 10 * period, (settled, period)
+    print(f"\n  respawn: zero torque {waited[-1]:.2f} s after the controller's last state; re-entrained (every gait-period "
+          f"mean within 1 %) {settled:.1f} s = {settled / period:.1f} periods after it answered again")
+
+
+def test_a_diverging_run_and_an_early_end_exit_nonzero(procs, tmp_path):
+    params = yaml.safe_load(PARAMS.read_text())
+    params["/fliptail/simulator"]["ros__parameters"]["theta_max"] = 0.3  # the default gait's tail swings ±0.95 rad
+    path = tmp_path / "tight.yaml"
+    path.write_text(yaml.safe_dump(params))
+    up = _up(procs, "--params", str(path), "--duration", "60", "--no-offline")
+    _, err = up.communicate(timeout=300)
+    assert up.returncode == 3, err[-2000:]
+    assert "fliptail up: the simulation diverged: at t = " in err and "left the envelope ±0.3 rad" in err
+    procs.procs.pop("up")
+    up = _up(procs, "--duration", "1000", "--no-offline")
+    procs.wait_sim_time(3.0)
+    os.kill(_pid(procs, "fliptail_sim.ros.simulator_node"), signal.SIGTERM)
+    _, err = up.communicate(timeout=120)
+    assert up.returncode == 1 and "before the requested 1000 s" in err, err[-2000:]
+
+
+def test_ctrl_c_at_any_moment_is_clean(procs):
+    """SIGINT to fliptail up at random moments (starting, running, in a scenario step): exit 130, no traceback anywhere."""
+    rng = random.Random(7)
+    for k in range(6):
+        up = _up(procs, "--duration", "300", "--no-offline")
+        time.sleep(rng.uniform(0.5, 7.0))
+        up.send_signal(signal.SIGINT)
+        _, err = up.communicate(timeout=60)
+        assert up.returncode == 130, (k, up.returncode, err[-2000:])
+        assert "Traceback" not in err, err[-3000:]
+        assert graph_pids(procs.domain, "_node") == []
+        procs.procs.pop("up")
+
