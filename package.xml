@@ -22,9 +22,17 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- bags: written and read with rosbags (pip: rosbags) -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- progress bars of the long commands (study, reproduce, simulate) -->
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- the entry script finds config/ in the installed share directory -->
+  <exec_depend>ament_index_python</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <!-- test/test_graph.py reads bags back with the mcap library (pip: mcap), a reader independent of rosbags;
+       we know of no rosdep key for it: pip install mcap -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -102,7 +102,12 @@ seen = []
 node.create_subscription(DiagnosticStatus, wire.SIM_STATUS,
                          lambda m: seen.append((time.monotonic(), wire.decode_values(m.values)['steps'])), rc.LATCHED_QOS)
 pub = node.create_publisher(JointState, wire.TORQUE_COMMAND, rc.STREAM_QOS)
-threading.Thread(target=rclpy.spin, args=(node,), daemon=True).start()
+from rclpy.executors import SingleThreadedExecutor
+ex = SingleThreadedExecutor(); ex.add_node(node); done = threading.Event()
+def spin():
+    while not done.is_set():
+        ex.spin_once(timeout_sec=0.05)
+spinner = threading.Thread(target=spin); spinner.start()
 while len(seen) < 3 or pub.get_subscription_count() == 0:
     time.sleep(0.05)
 time.sleep(3.0)
@@ -123,6 +128,7 @@ for r in range(rounds):
     t2 = time.monotonic()
     print(rate(t0, t1), rate(t1, t2), t2 - t1, flush=True)
     time.sleep(1.0)
+done.set(); spinner.join(); ex.shutdown(); node.destroy_node(); rclpy.shutdown()
 """
 
 
@@ -246,8 +252,12 @@ def main() -> None:
     if a.only != "flood":
         others(a)
     print(f"\nflood: 10,000 NaN torque commands in 2 s from another process, {a.flood_rounds} rounds (target ≥ 0.8):")
-    for calm, flooded, secs in flood_rounds(a.flood_rounds, a.domain_id + 8):
+    rounds = flood_rounds(a.flood_rounds, a.domain_id + 8)
+    for calm, flooded, secs in rounds:
         print(f"  calm {calm:.0f} steps/s, flooded {flooded:.0f} steps/s over {secs:.2f} s: {flooded / calm:.2f} × calm")
+    ratios = sorted(f / c for c, f, _ in rounds)
+    print(f"  all rounds: {sum(f for _, f, _ in rounds) / sum(c for c, _, _ in rounds):.2f} × calm (flooded steps over calm "
+          f"steps), median round {ratios[len(ratios) // 2]:.2f}, worst {ratios[0]:.2f}")
 
 
 def others(a: argparse.Namespace) -> None:

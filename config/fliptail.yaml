@@ -12,6 +12,7 @@
     kappa: 5.0
     # design settings (designer; the controller's start-up gains)
     target_speed: 0.3
+    target_kappa_eff: 0.0   # > 0: a stiffness request (κ_eff at alpha) instead of target_speed
     strategy: amplitude
     alpha: 1.25
     eta: 2.0

@@ -1,6 +1,8 @@
 """The ``fliptail`` command line: offline design and paper reproduction, and the ROS graph.
 
-Every subcommand refuses bad input with a one-line reason on stderr and exit status 2.
+Every subcommand refuses bad input with a one-line reason on stderr and exit status 2. Every subcommand takes
+``--json`` (exactly one JSON document on stdout, errors included as ``{"error": ..., "status": N}``; every human
+line on stderr) and ``--quiet`` (no progress bars or live lines).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from fliptail_control.app import output
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import BagError, ConfigError, FliptailError, in_range, integer, positive
 
@@ -69,7 +72,10 @@ def format_design(s: Mapping[str, Any]) -> str:
 
 def cmd_design(a: argparse.Namespace) -> int:
     s = _design_from_args(a).summary()
-    print(json.dumps(s, indent=2) if a.json else format_design(s))
+    if a.json:
+        output.emit(s)
+    else:
+        print(format_design(s))
     return 0
 
 
@@ -78,9 +84,9 @@ def cmd_paper(a: argparse.Namespace) -> int:
 
     out = Path(a.out)
     res = reproduce(out, body_from_args(a))
-    if a.json:
-        slim = {k: v for k, v in res.items() if k not in ("fig2_curves", "fig7_curves")}  # the curves are in the figures
-        (out / "paper.json").write_text(json.dumps(slim, indent=2))
+    slim = {k: v for k, v in res.items() if k not in ("fig2_curves", "fig7_curves")}  # the curves are in the figures
+    (out / "paper.json").write_text(json.dumps(slim, indent=2))
+    output.emit(slim)
     print(format_table_i(res["table_i"]))
     print()
     for c in res["fig2"]:
@@ -91,7 +97,7 @@ def cmd_paper(a: argparse.Namespace) -> int:
     print()
     print(format_fig7(res["fig7_curves"]))
     print()
-    print("wrote " + ", ".join(res["files"] + ([str(out / "paper.json")] if a.json else [])))
+    print("wrote " + ", ".join([*res["files"], str(out / "paper.json")]))
     return 0
 
 
@@ -120,7 +126,9 @@ def cmd_simulate(a: argparse.Namespace) -> int:
             raise ConfigError("--speed-loop needs a sampled loop: give --control-rate > 0")
         path = design_path(d.body, d.alpha, d.eta, d.method, (0.5, 10.0), (min(0.1, d.alpha), max(3.0, d.alpha)))
         loop = SpeedLoop(path, d, d.target_speed)
-    tr = simulate(plant, d.law(), x0, duration, period, plant_step, speed_loop=loop)
+    with output.progress(total=duration, desc="simulate", unit="sim s") as bar:
+        tr = simulate(plant, d.law(), x0, duration, period, plant_step, speed_loop=loop,
+                      progress=lambda t: bar.update(t - bar.n))
     final = loop.design if loop is not None else d
     osc = final.oscillation
     periods = min(10, int(duration / osc.period) - 1)
@@ -145,7 +153,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
         "speed_loop": loop.state() if loop is not None else {"enabled": False},
     }
     if a.json:
-        print(json.dumps(res, indent=2))
+        output.emit(res)
         return 0
     print(format_design(final.summary()))
     rate = "continuous-time law" if period is None else f"law sampled at {a.control_rate:g} Hz"
@@ -172,9 +180,14 @@ def cmd_study(a: argparse.Namespace) -> int:
     duration = in_range("--duration", a.duration, 0.0, 1e5, "s", ConfigError, lo_open=True)
     step = in_range("--plant-step", a.plant_step, 0.0, 0.1, "s", ConfigError, lo_open=True)
     kappa = in_range("--kappa", a.kappa, 0.0, 1e4, "", ConfigError, lo_open=True)
-    rows = large_amplitude_study(alphas, eta, duration, step, kappa, a.speed_loop,
-                                 progress=lambda what: print(f"fliptail study: {what} done", file=sys.stderr))
+    with output.progress(total=len(alphas) * (2 if a.speed_loop else 1), desc="study", unit="case") as bar:
+        def done(what: str) -> None:
+            bar.update(1)
+            bar.set_postfix_str(what)
+
+        rows = large_amplitude_study(alphas, eta, duration, step, kappa, a.speed_loop, progress=done)
     res = write_study(Path(a.out), rows)
+    output.emit({"files": res["files"], "study": json.loads((Path(a.out) / "study.json").read_text())})
     print(res["table"])
     print("wrote " + ", ".join(res["files"]))
     return 0
@@ -205,14 +218,24 @@ def cmd_analyze(a: argparse.Namespace) -> int:
         if run.speed_loop().size:
             plots.speed_loop_tracking(run, reps, out / "speed_loop.png")
         plots.fig3_snapshots(run, reps[-1], half_length, out / "fig3.png")
-    print(json.dumps(reports_json(reps), indent=2) if a.json else format_reports(reps))
+    if a.json:
+        output.emit(reports_json(reps))
+    else:
+        print(format_reports(reps))
     return 0
 
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
-    from fliptail_control.app.reproduce import reproduce
+    from fliptail_control.app.reproduce import CaseFailed, reproduce
 
-    path = reproduce(Path(a.out), a.domain_id)
+    try:
+        path = reproduce(Path(a.out), a.domain_id)
+    except CaseFailed as exc:  # a run went wrong, not the input: exit 1
+        text = f"fliptail reproduce: {exc}"
+        print(text, file=sys.stderr)
+        output.error(text, 1)
+        return 1
+    output.emit({"report": str(path), "cases": json.loads((path.parent / "reproduce.json").read_text())})
     print(path.read_text())
     print(f"wrote {path} and the figures beside it")
     return 0
@@ -233,7 +256,14 @@ def cmd_record(a: argparse.Namespace) -> int:
             "-p", f"overwrite:={str(a.overwrite).lower()}"]
     if a.topics:
         args += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in a.topics) + "]"]
-    return recorder_node.main(args)
+    code = recorder_node.main(args)
+    if code == 0 and Path(a.bag, "metadata.yaml").exists():
+        import yaml
+
+        info = yaml.safe_load(Path(a.bag, "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        output.emit({"bag": str(a.bag), "storage": a.storage, "message_count": info["message_count"],
+                     "topics": {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}})
+    return code
 
 
 def cmd_up(a: argparse.Namespace) -> int:
@@ -282,8 +312,14 @@ class _Client:
 def cmd_set_speed(a: argparse.Namespace) -> int:
     from fliptail_sim import wire
 
-    speed = positive("speed", a.speed, "m/s", ConfigError)
-    values: dict[str, object] = {"target_speed": speed}
+    if (a.speed is None) == (a.kappa_eff is None):
+        raise ConfigError("give a target speed (fliptail set-speed 0.26) or a target stiffness (fliptail set-speed "
+                          "--kappa-eff 3 [--alpha 1.25]), one of the two")
+    values: dict[str, object]
+    if a.speed is not None:
+        values = {"target_speed": positive("speed", a.speed, "m/s", ConfigError)}
+    else:
+        values = {"target_kappa_eff": positive("--kappa-eff", a.kappa_eff, "", ConfigError)}
     if a.strategy:
         values["strategy"] = a.strategy
     if a.alpha is not None:
@@ -297,15 +333,13 @@ def cmd_set_speed(a: argparse.Namespace) -> int:
         before = latest.count
         ok, why = client.set_designer(values, timeout=timeout)
         if not ok:
-            if a.json:
-                print(json.dumps({"accepted": False, "reason": why}))
-            else:
-                print(f"fliptail set-speed: refused: {why}", file=sys.stderr)
+            output.emit({"accepted": False, "reason": why, "error": f"fliptail set-speed: refused: {why}", "status": 1})
+            print(f"fliptail set-speed: refused: {why}", file=sys.stderr)
             return 1
         client.spin_until(lambda: latest.count > before, 5.0)
         design = latest.values()
         if a.json:
-            print(json.dumps({"accepted": True, "design": design}, indent=2))
+            output.emit({"accepted": True, "design": design})
         else:
             print("accepted")
             if design:
@@ -325,12 +359,14 @@ def cmd_status(a: argparse.Namespace) -> int:
         if design.msg is not None or status.msg is not None:
             client.spin_until(lambda: names <= set(diag.entries), min(timeout, 2.5))  # /diagnostics comes once a second
         if design.msg is None and status.msg is None:
-            print(f"fliptail status: no fliptail graph found in ROS domain {client_domain(a)}", file=sys.stderr)
+            text = f"fliptail status: no fliptail graph found in ROS domain {client_domain(a)}"
+            print(text, file=sys.stderr)
+            output.error(text, 1)
             return 1
         d = design.values() or None
         st = status.values() or None
         if a.json:
-            print(json.dumps({"design": d, "simulator": st, "diagnostics": diag.entries}, indent=2))
+            output.emit({"design": d, "simulator": st, "diagnostics": diag.entries})
             return 0
         if d:
             print(format_design(d))
@@ -356,17 +392,38 @@ def cmd_status(a: argparse.Namespace) -> int:
         return 0
 
 
+def package_version() -> str:
+    """The installed distribution's version (setup.py), else package.xml's (a source tree)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("fliptail")
+    except PackageNotFoundError:
+        import re
+
+        xml = (Path(__file__).resolve().parents[1] / "package.xml").read_text()
+        found = re.search(r"<version>([^<]+)</version>", xml)
+        return found.group(1) if found else "unknown"
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with the project's refusal: one line on stderr, ``fliptail CMD: error: ...``, exit status 2
     (argparse's own prints the usage too; ``--help`` still does)."""
 
+    json_errors = False  # set by main when the command line asks for --json
+
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        text = f"{self.prog}: error: {message} (see {self.prog} --help)"
+        if Parser.json_errors:
+            print(json.dumps({"error": text, "status": 2}, indent=2), flush=True)
+        self.exit(2, text + "\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="fliptail", description="Natural-oscillation control of the fliptail swimmer.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+    p.add_argument("--version", action="version", version=f"fliptail {package_version()}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND",
+                           help="one of the commands below; fliptail COMMAND --help lists its options")
 
     def design_args(q: argparse.ArgumentParser) -> None:
         q.add_argument("--speed", type=float, default=0.3, help="target average speed v_o in m/s (default 0.3)")
@@ -404,8 +461,8 @@ def build_parser() -> argparse.ArgumentParser:
     q = sub.add_parser("study", help="Table II: designs for several α applied to the nonlinear body (μ_t = 0)")
     q.add_argument("--out", default="study-out", help="directory for table_ii.md, study.json, study.png")
     q.add_argument("--alphas", type=float, nargs="+", default=[0.27, 0.53, 1.07, 1.6], help="amplitudes α in rad")
-    q.add_argument("--eta", type=float, default=2.0)
-    q.add_argument("--kappa", type=float, default=5.0)
+    q.add_argument("--eta", type=float, default=2.0, help="slope η of ε(x) (15) (default 2)")
+    q.add_argument("--kappa", type=float, default=5.0, help="body stiffness κ of the study's body (default 5)")
     q.add_argument("--duration", type=float, default=120.0, help="simulated seconds per case (default 120)")
     q.add_argument("--plant-step", type=float, default=2e-3, help="RK4 step of the loop-off runs (continuous-time law), s")
     q.add_argument("--speed-loop", action="store_true", help="also run every case with the speed loop on (law at 200 Hz)")
@@ -416,22 +473,22 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", default=None, help="also write analysis.json and the figures here")
     q.add_argument("--periods", type=int, default=10, help="averaging window in periods (default 10)")
     q.add_argument("--half-length", type=float, default=0.05, help="l_o of the recorded body, for the snapshots")
-    q.add_argument("--json", action="store_true")
+    q.add_argument("--json", action="store_true", help="print the per-segment reports as one JSON document")
     q.set_defaults(func=cmd_analyze)
 
     q = sub.add_parser("reproduce", help="run the paper's cases through the ROS graph, record, write figures and report")
-    q.add_argument("--out", default="reproduce-out")
+    q.add_argument("--out", default="reproduce-out", help="directory for the bags, figures and report.md (default reproduce-out)")
     q.add_argument("--domain-id", type=int, default=60, help="first ROS_DOMAIN_ID (one per case)")
     q.set_defaults(func=cmd_reproduce)
 
     q = sub.add_parser("record", help="record the stack's topics (or --topics) into a rosbag2 bag")
     q.add_argument("bag", help="bag directory to create")
-    q.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    q.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="storage plugin of the bag (default mcap)")
     q.add_argument("--topics", nargs="+", default=None, help="topics to record (default: the stack's)")
     q.add_argument("--split-seconds", type=float, default=1.0, help="wall seconds per closed split (default 1)")
     q.add_argument("--overwrite", action="store_true", help="replace an existing bag")
     q.add_argument("--clock", choices=("sim", "wall"), default="sim", help="bag timestamps: /clock time (default) or wall clock")
-    q.add_argument("--domain-id", type=int, default=None)
+    q.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the graph (default $ROS_DOMAIN_ID, else 0)")
     q.set_defaults(func=cmd_record)
 
     q = sub.add_parser("up", help="start the ROS graph: simulator, controller and designer processes")
@@ -451,7 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--respawn", default="", metavar="NODES",
                    help="restart these children, with the same command line, when they die (comma-separated: controller, "
                         "designer); without it a dead child stops the rest")
-    q.add_argument("--quiet", action="store_true", help="no live line")
+    q.add_argument("--quiet", action="store_true", help="no live line and no second-terminal lines")
     q.add_argument("--no-offline", action="store_true", help="skip the offline closed-loop comparison at the end")
     q.add_argument("--json", action="store_true", help="print the final report as one JSON document on stdout (human lines on stderr)")
     q.add_argument("--report", default=None, metavar="FILE", help="also write the final report (JSON) to FILE")
@@ -463,8 +520,12 @@ def build_parser() -> argparse.ArgumentParser:
                              ("status", cmd_status, "the running graph's design, speed and loop statistics")):
         q = sub.add_parser(name, help=text)
         if name == "set-speed":
-            q.add_argument("speed", type=float, help="target average speed in m/s")
-            q.add_argument("--strategy", choices=("amplitude", "stiffness"), default=None)
+            q.add_argument("speed", type=float, nargs="?", default=None, help="target average speed in m/s")
+            q.add_argument("--kappa-eff", type=float, default=None, metavar="K",
+                           help="instead of a speed: the closed-loop stiffness κ_eff at the fixed --alpha (the "
+                                "designer's target_kappa_eff; the speed is Fig. 7's intersection)")
+            q.add_argument("--strategy", choices=("amplitude", "stiffness"), default=None,
+                           help="amplitude: solve α at the body's κ; stiffness: solve k_c at the fixed --alpha")
             q.add_argument("--alpha", type=float, default=None, help="fixed amplitude for the stiffness strategy, rad")
             loop = q.add_mutually_exclusive_group()
             loop.add_argument("--speed-loop", dest="speed_loop", action="store_const", const=True, default=None,
@@ -475,6 +536,13 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the graph (default 30)")
         q.add_argument("--json", action="store_true", help="print JSON")
         q.set_defaults(func=func)
+    for q in sub.choices.values():  # the contract every subcommand keeps
+        have = {o for act in q._actions for o in act.option_strings}
+        if "--json" not in have:
+            q.add_argument("--json", action="store_true", help="print the result as one JSON document on stdout (human "
+                                                                  "lines on stderr)")
+        if "--quiet" not in have:
+            q.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
 
@@ -496,14 +564,24 @@ def _negative_numbers_are_values(argv: list[str]) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    a = parser.parse_args(_negative_numbers_are_values(list(sys.argv[1:] if argv is None else argv)))
+    args = list(sys.argv[1:] if argv is None else argv)
+    Parser.json_errors = "--json" in args
+    a = parser.parse_args(_negative_numbers_are_values(args))
+    output.begin(bool(getattr(a, "json", False)), bool(getattr(a, "quiet", False)))
+    code = 1
     try:
-        return int(a.func(a))
+        code = int(a.func(a))
     except FliptailError as exc:  # refused input (ModelError, InfeasibleTarget, ConfigError, ...); bugs keep their traceback
-        print(f"fliptail {a.command}: error: {exc}", file=sys.stderr)
-        return 2
+        text = f"fliptail {a.command}: error: {exc}"
+        print(text, file=sys.stderr)
+        output.error(text, 2)
+        code = 2
     except KeyboardInterrupt:
-        return 130
+        output.error(f"fliptail {a.command}: interrupted", 130)
+        code = 130
+    finally:
+        output.finish(code)
+    return code
 
 
 if __name__ == "__main__":

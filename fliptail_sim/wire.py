@@ -39,6 +39,7 @@ RECORDER = "recorder"
 SIMULATOR_NODE = f"{NS}/{SIMULATOR}"
 CONTROLLER_NODE = f"{NS}/{CONTROLLER}"
 DESIGNER_NODE = f"{NS}/{DESIGNER}"
+RECORDER_NODE = f"{NS}/{RECORDER}"
 
 JOINT_STATES = f"{NS}/joint_states"
 HEAD_VELOCITY = f"{NS}/head_velocity"
@@ -51,6 +52,8 @@ DIAGNOSTICS = "/diagnostics"
 
 #: The frame the head position and the markers are expressed in.
 WORLD_FRAME = "world"
+#: The frame that moves with the head (x along the swimming direction from the head), for the markers.
+FOLLOW_FRAME = "fliptail_follow"
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,9 @@ LATCHED_QOS = QosSpec(depth=1, transient_local=True)
 MARKER_QOS = QosSpec(depth=10)
 #: /diagnostics as diagnostic_updater publishes it (reliable, volatile, a short history).
 DIAGNOSTICS_QOS = QosSpec(depth=10)
+#: /clock as the ROS 2 client libraries publish and read it (rclcpp's ClockQoS, rclpy's TimeSource): best effort,
+#: keep last 1. A reader that misses a tick only needs the next one.
+CLOCK_QOS = QosSpec(depth=1, reliable=False)
 
 
 @dataclass(frozen=True)
@@ -106,7 +112,7 @@ STACK_TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(DESIGN, "diagnostic_msgs/msg/DiagnosticStatus", LATCHED_QOS),
     TopicSpec(SIM_STATUS, "diagnostic_msgs/msg/DiagnosticStatus", LATCHED_QOS),
     TopicSpec(MARKERS, "visualization_msgs/msg/MarkerArray", MARKER_QOS),
-    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", QosSpec(depth=10)),
+    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", CLOCK_QOS),
     TopicSpec(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS),
 )
 TOPICS_BY_NAME: dict[str, TopicSpec] = {t.name: t for t in STACK_TOPICS}

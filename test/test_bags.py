@@ -140,6 +140,7 @@ def test_plots_from_a_bag(tmp_path):
     ax = made["fig5"]["axes"][0]
     assert ax["xlabel"] == "time [s]" and ax["ylabel"] == "head speed v [m/s]"
     assert made["fig4"]["axes"][0]["ylabel"] == "joint angle θ_i [deg]"
+    assert made["fig4"]["axes"][0]["covered_points"] == 0  # the legend hides none of the joint angles (θ_5's trough)
     assert len(made["fig3"]["axes"]) == 4
 
 

@@ -43,8 +43,9 @@ def test_design_refuses_bad_input():
 
 
 def test_paper_writes_figures_and_json(tmp_path):
-    text = run("paper", "--out", str(tmp_path), "--json").stdout
-    assert "Table I" in text and "Fig. 7" in text
+    p = run("paper", "--out", str(tmp_path), "--json")
+    assert "Table I" in p.stderr and "Fig. 7" in p.stderr  # under --json the human lines go to stderr
+    assert json.loads(p.stdout) == json.loads((tmp_path / "paper.json").read_text())  # and the one document to stdout
     for name in ("fig2.png", "fig7.png", "paper.json"):
         assert (tmp_path / name).stat().st_size > 1000
     data = json.loads((tmp_path / "paper.json").read_text())
@@ -56,3 +57,123 @@ def test_paper_writes_figures_and_json(tmp_path):
 def test_simulate_prints_speed_beside_target():
     out = json.loads(run("simulate", "--duration", "30", "--control-rate", "0", "--plant-step", "0.002", "--json").stdout)
     assert out["average_speed"] == pytest.approx(out["target_speed"], abs=2e-3)
+
+
+# ---------------------------------------------------------------------------- the CLI contract (issue 11)
+
+def _parsers():
+    import argparse
+
+    from fliptail_control.cli import build_parser
+
+    p = build_parser()
+    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    return p, sub.choices
+
+
+def test_every_option_of_every_command_has_help_and_the_json_quiet_contract():
+    import argparse
+
+    top, commands = _parsers()
+    assert len(commands) == 10  # design paper simulate study analyze reproduce record up set-speed status
+    assert all((act.help or '').strip() for act in top._actions)
+    missing = [(name, act.option_strings or act.dest) for name, q in commands.items() for act in q._actions
+               if not isinstance(act, argparse._HelpAction) and not (act.help or "").strip()]
+    assert missing == []
+    for name, q in commands.items():
+        opts = {o for act in q._actions for o in act.option_strings}
+        assert {"--json", "--quiet"} <= opts, name
+
+
+def test_version():
+    p = run("--version")
+    assert p.stdout.strip().startswith("fliptail ") and p.stdout.strip().split()[1][0].isdigit()
+
+
+def _one_document(p):
+    """stdout holds exactly one JSON document (json.loads refuses trailing text)."""
+    doc = json.loads(p.stdout)
+    if p.returncode != 0:
+        assert doc["status"] == p.returncode and doc["error"].startswith("fliptail"), doc
+    return doc
+
+
+def test_json_contract_of_every_command(tmp_path):
+    """Each command with --json, a success and a failure where it runs offline: one JSON document on stdout,
+    errors as {"error", "status"} with the exit status, the human lines on stderr."""
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
+    from test_bags import write_synthetic
+
+    write_synthetic(tmp_path / "bag", "mcap")
+    (tmp_path / "exists").mkdir()
+    cases = [
+        (("design", "--speed", "0.3"), 0),
+        (("design", "--speed", "0.8"), 2),
+        (("design", "--sped", "0.3"), 2),  # argparse's own refusal
+        (("simulate", "--duration", "3", "--control-rate", "200"), 0),
+        (("simulate", "--duration", "0.5"), 2),
+        (("study", "--alphas", "0.27", "--duration", "15", "--out", str(tmp_path / "study")), 0),
+        (("study", "--alphas", "-1"), 2),
+        (("analyze", str(tmp_path / "bag")), 0),
+        (("analyze", str(tmp_path)), 2),
+        (("paper", "--out", str(tmp_path / "paper"), "--links", "1"), 2),
+        (("record", str(tmp_path / "exists")), 2),
+        (("reproduce", "--domain-id", "-3", "--out", str(tmp_path / "rep")), 2),
+        (("up", "--duration", "-1"), 2),
+        (("set-speed", "nan"), 2),
+        (("set-speed", "0.25", "--timeout", "1", "--domain-id", "231"), 1),
+        (("status", "--timeout", "1", "--domain-id", "231"), 1),
+    ]
+    for args, status in cases:
+        p = run(*args, "--json", check=False)
+        assert p.returncode == status, (args, p.returncode, p.stderr[-2000:])
+        assert "Traceback" not in p.stderr, (args, p.stderr[-3000:])
+        doc = _one_document(p)
+        if status == 0:
+            assert "error" not in doc, (args, doc)
+        if args[0] == "study" and status == 0:
+            assert "| α rad |" in p.stderr and doc["study"]  # the table for people on stderr, the data on stdout
+
+
+def test_progress_bars_only_on_a_terminal_and_not_with_quiet():
+    import fcntl
+    import os
+    import pty
+    import struct
+    import termios
+
+    def on_a_terminal(*args):
+        master, slave = pty.openpty()
+        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a terminal of 100 columns
+        p = subprocess.Popen([*CLI, *args], stdout=slave, stderr=slave, close_fds=True)
+        os.close(slave)
+        out = b""
+        while True:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            out += chunk
+        p.wait(timeout=300)
+        os.close(master)
+        return p.returncode, out.decode(errors="replace")
+
+    code, text = on_a_terminal("simulate", "--duration", "20", "--control-rate", "200")
+    assert code == 0 and "simulate:" in text and "sim s" in text, text[-2000:]  # tqdm's bar
+    code, text = on_a_terminal("simulate", "--duration", "20", "--control-rate", "200", "--quiet")
+    assert code == 0 and "sim s" not in text and "average speed" in text, text[-2000:]
+    piped = run("simulate", "--duration", "20", "--control-rate", "200")  # stdout a pipe: no bar
+    assert "sim s" not in piped.stderr and "sim s" not in piped.stdout
+
+
+def test_live_line_says_what_is_not_known_yet():
+    import math
+
+    from fliptail_control.app.up import live_text
+
+    assert live_text(False, 0.0, math.nan, math.nan, None) is None  # nothing before the first status
+    line = live_text(True, 0.0, math.nan, math.nan, None)
+    assert "nan" not in line and "no state yet" in line and "not known yet" in line
+    assert "+0.3000 m/s" in live_text(True, 5.0, 0.3, 0.29, 0.3)

@@ -29,15 +29,15 @@ duration: 50
 steps:
   - {t: 20.0, alpha: 1.0}
   - {t: 0.0, strategy: stiffness}
-  - {t: 20.0, kappa_eff: 3.0}
+  - {t: 20.0, target_kappa_eff: 3.0}
   - {t: 40.0, kappa_eff: 5.0}
 """))
     assert [s.t for s in sc.steps] == [0.0, 20.0, 20.0, 40.0]
     pending = list(sc.steps)
     assert [s.values for s in pop_due(pending, 0.0)] == [{"strategy": "stiffness"}]
     assert pop_due(pending, 19.999) == []
-    assert [s.values for s in pop_due(pending, 20.0)] == [{"alpha": 1.0}, {"kappa_eff": 3.0}]  # both, in file order
-    assert [s.t for s in pending] == [40.0]
+    assert [s.values for s in pop_due(pending, 20.0)] == [{"alpha": 1.0}, {"target_kappa_eff": 3.0}]  # both, in file order
+    assert [s.values for s in pending] == [{"target_kappa_eff": 5.0}]  # the older spelling kappa_eff, read as the new
 
 
 @pytest.mark.parametrize("text,why", [

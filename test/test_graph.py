@@ -4,12 +4,20 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import shlex
 import signal
+import subprocess
 import sys
+import threading
 import time
+from pathlib import Path
 
 import pytest
+import yaml
 from graph_helpers import ROOT, Procs, private_domain
+
+from fliptail_sim import wire
 
 pytestmark = pytest.mark.graph
 
@@ -38,29 +46,152 @@ def test_lockstep_matches_offline_and_design(procs):
     assert rep["simulator"]["rejected"] == 0 and rep["simulator"]["missing"] == 0
 
 
-def test_set_speed_mid_run_and_refusal(procs):
+def _drain(stream, lines: list[str]) -> threading.Thread:
+    t = threading.Thread(target=lambda: lines.extend(iter(stream.readline, "")), daemon=True)
+    t.start()
+    return t
+
+
+def _second_terminal(lines: list[str], timeout: float = 60.0) -> list[str]:
+    """The lines `up` prints for a second terminal (after its domain line)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        got = [ln.strip() for ln in lines if "set-speed" in ln or "ros2 param set" in ln]
+        if len(got) == 2:
+            return got
+        time.sleep(0.1)
+    raise AssertionError("up printed no second-terminal lines: " + "".join(lines)[-2000:])
+
+
+def _run_as_printed(line: str, speed: str) -> subprocess.CompletedProcess:
+    """Run a printed `ENV=... fliptail set-speed 0.26` line as a fresh terminal would: ROS's own variables not set."""
+    words = shlex.split(line)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ROS_")}
+    while "=" in words[0]:
+        k, v = words.pop(0).split("=", 1)
+        env[k] = v
+    assert words[:2] == ["fliptail", "set-speed"], line
+    cmd = [str(Path(sys.executable).with_name("fliptail")), "set-speed", speed, *words[3:], "--json"]
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+
+
+def _describe_every_parameter(domain: int, nodes: list[str]) -> list[str]:
+    """Every declared parameter of every node, with what its descriptor lacks (empty: nothing)."""
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import DescribeParameters
+    from ros_client import Client
+
+    ros_own = {"use_sim_time", "start_type_description_service"}  # declared by rclpy itself
+    numbers = {ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_DOUBLE}
+    client = Client(domain)
+    problems, seen = [], 0
+    try:
+        for node in nodes:
+            names = [n for n in client.declared(node) if n not in ros_own]
+            res = client.call(node, DescribeParameters, "describe_parameters", DescribeParameters.Request(names=names))
+            for d in res.descriptors:
+                seen += 1
+                if not d.description.strip():
+                    problems.append(f"{node} {d.name}: no description")
+                if d.type in numbers and not (d.floating_point_range or d.integer_range):
+                    problems.append(f"{node} {d.name}: a number without a range")
+                if d.name in ENUMERATED and not d.additional_constraints.startswith("one of"):
+                    problems.append(f"{node} {d.name}: an enumerated string without its choices")
+    finally:
+        client.close()
+    assert seen > 60, seen
+    return problems
+
+
+#: the enumerated string parameters of the stack's nodes (their descriptors name the allowed values)
+ENUMERATED = {"mode", "model", "strategy", "method", "spinner", "storage"}
+
+
+def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
+    """One graph, started as a user would (ROS_DOMAIN_ID from the environment, no --domain-id):
+    * the second-terminal line `up` prints is run exactly as printed, from a terminal without ROS variables;
+    * an infeasible target is refused with the reason and changes nothing; a NaN one is one line, exit 2;
+    * `fliptail record` joining the running graph writes a bag that starts at its first data and carries each
+      topic's offered QoS, read back with an independent reader (mcap);
+    * every parameter of every node (recorder included) describes itself;
+    * /clock is offered with the clock QoS of the ROS client libraries (best effort, depth 1)."""
+    from mcap.reader import make_reader
+
+    from fliptail_control.runs.run_analysis import load_run
+
     duration = 200.0  # lockstep runs at several times real time: room for the CLI calls and the new design's settling
-    up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain),
-                            "--quiet", "--json", "--duration", str(duration), "--no-offline"])
+    up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--json", "--duration", str(duration),
+                            "--no-offline"])
+    err: list[str] = []
+    _drain(up.stderr, err)
+    cli_line, ros2_line = _second_terminal(err)
+    assert f"ROS_DOMAIN_ID={procs.domain} " in cli_line and ros2_line.endswith("ros2 param set /fliptail/designer target_speed 0.26")
     procs.wait_sim_time(10.0)
+    bag = tmp_path / "joined"
+    rec = procs.start("rec", [sys.executable, "-m", "fliptail_control.cli", "record", str(bag)])
     refused = procs.cli("set-speed", "0.8", "--json")
     assert refused.returncode == 1
     why = json.loads(refused.stdout)["reason"]
     assert "not reachable" in why and "at most" in why
     assert procs.status()["design"]["target_speed"] == pytest.approx(0.3)  # the old target stays in force
     bad = procs.cli("set-speed", "nan")
-    assert bad.returncode == 2 and "speed" in bad.stderr
-    ok = procs.cli("set-speed", "0.2", "--json")
+    assert bad.returncode == 2 and "speed" in bad.stderr and "Traceback" not in bad.stderr
+    ok = _run_as_printed(cli_line, "0.2")
     assert ok.returncode == 0, ok.stderr
     design = json.loads(ok.stdout)["design"]
     assert design["target_speed"] == pytest.approx(0.2)
     t_set = float(procs.status()["simulator"]["sim_time"])
     assert t_set < duration - 30 * design["period_s"], f"set-speed took effect at t = {t_set} s, too late to judge the new design"
-    out, err = up.communicate(timeout=600)
-    assert up.returncode == 0, err[-3000:]
+    problems = _describe_every_parameter(procs.domain, [wire.SIMULATOR_NODE, wire.CONTROLLER_NODE, wire.DESIGNER_NODE,
+                                                        wire.RECORDER_NODE])
+    assert problems == [], problems
+    clock = _offered(procs.domain, wire.CLOCK)  # discovery carries the policies, not the history depth
+    assert clock == [("BEST_EFFORT", "VOLATILE")], clock
+    rec.send_signal(signal.SIGINT)
+    assert rec.wait(timeout=60) == 0, rec.stderr.read()[-2000:]
+    out = up.communicate(timeout=600)[0]
+    assert up.returncode == 0, "".join(err)[-3000:]
     rep = json.loads(out)
     assert rep["target_speed"] == pytest.approx(0.2)
     assert rep["average_speed_last_10_periods"] == pytest.approx(design["predicted_speed"], abs=0.004)
+    # the joined bag, read by the mcap library: it starts at its first data (not at the latched design's t = 0)
+    run = load_run(bag)
+    first_state = float(run.t[0])
+    assert first_state > 9.0
+    qos: dict[str, list[dict]] = {}
+    starts = []
+    for f in sorted(bag.glob("*.mcap")):
+        with f.open("rb") as fh:
+            summary = make_reader(fh).get_summary()
+            starts.append(summary.statistics.message_start_time)
+            for ch in summary.channels.values():
+                qos[ch.topic] = yaml.safe_load(ch.metadata.get("offered_qos_profiles", "")) or []
+    start = min(starts) * 1e-9
+    # log times are the recorder's clock when a message came (after its stamp); what arrived before the recorder's
+    # first /clock is written at that first instant: the bag starts with its first state, not at t = 0
+    assert first_state - 0.06 <= start <= first_state + 1.0, (start, first_state)
+    policies = {t: {(q["reliability"], q["durability"]) for q in qs} for t, qs in qos.items()}
+    for topic in (wire.DESIGN, wire.SIM_STATUS):
+        assert policies[topic] == {("reliable", "transient_local")}, (topic, qos[topic])
+    for topic in (wire.JOINT_STATES, wire.HEAD_VELOCITY, wire.TORQUE_COMMAND):
+        assert policies[topic] == {("reliable", "volatile")}, (topic, qos[topic])
+    assert policies[wire.CLOCK] == {("best_effort", "volatile")}, qos[wire.CLOCK]
+
+
+def _offered(domain: int, topic: str) -> list[tuple[str, str]]:
+    """(reliability, durability) of every publisher of ``topic``, from graph discovery."""
+    from ros_client import Client
+
+    client = Client(domain)
+    try:
+        end = time.monotonic() + 10
+        while True:
+            pubs = client.node.get_publishers_info_by_topic(topic)
+            if pubs or time.monotonic() > end:
+                return [(p.qos_profile.reliability.name, p.qos_profile.durability.name) for p in pubs]
+            time.sleep(0.2)
+    finally:
+        client.close()
 
 
 def test_malformed_command_rejected_and_controller_restart(procs):

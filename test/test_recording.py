@@ -144,15 +144,28 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     # periods is not 20 whole ripple cycles, and differs by at most the ripple over half a cycle in 20
     assert rep.average_speed == pytest.approx(rep_up["average_speed_whole_cycles"], rel=1e-4)
     assert rep.average_speed == pytest.approx(rep_up["average_speed_last_10_periods"], abs=v_ripple / 20)
+    # Fig. 4 of this run: the legend sits beside the axes and hides none of the joint angles (inside, as it was, it
+    # covered 56 points of θ_5's trough on this run)
+    from fliptail_control.runs import plots
+
+    assert plots.fig4_joint_angles(run, rep, tmp_path / "fig4.png")["axes"][0]["covered_points"] == 0
     # the live body picture: markers follow the recorded joints
     with Reader(bag) as r:
         conns = [c for c in r.connections if c.topic == wire.MARKERS]
         markers = [TS.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages(connections=conns)]
+    # the run's end clears the viewer: the last message is a DELETEALL
+    assert [mk.action for mk in markers[-1].markers] == [3]  # visualization_msgs/Marker DELETEALL
+    markers = markers[:-1]
     assert len(markers) == pytest.approx(25.0 / 0.05, abs=2)
     m = markers[-1]
     t = m.markers[0].header.stamp.sec + m.markers[0].header.stamp.nanosec * 1e-9
     k = int(np.argmin(np.abs(tr.t - t)))
-    pts = chain_points(tr.theta[k], tr.x[k], 0.05)
+    # markers_follow_head (the default): frame fliptail_follow, the head at its origin; the grid stays in the water
+    assert {mk.header.frame_id for mk in m.markers} == {wire.FOLLOW_FRAME}
+    pts = chain_points(tr.theta[k], tr.x[k], 0.05) - [tr.x[k], 0.0]
     got = np.array([[q.x, q.y] for q in m.markers[0].points])
     np.testing.assert_allclose(got, pts, atol=1e-12)
-    assert m.markers[2].pose.position.x == pytest.approx(tr.x[k])
+    assert m.markers[2].pose.position.x == 0.0
+    grid_world_x = np.array([q.x for q in m.markers[3].points[::2]]) + tr.x[k]  # back in world x: multiples of 0.1 m
+    np.testing.assert_allclose(grid_world_x, np.round(grid_world_x / 0.1) * 0.1, atol=1e-9)
+    assert grid_world_x.min() <= tr.x[k] - 0.9 and grid_world_x.max() >= tr.x[k] + 0.9

@@ -15,6 +15,7 @@ class AxisInfo(TypedDict):
     title: str
     xlabel: str
     ylabel: str
+    covered_points: int  # plotted data points (of lines) hidden under the axis's legend, in the saved layout
 
 
 class FigureInfo(TypedDict):
@@ -37,10 +38,31 @@ def new_figure(rows: int = 1, cols: int = 1, **kwargs: Any) -> tuple[Any, Any]:
     return pyplot().subplots(rows, cols, squeeze=False, **kwargs)
 
 
+def _covered_points(ax: Any) -> int:
+    """How many data points of the axis's lines fall inside its legend's box (0: the legend hides no data)."""
+    import numpy as np
+
+    legend = ax.get_legend()
+    if legend is None:
+        return 0
+    box = legend.get_window_extent()
+    count = 0
+    for line in ax.get_lines():
+        xy = np.column_stack([np.asarray(line.get_xdata(), dtype=float), np.asarray(line.get_ydata(), dtype=float)])
+        if xy.size == 0:
+            continue
+        disp = ax.transData.transform(xy)
+        inside = (disp[:, 0] >= box.x0) & (disp[:, 0] <= box.x1) & (disp[:, 1] >= box.y0) & (disp[:, 1] <= box.y1)
+        count += int(inside.sum())
+    return count
+
+
 def save(fig: Any, path: Path, dpi: int = 110) -> FigureInfo:
     """Lay out, write a PNG, close; the title and labels of every axis."""
-    axes: list[AxisInfo] = [{"title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel()} for ax in fig.axes]
     fig.tight_layout()
+    fig.canvas.draw()
+    axes: list[AxisInfo] = [{"title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
+                             "covered_points": _covered_points(ax)} for ax in fig.axes]
     fig.savefig(path, dpi=dpi)
     pyplot().close(fig)
     return {"path": str(path), "axes": axes}

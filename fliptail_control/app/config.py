@@ -21,9 +21,11 @@ from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer, positive
 from fliptail_sim.wire import COMMAND_KEY_ENV
 
-#: Designer settings a scenario step may set (``kappa_eff``: a stiffness request, Fig. 7).
-STEP_KEYS: tuple[str, ...] = ("target_speed", "kappa_eff", "strategy", "alpha", "eta", "method", "kappa_min", "kappa_max",
-                              "alpha_max", "speed_loop")
+#: Designer settings a scenario step may set (``target_kappa_eff``: a stiffness request, Fig. 7).
+STEP_KEYS: tuple[str, ...] = ("target_speed", "target_kappa_eff", "strategy", "alpha", "eta", "method", "kappa_min",
+                              "kappa_max", "alpha_max", "speed_loop")
+#: Older spellings a scenario file may still use.
+STEP_ALIASES = {"kappa_eff": "target_kappa_eff"}
 
 #: ROS's default domain when ROS_DOMAIN_ID is unset (rmw).
 DEFAULT_DOMAIN_ID = 0
@@ -93,14 +95,14 @@ class Scenario:
 def _step(path: Path, k: int, raw: object) -> ScenarioStep:
     where = f"scenario {path}, step {k + 1}"
     if not isinstance(raw, dict):
-        raise ConfigError(f"{where} must be a mapping like {{t: 100.0, kappa_eff: 5.0}}, got {raw!r}")
+        raise ConfigError(f"{where} must be a mapping like {{t: 100.0, target_kappa_eff: 5.0}}, got {raw!r}")
     if "t" not in raw:
         raise ConfigError(f"{where} has no time t (s)")
     try:
         t = in_range("t", raw["t"], 0.0, 1e7, "s", ConfigError)
     except FliptailError as exc:
         raise ConfigError(f"{where}: {exc}") from exc
-    values = {str(k2): v for k2, v in raw.items() if k2 != "t"}
+    values = {STEP_ALIASES.get(str(k2), str(k2)): v for k2, v in raw.items() if k2 != "t"}
     unknown = sorted(set(values) - set(STEP_KEYS))
     if unknown:
         raise ConfigError(f"{where} sets {', '.join(unknown)}; a step may set {', '.join(STEP_KEYS)}")

@@ -11,7 +11,7 @@ from typing import Any, TypedDict
 from fliptail_control.analysis.steady_state import whole_cycle_mean, window_mean
 from fliptail_control.app.config import ScenarioStep, world_body
 from fliptail_control.offline.closed_loop import Trajectory, simulate
-from fliptail_control.ros.settings import SETTINGS, design_from_values
+from fliptail_control.ros.settings import DEFAULTS, SETTINGS, design_from_values, merge_request
 from fliptail_control.theory.design import Design
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, design_path
 from fliptail_sim.fliptail import FliptailParameters
@@ -57,7 +57,7 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
     Returns the trajectory and the design in force at its end.
     """
     body = FliptailParameters.from_mapping(settings)  # the model the designer and the controller assume
-    d = design_from_values(body, {k: settings[k] for k in SETTINGS})
+    d = design_from_values(body, {k: {**DEFAULTS, **settings}[k] for k in SETTINGS})
     simulated = world_body(settings, world or {})
     plant: Plant = BilinearPlant(simulated.model()) if sim.get("model", "bilinear") == "bilinear" else NonlinearFliptail(simulated)
     loop = None
@@ -84,11 +84,11 @@ def segments_of(settings: dict[str, Any], steps: list[tuple[float, ScenarioStep]
                 end: float) -> list[Segment]:
     """Each applied scenario step as a segment: (applied at, step) pairs, each segment's final average."""
     body = FliptailParameters.from_mapping(settings)
-    vals = {k: settings[k] for k in SETTINGS}
+    vals = {k: {**DEFAULTS, **settings}[k] for k in SETTINGS}
     rows: list[Segment] = []
     ends = [t for t, _ in steps[1:]] + [end]
     for (t0, step), t1, avg in zip(steps, ends, averages, strict=True):
-        vals.update(step.values)
+        vals = merge_request(vals, {k: v for k, v in step.values.items() if k in SETTINGS})
         d = design_from_values(body, vals)
         rows.append({"start": t0, "end": t1, "target_speed": d.target_speed, "kappa_eff": d.kappa_eff,
                      "average_speed_last_10_periods": avg})

@@ -15,16 +15,18 @@ import json
 import subprocess
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from fliptail_control.analysis.figures import FigureInfo
-from fliptail_control.app.config import config_dir
+from fliptail_control.app import output
+from fliptail_control.app.config import MAX_DOMAIN_ID, config_dir
 from fliptail_control.offline.paper import FIG7_PRINTED, TABLE_I_PRINTED
 from fliptail_control.runs.run_analysis import analyze, load_run, reports_json
+from fliptail_sim.validation import ConfigError, FliptailError, integer
 
 CASES: tuple[tuple[str, dict[str, float], float | None, str | None], ...] = (
     ("v03_k5_eta2", {"target_speed": 0.3, "kappa": 5.0, "eta": 2.0}, 60.0, None),
@@ -43,7 +45,7 @@ def _params_file(base: Path, overrides: dict[str, float], out: Path) -> Path:
 
 
 def run_case(name: str, overrides: dict[str, float], duration: float | None, scenario: str | None, out: Path,
-             domain: int, progress: str) -> dict[str, Any]:
+             domain: int, progress: Callable[[str], None]) -> dict[str, Any]:
     """One ``fliptail up --record`` run in its own process; its report (``--report``) and bag."""
     cfg = config_dir()
     params = _params_file(cfg / "fliptail.yaml", overrides, out / f"{name}.params.yaml")
@@ -57,30 +59,39 @@ def run_case(name: str, overrides: dict[str, float], duration: float | None, sce
         cmd += ["--scenario", str(cfg / scenario)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert p.stdout is not None and p.stderr is not None
-    for line in p.stdout:
-        if line.startswith("t = "):
-            print(f"\r{progress} {line.strip()[:60]}", end="", flush=True)
+    for line in p.stdout:  # up's live lines: the bar shows the last one
+        if "t = " in line:
+            progress(line.strip()[:60])
     err = p.stderr.read()
     if p.wait() != 0:
-        raise RuntimeError(f"case {name} failed: {err[-2000:]}")
+        last = [ln for ln in err.strip().splitlines() if ln.strip()][-1:] or [f"exit status {p.returncode}"]
+        raise CaseFailed(f"case {name} failed (fliptail up exited with {p.returncode}): {last[0]}")
     return {"bag": str(bag), "up": json.loads(report.read_text())}
 
 
+class CaseFailed(FliptailError):
+    """A case's ``fliptail up`` run ended badly."""
+
+
 def reproduce(out: Path, domain: int = 60) -> Path:
+    """Every case of CASES through the graph, one ROS domain each from ``domain`` on; report.md and the figures."""
     from fliptail_control.runs import plots
+
+    integer("--domain-id", domain, 0, MAX_DOMAIN_ID - len(CASES) + 1, ConfigError)  # one domain per case
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "bags").mkdir(exist_ok=True)
     results: dict[str, dict] = {}
     t0 = time.monotonic()
-    for k, (name, over, dur, scen) in enumerate(CASES):
-        progress = f"[{k + 1}/{len(CASES)} {name}, {time.monotonic() - t0:5.0f} s]"
-        print(f"\r{progress} starting", end="", flush=True)
-        res = run_case(name, over, dur, scen, out, domain + k, progress)
-        run = load_run(res["bag"])
-        res["run"], res["reports"] = run, analyze(run)
-        results[name] = res
-    print(f"\rall {len(CASES)} cases done in {time.monotonic() - t0:.0f} s" + " " * 40)
+    with output.progress(total=len(CASES), desc="reproduce", unit="case") as bar:
+        for k, (name, over, dur, scen) in enumerate(CASES):
+            bar.set_description(f"reproduce {name}")
+            res = run_case(name, over, dur, scen, out, domain + k, bar.set_postfix_str)
+            run = load_run(res["bag"])
+            res["run"], res["reports"] = run, analyze(run)
+            results[name] = res
+            bar.update(1)
+    print(f"all {len(CASES)} cases done in {time.monotonic() - t0:.0f} s", file=sys.stderr)
     figs = {}
     a, b = results["v03_k5_eta2"], results["v01_k5_eta2"]
     figs["fig4"] = plots.fig4_joint_angles(a["run"], a["reports"][-1], out / "fig4.png")

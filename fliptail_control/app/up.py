@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
+from fliptail_control.app import output
 from fliptail_control.app.config import (
     Scenario,
     ScenarioStep,
@@ -83,21 +84,6 @@ class UpOptions:
     world: str | None = None  # key=value pairs or a YAML file: the simulated body, where it differs from the model
     speed_loop: bool = False
     respawn: tuple[str, ...] = ()  # children restarted, with the same command line, when they die
-
-
-def resolve_step(step: ScenarioStep, settings: Mapping[str, Any]) -> dict[str, Any]:
-    """Designer parameters for a scenario step; ``kappa_eff`` becomes Fig. 7's speed at that κ."""
-    values: dict[str, Any] = {k: v for k, v in step.values.items() if k != "kappa_eff"}
-    if "kappa_eff" in step.values:
-        from fliptail_control.theory.design import design_at_stiffness
-        from fliptail_sim.fliptail import FliptailParameters
-
-        body = FliptailParameters.from_mapping(settings)
-        alpha = float(values.get("alpha", settings["alpha"]))
-        d = design_at_stiffness(body, float(step.values["kappa_eff"]), alpha, method=str(settings.get("method", "exact")))
-        values["target_speed"] = d.oscillation.v_o
-        values.setdefault("strategy", "stiffness")
-    return values
 
 
 class Progress:
@@ -160,6 +146,42 @@ class _Output:
             self._mid_line = False
 
 
+def live_text(started: bool, t: float, v: float, average: float, target: float | None) -> str | None:
+    """The live line; none before the simulator's first status, and no NaN for what is not known yet."""
+    if not started:
+        return None
+    avg = f"{average:.4f} m/s" if math.isfinite(average) else "not yet (under 10 periods)"
+    tgt = f"{target:.4f} m/s" if target is not None and math.isfinite(target) else "not known yet"
+    speed = f"{v:+.4f} m/s" if math.isfinite(v) else "no state yet"
+    return f"t = {t:7.2f} s   v = {speed}   average over 10 periods {avg}   target {tgt}"
+
+
+def merged_steps(first: Mapping[str, Any], then: Mapping[str, Any]) -> dict[str, Any]:
+    """Two steps applied at one instant as one segment: the later request of a kind replaces the earlier (a speed
+    replaces a κ_eff request and the other way round)."""
+    merged = dict(first)
+    if "target_speed" in then:
+        merged.pop("target_kappa_eff", None)
+    if "target_kappa_eff" in then:
+        merged.pop("target_speed", None)
+    return merged | dict(then)
+
+
+def _fail(text: str, code: int) -> int:
+    """A run that ends badly: one line on stderr, and the --json document says the same."""
+    print(text, file=sys.stderr, flush=True)
+    output.error(text, code)
+    return code
+
+
+def second_terminal(domain: int, discovery: str) -> list[str]:
+    """What ``up`` prints first: the ROS domain of the graph and the exact lines that reach it from another terminal."""
+    env = f"ROS_DOMAIN_ID={domain} ROS_AUTOMATIC_DISCOVERY_RANGE={discovery}"
+    return [f"fliptail up: the graph runs on ROS domain {domain} (discovery {discovery}); from a second terminal:",
+            f"    {env} fliptail set-speed 0.26",
+            f"    {env} ros2 param set {wire.DESIGNER_NODE} target_speed 0.26"]
+
+
 def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     """Run the stack; see ``fliptail up --help``. Returns the exit status."""
     import rclpy
@@ -184,6 +206,9 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     out = _Output(options)
     for w in graph.warnings:
         print(f"fliptail up: warning: {w}", file=sys.stderr)
+    if out.live:
+        for line in second_terminal(graph.domain, graph.discovery):
+            out.say(line)
 
     sim_over: dict[str, Any] = {"duration": float(duration)}
     if options.mode:
@@ -201,7 +226,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     sim_over.update(world)
     sim.update(sim_over)
     lockstep = sim.get("mode", "lockstep") == "lockstep"
-    pending = [ScenarioStep(s.t, resolve_step(s, settings)) for s in scenario.steps]
+    pending = list(scenario.steps)  # the designer takes every step as it is (a κ_eff request included)
 
     children = Children(graph.env)
     common = ["--params-file", str(params_file)]
@@ -278,11 +303,10 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
                 if runs.design_changed(mon):
                     runs.sync(mon)
 
-        def live() -> str:
+        def live() -> str | None:
             assert mon is not None
-            target = mon.design_values().get("target_speed", math.nan)
-            return (f"t = {mon.t:7.2f} s   v = {mon.v:+.4f} m/s   average over 10 periods {mon.average:.4f} m/s   "
-                    f"target {target:.4f} m/s")
+            return live_text(mon.values().get("sim_time") is not None, mon.t, mon.v, mon.average,
+                             mon.design_values().get("target_speed"))
 
         watch = Progress(stall_after=2 * float(sim.get("hold_timeout", 60.0)) + 10.0)
         while True:
@@ -294,9 +318,8 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
                     mon.spin_until(lambda: mon is not None and mon.t >= duration - 1e-9, 5.0)
                     if mon.t < duration - 1e-9:
                         out.end_live()
-                        print(f"fliptail up: the simulator ended at t = {mon.t:.3f} s, before the requested {duration:g} s; "
-                              "stopping the others", file=sys.stderr)
-                        code = 1
+                        code = _fail(f"fliptail up: the simulator ended at t = {mon.t:.3f} s, before the requested "
+                                     f"{duration:g} s; stopping the others", 1)
                     break
                 if name in options.respawn and status != 0 and respawns.get(name, 0) < MAX_RESPAWNS:
                     respawns[name] = respawns.get(name, 0) + 1
@@ -305,23 +328,20 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
                     children.restart(name)
                     continue
                 out.end_live()
-                print(f"fliptail up: the {name} exited with status {status}; stopping the others", file=sys.stderr)
-                code = 1
+                code = _fail(f"fliptail up: the {name} exited with status {status}; stopping the others", 1)
                 break
             failure = mon.values().get("failure")
             if failure:
                 out.end_live()
-                print(f"fliptail up: the simulation diverged: {failure}", file=sys.stderr)
-                code = 3
+                code = _fail(f"fliptail up: the simulation diverged: {failure}", 3)
                 break
             follow_design()
             t = mon.t
             stalled = watch.stalled(t, mon.held)
             if stalled is not None:
                 out.end_live()
-                print(f"fliptail up: the simulator has not advanced for {stalled:.0f} s of wall time at t = {t:.3f} s; "
-                      "stopping the graph", file=sys.stderr)
-                code = 1
+                code = _fail(f"fliptail up: the simulator has not advanced for {stalled:.0f} s of wall time at t = {t:.3f} "
+                             "s; stopping the graph", 1)
                 break
             if mon.joint_sub is None and t > 0.0 and t >= runs.joint_time - EARLY_JOINT_PERIODS * runs.period:
                 mon.watch_joints()  # discovered while the loop runs on, so that the hold at joint_time is short
@@ -340,7 +360,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
                             + ("accepted" if ok else f"REFUSED: {why}"))
                     if ok:
                         if applied and applied[-1][0] == t:  # the same time as the last one: the same segment
-                            applied[-1] = (t, ScenarioStep(t, {**applied[-1][1].values, **step.values}))
+                            applied[-1] = (t, ScenarioStep(t, merged_steps(applied[-1][1].values, step.values)))
                         else:
                             applied.append((t, step))
                             seg_averages.append(seg_average)
@@ -364,7 +384,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
             if options.report:
                 options.report.write_text(text + "\n")
             if options.json:
-                print(text, flush=True)
+                output.emit(report)
     except KeyboardInterrupt:
         if stopping["sig"] is None:
             print("\nfliptail up: interrupted; stopping every node", file=sys.stderr)

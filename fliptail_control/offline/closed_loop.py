@@ -7,6 +7,7 @@ and controller nodes do over DDS, without the transport.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -80,6 +81,7 @@ def simulate(
     speed_loop: SpeedLoop | None = None,
     targets: list[tuple[float, float]] | None = None,
     envelope: Envelope | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> Trajectory:
     """Run the closed loop for ``duration`` seconds.
 
@@ -97,6 +99,8 @@ def simulate(
     A state that leaves ``envelope`` (default: the simulator's, :class:`~fliptail_sim.stepping.Envelope`) or
     becomes non-finite raises :class:`~fliptail_sim.validation.DivergenceError` naming what diverged and when,
     as the simulator node stops its run.
+
+    ``progress`` (sampled loops) hears the simulated time about every 1,000 control periods and at the end.
     """
     envelope = envelope or Envelope()
     duration = positive("duration", duration, "s")
@@ -147,7 +151,11 @@ def simulate(
             x = plant.advance(x, tau, control_period, plant_step)
         if not envelope.inside(x, n):
             raise DivergenceError(f"at t = {ts[k + 1]:.4f} s {envelope.violation(x, n)}")
+        if progress is not None and k % 1000 == 999:
+            progress(float(ts[k + 1]))
     taus[steps] = taus[steps - 1]
+    if progress is not None:
+        progress(float(ts[steps]))
     return Trajectory(ts, states, taus, events)
 
 

@@ -39,7 +39,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
 
-from fliptail_control.ros.settings import SETTINGS, declare_body, declare_settings, design_from_values, settings_from_node
+from fliptail_control.ros.settings import (
+    SETTINGS,
+    declare_body,
+    declare_settings,
+    design_from_values,
+    merge_request,
+    settings_from_node,
+)
 from fliptail_control.theory.design import Design, design_from_gains
 from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, SpeedLoopState, design_path
@@ -170,7 +177,9 @@ class DesignerNode(Node):
         self._adopting = False
         self._adopt_design_in_force(float(self.get_parameter("push_timeout").value))
         self.pub = self.create_publisher(DiagnosticStatus, "~/natural_oscillation", rc.LATCHED_QOS)
+        self._follow: dict[str, Any] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
         self.create_subscription(ParameterEvent, "/parameter_events", self.containment.guard("parameter events", self._on_event),
                                  qos_profile_parameter_events)
         self.controller_instance: str | None = None
@@ -205,7 +214,8 @@ class DesignerNode(Node):
         self.design, self.target = design, design.target_speed
         self._adopting = True
         try:
-            self.set_parameters([Parameter("target_speed", value=design.target_speed), Parameter("strategy", value=design.strategy),
+            self.set_parameters([Parameter("target_speed", value=design.target_speed), Parameter("target_kappa_eff", value=0.0),
+                                 Parameter("strategy", value=design.strategy),
                                  Parameter("alpha", value=design.alpha), Parameter("eta", value=design.eta)])
         finally:
             self._adopting = False
@@ -343,9 +353,9 @@ class DesignerNode(Node):
             return SetParametersResult(successful=True)
         vals = self._loop_settings(loop_changes)
         loop_on = bool(vals["speed_loop"])
-        values = settings_from_node(self) | design_changes
-        target = float(values["target_speed"])
         try:
+            values = merge_request(settings_from_node(self), design_changes)
+            target = float(values["target_speed"])
             if not (0.0 < target):
                 raise FliptailError(f"target_speed must be a finite number > 0 m/s, got {target!r}")
             only_target = set(design_changes) <= {"target_speed"}
@@ -355,6 +365,9 @@ class DesignerNode(Node):
                 design = self.design  # loop settings only: the design in force stays
             else:
                 design = design_from_values(self.body, values)
+            if float(values["target_kappa_eff"]) > 0:  # a stiffness request: its speed is the design's (Fig. 7)
+                target = design.target_speed
+                values["target_speed"] = target
         except FliptailError as exc:
             reason = f"refused {changes}: {exc}"
             self.refused += 1
@@ -383,9 +396,23 @@ class DesignerNode(Node):
             self.refused += 1
             rc.warn_throttled(self, self._log_refusal, f"refused {changes}: {err}")
             return SetParametersResult(successful=False, reason=err)
+        # the settings that follow from the request (a κ_eff request's speed and strategy, a speed request clearing a
+        # κ_eff request) are set once the request itself is (post-set callback)
+        self._follow = {k: values[k] for k in ("target_speed", "target_kappa_eff", "strategy")
+                        if k not in changes and values[k] != self.get_parameter(k).value}
         self.publish_design()
         self._log_design("new design")
         return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, _params: list[Parameter]) -> None:
+        follow, self._follow = self._follow, {}
+        if not follow or self._adopting:
+            return
+        self._adopting = True
+        try:
+            self.set_parameters([Parameter(k, value=v) for k, v in follow.items()])
+        finally:
+            self._adopting = False
 
     def _diagnose(self) -> tuple[bytes, str, dict[str, object]]:
         """The design in force, the target and the speed loop: WARN when the controller runs other gains, the loop is

@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import shutil
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rosbags.interfaces import Connection
+import yaml
+from rosbags.interfaces import Connection, Qos
 from rosbags.rosbag2 import Writer
-from ruamel.yaml import YAML
 
 from fliptail_sim.validation import BagError, ConfigError, positive
 
@@ -61,6 +62,7 @@ class SplitBagWriter:
         self.split_seconds = float(split_seconds)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.topics: dict[str, str] = {}  # topic -> msgtype, in registration order
+        self.qos: dict[str, list[Qos]] = {}  # topic -> offered QoS profiles
         self.files: list[dict[str, Any]] = []
         self.counts: dict[str, int] = {}
         self.split: _Split | None = None
@@ -69,7 +71,9 @@ class SplitBagWriter:
         self.closed = False
         self._write_metadata()
 
-    def add_topic(self, topic: str, msgtype: str) -> None:
+    def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[Qos] = ()) -> None:
+        """Register a topic; ``offered_qos`` are its publishers' QoS profiles, written to the bag as ``ros2 bag
+        record`` does (``offered_qos_profiles``), so that a replay offers latched topics as latched again."""
         if topic in self.topics:
             if self.topics[topic] != msgtype:
                 raise BagError(f"{topic} is already recorded as {self.topics[topic]}, not {msgtype}")
@@ -77,7 +81,14 @@ class SplitBagWriter:
         if msgtype not in self.typestore.types:
             raise BagError(f"unknown message type {msgtype} (not in the ROS 2 Jazzy typestore)")
         self.topics[topic] = msgtype
+        self.qos[topic] = list(offered_qos)
         self.counts[topic] = 0
+
+    def set_offered_qos(self, topic: str, offered_qos: Sequence[Qos]) -> None:
+        """The topic's offered QoS profiles from now on (the open split keeps what its connection was written with)."""
+        if topic not in self.topics:
+            raise BagError(f"topic {topic} was not added to the bag")
+        self.qos[topic] = list(offered_qos)
 
     def _open_split(self) -> _Split:
         from rosbags.rosbag2 import StoragePlugin, Writer
@@ -100,7 +111,7 @@ class SplitBagWriter:
         sp = self.split or self._open_split()
         conn = sp.connections.get(topic)
         if conn is None:
-            conn = sp.writer.add_connection(topic, msgtype, typestore=self.typestore)
+            conn = sp.writer.add_connection(topic, msgtype, typestore=self.typestore, offered_qos_profiles=self.qos[topic])
             sp.connections[topic] = conn
         # strictly increasing log times: /clock is decimated, so many messages share a receive time, and
         # readers merge the split files by log time; one nanosecond apart keeps the arrival order
@@ -121,7 +132,7 @@ class SplitBagWriter:
             return
         sp.writer.close()
         tmpdir = sp.writer.path
-        meta: dict[str, Any] = YAML(typ="safe").load((tmpdir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        meta: dict[str, Any] = yaml.safe_load((tmpdir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         for rel in meta["relative_file_paths"]:
             (tmpdir / rel).replace(self.path / rel)
         self.files.append({"meta": meta})
@@ -153,11 +164,9 @@ class SplitBagWriter:
             "custom_data": {"writer": "fliptail recorder (split files)"},
             "ros_distro": "jazzy",
         }
-        yaml = YAML(typ="safe")
-        yaml.default_flow_style = False
         tmp = self.path / "metadata.yaml.tmp"
         with tmp.open("w") as fh:
-            yaml.dump({"rosbag2_bagfile_information": info}, fh)
+            yaml.safe_dump({"rosbag2_bagfile_information": info}, fh, default_flow_style=False, sort_keys=False)
         tmp.replace(self.path / "metadata.yaml")
 
     def close(self) -> None:

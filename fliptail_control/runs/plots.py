@@ -26,7 +26,7 @@ def fig4_joint_angles(run: RunData, seg: SegmentReport, path: Path, periods: flo
     ax.set_ylabel("joint angle θ_i [deg]")
     ax.set_title("Fig. 4: closed-loop oscillations in steady state")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # beside the axes: it hides no trough
     return save(fig, path)
 
 

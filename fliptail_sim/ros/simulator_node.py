@@ -11,6 +11,7 @@ node turns messages into its calls and its states into messages.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import replace
 from typing import Any
@@ -19,6 +20,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -38,14 +40,25 @@ MODELS: tuple[str, ...] = ("bilinear", "nonlinear")
 WATCHDOG_PERIOD = 0.05
 
 
-def body_markers(theta: np.ndarray, x_o: float, l_o: float, stamp: Any) -> MarkerArray:
-    """The body for RViz/Foxglove: both chains as line strips and the head as a sphere, frame ``world``."""
-    pts = chain_points(theta, x_o, l_o)
+#: spacing of the reference grid drawn under a followed swimmer, m (and how far it reaches either side)
+GRID_SPACING, GRID_REACH = 0.1, 1.0
+
+
+def body_markers(theta: np.ndarray, x_o: float, l_o: float, stamp: Any, follow: bool = False) -> MarkerArray:
+    """The body for RViz/Foxglove: both chains as line strips and the head as a sphere.
+
+    In frame ``world`` (the head at x_o), or with ``follow`` in frame ``fliptail_follow`` that moves with the head
+    (the head at the origin) over a grid of lines fixed in the water (every ``GRID_SPACING`` m of world x), which
+    slide backwards as the body swims: the swimmer stays in view and the forward motion shows.
+    """
+    shift = float(x_o) if follow else 0.0
+    frame = wire.FOLLOW_FRAME if follow else wire.WORLD_FRAME
+    pts = chain_points(theta, x_o, l_o) - np.array([shift, 0.0])
     arr = MarkerArray()
     for i, sign in enumerate((1.0, -1.0)):
         m = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, id=i, ns="fliptail_chain")
         m.header.stamp = stamp
-        m.header.frame_id = wire.WORLD_FRAME
+        m.header.frame_id = frame
         m.scale.x = 0.2 * l_o
         m.color.r, m.color.g, m.color.b, m.color.a = 0.1, 0.4, 0.9, 1.0
         m.pose.orientation.w = 1.0
@@ -53,13 +66,32 @@ def body_markers(theta: np.ndarray, x_o: float, l_o: float, stamp: Any) -> Marke
         arr.markers.append(m)
     head = Marker(type=Marker.SPHERE, action=Marker.ADD, id=2, ns="fliptail_head")
     head.header.stamp = stamp
-    head.header.frame_id = wire.WORLD_FRAME
-    head.pose.position.x = float(x_o)
+    head.header.frame_id = frame
+    head.pose.position.x = float(x_o) - shift
     head.pose.orientation.w = 1.0
     head.scale.x = head.scale.y = head.scale.z = 0.8 * l_o
     head.color.r, head.color.g, head.color.b, head.color.a = 0.9, 0.3, 0.1, 1.0
     arr.markers.append(head)
+    if follow:
+        grid = Marker(type=Marker.LINE_LIST, action=Marker.ADD, id=3, ns="fliptail_grid")
+        grid.header.stamp = stamp
+        grid.header.frame_id = frame
+        grid.pose.orientation.w = 1.0
+        grid.scale.x = 0.004
+        grid.color.r, grid.color.g, grid.color.b, grid.color.a = 0.5, 0.5, 0.5, 0.6
+        first = math.ceil((x_o - GRID_REACH) / GRID_SPACING)
+        for k in range(first, first + int(2 * GRID_REACH / GRID_SPACING) + 1):
+            gx = k * GRID_SPACING - shift
+            grid.points += [Point(x=gx, y=-0.3, z=-0.01), Point(x=gx, y=0.3, z=-0.01)]
+        arr.markers.append(grid)
     return arr
+
+
+def clear_markers(stamp: Any) -> MarkerArray:
+    """DELETEALL, for every namespace of ours: a viewer drops the body when the run ends."""
+    m = Marker(action=Marker.DELETEALL)
+    m.header.stamp = stamp
+    return MarkerArray(markers=[m])
 
 
 class SimulatorNode(Node):
@@ -83,6 +115,9 @@ class SimulatorNode(Node):
             1e-3, 60.0, f"s before zero torque (lockstep: wall s, checked every {WATCHDOG_PERIOD:g} s; realtime: sim s)"))
         self.declare_parameter("clock_period", 0.02, rc.float_range(0.0, 1.0, "sim s between /clock messages (0 = every step)", ro))
         self.declare_parameter("marker_period", 0.05, rc.float_range(0.0, 10.0, "sim s between ~/markers (0 = off)", ro))
+        self.declare_parameter("markers_follow_head", True, ParameterDescriptor(
+            description="draw ~/markers in frame fliptail_follow that moves with the head, over a grid fixed in the water "
+                        "(false: in frame world)", read_only=ro))
         self.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "readers of both state topics to match before t = 0", ro))
         self.declare_parameter("wait_for_velocity_readers", 0, rc.int_range(
             0, 100, "readers of head_velocity to match before t = 0 (the designer's speed loop reads it alone); 0 = as "
@@ -125,6 +160,7 @@ class SimulatorNode(Node):
         self.clock_period_ns = round(float(gp("clock_period").value) * 1e9)
         self.next_clock_ns = 0
         self.marker_period_ns = round(float(gp("marker_period").value) * 1e9)
+        self.markers_follow = bool(gp("markers_follow_head").value)
         self.next_marker_ns = 0
         self.wait_for_subscribers = int(gp("wait_for_subscribers").value)
         self.wait_for_velocity_readers = max(self.wait_for_subscribers, int(gp("wait_for_velocity_readers").value))
@@ -188,7 +224,7 @@ class SimulatorNode(Node):
         x = st.state
         if self.marker_period_ns and ns >= self.next_marker_ns:
             if self.pub_markers.get_subscription_count() > 0:  # built only for a viewer (RViz, Foxglove, a recorder)
-                self.pub_markers.publish(body_markers(x[:n], float(x[2 * n + 1]), self.body.l_o, stamp))
+                self.pub_markers.publish(body_markers(x[:n], float(x[2 * n + 1]), self.body.l_o, stamp, self.markers_follow))
             self.next_marker_ns = ns + self.marker_period_ns
         if ns >= self.next_clock_ns:
             self.pub_clock.publish(Clock(clock=stamp))
@@ -305,9 +341,15 @@ class SimulatorNode(Node):
         return vals
 
 
-def _spin(node: SimulatorNode) -> None:
-    from rclpy.duration import Duration
+    def destroy_node(self) -> None:
+        """Clear the body from every viewer (DELETEALL) before the node goes, however the run ended."""
+        if self.marker_period_ns and self.context.ok() and self.pub_markers.get_subscription_count() > 0:
+            self.pub_markers.publish(clear_markers(self.get_clock().now().to_msg()))
+            self.pub_markers.wait_for_all_acked(Duration(seconds=0.5))
+        super().destroy_node()
 
+
+def _spin(node: SimulatorNode) -> None:
     spinning.spin_node(node, node.spinner, lambda: node.finished)
     if node.finished:
         # deliver the last states and the final status to every reader before the process goes
