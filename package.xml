@@ -31,6 +31,9 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <!-- optional: the scheduler option of fliptail robustness runs on Dask distributed (Debian: python3-distributed; pip:
+       distributed); test/test_robustness.py starts a local cluster with it -->
+  <test_depend>python3-distributed</test_depend>
   <!-- test/test_graph.py reads bags back with the mcap library (pip: mcap), a reader independent of rosbags;
        we know of no rosdep key for it: pip install mcap -->
 

@@ -71,12 +71,37 @@ def format_design(s: Mapping[str, Any]) -> str:
 
 
 def cmd_design(a: argparse.Namespace) -> int:
-    s = _design_from_args(a).summary()
+    d = _design_from_args(a)
+    s: dict[str, Any] = dict(d.summary())
+    if a.floquet:
+        s["floquet"] = floquet_of(d, a)
     if a.json:
         output.emit(s)
-    else:
-        print(format_design(s))
+        return 0
+    print(format_design(s))
+    for f in s.get("floquet", []):
+        rate = "continuous law" if f["control_period_s"] is None else f"law sampled at {1 / f['control_period_s']:g} Hz"
+        mags = "  ".join(f"{x:.4f}" for x in f["abs"])
+        conv = f"{f['periods_to_1_percent']:.2f} periods to 1 %" if f["periods_to_1_percent"] is not None else "not attracting"
+        print(f"  Floquet, {f['body']} body, {rate}: period {f['period_s']:.4f} s; |μ| {mags}")
+        print(f"    trivial {f['trivial'][0]:.6f}{f['trivial'][1]:+.1e}j, largest non-trivial {f['largest_nontrivial_abs']:.4f} ({conv})")
     return 0
+
+
+def floquet_of(d: Any, a: argparse.Namespace) -> list[dict[str, Any]]:
+    """The Floquet multipliers of the design's law on the body: the continuous law and, with --floquet-rate, sampled."""
+    from fliptail_control.analysis.floquet import floquet
+    from fliptail_sim.nonlinear import NonlinearFliptail
+    from fliptail_sim.plant import BilinearPlant
+
+    rate = in_range("--floquet-rate", a.floquet_rate, 0.0, 1e4, "Hz (0: the continuous law only)", ConfigError)
+    plant = BilinearPlant(d.model) if a.floquet_body == "bilinear" else NonlinearFliptail(d.body)
+    step = 1e-3 if a.floquet_body == "bilinear" else 2e-3
+    out = []
+    for period in (None, *((1.0 / rate,) if rate > 0 else ())):
+        res = floquet(d, plant, control_period=period, step=step)
+        out.append({"body": a.floquet_body, **res.summary()})
+    return out
 
 
 def cmd_paper(a: argparse.Namespace) -> int:
@@ -190,6 +215,21 @@ def cmd_study(a: argparse.Namespace) -> int:
     output.emit({"files": res["files"], "study": json.loads((Path(a.out) / "study.json").read_text())})
     print(res["table"])
     print("wrote " + ", ".join(res["files"]))
+    return 0
+
+
+def cmd_robustness(a: argparse.Namespace) -> int:
+    from fliptail_control.app.robustness import robustness
+    from fliptail_control.offline.robustness import StudySettings
+
+    rate = in_range("--control-rate", a.control_rate, 10.0, 1e4, "Hz", ConfigError)
+    ranges = {name: tuple(getattr(a, name)) for name in ("mu_n", "mu_t", "kappa", "m_o")}
+    s = StudySettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
+                      samples=a.samples, seed=a.seed, ranges=ranges, tolerance=a.tolerance, chunk=a.chunk)
+    doc = robustness(Path(a.out), s, a.scheduler, a.workers, floquet=not a.no_floquet)
+    output.emit(doc)
+    print(Path(a.out, "report.md").read_text())
+    print("wrote " + ", ".join(doc["files"]))
     return 0
 
 
@@ -438,6 +478,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     q = sub.add_parser("design", help="natural oscillation for a target speed (a Table I row)")
     design_args(q)
+    q.add_argument("--floquet", action="store_true", help="also the Floquet multipliers of the closed loop's limit cycle "
+                                                          "(how fast the gait attracts)")
+    q.add_argument("--floquet-body", choices=("bilinear", "nonlinear"), default="bilinear",
+                   help="the body the law drives for --floquet (default bilinear)")
+    q.add_argument("--floquet-rate", type=float, default=200.0,
+                   help="also the law sampled at this rate for --floquet, Hz (default 200; 0: continuous only)")
     q.set_defaults(func=cmd_design)
 
     q = sub.add_parser("paper", help="regenerate Table I, Fig. 2 and Fig. 7 beside the paper's values")
@@ -467,6 +513,28 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--plant-step", type=float, default=2e-3, help="RK4 step of the loop-off runs (continuous-time law), s")
     q.add_argument("--speed-loop", action="store_true", help="also run every case with the speed loop on (law at 200 Hz)")
     q.set_defaults(func=cmd_study)
+
+    q = sub.add_parser("robustness", help="the robustness map: the nominal design in mismatched worlds, loop off and on")
+    q.add_argument("--out", default="robustness-out", help="directory for cases.csv, heatmap.png, report.md, summary.json")
+    q.add_argument("--speed", type=float, default=0.3, help="target speed of the nominal design, m/s (default 0.3)")
+    q.add_argument("--duration", type=float, default=60.0, help="simulated seconds per closed loop (default 60)")
+    q.add_argument("--control-rate", type=float, default=200.0, help="law sampling rate, Hz (default 200, as the graph)")
+    q.add_argument("--grid", type=int, nargs=2, default=[9, 9], metavar=("NMU", "NKAPPA"),
+                   help="grid points over μ_n × κ for the heatmaps (default 9 9)")
+    q.add_argument("--samples", type=int, default=419, help="Monte Carlo worlds (default 419: with the grid, 1,000 loops)")
+    q.add_argument("--seed", type=int, default=0, help="seed of the draw and of the initial states (default 0)")
+    for name, flag, (lo, hi) in (("mu_n", "--mu-n", (0.5, 1.5)), ("mu_t", "--mu-t", (0.0, 3.0)),
+                                 ("kappa", "--kappa", (0.7, 1.3)), ("m_o", "--m-o", (0.7, 1.3))):
+        q.add_argument(flag, dest=name, type=float, nargs=2, default=[lo, hi], metavar=("LO", "HI"),
+                       help=f"range of the world's {name} as a factor on the model's (default {lo:g} {hi:g})")
+    q.add_argument("--tolerance", type=float, default=0.005,
+                   help="entrained: cycle-to-cycle change of period and amplitude below this (default 0.005)")
+    q.add_argument("--chunk", type=int, default=20, help="cases per task handed to the executor (default 20)")
+    q.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
+    q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the chunks on this Dask distributed scheduler instead (pip install distributed)")
+    q.add_argument("--no-floquet", action="store_true", help="skip the nominal case's Floquet multipliers")
+    q.set_defaults(func=cmd_robustness)
 
     q = sub.add_parser("analyze", help="per-segment analysis of a recorded bag (MCAP or sqlite3)")
     q.add_argument("bag", help="rosbag2 bag directory")

@@ -11,6 +11,8 @@ State x = (θ, θ', v, x_o), length 2n + 2; the matrices are those prepared by
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -82,5 +84,96 @@ def bilinear_rk4(x0: FloatArray, tau: FloatArray, h: float, steps: int, JB: Floa
             y[i] = x[i] + h * k3[i]
         bilinear_derivative(y, tau, JB, JK, JL, mu, c, C, S, Q, k4)
         for i in range(m):
+            x[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return x
+
+
+@njit(cache=True)
+def nonlinear_derivative(x: FloatArray, tau: FloatArray, lW: FloatArray, colsum: FloatArray, ml2G: FloatArray, I_link: float,
+                         K_o: FloatArray, B: FloatArray, m: float, m_o: float, mu_n: float, mu_t: float, rot: float,
+                         M: FloatArray, rhs: FloatArray, out: FloatArray) -> None:
+    """x' of the exact fliptail (:mod:`fliptail_sim.nonlinear`, the same expressions as its numpy
+    ``accelerations``) into ``out``; ``M`` (n+1 x n+1) and ``rhs`` (n+1) are work arrays."""
+    n = tau.shape[0]
+    v = x[2 * n]
+    c = np.empty(n)
+    s = np.empty(n)
+    for i in range(n):
+        c[i] = math.cos(x[i])
+        s[i] = math.sin(x[i])
+    fx = np.empty(n)
+    fy = np.empty(n)
+    for i in range(n):
+        p0 = 0.0  # ṗ_x − v
+        p1 = 0.0  # ṗ_y
+        p2 = 0.0  # a_x
+        p3 = 0.0  # −a_y
+        for k in range(n):
+            w = lW[i, k]
+            d = x[n + k]
+            p0 += w * (s[k] * d)
+            p1 += w * (c[k] * d)
+            p2 += w * (c[k] * (d * d))
+            p3 += w * (s[k] * (d * d))
+        px = v + p0
+        vn = px * s[i] + p1 * c[i]
+        vt = p1 * s[i] - px * c[i]
+        fx[i] = -mu_n * vn * s[i] + mu_t * vt * c[i] - m_o * p2
+        fy[i] = -mu_n * vn * c[i] - mu_t * vt * s[i] + m_o * p3
+    M[0, 0] = m
+    total = 0.0
+    for i in range(n):
+        total += fx[i]
+    rhs[0] = total
+    for i in range(n):
+        row = m_o * s[i] * colsum[i]
+        M[0, i + 1] = row
+        M[i + 1, 0] = row
+        g0 = 0.0
+        g1 = 0.0
+        ko = 0.0
+        bt = 0.0
+        for k in range(n):
+            M[i + 1, k + 1] = ml2G[i, k] * math.cos(x[i] - x[k]) + (I_link if i == k else 0.0)
+            g0 += lW[k, i] * fx[k]
+            g1 += lW[k, i] * fy[k]
+            ko += K_o[i, k] * x[k]
+            bt += B[i, k] * tau[k]
+        rhs[i + 1] = s[i] * g0 + c[i] * g1 - rot * x[n + i] - ko + bt
+    qdd = np.linalg.solve(M, rhs)
+    for i in range(n):
+        out[i] = x[n + i]
+        out[n + i] = qdd[i + 1]
+    out[2 * n] = qdd[0]
+    out[2 * n + 1] = v
+
+
+@njit(cache=True)
+def nonlinear_rk4(x0: FloatArray, tau: FloatArray, h: float, steps: int, lW: FloatArray, colsum: FloatArray, ml2G: FloatArray,
+                  I_link: float, K_o: FloatArray, B: FloatArray, m: float, m_o: float, mu_n: float, mu_t: float,
+                  rot: float) -> FloatArray:
+    """``steps`` RK4 steps of the exact fliptail with τ held; returns the new state."""
+    mm = x0.shape[0]
+    n = tau.shape[0]
+    M = np.empty((n + 1, n + 1))
+    rhs = np.empty(n + 1)
+    x = x0.copy()
+    k1 = np.empty(mm)
+    k2 = np.empty(mm)
+    k3 = np.empty(mm)
+    k4 = np.empty(mm)
+    y = np.empty(mm)
+    for _ in range(steps):
+        nonlinear_derivative(x, tau, lW, colsum, ml2G, I_link, K_o, B, m, m_o, mu_n, mu_t, rot, M, rhs, k1)
+        for i in range(mm):
+            y[i] = x[i] + 0.5 * h * k1[i]
+        nonlinear_derivative(y, tau, lW, colsum, ml2G, I_link, K_o, B, m, m_o, mu_n, mu_t, rot, M, rhs, k2)
+        for i in range(mm):
+            y[i] = x[i] + 0.5 * h * k2[i]
+        nonlinear_derivative(y, tau, lW, colsum, ml2G, I_link, K_o, B, m, m_o, mu_n, mu_t, rot, M, rhs, k3)
+        for i in range(mm):
+            y[i] = x[i] + h * k3[i]
+        nonlinear_derivative(y, tau, lW, colsum, ml2G, I_link, K_o, B, m, m_o, mu_n, mu_t, rot, M, rhs, k4)
+        for i in range(mm):
             x[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return x

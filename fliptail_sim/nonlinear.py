@@ -52,11 +52,14 @@ but C = (μ_n − μ_t) I/m (from f_x ≈ −v(μ_t + (μ_n − μ_t) θ_i²)), 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from fliptail_sim.fliptail import FliptailParameters, chain_matrices
+from fliptail_sim.kernels import nonlinear_derivative, nonlinear_rk4
 from fliptail_sim.model import FloatArray
-from fliptail_sim.plant import SecondOrderPlant
+from fliptail_sim.plant import SecondOrderPlant, rk4_steps
 
 
 class NonlinearFliptail(SecondOrderPlant):
@@ -147,6 +150,29 @@ class NonlinearFliptail(SecondOrderPlant):
         rhs[1:] = s * gen[:, 0] + c * gen[:, 1] - self._rot * dth - self._K_o @ th + self._B @ tau
         qdd = np.linalg.solve(M, rhs)
         return qdd[1:], float(qdd[0])
+
+    def _kernel_args(self) -> tuple[Any, ...]:
+        p = self.params
+        return (self._lW, self._colsum, self._ml2G, self._I_link, self._K_o, self._B, self._m, p.m_o, p.mu_n, p.mu_t,
+                self._rot)
+
+    def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
+        """x' = (θ', θ'', v', v), compiled (:func:`fliptail_sim.kernels.nonlinear_derivative`; numpy reference:
+        :meth:`accelerations`)."""
+        n = self.n
+        out = np.empty(2 * n + 2)
+        args = (np.asarray(state, dtype=float), np.asarray(tau, dtype=float), *self._kernel_args(),
+                np.empty((n + 1, n + 1)), np.empty(n + 1), out)
+        nonlinear_derivative(*args)
+        return out
+
+    def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
+        """The state after ``duration`` s with τ held, in equal RK4 steps ≤ ``step`` (compiled: ``kernels.nonlinear_rk4``)."""
+        k = rk4_steps(duration, step)
+        if k == 0:
+            return np.array(state, dtype=float)
+        return nonlinear_rk4(np.asarray(state, dtype=float), np.asarray(tau, dtype=float), duration / k, k,
+                             *self._kernel_args())
 
     def head_acceleration(self, th: FloatArray, dth: FloatArray, ddth: FloatArray, v: float) -> float:
         """ẍ_o from the x equation alone with θ'' given (the rectifier (2) of the exact body)."""

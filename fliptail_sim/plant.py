@@ -128,6 +128,10 @@ class BilinearPlant(SecondOrderPlant):
         return bilinear_rk4(np.asarray(state, dtype=float), np.asarray(tau, dtype=float), duration / k, k, self._Jinv_B,
                             self._Jinv_Ko, self._Jinv_Lam, self._mu, self._c, self._C, self._S, self._Q)
 
+    def prepared(self) -> tuple[FloatArray, FloatArray, FloatArray, float, float, FloatArray, FloatArray, FloatArray]:
+        """(J⁻¹B, J⁻¹K_o, J⁻¹Λ, μ, c, C, S, Q): what the compiled kernels take."""
+        return (self._Jinv_B, self._Jinv_Ko, self._Jinv_Lam, self._mu, self._c, self._C, self._S, self._Q)
+
     def accelerations(self, state: FloatArray, tau: FloatArray) -> tuple[FloatArray, float]:
         """(θ'', v') at ``state`` under torques τ, in numpy: the reference the compiled kernels are tested against."""
         n = self.n

@@ -131,3 +131,20 @@ def test_study_writes_table_and_plot(tmp_path):
     assert abs(small.speed_error_pct) < abs(large.speed_error_pct)  # the bilinear design degrades with α
     assert abs(small.speed_error_pct) < 2.0
     assert small.bilinear_speed == pytest.approx(small.designed_speed, rel=1e-3)
+
+
+@pytest.mark.parametrize("n", [2, 5, 12])
+def test_compiled_body_equals_the_numpy_equations(n):
+    """The compiled derivative and RK4 step (kernels.nonlinear_*) compute the numpy equations of the class."""
+    from fliptail_sim.plant import SecondOrderPlant, random_initial_state, rk4_advance
+
+    body = NonlinearFliptail(FliptailParameters(n=n))
+    rng = np.random.default_rng(n)
+    for _ in range(20):
+        x = random_initial_state(n, rng, scale=1.0, v_max=0.5)
+        tau = rng.normal(size=n) * 0.02
+        ref = SecondOrderPlant.derivative(body, x, tau)  # packs the numpy accelerations
+        np.testing.assert_allclose(body.derivative(x, tau), ref, rtol=1e-11, atol=1e-12)
+    x = random_initial_state(n, 0)
+    ref = rk4_advance(lambda s, t: SecondOrderPlant.derivative(body, s, t), x, np.zeros(n), 0.5, 1e-3)
+    np.testing.assert_allclose(body.advance(x, np.zeros(n), 0.5, 1e-3), ref, rtol=1e-11, atol=1e-12)

@@ -54,7 +54,15 @@ class Children:
         self.commands: dict[str, list[str]] = {}
 
     def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
-        p = subprocess.Popen(cmd, env=self.env, start_new_session=True)
+        """Start a child with SIGINT and SIGTERM blocked: a stop that comes while its interpreter still starts stays
+        pending until :mod:`fliptail_sim.ros.start` is ready to take it quietly (a signal mask is inherited through
+        fork and exec; the handlers are not)."""
+        stops = {signal.SIGINT, signal.SIGTERM}
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+        try:
+            p = subprocess.Popen(cmd, env=self.env, start_new_session=True)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
         self.procs[name] = p
         self.commands[name] = cmd
         return p

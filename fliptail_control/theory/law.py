@@ -179,6 +179,10 @@ class EntrainmentLaw:
         self._v_o = gains.v_o
         self.n = gains.n
 
+    def prepared(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(P_J, P_Λ, k_c Bᵀ, R†): the matrices :meth:`torque` uses, for compiled forms of the same law."""
+        return self._PJ, self._PL, self._kBt, self._Rd
+
     def epsilon(self, x: float) -> float:
         """ε(x) = ρ_o + η(ω − x) (15)."""
         return self._rho_o + self._eta * (self._omega - x)

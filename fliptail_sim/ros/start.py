@@ -1,10 +1,12 @@
 """Start a node module so that Ctrl-C or SIGTERM at any moment ends it quietly (``python -m fliptail_sim.ros.start
 MODULE ARGS...``), as ``fliptail up`` starts its nodes.
 
-Importing a node (rclpy, numpy, scipy) takes about a second; a signal in that second would otherwise end the
-child with a KeyboardInterrupt traceback from deep inside an import. Here the signal is only noted while the
-module loads; once it has loaded, a noted signal ends the process with 130 (SIGINT) or 143 (SIGTERM) and no output,
-and otherwise the node's ``main`` runs with Python's usual handlers, under which ``run_node`` shuts down cleanly.
+Starting Python and importing a node (rclpy, numpy, scipy) takes about a second; a signal in that second would
+otherwise end the child with a KeyboardInterrupt traceback from deep inside an import, or from the interpreter's
+own start-up. ``fliptail up`` starts its children with SIGINT and SIGTERM blocked (pending until unblocked);
+here they are unblocked once a handler that only notes them is in place, and noted while the module loads.
+Once it has loaded, a noted signal ends the process with 130 (SIGINT) or 143 (SIGTERM) and no output; otherwise
+the node's ``main`` runs with Python's usual handlers, under which ``run_node`` shuts down cleanly.
 """
 
 from __future__ import annotations
@@ -25,7 +27,9 @@ def main(argv: list[str] | None = None) -> int:
     def note(signum: int, _frame: FrameType | None) -> None:
         noted.append(signum)
 
-    previous = {s: signal.signal(s, note) for s in (signal.SIGINT, signal.SIGTERM)}
+    stops = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, note) for s in stops}
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, stops)  # fliptail up starts its children with them blocked: now noted
     try:
         module = importlib.import_module(args[0])
     finally:

@@ -1,0 +1,65 @@
+"""``fliptail robustness``: the robustness map on an executor (local processes, or a Dask distributed cluster),
+with a progress bar, and its files (cases.csv, heatmap.png, report.md, summary.json)."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from concurrent.futures import Executor, ProcessPoolExecutor
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from fliptail_control.app import output
+from fliptail_control.offline.robustness import StudySettings, heatmap, run_study, settings_dict, summarize, write_csv, write_report
+from fliptail_sim.validation import ConfigError, integer
+
+
+@contextmanager
+def executor_for(scheduler: str | None, workers: int | None) -> Iterator[Executor]:
+    """Local processes by default; with ``scheduler`` (``tcp://HOST:PORT``) a Dask distributed client's executor."""
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ConfigError("--scheduler needs Dask distributed: pip install 'distributed'") from None
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"no Dask scheduler answers at {scheduler}: {exc}") from None
+        try:
+            yield client.get_executor()
+        finally:
+            client.close()
+        return
+    count = integer("--workers", workers if workers is not None else (os.cpu_count() or 1), 1, 1024, ConfigError)
+    with ProcessPoolExecutor(max_workers=count) as ex:
+        yield ex
+
+
+def robustness(out: Path, s: StudySettings, scheduler: str | None = None, workers: int | None = None,
+               floquet: bool = True) -> dict[str, Any]:
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; give a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    with executor_for(scheduler, workers) as ex, output.progress(total=s.loops, desc="robustness", unit="loop") as bar:
+        rows = run_study(s, ex, bar.update)
+    summary = summarize(rows)
+    nominal: dict[str, Any] | None = None
+    if floquet:
+        from fliptail_control.analysis.floquet import floquet as floquet_of
+        from fliptail_control.theory.design import design_amplitude
+        from fliptail_sim.fliptail import FliptailParameters
+        from fliptail_sim.plant import BilinearPlant
+
+        d = design_amplitude(FliptailParameters(), s.target_speed)
+        nominal = {"continuous": floquet_of(d, BilinearPlant(d.model)).summary(),
+                   f"sampled at {1 / s.control_period:g} Hz": floquet_of(d, BilinearPlant(d.model), s.control_period).summary()}
+    write_csv(out / "cases.csv", rows)
+    heatmap(out / "heatmap.png", rows, s)
+    write_report(out / "report.md", summary, s, nominal)
+    doc = {"settings": settings_dict(s), "summary": summary, "nominal_floquet": nominal,
+           "files": [str(out / n) for n in ("cases.csv", "heatmap.png", "report.md", "summary.json")]}
+    (out / "summary.json").write_text(json.dumps(doc, indent=2))
+    return doc

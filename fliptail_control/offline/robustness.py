@@ -1,0 +1,284 @@
+"""The robustness map of the entrained gait (issue 13): the nominal design's law (12) in worlds that are not its
+model, with the speed loop off and on.
+
+Worlds: a grid over μ_n × κ (the heatmaps; μ_t and m_o nominal) and a Monte Carlo draw over μ_n, μ_t, κ and m_o
+together, each factor uniform in its range (defaults: μ_n × 0.5…1.5, μ_t × 0…3, κ and m_o × 0.7…1.3), each case
+from its own seeded random initial state. Every case runs twice, the loop off and on, on the batched kernel
+(:mod:`fliptail_control.offline.batch`); the cases go out in chunks to a ``concurrent.futures`` executor (local
+processes, or a Dask distributed cluster's).
+
+Per run: whether it entrains, the speed error against the target, the frequency shift against the design, the
+worst joint amplitude and phase error against the design in force at the end. **Entrained** means: the run did not
+leave the envelope, and over the last ``check_cycles`` gait cycles (θ_n's upward zero crossings) the period and
+the amplitude of θ_n change by less than ``tolerance`` (relative) from cycle to cycle.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Executor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
+from fliptail_control.offline.batch import simulate_batch
+from fliptail_control.offline.closed_loop import Trajectory
+from fliptail_control.theory.design import Design, design_amplitude
+from fliptail_control.theory.speed_loop import SpeedLoop, design_path
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.plant import BilinearPlant, random_initial_state
+from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer
+
+#: what a world may differ in, and the default ranges of the factor on the nominal value
+FACTORS = ("mu_n", "mu_t", "kappa", "m_o")
+DEFAULT_RANGES: dict[str, tuple[float, float]] = {"mu_n": (0.5, 1.5), "mu_t": (0.0, 3.0), "kappa": (0.7, 1.3),
+                                                  "m_o": (0.7, 1.3)}
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """What a robustness study runs (the nominal design is the package's default unless given)."""
+
+    target_speed: float = 0.3
+    duration: float = 60.0
+    control_period: float = 5e-3
+    grid: tuple[int, int] = (9, 9)  # μ_n × κ points
+    samples: int = 419  # Monte Carlo worlds
+    seed: int = 0
+    ranges: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(DEFAULT_RANGES))
+    tolerance: float = 0.005
+    check_cycles: int = 5
+    chunk: int = 20
+
+    def __post_init__(self) -> None:
+        in_range("target speed", self.target_speed, 0.0, 10.0, "m/s", ConfigError, lo_open=True)
+        in_range("--duration", self.duration, 5.0, 1e4, "s", ConfigError)
+        in_range("control period", self.control_period, 1e-4, 0.1, "s", ConfigError)
+        for k in self.grid:
+            integer("--grid", k, 1, 100, ConfigError)
+        integer("--samples", self.samples, 0, 10**6, ConfigError)
+        integer("--seed", self.seed, 0, 2**31 - 1, ConfigError)
+        for name, pair in self.ranges.items():
+            if name not in FACTORS:
+                raise ConfigError(f"a range names {name}; ranges may be given for {', '.join(FACTORS)}")
+            items = list(pair)
+            if len(items) != 2:
+                raise ConfigError(f"the {name} range must be two factors (low, high), got {items!r}")
+            lo, hi = (in_range(f"the {name} range", x, 0.0, 100.0, "", ConfigError, lo_open=name != "mu_t") for x in items)
+            if lo > hi:
+                raise ConfigError(f"the {name} range must be increasing (low ≤ high), got ({lo:g}, {hi:g})")
+        in_range("--tolerance", self.tolerance, 0.0, 1.0, "", ConfigError, lo_open=True)
+        integer("check cycles", self.check_cycles, 2, 100, ConfigError)
+        integer("--chunk", self.chunk, 1, 10000, ConfigError)
+
+    @property
+    def loops(self) -> int:
+        """How many closed loops the study runs (every case twice: loop off and on)."""
+        return 2 * (self.grid[0] * self.grid[1] + self.samples)
+
+
+@dataclass(frozen=True)
+class Case:
+    kind: str  # "grid" or "monte_carlo"
+    index: int
+    factors: dict[str, float]
+    seed: int
+
+
+def make_cases(s: StudySettings) -> list[Case]:
+    """The grid (μ_n × κ, the others nominal) and then the Monte Carlo draw (numpy's PCG64 from ``seed``)."""
+    cases: list[Case] = []
+    r = {**DEFAULT_RANGES, **s.ranges}
+    for i, fn in enumerate(np.linspace(*r["mu_n"], s.grid[0])):
+        for j, fk in enumerate(np.linspace(*r["kappa"], s.grid[1])):
+            cases.append(Case("grid", i * s.grid[1] + j, {"mu_n": float(fn), "mu_t": 1.0, "kappa": float(fk), "m_o": 1.0},
+                              s.seed + len(cases)))
+    rng = np.random.default_rng(s.seed)
+    for k in range(s.samples):
+        draw = {name: float(rng.uniform(*r[name])) for name in FACTORS}
+        cases.append(Case("monte_carlo", k, draw, s.seed + len(cases)))
+    return cases
+
+
+def world_of(nominal: FliptailParameters, factors: dict[str, float]) -> FliptailParameters:
+    values = {k: getattr(nominal, k) for k in nominal.FIELDS}
+    for name, f in factors.items():
+        values[name] = values[name] * f
+    return FliptailParameters.from_mapping(values)
+
+
+def entrained(tr: Trajectory, n: int, tolerance: float, cycles: int) -> tuple[bool, float]:
+    """The criterion of the module docstring; also the measured gait frequency (rad/s, NaN if none)."""
+    t, q = tr.t, tr.theta[:, n - 1]
+    k = np.nonzero((q[:-1] < 0) & (q[1:] >= 0))[0]
+    if k.size < cycles + 2:
+        return False, math.nan
+    tc = t[k] - q[k] * (t[k + 1] - t[k]) / (q[k + 1] - q[k])
+    periods = np.diff(tc)[-cycles:]
+    amps = np.array([0.5 * np.ptp(q[a : b + 1]) for a, b in zip(k[-cycles - 1 : -1], k[-cycles:], strict=True)])
+    steady = bool(np.all(np.abs(np.diff(periods)) <= tolerance * periods[1:])
+                  and np.all(np.abs(np.diff(amps)) <= tolerance * amps[1:]))
+    return steady, float(2 * math.pi / periods.mean())
+
+
+def _measure(tr: Trajectory, diverged: float | None, final: Design, nominal: Design, s: StudySettings) -> dict[str, Any]:
+    n = nominal.body.n
+    if diverged is not None:
+        return {"entrained": False, "diverged_at_s": diverged, "speed_error_pct": math.nan, "frequency_shift_pct": math.nan,
+                "worst_amplitude_error_pct": math.nan, "worst_phase_error_deg": math.nan, "average_speed": math.nan}
+    ok, omega = entrained(tr, n, s.tolerance, s.check_cycles)
+    osc = final.oscillation
+    row: dict[str, Any] = {"entrained": ok, "diverged_at_s": None}
+    try:
+        prof = steady_profile(tr.t, tr.theta, osc.omega, 10, osc.amplitudes, osc.phases)
+        assert prof.amplitude_error_pct is not None and prof.phase_error_deg is not None
+        v = whole_cycle_mean(tr.t, tr.v, 2 * math.pi / prof.omega, 10)
+        row.update(average_speed=v, speed_error_pct=100 * (v / s.target_speed - 1),
+                   frequency_shift_pct=100 * (prof.omega / nominal.oscillation.omega - 1),
+                   worst_amplitude_error_pct=float(np.max(np.abs(prof.amplitude_error_pct))),
+                   worst_phase_error_deg=float(np.max(np.abs(prof.phase_error_deg))))
+    except FliptailError:
+        row.update(average_speed=math.nan, speed_error_pct=math.nan, frequency_shift_pct=math.nan,
+                   worst_amplitude_error_pct=math.nan, worst_phase_error_deg=math.nan)
+    if not math.isfinite(omega):
+        row["entrained"] = False
+    return row
+
+
+def run_chunk(cases: Sequence[Case], s: StudySettings) -> list[dict[str, Any]]:
+    """Every case of the chunk twice (loop off, loop on) in one batch; picklable, for any executor."""
+    nominal_body = FliptailParameters()
+    d = design_amplitude(nominal_body, s.target_speed)
+    path = design_path(nominal_body, d.alpha, d.eta, d.method, (0.5, 10.0), (min(0.1, d.alpha), max(3.0, d.alpha)))
+    plants, laws, x0s, loops = [], [], [], []
+    for case in cases:
+        plant = BilinearPlant(world_of(nominal_body, case.factors).model())
+        x0 = random_initial_state(nominal_body.n, case.seed)
+        for loop_on in (False, True):
+            plants.append(plant)
+            laws.append(d.law())
+            x0s.append(x0)
+            loops.append(SpeedLoop(path, d, s.target_speed) if loop_on else None)
+    res = simulate_batch(plants, laws, x0s, s.duration, s.control_period, s.control_period, loops)
+    rows = []
+    for k, case in enumerate(cases):
+        for m, loop_on in enumerate((False, True)):
+            b = 2 * k + m
+            loop = loops[b]
+            final = loop.design if loop is not None else d
+            row = {"kind": case.kind, "index": case.index, "speed_loop": loop_on, "seed": case.seed,
+                   **{f"{name}_factor": case.factors[name] for name in FACTORS}}
+            row.update(_measure(res.trajectories[b], res.diverged_at[b], final, d, s))
+            row["v_cmd"] = final.oscillation.v_o
+            rows.append(row)
+    return rows
+
+
+def run_study(s: StudySettings, executor: Executor, progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
+    """All cases, in chunks on ``executor``; rows in case order. ``progress`` hears how many loops each chunk ran."""
+    cases = make_cases(s)
+    chunks = [cases[i : i + s.chunk] for i in range(0, len(cases), s.chunk)]
+    futures = {executor.submit(run_chunk, chunk, s): i for i, chunk in enumerate(chunks)}
+    done: dict[int, list[dict[str, Any]]] = {}
+    for fut in as_completed(futures):
+        i = futures[fut]
+        done[i] = fut.result()
+        if progress is not None:
+            progress(2 * len(chunks[i]))
+    return [row for i in range(len(chunks)) for row in done[i]]
+
+
+# ---------------------------------------------------------------------------- summary and files
+
+def _stats(values: Iterable[float]) -> dict[str, float]:
+    a = np.array([x for x in values if math.isfinite(x)])
+    if a.size == 0:
+        return {"median_abs": math.nan, "p95_abs": math.nan, "max_abs": math.nan, "min": math.nan, "max": math.nan}
+    return {"median_abs": float(np.median(np.abs(a))), "p95_abs": float(np.percentile(np.abs(a), 95)),
+            "max_abs": float(np.max(np.abs(a))), "min": float(a.min()), "max": float(a.max())}
+
+
+def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for loop_on in (False, True):
+        sel = [r for r in rows if r["speed_loop"] == loop_on]
+        out["loop_on" if loop_on else "loop_off"] = {
+            "runs": len(sel), "entrained": sum(1 for r in sel if r["entrained"]),
+            "diverged": sum(1 for r in sel if r["diverged_at_s"] is not None),
+            "speed_error_pct": _stats(r["speed_error_pct"] for r in sel),
+            "frequency_shift_pct": _stats(r["frequency_shift_pct"] for r in sel),
+            "worst_amplitude_error_pct": _stats(r["worst_amplitude_error_pct"] for r in sel),
+            "worst_phase_error_deg": _stats(r["worst_phase_error_deg"] for r in sel)}
+    return out
+
+
+def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0].keys()))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def heatmap(path: Path, rows: Sequence[dict[str, Any]], s: StudySettings) -> None:
+    """Speed error (%) over the μ_n × κ grid, loop off beside loop on, one colour scale."""
+    from fliptail_control.analysis.figures import new_figure, save
+
+    r = {**DEFAULT_RANGES, **s.ranges}
+    nx, ny = s.grid
+    grids = {}
+    for loop_on in (False, True):
+        z = np.full((nx, ny), math.nan)
+        for row in rows:
+            if row["kind"] == "grid" and row["speed_loop"] == loop_on:
+                z[row["index"] // ny, row["index"] % ny] = row["speed_error_pct"]
+        grids[loop_on] = z
+    finite = np.concatenate([g[np.isfinite(g)] for g in grids.values()])
+    lim = float(np.max(np.abs(finite))) if finite.size else 1.0
+    def edges(lo: float, hi: float, count: int) -> tuple[float, float]:  # cells centred on the grid points
+        half = 0.5 * (hi - lo) / (count - 1) if count > 1 else 0.05 * max(abs(lo), 1e-3)
+        return lo - half, hi + half
+
+    fig, axes = new_figure(1, 2, figsize=(11, 4.4))
+    for ax, loop_on in zip(axes[0], (False, True), strict=True):
+        im = ax.imshow(grids[loop_on].T, origin="lower", aspect="auto", cmap="RdBu_r", vmin=-lim, vmax=lim,
+                       extent=(*edges(*r["mu_n"], nx), *edges(*r["kappa"], ny)))
+        ax.set_xlabel("μ_n / nominal")
+        ax.set_ylabel("κ / nominal")
+        ax.set_title(f"speed error, loop {'on' if loop_on else 'off'} [%]")
+        fig.colorbar(im, ax=ax)
+    save(fig, path)
+
+
+def write_report(path: Path, summary: dict[str, Any], s: StudySettings, floquet: dict[str, Any] | None) -> None:
+    lines = ["# Robustness of the entrained gait", "",
+             f"{s.loops} closed loops of {s.duration:g} s (law sampled every {s.control_period * 1e3:g} ms): a "
+             f"{s.grid[0]} × {s.grid[1]} grid over μ_n × κ and {s.samples} Monte Carlo worlds (seed {s.seed}), each "
+             "with the speed loop off and on; target {:.3g} m/s, the nominal design.".format(s.target_speed), "",
+             "Ranges (factor on the nominal value): " + ", ".join(f"{k} {lo:g}…{hi:g}" for k, (lo, hi) in
+                                                                 {**DEFAULT_RANGES, **s.ranges}.items()) + ".",
+             f"Entrained: no divergence, and over the last {s.check_cycles} gait cycles the period and the amplitude "
+             f"of θ_n change by less than {100 * s.tolerance:g} % from cycle to cycle.", "",
+             "| speed loop | runs | entrained | diverged | speed error % median / p95 / max abs | frequency shift % min…max "
+             "| worst amplitude error % p95 | worst phase error deg p95 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for key, label in (("loop_off", "off"), ("loop_on", "on")):
+        m = summary[key]
+        se, fs = m["speed_error_pct"], m["frequency_shift_pct"]
+        lines.append(f"| {label} | {m['runs']} | {m['entrained']} ({100 * m['entrained'] / max(1, m['runs']):.1f} %) | "
+                     f"{m['diverged']} | {se['median_abs']:.3f} / {se['p95_abs']:.3f} / {se['max_abs']:.3f} | "
+                     f"{fs['min']:+.2f}…{fs['max']:+.2f} | {m['worst_amplitude_error_pct']['p95_abs']:.2f} | "
+                     f"{m['worst_phase_error_deg']['p95_abs']:.2f} |")
+    if floquet:
+        lines += ["", "Floquet multipliers of the nominal case (bilinear body): largest non-trivial |μ| "
+                  + ", ".join(f"{v['largest_nontrivial_abs']:.4f} ({k})" for k, v in floquet.items()) + "."]
+    lines += ["", "Files: cases.csv (every run), heatmap.png (speed error over μ_n × κ), summary.json."]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def settings_dict(s: StudySettings) -> dict[str, Any]:
+    return asdict(s)

@@ -1,0 +1,130 @@
+"""Batched closed loops and the robustness map (issue 13): each batch member equals the single run of simulate()
+to 1e-10 (loop off and on, worlds apart from the model), a diverging member is stopped and named while the others
+go on, the entrainment criterion, and `fliptail robustness` on local processes and on a Dask local cluster."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fliptail_control.offline.batch import simulate_batch
+from fliptail_control.offline.closed_loop import Trajectory, simulate
+from fliptail_control.offline.robustness import StudySettings, entrained, make_cases
+from fliptail_control.theory.design import design_amplitude
+from fliptail_control.theory.speed_loop import SpeedLoop, design_path
+from fliptail_sim import BilinearPlant, FliptailParameters
+from fliptail_sim.plant import random_initial_state
+from fliptail_sim.validation import ConfigError
+
+D = design_amplitude(FliptailParameters(), 0.3)
+WORLDS = [FliptailParameters(mu_t=0.03), FliptailParameters(mu_n=0.35, kappa=4.0), FliptailParameters(m_o=0.05)]
+
+
+def _loop() -> SpeedLoop:
+    path = design_path(D.body, D.alpha, D.eta, D.method, (0.5, 10.0), (min(0.1, D.alpha), max(3.0, D.alpha)))
+    return SpeedLoop(path, D, 0.3)
+
+
+def test_each_member_is_the_single_run():
+    plants = [BilinearPlant(w.model()) for w in WORLDS] * 2
+    x0s = [random_initial_state(5, s) for s in range(6)]
+    loops = [None, None, None, _loop(), _loop(), _loop()]
+    res = simulate_batch(plants, [D.law()] * 6, x0s, 40.0, 5e-3, 5e-3, loops)
+    for b in range(6):
+        single = simulate(plants[b], D.law(), x0s[b], 40.0, 5e-3, 5e-3, speed_loop=None if loops[b] is None else _loop())
+        got = res.trajectories[b]
+        assert res.diverged_at[b] is None
+        np.testing.assert_array_equal(got.t, single.t)
+        np.testing.assert_allclose(got.state, single.state, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(got.tau, single.tau, rtol=0, atol=1e-10)
+        assert len(got.loop) == len(single.loop)
+        if single.loop:
+            np.testing.assert_allclose([(e.t, e.v_cmd) for e in got.loop], [(e.t, e.v_cmd) for e in single.loop], rtol=0,
+                                       atol=1e-10)
+    assert len(res.trajectories[3].loop) > 5  # the loops did move the design
+
+
+def test_a_diverging_member_is_stopped_and_named_the_others_go_on():
+    from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw
+
+    g = D.gains()
+    wild = EntrainmentLaw(EntrainmentGains(g.J, g.Lam, g.B, g.v_o, g.k_c, 40.0 * g.rho_o, g.omega, g.eta, g.R_dagger))
+    plant = BilinearPlant(D.model)
+    res = simulate_batch([plant, plant], [wild, D.law()], [random_initial_state(5, 0)] * 2, 20.0)
+    assert res.diverged_at[0] is not None and res.diverged_at[0] < 20.0
+    assert res.diverged_at[1] is None and res.trajectories[1].t[-1] == pytest.approx(20.0)
+
+
+def test_batch_refusals():
+    plant = BilinearPlant(D.model)
+    with pytest.raises(ConfigError, match="as many laws and initial states"):
+        simulate_batch([plant], [], [random_initial_state(5, 0)], 1.0)
+    from fliptail_sim.nonlinear import NonlinearFliptail
+
+    with pytest.raises(ConfigError, match="bilinear body"):
+        simulate_batch([NonlinearFliptail(FliptailParameters())], [D.law()], [random_initial_state(5, 0)], 1.0)
+
+
+def test_the_entrainment_criterion():
+    t = np.arange(0, 30, 5e-3)
+    n = 5
+    steady = np.zeros((t.size, 2 * n + 2))
+    steady[:, n - 1] = np.sin(2 * math.pi * t / 1.2)
+    ok, omega = entrained(Trajectory(t, steady, np.zeros((t.size, n))), n, 0.005, 5)
+    assert ok and omega == pytest.approx(2 * math.pi / 1.2, rel=1e-4)
+    growing = steady.copy()
+    growing[:, n - 1] *= np.exp(0.02 * t)  # 2.4 % more amplitude every cycle
+    assert not entrained(Trajectory(t, growing, np.zeros((t.size, n))), n, 0.005, 5)[0]
+    assert entrained(Trajectory(t, growing, np.zeros((t.size, n))), n, 0.05, 5)[0]  # within a 5 % tolerance
+
+
+def test_cases_cover_the_grid_then_the_draw():
+    s = StudySettings(grid=(3, 2), samples=4, seed=3)
+    cases = make_cases(s)
+    assert [c.kind for c in cases] == ["grid"] * 6 + ["monte_carlo"] * 4
+    assert {(c.factors["mu_n"], c.factors["kappa"]) for c in cases[:6]} == {(a, b) for a in (0.5, 1.0, 1.5) for b in (0.7, 1.3)}
+    for c in cases[6:]:
+        assert 0.5 <= c.factors["mu_n"] <= 1.5 and 0.0 <= c.factors["mu_t"] <= 3.0
+        assert 0.7 <= c.factors["kappa"] <= 1.3 and 0.7 <= c.factors["m_o"] <= 1.3
+    assert s.loops == 20 and StudySettings().loops >= 1000  # the default study: at least 1,000 closed loops
+    with pytest.raises(ConfigError, match="ranges may be given for"):
+        StudySettings(ranges={"mass": (1.0, 2.0)})
+
+
+def _robustness(out, *extra):
+    p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "robustness", "--out", str(out), "--grid", "3", "3",
+                        "--samples", "3", "--duration", "45", "--json", *extra], capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout), list(csv.DictReader((out / "cases.csv").open()))
+
+
+def test_robustness_command_local_and_on_a_dask_cluster(tmp_path):
+    doc, rows = _robustness(tmp_path / "local", "--workers", "2")
+    assert len(rows) == 2 * (9 + 3)
+    for f in ("cases.csv", "heatmap.png", "report.md", "summary.json"):
+        assert (tmp_path / "local" / f).stat().st_size > 200
+    # the nominal world (the grid's centre): entrained; loop off misses by the hold's −0.57 % (README), loop on holds
+    nominal = [r for r in rows if r["kind"] == "grid" and r["index"] == "4"]
+    assert {r["mu_n_factor"] for r in nominal} == {"1.0"} and {r["kappa_factor"] for r in nominal} == {"1.0"}
+    off, on = sorted(nominal, key=lambda r: r["speed_loop"] == "True")
+    assert off["entrained"] == "True" and on["entrained"] == "True"
+    assert float(off["speed_error_pct"]) == pytest.approx(-0.57, abs=0.1)
+    assert abs(float(on["speed_error_pct"])) < 0.1
+    assert doc["summary"]["loop_on"]["runs"] == 12 and doc["nominal_floquet"]["continuous"]["largest_nontrivial_abs"] < 1
+    assert "| off | 12 |" in (tmp_path / "local" / "report.md").read_text()
+    # the same study on a Dask local cluster (distributed's client executor): the same rows
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        _, dask_rows = _robustness(tmp_path / "dask", "--scheduler", cluster.scheduler_address, "--no-floquet")
+    assert dask_rows == rows
+    p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "robustness", "--out", str(tmp_path / "x"),
+                        "--scheduler", "tcp://127.0.0.1:9", "--samples", "1", "--grid", "1", "1"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "no Dask scheduler answers at tcp://127.0.0.1:9" in p.stderr
