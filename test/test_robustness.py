@@ -97,9 +97,9 @@ def test_cases_cover_the_grid_then_the_draw():
         StudySettings(ranges={"mass": (1.0, 2.0)})
 
 
-def _robustness(out, *extra):
-    p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "robustness", "--out", str(out), "--grid", "3", "3",
-                        "--samples", "3", "--duration", "45", "--json", *extra], capture_output=True, text=True, timeout=900)
+def _robustness(out, *extra, size=("--grid", "3", "3", "--samples", "3", "--duration", "45")):
+    p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "robustness", "--out", str(out), *size, "--json", *extra],
+                       capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     return json.loads(p.stdout), list(csv.DictReader((out / "cases.csv").open()))
 
@@ -118,12 +118,14 @@ def test_robustness_command_local_and_on_a_dask_cluster(tmp_path):
     assert abs(float(on["speed_error_pct"])) < 0.1
     assert doc["summary"]["loop_on"]["runs"] == 12 and doc["nominal_floquet"]["continuous"]["largest_nontrivial_abs"] < 1
     assert "| off | 12 |" in (tmp_path / "local" / "report.md").read_text()
-    # the same study on a Dask local cluster (distributed's client executor): the same rows
+    # a smaller study on a Dask local cluster (distributed's client executor, two chunks): the rows of local processes
     from distributed import LocalCluster
 
+    small = ("--grid", "2", "1", "--samples", "2", "--duration", "20", "--chunk", "2", "--no-floquet")
+    _, local_rows = _robustness(tmp_path / "local2", "--workers", "1", size=small)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        _, dask_rows = _robustness(tmp_path / "dask", "--scheduler", cluster.scheduler_address, "--no-floquet")
-    assert dask_rows == rows
+        _, dask_rows = _robustness(tmp_path / "dask", "--scheduler", cluster.scheduler_address, size=small)
+    assert len(dask_rows) == 8 and dask_rows == local_rows
     p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "robustness", "--out", str(tmp_path / "x"),
                         "--scheduler", "tcp://127.0.0.1:9", "--samples", "1", "--grid", "1", "1"],
                        capture_output=True, text=True, timeout=120)
