@@ -90,7 +90,7 @@ def cmd_design(a: argparse.Namespace) -> int:
 
 def floquet_of(d: Any, a: argparse.Namespace) -> list[dict[str, Any]]:
     """The Floquet multipliers of the design's law on the body: the continuous law and, with --floquet-rate, sampled."""
-    from fliptail_control.analysis.floquet import floquet
+    from fliptail_control.theory.floquet import floquet
     from fliptail_sim.nonlinear import NonlinearFliptail
     from fliptail_sim.plant import BilinearPlant
 

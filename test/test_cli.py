@@ -75,7 +75,7 @@ def test_every_option_of_every_command_has_help_and_the_json_quiet_contract():
     import argparse
 
     top, commands = _parsers()
-    assert len(commands) == 10  # design paper simulate study analyze reproduce record up set-speed status
+    assert len(commands) == 11  # design paper simulate study robustness analyze reproduce record up set-speed status
     assert all((act.help or '').strip() for act in top._actions)
     missing = [(name, act.option_strings or act.dest) for name, q in commands.items() for act in q._actions
                if not isinstance(act, argparse._HelpAction) and not (act.help or "").strip()]
@@ -114,7 +114,7 @@ def test_json_contract_of_every_command(tmp_path):
         (("simulate", "--duration", "0.5"), 2),
         (("study", "--alphas", "0.27", "--duration", "15", "--out", str(tmp_path / "study")), 0),
         (("study", "--alphas", "-1"), 2),
-        (("analyze", str(tmp_path / "bag")), 0),
+        (("analyze", str(tmp_path / "bag"), "--out", str(tmp_path / "an")), 0),
         (("analyze", str(tmp_path)), 2),
         (("paper", "--out", str(tmp_path / "paper"), "--links", "1"), 2),
         (("record", str(tmp_path / "exists")), 2),
@@ -131,6 +131,9 @@ def test_json_contract_of_every_command(tmp_path):
         doc = _one_document(p)
         if status == 0:
             assert "error" not in doc, (args, doc)
+        if args[0] == "analyze" and status == 0:  # one segment (no target change): Figs. 3-5, no Fig. 8 of a set point
+            made = sorted(p.name for p in (tmp_path / "an").iterdir())
+            assert {"fig3.png", "fig4.png", "fig5.png", "analysis.json"} <= set(made) and "fig8.png" not in made, made
         if args[0] == "study" and status == 0:
             assert "| α rad |" in p.stderr and doc["study"]  # the table for people on stderr, the data on stdout
 

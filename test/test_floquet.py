@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from fliptail_control.analysis.floquet import floquet
 from fliptail_control.offline.closed_loop import simulate
 from fliptail_control.theory.design import design_amplitude
+from fliptail_control.theory.floquet import floquet
 from fliptail_sim import BilinearPlant, FliptailParameters
 from fliptail_sim.nonlinear import NonlinearFliptail
 

@@ -119,7 +119,7 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
 
     from fliptail_control.runs.run_analysis import load_run
 
-    duration = 200.0  # lockstep runs at several times real time: room for the CLI calls and the new design's settling
+    duration = 120.0  # lockstep runs at several times real time: room for the CLI calls and the new design's settling
     up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--json", "--duration", str(duration),
                             "--no-offline"])
     err: list[str] = []
@@ -136,6 +136,20 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
     assert procs.status()["design"]["target_speed"] == pytest.approx(0.3)  # the old target stays in force
     bad = procs.cli("set-speed", "nan")
     assert bad.returncode == 2 and "speed" in bad.stderr and "Traceback" not in bad.stderr
+    # /diagnostics (DiagnosticArray, about 1 Hz) from the three nodes, as fliptail status reads it: the designer's entry
+    # says WARN after the refused request; every entry names its node and carries the process's instance
+    end = time.monotonic() + 30
+    while True:
+        diag = procs.status().get("diagnostics") or {}
+        des = diag.get("fliptail: designer") or {}
+        if (des.get("level") == "WARN" and {"fliptail: simulator", "fliptail: controller"} <= set(diag)) or time.monotonic() > end:
+            break
+        time.sleep(0.5)
+    assert {"fliptail: simulator", "fliptail: controller", "fliptail: designer"} <= set(diag), diag.keys()
+    assert des["level"] == "WARN" and "requests refused" in des["message"], des
+    assert diag["fliptail: simulator"]["level"] == "OK", diag["fliptail: simulator"]
+    assert all(e["values"].get("instance") for e in diag.values()), diag
+    assert diag["fliptail: controller"]["values"]["v_o"] == pytest.approx(0.3)
     ok = _run_as_printed(cli_line, "0.2")
     assert ok.returncode == 0, ok.stderr
     design = json.loads(ok.stdout)["design"]

@@ -127,6 +127,11 @@ def test_study_writes_table_and_plot(tmp_path):
     res = write_study(tmp_path, rows)
     assert "| 0.27 |" in res["table"] and "| 1.07 |" in res["table"]
     assert (tmp_path / "study.png").stat().st_size > 5000
+    from fliptail_control.offline.study import plot_study
+
+    lines = {ln["label"]: ln for ln in plot_study(rows, tmp_path / "again.png")["axes"][0]["lines"]}
+    # the bilinear body swims the designed v_o: the design line must be drawn over it, dashed, or it is hidden
+    assert lines["designed v_o"]["zorder"] > lines["bilinear body"]["zorder"] and lines["designed v_o"]["linestyle"] == "--"
     small, large = rows
     assert abs(small.speed_error_pct) < abs(large.speed_error_pct)  # the bilinear design degrades with α
     assert abs(small.speed_error_pct) < 2.0

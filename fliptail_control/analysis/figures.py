@@ -16,6 +16,7 @@ class AxisInfo(TypedDict):
     xlabel: str
     ylabel: str
     covered_points: int  # plotted data points (of lines) hidden under the axis's legend, in the saved layout
+    lines: list[dict[str, Any]]  # every labelled line: label, zorder, linestyle (what is drawn over what)
 
 
 class FigureInfo(TypedDict):
@@ -62,7 +63,10 @@ def save(fig: Any, path: Path, dpi: int = 110) -> FigureInfo:
     fig.tight_layout()
     fig.canvas.draw()
     axes: list[AxisInfo] = [{"title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
-                             "covered_points": _covered_points(ax)} for ax in fig.axes]
+                             "covered_points": _covered_points(ax),
+                             "lines": [{"label": ln.get_label(), "zorder": ln.get_zorder(), "linestyle": ln.get_linestyle()}
+                                       for ln in ax.get_lines() if not ln.get_label().startswith("_")]}
+                            for ax in fig.axes]
     fig.savefig(path, dpi=dpi)
     pyplot().close(fig)
     return {"path": str(path), "axes": axes}

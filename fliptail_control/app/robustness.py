@@ -48,8 +48,8 @@ def robustness(out: Path, s: StudySettings, scheduler: str | None = None, worker
     summary = summarize(rows)
     nominal: dict[str, Any] | None = None
     if floquet:
-        from fliptail_control.analysis.floquet import floquet as floquet_of
         from fliptail_control.theory.design import design_amplitude
+        from fliptail_control.theory.floquet import floquet as floquet_of
         from fliptail_sim.fliptail import FliptailParameters
         from fliptail_sim.plant import BilinearPlant
 

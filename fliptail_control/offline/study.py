@@ -16,7 +16,7 @@ from typing import TypedDict
 
 import numpy as np
 
-from fliptail_control.analysis.figures import new_figure, save
+from fliptail_control.analysis.figures import FigureInfo, new_figure, save
 from fliptail_control.analysis.steady_state import (
     fit_harmonic,
     mean_speed_from_position,
@@ -179,7 +179,7 @@ def format_table(rows: list[StudyRow]) -> str:
     return "\n".join(lines)
 
 
-def plot_study(rows: list[StudyRow], path: Path) -> Path:
+def plot_study(rows: list[StudyRow], path: Path) -> FigureInfo:
     a = [r.alpha for r in rows]
     fig, grid = new_figure(1, 3, figsize=(13, 4))
     axes = grid[0]
@@ -205,8 +205,7 @@ def plot_study(rows: list[StudyRow], path: Path) -> Path:
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.suptitle("Large-amplitude study (Section V.D, μ_t = 0): the bilinear design on the nonlinear body")
-    save(fig, path)
-    return path
+    return save(fig, path)
 
 
 class StudyFiles(TypedDict):
