@@ -151,6 +151,10 @@ class NonlinearFliptail(SecondOrderPlant):
         qdd = np.linalg.solve(M, rhs)
         return qdd[1:], float(qdd[0])
 
+    def prepared(self) -> tuple[Any, ...]:
+        """(l_o W, its column sums, m_o l_o² WᵀW, I_link, K_o, B, m, m_o, μ_n, μ_t, μ_n l_o²/3): what the kernels take."""
+        return self._kernel_args()
+
     def _kernel_args(self) -> tuple[Any, ...]:
         p = self.params
         return (self._lW, self._colsum, self._ml2G, self._I_link, self._K_o, self._B, self._m, p.m_o, p.mu_n, p.mu_t,

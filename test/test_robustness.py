@@ -1,6 +1,7 @@
 """Batched closed loops and the robustness map (issue 13): each batch member equals the single run of simulate()
-to 1e-10 (loop off and on, worlds apart from the model), a diverging member is stopped and named while the others
-go on, the entrainment criterion, and `fliptail robustness` on local processes and on a Dask local cluster."""
+to 1e-10 (loop off and on, worlds apart from the model, bilinear and nonlinear bodies in one batch), a diverging
+member is stopped and named while the others go on, the entrainment criterion, and `fliptail robustness` on local
+processes and on a Dask local cluster."""
 
 from __future__ import annotations
 
@@ -61,14 +62,36 @@ def test_a_diverging_member_is_stopped_and_named_the_others_go_on():
     assert res.diverged_at[1] is None and res.trajectories[1].t[-1] == pytest.approx(20.0)
 
 
+def test_nonlinear_members_beside_bilinear_ones_are_their_single_runs():
+    from fliptail_sim.nonlinear import NonlinearFliptail
+
+    plants = [NonlinearFliptail(FliptailParameters(mu_t=0.0)), BilinearPlant(D.model), NonlinearFliptail(WORLDS[1])]
+    x0s = [random_initial_state(5, s) for s in (7, 8, 9)]
+    loops = [None, None, _loop()]
+    res = simulate_batch(plants, [D.law()] * 3, x0s, 10.0, 5e-3, 5e-3, loops)
+    for b in range(3):
+        single = simulate(plants[b], D.law(), x0s[b], 10.0, 5e-3, 5e-3, speed_loop=None if loops[b] is None else _loop())
+        # the compiled law rounds apart from numpy's by ~1e-16; on the exact body at this amplitude the transient
+        # amplifies that to ~1e-10 after 17 s, so the comparison runs 10 s (to 1e-10 relative: rates reach 15 rad/s)
+        np.testing.assert_allclose(res.trajectories[b].state, single.state, rtol=1e-10, atol=1e-10)
+        assert len(res.trajectories[b].loop) == len(single.loop)
+
+
 def test_batch_refusals():
     plant = BilinearPlant(D.model)
     with pytest.raises(ConfigError, match="as many laws and initial states"):
         simulate_batch([plant], [], [random_initial_state(5, 0)], 1.0)
-    from fliptail_sim.nonlinear import NonlinearFliptail
 
-    with pytest.raises(ConfigError, match="bilinear body"):
-        simulate_batch([NonlinearFliptail(FliptailParameters())], [D.law()], [random_initial_state(5, 0)], 1.0)
+    class Other(BilinearPlant):
+        pass
+
+    from fliptail_sim.plant import SecondOrderPlant
+
+    odd = SecondOrderPlant()
+    odd.n = 5
+    with pytest.raises(ConfigError, match="drives BilinearPlant and NonlinearFliptail members, not SecondOrderPlant"):
+        simulate_batch([odd], [D.law()], [random_initial_state(5, 0)], 1.0)
+    assert isinstance(Other(D.model), BilinearPlant)  # a subclass of a known body is that body
 
 
 def test_the_entrainment_criterion():

@@ -250,6 +250,9 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
         stopping["sig"] = signum
         raise KeyboardInterrupt
 
+    # Ctrl-C is ours whatever the parent left us: a SIGINT inherited as ignored or blocked would never reach us
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     old = signal.signal(signal.SIGTERM, on_term)
     code = 0
     mon: Monitor | None = None

@@ -1,4 +1,4 @@
-"""Batched closed loops: N bilinear worlds under N gain sets of law (12), sampled and held as on the graph, from N
+"""Batched closed loops: N worlds (bilinear or nonlinear bodies) under N gain sets of law (12), sampled and held as on the graph, from N
 initial states, stepped together by one compiled kernel (numba, one thread per member).
 
 Each member computes what :func:`~fliptail_control.offline.closed_loop.simulate` computes for it: at every control
@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -26,8 +27,9 @@ from fliptail_control.offline.closed_loop import LoopEvent, Trajectory
 from fliptail_control.theory.law import EntrainmentLaw
 from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim import wire
-from fliptail_sim.kernels import bilinear_derivative
-from fliptail_sim.plant import BilinearPlant, rk4_steps
+from fliptail_sim.kernels import bilinear_derivative, nonlinear_derivative
+from fliptail_sim.nonlinear import NonlinearFliptail
+from fliptail_sim.plant import BilinearPlant, Plant, rk4_steps
 from fliptail_sim.stepping import Envelope
 from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, positive
 
@@ -58,9 +60,21 @@ def _law_torque(x: FloatArray, n: int, PJ: FloatArray, PL: FloatArray, kBt: Floa
 
 
 @njit(cache=True)
+def _derivative(kind: int, x: FloatArray, tau: FloatArray, JB: FloatArray, JK: FloatArray, JL: FloatArray, mu: float,
+                c: float, C: FloatArray, S: FloatArray, Q: FloatArray, lW: FloatArray, colsum: FloatArray, ml2G: FloatArray,
+                K_o: FloatArray, B: FloatArray, nl: FloatArray, M: FloatArray, rhs: FloatArray, out: FloatArray) -> None:
+    """x' of the member's body: 0 the bilinear model (1)-(2), 1 the exact fliptail (nl = I_link, m, m_o, μ_n, μ_t, rot)."""
+    if kind == 0:
+        bilinear_derivative(x, tau, JB, JK, JL, mu, c, C, S, Q, out)
+    else:
+        nonlinear_derivative(x, tau, lW, colsum, ml2G, nl[0], K_o, B, nl[1], nl[2], nl[3], nl[4], nl[5], M, rhs, out)
+
+
+@njit(cache=True)
 def _member(k0: int, k1: int, states: FloatArray, taus: FloatArray, h: float, sub: int, PJ: FloatArray, PL: FloatArray,
-            kBt: FloatArray, Rd: FloatArray, scal: FloatArray, JB: FloatArray, JK: FloatArray, JL: FloatArray, mu: float,
-            c: float, C: FloatArray, S: FloatArray, Q: FloatArray, env: FloatArray) -> int:
+            kBt: FloatArray, Rd: FloatArray, scal: FloatArray, kind: int, JB: FloatArray, JK: FloatArray, JL: FloatArray,
+            mu: float, c: float, C: FloatArray, S: FloatArray, Q: FloatArray, lW: FloatArray, colsum: FloatArray,
+            ml2G: FloatArray, K_o: FloatArray, B: FloatArray, nl: FloatArray, env: FloatArray) -> int:
     """Control instants k0 ≤ k < k1 of one member: τ_k from states[k], states[k+1]. Returns the index of the first
     state outside the envelope, or -1."""
     m = states.shape[1]
@@ -73,6 +87,8 @@ def _member(k0: int, k1: int, states: FloatArray, taus: FloatArray, h: float, su
     y = np.empty(m)
     x = np.empty(m)
     tau = np.empty(n)
+    M = np.empty((n + 1, n + 1))
+    rhs = np.empty(n + 1)
     for k in range(k0, k1):
         for i in range(m):
             x[i] = states[k, i]
@@ -80,16 +96,16 @@ def _member(k0: int, k1: int, states: FloatArray, taus: FloatArray, h: float, su
         for i in range(n):
             taus[k, i] = tau[i]
         for _ in range(sub):
-            bilinear_derivative(x, tau, JB, JK, JL, mu, c, C, S, Q, k1v)
+            _derivative(kind, x, tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, k1v)
             for i in range(m):
                 y[i] = x[i] + 0.5 * hs * k1v[i]
-            bilinear_derivative(y, tau, JB, JK, JL, mu, c, C, S, Q, k2v)
+            _derivative(kind, y, tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, k2v)
             for i in range(m):
                 y[i] = x[i] + 0.5 * hs * k2v[i]
-            bilinear_derivative(y, tau, JB, JK, JL, mu, c, C, S, Q, k3v)
+            _derivative(kind, y, tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, k3v)
             for i in range(m):
                 y[i] = x[i] + hs * k3v[i]
-            bilinear_derivative(y, tau, JB, JK, JL, mu, c, C, S, Q, k4v)
+            _derivative(kind, y, tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, k4v)
             for i in range(m):
                 x[i] = x[i] + (hs / 6.0) * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
         inside = True
@@ -107,13 +123,35 @@ def _member(k0: int, k1: int, states: FloatArray, taus: FloatArray, h: float, su
 
 @njit(cache=True, parallel=True)
 def _batch(k0: np.ndarray, k1: np.ndarray, states: FloatArray, taus: FloatArray, h: float, sub: int, PJ: FloatArray,
-           PL: FloatArray, kBt: FloatArray, Rd: FloatArray, scal: FloatArray, JB: FloatArray, JK: FloatArray, JL: FloatArray,
-           mu: FloatArray, c: FloatArray, C: FloatArray, S: FloatArray, Q: FloatArray, env: FloatArray,
-           active: np.ndarray, out: np.ndarray) -> None:
+           PL: FloatArray, kBt: FloatArray, Rd: FloatArray, scal: FloatArray, kind: np.ndarray, JB: FloatArray,
+           JK: FloatArray, JL: FloatArray, mu: FloatArray, c: FloatArray, C: FloatArray, S: FloatArray, Q: FloatArray,
+           lW: FloatArray, colsum: FloatArray, ml2G: FloatArray, K_o: FloatArray, B: FloatArray, nl: FloatArray,
+           env: FloatArray, active: np.ndarray, out: np.ndarray) -> None:
     for b in prange(states.shape[0]):
         if active[b]:
-            out[b] = _member(k0[b], k1[b], states[b], taus[b], h, sub, PJ[b], PL[b], kBt[b], Rd[b], scal[b],
-                             JB[b], JK[b], JL[b], mu[b], c[b], C[b], S[b], Q[b], env)
+            out[b] = _member(k0[b], k1[b], states[b], taus[b], h, sub, PJ[b], PL[b], kBt[b], Rd[b], scal[b], kind[b],
+                             JB[b], JK[b], JL[b], mu[b], c[b], C[b], S[b], Q[b], lW[b], colsum[b], ml2G[b], K_o[b], B[b],
+                             nl[b], env)
+
+
+def _plant_arrays(plants: Sequence[Plant], n: int) -> tuple[np.ndarray, ...]:
+    """Each member's body for the kernel: its kind, the bilinear pack and the nonlinear pack (zeros for the other)."""
+    count = len(plants)
+    kind = np.zeros(count, dtype=np.int64)
+    JB, JK, JL, C, S, Q, lW, ml2G, K_o, B = (np.zeros((count, n, n)) for _ in range(10))
+    mu, c = np.zeros(count), np.zeros(count)
+    colsum, nl = np.zeros((count, n)), np.zeros((count, 6))
+    for b, p in enumerate(plants):
+        if isinstance(p, BilinearPlant):
+            JB[b], JK[b], JL[b], mu[b], c[b], C[b], S[b], Q[b] = p.prepared()
+        elif isinstance(p, NonlinearFliptail):
+            kind[b] = 1
+            lw, cs, g, i_link, ko, bb, m, m_o, mu_n, mu_t, rot = p.prepared()
+            lW[b], colsum[b], ml2G[b], K_o[b], B[b] = lw, cs, g, ko, bb
+            nl[b] = (i_link, m, m_o, mu_n, mu_t, rot)
+        else:
+            raise ConfigError(f"the batched kernel drives BilinearPlant and NonlinearFliptail members, not {type(p).__name__}")
+    return kind, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl
 
 
 @dataclass
@@ -130,10 +168,10 @@ def _law_arrays(law: EntrainmentLaw) -> tuple[FloatArray, FloatArray, FloatArray
     return PJ, PL, kBt, Rd, np.array([g.rho_o, g.omega, g.eta, g.v_o])
 
 
-def simulate_batch(plants: Sequence[BilinearPlant], laws: Sequence[EntrainmentLaw], states0: Sequence[FloatArray],
+def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], states0: Sequence[FloatArray],
                    duration: float, control_period: float = 5e-3, plant_step: float = 5e-3,
                    speed_loops: Sequence[SpeedLoop | None] | None = None, envelope: Envelope | None = None) -> BatchResult:
-    """N closed loops at once (bilinear plants, law (12) sampled every ``control_period``); see the module."""
+    """N closed loops at once (bilinear or nonlinear bodies, law (12) sampled every ``control_period``); see the module."""
     count = len(plants)
     if not (len(laws) == count == len(states0)) or count == 0:
         raise ConfigError(f"a batch needs as many laws and initial states as plants (got {count} plants, {len(laws)} laws, "
@@ -147,8 +185,6 @@ def simulate_batch(plants: Sequence[BilinearPlant], laws: Sequence[EntrainmentLa
     n = plants[0].n
     if any(p.n != n for p in plants) or any(law.n != n for law in laws):
         raise ConfigError("every member of a batch must have the same number of links")
-    if any(not isinstance(p, BilinearPlant) for p in plants):
-        raise ConfigError("the batched kernel drives the bilinear body; run the nonlinear one with simulate()")
     period_ns = round(control_period * 1e9)
     steps = round(duration / control_period)
     if steps < 1:
@@ -171,10 +207,7 @@ def simulate_batch(plants: Sequence[BilinearPlant], laws: Sequence[EntrainmentLa
 
     for b, law in enumerate(laws):
         set_law(b, law)
-    prep = [p.prepared() for p in plants]
-    JB, JK, JL = (np.stack([q[i] for q in prep]) for i in range(3))
-    mu, c = (np.array([q[i] for q in prep]) for i in (3, 4))
-    C, S, Q = (np.stack([q[i] for q in prep]) for i in (5, 6, 7))
+    body = _plant_arrays(plants, n)
     env_arr = np.array([env.theta_max, env.dtheta_max, env.speed_max])
     events: list[list[LoopEvent]] = [[] for _ in range(count)]
     at = np.zeros(count, dtype=np.int64)  # the next control instant of each member
@@ -212,8 +245,8 @@ def simulate_batch(plants: Sequence[BilinearPlant], laws: Sequence[EntrainmentLa
         active = np.array([b in live for b in range(count)])
         out[:] = RUNNING
         # each member runs to its own next update; the samples in between only accumulate in its regulator
-        _batch(at, k1, states, taus, control_period, sub, PJ, PL, kBt, Rd, scal, JB,
-               JK, JL, mu, c, C, S, Q, env_arr, active, out)
+        args: tuple[Any, ...] = (at, k1, states, taus, control_period, sub, PJ, PL, kBt, Rd, scal, *body, env_arr, active, out)
+        _batch(*args)
         for b in live:
             if out[b] != RUNNING:
                 stopped[b] = int(out[b])
@@ -234,7 +267,7 @@ def simulate_batch(plants: Sequence[BilinearPlant], laws: Sequence[EntrainmentLa
     return BatchResult(trajectories, diverged)
 
 
-def simulate_fast(plant: BilinearPlant, law: EntrainmentLaw, state0: FloatArray, duration: float,
+def simulate_fast(plant: Plant, law: EntrainmentLaw, state0: FloatArray, duration: float,
                   control_period: float = 5e-3, plant_step: float = 5e-3, speed_loop: SpeedLoop | None = None,
                   envelope: Envelope | None = None) -> Trajectory:
     """One closed loop on the compiled kernel (a batch of one); raises DivergenceError as simulate does."""

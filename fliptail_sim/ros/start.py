@@ -28,13 +28,14 @@ def main(argv: list[str] | None = None) -> int:
         noted.append(signum)
 
     stops = (signal.SIGINT, signal.SIGTERM)
-    previous = {s: signal.signal(s, note) for s in stops}
+    for s in stops:
+        signal.signal(s, note)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, stops)  # fliptail up starts its children with them blocked: now noted
     try:
         module = importlib.import_module(args[0])
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    finally:  # Python's usual handlers, whatever the parent left (an inherited "ignore" would make Ctrl-C do nothing)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if noted:
         return 128 + noted[0]
     sys.argv = [args[0], *args[1:]]
