@@ -146,6 +146,10 @@ class _Output:
             self._mid_line = False
 
 
+#: wall seconds a Ctrl-C or SIGTERM may take to end ``up``: the children's stop (at most ~25 s) and the teardown
+STOP_DEADLINE = 40.0
+
+
 def live_text(started: bool, t: float, v: float, average: float, target: float | None) -> str | None:
     """The live line; none before the simulator's first status, and no NaN for what is not known yet."""
     if not started:
@@ -393,12 +397,23 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
             print("\nfliptail up: interrupted; stopping every node", file=sys.stderr)
         code = 130 if stopping["sig"] is None else 143
     finally:
+        import threading
+
+        def leave() -> None:
+            sys.stderr.flush()
+            os._exit(code)
+
+        deadline = threading.Timer(STOP_DEADLINE, leave)  # a stop must end: should the teardown block, leave
+        deadline.daemon = True
+        if code in (130, 143):
+            deadline.start()
         children.stop(order=STOP_ORDER)
         shutil.rmtree(tmp, ignore_errors=True)
         signal.signal(signal.SIGTERM, old)
         if mon is not None:
             mon.close()
         rclpy.try_shutdown(context=context)
+        deadline.cancel()
     return code
 
 
