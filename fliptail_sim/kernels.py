@@ -1,4 +1,4 @@
-"""Compiled inner loops (numba): the bilinear body (1)-(2) and its fixed-step RK4.
+"""Compiled inner loops (numba): the bilinear body (1)-(2), the exact fliptail, and one fixed-step RK4 driver for both.
 
 The numpy forms in :mod:`fliptail_sim.plant` are the reference; these compute the same
 expressions in the same order, element by element, without a Python call per operation (a
@@ -65,26 +65,10 @@ def bilinear_derivative(x: FloatArray, tau: FloatArray, JB: FloatArray, JK: Floa
 def bilinear_rk4(x0: FloatArray, tau: FloatArray, h: float, steps: int, JB: FloatArray, JK: FloatArray, JL: FloatArray, mu: float,
                  c: float, C: FloatArray, S: FloatArray, Q: FloatArray) -> FloatArray:
     """``steps`` classical RK4 steps of length h with τ held (zero-order hold); returns the new state."""
-    m = x0.shape[0]
     x = x0.copy()
-    k1 = np.empty(m)
-    k2 = np.empty(m)
-    k3 = np.empty(m)
-    k4 = np.empty(m)
-    y = np.empty(m)
-    for _ in range(steps):
-        bilinear_derivative(x, tau, JB, JK, JL, mu, c, C, S, Q, k1)
-        for i in range(m):
-            y[i] = x[i] + 0.5 * h * k1[i]
-        bilinear_derivative(y, tau, JB, JK, JL, mu, c, C, S, Q, k2)
-        for i in range(m):
-            y[i] = x[i] + 0.5 * h * k2[i]
-        bilinear_derivative(y, tau, JB, JK, JL, mu, c, C, S, Q, k3)
-        for i in range(m):
-            y[i] = x[i] + h * k3[i]
-        bilinear_derivative(y, tau, JB, JK, JL, mu, c, C, S, Q, k4)
-        for i in range(m):
-            x[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    e2 = np.empty((0, 0))
+    e1 = np.empty(0)
+    rk4_held(0, x, tau, h, steps, JB, JK, JL, mu, c, C, S, Q, e2, e1, e2, e2, e2, e1, e2, e1, np.empty((5, x.shape[0])))
     return x
 
 
@@ -93,7 +77,9 @@ def nonlinear_derivative(x: FloatArray, tau: FloatArray, lW: FloatArray, colsum:
                          K_o: FloatArray, B: FloatArray, m: float, m_o: float, mu_n: float, mu_t: float, rot: float,
                          M: FloatArray, rhs: FloatArray, out: FloatArray) -> None:
     """x' of the exact fliptail (:mod:`fliptail_sim.nonlinear`, the same expressions as its numpy
-    ``accelerations``) into ``out``; ``M`` (n+1 x n+1) and ``rhs`` (n+1) are work arrays."""
+    ``accelerations``, except that the mass matrix takes cos(θ_i − θ_k) as cos θ_i cos θ_k + sin θ_i sin θ_k from
+    the sines and cosines it has, and the solve is a Cholesky: equal to rounding) into ``out``; ``M`` (n+1 x n+1) and
+    ``rhs`` (n+1) are work arrays."""
     n = tau.shape[0]
     v = x[2 * n]
     c = np.empty(n)
@@ -134,18 +120,47 @@ def nonlinear_derivative(x: FloatArray, tau: FloatArray, lW: FloatArray, colsum:
         ko = 0.0
         bt = 0.0
         for k in range(n):
-            M[i + 1, k + 1] = ml2G[i, k] * math.cos(x[i] - x[k]) + (I_link if i == k else 0.0)
+            M[i + 1, k + 1] = ml2G[i, k] * (c[i] * c[k] + s[i] * s[k]) + (I_link if i == k else 0.0)
             g0 += lW[k, i] * fx[k]
             g1 += lW[k, i] * fy[k]
             ko += K_o[i, k] * x[k]
             bt += B[i, k] * tau[k]
         rhs[i + 1] = s[i] * g0 + c[i] * g1 - rot * x[n + i] - ko + bt
-    qdd = np.linalg.solve(M, rhs)
+    spd_solve(M, rhs)
     for i in range(n):
         out[i] = x[n + i]
-        out[n + i] = qdd[i + 1]
-    out[2 * n] = qdd[0]
+        out[n + i] = rhs[i + 1]
+    out[2 * n] = rhs[0]
     out[2 * n + 1] = v
+
+
+@njit(cache=True)
+def spd_solve(A: FloatArray, b: FloatArray) -> None:
+    """Solve A z = b for a symmetric positive definite A (the mass matrix) by Cholesky, in place: A's lower
+    triangle becomes L (A = L Lᵀ), b becomes z. No allocation and no LAPACK call: for the 6 x 6 mass matrix of
+    five links this is several times cheaper than ``np.linalg.solve``."""
+    n = b.shape[0]
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= A[j, k] * A[j, k]
+        d = math.sqrt(d)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            a = A[i, j]
+            for k in range(j):
+                a -= A[i, k] * A[j, k]
+            A[i, j] = a / d
+    for i in range(n):
+        a = b[i]
+        for k in range(i):
+            a -= A[i, k] * b[k]
+        b[i] = a / A[i, i]
+    for i in range(n - 1, -1, -1):
+        a = b[i]
+        for k in range(i + 1, n):
+            a -= A[k, i] * b[k]
+        b[i] = a / A[i, i]
 
 
 @njit(cache=True)
@@ -153,27 +168,60 @@ def nonlinear_rk4(x0: FloatArray, tau: FloatArray, h: float, steps: int, lW: Flo
                   I_link: float, K_o: FloatArray, B: FloatArray, m: float, m_o: float, mu_n: float, mu_t: float,
                   rot: float) -> FloatArray:
     """``steps`` RK4 steps of the exact fliptail with τ held; returns the new state."""
-    mm = x0.shape[0]
     n = tau.shape[0]
-    M = np.empty((n + 1, n + 1))
-    rhs = np.empty(n + 1)
     x = x0.copy()
-    k1 = np.empty(mm)
-    k2 = np.empty(mm)
-    k3 = np.empty(mm)
-    k4 = np.empty(mm)
-    y = np.empty(mm)
-    for _ in range(steps):
-        nonlinear_derivative(x, tau, lW, colsum, ml2G, I_link, K_o, B, m, m_o, mu_n, mu_t, rot, M, rhs, k1)
-        for i in range(mm):
-            y[i] = x[i] + 0.5 * h * k1[i]
-        nonlinear_derivative(y, tau, lW, colsum, ml2G, I_link, K_o, B, m, m_o, mu_n, mu_t, rot, M, rhs, k2)
-        for i in range(mm):
-            y[i] = x[i] + 0.5 * h * k2[i]
-        nonlinear_derivative(y, tau, lW, colsum, ml2G, I_link, K_o, B, m, m_o, mu_n, mu_t, rot, M, rhs, k3)
-        for i in range(mm):
-            y[i] = x[i] + h * k3[i]
-        nonlinear_derivative(y, tau, lW, colsum, ml2G, I_link, K_o, B, m, m_o, mu_n, mu_t, rot, M, rhs, k4)
-        for i in range(mm):
-            x[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    e2 = np.empty((0, 0))
+    nl = np.array([I_link, m, m_o, mu_n, mu_t, rot])
+    rk4_held(1, x, tau, h, steps, e2, e2, e2, 0.0, 0.0, e2, e2, e2, lW, colsum, ml2G, K_o, B, nl, np.empty((n + 1, n + 1)),
+             np.empty(n + 1), np.empty((5, x.shape[0])))
     return x
+
+
+@njit(cache=True)
+def body_derivative(kind: int, x: FloatArray, tau: FloatArray, JB: FloatArray, JK: FloatArray, JL: FloatArray, mu: float,
+                    c: float, C: FloatArray, S: FloatArray, Q: FloatArray, lW: FloatArray, colsum: FloatArray,
+                    ml2G: FloatArray, K_o: FloatArray, B: FloatArray, nl: FloatArray, M: FloatArray, rhs: FloatArray,
+                    out: FloatArray) -> None:
+    """x' of either body into ``out``: ``kind`` 0 the bilinear model (1)-(2) (JB ... Q), 1 the exact fliptail
+    (lW ... B and nl = (I_link, m, m_o, μ_n, μ_t, rot); M, rhs its work arrays). The other body's arguments are unused."""
+    if kind == 0:
+        bilinear_derivative(x, tau, JB, JK, JL, mu, c, C, S, Q, out)
+    else:
+        nonlinear_derivative(x, tau, lW, colsum, ml2G, nl[0], K_o, B, nl[1], nl[2], nl[3], nl[4], nl[5], M, rhs, out)
+
+
+@njit(cache=True)
+def rk4_held(kind: int, x: FloatArray, tau: FloatArray, h: float, steps: int, JB: FloatArray, JK: FloatArray, JL: FloatArray,
+             mu: float, c: float, C: FloatArray, S: FloatArray, Q: FloatArray, lW: FloatArray, colsum: FloatArray,
+             ml2G: FloatArray, K_o: FloatArray, B: FloatArray, nl: FloatArray, M: FloatArray, rhs: FloatArray,
+             wk: FloatArray) -> None:
+    """``steps`` classical RK4 steps of length h of the body ``kind`` (see :func:`body_derivative`) with τ held,
+    advancing ``x`` in place; ``wk`` (5, 2n+2) holds the stages. The one RK4 driver of every compiled loop: the
+    simulator's step, the offline loop and the batch all run these operations in this order."""
+    m = x.shape[0]
+    for _ in range(steps):
+        body_derivative(kind, x, tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, wk[0])
+        for i in range(m):
+            wk[4, i] = x[i] + 0.5 * h * wk[0, i]
+        body_derivative(kind, wk[4], tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, wk[1])
+        for i in range(m):
+            wk[4, i] = x[i] + 0.5 * h * wk[1, i]
+        body_derivative(kind, wk[4], tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, wk[2])
+        for i in range(m):
+            wk[4, i] = x[i] + h * wk[2, i]
+        body_derivative(kind, wk[4], tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, wk[3])
+        for i in range(m):
+            x[i] = x[i] + (h / 6.0) * (wk[0, i] + 2.0 * wk[1, i] + 2.0 * wk[2, i] + wk[3, i])
+
+
+@njit(cache=True)
+def inside_envelope(x: FloatArray, n: int, env: FloatArray) -> bool:
+    """Envelope.inside (:mod:`fliptail_sim.stepping`) compiled, env = (θ_max, θ'_max, v_max): |θ_i| ≤ env[0],
+    |θ'_i| ≤ env[1], |v| ≤ env[2], x_o finite (NaN fails every test)."""
+    ok = True
+    for i in range(n):
+        if not (abs(x[i]) <= env[0]) or not (abs(x[n + i]) <= env[1]):
+            ok = False
+    if not (abs(x[2 * n]) <= env[2]) or not (abs(x[2 * n + 1]) < np.inf):
+        ok = False
+    return ok

@@ -89,3 +89,57 @@ def test_stiffness_compensation_term(body):
     v = d.oscillation.v_o
     expected = law.epsilon(0.0) * 0 - d.k_c * d.model.B @ d.model.B.T @ th
     np.testing.assert_allclose(law.input(th, dth, v), expected, atol=1e-15)
+
+
+@pytest.mark.parametrize("body_kind", ["bilinear", "nonlinear"])
+def test_compiled_loop_is_the_python_loop_bit_for_bit(body, body_kind):
+    """simulate() runs law (12) on the compiled kernel between events (a scheduled law, a target change, a speed-loop
+    update, a progress tick); its Python loop calls law.torque and plant.advance once per period. Both must give the
+    same numbers to the last bit, with every event kind in one run and chunk edges off the progress grid."""
+    from fliptail_control.theory.design import design_amplitude
+    from fliptail_control.theory.speed_loop import SpeedLoop, design_path
+    from fliptail_sim import FliptailParameters
+    from fliptail_sim.nonlinear import NonlinearFliptail
+
+    d = design_amplitude(body, 0.3)
+    d2 = design_amplitude(body, 0.25)
+    world = FliptailParameters(mu_n=0.6)
+    plant = BilinearPlant(world.model()) if body_kind == "bilinear" else NonlinearFliptail(world)
+
+    def loop() -> SpeedLoop:
+        path = design_path(d.body, d.alpha, d.eta, d.method, (0.5, 10.0), (0.1, 3.0))
+        return SpeedLoop(path, d, 0.3)
+
+    runs = []
+    for reference in (False, True):
+        ticks: list[float] = []
+        tr = simulate(plant, d.law(), random_initial_state(5, 3), 30.0, 4e-3, 2e-3, schedule=[(7.0013, d2.law())],
+                      speed_loop=loop(), targets=[(12.5, 0.27), (21.0, 0.29)], progress=ticks.append, reference=reference)
+        runs.append((tr, ticks))
+    (fast, ticks_fast), (ref, ticks_ref) = runs
+    np.testing.assert_array_equal(fast.t, ref.t)
+    np.testing.assert_array_equal(fast.state, ref.state)
+    np.testing.assert_array_equal(fast.tau, ref.tau)
+    assert fast.loop == ref.loop and len(ref.loop) > 3
+    assert ticks_fast == ticks_ref
+
+
+def test_compiled_loop_stops_where_the_python_loop_stops(design):
+    """A law that drives the body out of the envelope: the same DivergenceError (time and what left) both ways."""
+    from fliptail_control.theory.law import EntrainmentGains
+    from fliptail_sim.validation import DivergenceError
+
+    g = design.gains()
+    wild = EntrainmentLaw(EntrainmentGains(g.J, g.Lam, g.B, g.v_o, g.k_c, 40.0 * g.rho_o, g.omega, g.eta, g.R_dagger))
+    messages = []
+    for reference in (False, True):
+        with pytest.raises(DivergenceError) as err:
+            simulate(BilinearPlant(design.model), wild, random_initial_state(5, 0), 20.0, 5e-3, 5e-3, reference=reference)
+        messages.append(str(err.value))
+    assert messages[0] == messages[1] and "left the envelope" in messages[0]
+
+
+def test_law_refuses_a_state_of_the_wrong_size(design):
+    law = design.law()
+    with pytest.raises(ValueError, match="5 joints needs θ and θ' of 5 entries"):
+        law.torque(np.zeros(4), np.zeros(5), 0.1)

@@ -1,5 +1,6 @@
-"""Batched closed loops and the robustness map (issue 13): each batch member equals the single run of simulate()
-to 1e-10 (loop off and on, worlds apart from the model, bilinear and nonlinear bodies in one batch), a diverging
+"""Batched closed loops and the robustness map (issue 13): each batch member equals the single run of simulate()'s
+Python loop (law.torque and plant.advance once per control period), bit for bit (loop off and on, worlds apart
+from the model, bilinear and nonlinear bodies in one batch, members in SIMD lanes, a coarser record), a diverging
 member is stopped and named while the others go on, the entrainment criterion, and `fliptail robustness` on local
 processes and on a Dask local cluster."""
 
@@ -21,7 +22,8 @@ from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.speed_loop import SpeedLoop, design_path
 from fliptail_sim import BilinearPlant, FliptailParameters
 from fliptail_sim.plant import random_initial_state
-from fliptail_sim.validation import ConfigError
+from fliptail_sim.stepping import Envelope
+from fliptail_sim.validation import ConfigError, DivergenceError
 
 D = design_amplitude(FliptailParameters(), 0.3)
 WORLDS = [FliptailParameters(mu_t=0.03), FliptailParameters(mu_n=0.35, kappa=4.0), FliptailParameters(m_o=0.05)]
@@ -38,16 +40,14 @@ def test_each_member_is_the_single_run():
     loops = [None, None, None, _loop(), _loop(), _loop()]
     res = simulate_batch(plants, [D.law()] * 6, x0s, 40.0, 5e-3, 5e-3, loops)
     for b in range(6):
-        single = simulate(plants[b], D.law(), x0s[b], 40.0, 5e-3, 5e-3, speed_loop=None if loops[b] is None else _loop())
+        single = simulate(plants[b], D.law(), x0s[b], 40.0, 5e-3, 5e-3, speed_loop=None if loops[b] is None else _loop(),
+                          reference=True)
         got = res.trajectories[b]
         assert res.diverged_at[b] is None
         np.testing.assert_array_equal(got.t, single.t)
-        np.testing.assert_allclose(got.state, single.state, rtol=0, atol=1e-10)
-        np.testing.assert_allclose(got.tau, single.tau, rtol=0, atol=1e-10)
-        assert len(got.loop) == len(single.loop)
-        if single.loop:
-            np.testing.assert_allclose([(e.t, e.v_cmd) for e in got.loop], [(e.t, e.v_cmd) for e in single.loop], rtol=0,
-                                       atol=1e-10)
+        np.testing.assert_array_equal(got.state, single.state)
+        np.testing.assert_array_equal(got.tau, single.tau)
+        assert got.loop == single.loop
     assert len(res.trajectories[3].loop) > 5  # the loops did move the design
 
 
@@ -70,11 +70,10 @@ def test_nonlinear_members_beside_bilinear_ones_are_their_single_runs():
     loops = [None, None, _loop()]
     res = simulate_batch(plants, [D.law()] * 3, x0s, 10.0, 5e-3, 5e-3, loops)
     for b in range(3):
-        single = simulate(plants[b], D.law(), x0s[b], 10.0, 5e-3, 5e-3, speed_loop=None if loops[b] is None else _loop())
-        # the compiled law rounds apart from numpy's by ~1e-16; on the exact body at this amplitude the transient
-        # amplifies that to ~1e-10 after 17 s, so the comparison runs 10 s (to 1e-10 relative: rates reach 15 rad/s)
-        np.testing.assert_allclose(res.trajectories[b].state, single.state, rtol=1e-10, atol=1e-10)
-        assert len(res.trajectories[b].loop) == len(single.loop)
+        single = simulate(plants[b], D.law(), x0s[b], 10.0, 5e-3, 5e-3, speed_loop=None if loops[b] is None else _loop(),
+                          reference=True)
+        np.testing.assert_array_equal(res.trajectories[b].state, single.state)
+        assert res.trajectories[b].loop == single.loop
 
 
 def test_batch_refusals():
@@ -92,6 +91,52 @@ def test_batch_refusals():
     with pytest.raises(ConfigError, match="drives BilinearPlant and NonlinearFliptail members, not SecondOrderPlant"):
         simulate_batch([odd], [D.law()], [random_initial_state(5, 0)], 1.0)
     assert isinstance(Other(D.model), BilinearPlant)  # a subclass of a known body is that body
+
+
+def test_many_bilinear_members_in_lanes_and_a_coarser_record():
+    """Nineteen bilinear members (two full SIMD blocks of 8 and a padded one), one of them leaving the envelope, two
+    with the speed loop (those run alone between their updates), recorded every 4th instant: every member is its
+    single Python-loop run at the recorded instants, bit for bit; the diverged member ends with the state that left."""
+    from fliptail_control.offline.lanes import LANES
+    from fliptail_control.theory.law import EntrainmentGains, EntrainmentLaw
+
+    assert 2 * LANES < 19 < 3 * LANES
+    g = D.gains()
+    wild = EntrainmentLaw(EntrainmentGains(g.J, g.Lam, g.B, g.v_o, g.k_c, 40.0 * g.rho_o, g.omega, g.eta, g.R_dagger))
+    worlds = [BilinearPlant(FliptailParameters(mu_n=0.3 + 0.02 * k, kappa=4.0 + 0.1 * k).model()) for k in range(19)]
+    laws = [wild if k == 5 else D.law() for k in range(19)]
+    x0s = [random_initial_state(5, 20 + k) for k in range(19)]
+    loops = [_loop() if k in (3, 11) else None for k in range(19)]
+    res = simulate_batch(worlds, laws, x0s, 12.0, 5e-3, 5e-3, loops, record_every=4)
+    for b in range(19):
+        got = res.trajectories[b]
+        if b == 5:
+            with pytest.raises(DivergenceError) as err:
+                simulate(worlds[b], laws[b], x0s[b], 12.0, 5e-3, 5e-3, reference=True)
+            at = float(str(err.value).split("t = ")[1].split(" s")[0])
+            assert res.diverged_at[b] == pytest.approx(at, abs=5e-5)
+            assert got.t[-1] == res.diverged_at[b] and not Envelope().inside(got.state[-1], 5)
+            stop = round(at / 5e-3)
+            inside_records = (stop - 1) // 4 + 1  # the recorded instants before the one that left
+            single = simulate(worlds[b], laws[b], x0s[b], 4 * 5e-3 * (inside_records - 1), 5e-3, 5e-3, reference=True)
+            np.testing.assert_array_equal(got.state[:inside_records], single.state[::4])
+            assert got.t.size == inside_records + 1
+            continue
+        single = simulate(worlds[b], laws[b], x0s[b], 12.0, 5e-3, 5e-3, speed_loop=None if loops[b] is None else _loop(),
+                          reference=True)
+        assert res.diverged_at[b] is None
+        np.testing.assert_array_equal(got.t, single.t[::4])
+        np.testing.assert_array_equal(got.state, single.state[::4])
+        np.testing.assert_array_equal(got.tau[:-1], single.tau[:-1:4])
+        assert got.loop == single.loop
+    assert len(res.trajectories[3].loop) > 1
+
+
+def test_record_every_must_divide_the_run():
+    with pytest.raises(ConfigError, match="record_every = 7 does not divide the 200 control periods"):
+        simulate_batch([BilinearPlant(D.model)], [D.law()], [random_initial_state(5, 0)], 1.0, record_every=7)
+    with pytest.raises(ConfigError, match="record_every"):
+        simulate_batch([BilinearPlant(D.model)], [D.law()], [random_initial_state(5, 0)], 1.0, record_every=0)
 
 
 def test_the_entrainment_criterion():

@@ -23,115 +23,96 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from fliptail_control.offline.closed_loop import LoopEvent, Trajectory
-from fliptail_control.theory.law import EntrainmentLaw
+from fliptail_control.offline.lanes import LANES, run_blocks
+from fliptail_control.offline.trajectory import LoopEvent, Trajectory
+from fliptail_control.theory.law import EntrainmentLaw, law_torque
 from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim import wire
-from fliptail_sim.kernels import bilinear_derivative, nonlinear_derivative
+from fliptail_sim.kernels import inside_envelope, rk4_held
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, Plant, rk4_steps
 from fliptail_sim.stepping import Envelope
-from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, positive
+from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, integer, positive
 
 #: members whose state left the envelope are stopped and reported, not raised (a map over many worlds goes on)
 RUNNING = -1
 
 
 @njit(cache=True)
-def _law_torque(x: FloatArray, n: int, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, Rd: FloatArray, rho_o: float,
-                omega: float, eta: float, v_o: float, out: FloatArray) -> None:
-    """τ of (12) at x, as EntrainmentLaw.torque: ε(‖R†θ'‖) P_J θ' + (v − v_o) P_Λ θ − k_c Bᵀ θ, ε of (15)."""
-    r0 = 0.0
-    r1 = 0.0
-    for j in range(n):
-        r0 += Rd[0, j] * x[n + j]
-        r1 += Rd[1, j] * x[n + j]
-    eps = rho_o + eta * (omega - math.sqrt(r0 * r0 + r1 * r1))
-    v = x[2 * n]
-    for i in range(n):
-        a = 0.0
-        b = 0.0
-        c = 0.0
-        for j in range(n):
-            a += PJ[i, j] * x[n + j]
-            b += PL[i, j] * x[j]
-            c += kBt[i, j] * x[j]
-        out[i] = eps * a + (v - v_o) * b - c
-
-
-@njit(cache=True)
-def _derivative(kind: int, x: FloatArray, tau: FloatArray, JB: FloatArray, JK: FloatArray, JL: FloatArray, mu: float,
-                c: float, C: FloatArray, S: FloatArray, Q: FloatArray, lW: FloatArray, colsum: FloatArray, ml2G: FloatArray,
-                K_o: FloatArray, B: FloatArray, nl: FloatArray, M: FloatArray, rhs: FloatArray, out: FloatArray) -> None:
-    """x' of the member's body: 0 the bilinear model (1)-(2), 1 the exact fliptail (nl = I_link, m, m_o, μ_n, μ_t, rot)."""
-    if kind == 0:
-        bilinear_derivative(x, tau, JB, JK, JL, mu, c, C, S, Q, out)
-    else:
-        nonlinear_derivative(x, tau, lW, colsum, ml2G, nl[0], K_o, B, nl[1], nl[2], nl[3], nl[4], nl[5], M, rhs, out)
-
-
-@njit(cache=True)
-def _member(k0: int, k1: int, states: FloatArray, taus: FloatArray, h: float, sub: int, PJ: FloatArray, PL: FloatArray,
-            kBt: FloatArray, Rd: FloatArray, scal: FloatArray, kind: int, JB: FloatArray, JK: FloatArray, JL: FloatArray,
-            mu: float, c: float, C: FloatArray, S: FloatArray, Q: FloatArray, lW: FloatArray, colsum: FloatArray,
-            ml2G: FloatArray, K_o: FloatArray, B: FloatArray, nl: FloatArray, env: FloatArray) -> int:
-    """Control instants k0 ≤ k < k1 of one member: τ_k from states[k], states[k+1]. Returns the index of the first
-    state outside the envelope, or -1."""
-    m = states.shape[1]
+def _member(k0: int, k1: int, cur: FloatArray, states: FloatArray, taus: FloatArray, vs: FloatArray, every: int, h: float,
+            sub: int, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, Rd: FloatArray, scal: FloatArray, kind: int,
+            JB: FloatArray, JK: FloatArray, JL: FloatArray, mu: float, c: float, C: FloatArray, S: FloatArray,
+            Q: FloatArray, lW: FloatArray, colsum: FloatArray, ml2G: FloatArray, K_o: FloatArray, B: FloatArray,
+            nl: FloatArray, env: FloatArray) -> int:
+    """Control instants k0 ≤ k < k1 of one member from its state ``cur`` at k0 (left holding the state at k1, or the
+    first state outside the envelope): τ_k of (12), then RK4 with τ_k held. Instants k that are multiples of
+    ``every`` go to states[k // every] and taus[k // every]; v at every instant to ``vs`` when it is not empty (the
+    speed loop's samples). Returns the index of the first state outside the envelope, or -1."""
+    m = cur.shape[0]
     n = taus.shape[1]
     hs = h / sub
-    k1v = np.empty(m)
-    k2v = np.empty(m)
-    k3v = np.empty(m)
-    k4v = np.empty(m)
-    y = np.empty(m)
-    x = np.empty(m)
+    x = cur.copy()
     tau = np.empty(n)
     M = np.empty((n + 1, n + 1))
     rhs = np.empty(n + 1)
+    wk = np.empty((5, m))
+    keep_v = vs.shape[0] > 0
+    bad = -1
     for k in range(k0, k1):
+        law_torque(x, PJ, PL, kBt, Rd, scal[0], scal[1], scal[2], scal[3], tau)
+        if k % every == 0:
+            for i in range(m):
+                states[k // every, i] = x[i]
+            for i in range(n):
+                taus[k // every, i] = tau[i]
+        rk4_held(kind, x, tau, hs, sub, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, wk)
+        if keep_v:
+            vs[k + 1] = x[2 * n]
+        if not inside_envelope(x, n, env):
+            bad = k + 1
+            break
+    last = k1 if bad < 0 else bad
+    if last % every == 0:
         for i in range(m):
-            x[i] = states[k, i]
-        _law_torque(x, n, PJ, PL, kBt, Rd, scal[0], scal[1], scal[2], scal[3], tau)
-        for i in range(n):
-            taus[k, i] = tau[i]
-        for _ in range(sub):
-            _derivative(kind, x, tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, k1v)
-            for i in range(m):
-                y[i] = x[i] + 0.5 * hs * k1v[i]
-            _derivative(kind, y, tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, k2v)
-            for i in range(m):
-                y[i] = x[i] + 0.5 * hs * k2v[i]
-            _derivative(kind, y, tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, k3v)
-            for i in range(m):
-                y[i] = x[i] + hs * k3v[i]
-            _derivative(kind, y, tau, JB, JK, JL, mu, c, C, S, Q, lW, colsum, ml2G, K_o, B, nl, M, rhs, k4v)
-            for i in range(m):
-                x[i] = x[i] + (hs / 6.0) * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
-        inside = True
-        for i in range(n):
-            if not (abs(x[i]) <= env[0]) or not (abs(x[n + i]) <= env[1]):
-                inside = False
-        if not (abs(x[2 * n]) <= env[2]) or not (abs(x[2 * n + 1]) < np.inf):
-            inside = False
-        for i in range(m):
-            states[k + 1, i] = x[i]
-        if not inside:
-            return k + 1
-    return -1
+            states[last // every, i] = x[i]
+    for i in range(m):
+        cur[i] = x[i]
+    return bad
 
 
 @njit(cache=True, parallel=True)
-def _batch(k0: np.ndarray, k1: np.ndarray, states: FloatArray, taus: FloatArray, h: float, sub: int, PJ: FloatArray,
-           PL: FloatArray, kBt: FloatArray, Rd: FloatArray, scal: FloatArray, kind: np.ndarray, JB: FloatArray,
-           JK: FloatArray, JL: FloatArray, mu: FloatArray, c: FloatArray, C: FloatArray, S: FloatArray, Q: FloatArray,
-           lW: FloatArray, colsum: FloatArray, ml2G: FloatArray, K_o: FloatArray, B: FloatArray, nl: FloatArray,
-           env: FloatArray, active: np.ndarray, out: np.ndarray) -> None:
+def _batch(k0: np.ndarray, k1: np.ndarray, cur: FloatArray, states: FloatArray, taus: FloatArray, vs: FloatArray,
+           vrow: np.ndarray, every: int, h: float, sub: int, PJ: FloatArray, PL: FloatArray, kBt: FloatArray,
+           Rd: FloatArray, scal: FloatArray, kind: np.ndarray, JB: FloatArray, JK: FloatArray, JL: FloatArray,
+           mu: FloatArray, c: FloatArray, C: FloatArray, S: FloatArray, Q: FloatArray, lW: FloatArray, colsum: FloatArray,
+           ml2G: FloatArray, K_o: FloatArray, B: FloatArray, nl: FloatArray, env: FloatArray, active: np.ndarray,
+           out: np.ndarray) -> None:
+    """The active members one by one, a thread per member (``vrow[b]``: the member's row of ``vs``, or -1)."""
+    none = np.empty(0)
     for b in prange(states.shape[0]):
         if active[b]:
-            out[b] = _member(k0[b], k1[b], states[b], taus[b], h, sub, PJ[b], PL[b], kBt[b], Rd[b], scal[b], kind[b],
-                             JB[b], JK[b], JL[b], mu[b], c[b], C[b], S[b], Q[b], lW[b], colsum[b], ml2G[b], K_o[b], B[b],
-                             nl[b], env)
+            v_b = vs[vrow[b]] if vrow[b] >= 0 else none
+            out[b] = _member(k0[b], k1[b], cur[b], states[b], taus[b], v_b, every, h, sub, PJ[b], PL[b], kBt[b], Rd[b],
+                             scal[b], kind[b], JB[b], JK[b], JL[b], mu[b], c[b], C[b], S[b], Q[b], lW[b], colsum[b],
+                             ml2G[b], K_o[b], B[b], nl[b], env)
+
+
+def _lane_blocks(bilinear: list[int], at: np.ndarray, k1: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """Blocks of LANES bilinear members with the same instants (the last block of a group filled with its last
+    member), and the members left to run alone (a group of one)."""
+    groups: dict[tuple[int, int], list[int]] = {}
+    for b in bilinear:
+        groups.setdefault((int(at[b]), int(k1[b])), []).append(b)
+    rows: list[list[int]] = []
+    alone: list[int] = []
+    for members in groups.values():
+        if len(members) < 2:
+            alone += members
+            continue
+        for i in range(0, len(members), LANES):
+            row = members[i : i + LANES]
+            rows.append(row + [row[-1]] * (LANES - len(row)))
+    return np.array(rows, dtype=np.int64).reshape(len(rows), LANES), alone
 
 
 def _plant_arrays(plants: Sequence[Plant], n: int) -> tuple[np.ndarray, ...]:
@@ -164,14 +145,18 @@ class BatchResult:
 
 def _law_arrays(law: EntrainmentLaw) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     PJ, PL, kBt, Rd = law.prepared()
-    g = law.gains
-    return PJ, PL, kBt, Rd, np.array([g.rho_o, g.omega, g.eta, g.v_o])
+    return PJ, PL, kBt, Rd, law.scalars()
 
 
 def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], states0: Sequence[FloatArray],
                    duration: float, control_period: float = 5e-3, plant_step: float = 5e-3,
-                   speed_loops: Sequence[SpeedLoop | None] | None = None, envelope: Envelope | None = None) -> BatchResult:
-    """N closed loops at once (bilinear or nonlinear bodies, law (12) sampled every ``control_period``); see the module."""
+                   speed_loops: Sequence[SpeedLoop | None] | None = None, envelope: Envelope | None = None,
+                   record_every: int = 1) -> BatchResult:
+    """N closed loops at once (bilinear or nonlinear bodies, law (12) sampled every ``control_period``); see the module.
+
+    ``record_every``: the trajectories keep every k-th control instant (each member still runs, and its speed loop
+    still samples, every instant). A map over a thousand 60 s loops at 1 kHz would otherwise write 8 GB; at 10 ms it
+    writes 0.8 GB, and on a virtual machine first touching memory costs as much as the arithmetic."""
     count = len(plants)
     if not (len(laws) == count == len(states0)) or count == 0:
         raise ConfigError(f"a batch needs as many laws and initial states as plants (got {count} plants, {len(laws)} laws, "
@@ -189,16 +174,28 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     steps = round(duration / control_period)
     if steps < 1:
         raise ConfigError(f"duration {duration:g} s is shorter than one control period ({control_period:g} s)")
+    every = integer("record_every", record_every, 1, steps, ConfigError)
+    if steps % every:
+        raise ConfigError(f"record_every = {every} does not divide the {steps} control periods of the run: choose a "
+                          f"divisor, or a duration that is a whole number of {every} control periods")
+    records = steps // every
     sub = rk4_steps(control_period, plant_step)
     m = 2 * n + 2
     ts = np.array([wire.seconds(k * period_ns) for k in range(steps + 1)])
-    states = np.zeros((count, steps + 1, m))
+    cur = np.empty((count, m))
     for b, x0 in enumerate(states0):
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (m,):
             raise ConfigError(f"initial state {b} must have 2n+2 = {m} entries, got {x0.shape}")
-        states[b, 0] = x0
-    taus = np.zeros((count, steps + 1, n))
+        cur[b] = x0
+    states = np.empty((count, records + 1, m))
+    states[:, 0] = cur
+    taus = np.empty((count, records + 1, n))
+    vrow = np.full(count, -1, dtype=np.int64)
+    with_loop = [b for b in range(count) if loops[b] is not None]
+    vrow[with_loop] = np.arange(len(with_loop))
+    vs = np.empty((len(with_loop), steps + 1))
+    vs[:, 0] = cur[with_loop, 2 * n]
     PJ, PL, kBt, Rd, scal = (np.zeros((count, n, n)), np.zeros((count, n, n)), np.zeros((count, n, n)),
                              np.zeros((count, 2, n)), np.zeros((count, 4)))
 
@@ -208,6 +205,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     for b, law in enumerate(laws):
         set_law(b, law)
     body = _plant_arrays(plants, n)
+    kind, JB, JK, JL, mu, c, C, S, Q = body[:9]
     env_arr = np.array([env.theta_max, env.dtheta_max, env.speed_max])
     events: list[list[LoopEvent]] = [[] for _ in range(count)]
     at = np.zeros(count, dtype=np.int64)  # the next control instant of each member
@@ -220,7 +218,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
         if loop is None:
             return
         updates = loop.updates
-        changed = loop.observe(float(ts[k]), float(states[b, k, 2 * n]))
+        changed = loop.observe(float(ts[k]), float(vs[vrow[b], k]))
         if changed is not None:
             set_law(b, changed.law())
         if changed is not None or loop.updates > updates:
@@ -241,39 +239,119 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
         live = [b for b in range(count) if stopped[b] is None and at[b] < steps]
         if not live:
             break
-        k1 = np.array([due(b) if b in live else 0 for b in range(count)], dtype=np.int64)
-        active = np.array([b in live for b in range(count)])
+        k1 = np.zeros(count, dtype=np.int64)
+        for b in live:
+            k1[b] = due(b)
         out[:] = RUNNING
-        # each member runs to its own next update; the samples in between only accumulate in its regulator
-        args: tuple[Any, ...] = (at, k1, states, taus, control_period, sub, PJ, PL, kBt, Rd, scal, *body, env_arr, active, out)
-        _batch(*args)
+        # each member runs to its own next update; the samples in between only accumulate in its regulator. Bilinear
+        # members that share their instants run in SIMD lanes, the others one by one
+        blocks, alone = _lane_blocks([b for b in live if kind[b] == 0], at, k1)
+        if blocks.size:
+            q0 = at[blocks[:, 0]].copy()
+            q1 = k1[blocks[:, 0]].copy()
+            run_blocks(q0, q1, blocks, cur, states, taus, vs, vrow, every, control_period, sub, PJ, PL, kBt, Rd, scal, JB,
+                       JK, JL, mu, c, C, S, Q, env_arr, out)
+        active = np.zeros(count, dtype=np.bool_)
+        active[alone + [b for b in live if kind[b] != 0]] = True
+        if active.any():
+            args: tuple[Any, ...] = (at, k1, cur, states, taus, vs, vrow, every, control_period, sub, PJ, PL, kBt, Rd,
+                                     scal, *body, env_arr, active, out)
+            _batch(*args)
         for b in live:
             if out[b] != RUNNING:
                 stopped[b] = int(out[b])
                 continue
-            for k in range(int(at[b]) + 1, int(k1[b])):
-                observe(b, k)
+            if loops[b] is not None:
+                for k in range(int(at[b]) + 1, int(k1[b])):
+                    observe(b, k)
             at[b] = k1[b]
             if at[b] < steps:
                 observe(b, int(at[b]))
     trajectories, diverged = [], []
+    t_rec = ts[::every]
     for b in range(count):
         end = stopped[b]
-        last = steps if end is None else end
-        tau_b = taus[b, : last + 1].copy()
-        tau_b[last] = tau_b[last - 1] if last > 0 else tau_b[last]
-        trajectories.append(Trajectory(ts[: last + 1].copy(), states[b, : last + 1].copy(), tau_b, events[b]))
+        if end is None:
+            # views of the batch's arrays: no copy of what may be gigabytes; the last instant has no torque of its own
+            taus[b, records] = taus[b, records - 1] if records > 0 else taus[b, records]
+            trajectories.append(Trajectory(t_rec, states[b], taus[b], events[b]))
+        else:
+            # up to the last recorded instant, then the state that left the envelope
+            r = end // every
+            t_b = np.append(t_rec[: r + 1], ts[end]) if end % every else t_rec[: r + 1]
+            x_b = np.vstack((states[b, : r + 1], cur[b])) if end % every else states[b, : r + 1]
+            tau_b = np.vstack((taus[b, : r + 1], taus[b, r])) if end % every else taus[b, : r + 1].copy()
+            if not end % every:
+                tau_b[r] = tau_b[r - 1] if r > 0 else tau_b[r]
+            trajectories.append(Trajectory(t_b, x_b, tau_b, events[b]))
         diverged.append(None if end is None else float(ts[end]))
     return BatchResult(trajectories, diverged)
 
 
-def simulate_fast(plant: Plant, law: EntrainmentLaw, state0: FloatArray, duration: float,
-                  control_period: float = 5e-3, plant_step: float = 5e-3, speed_loop: SpeedLoop | None = None,
-                  envelope: Envelope | None = None) -> Trajectory:
-    """One closed loop on the compiled kernel (a batch of one); raises DivergenceError as simulate does."""
-    res = simulate_batch([plant], [law], [state0], duration, control_period, plant_step, [speed_loop], envelope)
-    tr = res.trajectories[0]
-    if res.diverged_at[0] is not None:
-        env = envelope or Envelope()
-        raise DivergenceError(f"at t = {res.diverged_at[0]:.4f} s {env.violation(tr.state[-1], plant.n)}")
-    return tr
+def compiled(plant: Plant, laws: Sequence[EntrainmentLaw | None]) -> bool:
+    """Whether :func:`run_sampled` can run this loop: a body the kernel knows and law (12) throughout."""
+    return isinstance(plant, (BilinearPlant, NonlinearFliptail)) and all(isinstance(law, EntrainmentLaw) for law in laws)
+
+
+def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArray, control_period: float, plant_step: float,
+                envelope: Envelope, speed_loop: SpeedLoop | None = None,
+                schedule: Sequence[tuple[float, EntrainmentLaw]] = (), targets: Sequence[tuple[float, float]] = (),
+                progress: Any = None) -> Trajectory:
+    """The sampled loop of :func:`~fliptail_control.offline.closed_loop.simulate` on the compiled kernel (the caller
+    has validated the arguments; ``schedule`` and ``targets`` sorted by time, ``ts`` the control instants).
+
+    The kernel runs from one event to the next: a scheduled law, a target change, an update of the speed loop, a
+    progress tick. At each event instant t_k the order is simulate's: the laws due, the targets due, the loop's
+    sample of v(t_k), then τ_k. The loop's samples between two of its updates only accumulate, so they are given to
+    it after the kernel has run through them."""
+    steps = ts.size - 1
+    n = plant.n
+    states = np.empty((steps + 1, 2 * n + 2))
+    states[0] = x0
+    cur = np.array(x0, dtype=float)
+    none = np.empty(0)
+    taus = np.empty((steps + 1, n))
+    body = tuple(a[0] for a in _plant_arrays([plant], n))
+    sub = rk4_steps(control_period, plant_step)
+    env_arr = np.array([envelope.theta_max, envelope.dtheta_max, envelope.speed_max])
+    gains = list(_law_arrays(law))
+    laws = [(int(np.searchsorted(ts, t - 1e-12)), g) for t, g in schedule]
+    due_targets = [(int(np.searchsorted(ts, t - 1e-12)), v) for t, v in targets] if speed_loop is not None else []
+    events: list[LoopEvent] = []
+    k = 0
+    while k < steps:
+        while laws and laws[0][0] <= k:
+            gains = list(_law_arrays(laws.pop(0)[1]))
+        if speed_loop is not None:
+            updates = speed_loop.updates
+            changed = None
+            while due_targets and due_targets[0][0] <= k:
+                changed = speed_loop.set_target(due_targets.pop(0)[1]) or changed
+            changed = speed_loop.observe(float(ts[k]), float(states[k, 2 * n])) or changed
+            if changed is not None:
+                gains = list(_law_arrays(changed.law()))
+            if changed is not None or speed_loop.updates > updates:
+                events.append(LoopEvent(float(ts[k]), speed_loop.target, speed_loop.v_cmd, speed_loop.measured,
+                                        speed_loop.design.kappa_eff, speed_loop.design.alpha))
+        k1 = min(steps, (k // 1000 + 1) * 1000)
+        for pending in (laws, due_targets):
+            if pending:
+                k1 = min(k1, pending[0][0])
+        if speed_loop is not None and not math.isnan(speed_loop.next_update):
+            k1 = min(k1, max(int(np.searchsorted(ts, speed_loop.next_update - 1e-12)), k + 1))
+        args: tuple[Any, ...] = (k, k1, cur, states, taus, none, 1, control_period, sub, *gains, *body, env_arr)
+        bad = _member(*args)
+        if bad != RUNNING:
+            raise DivergenceError(f"at t = {ts[bad]:.4f} s {envelope.violation(states[bad], n)}")
+        if speed_loop is not None:
+            for j in range(k + 1, k1):
+                if speed_loop.observe(float(ts[j]), float(states[j, 2 * n])) is not None:
+                    raise AssertionError(f"the speed loop moved the design at t = {ts[j]} s, before its update at "
+                                         f"{speed_loop.next_update} s")
+        if progress is not None and k1 % 1000 == 0:
+            progress(float(ts[k1]))
+        k = k1
+    taus[steps] = taus[steps - 1]
+    if progress is not None:
+        progress(float(ts[steps]))
+    return Trajectory(ts, states, taus, events)

@@ -8,10 +8,11 @@ and controller nodes do over DDS, without the transport.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
+from fliptail_control.offline.batch import compiled, run_sampled
+from fliptail_control.offline.trajectory import LoopEvent, Trajectory
 from fliptail_control.theory.law import EntrainmentLaw
 from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim import wire
@@ -19,50 +20,7 @@ from fliptail_sim.plant import Plant, random_initial_state, rk4_advance
 from fliptail_sim.stepping import Envelope
 from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, positive
 
-__all__ = ["Trajectory", "random_initial_state", "simulate"]
-
-
-@dataclass(frozen=True)
-class LoopEvent:
-    """An update (or a target change) of the speed loop: when, the target, the new v_cmd, what was measured."""
-
-    t: float
-    target: float
-    v_cmd: float
-    measured: float
-    kappa_eff: float
-    alpha: float
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """Samples at the control instants: t (k,), state (k, 2n+2) = (θ, θ', v, x_o), tau (k, n)
-    (the torque applied from t[k] to t[k+1])."""
-
-    t: FloatArray
-    state: FloatArray
-    tau: FloatArray
-    loop: list[LoopEvent] = field(default_factory=list)
-
-    @property
-    def n(self) -> int:
-        return int(self.tau.shape[1])
-
-    @property
-    def theta(self) -> FloatArray:
-        return self.state[:, : self.n]
-
-    @property
-    def dtheta(self) -> FloatArray:
-        return self.state[:, self.n : 2 * self.n]
-
-    @property
-    def v(self) -> FloatArray:
-        return self.state[:, 2 * self.n]
-
-    @property
-    def x(self) -> FloatArray:
-        return self.state[:, 2 * self.n + 1]
+__all__ = ["LoopEvent", "Trajectory", "random_initial_state", "simulate"]
 
 
 #: The most control periods one offline run records (2.8 hours at 1 kHz; 1.4 GB of trajectory for n = 5).
@@ -82,6 +40,7 @@ def simulate(
     targets: list[tuple[float, float]] | None = None,
     envelope: Envelope | None = None,
     progress: Callable[[float], None] | None = None,
+    reference: bool = False,
 ) -> Trajectory:
     """Run the closed loop for ``duration`` seconds.
 
@@ -101,6 +60,12 @@ def simulate(
     as the simulator node stops its run.
 
     ``progress`` (sampled loops) hears the simulated time about every 1,000 control periods and at the end.
+
+    A sampled loop of law (12) on the bilinear or the exact body runs on the compiled kernel of
+    :mod:`~fliptail_control.offline.batch` (about 0.7 µs per 1 ms step for n = 5); it computes what the
+    Python loop computes, operation for operation, and what the lockstep graph computes, to the last bit. Other
+    plants, zero torque, the continuous loop, or ``reference=True`` take the Python loop: one call of
+    ``law.torque`` and ``plant.advance`` per control period (about 14 µs).
     """
     envelope = envelope or Envelope()
     duration = positive("duration", duration, "s")
@@ -123,6 +88,10 @@ def simulate(
     pending = sorted(schedule or [], key=lambda p: p[0])
     pending_targets = sorted(targets or [], key=lambda p: p[0])
     ts = np.array([wire.seconds(k * period_ns) for k in range(steps + 1)])  # the stamps the simulator node would put out
+    if not reference and compiled(plant, [law, *(g for _, g in pending)]):
+        assert law is not None
+        return run_sampled(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
+                           progress)
     states = np.empty((steps + 1, 2 * n + 2))
     taus = np.zeros((steps + 1, n))
     zero = np.zeros(n)

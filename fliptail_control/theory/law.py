@@ -8,7 +8,9 @@ k_c term moves the closed-loop stiffness from K_o to K_o + k_c B Bᵀ, item 4; �
 then belong to the compensated body.)
 
 Since K(v) − K(v_o) = (v − v_o) Λ, one evaluation is three small matrix-vector products on
-matrices prepared once: no eigen-decomposition, no allocation beyond the result.
+matrices prepared once: no eigen-decomposition, no allocation beyond the result. The evaluation is
+compiled (:func:`law_torque`), so the controller node, the offline loop and the batched loops all compute
+the same τ to the last bit.
 """
 
 from __future__ import annotations
@@ -19,12 +21,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from fliptail_control.theory.oscillation import NaturalOscillation
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.validation import FliptailError, FloatArray, GainError, in_range, matrix
 
-__all__ = ["GAIN_NAMES", "GAIN_RANGES", "PARAMETER_OF", "EntrainmentGains", "EntrainmentLaw", "GainError", "check_gains"]
+__all__ = ["GAIN_NAMES", "GAIN_RANGES", "PARAMETER_OF", "EntrainmentGains", "EntrainmentLaw", "GainError", "check_gains",
+           "law_torque"]
 
 #: The ROS parameter (snake_case) of each gain of :class:`EntrainmentGains` (the paper's symbols).
 PARAMETER_OF: dict[str, str] = {"J": "inertia", "Lam": "stiffness_skew", "B": "actuation", "v_o": "v_o", "k_c": "k_c",
@@ -159,6 +163,30 @@ def check_gains(gains: EntrainmentGains, body: LocomotorModel, alpha_max: float 
     return alpha
 
 
+@njit(cache=True)
+def law_torque(x: FloatArray, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, Rd: FloatArray, rho_o: float, omega: float,
+               eta: float, v_o: float, out: FloatArray) -> None:
+    """τ = ε(‖R†θ'‖) P_J θ' + (v − v_o) P_Λ θ − k_c Bᵀ θ of (12) at x = (θ, θ', v, ...) into ``out``, ε of (15),
+    element by element."""
+    n = out.shape[0]
+    r0 = 0.0
+    r1 = 0.0
+    for j in range(n):
+        r0 += Rd[0, j] * x[n + j]
+        r1 += Rd[1, j] * x[n + j]
+    eps = rho_o + eta * (omega - math.sqrt(r0 * r0 + r1 * r1))
+    v = x[2 * n]
+    for i in range(n):
+        a = 0.0
+        b = 0.0
+        c = 0.0
+        for j in range(n):
+            a += PJ[i, j] * x[n + j]
+            b += PL[i, j] * x[j]
+            c += kBt[i, j] * x[j]
+        out[i] = eps * a + (v - v_o) * b - c
+
+
 class EntrainmentLaw:
     """Law (12) as an object: ``torque(θ, θ', v)`` returns τ = B⁻¹u.
 
@@ -169,14 +197,14 @@ class EntrainmentLaw:
     def __init__(self, gains: EntrainmentGains) -> None:
         self.gains = gains
         B_inv = np.linalg.inv(gains.B)
-        self._PJ = B_inv @ gains.J
-        self._PL = B_inv @ gains.Lam
-        self._kBt = gains.k_c * gains.B.T
-        self._Rd = gains.R_dagger
-        self._rho_o = gains.rho_o
-        self._omega = gains.omega
-        self._eta = gains.eta
-        self._v_o = gains.v_o
+        self._PJ = np.ascontiguousarray(B_inv @ gains.J)
+        self._PL = np.ascontiguousarray(B_inv @ gains.Lam)
+        self._kBt = np.ascontiguousarray(gains.k_c * gains.B.T)
+        self._Rd = np.ascontiguousarray(gains.R_dagger, dtype=float)
+        self._rho_o = float(gains.rho_o)
+        self._omega = float(gains.omega)
+        self._eta = float(gains.eta)
+        self._v_o = float(gains.v_o)
         self.n = gains.n
 
     def prepared(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -188,10 +216,20 @@ class EntrainmentLaw:
         return self._rho_o + self._eta * (self._omega - x)
 
     def torque(self, theta: FloatArray, dtheta: FloatArray, v: float) -> FloatArray:
-        """Joint torques τ = B⁻¹u of (12) at state (θ, θ', v)."""
-        r = self._Rd @ dtheta
-        eps = self._rho_o + self._eta * (self._omega - math.sqrt(r[0] * r[0] + r[1] * r[1]))
-        return eps * (self._PJ @ dtheta) + (v - self._v_o) * (self._PL @ theta) - self._kBt @ theta
+        """Joint torques τ = B⁻¹u of (12) at state (θ, θ', v) (compiled: :func:`law_torque`)."""
+        theta = np.asarray(theta, dtype=float)
+        dtheta = np.asarray(dtheta, dtype=float)
+        if theta.shape != (self.n,) or dtheta.shape != (self.n,):
+            raise ValueError(f"law (12) of {self.n} joints needs θ and θ' of {self.n} entries each, got shapes "
+                             f"{theta.shape} and {dtheta.shape}")
+        out = np.empty(self.n)
+        law_torque(np.concatenate((theta, dtheta, (float(v),))), self._PJ, self._PL, self._kBt, self._Rd, self._rho_o,
+                   self._omega, self._eta, self._v_o, out)
+        return out
+
+    def scalars(self) -> FloatArray:
+        """(ρ_o, ω, η, v_o): the scalars :func:`law_torque` takes beside :meth:`prepared`."""
+        return np.array([self._rho_o, self._omega, self._eta, self._v_o])
 
     def input(self, theta: FloatArray, dtheta: FloatArray, v: float) -> FloatArray:
         """u = B τ of (12)."""
