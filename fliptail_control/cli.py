@@ -225,7 +225,8 @@ def cmd_robustness(a: argparse.Namespace) -> int:
     rate = in_range("--control-rate", a.control_rate, 10.0, 1e4, "Hz", ConfigError)
     ranges = {name: tuple(getattr(a, name)) for name in ("mu_n", "mu_t", "kappa", "m_o")}
     s = StudySettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
-                      samples=a.samples, seed=a.seed, ranges=ranges, tolerance=a.tolerance, chunk=a.chunk)
+                      samples=a.samples, seed=a.seed, ranges=ranges, tolerance=a.tolerance, chunk=a.chunk, model=a.model,
+                      alpha_max=a.alpha_max)
     doc = robustness(Path(a.out), s, a.scheduler, a.workers, floquet=not a.no_floquet)
     output.emit(doc)
     print(Path(a.out, "report.md").read_text())
@@ -529,6 +530,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"range of the world's {name} as a factor on the model's (default {lo:g} {hi:g})")
     q.add_argument("--tolerance", type=float, default=0.005,
                    help="entrained: cycle-to-cycle change of period and amplitude below this (default 0.005)")
+    q.add_argument("--model", choices=("bilinear", "nonlinear"), default="bilinear",
+                   help="the worlds' body: the bilinear model (1)-(2) or the exact nonlinear fliptail (default bilinear)")
+    q.add_argument("--alpha-max", type=float, default=3.0,
+                   help="largest amplitude α (rad) the speed loop may command, as the designer's alpha_max (default 3)")
     q.add_argument("--chunk", type=int, default=20, help="cases per task handed to the executor (default 20)")
     q.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
     q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",

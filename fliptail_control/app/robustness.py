@@ -51,11 +51,13 @@ def robustness(out: Path, s: StudySettings, scheduler: str | None = None, worker
         from fliptail_control.theory.design import design_amplitude
         from fliptail_control.theory.floquet import floquet as floquet_of
         from fliptail_sim.fliptail import FliptailParameters
-        from fliptail_sim.plant import BilinearPlant
+        from fliptail_sim.nonlinear import NonlinearFliptail
+        from fliptail_sim.plant import BilinearPlant, Plant
 
         d = design_amplitude(FliptailParameters(), s.target_speed)
-        nominal = {"continuous": floquet_of(d, BilinearPlant(d.model)).summary(),
-                   f"sampled at {1 / s.control_period:g} Hz": floquet_of(d, BilinearPlant(d.model), s.control_period).summary()}
+        plant: Plant = BilinearPlant(d.model) if s.model == "bilinear" else NonlinearFliptail(d.body)
+        nominal = {"continuous": floquet_of(d, plant).summary(),
+                   f"sampled at {1 / s.control_period:g} Hz": floquet_of(d, plant, s.control_period).summary()}
     write_csv(out / "cases.csv", rows)
     heatmap(out / "heatmap.png", rows, s)
     write_report(out / "report.md", summary, s, nominal)

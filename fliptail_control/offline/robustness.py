@@ -8,7 +8,12 @@ from its own seeded random initial state. Every case runs twice, the loop off an
 processes, or a Dask distributed cluster's).
 
 Per run: whether it entrains, the speed error against the target, the frequency shift against the design, the
-worst joint amplitude and phase error against the design in force at the end. **Entrained** means: the run did not
+worst joint amplitude and phase error against the design in force at the end, and the same shape measured against
+the mode law (12) leaves in that world (:mod:`fliptail_control.theory.mismatch`: the design's mode continued to
+the world's J, μ, K_o, Λ at the measured mean speed). Far from the model the shape is far from the design's (the
+law cancels the model's skew Λ, not the world's); the second comparison says whether that is the predicted mode
+(a few degrees) or something the mean-value picture misses. With ``model="nonlinear"`` the worlds are exact
+fliptails (:mod:`fliptail_sim.nonlinear`) and the predicted mode is that of their bilinear model. **Entrained** means: the run did not
 leave the envelope, and over the last ``check_cycles`` gait cycles (θ_n's upward zero crossings) the period and
 the amplitude of θ_n change by less than ``tolerance`` (relative) from cycle to cycle.
 """
@@ -29,10 +34,13 @@ from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_m
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.closed_loop import Trajectory
 from fliptail_control.theory.design import Design, design_amplitude
+from fliptail_control.theory.mismatch import world_mode
 from fliptail_control.theory.speed_loop import SpeedLoop, design_path
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.plant import BilinearPlant, random_initial_state
-from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer
+from fliptail_sim.model import LocomotorModel
+from fliptail_sim.nonlinear import NonlinearFliptail
+from fliptail_sim.plant import BilinearPlant, Plant, random_initial_state
+from fliptail_sim.validation import ConfigError, FliptailError, choice, in_range, integer
 
 #: what a world may differ in, and the default ranges of the factor on the nominal value
 FACTORS = ("mu_n", "mu_t", "kappa", "m_o")
@@ -54,6 +62,8 @@ class StudySettings:
     tolerance: float = 0.005
     check_cycles: int = 5
     chunk: int = 20
+    model: str = "bilinear"  # the worlds' body: "bilinear" (1)-(2) or "nonlinear" (the exact fliptail)
+    alpha_max: float = 3.0  # the largest amplitude the speed loop may command (the designer's alpha_max)
 
     def __post_init__(self) -> None:
         in_range("target speed", self.target_speed, 0.0, 10.0, "m/s", ConfigError, lo_open=True)
@@ -75,6 +85,8 @@ class StudySettings:
         in_range("--tolerance", self.tolerance, 0.0, 1.0, "", ConfigError, lo_open=True)
         integer("check cycles", self.check_cycles, 2, 100, ConfigError)
         integer("--chunk", self.chunk, 1, 10000, ConfigError)
+        choice("--model", self.model, ("bilinear", "nonlinear"), ConfigError)
+        in_range("--alpha-max", self.alpha_max, 0.01, 10.0, "rad", ConfigError)
 
     @property
     def loops(self) -> int:
@@ -126,27 +138,41 @@ def entrained(tr: Trajectory, n: int, tolerance: float, cycles: int) -> tuple[bo
     return steady, float(2 * math.pi / periods.mean())
 
 
-def _measure(tr: Trajectory, diverged: float | None, final: Design, nominal: Design, s: StudySettings) -> dict[str, Any]:
+#: the columns of a run's measurement (NaN when it diverged or was too short to measure)
+MEASURES = ("average_speed", "speed_error_pct", "frequency_shift_pct", "worst_amplitude_error_pct",
+            "worst_phase_error_deg", "world_mode_frequency_error_pct", "world_mode_worst_shape_error_pct",
+            "world_mode_worst_phase_error_deg")
+
+
+def _measure(tr: Trajectory, diverged: float | None, final: Design, nominal: Design, world: LocomotorModel,
+             s: StudySettings) -> dict[str, Any]:
     n = nominal.body.n
+    row: dict[str, Any] = {"entrained": False, "diverged_at_s": diverged, **dict.fromkeys(MEASURES, math.nan)}
     if diverged is not None:
-        return {"entrained": False, "diverged_at_s": diverged, "speed_error_pct": math.nan, "frequency_shift_pct": math.nan,
-                "worst_amplitude_error_pct": math.nan, "worst_phase_error_deg": math.nan, "average_speed": math.nan}
+        return row
     ok, omega = entrained(tr, n, s.tolerance, s.check_cycles)
+    row["entrained"] = ok and math.isfinite(omega)
     osc = final.oscillation
-    row: dict[str, Any] = {"entrained": ok, "diverged_at_s": None}
     try:
         prof = steady_profile(tr.t, tr.theta, osc.omega, 10, osc.amplitudes, osc.phases)
-        assert prof.amplitude_error_pct is not None and prof.phase_error_deg is not None
-        v = whole_cycle_mean(tr.t, tr.v, 2 * math.pi / prof.omega, 10)
-        row.update(average_speed=v, speed_error_pct=100 * (v / s.target_speed - 1),
-                   frequency_shift_pct=100 * (prof.omega / nominal.oscillation.omega - 1),
-                   worst_amplitude_error_pct=float(np.max(np.abs(prof.amplitude_error_pct))),
-                   worst_phase_error_deg=float(np.max(np.abs(prof.phase_error_deg))))
     except FliptailError:
-        row.update(average_speed=math.nan, speed_error_pct=math.nan, frequency_shift_pct=math.nan,
-                   worst_amplitude_error_pct=math.nan, worst_phase_error_deg=math.nan)
-    if not math.isfinite(omega):
-        row["entrained"] = False
+        return row
+    assert prof.amplitude_error_pct is not None and prof.phase_error_deg is not None
+    v = whole_cycle_mean(tr.t, tr.v, 2 * math.pi / prof.omega, 10)
+    row.update(average_speed=v, speed_error_pct=100 * (v / s.target_speed - 1),
+               frequency_shift_pct=100 * (prof.omega / nominal.oscillation.omega - 1),
+               worst_amplitude_error_pct=float(np.max(np.abs(prof.amplitude_error_pct))),
+               worst_phase_error_deg=float(np.max(np.abs(prof.phase_error_deg))))
+    try:
+        mode = world_mode(world, final.model, osc.v_o, final.k_c, v, osc.omega, osc.rho_o)
+    except FliptailError:
+        return row
+    fit = prof.fit
+    shape = 100 * (fit.amplitudes / fit.amplitudes[-1] / mode.amplitude_ratios - 1)
+    phase = np.degrees(np.angle(np.exp(1j * (fit.phases - mode.phases))))
+    row.update(world_mode_frequency_error_pct=100 * (prof.omega / mode.omega - 1),
+               world_mode_worst_shape_error_pct=float(np.max(np.abs(shape[:-1]))),
+               world_mode_worst_phase_error_deg=float(np.max(np.abs(phase))))
     return row
 
 
@@ -154,10 +180,14 @@ def run_chunk(cases: Sequence[Case], s: StudySettings) -> list[dict[str, Any]]:
     """Every case of the chunk twice (loop off, loop on) in one batch; picklable, for any executor."""
     nominal_body = FliptailParameters()
     d = design_amplitude(nominal_body, s.target_speed)
-    path = design_path(nominal_body, d.alpha, d.eta, d.method, (0.5, 10.0), (min(0.1, d.alpha), max(3.0, d.alpha)))
+    path = design_path(nominal_body, d.alpha, d.eta, d.method, (0.5, 10.0),
+                       (min(0.1, d.alpha), max(s.alpha_max, d.alpha)))
     plants, laws, x0s, loops = [], [], [], []
+    worlds = []
     for case in cases:
-        plant = BilinearPlant(world_of(nominal_body, case.factors).model())
+        body = world_of(nominal_body, case.factors)
+        plant: Plant = BilinearPlant(body.model()) if s.model == "bilinear" else NonlinearFliptail(body)
+        worlds.append(body.model())
         x0 = random_initial_state(nominal_body.n, case.seed)
         for loop_on in (False, True):
             plants.append(plant)
@@ -173,7 +203,7 @@ def run_chunk(cases: Sequence[Case], s: StudySettings) -> list[dict[str, Any]]:
             final = loop.design if loop is not None else d
             row = {"kind": case.kind, "index": case.index, "speed_loop": loop_on, "seed": case.seed,
                    **{f"{name}_factor": case.factors[name] for name in FACTORS}}
-            row.update(_measure(res.trajectories[b], res.diverged_at[b], final, d, s))
+            row.update(_measure(res.trajectories[b], res.diverged_at[b], final, d, worlds[k], s))
             row["v_cmd"] = final.oscillation.v_o
             rows.append(row)
     return rows
@@ -212,8 +242,7 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "diverged": sum(1 for r in sel if r["diverged_at_s"] is not None),
             "speed_error_pct": _stats(r["speed_error_pct"] for r in sel),
             "frequency_shift_pct": _stats(r["frequency_shift_pct"] for r in sel),
-            "worst_amplitude_error_pct": _stats(r["worst_amplitude_error_pct"] for r in sel),
-            "worst_phase_error_deg": _stats(r["worst_phase_error_deg"] for r in sel)}
+            **{name: _stats(r[name] for r in sel) for name in MEASURES[2:]}}
     return out
 
 
@@ -262,19 +291,27 @@ def write_report(path: Path, summary: dict[str, Any], s: StudySettings, floquet:
              "Ranges (factor on the nominal value): " + ", ".join(f"{k} {lo:g}…{hi:g}" for k, (lo, hi) in
                                                                  {**DEFAULT_RANGES, **s.ranges}.items()) + ".",
              f"Entrained: no divergence, and over the last {s.check_cycles} gait cycles the period and the amplitude "
-             f"of θ_n change by less than {100 * s.tolerance:g} % from cycle to cycle.", "",
+             f"of θ_n change by less than {100 * s.tolerance:g} % from cycle to cycle. Worlds: the "
+             f"{'bilinear model (1)-(2)' if s.model == 'bilinear' else 'exact nonlinear fliptail'}; the speed loop may "
+             f"command amplitudes up to α = {s.alpha_max:g} rad.", "",
+             "Amplitude and phase errors are against the design in force at the end (worst joint); the last column "
+             "measures the same shape (amplitude ratios to θ_n, phases) against the mode law (12) leaves in each "
+             "world (theory/mismatch.py): the law cancels the model's skew Λ, not the world's.", "",
              "| speed loop | runs | entrained | diverged | speed error % median / p95 / max abs | frequency shift % min…max "
-             "| worst amplitude error % p95 | worst phase error deg p95 |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| worst amplitude error % p95 | worst phase error deg p95 | against the world's mode: shape % / phase deg "
+             "p95 |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for key, label in (("loop_off", "off"), ("loop_on", "on")):
         m = summary[key]
         se, fs = m["speed_error_pct"], m["frequency_shift_pct"]
         lines.append(f"| {label} | {m['runs']} | {m['entrained']} ({100 * m['entrained'] / max(1, m['runs']):.1f} %) | "
                      f"{m['diverged']} | {se['median_abs']:.3f} / {se['p95_abs']:.3f} / {se['max_abs']:.3f} | "
                      f"{fs['min']:+.2f}…{fs['max']:+.2f} | {m['worst_amplitude_error_pct']['p95_abs']:.2f} | "
-                     f"{m['worst_phase_error_deg']['p95_abs']:.2f} |")
+                     f"{m['worst_phase_error_deg']['p95_abs']:.2f} | "
+                     f"{m['world_mode_worst_shape_error_pct']['p95_abs']:.2f} / "
+                     f"{m['world_mode_worst_phase_error_deg']['p95_abs']:.2f} |")
     if floquet:
-        lines += ["", "Floquet multipliers of the nominal case (bilinear body): largest non-trivial |μ| "
+        lines += ["", f"Floquet multipliers of the nominal case ({s.model} body): largest non-trivial |μ| "
                   + ", ".join(f"{v['largest_nontrivial_abs']:.4f} ({k})" for k, v in floquet.items()) + "."]
     lines += ["", "Files: cases.csv (every run), heatmap.png (speed error over μ_n × κ), summary.json."]
     path.write_text("\n".join(lines) + "\n")
