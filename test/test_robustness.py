@@ -189,9 +189,9 @@ def test_robustness_command_local_and_on_a_dask_cluster(tmp_path):
     # the exact body as the worlds: the report says so, the nominal design is slower there (Table II), none diverge
     small_nl = ("--grid", "1", "1", "--mu-n", "1", "1", "--kappa", "1", "1", "--samples", "1", "--duration", "30",
                 "--model", "nonlinear", "--no-floquet")
-    nl_doc, nl_rows = _robustness(tmp_path / "nonlinear", "--workers", "1", size=small_nl)
+    _, nl_rows = _robustness(tmp_path / "nonlinear", "--workers", "1", size=small_nl)
     assert len(nl_rows) == 4 and "exact nonlinear fliptail" in (tmp_path / "nonlinear" / "report.md").read_text()
-    nl_off = [r for r in nl_rows if r["kind"] == "grid" and r["speed_loop"] == "False"][0]
+    nl_off = next(r for r in nl_rows if r["kind"] == "grid" and r["speed_loop"] == "False")
     assert nl_off["diverged_at_s"] == "" and float(nl_off["speed_error_pct"]) < -5
     assert doc["summary"]["loop_on"]["runs"] == 12 and doc["nominal_floquet"]["continuous"]["largest_nontrivial_abs"] < 1
     assert "| off | 12 |" in (tmp_path / "local" / "report.md").read_text()
