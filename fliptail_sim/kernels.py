@@ -3,7 +3,10 @@
 The numpy forms in :mod:`fliptail_sim.plant` are the reference; these compute the same
 expressions in the same order, element by element, without a Python call per operation (a
 5-link RK4 step costs about a microsecond instead of about a hundred). Compiled functions are
-cached on disk (``cache=True``), so a process pays the compilation once per installation.
+cached on disk (``cache=True``), so a process pays the compilation once per installation. Numba checks a
+cached function against its own file only: after editing this file or ``theory/law.py``, remove the
+``__pycache__/*.nbi`` and ``*.nbc`` files of ``fliptail_control/offline`` too, or the batch keeps the old code
+(a fresh install has no cache; the bit-for-bit tests catch a stale one).
 
 State x = (θ, θ', v, x_o), length 2n + 2; the matrices are those prepared by
 :class:`~fliptail_sim.plant.BilinearPlant` (J⁻¹B, J⁻¹K_o, J⁻¹Λ, C, S, Q) and μ, c of (1), (9).

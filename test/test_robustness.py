@@ -139,6 +139,24 @@ def test_record_every_must_divide_the_run():
         simulate_batch([BilinearPlant(D.model)], [D.law()], [random_initial_state(5, 0)], 1.0, record_every=0)
 
 
+def test_heatmap_marks_runs_that_left_the_envelope_or_drift(tmp_path):
+    """A diverged run has no speed error: its cell must not read as white (= no error) but carry a ×; a run that
+    did not entrain carries a ○; the legend counts them."""
+    from fliptail_control.offline.robustness import heatmap
+
+    s = StudySettings(grid=(2, 2), samples=0)
+    rows = []
+    for loop_on in (False, True):
+        for index in range(4):
+            diverged = loop_on and index == 0
+            rows.append({"kind": "grid", "index": index, "speed_loop": loop_on, "entrained": not diverged and index != 3,
+                         "diverged_at_s": 12.5 if diverged else None,
+                         "speed_error_pct": math.nan if diverged else float(index)})
+    info = heatmap(tmp_path / "h.png", rows, s)
+    labels = [[ln["label"] for ln in ax["lines"]] for ax in info["axes"][:2]]  # the two maps, then their colour bars
+    assert labels == [["not entrained (1)"], ["left the envelope (1)", "not entrained (1)"]]
+
+
 def test_the_entrainment_criterion():
     t = np.arange(0, 30, 5e-3)
     n = 5

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from fliptail_control.analysis.figures import FigureInfo
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.closed_loop import Trajectory
@@ -253,34 +254,55 @@ def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
         w.writerows(rows)
 
 
-def heatmap(path: Path, rows: Sequence[dict[str, Any]], s: StudySettings) -> None:
-    """Speed error (%) over the μ_n × κ grid, loop off beside loop on, one colour scale."""
-    from fliptail_control.analysis.figures import new_figure, save
+def heatmap(path: Path, rows: Sequence[dict[str, Any]], s: StudySettings) -> FigureInfo:
+    """Speed error (%) over the μ_n × κ grid, loop off beside loop on, one colour scale. A run that left the
+    envelope has no speed: its cell is dark grey with a ×, not white (white is "no error" on this scale); a run that
+    did not entrain is marked with a ○ on its colour."""
+    import matplotlib
+
+    from fliptail_control.analysis.figures import new_figure, save  # matplotlib only where a figure is drawn
 
     r = {**DEFAULT_RANGES, **s.ranges}
     nx, ny = s.grid
-    grids = {}
+    xs, ys = np.linspace(*r["mu_n"], nx), np.linspace(*r["kappa"], ny)
+    grids, marks = {}, {}
     for loop_on in (False, True):
         z = np.full((nx, ny), math.nan)
+        diverged, drifting = [], []
         for row in rows:
             if row["kind"] == "grid" and row["speed_loop"] == loop_on:
-                z[row["index"] // ny, row["index"] % ny] = row["speed_error_pct"]
-        grids[loop_on] = z
+                i, j = row["index"] // ny, row["index"] % ny
+                z[i, j] = row["speed_error_pct"]
+                if row["diverged_at_s"] is not None:
+                    diverged.append((xs[i], ys[j]))
+                elif not row["entrained"]:
+                    drifting.append((xs[i], ys[j]))
+        grids[loop_on], marks[loop_on] = z, (diverged, drifting)
     finite = np.concatenate([g[np.isfinite(g)] for g in grids.values()])
     lim = float(np.max(np.abs(finite))) if finite.size else 1.0
     def edges(lo: float, hi: float, count: int) -> tuple[float, float]:  # cells centred on the grid points
         half = 0.5 * (hi - lo) / (count - 1) if count > 1 else 0.05 * max(abs(lo), 1e-3)
         return lo - half, hi + half
 
+    cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="0.25")
     fig, axes = new_figure(1, 2, figsize=(11, 4.4))
     for ax, loop_on in zip(axes[0], (False, True), strict=True):
-        im = ax.imshow(grids[loop_on].T, origin="lower", aspect="auto", cmap="RdBu_r", vmin=-lim, vmax=lim,
+        im = ax.imshow(grids[loop_on].T, origin="lower", aspect="auto", cmap=cmap, vmin=-lim, vmax=lim,
                        extent=(*edges(*r["mu_n"], nx), *edges(*r["kappa"], ny)))
+        diverged, drifting = marks[loop_on]
+        if diverged:
+            ax.plot(*zip(*diverged, strict=True), "x", color="white", markersize=9, linestyle="none",
+                    label=f"left the envelope ({len(diverged)})")
+        if drifting:
+            ax.plot(*zip(*drifting, strict=True), "o", color="black", markerfacecolor="none", markersize=8,
+                    linestyle="none", label=f"not entrained ({len(drifting)})")
+        if diverged or drifting:
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=8, facecolor="0.6")
         ax.set_xlabel("μ_n / nominal")
         ax.set_ylabel("κ / nominal")
         ax.set_title(f"speed error, loop {'on' if loop_on else 'off'} [%]")
         fig.colorbar(im, ax=ax)
-    save(fig, path)
+    return save(fig, path)
 
 
 def write_report(path: Path, summary: dict[str, Any], s: StudySettings, floquet: dict[str, Any] | None) -> None:
