@@ -1,8 +1,10 @@
 """The fliptail console script, run as a user would."""
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -180,3 +182,19 @@ def test_live_line_says_what_is_not_known_yet():
     line = live_text(True, 0.0, math.nan, math.nan, None)
     assert "nan" not in line and "no state yet" in line and "not known yet" in line
     assert "+0.3000 m/s" in live_text(True, 5.0, 0.3, 0.29, 0.3)
+
+
+def test_a_blocked_teardown_after_ctrl_c_still_ends_and_says_why(tmp_path):
+    """up's last resort after a stop (a teardown that blocks past STOP_DEADLINE): exit with the stop's code, one
+    line saying so, every thread's stack in the file the line names; a thread stuck in a wait shows there."""
+    code = ("import threading, time\n"
+            "from fliptail_control.app.up import leave_blocked_stop\n"
+            "threading.Thread(target=lambda: time.sleep(60), name='stuck', daemon=True).start()\n"
+            "leave_blocked_stop(130)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "TMPDIR": str(tmp_path)})
+    assert p.returncode == 130
+    (line,) = p.stderr.strip().splitlines()
+    assert line.startswith("fliptail up: the teardown had not ended 40 s after the stop; leaving with exit 130")
+    dump = Path(line.rsplit(" ", 1)[1]).read_text()
+    assert dump.count("(most recent call first)") == 2 and "in <lambda>" in dump and "in leave_blocked_stop" in dump

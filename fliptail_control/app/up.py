@@ -150,6 +150,25 @@ class _Output:
 STOP_DEADLINE = 40.0
 
 
+def leave_blocked_stop(code: int) -> None:
+    """End the process with ``code`` when the teardown after a Ctrl-C or SIGTERM has not ended in STOP_DEADLINE:
+    say so in one line, and write every thread's stack to a file named in it (what blocked is then on record)."""
+    import faulthandler
+    import tempfile
+
+    path = Path(tempfile.gettempdir()) / f"fliptail-up-teardown-{os.getpid()}.txt"
+    try:
+        with path.open("w") as fh:
+            faulthandler.dump_traceback(file=fh, all_threads=True)
+        where = f"; every thread's stack is in {path}"
+    except OSError as exc:
+        where = f" (the threads' stacks could not be written: {exc})"
+    print(f"fliptail up: the teardown had not ended {STOP_DEADLINE:g} s after the stop; leaving with exit {code}{where}",
+          file=sys.stderr)
+    sys.stderr.flush()
+    os._exit(code)
+
+
 def live_text(started: bool, t: float, v: float, average: float, target: float | None) -> str | None:
     """The live line; none before the simulator's first status, and no NaN for what is not known yet."""
     if not started:
@@ -399,11 +418,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     finally:
         import threading
 
-        def leave() -> None:
-            sys.stderr.flush()
-            os._exit(code)
-
-        deadline = threading.Timer(STOP_DEADLINE, leave)  # a stop must end: should the teardown block, leave
+        deadline = threading.Timer(STOP_DEADLINE, leave_blocked_stop, (code,))  # a stop must end: if teardown blocks
         deadline.daemon = True
         if code in (130, 143):
             deadline.start()
