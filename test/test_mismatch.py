@@ -79,3 +79,9 @@ def test_no_mode_is_refused_with_a_reason():
     limp = replace(flat, K_o=0.0 * flat.K_o, Lam=0.0 * flat.Lam)
     with pytest.raises(FliptailError, match="does not continue to this world"):
         world_mode(limp, D.model, osc.v_o, 0.0, osc.v_o, osc.omega, osc.rho_o)
+
+
+def test_a_run_without_a_mean_speed_is_refused_not_crashed():
+    osc = D.oscillation
+    with pytest.raises(FliptailError, match="finite the mean speed, got nan"):
+        world_mode(D.model, D.model, osc.v_o, 0.0, math.nan, osc.omega, osc.rho_o)

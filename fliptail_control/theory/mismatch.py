@@ -70,7 +70,11 @@ def world_mode(world: LocomotorModel, model: LocomotorModel, v_o: float, k_c: fl
     ε (secant iterations from the previous stage's ε, the pole nearest the previous jω). That is the mode the law,
     started on the design's, keeps; another pair may also be neutral at some ε, but not this branch.
 
-    Raises FliptailError when the branch leaves the imaginary axis for good (no steady gait continues the design's)."""
+    Raises FliptailError when the branch leaves the imaginary axis for good (no steady gait continues the design's)
+    or an input is not finite (a run too irregular to have a mean speed)."""
+    for name, value in (("v_o", v_o), ("k_c", k_c), ("the mean speed", v_mean), ("ω_o", omega_o), ("ρ_o", rho_o)):
+        if not math.isfinite(value):
+            raise FliptailError(f"the mismatched loop's mode needs a finite {name}, got {value}")
     omega, eps = float(omega_o), float(rho_o)
     BBt = k_c * (model.B @ model.B.T)
     vec = np.zeros(2 * world.n, dtype=complex)
