@@ -4,6 +4,16 @@ import pytest
 from fliptail_sim import FliptailParameters
 
 
+@pytest.fixture
+def procs():
+    """Processes of one graph test on a private ROS domain, every one stopped at the end (graph_helpers.Procs)."""
+    from graph_helpers import Procs, private_domain
+
+    p = Procs(private_domain())
+    yield p
+    p.close()
+
+
 @pytest.fixture(scope="session")
 def body() -> FliptailParameters:
     return FliptailParameters()

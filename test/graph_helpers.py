@@ -46,6 +46,18 @@ class Procs:
             args += ["-p", p]
         return self.start(name, args)
 
+    def up(self, *args: str) -> subprocess.Popen:
+        """``fliptail up`` on this domain, quiet, as process "up"."""
+        return self.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(self.domain),
+                                 "--quiet", *args])
+
+    def run_up(self, *args: str, timeout: float = 600) -> tuple[dict, str]:
+        """``fliptail up --json`` to its end: its report and its stderr (it must exit 0)."""
+        p = self.up("--json", *args)
+        out, err = p.communicate(timeout=timeout)
+        assert p.returncode == 0, err[-3000:]
+        return json.loads(out), err
+
     def cli(self, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
         return subprocess.run([sys.executable, "-m", "fliptail_control.cli", *args], env=self.env, capture_output=True,
                               text=True, timeout=timeout)

@@ -15,26 +15,15 @@ from pathlib import Path
 
 import pytest
 import yaml
-from graph_helpers import ROOT, Procs, private_domain
+from graph_helpers import ROOT, Procs
 
 from fliptail_sim import wire
 
 pytestmark = pytest.mark.graph
 
 
-@pytest.fixture
-def procs():
-    p = Procs(private_domain())
-    yield p
-    p.close()
-
-
 def _up(procs: Procs, *args: str, timeout: float = 600) -> dict:
-    p = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain),
-                           "--quiet", "--json", *args])
-    out, err = p.communicate(timeout=timeout)
-    assert p.returncode == 0, err[-3000:]
-    return json.loads(out)
+    return procs.run_up(*args, timeout=timeout)[0]
 
 
 def test_lockstep_matches_offline_and_design(procs):
@@ -283,8 +272,7 @@ def test_realtime_mode_keeps_wall_clock_pace(procs):
 def test_up_stops_every_child_on_sigint(procs):
     from graph_helpers import graph_pids
 
-    up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet",
-                            "--duration", "1000", "--no-offline"])
+    up = procs.up("--duration", "1000", "--no-offline")
     procs.wait_sim_time(2.0)
     assert len(graph_pids(procs.domain, "_node")) == 3
     up.send_signal(signal.SIGINT)
@@ -310,8 +298,7 @@ def test_nodes_stop_cleanly_on_a_signal_mid_run(procs, sig):
 def test_up_exits_nonzero_naming_a_dead_child(procs):
     from graph_helpers import graph_pids
 
-    up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet",
-                            "--duration", "1000", "--no-offline"])
+    up = procs.up("--duration", "1000", "--no-offline")
     procs.wait_sim_time(2.0)
     (pid,) = graph_pids(procs.domain, "fliptail_control.ros.controller_node")
     import os

@@ -8,7 +8,6 @@ import time
 
 import numpy as np
 import pytest
-from graph_helpers import Procs, private_domain
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
@@ -41,13 +40,6 @@ pub.wait_for_all_acked()
 print('published', count, flush=True)
 time.sleep(float(sys.argv[3]) if len(sys.argv) > 3 else 0.0)
 """
-
-
-@pytest.fixture
-def procs():
-    p = Procs(private_domain())
-    yield p
-    p.close()
 
 
 def _read(path):
@@ -100,8 +92,6 @@ def test_killed_recorder_leaves_a_readable_bag(procs, tmp_path, sig):
 
 
 def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
-    import json
-
     from fliptail_control.offline.closed_loop import simulate
     from fliptail_control.runs.run_analysis import analyze, load_run
     from fliptail_control.theory.design import design_amplitude
@@ -110,10 +100,7 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     from fliptail_sim.plant import random_initial_state
 
     bag = tmp_path / "run"
-    p = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet",
-                           "--json", "--duration", "25", "--no-offline", "--record", str(bag)])
-    out, err = p.communicate(timeout=600)
-    assert p.returncode == 0, err[-2000:]
+    rep_up, _ = procs.run_up("--duration", "25", "--no-offline", "--record", str(bag))
     run = load_run(bag)
     # nothing lost (a re-sent initial state may be answered twice: count stamps)
     assert run.t.size == 5001 and run.tv.size == 5001 and np.unique(run.cmd_stamp).size == 5001
@@ -136,7 +123,6 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     bound = (5e-3) ** 2 / 12 * v_ripple * (2 * d.oscillation.omega) ** 2
     assert rep.average_speed == pytest.approx((x_at[1] - x_at[0]) / (tc[-1] - tc[-21]), abs=bound)
     # `up` reports the simulator's average: displacement of x_o over its window (the window it states)
-    rep_up = json.loads(out)
     wx = tr.t >= 25.0 - float(rep_up["simulator"]["average_window"]) - 1e-9
     assert rep_up["average_speed_last_10_periods"] == pytest.approx(
         (tr.x[wx][-1] - tr.x[wx][0]) / (tr.t[wx][-1] - tr.t[wx][0]), abs=1e-9)

@@ -7,13 +7,10 @@ mean within 1 %) no later than 20 periods after the loop starts; Fig. 8 with the
 
 from __future__ import annotations
 
-import json
-import sys
-
 import numpy as np
 import pytest
 import yaml
-from graph_helpers import PARAMS, ROOT, Procs, private_domain
+from graph_helpers import PARAMS, ROOT, Procs
 
 from fliptail_control.analysis.steady_state import settle_time, whole_cycle_mean
 from fliptail_control.app.config import load_parameters
@@ -25,19 +22,8 @@ from fliptail_sim import FliptailParameters, wire
 pytestmark = pytest.mark.graph
 
 
-@pytest.fixture
-def procs():
-    p = Procs(private_domain())
-    yield p
-    p.close()
-
-
 def _up(procs: Procs, *args: str, timeout: float = 900) -> tuple[dict, str]:
-    p = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet",
-                           "--json", *args])
-    out, err = p.communicate(timeout=timeout)
-    assert p.returncode == 0, err[-3000:]
-    return json.loads(out), err
+    return procs.run_up(*args, timeout=timeout)
 
 
 def test_a_mismatched_world_through_the_graph_matches_the_offline_loop(procs, tmp_path):

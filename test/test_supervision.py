@@ -12,12 +12,11 @@ import os
 import random
 import re
 import signal
-import sys
 import time
 
 import pytest
 import yaml
-from graph_helpers import PARAMS, Procs, graph_pids, private_domain
+from graph_helpers import PARAMS, Procs, graph_pids
 
 from fliptail_control.analysis.steady_state import settle_time
 from fliptail_control.runs.run_analysis import load_run
@@ -25,15 +24,8 @@ from fliptail_control.runs.run_analysis import load_run
 pytestmark = pytest.mark.graph
 
 
-@pytest.fixture
-def procs():
-    p = Procs(private_domain())
-    yield p
-    p.close()
-
-
 def _up(procs: Procs, *args: str):
-    return procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", str(procs.domain), "--quiet", *args])
+    return procs.up(*args)
 
 
 def _pid(procs: Procs, module: str) -> int:
