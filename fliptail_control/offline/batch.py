@@ -1,11 +1,13 @@
-"""Batched closed loops: N worlds (bilinear or nonlinear bodies) under N gain sets of law (12), sampled and held as on the graph, from N
-initial states, stepped together by one compiled kernel (numba, one thread per member).
+"""Batched closed loops: N worlds (bilinear or nonlinear bodies) under N gain sets of law (12), sampled and held as on
+the graph, from N initial states, stepped together by compiled kernels (numba): bilinear members that share their
+control instants in SIMD lanes (:mod:`~fliptail_control.offline.lanes`), the others one by one, a thread each.
 
 Each member computes what :func:`~fliptail_control.offline.closed_loop.simulate` computes for it: at every control
-instant t_k, first the speed loop's sample (when the member has a loop), then τ_k of (12) from x_k, then the
-RK4 substeps of the plant with τ_k held, and the envelope check. The law is the same expression as
-:meth:`EntrainmentLaw.torque <fliptail_control.theory.law.EntrainmentLaw.torque>`, element by element, so a
-member's trajectory equals the single run's to rounding (tested to 1e-10).
+instant t_k, first the speed loop's sample (when the member has a loop), then τ_k of (12) from x_k
+(:func:`~fliptail_control.theory.law.law_torque`, which ``EntrainmentLaw.torque`` calls too), then the RK4 substeps
+of the plant with τ_k held (:func:`~fliptail_sim.kernels.rk4_held`, the simulator node's step), and the envelope
+check: the same operations in the same order, so a member's trajectory is its single run's, bit for bit (tested).
+:func:`run_sampled` is that single run, on the same member kernel.
 
 The speed loop (a plain Python object, :class:`~fliptail_control.theory.speed_loop.SpeedLoop`) runs batched as
 well: it can move the design only at its scheduled update instants, so the kernel runs every member up to the
