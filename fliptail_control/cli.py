@@ -344,10 +344,10 @@ class _Client:
         return self.client
 
     def __exit__(self, *exc: object) -> None:
-        import rclpy
+        from fliptail_sim.ros.spinning import shutdown
 
         self.client.close()
-        rclpy.try_shutdown(context=self.context)
+        shutdown(self.context)
 
 
 def cmd_set_speed(a: argparse.Namespace) -> int:

@@ -108,7 +108,9 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
 
     from fliptail_control.runs.run_analysis import load_run
 
-    duration = 120.0  # lockstep runs at several times real time: room for the CLI calls and the new design's settling
+    # lockstep runs at several times real time (faster since law (12) is compiled: at 120 s the CLI calls before the
+    # set-speed once took until t = 77 s): room for them and for the new design's settling
+    duration = 180.0
     up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--json", "--duration", str(duration),
                             "--no-offline"])
     err: list[str] = []

@@ -155,3 +155,35 @@ def test_make_executor_refuses_an_unknown_spinner(context):
     assert make_executor("events", context) is not None
     with pytest.raises(ValueError, match="events, single_threaded"):
         make_executor("fast_lane_v2", context)
+
+
+def test_shutdown_tolerates_the_signal_handler_winning_the_race(monkeypatch):
+    """rclpy's signal handler shuts the context down from another thread; when that lands between try_shutdown's
+    check and its call, rcl says "rcl_shutdown already called" (the traceback one fresh-clone Ctrl-C printed). That is
+    a shutdown, not a failure; the same error with the context still up, or any other error, is raised."""
+    from fliptail_sim.ros.spinning import shutdown
+
+    real = rclpy.try_shutdown
+
+    def racing(context=None):
+        real(context=context)  # the handler's thread got there first
+        raise RuntimeError("failed to shutdown: rcl_shutdown already called on the given context")
+
+    ctx = Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    monkeypatch.setattr(rclpy, "try_shutdown", racing)
+    shutdown(ctx)
+    assert not ctx.ok()
+
+    def failing(context=None):
+        raise RuntimeError("failed to shutdown: rcl_shutdown already called on the given context")
+
+    ctx2 = Context()
+    rclpy.init(context=ctx2, signal_handler_options=SignalHandlerOptions.NO)
+    monkeypatch.setattr(rclpy, "try_shutdown", failing)
+    try:
+        with pytest.raises(RuntimeError, match="already called"):
+            shutdown(ctx2)  # the context is still up: a real failure
+    finally:
+        monkeypatch.setattr(rclpy, "try_shutdown", real)
+        real(context=ctx2)

@@ -210,6 +210,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     import rclpy
 
     from fliptail_control.app.monitor import Holds, Monitor
+    from fliptail_sim.ros.spinning import shutdown
 
     params_file = options.params or config_dir() / "fliptail.yaml"
     settings = load_parameters(params_file, wire.DESIGNER_NODE)
@@ -427,7 +428,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
         signal.signal(signal.SIGTERM, old)
         if mon is not None:
             mon.close()
-        rclpy.try_shutdown(context=context)
+        shutdown(context)
         deadline.cancel()
     return code
 

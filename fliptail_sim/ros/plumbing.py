@@ -287,7 +287,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spi
     A refused configuration (a :class:`~fliptail_sim.validation.FliptailError` while the node is built)
     is one line on stderr and exit status 2; any other exception keeps its traceback.
     """
-    from fliptail_sim.ros.spinning import interrupted
+    from fliptail_sim.ros.spinning import interrupted, shutdown
 
     rclpy.init(args=None if args is None else list(args))
     context = rclpy.get_default_context()
@@ -311,7 +311,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spi
     finally:
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        shutdown(context)
     return code
 
 

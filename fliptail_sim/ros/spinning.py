@@ -52,6 +52,19 @@ def interrupted(exc: BaseException, context, grace: float = 1.0) -> bool:
     return not context.ok()
 
 
+def shutdown(context: Context | None = None) -> None:
+    """``rclpy.try_shutdown`` for the moment after a signal. rclpy's handler shuts the context down from a second
+    thread; when it does so between try_shutdown's check and its call, rcl answers "rcl_shutdown already called"
+    (an RCLError, which printed a traceback on about one Ctrl-C in forty). The context is down then, which is all
+    that was asked; any other failure, or one that leaves the context up, is raised."""
+    ctx = context if context is not None else rclpy.get_default_context()
+    try:
+        rclpy.try_shutdown(context=ctx)
+    except Exception as exc:
+        if ctx.ok() or "already called" not in str(exc):
+            raise
+
+
 def spin_node(node: Node, spinner: str, done: Callable[[], bool] = lambda: False) -> None:
     """Spin ``node`` until ``done()`` or shutdown with the chosen spinner (one of :data:`SPINNERS`)."""
     ex = make_executor(spinner, node.context)
