@@ -55,7 +55,7 @@ def interrupted(exc: BaseException, context, grace: float = 1.0) -> bool:
 def shutdown(context: Context | None = None) -> None:
     """``rclpy.try_shutdown`` for the moment after a signal. rclpy's handler shuts the context down from a second
     thread; when it does so between try_shutdown's check and its call, rcl answers "rcl_shutdown already called"
-    (an RCLError, which printed a traceback on about one Ctrl-C in forty). The context is down then, which is all
+    (an RCLError: its traceback was seen once, in a fresh-clone run of the random Ctrl-C test). The context is down then, which is all
     that was asked; any other failure, or one that leaves the context up, is raised."""
     ctx = context if context is not None else rclpy.get_default_context()
     try:
