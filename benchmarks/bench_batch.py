@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import time
-from collections.abc import Callable
+
+from timing import best_of
 
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.closed_loop import simulate
@@ -31,16 +31,6 @@ from fliptail_control.theory.law import EntrainmentLaw
 from fliptail_sim import BilinearPlant, FliptailParameters
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import random_initial_state
-
-
-def best_of(run: Callable[[], object], repeats: int = 3) -> float:
-    """The shortest wall time of ``repeats`` calls (s)."""
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        run()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def mjcf(p: FliptailParameters) -> str:

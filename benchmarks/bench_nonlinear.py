@@ -8,22 +8,19 @@ Run: .venv/bin/python benchmarks/bench_nonlinear.py
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
+from timing import best_of
 
 from fliptail_sim import BilinearPlant, FliptailParameters
 from fliptail_sim.nonlinear import NonlinearFliptail
 
 
 def per_step(plant, state, tau, repeat: int = 2000) -> float:
-    best = float("inf")
-    for _ in range(5):
-        t0 = time.perf_counter()
+    def steps() -> None:
         for _ in range(repeat):
             plant.advance(state, tau, 5e-3, 5e-3)
-        best = min(best, (time.perf_counter() - t0) / repeat)
-    return best
+
+    return best_of(steps, 5) / repeat
 
 
 def main() -> None:

@@ -11,10 +11,9 @@ Run: .venv/bin/python benchmarks/bench_theory.py
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from scipy.integrate import solve_ivp
+from timing import best_of
 
 from fliptail_control.offline.paper import fig7_curves
 from fliptail_control.theory.consistency import average_speed, periodic_mean, rectifier_harmonics
@@ -37,15 +36,6 @@ def naive_average(model, osc, rtol: float) -> float:
     return float(np.trapezoid(sol.sol(tt)[0], tt) / T)
 
 
-def best_time(fn, repeat: int) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def main() -> None:
     body = FliptailParameters()
     model = body.model()
@@ -61,14 +51,14 @@ def main() -> None:
             break
         rtol /= 10
     err_naive = abs(naive - ref)
-    t_ours = best_time(lambda: average_speed(model, 0.3, 1.25, osc), 50)
-    t_naive = best_time(lambda: naive_average(model, osc, rtol), 3)
+    t_ours = best_of(lambda: average_speed(model, 0.3, 1.25, osc), 50)
+    t_naive = best_of(lambda: naive_average(model, osc, rtol), 3)
     print("f(v_o = 0.3, α = 1.25), κ = 5")
     print(f"  harmonic solve of (7): {1e3 * t_ours:8.3f} ms   error {err_ours:.1e}")
     print(f"  naive RK45 (rtol {rtol:.0e}): {1e3 * t_naive:8.3f} ms   error {err_naive:.1e}")
     print(f"  speed-up ratio naive/ours: {t_naive / t_ours:.0f}x (target ≥ 50x)")
-    t_design = best_time(lambda: design_amplitude(body, 0.3), 5)
-    t_fig7 = best_time(lambda: fig7_curves(body), 2)
+    t_design = best_of(lambda: design_amplitude(body, 0.3), 5)
+    t_fig7 = best_of(lambda: fig7_curves(body), 2)
     print(f"full design (natural oscillation + exact and f̄ α): {1e3 * t_design:.1f} ms")
     print(f"Fig. 7 family (5 curves × 60 points + 10 intersections): {1e3 * t_fig7:.0f} ms")
 

@@ -57,6 +57,10 @@ class Envelope:
         return bool(a[:n].max() <= self.theta_max and a[n : 2 * n].max() <= self.dtheta_max and a[2 * n] <= self.speed_max
                     and a[2 * n + 1] < math.inf)
 
+    def as_array(self) -> FloatArray:
+        """(θ_max, θ'_max, v_max), as the compiled check :func:`fliptail_sim.kernels.inside_envelope` takes it."""
+        return np.array([self.theta_max, self.dtheta_max, self.speed_max])
+
     def violation(self, state: FloatArray, n: int) -> str | None:
         """None when ``state`` = (θ, θ', v, x_o) is inside; else what left it."""
         if self.inside(state, n):

@@ -26,10 +26,9 @@ import numpy as np
 from numba import njit, prange
 
 from fliptail_control.offline.lanes import LANES, run_blocks
-from fliptail_control.offline.trajectory import LoopEvent, Trajectory
+from fliptail_control.offline.trajectory import LoopEvent, Trajectory, control_instants, instant_at, loop_sample
 from fliptail_control.theory.law import EntrainmentLaw, law_torque
 from fliptail_control.theory.speed_loop import SpeedLoop
-from fliptail_sim import wire
 from fliptail_sim.kernels import inside_envelope, rk4_held
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, Plant, rk4_steps
@@ -172,7 +171,6 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     n = plants[0].n
     if any(p.n != n for p in plants) or any(law.n != n for law in laws):
         raise ConfigError("every member of a batch must have the same number of links")
-    period_ns = round(control_period * 1e9)
     steps = round(duration / control_period)
     if steps < 1:
         raise ConfigError(f"duration {duration:g} s is shorter than one control period ({control_period:g} s)")
@@ -183,7 +181,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     records = steps // every
     sub = rk4_steps(control_period, plant_step)
     m = 2 * n + 2
-    ts = np.array([wire.seconds(k * period_ns) for k in range(steps + 1)])
+    ts = control_instants(control_period, steps)
     cur = np.empty((count, m))
     for b, x0 in enumerate(states0):
         x0 = np.asarray(x0, dtype=float)
@@ -208,7 +206,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
         set_law(b, law)
     body = _plant_arrays(plants, n)
     kind, JB, JK, JL, mu, c, C, S, Q = body[:9]
-    env_arr = np.array([env.theta_max, env.dtheta_max, env.speed_max])
+    env_arr = env.as_array()
     events: list[list[LoopEvent]] = [[] for _ in range(count)]
     at = np.zeros(count, dtype=np.int64)  # the next control instant of each member
     stopped: list[int | None] = [None] * count
@@ -219,21 +217,16 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
         loop = loops[b]
         if loop is None:
             return
-        updates = loop.updates
-        changed = loop.observe(float(ts[k]), float(vs[vrow[b], k]))
+        changed = loop_sample(loop, float(ts[k]), float(vs[vrow[b], k]), (), events[b])
         if changed is not None:
             set_law(b, changed.law())
-        if changed is not None or loop.updates > updates:
-            events[b].append(LoopEvent(float(ts[k]), loop.target, loop.v_cmd, loop.measured, loop.design.kappa_eff,
-                                       loop.design.alpha))
 
     def due(b: int) -> int:
         """The instant before which the member's regulator cannot move: its next update (or the end)."""
         loop = loops[b]
         if loop is None or math.isnan(loop.next_update):
             return steps
-        k = int(np.searchsorted(ts, loop.next_update - 1e-12))
-        return min(max(k, int(at[b]) + 1), steps)
+        return min(max(instant_at(ts, loop.next_update), int(at[b]) + 1), steps)
 
     for b in range(count):
         observe(b, 0)  # the first sample schedules the loop
@@ -315,32 +308,28 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
     taus = np.empty((steps + 1, n))
     body = tuple(a[0] for a in _plant_arrays([plant], n))
     sub = rk4_steps(control_period, plant_step)
-    env_arr = np.array([envelope.theta_max, envelope.dtheta_max, envelope.speed_max])
+    env_arr = envelope.as_array()
     gains = list(_law_arrays(law))
-    laws = [(int(np.searchsorted(ts, t - 1e-12)), g) for t, g in schedule]
-    due_targets = [(int(np.searchsorted(ts, t - 1e-12)), v) for t, v in targets] if speed_loop is not None else []
+    laws = [(instant_at(ts, t), g) for t, g in schedule]
+    due_targets = [(instant_at(ts, t), v) for t, v in targets] if speed_loop is not None else []
     events: list[LoopEvent] = []
     k = 0
     while k < steps:
         while laws and laws[0][0] <= k:
             gains = list(_law_arrays(laws.pop(0)[1]))
         if speed_loop is not None:
-            updates = speed_loop.updates
-            changed = None
+            due: list[float] = []
             while due_targets and due_targets[0][0] <= k:
-                changed = speed_loop.set_target(due_targets.pop(0)[1]) or changed
-            changed = speed_loop.observe(float(ts[k]), float(states[k, 2 * n])) or changed
+                due.append(due_targets.pop(0)[1])
+            changed = loop_sample(speed_loop, float(ts[k]), float(states[k, 2 * n]), due, events)
             if changed is not None:
                 gains = list(_law_arrays(changed.law()))
-            if changed is not None or speed_loop.updates > updates:
-                events.append(LoopEvent(float(ts[k]), speed_loop.target, speed_loop.v_cmd, speed_loop.measured,
-                                        speed_loop.design.kappa_eff, speed_loop.design.alpha))
         k1 = min(steps, (k // 1000 + 1) * 1000)
         for pending in (laws, due_targets):
             if pending:
                 k1 = min(k1, pending[0][0])
         if speed_loop is not None and not math.isnan(speed_loop.next_update):
-            k1 = min(k1, max(int(np.searchsorted(ts, speed_loop.next_update - 1e-12)), k + 1))
+            k1 = min(k1, max(instant_at(ts, speed_loop.next_update), k + 1))
         args: tuple[Any, ...] = (k, k1, cur, states, taus, none, 1, control_period, sub, *gains, *body, env_arr)
         bad = _member(*args)
         if bad != RUNNING:

@@ -12,10 +12,9 @@ from collections.abc import Callable
 import numpy as np
 
 from fliptail_control.offline.batch import compiled, run_sampled
-from fliptail_control.offline.trajectory import LoopEvent, Trajectory
+from fliptail_control.offline.trajectory import LoopEvent, Trajectory, control_instants, loop_sample
 from fliptail_control.theory.law import EntrainmentLaw
 from fliptail_control.theory.speed_loop import SpeedLoop
-from fliptail_sim import wire
 from fliptail_sim.plant import Plant, random_initial_state, rk4_advance
 from fliptail_sim.stepping import Envelope
 from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, positive
@@ -62,8 +61,9 @@ def simulate(
     ``progress`` (sampled loops) hears the simulated time about every 1,000 control periods and at the end.
 
     A sampled loop of law (12) on the bilinear or the exact body runs on the compiled kernel of
-    :mod:`~fliptail_control.offline.batch` (about 0.7 µs per 1 ms step for n = 5); it computes what the
-    Python loop computes, operation for operation, and what the lockstep graph computes, to the last bit. Other
+    :mod:`~fliptail_control.offline.batch` (about 1.6 µs per 1 ms step for n = 5, benchmarks/bench_batch.py); it
+    computes what the Python loop computes, operation for operation, and what the lockstep graph computes, to the
+    last bit. Other
     plants, zero torque, the continuous loop, or ``reference=True`` take the Python loop: one call of
     ``law.torque`` and ``plant.advance`` per control period (about 14 µs).
     """
@@ -74,7 +74,6 @@ def simulate(
             raise ConfigError("the speed loop needs a sampled loop (a control period), as on the ROS graph")
         return _simulate_continuous(plant, law, state0, duration, plant_step, schedule, record_period)
     control_period = in_range("control period", control_period, 1e-6, 10.0, "s", ConfigError)
-    period_ns = round(control_period * 1e9)
     steps = round(duration / control_period)
     if steps > MAX_STEPS:
         raise ConfigError(f"{steps} control periods ({duration:g} s at {control_period:g} s) is more than this loop runs "
@@ -87,7 +86,7 @@ def simulate(
         raise ConfigError(f"initial state must have 2n+2 = {2 * n + 2} entries, got {x.shape}")
     pending = sorted(schedule or [], key=lambda p: p[0])
     pending_targets = sorted(targets or [], key=lambda p: p[0])
-    ts = np.array([wire.seconds(k * period_ns) for k in range(steps + 1)])  # the stamps the simulator node would put out
+    ts = control_instants(control_period, steps)
     if not reference and compiled(plant, [law, *(g for _, g in pending)]):
         assert law is not None
         return run_sampled(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
@@ -104,16 +103,12 @@ def simulate(
         if k == steps:
             break
         if speed_loop is not None:
-            updates = speed_loop.updates
-            changed = None
+            due: list[float] = []
             while pending_targets and pending_targets[0][0] <= t + 1e-12:
-                changed = speed_loop.set_target(pending_targets.pop(0)[1]) or changed
-            changed = speed_loop.observe(t, float(x[2 * n])) or changed
+                due.append(pending_targets.pop(0)[1])
+            changed = loop_sample(speed_loop, t, float(x[2 * n]), due, events)
             if changed is not None:
                 law = changed.law()
-            if changed is not None or speed_loop.updates > updates:
-                events.append(LoopEvent(t, speed_loop.target, speed_loop.v_cmd, speed_loop.measured,
-                                        speed_loop.design.kappa_eff, speed_loop.design.alpha))
         tau = zero if law is None else law.torque(x[:n], x[n : 2 * n], x[2 * n])
         taus[k] = tau
         with np.errstate(all="ignore"):

@@ -187,8 +187,9 @@ def run_chunk(cases: Sequence[Case], s: StudySettings) -> list[dict[str, Any]]:
     worlds = []
     for case in cases:
         body = world_of(nominal_body, case.factors)
-        plant: Plant = BilinearPlant(body.model()) if s.model == "bilinear" else NonlinearFliptail(body)
-        worlds.append(body.model())
+        model = body.model()
+        plant: Plant = BilinearPlant(model) if s.model == "bilinear" else NonlinearFliptail(body)
+        worlds.append(model)
         x0 = random_initial_state(nominal_body.n, case.seed)
         for loop_on in (False, True):
             plants.append(plant)

@@ -1,12 +1,22 @@
-"""What an offline closed loop returns: the samples at the control instants and the speed loop's updates."""
+"""What an offline closed loop returns (the samples at the control instants and the speed loop's updates), and the
+two steps every form of the loop shares: the control instants, and the speed loop's sample at one of them."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
+import numpy as np
+
+from fliptail_sim import wire
 from fliptail_sim.validation import FloatArray
 
-__all__ = ["LoopEvent", "Trajectory"]
+if TYPE_CHECKING:
+    from fliptail_control.theory.design import Design
+    from fliptail_control.theory.speed_loop import SpeedLoop
+
+__all__ = ["LoopEvent", "Trajectory", "control_instants", "instant_at", "loop_sample"]
 
 
 @dataclass(frozen=True)
@@ -50,3 +60,27 @@ class Trajectory:
     @property
     def x(self) -> FloatArray:
         return self.state[:, 2 * self.n + 1]
+
+
+def control_instants(control_period: float, steps: int) -> FloatArray:
+    """t_0 … t_steps: the stamps the simulator node would put out (whole nanoseconds of the control period)."""
+    period_ns = round(control_period * 1e9)
+    return np.array([wire.seconds(k * period_ns) for k in range(steps + 1)])
+
+
+def instant_at(ts: FloatArray, t: float) -> int:
+    """The index of the first control instant at or after t (to 1e-12 s)."""
+    return int(np.searchsorted(ts, t - 1e-12))
+
+
+def loop_sample(loop: SpeedLoop, t: float, v: float, targets: Sequence[float], events: list[LoopEvent]) -> Design | None:
+    """The speed loop at control instant t, in the order a lockstep run keeps: the target changes due, then its
+    sample of v(t). An update or a target change is appended to ``events``. Returns the design it moved to, or None."""
+    updates = loop.updates
+    changed = None
+    for target in targets:
+        changed = loop.set_target(target) or changed
+    changed = loop.observe(t, v) or changed
+    if changed is not None or loop.updates > updates:
+        events.append(LoopEvent(t, loop.target, loop.v_cmd, loop.measured, loop.design.kappa_eff, loop.design.alpha))
+    return changed
