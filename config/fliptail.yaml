@@ -20,20 +20,25 @@
     kappa_min: 0.5
     kappa_max: 10.0
     alpha_max: 3.0
+    # what the simulator allows and how it samples the law: the simulator's own settings, and the designer's
+    # limits (it refuses a design whose predicted gait leaves them)
+    control_period: 0.005
+    plant_step: 0.005     # one RK4 step per period: same speed as 1 ms to 1e-8 m/s
+    torque_limit: 0.5     # N·m per joint; the default design peaks at 0.051
+    theta_max: 6.283185307179586   # envelope: |θ_i| ≤ 2π rad
+    dtheta_max: 200.0     # envelope: |θ'_i| rad/s
+    speed_max: 10.0       # envelope: |v| m/s
 
 /fliptail/simulator:
   ros__parameters:
     use_sim_time: false   # the simulator is the clock
     mode: lockstep
-    control_period: 0.005
-    plant_step: 0.005     # one RK4 step per period: same speed as 1 ms to 1e-8 m/s
     clock_period: 0.02    # /clock every 20 ms of sim time
     seed: 0
-    torque_limit: 0.5     # N·m per joint; the default design peaks at 0.051
     command_timeout: 0.5
 
 /fliptail/designer:
   ros__parameters:
     # The designer keeps no time of its own (it answers requests), so it does not follow /clock: on sim
-    # time its multi-threaded executor would wake for every /clock message, about half a core in lockstep.
+    # time its executor would wake for every /clock message.
     use_sim_time: false

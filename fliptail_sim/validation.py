@@ -44,11 +44,13 @@ class AssumptionViolation(FliptailError):
 
 
 class InfeasibleTarget(FliptailError):
-    """No natural oscillation reaches the requested speed; ``reachable`` is the largest speed that does."""
+    """No natural oscillation reaches the requested speed; ``reachable`` is the largest speed that does, ``lowest`` the
+    smallest (when known)."""
 
-    def __init__(self, message: str, requested: float, reachable: float | None) -> None:
+    def __init__(self, message: str, requested: float, reachable: float | None, lowest: float | None = None) -> None:
         self.requested = requested
         self.reachable = reachable
+        self.lowest = lowest
         super().__init__(message)
 
 

@@ -97,9 +97,38 @@ def test_one_domain_rule():
         domain_id({}, 300)
 
 
+def test_discovery_off_is_refused_at_once():
+    """Issue 22, item 3: with OFF (static peers or not) the children cannot hear each other; up says so, exit 2."""
+    for extra in ({}, {"ROS_STATIC_PEERS": "127.0.0.1"}):
+        with pytest.raises(ConfigError, match="OFF: with discovery off the graph's own nodes cannot discover each other"):
+            graph_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": "off", "ROS_DOMAIN_ID": "5", **extra})
+
+
+def test_up_with_discovery_off_says_so_in_one_line(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import time
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ROS_")} | {"ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF",
+                                                                               "ROS_STATIC_PEERS": "127.0.0.1"}
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "up", "--domain-id", "59", "--duration", "5"], env=env,
+                       capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "ROS_AUTOMATIC_DISCOVERY_RANGE=OFF" in p.stderr, p.stderr
+    assert time.monotonic() - t0 < 20
+
+
+def test_no_design_names_what_did_not_arrive_and_why():
+    from fliptail_control.app.up import no_design_reason
+
+    why = no_design_reason(30.0, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": "127.0.0.1",
+                                  "ROS_DOMAIN_ID": "59"})
+    assert "published no design" in why and "within 30 s" in why and "ROS_STATIC_PEERS=127.0.0.1" in why and "\n" not in why
+
+
 def test_discovery_is_never_widened():
-    g = graph_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF", "ROS_DOMAIN_ID": "5"})
-    assert g.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "OFF" and g.domain == 5 and g.warnings == ()
     g = graph_environment({})
     assert g.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and g.env["ROS_DOMAIN_ID"] == "0"
     g = graph_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"})

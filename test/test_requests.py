@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from fliptail_control.ros.settings import DEFAULTS, design_from_values, merge_request
+from fliptail_control.policy.requests import DEFAULTS, design_from_values, merge_request
 from fliptail_control.theory.consistency import consistent_speed
 from fliptail_sim import FliptailParameters
 from fliptail_sim.validation import ConfigError
@@ -49,3 +49,72 @@ def test_contradictory_requests_are_refused(changes, why):
 def test_a_kappa_outside_the_range_is_refused():
     with pytest.raises(ConfigError, match=r"target_kappa_eff 20 is outside \[kappa_min, kappa_max\] = \[0.5, 10\]"):
         design_from_values(BODY, merge_request(BASE, {"target_kappa_eff": 20.0}))
+
+
+# ---------------------------------------------------------------- issue 22, items 1 and 4: the policy, ROS-free
+
+from fliptail_control.policy.requests import decide  # noqa: E402
+from fliptail_control.policy.safety import GaitLimits, UnsafeDesign  # noqa: E402
+from fliptail_control.theory.design import design_amplitude  # noqa: E402
+from fliptail_sim.validation import InfeasibleTarget  # noqa: E402
+
+IN_FORCE = design_amplitude(BODY, 0.3)
+
+
+def _after(values, design, changes):
+    """The settings after an accepted request, as the designer leaves them (the request, then what follows)."""
+    d = decide(BODY, values, design, changes, limits=GaitLimits())
+    return d, {**values, **changes, **d.values}
+
+
+def test_the_designer_accepts_its_own_state():
+    """κ_eff 0.5 swims at the slow end of the κ range; naming that speed, or clearing the κ request, must be taken."""
+    values = {**BASE}
+    d, values = _after(values, IN_FORCE, {"target_kappa_eff": 0.5})
+    assert d.design.kappa_eff == pytest.approx(0.5) and not d.kept
+    speed = d.design.target_speed
+    assert speed == pytest.approx(consistent_speed(FliptailParameters(kappa=0.5).model(), 1.25), rel=1e-9)
+    again, _ = _after(values, d.design, {"target_speed": speed})  # the speed in force, as status prints it
+    assert again.kept and again.target == speed
+    cleared, after = _after(values, d.design, {"target_kappa_eff": 0.0})  # only clears the κ request
+    assert cleared.kept and cleared.target == speed and after["target_kappa_eff"] == 0.0
+    # a speed at that end but not the exact one in force is designed afresh, at the end of the range
+    near, _ = _after(values, d.design, {"target_speed": float(f"{speed:.6f}") + 1e-6})
+    assert near.design.kappa_eff == pytest.approx(0.5, abs=1e-3)
+
+
+def test_a_speed_too_low_is_refused_as_too_low():
+    values = merge_request(BASE, {"strategy": "stiffness"})
+    slowest = consistent_speed(FliptailParameters(kappa=0.5).model(), 1.25)  # κ_eff = κ_min at α = 1.25
+    with pytest.raises(InfeasibleTarget, match=r"0\.05 m/s is too slow to reach .*; at least (\d\.\d{4}) m/s") as e:
+        decide(BODY, values, IN_FORCE, {"target_speed": 0.05})
+    assert e.value.lowest == pytest.approx(slowest, rel=1e-6)
+    assert f"{slowest:.4f}"[:-1] in str(e.value)
+    with pytest.raises(InfeasibleTarget, match=r"not reachable .*; at most"):
+        decide(BODY, values, IN_FORCE, {"target_speed": 0.8})
+
+
+@pytest.mark.parametrize("changes,why", [
+    ({"strategy": "stiffness", "alpha": 10.0, "target_speed": 0.26},
+     r"swings joint 5 through ±7\.6\d+ rad, beyond the envelope's theta_max 6\.283 rad; this mode stays inside for α ≤"),
+    ({"target_speed": 0.26, "eta": 100.0},
+     r"needs \|τ_\d\| = .* N·m .* beyond the simulator's torque_limit 0\.5 N·m; with this design η ≤ \d+(\.\d+)? s is "
+     r"predicted safe"),
+])
+def test_a_design_whose_gait_leaves_the_limits_is_refused(changes, why):
+    with pytest.raises(UnsafeDesign, match=why):
+        decide(BODY, BASE, IN_FORCE, changes, limits=GaitLimits())
+    decide(BODY, BASE, IN_FORCE, changes)  # without the limits it is a design like any other
+
+
+def test_the_eta_limit_named_is_the_edge_of_what_the_body_swims():
+    """The η a refusal names is accepted, and a little above it refused: the range comes from the prediction."""
+    with pytest.raises(UnsafeDesign) as e:
+        decide(BODY, BASE, IN_FORCE, {"target_speed": 0.26, "eta": 100.0}, limits=GaitLimits())
+    import re
+
+    eta = float(re.search(r"η ≤ ([\d.]+) s", str(e.value)).group(1))
+    assert 5.0 < eta < 100.0
+    decide(BODY, BASE, IN_FORCE, {"target_speed": 0.26, "eta": eta}, limits=GaitLimits())
+    with pytest.raises(UnsafeDesign):
+        decide(BODY, BASE, IN_FORCE, {"target_speed": 0.26, "eta": eta * 1.1}, limits=GaitLimits())

@@ -260,15 +260,20 @@ class GraphEnvironment:
 def graph_environment(base: Mapping[str, str], override: int | None = None) -> GraphEnvironment:
     """The children's environment: the resolved domain, discovery on localhost unless the user set it narrower.
 
-    ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` stays OFF; any wider or unset range becomes LOCALHOST. Static
-    peers (``ROS_STATIC_PEERS``) are kept, as the user set them, and named in a warning: they make the
-    graph discoverable from those hosts.
+    Any wider or unset range becomes LOCALHOST. ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` is refused (ConfigError): under
+    it no process discovers another, not even through ``ROS_STATIC_PEERS`` (measured with Fast DDS here: a publisher
+    and a subscriber in two processes never matched, with and without 127.0.0.1 as a static peer), so the graph's
+    own nodes could not hear each other. Static peers are kept, as the user set them, and named in a warning: they
+    make the graph discoverable from those hosts.
     """
     dom = domain_id(base, override)
     env = dict(base)
     env["ROS_DOMAIN_ID"] = str(dom)
     requested = base.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip().upper()
-    discovery = "OFF" if requested == "OFF" else "LOCALHOST"
+    if requested == "OFF":
+        raise ConfigError("ROS_AUTOMATIC_DISCOVERY_RANGE=OFF: with discovery off the graph's own nodes cannot discover "
+                          "each other (ROS_STATIC_PEERS does not change that); unset it or set LOCALHOST")
+    discovery = "LOCALHOST"
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
     warnings = []
     if requested and requested not in DISCOVERY_RANGES:

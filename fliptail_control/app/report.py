@@ -11,7 +11,7 @@ from typing import Any, TypedDict
 from fliptail_control.analysis.steady_state import whole_cycle_mean, window_mean
 from fliptail_control.app.config import ScenarioStep, world_body
 from fliptail_control.offline.closed_loop import Trajectory, simulate
-from fliptail_control.ros.settings import DEFAULTS, SETTINGS, design_from_values, merge_request
+from fliptail_control.policy.requests import DEFAULTS, SETTINGS, design_from_values, merge_request
 from fliptail_control.theory.design import Design
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, design_path
 from fliptail_sim.fliptail import FliptailParameters

@@ -39,9 +39,9 @@ from fliptail_control.app.config import (
 )
 from fliptail_control.app.processes import Children, node_command
 from fliptail_control.app.report import UpReport, offline_reference, report_lines, segments_of
-from fliptail_control.ros.settings import DEFAULTS
+from fliptail_control.policy.requests import DEFAULTS
 from fliptail_sim import wire
-from fliptail_sim.validation import ConfigError, in_range, integer
+from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer
 
 if TYPE_CHECKING:
     from fliptail_control.app.monitor import Monitor
@@ -190,6 +190,24 @@ def merged_steps(first: Mapping[str, Any], then: Mapping[str, Any]) -> dict[str,
     return merged | dict(then)
 
 
+#: Wall seconds ``up`` waits for the designer's first design (its start and its first design take a few seconds).
+DESIGN_WAIT = 30.0
+
+
+class GraphUnreachable(FliptailError):
+    """``up`` cannot hear its own children: a one-line refusal (exit 2), not a traceback."""
+
+
+def no_design_reason(waited: float, env: Mapping[str, str]) -> str:
+    """Why no design arrived, as likely as can be told from the environment the children run in."""
+    peers = env.get("ROS_STATIC_PEERS", "").strip()
+    setting = f"ROS_AUTOMATIC_DISCOVERY_RANGE={env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '')}" + (
+        f", ROS_STATIC_PEERS={peers}" if peers else "")
+    return (f"the designer ({wire.DESIGNER_NODE}) published no design on {wire.DESIGNER_NODE}/natural_oscillation within "
+            f"{waited:g} s while its process runs: this process cannot hear the graph's nodes, most likely the discovery "
+            f"settings ({setting}, ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '')}) or a blocked loopback or shared memory")
+
+
 def _fail(text: str, code: int) -> int:
     """A run that ends badly: one line on stderr, and the --json document says the same."""
     print(text, file=sys.stderr, flush=True)
@@ -302,8 +320,12 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
             if not ok:
                 raise ConfigError(f"scenario step at t = 0 refused: {why}")
             applied.append((0.0, step))
-        if not mon.spin_until(lambda: mon is not None and mon.design.msg is not None, 60.0):
-            raise RuntimeError("the designer published no design within 60 s")
+        if not mon.spin_until(lambda: mon is not None and (mon.design.msg is not None or children.dead() is not None),
+                              DESIGN_WAIT):
+            raise GraphUnreachable(no_design_reason(DESIGN_WAIT, graph.env))
+        if mon.design.msg is None and (dead := children.dead()) is not None:
+            raise GraphUnreachable(f"the {dead[0]} exited with status {dead[1]} before the graph started (its own error "
+                                   "is above)")
         runs = Holds(duration, lockstep, pending)
         runs.design_changed(mon)
         if runs.joint_time <= 0.0:

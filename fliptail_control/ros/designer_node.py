@@ -39,27 +39,20 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
 
-from fliptail_control.ros.settings import (
-    SETTINGS,
-    declare_body,
-    declare_settings,
-    design_from_values,
-    merge_request,
-    settings_from_node,
-)
+from fliptail_control.policy.requests import LOOP_SETTINGS, SETTINGS, decide, design_from_values
+from fliptail_control.policy.safety import steady_violation
+from fliptail_control.ros.settings import declare_body, declare_limits, declare_settings, settings_from_node
 from fliptail_control.theory.design import Design, design_from_gains
 from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, SpeedLoopState, design_path
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
-from fliptail_sim.validation import FliptailError
+from fliptail_sim.validation import ConfigError, FliptailError
 
 CONTROLLER_DIAGNOSTICS = f"fliptail: {wire.CONTROLLER}"  # the controller's entry on /diagnostics
 
 CONTROLLER_SET = f"{wire.CONTROLLER_NODE}/set_parameters_atomically"
-#: Designer parameters that shape the design (SETTINGS) or the speed loop.
-LOOP_SETTINGS = ("speed_loop", "speed_loop_gain", "speed_loop_periods", "redesign_barrier")
 
 
 def design_message(design: Design, target_speed: float, loop: SpeedLoopState | None,
@@ -149,6 +142,8 @@ class ControllerLink:
 
 
 class DesignerNode(Node):
+    """The designer: the natural oscillation for the request in force, pushed to the controller; the speed loop."""
+
     def __init__(self) -> None:
         super().__init__(wire.DESIGNER, namespace=wire.NS)
         self.containment = rc.Containment(self)
@@ -165,8 +160,11 @@ class DesignerNode(Node):
         self.declare_parameter("redesign_barrier", True, ParameterDescriptor(
             description="speed loop: each redesign names the sim time of the next (the controller's gains_due_at), so a lockstep "
                         "run applies it at exactly that instant; off in realtime"))
+        self.limits = declare_limits(self)
         self.model = self.body.model()
         self.design = design_from_values(self.body, settings_from_node(self))
+        if (unsafe := steady_violation(self.design, self.limits)) is not None:
+            raise ConfigError(f"the designer's initial design is not safe to swim: {unsafe}")
         self.target = float(self.get_parameter("target_speed").value)
         self.foreign: dict[str, float] | None = None  # gains in force that are not this design (set by someone else)
         self.controller_gains: dict[str, object] = {}
@@ -343,65 +341,53 @@ class DesignerNode(Node):
             self.publish_design()
 
     # ------------------------------------------------------------------ requests
+    def _refuse(self, changes: dict[str, Any], why: str) -> SetParametersResult:
+        reason = f"refused {changes}: {why}"
+        self.refused += 1
+        rc.warn_throttled(self, self._log_refusal, reason)
+        return SetParametersResult(successful=False, reason=reason)
+
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        """A request: decided by :func:`~fliptail_control.policy.requests.decide`, then the loop follows it and the
+        controller takes the design; any refusal on the way leaves everything as it was."""
         if self._adopting:
             return SetParametersResult(successful=True)  # the parameters follow the design taken up from the controller
         changes = {p.name: p.value for p in params}
-        design_changes = {k: v for k, v in changes.items() if k in SETTINGS}
-        loop_changes = {k: v for k, v in changes.items() if k in LOOP_SETTINGS}
-        if not design_changes and not loop_changes:
+        if not any(k in SETTINGS or k in LOOP_SETTINGS for k in changes):
             return SetParametersResult(successful=True)
+        loop_changes = {k: v for k, v in changes.items() if k in LOOP_SETTINGS}
         vals = self._loop_settings(loop_changes)
         loop_on = bool(vals["speed_loop"])
         try:
-            values = merge_request(settings_from_node(self), design_changes)
-            target = float(values["target_speed"])
-            if not (0.0 < target):
-                raise FliptailError(f"target_speed must be a finite number > 0 m/s, got {target!r}")
-            only_target = set(design_changes) <= {"target_speed"}
-            if loop_on and self.loop is not None and only_target and set(loop_changes) <= {"speed_loop"}:
-                design = self.loop.path.design(self.loop.v_cmd + (target - self.loop.target))  # the loop's feed-forward
-            elif loop_on and self.loop is not None and not design_changes:
-                design = self.design  # loop settings only: the design in force stays
-            else:
-                design = design_from_values(self.body, values)
-            if float(values["target_kappa_eff"]) > 0:  # a stiffness request: its speed is the design's (Fig. 7)
-                target = design.target_speed
-                values["target_speed"] = target
+            decision = decide(self.body, settings_from_node(self), self.design, changes, self.loop, loop_on, self.limits)
         except FliptailError as exc:
-            reason = f"refused {changes}: {exc}"
-            self.refused += 1
-            rc.warn_throttled(self, self._log_refusal, reason)
-            return SetParametersResult(successful=False, reason=reason)
+            return self._refuse(changes, str(exc))
+        design, target, values = decision.design, decision.target, decision.values
         old = (self.design, self.target, self.loop)
         self.design, self.target = design, target
+        only_target = {k for k in changes if k in SETTINGS} <= {"target_speed"}
         try:
             if not loop_on:
                 self._stop_loop()
-            elif self.loop is not None and set(design_changes) <= {"target_speed"} and not (set(loop_changes) - {"speed_loop"}):
+            elif self.loop is not None and only_target and not (set(loop_changes) - {"speed_loop"}):
                 self.loop.set_target(target)
             else:
                 self._start_loop(vals)  # a new design path from this design (or new loop settings)
         except FliptailError as exc:
             self.design, self.target, self.loop = old
-            reason = f"refused {changes}: {exc}"
-            self.refused += 1
-            rc.warn_throttled(self, self._log_refusal, reason)
-            return SetParametersResult(successful=False, reason=reason)
+            return self._refuse(changes, str(exc))
         err = self.push(design)
         if err is not None:
             self.design, self.target, self.loop = old
             if old[2] is None:
                 self._stop_loop()
-            self.refused += 1
-            rc.warn_throttled(self, self._log_refusal, f"refused {changes}: {err}")
-            return SetParametersResult(successful=False, reason=err)
+            return self._refuse(changes, err)
         # the settings that follow from the request (a κ_eff request's speed and strategy, a speed request clearing a
         # κ_eff request) are set once the request itself is (post-set callback)
         self._follow = {k: values[k] for k in ("target_speed", "target_kappa_eff", "strategy")
                         if k not in changes and values[k] != self.get_parameter(k).value}
         self.publish_design()
-        self._log_design("new design")
+        self._log_design("design in force kept" if decision.kept else "new design")
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, _params: list[Parameter]) -> None:

@@ -1,36 +1,26 @@
-"""Parameters shared by the nodes: the body (Section V.A) and the design settings.
+"""Parameters shared by the nodes: the body (Section V.A), the design settings and the simulator's limits.
+
+What the settings mean is :mod:`fliptail_control.policy.requests`'s; this module only declares and reads them.
 
 The parameter file (config/fliptail.yaml) sets them once under ``/**`` for every node.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 from rclpy.node import Node
 
+from fliptail_control.policy.requests import DEFAULTS, SETTINGS, design_from_values, merge_request
+from fliptail_control.policy.safety import GaitLimits
 from fliptail_control.theory.consistency import METHODS
-from fliptail_control.theory.design import (
-    DEFAULT_ALPHA_MAX,
-    DEFAULT_KAPPA_RANGE,
-    STRATEGIES,
-    Design,
-    design_at_stiffness,
-    design_from_settings,
-)
-from fliptail_sim.fliptail import FliptailParameters
+from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, DEFAULT_KAPPA_RANGE, STRATEGIES
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros.plumbing import body_from_node, declare_body
-from fliptail_sim.validation import ConfigError
+from fliptail_sim.stepping import Envelope
 
-__all__ = ["body_from_node", "declare_body", "declare_settings", "design_from_values", "merge_request", "settings_from_node"]
-
-SETTINGS = ("target_speed", "target_kappa_eff", "strategy", "alpha", "eta", "method", "kappa_min", "kappa_max", "alpha_max")
-#: A setting the parameter file leaves out takes the library's default.
-DEFAULTS: dict[str, object] = {"kappa_min": DEFAULT_KAPPA_RANGE[0], "kappa_max": DEFAULT_KAPPA_RANGE[1], "alpha_max": DEFAULT_ALPHA_MAX,
-                               "target_kappa_eff": 0.0}
-
+__all__ = ["DEFAULTS", "SETTINGS", "body_from_node", "declare_body", "declare_limits", "declare_settings",
+           "design_from_values", "merge_request", "settings_from_node"]
 
 def declare_settings(node: Node, read_only: bool, skip: tuple[str, ...] = ()) -> None:
     """Declare the design settings (all of SETTINGS but ``skip``)."""
@@ -58,44 +48,26 @@ def declare_settings(node: Node, read_only: bool, skip: tuple[str, ...] = ()) ->
             node.declare_parameter(name, default, desc)
 
 
-def merge_request(values: Mapping[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
-    """The settings after a request: a speed request (``target_speed`` without ``target_kappa_eff``) clears a
-    stiffness request; a stiffness request (``target_kappa_eff`` > 0) means the stiffness strategy."""
-    if "target_speed" in changes and "target_kappa_eff" in changes and float(changes["target_kappa_eff"]) > 0:
-        raise ConfigError("give target_speed or target_kappa_eff, not both: a κ_eff request sets the speed itself "
-                          "(Fig. 7's intersection at alpha)")
-    merged = dict(values) | dict(changes)
-    if "target_speed" in changes:
-        merged["target_kappa_eff"] = 0.0
-    if float(merged.get("target_kappa_eff", 0.0)) > 0:
-        if "strategy" in changes and changes["strategy"] != "stiffness":
-            raise ConfigError(f"target_kappa_eff is a stiffness request; strategy {changes['strategy']!r} cannot go with it "
-                              "(give strategy stiffness or leave it out)")
-        merged["strategy"] = "stiffness"
-    return merged
-
-
-def design_from_values(body: FliptailParameters, values: Mapping[str, Any]) -> Design:
-    """Run the design for a settings mapping (keys of SETTINGS): for ``target_speed``, or, when
-    ``target_kappa_eff`` > 0, for that κ_eff at ``alpha`` (:func:`design_at_stiffness`, Fig. 7), within
-    [``kappa_min``, ``kappa_max``]."""
-    kappa = float(values.get("target_kappa_eff", 0.0))
-    if kappa > 0:
-        lo, hi = float(values["kappa_min"]), float(values["kappa_max"])
-        if not lo <= kappa <= hi:
-            raise ConfigError(f"target_kappa_eff {kappa:g} is outside [kappa_min, kappa_max] = [{lo:g}, {hi:g}]")
-        return design_at_stiffness(body, kappa, float(values["alpha"]), float(values["eta"]), str(values["method"]))
-    return design_from_settings(
-        body,
-        float(values["target_speed"]),
-        str(values["strategy"]),
-        float(values["alpha"]),
-        float(values["eta"]),
-        str(values["method"]),
-        (float(values["kappa_min"]), float(values["kappa_max"])),
-        float(values.get("alpha_max", DEFAULT_ALPHA_MAX)),
-    )
+def declare_limits(node: Node) -> GaitLimits:
+    """Declare (read-only) what the simulator allows, under the simulator's own parameter names (the parameter file
+    sets them for every node), and return them: the designer refuses a design whose predicted gait leaves them."""
+    d = GaitLimits()
+    e = d.envelope
+    table = {
+        "control_period": (d.control_period, rc.float_range(1e-4, 1.0, "the simulator's torque hold time, s (the law's "
+                                                                        "sampling the designer predicts with)", True)),
+        "plant_step": (d.plant_step, rc.float_range(1e-5, 0.1, "the simulator's RK4 step, s", True)),
+        "torque_limit": (d.torque_limit, rc.float_range(1e-3, 10.0, "the simulator's |τ_i| limit, N·m: a design whose "
+                                                                     "predicted torque exceeds it is refused", True)),
+        "theta_max": (e.theta_max, rc.float_range(0.1, 100.0, "the simulator's envelope: largest |θ_i|, rad", True)),
+        "dtheta_max": (e.dtheta_max, rc.float_range(0.1, 1e5, "the simulator's envelope: largest |θ'_i|, rad/s", True)),
+        "speed_max": (e.speed_max, rc.float_range(0.01, 1e3, "the simulator's envelope: largest |v|, m/s", True)),
+    }
+    values = {name: float(node.declare_parameter(name, default, desc).value) for name, (default, desc) in table.items()}
+    return GaitLimits(Envelope(values["theta_max"], values["dtheta_max"], values["speed_max"]), values["torque_limit"],
+                      values["control_period"], values["plant_step"])
 
 
 def settings_from_node(node: Node) -> dict[str, Any]:
+    """The node's design settings (SETTINGS) as they are in force."""
     return {k: node.get_parameter(k).value for k in SETTINGS}

@@ -263,18 +263,25 @@ def stiffness_for_speed(
     ks = np.linspace(k_c_min, k_c_max, grid)
     bracket = _first_crossing(g, ks, rising=True)
     if bracket is None:
+        for end in (ks[0], ks[-1]):  # a speed at an end of the range, to rounding (the design a κ_eff request made there)
+            try:
+                if abs(g(float(end))) <= 1e-9 * v_o:
+                    return float(end)
+            except AssumptionViolation:
+                pass
         speeds = []
         for k in ks:
             try:
                 speeds.append(consistent_speed(model.with_stiffness_compensation(float(k)), alpha, method))
             except (InfeasibleTarget, AssumptionViolation):
                 continue
+        rng = f"at α = {alpha:g} rad with stiffness compensation in [{k_c_min:.3g}, {k_c_max:.3g}] N·m/rad"
+        if speeds and v_o < min(speeds):  # too slow: the slowest consistent design of the range, rounded up
+            slowest = min(speeds)
+            raise InfeasibleTarget(f"{v_o:g} m/s is too slow to reach {rng}; at least {math.ceil(slowest * 1e4) / 1e4:.4f} m/s",
+                                   v_o, max(speeds), lowest=slowest)
         best = max(speeds) if speeds else None
-        reach = f"at most {best:.3g} m/s" if best is not None else "no positive speed"
-        raise InfeasibleTarget(
-            f"{v_o:g} m/s is not reachable at α = {alpha:g} rad with stiffness compensation in "
-            f"[{k_c_min:.3g}, {k_c_max:.3g}] N·m/rad; {reach}",
-            v_o,
-            best,
-        )
+        reach = f"at most {math.floor(best * 1e4) / 1e4:.4f} m/s" if best is not None else "no positive speed"
+        raise InfeasibleTarget(f"{v_o:g} m/s is not reachable {rng}; {reach}", v_o, best,
+                               lowest=min(speeds) if speeds else None)
     return float(brentq(g, *bracket, xtol=1e-14, rtol=1e-12))

@@ -182,14 +182,25 @@ class Containment:
             warn_throttled(self.node, self._bug, f"{where} raised; the node goes on:\n{trace}", "error")
 
     def guard(self, where: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        """``fn`` with every exception contained (see :meth:`error`); the wrapper keeps ``fn``'s arity."""
+        """``fn`` with every exception contained (see :meth:`error`); the wrapper keeps ``fn``'s arity.
+
+        A stop that lands inside ``fn`` (a KeyboardInterrupt, or any error once the context is down) ends the callback
+        quietly and tells the spinner (:func:`~fliptail_sim.ros.spinning.note_interrupt`): an exception raised into
+        rclpy's EventsExecutor is logged as FATAL with its stack, which a clean stop must not print."""
 
         def guarded(*args: Any) -> Any:
             try:
                 return fn(*args)
+            except KeyboardInterrupt:
+                # a Ctrl-C inside the callback: the shutdown, which rclpy's handler completes; raised into the
+                # EventsExecutor it would be logged as FATAL with its stack
+                from fliptail_sim.ros.spinning import note_interrupt
+
+                note_interrupt()
+                return None
             except Exception as exc:
                 if not self.node.context.ok():
-                    raise  # shutting down: let the spinner see it
+                    return None  # shutting down (a publish into the closing context): that is the stop, not an error
                 self.error(where, exc)
                 return None
 
@@ -334,7 +345,19 @@ class Diagnostics:
         self.hardware_id = node.get_fully_qualified_name()
         self.instance = f"{os.getpid()}-{time.time_ns():x}"
         self.pub = node.create_publisher(DiagnosticArray, wire.DIAGNOSTICS, wire.DIAGNOSTICS_QOS.profile())
-        wall_timer(node, period, self.publish)
+        wall_timer(node, period, self._tick)
+
+    def _tick(self) -> None:
+        """The timer's callback: a stop that lands in it ends it quietly (as :meth:`Containment.guard` does)."""
+        try:
+            self.publish()
+        except KeyboardInterrupt:
+            from fliptail_sim.ros.spinning import note_interrupt
+
+            note_interrupt()
+        except Exception:
+            if self.node.context.ok():
+                raise
 
     def publish(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue

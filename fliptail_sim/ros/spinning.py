@@ -10,6 +10,7 @@ and did not win (README, "How the nodes spin"), so it is gone.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 
@@ -19,6 +20,19 @@ from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 
 SPINNERS: tuple[str, ...] = ("events", "single_threaded")
+#: Set when a Ctrl-C landed inside a contained callback (:meth:`fliptail_sim.ros.plumbing.Containment.guard`): the
+#: spin ends as it would on the KeyboardInterrupt itself.
+_INTERRUPTED = threading.Event()
+
+
+def note_interrupt() -> None:
+    """A contained callback took a KeyboardInterrupt: end the spin (:func:`spin_node`) at its next turn."""
+    _INTERRUPTED.set()
+
+
+def interrupt_noted() -> bool:
+    """Whether a contained callback took a KeyboardInterrupt in this process."""
+    return _INTERRUPTED.is_set()
 
 
 def make_executor(spinner: str, context: Context | None = None) -> Executor:
@@ -70,7 +84,7 @@ def spin_node(node: Node, spinner: str, done: Callable[[], bool] = lambda: False
     ex = make_executor(spinner, node.context)
     ex.add_node(node)
     try:
-        while rclpy.ok(context=node.context) and not done():
+        while rclpy.ok(context=node.context) and not done() and not _INTERRUPTED.is_set():
             try:
                 ex.spin_once(timeout_sec=0.05)
             except Exception as exc:
