@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -388,13 +389,30 @@ def cmd_set_speed(a: argparse.Namespace) -> int:
         return 0
 
 
+def _ms(value: object) -> str:
+    """A latency in ms, rounded like the other figures (or "n/a")."""
+    return f"{float(value):.3f} ms" if isinstance(value, (int, float)) and math.isfinite(value) else "n/a"
+
+
+def ignored_publishers(readers: Sequence[tuple[Any, str]]) -> list[str]:
+    """One line per latched topic whose foreign messages were ignored, naming the publishers that are not its node."""
+    lines = []
+    for latest, own in readers:
+        if latest.ignored:
+            others = latest.foreign_publishers(own)
+            who = ", ".join(others) if others else f"a publisher that takes the name {own}"
+            lines.append(f"ignored {latest.ignored} message(s) on {latest.topic} not signed by this run (from {who})")
+    return lines
+
+
 def cmd_status(a: argparse.Namespace) -> int:
     from fliptail_sim import wire
 
     timeout = positive("--timeout", a.timeout, "s", ConfigError)
+    key = wire.read_run_key(client_domain(a))
     with _Client(a, "fliptail_status") as client:
-        design, status = client.latest(wire.DESIGN), client.latest(wire.SIM_STATUS)
-        diag = client.diagnostics()
+        design, status = client.latest(wire.DESIGN, key), client.latest(wire.SIM_STATUS, key)
+        diag = client.diagnostics(key)
         names = {f"fliptail: {n}" for n in (wire.SIMULATOR, wire.CONTROLLER, wire.DESIGNER)}
         client.spin_until(lambda: design.msg is not None and status.msg is not None, timeout)
         if design.msg is not None or status.msg is not None:
@@ -406,8 +424,15 @@ def cmd_status(a: argparse.Namespace) -> int:
             return 1
         d = design.values() or None
         st = status.values() or None
+        ignored = ignored_publishers(((design, wire.DESIGNER_NODE), (status, wire.SIMULATOR_NODE)))
+        for line in ignored:
+            print(f"fliptail status: warning: {line}", file=sys.stderr)
+        if key is None:
+            print("fliptail status: warning: no run key for this domain (fliptail up leaves one for its user): what is "
+                  "shown is not checked to come from the graph's own nodes", file=sys.stderr)
         if a.json:
-            output.emit({"design": d, "simulator": st, "diagnostics": diag.entries})
+            output.emit({"design": d, "simulator": st, "diagnostics": diag.entries, "verified": key is not None,
+                         "ignored": ignored})
             return 0
         if d:
             print(format_design(d))
@@ -426,7 +451,10 @@ def cmd_status(a: argparse.Namespace) -> int:
                   f"{st['average_window']:g} s {st['average_speed']:.4f} m/s")
             print(f"  steps {int(st['steps'])}, commands {int(st['commands'])}, rejected {int(st['rejected'])}, "
                   f"missing {int(st['missing'])}, late {int(st['late'])}, saturated {int(st['saturated'])}, "
-                  f"timeouts {int(st['timeouts'])}; latency p50 {st['latency_p50_ms']} ms, p99 {st['latency_p99_ms']} ms")
+                  f"timeouts {int(st['timeouts'])}; latency p50 {_ms(st['latency_p50_ms'])}, p99 {_ms(st['latency_p99_ms'])}")
+            if st.get("held"):
+                print(f"  HELD at t = {st['sim_time']:.3f} s (hold_at {st.get('hold_at', 0.0):g} s) for "
+                      f"{float(st.get('held_for', 0.0)):.1f} s of wall time; a hold lasts at most the simulator's hold_timeout")
         for name in sorted(diag.entries):
             e = diag.entries[name]
             print(f"{name}: {e['level']}: {e['message']}")
@@ -620,17 +648,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _negative_numbers_are_values(argv: list[str]) -> list[str]:
-    """argparse reads "-nan", "-inf" and "-1e3" as options; a number is a value: pass it after "--"."""
+    """argparse reads "-nan", "-inf" and "-1e3" as options; a number is a value. A leading space keeps argparse from
+    taking it for an option (float() ignores it), wherever it stands: the options after it are still options."""
     out: list[str] = []
     for k, arg in enumerate(argv):
-        if arg.startswith("-") and not arg.startswith("--") and k > 0 and not argv[k - 1].startswith("-"):
+        if k > 0 and arg.startswith("-") and not arg.startswith("--"):
             try:
                 float(arg)
             except ValueError:
                 out.append(arg)
                 continue
-            out += ["--", arg, *argv[k + 1:]]
-            return out
+            out.append(" " + arg)
+            continue
         out.append(arg)
     return out
 

@@ -97,8 +97,9 @@ class LocomotorModel:
         return self.K_o + float(v) * self.Lam
 
     def M(self, v: float) -> FloatArray:
-        """M(v) = J⁻¹ K(v) (Assumption 2.1(c))."""
-        return self._J_inv @ self.K(v)
+        """M(v) = J⁻¹ K(v) (Assumption 2.1(c)); an overflow gives a non-finite M, which its users refuse in words."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._J_inv @ self.K(v)
 
     def with_stiffness_compensation(self, k_c: float) -> LocomotorModel:
         """The closed-loop body under the extra term −k_c B Bᵀ θ in u: K_o → K_o + k_c B Bᵀ."""

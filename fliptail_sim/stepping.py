@@ -412,6 +412,8 @@ class Stepper:
             latency_p99_ms=float(np.percentile(lat, 99)) if lat.size else math.nan,
             fallback=self.timed_out,
             held=self.held,
+            hold_at=self.hold_at,
+            held_for=round(self.clock() - self.hold_start, 3) if self.held else 0.0,
             done=self.done,
             failure=self.failure or "",
         )

@@ -22,9 +22,12 @@ import hashlib
 import hmac
 import json
 import math
+import os
 import struct
+import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
@@ -188,8 +191,8 @@ def encode_values(values: Mapping[str, object]) -> list[tuple[str, str]]:
 
 
 def decode_values(values: Iterable[KeyValueLike]) -> dict[str, Any]:
-    """A DiagnosticStatus's ``values`` (rclpy or rosbags message) as a dict."""
-    return {kv.key: decode_value(kv.value) for kv in values}
+    """A DiagnosticStatus's ``values`` (rclpy or rosbags message) as a dict (without its signature)."""
+    return {kv.key: decode_value(kv.value) for kv in values if kv.key != STATUS_SIGNATURE}
 
 
 # ---------------------------------------------------------------------------- command signatures
@@ -227,6 +230,86 @@ def sign_command(key: bytes, stamp_ns: int, effort: Iterable[float]) -> str:
 
 def signature_ok(key: bytes, stamp_ns: int, effort: Iterable[float], frame_id: str) -> bool:
     return hmac.compare_digest(sign_command(key, stamp_ns, effort), frame_id)
+
+
+# ---------------------------------------------------------------------------- status signatures
+
+#: The key of the value that signs a DiagnosticStatus of the graph (its last value).
+STATUS_SIGNATURE = "signature"
+
+
+def sign_status(key: bytes, name: str, message: str, pairs: Iterable[tuple[str, str]]) -> str:
+    """HMAC-SHA256 (16 bytes, hex) of a DiagnosticStatus's name, message and (key, value) pairs, in order.
+
+    The nodes of a run sign what they publish about themselves (the simulator's ``~/status``, the designer's
+    ``~/natural_oscillation``, every ``/diagnostics`` entry) with the run's key, so that ``fliptail status`` reports
+    only what the graph's own nodes published: DDS cannot say who published a message.
+    """
+    h = hmac.new(key, digestmod=hashlib.sha256)
+    for part in (name, message, *(f"{k}\x1f{v}" for k, v in pairs)):
+        h.update(part.encode("utf-8", "surrogatepass") + b"\x1e")
+    return SIGNATURE_PREFIX + h.hexdigest()[:32]
+
+
+def signed_pairs(key: bytes | None, name: str, message: str, pairs: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """``pairs`` with their signature appended (unchanged without a key)."""
+    return pairs if key is None else [*pairs, (STATUS_SIGNATURE, sign_status(key, name, message, pairs))]
+
+
+def status_signed(key: bytes, status: Any) -> bool:
+    """Whether a DiagnosticStatus carries a valid signature of ``key`` as its last value."""
+    values = list(status.values)
+    if not values or values[-1].key != STATUS_SIGNATURE:
+        return False
+    expected = sign_status(key, status.name, status.message, [(kv.key, kv.value) for kv in values[:-1]])
+    return hmac.compare_digest(expected, values[-1].value)
+
+
+def run_key_path(domain: int, environ: Mapping[str, str] | None = None) -> Path:
+    """Where ``fliptail up`` leaves its run's key for the clients of the same user (mode 0600 in a 0700 folder)."""
+    env = os.environ if environ is None else environ
+    base = env.get("XDG_RUNTIME_DIR") or tempfile.gettempdir()
+    return Path(base) / f"fliptail-{os.getuid()}" / f"domain-{int(domain)}.key"
+
+
+def write_run_key(domain: int, key_hex: str) -> Path:
+    """Leave the run's key where :func:`read_run_key` finds it; returns the file."""
+    path = run_key_path(domain)
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    os.chmod(path.parent, 0o700)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(f"{os.getpid()} {key_hex}\n")  # the pid: a file left by a run that was killed is not taken
+    return path
+
+
+def read_run_key(domain: int, environ: Mapping[str, str] | None = None) -> bytes | None:
+    """The key of the run on ``domain``: the environment's (:data:`COMMAND_KEY_ENV`), else the one ``up`` left; None
+    when neither is there (or the file is not this user's alone)."""
+    env = os.environ if environ is None else environ
+    key = command_key(env)
+    if key is not None:
+        return key
+    path = run_key_path(domain, env)
+    try:
+        st = path.stat()
+        if st.st_uid != os.getuid() or st.st_mode & 0o077:
+            return None
+        pid, key_hex = path.read_text().split()
+        os.kill(int(pid), 0)  # the run that left it is still there
+        return command_key({COMMAND_KEY_ENV: key_hex})
+    except (OSError, ValueError):
+        return None
+
+
+def remove_run_key(domain: int, key_hex: str) -> None:
+    """Remove the key file ``up`` left, if it still holds this run's key."""
+    path = run_key_path(domain)
+    try:
+        if path.read_text().split()[-1:] == [key_hex]:
+            path.unlink()
+    except OSError:
+        pass
 
 
 # ---------------------------------------------------------------------------- commands off the wire

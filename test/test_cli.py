@@ -42,6 +42,15 @@ def test_design_refuses_bad_input():
     assert p.returncode == 2 and "kappa" in p.stderr
     p = run("design", "--speed", "nan", check=False)
     assert p.returncode == 2 and "speed" in p.stderr
+    # issue 22, minor: an overflowing speed is one line (no numpy warning before it); a negative number is the value
+    # it is, whatever follows it
+    p = run("design", "--speed", "1e308", check=False)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "overflow a double" in p.stderr, p.stderr
+    for args, what in ((("set-speed", "-0.1", "--domain-id", "55"), "got -0.1"),
+                       (("set-speed", "-nan", "--json", "--domain-id", "55"), "got nan"),
+                       (("design", "--speed", "-1e3", "--kappa", "5"), "got -1000.0")):
+        p = run(*args, check=False)
+        assert p.returncode == 2 and what in p.stderr and "unrecognized" not in p.stderr, p.stderr
 
 
 def test_paper_writes_figures_and_json(tmp_path):
@@ -182,6 +191,18 @@ def test_live_line_says_what_is_not_known_yet():
     line = live_text(True, 0.0, math.nan, math.nan, None)
     assert "nan" not in line and "no state yet" in line and "not known yet" in line
     assert "+0.3000 m/s" in live_text(True, 5.0, 0.3, 0.29, 0.3)
+
+
+def test_the_live_line_shows_a_hold_up_did_not_set():
+    """Issue 22, item 6: the simulator's hold_at is not the one up sent: the live line says so."""
+    from fliptail_control.app.up import foreign_hold, live_text
+
+    held = {"held": True, "hold_at": 30.0, "sim_time": 30.0, "held_for": 7.2}
+    assert foreign_hold(held, {"hold_at": 30.0}) == ""  # up's own hold (a scenario step)
+    assert foreign_hold({**held, "held": False}, {"hold_at": 0.0}) == ""
+    note = foreign_hold(held, {"hold_at": 0.0})
+    assert "HELD at t = 30.00 s by a hold_at up did not set" in note and "7 s" in note
+    assert live_text(True, 30.0, 0.3, 0.3, 0.3, note).endswith(note)
 
 
 def test_a_blocked_teardown_after_ctrl_c_still_ends_and_says_why(tmp_path):

@@ -131,12 +131,13 @@ def fuzz_gain_sets(client: Client, rng: random.Random, tally: Tally, count: int)
         res = client.call(wire.CONTROLLER_NODE, SetParametersAtomically, "set_parameters_atomically",
                           SetParametersAtomically.Request(parameters=msgs))
         tally.tried += 1
-        if res.result.successful:
+        if res.result.successful:  # a consistent set (η alone, say, is law (12)'s for any η in range): the new law
             tally.accepted += 1
+            current = client.get(wire.CONTROLLER_NODE, gains)
         else:
             assert any(g in res.result.reason for g in chosen), res.result.reason  # the refusal names the gain
             tally.refused += 1
-    assert client.get(wire.CONTROLLER_NODE, gains) == current  # nothing refused changed the law
+            assert client.get(wire.CONTROLLER_NODE, gains) == current  # nothing refused changed the law
 
 
 def fuzz_commands(client: Client, rng: random.Random, tally: Tally, publisher, seconds: float) -> None:
@@ -186,6 +187,65 @@ def controller_answered(client: Client) -> int:
     while "fliptail: controller" not in diag.entries and time.monotonic() < end:
         time.sleep(0.01)
     return int(diag.entries["fliptail: controller"]["values"]["answered"])
+
+
+def foreign_hold_is_reported_and_released(client: Client) -> None:
+    """Issue 22, item 6: a hold nobody moves on is a WARN on /diagnostics while it lasts, shown in the status, and
+    released after hold_timeout (2 s here), counted."""
+    from fliptail_control.ros.graph_client import DiagnosticsListener, Latest
+
+    diag = DiagnosticsListener(client.node)
+    status = Latest(client.node, wire.SIM_STATUS)  # one reader, polled: every status as it comes
+
+    def wait(cond, seconds: float) -> bool:
+        end = time.monotonic() + seconds
+        while not cond() and time.monotonic() < end:
+            time.sleep(0.02)
+        return bool(cond())
+
+    assert wait(lambda: status.msg is not None, 10)
+    before = status.values()
+    hold = round(float(before["sim_time"]) + 3.0, 3)  # ahead of the status, which lags the loop by up to a period of it
+    client.call(wire.SIMULATOR_NODE, SetParameters, "set_parameters", SetParameters.Request(
+        parameters=[rclpy.parameter.Parameter("hold_at", value=hold).to_parameter_msg()]))
+    assert wait(lambda: bool(status.values().get("held")) and float(status.values().get("held_for", 0)) > 1.1, 15), \
+        status.values()
+    during = status.values()
+    assert wait(lambda: "held at" in diag.entries.get("fliptail: simulator", {}).get("message", ""), 3), diag.entries
+    entry = diag.entries["fliptail: simulator"]
+    assert entry["level"] == "WARN" and "released after hold_timeout 2 s" in entry["message"], entry
+    assert during["sim_time"] == pytest.approx(hold, abs=0.01)
+    assert wait(lambda: float(status.values()["sim_time"]) > hold + 0.1, 10), status.values()
+    assert int(status.values()["hold_timeouts"]) >= 1 + int(before["hold_timeouts"]), status.values()
+
+
+def designer_combinations(client: Client, rng: random.Random, count: int) -> Tally:
+    """Combinations of strategy, α, η, κ_eff and target, set atomically: each accepted one is swum for a while; the
+    run's end asserts that none left the envelope."""
+    choices = {"strategy": ["amplitude", "stiffness"], "alpha": [0.6, 1.25, 3.0, 6.0, 10.0], "eta": [0.0, 2.0, 30.0, 100.0],
+               "target_kappa_eff": [0.0, 1.0, 5.0, 20.0], "target_speed": [0.05, 0.26, 0.35, 0.8]}
+    tally = Tally()
+    originals = client.get(wire.DESIGNER_NODE, ["strategy", "alpha", "eta"])
+    for _ in range(count):
+        keys = rng.sample(sorted(choices), rng.randint(2, 4))
+        msgs = [rclpy.parameter.Parameter(k, value=rng.choice(choices[k])).to_parameter_msg() for k in keys]
+        res = client.call(wire.DESIGNER_NODE, SetParametersAtomically, "set_parameters_atomically",
+                          SetParametersAtomically.Request(parameters=msgs), timeout=60.0)
+        tally.tried += 1
+        if res.result.successful:
+            tally.accepted += 1
+            time.sleep(1.0)
+            assert sim_values(client)["failure"] == "", (keys, sim_values(client)["failure"])
+        else:
+            assert res.result.reason.strip()
+            tally.refused += 1
+    # put back what was accepted (η = 0, say, is safe but does not regulate the amplitude: the speed would stay off)
+    back = [rclpy.parameter.Parameter(k, value=v).to_parameter_msg() for k, v in originals.items()]
+    back.append(rclpy.parameter.Parameter("target_speed", value=0.3).to_parameter_msg())
+    res = client.call(wire.DESIGNER_NODE, SetParametersAtomically, "set_parameters_atomically",
+                      SetParametersAtomically.Request(parameters=back), timeout=60.0)
+    assert res.result.successful, res.result.reason
+    return tally
 
 
 @pytest.fixture
@@ -249,6 +309,7 @@ def test_a_hostile_client_changes_nothing_it_should_not(graph, capsys):
         parameters=[rclpy.parameter.Parameter("hold_at", value=0.0).to_parameter_msg()]))
     assert held.get("held"), held
     commands.refused = held["rejected"] + held["foreign"]
+    foreign_hold_is_reported_and_released(client)
     # a controller answer dropped from the simulator's queue under the flood is answered again after a re-send: the
     # simulator applies at most what the controller answered, and a foreign command would push it over
     commands.reached_plant = max(0, held["commands"] - (answered - held["stale"]))
@@ -263,6 +324,7 @@ def test_a_hostile_client_changes_nothing_it_should_not(graph, capsys):
                 parameters=[rclpy.parameter.Parameter("target_speed", value=v).to_parameter_msg()]), timeout=30.0)
             results.append((res.results[0].successful, res.results[0].reason))
 
+    combos = designer_combinations(client, random.Random(SEED + 7), 12)
     threads = [threading.Thread(target=requester, args=(SEED + k,)) for k in range(4)]
     for th in threads:
         th.start()
@@ -272,6 +334,9 @@ def test_a_hostile_client_changes_nothing_it_should_not(graph, capsys):
     designer.tried = len(results)
     designer.accepted = sum(ok for ok, _ in results)
     designer.refused = sum(not ok for ok, _ in results)
+    designer.tried += combos.tried
+    designer.accepted += combos.accepted
+    designer.refused += combos.refused
     assert all(ok or why.strip() for ok, why in results)
     # the controller absent: requests refused with the reason, nothing changed
     procs.procs["controller"].kill()

@@ -141,6 +141,7 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
     assert diag["fliptail: simulator"]["level"] == "OK", diag["fliptail: simulator"]
     assert all(e["values"].get("instance") for e in diag.values()), diag
     assert diag["fliptail: controller"]["values"]["v_o"] == pytest.approx(0.3)
+    _status_ignores_a_foreign_publisher(procs)
     ok = _run_as_printed(cli_line, "0.2")
     assert ok.returncode == 0, ok.stderr
     design = json.loads(ok.stdout)["design"]
@@ -181,6 +182,39 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
     for topic in (wire.JOINT_STATES, wire.HEAD_VELOCITY, wire.TORQUE_COMMAND):
         assert policies[topic] == {("reliable", "volatile")}, (topic, qos[topic])
     assert policies[wire.CLOCK] == {("best_effort", "volatile")}, qos[wire.CLOCK]
+
+
+def _status_ignores_a_foreign_publisher(procs) -> None:
+    """Issue 22, item 5: a foreign latched publisher on the simulator's status (and a forged /diagnostics entry) never
+    shows in ``fliptail status``, which names the publisher it ignored."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from ros_client import Client
+
+    from fliptail_sim.ros import plumbing as rc
+
+    client = Client(procs.domain)
+    try:
+        fake = DiagnosticStatus(name="fliptail/simulator", message="running")
+        fake.values = [KeyValue(key=k, value=v) for k, v in wire.encode_values({"speed": 9.99, "sim_time": 12345.0,
+                                                                                 "average_speed": 9.99})]
+        pub = client.node.create_publisher(DiagnosticStatus, wire.SIM_STATUS, rc.LATCHED_QOS)
+        pub.publish(fake)
+        forged = DiagnosticStatus(name="fliptail: simulator", message="forged", level=DiagnosticStatus.OK)
+        diag_pub = client.node.create_publisher(DiagnosticArray, wire.DIAGNOSTICS, wire.DIAGNOSTICS_QOS.profile())
+        for _ in range(3):
+            diag_pub.publish(DiagnosticArray(status=[forged]))
+            p = procs.cli("status", "--json", "--timeout", "10")
+            assert p.returncode == 0, p.stderr
+            st = json.loads(p.stdout)
+            assert st["verified"] is True
+            assert st["simulator"]["sim_time"] < 12345.0 and st["simulator"]["speed"] != pytest.approx(9.99), st["simulator"]
+            assert st["diagnostics"].get("fliptail: simulator", {}).get("message") != "forged"
+            if st["ignored"]:
+                assert "/fuzz" in st["ignored"][0] and wire.SIM_STATUS in st["ignored"][0], st["ignored"]
+                assert "ignored" in p.stderr and "/fuzz" in p.stderr
+        assert st["ignored"], "the foreign status never reached fliptail status: the check did not run"
+    finally:
+        client.close()
 
 
 def _offered(domain: int, topic: str) -> list[tuple[str, str]]:

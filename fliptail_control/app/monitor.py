@@ -33,10 +33,10 @@ JOINT_QOS = QosSpec(depth=2000, reliable=False).profile()
 class Monitor(GraphClient):
     """Follows ``~/status`` and the latched design; collects the joints when asked."""
 
-    def __init__(self, context: Context | None = None) -> None:
+    def __init__(self, context: Context | None = None, key: bytes | None = None) -> None:
         super().__init__("up_monitor", namespace=wire.NS, context=context)
-        self.design = self.latest(wire.DESIGN)
-        self.status = self.latest(wire.SIM_STATUS)
+        self.design = self.latest(wire.DESIGN, key)  # with the run's key: only what its own nodes publish
+        self.status = self.latest(wire.SIM_STATUS, key)
         self.joints: deque[tuple[float, list[float]]] = deque(maxlen=200_000)
         self.speeds: deque[tuple[float, float]] = deque(maxlen=400_000)
         self.joint_sub: Any = None

@@ -169,14 +169,22 @@ def leave_blocked_stop(code: int) -> None:
     os._exit(code)
 
 
-def live_text(started: bool, t: float, v: float, average: float, target: float | None) -> str | None:
-    """The live line; none before the simulator's first status, and no NaN for what is not known yet."""
+def live_text(started: bool, t: float, v: float, average: float, target: float | None, note: str = "") -> str | None:
+    """The live line; none before the simulator's first status, and no NaN for what is not known yet; ``note`` last."""
     if not started:
         return None
     avg = f"{average:.4f} m/s" if math.isfinite(average) else "not yet (under 10 periods)"
     tgt = f"{target:.4f} m/s" if target is not None and math.isfinite(target) else "not known yet"
     speed = f"{v:+.4f} m/s" if math.isfinite(v) else "no state yet"
-    return f"t = {t:7.2f} s   v = {speed}   average over 10 periods {avg}   target {tgt}"
+    return f"t = {t:7.2f} s   v = {speed}   average over 10 periods {avg}   target {tgt}" + (f"   {note}" if note else "")
+
+
+def foreign_hold(values: Mapping[str, Any], sent: Mapping[str, float] | None) -> str:
+    """The note for a hold ``up`` did not ask for (the simulator's ``hold_at`` is not the one up sent), or ""."""
+    if not values.get("held") or float(values.get("hold_at", 0.0)) == float((sent or {}).get("hold_at", 0.0)):
+        return ""
+    return (f"HELD at t = {float(values.get('sim_time', math.nan)):.2f} s by a hold_at up did not set "
+            f"({float(values.get('held_for', 0.0)):.0f} s; released after hold_timeout)")
 
 
 def merged_steps(first: Mapping[str, Any], then: Mapping[str, Any]) -> dict[str, Any]:
@@ -274,10 +282,12 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     common = ["--params-file", str(params_file)]
     tmp = tempfile.mkdtemp(prefix="fliptail-up-")
     designer_args = list(common)
+    designer_over: dict[str, Any] = {k: sim_over[k] for k in ("control_period",) if k in sim_over}  # it designs within
     if options.speed_loop:  # on from t = 0; the barrier keeps lockstep redesigns at their instants (realtime has none)
+        designer_over.update(speed_loop=True, redesign_barrier=lockstep)
+    if designer_over:
         designer_file = Path(tmp) / "designer.yaml"
-        designer_file.write_text(yaml.safe_dump({wire.DESIGNER_NODE: {"ros__parameters": {
-            "speed_loop": True, "redesign_barrier": lockstep}}}))
+        designer_file.write_text(yaml.safe_dump({wire.DESIGNER_NODE: {"ros__parameters": designer_over}}))
         designer_args += ["--params-file", str(designer_file)]
     # Python's own Ctrl-C handling (KeyboardInterrupt), so the children are stopped in order
     import rclpy.signals
@@ -301,8 +311,13 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     applied: list[tuple[float, ScenarioStep]] = []
     seg_averages: list[float] = []
     record = options.record
+    key_hex = graph.env[wire.COMMAND_KEY_ENV]
     try:
-        mon = Monitor(context)
+        wire.write_run_key(graph.domain, key_hex)  # so that fliptail status can tell the graph's own messages
+    except OSError as exc:
+        print(f"fliptail up: warning: the run's key could not be left for fliptail status ({exc})", file=sys.stderr)
+    try:
+        mon = Monitor(context, wire.command_key(graph.env))
         # with a recorder the controller's commands have two readers: open only when both are matched
         children.start("designer", node_command(NODE_MODULES["designer"], designer_args))
         children.start("controller", node_command(NODE_MODULES["controller"],
@@ -355,7 +370,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
         def live() -> str | None:
             assert mon is not None
             return live_text(mon.values().get("sim_time") is not None, mon.t, mon.v, mon.average,
-                             mon.design_values().get("target_speed"))
+                             mon.design_values().get("target_speed"), foreign_hold(mon.values(), runs.sent))
 
         watch = Progress(stall_after=2 * float(sim.get("hold_timeout", 60.0)) + 10.0)
         while True:
@@ -447,6 +462,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
             deadline.start()
         children.stop(order=STOP_ORDER)
         shutil.rmtree(tmp, ignore_errors=True)
+        wire.remove_run_key(graph.domain, key_hex)
         signal.signal(signal.SIGTERM, old)
         if mon is not None:
             mon.close()

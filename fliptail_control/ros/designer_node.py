@@ -29,7 +29,7 @@ import threading
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent, SetParametersResult
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
@@ -56,7 +56,7 @@ CONTROLLER_SET = f"{wire.CONTROLLER_NODE}/set_parameters_atomically"
 
 
 def design_message(design: Design, target_speed: float, loop: SpeedLoopState | None,
-                   foreign: dict[str, float] | None = None) -> DiagnosticStatus:
+                   foreign: dict[str, float] | None = None, key: bytes | None = None) -> DiagnosticStatus:
     """The latched description: the design's summary, the user's target, v_cmd, the speed loop's state, and the gains in
     force on the controller when they are not this design (``foreign``, level WARN)."""
     s: dict[str, Any] = dict(design.summary())
@@ -73,7 +73,7 @@ def design_message(design: Design, target_speed: float, loop: SpeedLoopState | N
     if foreign is not None:
         st.level = DiagnosticStatus.WARN
         st.message += f"; the controller runs other gains (v_o {foreign['v_o']:.4g} m/s, k_c {foreign['k_c']:.4g} N·m/rad)"
-    st.values = [KeyValue(key=k, value=v) for k, v in wire.encode_values(s)]
+    st.values = rc.signed_values(key, st.name, st.message, dict(s))
     return st
 
 
@@ -161,6 +161,7 @@ class DesignerNode(Node):
             description="speed loop: each redesign names the sim time of the next (the controller's gains_due_at), so a lockstep "
                         "run applies it at exactly that instant; off in realtime"))
         self.limits = declare_limits(self)
+        self.key = rc.run_key()
         self.model = self.body.model()
         self.design = design_from_values(self.body, settings_from_node(self))
         if (unsafe := steady_violation(self.design, self.limits)) is not None:
@@ -264,7 +265,7 @@ class DesignerNode(Node):
         return None if self.loop is None else self.loop.state()
 
     def publish_design(self) -> None:
-        self.pub.publish(design_message(self.design, self.target, self.loop_state(), self.foreign))
+        self.pub.publish(design_message(self.design, self.target, self.loop_state(), self.foreign, self.key))
 
     def _log_design(self, what: str) -> None:
         s = self.design.summary()

@@ -22,18 +22,38 @@ from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros.spinning import make_executor
 
 
-class Latest:
-    """Keeps the last message of a latched DiagnosticStatus topic, and how many came."""
+def publishers_of(node: Node, topic: str) -> list[str]:
+    """The full names of the nodes that publish ``topic``, as discovery lists them."""
+    return sorted({f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in node.get_publishers_info_by_topic(topic)})
 
-    def __init__(self, node: Node, topic: str) -> None:
+
+class Latest:
+    """Keeps the last message of a latched DiagnosticStatus topic, and how many came.
+
+    With the run's ``key`` only messages signed with it count (:func:`fliptail_sim.wire.status_signed`): what a
+    foreign publisher on the same topic sends is counted in ``ignored`` and never shown.
+    """
+
+    def __init__(self, node: Node, topic: str, key: bytes | None = None) -> None:
         self.msg: DiagnosticStatus | None = None
         self.count = 0
+        self.ignored = 0
+        self.key = key
+        self.topic = topic
+        self._node = node
         self._decoded: tuple[int, dict[str, Any]] = (0, {})
         node.create_subscription(DiagnosticStatus, topic, self._cb, rc.LATCHED_QOS)
 
     def _cb(self, msg: DiagnosticStatus) -> None:
+        if self.key is not None and not wire.status_signed(self.key, msg):
+            self.ignored += 1
+            return
         self.msg = msg
         self.count += 1
+
+    def foreign_publishers(self, own: str) -> list[str]:
+        """Publishers of the topic other than ``own`` (the node that should be its only one)."""
+        return [p for p in publishers_of(self._node, self.topic) if p != own]
 
     def values(self) -> dict[str, Any]:
         """The last message's values (decoded once per message); empty before the first."""
@@ -50,14 +70,19 @@ LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 class DiagnosticsListener:
     """The last entry of every node on ``/diagnostics``: name -> {level, message, values}."""
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, key: bytes | None = None) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.entries: dict[str, dict[str, Any]] = {}
+        self.key = key
+        self.ignored = 0
         node.create_subscription(DiagnosticArray, wire.DIAGNOSTICS, self._cb, wire.DIAGNOSTICS_QOS.profile())
 
     def _cb(self, msg: Any) -> None:
         for st in msg.status:
+            if self.key is not None and not wire.status_signed(self.key, st):
+                self.ignored += 1  # not the run's own (a node of another run, or a forgery)
+                continue
             level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
             self.entries[st.name] = {"level": LEVELS.get(level, str(level)), "message": st.message,
                                      "values": wire.decode_values(st.values)}
@@ -88,11 +113,13 @@ class GraphClient:
         while time.monotonic() < end:
             self.spin_once(min(0.05, max(0.0, end - time.monotonic())))
 
-    def latest(self, topic: str) -> Latest:
-        return Latest(self.node, topic)
+    def latest(self, topic: str, key: bytes | None = None) -> Latest:
+        """The last message of a latched DiagnosticStatus topic (only the ones signed with ``key``, when given)."""
+        return Latest(self.node, topic, key)
 
-    def diagnostics(self) -> DiagnosticsListener:
-        return DiagnosticsListener(self.node)
+    def diagnostics(self, key: bytes | None = None) -> DiagnosticsListener:
+        """Every node's last /diagnostics entry (only the ones signed with ``key``, when given)."""
+        return DiagnosticsListener(self.node, key)
 
     def set_parameters(self, target: str, values: Mapping[str, object], timeout: float = 30.0,
                        label: str | None = None) -> tuple[bool, str]:

@@ -326,6 +326,21 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spi
     return code
 
 
+def run_key() -> bytes | None:
+    """This run's key (``fliptail up`` gives it to its children), or None; a malformed one is a refused configuration."""
+    try:
+        return wire.command_key(os.environ)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+def signed_values(key: bytes | None, name: str, message: str, values: dict[str, object]) -> list[Any]:
+    """A DiagnosticStatus's ``values`` as KeyValue messages, signed with the run's key (:func:`fliptail_sim.wire.sign_status`)."""
+    from diagnostic_msgs.msg import KeyValue
+
+    return [KeyValue(key=k, value=v) for k, v in wire.signed_pairs(key, name, message, wire.encode_values(values))]
+
+
 class Diagnostics:
     """The node's entry on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, about once a second), as
     rqt_robot_monitor and Foxglove's diagnostics panel read it.
@@ -344,6 +359,7 @@ class Diagnostics:
         self.name = f"fliptail: {node.get_name()}"
         self.hardware_id = node.get_fully_qualified_name()
         self.instance = f"{os.getpid()}-{time.time_ns():x}"
+        self.key = run_key()
         self.pub = node.create_publisher(DiagnosticArray, wire.DIAGNOSTICS, wire.DIAGNOSTICS_QOS.profile())
         wall_timer(node, period, self._tick)
 
@@ -364,8 +380,9 @@ class Diagnostics:
 
         level, message, values = self.report()
         values = {**values, "instance": self.instance}
+        pairs = wire.signed_pairs(self.key, self.name, message, wire.encode_values(values))
         status = DiagnosticStatus(level=level, name=self.name, message=message, hardware_id=self.hardware_id,
-                                  values=[KeyValue(key=k, value=v) for k, v in wire.encode_values(values)])
+                                  values=[KeyValue(key=k, value=v) for k, v in pairs])
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(arr)

@@ -17,7 +17,7 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.duration import Duration
@@ -39,6 +39,9 @@ MODELS: tuple[str, ...] = ("bilinear", "nonlinear")
 #: Wall seconds between lockstep watchdog checks (start-up, command timeout, re-send, hold expiry): the timeout's resolution.
 WATCHDOG_PERIOD = 0.05
 
+
+#: Wall seconds after which a hold is reported (WARN), at most half of ``hold_timeout``.
+HOLD_WARN_AFTER = 5.0
 
 #: spacing of the reference grid drawn under a followed swimmer, m (and how far it reaches either side)
 GRID_SPACING, GRID_REACH = 0.1, 1.0
@@ -175,6 +178,9 @@ class SimulatorNode(Node):
         self.finished = False  # the requested duration was reached and reported
         self.failure_reported = False
         self.held_reported = False
+        # a hold longer than this (wall s) is a WARN on /diagnostics and in the log: fliptail up's own last well under it
+        self.hold_warn_after = min(HOLD_WARN_AFTER, 0.5 * config.hold_timeout)
+        self.long_hold_logged = False
 
         self.pub_state = rc.publisher(self, JointState, wire.JOINT_STATES, rc.STREAM_QOS)
         self.pub_vel = rc.publisher(self, TwistStamped, wire.HEAD_VELOCITY, rc.STREAM_QOS)
@@ -259,8 +265,18 @@ class SimulatorNode(Node):
                                       f"reach the plant{note}")
         self._after_step()
 
+    def _held_line(self, held_for: float) -> str:
+        st = self.stepper
+        return (f"held at t = {st.t:.3f} s for {held_for:.1f} s of wall time (hold_at {st.hold_at:g} s); released after "
+                f"hold_timeout {st.config.hold_timeout:g} s")
+
     def _lockstep_watchdog(self) -> None:
         st = self.stepper
+        if st.held and not self.long_hold_logged and st.clock() - st.hold_start > self.hold_warn_after:
+            self.long_hold_logged = True  # once per hold: fliptail up's own holds end within a fraction of a second
+            self.get_logger().warning(self._held_line(st.clock() - st.hold_start))
+        elif not st.held:
+            self.long_hold_logged = False
         if not st.started and not st.done:
             if (self.sub_cmd.get_publisher_count() > 0 and self.pub_state.get_subscription_count() >= self.wait_for_subscribers
                     and self.pub_vel.get_subscription_count() >= self.wait_for_velocity_readers):
@@ -324,6 +340,8 @@ class SimulatorNode(Node):
             notes.append(f"{c['rejected']} malformed and {c['foreign']} foreign commands refused")
         if c["hold_timeouts"]:
             notes.append(f"{c['hold_timeouts']} holds expired")
+        if st.held and (held_for := st.clock() - st.hold_start) > self.hold_warn_after:
+            notes.append(self._held_line(held_for))
         state = "finished" if st.done else ("held" if st.held else ("waiting for its readers" if not st.started else "running"))
         return (DiagnosticStatus.WARN if notes else DiagnosticStatus.OK), "; ".join([state, *notes])
 
@@ -336,7 +354,7 @@ class SimulatorNode(Node):
         msg = DiagnosticStatus(name="fliptail/simulator", hardware_id="fliptail_sim")
         msg.level, msg.message = self._level()
         vals = self.status_values()
-        msg.values = [KeyValue(key=k, value=v) for k, v in wire.encode_values(vals)]
+        msg.values = rc.signed_values(self.command_key, msg.name, msg.message, vals)
         self.pub_status.publish(msg)
         return vals
 
