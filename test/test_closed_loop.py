@@ -7,7 +7,7 @@ from fliptail_control.analysis.steady_state import mean_speed_from_position, ste
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
 from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.law import EntrainmentLaw
-from fliptail_sim import BilinearPlant
+from fliptail_sim import BilinearPlant, FliptailParameters
 
 
 @pytest.fixture(scope="module")
@@ -143,3 +143,18 @@ def test_law_refuses_a_state_of_the_wrong_size(design):
     law = design.law()
     with pytest.raises(ValueError, match="5 joints needs θ and θ' of 5 entries"):
         law.torque(np.zeros(4), np.zeros(5), 0.1)
+
+
+def test_the_continuous_loop_keeps_the_callers_envelope():
+    """Issue 17, item 5: the continuous loop used to build a default Envelope() and ignore the caller's."""
+    from fliptail_sim.stepping import Envelope
+    from fliptail_sim.validation import DivergenceError
+
+    body = FliptailParameters()
+    d = design_amplitude(body, 0.3)
+    plant = BilinearPlant(body.model())
+    x0 = random_initial_state(body.n, 0)
+    narrow = Envelope(theta_max=0.05)  # the default gait swings the tail joint through about 0.96 rad
+    with pytest.raises(DivergenceError, match="left the envelope ±0.05 rad"):
+        simulate(plant, d.law(), x0, 10.0, control_period=None, plant_step=2e-3, record_period=0.01, envelope=narrow)
+    simulate(plant, d.law(), x0, 10.0, control_period=None, plant_step=2e-3, record_period=0.01)  # the default holds

@@ -72,7 +72,7 @@ def simulate(
     if control_period is None:
         if speed_loop is not None:
             raise ConfigError("the speed loop needs a sampled loop (a control period), as on the ROS graph")
-        return _simulate_continuous(plant, law, state0, duration, plant_step, schedule, record_period)
+        return _simulate_continuous(plant, law, state0, duration, plant_step, schedule, record_period, envelope)
     control_period = in_range("control period", control_period, 1e-6, 10.0, "s", ConfigError)
     steps = round(duration / control_period)
     if steps > MAX_STEPS:
@@ -131,7 +131,10 @@ def _simulate_continuous(
     step: float,
     schedule: list[tuple[float, EntrainmentLaw]] | None,
     record_period: float,
+    envelope: Envelope,
 ) -> Trajectory:
+    """The continuous-time loop of Theorem 4.1: law (12) inside every RK4 stage, recorded every ``record_period``, the
+    state checked against ``envelope`` at every record."""
     n = plant.n
     zero = np.zeros(n)
     per_record = max(1, round(record_period / step))
@@ -151,7 +154,6 @@ def _simulate_continuous(
     def closed(s: FloatArray, _tau: object) -> FloatArray:
         return plant.derivative(s, torque(s))
 
-    envelope = Envelope()
     for k in range(records + 1):
         while pending and pending[0][0] <= ts[k] + 1e-12:
             active[0] = pending.pop(0)[1]
