@@ -33,7 +33,7 @@ import yaml
 from fliptail_control.analysis.steady_state import overshoot_pct, settle_time, whole_cycle_mean
 from fliptail_control.offline.closed_loop import simulate
 from fliptail_control.theory.design import design_amplitude, design_at_stiffness
-from fliptail_control.theory.speed_loop import SpeedLoop, design_path
+from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim import BilinearPlant, FliptailParameters
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import make_state, random_initial_state
@@ -44,7 +44,7 @@ WORLDS = [("mu_n", 0.5), ("mu_n", 0.7), ("mu_n", 1.3), ("mu_n", 1.5), ("mu_t", 0
 
 
 def loop_for(body, d, target):
-    return SpeedLoop(design_path(body, d.alpha, d.eta, d.method, (0.5, 10.0), (min(0.1, d.alpha), max(3.0, d.alpha))), d, target)
+    return SpeedLoop.from_design(d, target)
 
 
 def pct(x, target):

@@ -92,11 +92,11 @@ def cmd_design(a: argparse.Namespace) -> int:
 def floquet_of(d: Any, a: argparse.Namespace) -> list[dict[str, Any]]:
     """The Floquet multipliers of the design's law on the body: the continuous law and, with --floquet-rate, sampled."""
     from fliptail_control.theory.floquet import floquet
-    from fliptail_sim.nonlinear import NonlinearFliptail
-    from fliptail_sim.plant import BilinearPlant
 
     rate = in_range("--floquet-rate", a.floquet_rate, 0.0, 1e4, "Hz (0: the continuous law only)", ConfigError)
-    plant = BilinearPlant(d.model) if a.floquet_body == "bilinear" else NonlinearFliptail(d.body)
+    from fliptail_sim.worlds import make_plant
+
+    plant = make_plant(d.body, a.floquet_body)
     step = 1e-3 if a.floquet_body == "bilinear" else 2e-3
     out = []
     for period in (None, *((1.0 / rate,) if rate > 0 else ())):
@@ -132,9 +132,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
     from fliptail_control.app.config import parse_world, world_body
     from fliptail_control.offline.closed_loop import random_initial_state, simulate
-    from fliptail_control.theory.speed_loop import SpeedLoop, design_path
-    from fliptail_sim.nonlinear import NonlinearFliptail
-    from fliptail_sim.plant import BilinearPlant, Plant
+    from fliptail_control.theory.speed_loop import SpeedLoop
 
     duration = in_range("--duration", a.duration, 0.0, 1e4, "s", ConfigError, lo_open=True)
     plant_step = in_range("--plant-step", a.plant_step, 1e-6, 0.1, "s", ConfigError)
@@ -142,7 +140,9 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     world = parse_world(a.world) if a.world else {}
     model_kind = str(world.pop("model", a.model))
     simulated = world_body({k: getattr(d.body, k) for k in d.body.FIELDS}, world)
-    plant: Plant = BilinearPlant(simulated.model()) if model_kind == "bilinear" else NonlinearFliptail(simulated)
+    from fliptail_sim.worlds import make_plant
+
+    plant = make_plant(simulated, model_kind)
     x0 = random_initial_state(d.body.n, np.random.default_rng(a.seed))
     period = None if a.control_rate == 0 else 1.0 / in_range("--control-rate", a.control_rate, 1.0, 1e5, "Hz (or 0 for the "
                                                                                                      "continuous law)", ConfigError)
@@ -150,8 +150,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     if a.speed_loop:
         if period is None:
             raise ConfigError("--speed-loop needs a sampled loop: give --control-rate > 0")
-        path = design_path(d.body, d.alpha, d.eta, d.method, (0.5, 10.0), (min(0.1, d.alpha), max(3.0, d.alpha)))
-        loop = SpeedLoop(path, d, d.target_speed)
+        loop = SpeedLoop.from_design(d, d.target_speed)
     with output.progress(total=duration, desc="simulate", unit="sim s") as bar:
         tr = simulate(plant, d.law(), x0, duration, period, plant_step, speed_loop=loop,
                       progress=lambda t: bar.update(t - bar.n))

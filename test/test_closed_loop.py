@@ -155,6 +155,6 @@ def test_the_continuous_loop_keeps_the_callers_envelope():
     plant = BilinearPlant(body.model())
     x0 = random_initial_state(body.n, 0)
     narrow = Envelope(theta_max=0.05)  # the default gait swings the tail joint through about 0.96 rad
-    with pytest.raises(DivergenceError, match="left the envelope ±0.05 rad"):
+    with pytest.raises(DivergenceError, match=r"left the envelope ±0\.05 rad"):
         simulate(plant, d.law(), x0, 10.0, control_period=None, plant_step=2e-3, record_period=0.01, envelope=narrow)
     simulate(plant, d.law(), x0, 10.0, control_period=None, plant_step=2e-3, record_period=0.01)  # the default holds

@@ -20,6 +20,7 @@ import yaml
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer, positive
 from fliptail_sim.wire import COMMAND_KEY_ENV
+from fliptail_sim.worlds import MODELS
 
 #: Designer settings a scenario step may set (``target_kappa_eff``: a stiffness request, Fig. 7).
 STEP_KEYS: tuple[str, ...] = ("target_speed", "target_kappa_eff", "strategy", "alpha", "eta", "method", "kappa_min",
@@ -170,7 +171,6 @@ def check_steps_fit(scenario: Scenario, duration: float) -> None:
 
 #: What a world may set apart from the model the designer and the controller assume.
 WORLD_KEYS: tuple[str, ...] = ("m_o", "l_o", "mu_n", "mu_t", "kappa", "n", "model")
-MODELS: tuple[str, ...] = ("bilinear", "nonlinear")
 
 
 def parse_world(spec: str) -> dict[str, Any]:

@@ -13,10 +13,10 @@ from fliptail_control.app.config import ScenarioStep, world_body
 from fliptail_control.offline.closed_loop import Trajectory, simulate
 from fliptail_control.policy.requests import DEFAULTS, SETTINGS, design_from_values, merge_request
 from fliptail_control.theory.design import Design
-from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, design_path
+from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.nonlinear import NonlinearFliptail
-from fliptail_sim.plant import BilinearPlant, Plant, random_initial_state
+from fliptail_sim.plant import random_initial_state
+from fliptail_sim.worlds import make_plant
 
 
 class JointErrors(TypedDict):
@@ -59,13 +59,12 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
     body = FliptailParameters.from_mapping(settings)  # the model the designer and the controller assume
     d = design_from_values(body, {k: {**DEFAULTS, **settings}[k] for k in SETTINGS})
     simulated = world_body(settings, world or {})
-    plant: Plant = BilinearPlant(simulated.model()) if sim.get("model", "bilinear") == "bilinear" else NonlinearFliptail(simulated)
+    plant = make_plant(simulated, str(sim.get("model", "bilinear")))
     loop = None
     if speed_loop:
-        path = design_path(body, d.alpha, d.eta, d.method, (float(settings["kappa_min"]), float(settings["kappa_max"])),
-                           (min(0.1, d.alpha), max(float(settings["alpha_max"]), d.alpha)))
-        loop = SpeedLoop(path, d, d.target_speed, float(settings.get("speed_loop_gain", DEFAULT_GAIN)),
-                         int(settings.get("speed_loop_periods", DEFAULT_UPDATE_PERIODS)))
+        loop = SpeedLoop.from_design(d, d.target_speed, (float(settings["kappa_min"]), float(settings["kappa_max"])),
+                                     float(settings["alpha_max"]), float(settings.get("speed_loop_gain", DEFAULT_GAIN)),
+                                     int(settings.get("speed_loop_periods", DEFAULT_UPDATE_PERIODS)))
     x0 = random_initial_state(body.n, int(sim.get("seed", 0)))
     tr = simulate(plant, d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]), speed_loop=loop)
     return tr, (loop.design if loop is not None else d)

@@ -51,11 +51,11 @@ def robustness(out: Path, s: StudySettings, scheduler: str | None = None, worker
         from fliptail_control.theory.design import design_amplitude
         from fliptail_control.theory.floquet import floquet as floquet_of
         from fliptail_sim.fliptail import FliptailParameters
-        from fliptail_sim.nonlinear import NonlinearFliptail
-        from fliptail_sim.plant import BilinearPlant, Plant
 
         d = design_amplitude(FliptailParameters(), s.target_speed)
-        plant: Plant = BilinearPlant(d.model) if s.model == "bilinear" else NonlinearFliptail(d.body)
+        from fliptail_sim.worlds import make_plant
+
+        plant = make_plant(d.body, s.model)
         nominal = {"continuous": floquet_of(d, plant).summary(),
                    f"sampled at {1 / s.control_period:g} Hz": floquet_of(d, plant, s.control_period).summary()}
     write_csv(out / "cases.csv", rows)

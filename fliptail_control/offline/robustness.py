@@ -36,12 +36,12 @@ from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.closed_loop import Trajectory
 from fliptail_control.theory.design import Design, design_amplitude
 from fliptail_control.theory.mismatch import world_mode
-from fliptail_control.theory.speed_loop import SpeedLoop, design_path
+from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.model import LocomotorModel
-from fliptail_sim.nonlinear import NonlinearFliptail
-from fliptail_sim.plant import BilinearPlant, Plant, random_initial_state
+from fliptail_sim.plant import random_initial_state
 from fliptail_sim.validation import ConfigError, FliptailError, choice, in_range, integer
+from fliptail_sim.worlds import make_plant
 
 #: what a world may differ in, and the default ranges of the factor on the nominal value
 FACTORS = ("mu_n", "mu_t", "kappa", "m_o")
@@ -181,21 +181,19 @@ def run_chunk(cases: Sequence[Case], s: StudySettings) -> list[dict[str, Any]]:
     """Every case of the chunk twice (loop off, loop on) in one batch; picklable, for any executor."""
     nominal_body = FliptailParameters()
     d = design_amplitude(nominal_body, s.target_speed)
-    path = design_path(nominal_body, d.alpha, d.eta, d.method, (0.5, 10.0),
-                       (min(0.1, d.alpha), max(s.alpha_max, d.alpha)))
     plants, laws, x0s, loops = [], [], [], []
     worlds = []
     for case in cases:
         body = world_of(nominal_body, case.factors)
         model = body.model()
-        plant: Plant = BilinearPlant(model) if s.model == "bilinear" else NonlinearFliptail(body)
+        plant = make_plant(body, s.model)
         worlds.append(model)
         x0 = random_initial_state(nominal_body.n, case.seed)
         for loop_on in (False, True):
             plants.append(plant)
             laws.append(d.law())
             x0s.append(x0)
-            loops.append(SpeedLoop(path, d, s.target_speed) if loop_on else None)
+            loops.append(SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max) if loop_on else None)
     res = simulate_batch(plants, laws, x0s, s.duration, s.control_period, s.control_period, loops)
     rows = []
     for k, case in enumerate(cases):

@@ -33,6 +33,7 @@ from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, make_state
 from fliptail_sim.validation import DivergenceError
+from fliptail_sim.worlds import make_plant
 
 DEFAULT_ALPHAS: tuple[float, ...] = (0.27, 0.53, 1.07, 1.6)
 
@@ -117,14 +118,14 @@ def run_case(body: FliptailParameters, alpha: float, eta: float, duration: float
 
 def loop_case(body: FliptailParameters, alpha: float, eta: float, duration: float, control_period: float = 5e-3) -> LoopRow:
     """The Table II case at α with the speed loop on from the designed orbit: the nonlinear body held at the design speed."""
-    from fliptail_control.theory.speed_loop import SpeedLoop, design_path
+    from fliptail_control.theory.speed_loop import SpeedLoop
 
     d = design_at_stiffness(body, body.kappa, alpha, eta)
     osc = d.oscillation
     target = osc.v_o
-    loop = SpeedLoop(design_path(body, alpha, eta, "exact", (0.5, 10.0), (min(0.1, alpha), max(3.0, alpha))), d, target)
+    loop = SpeedLoop.from_design(d, target)
     x0 = make_state(osc.profile(0.0), np.real(1j * osc.omega * osc.z), target)
-    tr = simulate(NonlinearFliptail(body), d.law(), x0, duration, control_period, control_period, speed_loop=loop)
+    tr = simulate(make_plant(body, "nonlinear"), d.law(), x0, duration, control_period, control_period, speed_loop=loop)
     final = loop.design.oscillation
     speed = whole_cycle_mean(tr.t, tr.v, final.period, 10)
     prof = steady_profile(tr.t, tr.theta, final.omega, 10, final.amplitudes, final.phases)

@@ -44,7 +44,7 @@ from fliptail_control.policy.safety import steady_violation
 from fliptail_control.ros.settings import declare_body, declare_limits, declare_settings, settings_from_node
 from fliptail_control.theory.design import Design, design_from_gains
 from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains
-from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, SpeedLoopState, design_path
+from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, SpeedLoopState
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
@@ -309,11 +309,10 @@ class DesignerNode(Node):
         return vals
 
     def _start_loop(self, vals: dict[str, Any]) -> None:
-        d = self.design
         settings = settings_from_node(self)
-        path = design_path(self.body, d.alpha, d.eta, d.method, (float(settings["kappa_min"]), float(settings["kappa_max"])),
-                           (min(0.1, d.alpha), max(float(settings["alpha_max"]), d.alpha)))
-        self.loop = SpeedLoop(path, d, self.target, float(vals["speed_loop_gain"]), int(vals["speed_loop_periods"]))
+        self.loop = SpeedLoop.from_design(self.design, self.target, (float(settings["kappa_min"]), float(settings["kappa_max"])),
+                                          float(settings["alpha_max"]), float(vals["speed_loop_gain"]),
+                                          int(vals["speed_loop_periods"]))
         if self.loop_sub is None:
             self.loop_sub = rc.subscription(self, TwistStamped, wire.HEAD_VELOCITY,
                                             self.containment.guard("speed loop", self._on_velocity), rc.STREAM_QOS)

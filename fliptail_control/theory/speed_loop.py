@@ -39,7 +39,13 @@ from scipy.optimize import brentq
 
 from fliptail_control.analysis.steady_state import period_mean, ripple_crossings
 from fliptail_control.theory.consistency import consistent_speed, fastest_consistent_speed, speed_function
-from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, Design, design_amplitude, design_stiffness
+from fliptail_control.theory.design import (
+    DEFAULT_ALPHA_MAX,
+    DEFAULT_KAPPA_RANGE,
+    Design,
+    design_amplitude,
+    design_stiffness,
+)
 from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_sim.fliptail import STIFFNESS_PER_KAPPA, FliptailParameters
 from fliptail_sim.validation import ConfigError, FliptailError, in_range, increasing_pair, integer, positive
@@ -224,8 +230,21 @@ class SpeedLoop:
         self._t: deque[float] = deque()
         self._v: deque[float] = deque()
 
+    @classmethod
+    def from_design(cls, design: Design, target: float, kappa_range: tuple[float, float] = DEFAULT_KAPPA_RANGE,
+                    alpha_max: float = DEFAULT_ALPHA_MAX, gain: float = DEFAULT_GAIN,
+                    update_periods: int = DEFAULT_UPDATE_PERIODS) -> SpeedLoop:
+        """The loop from the design in force, on the design path through it: κ_eff in ``kappa_range`` at the design's
+        α, then α from DEFAULT_ALPHA_MIN up to ``alpha_max`` (widened to hold the design's own α). The one way every
+        caller (designer node, offline runs, studies, benchmarks) builds it."""
+        d = design
+        path = design_path(d.body, d.alpha, d.eta, d.method, (float(kappa_range[0]), float(kappa_range[1])),
+                           (min(DEFAULT_ALPHA_MIN, d.alpha), max(float(alpha_max), d.alpha)))
+        return cls(path, d, target, gain, update_periods)
+
     @property
     def period(self) -> float:
+        """The gait period of the design in force, s."""
         return self.design.oscillation.period
 
     def _schedule(self, t: float, redesigned: bool) -> None:

@@ -28,14 +28,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from fliptail_sim import wire
 from fliptail_sim.geometry import chain_points
-from fliptail_sim.nonlinear import NonlinearFliptail
-from fliptail_sim.plant import BilinearPlant, Plant, make_state, random_initial_state
+from fliptail_sim.plant import make_state, random_initial_state
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
 from fliptail_sim.stepping import MODES, Envelope, Stepper, SteppingConfig, Verdict
 from fliptail_sim.validation import ConfigError, choice
+from fliptail_sim.worlds import MODELS, make_plant
 
-MODELS: tuple[str, ...] = ("bilinear", "nonlinear")
 #: Wall seconds between lockstep watchdog checks (start-up, command timeout, re-send, hold expiry): the timeout's resolution.
 WATCHDOG_PERIOD = 0.05
 
@@ -143,7 +142,7 @@ class SimulatorNode(Node):
         self.body = body
         self.n = body.n
         self.names = wire.joint_names(self.n)
-        plant: Plant = BilinearPlant(body.model()) if self.model_kind == "bilinear" else NonlinearFliptail(body)
+        plant = make_plant(body, self.model_kind)
         period_ns = round(gp("control_period").value * 1e9)
         init = list(gp("initial_state").value)
         if len(init) == 2 * self.n + 1:
