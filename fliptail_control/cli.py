@@ -36,6 +36,7 @@ def add_body_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def body_from_args(a: argparse.Namespace) -> FliptailParameters:
+    """The body (Section V.A) from the command's body options."""
     return FliptailParameters(a.links, a.link_mass, a.half_length, a.mu_n, a.mu_t, a.kappa)
 
 
@@ -53,6 +54,7 @@ def _design_from_args(a: argparse.Namespace):
 
 
 def format_design(s: Mapping[str, Any]) -> str:
+    """A design summary as the lines ``fliptail design`` prints (a Table I row)."""
     ph = "  ".join(f"{x:6.1f}" for x in s["phases_deg"])
     am = "  ".join(f"{x:6.1f}" for x in s["amplitudes_deg"])
     ax = s["alpha_exact"]
@@ -72,6 +74,7 @@ def format_design(s: Mapping[str, Any]) -> str:
 
 
 def cmd_design(a: argparse.Namespace) -> int:
+    """``fliptail design``: the natural oscillation for a target speed (a Table I row), optionally its Floquet multipliers."""
     d = _design_from_args(a)
     s: dict[str, Any] = dict(d.summary())
     if a.floquet:
@@ -106,6 +109,7 @@ def floquet_of(d: Any, a: argparse.Namespace) -> list[dict[str, Any]]:
 
 
 def cmd_paper(a: argparse.Namespace) -> int:
+    """``fliptail paper``: Table I, Fig. 2 and Fig. 7 regenerated beside the paper's values."""
     from fliptail_control.offline.paper import format_fig7, format_table_i, reproduce
 
     out = Path(a.out)
@@ -198,6 +202,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
 
 
 def cmd_study(a: argparse.Namespace) -> int:
+    """``fliptail study``: Table II, designs for several α applied to the nonlinear body."""
     from fliptail_control.offline.study import large_amplitude_study, write_study
 
     alphas = tuple(in_range("--alphas", x, 0.0, 10.0, "rad", ConfigError, lo_open=True) for x in a.alphas)
@@ -219,6 +224,7 @@ def cmd_study(a: argparse.Namespace) -> int:
 
 
 def cmd_robustness(a: argparse.Namespace) -> int:
+    """``fliptail robustness``: the robustness map of the nominal design over mismatched worlds."""
     from fliptail_control.app.robustness import robustness
     from fliptail_control.offline.robustness import StudySettings
 
@@ -235,6 +241,7 @@ def cmd_robustness(a: argparse.Namespace) -> int:
 
 
 def cmd_analyze(a: argparse.Namespace) -> int:
+    """``fliptail analyze``: per-segment analysis of a recorded bag."""
     from fliptail_control.runs.run_analysis import analyze, format_reports, load_run, reports_json
 
     periods = integer("--periods", a.periods, 1, 1000, ConfigError)
@@ -267,6 +274,7 @@ def cmd_analyze(a: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
+    """``fliptail reproduce``: the paper's cases through the ROS graph, recorded, with figures and a report."""
     from fliptail_control.app.reproduce import CaseFailed, reproduce
 
     try:
@@ -308,6 +316,7 @@ def cmd_record(a: argparse.Namespace) -> int:
 
 
 def cmd_up(a: argparse.Namespace) -> int:
+    """``fliptail up``: start the ROS graph (see :func:`fliptail_control.app.up.up`)."""
     from fliptail_control.app.up import UpOptions, up
 
     return up(UpOptions(
@@ -351,6 +360,7 @@ class _Client:
 
 
 def cmd_set_speed(a: argparse.Namespace) -> int:
+    """``fliptail set-speed``: a new target speed (or κ_eff) for the running graph, through the designer's parameter service."""
     from fliptail_sim import wire
 
     if (a.speed is None) == (a.kappa_eff is None):
@@ -405,6 +415,7 @@ def ignored_publishers(readers: Sequence[tuple[Any, str]]) -> list[str]:
 
 
 def cmd_status(a: argparse.Namespace) -> int:
+    """``fliptail status``: the running graph's design, speed and diagnostics, only as its own nodes signed them."""
     from fliptail_sim import wire
 
     timeout = positive("--timeout", a.timeout, "s", ConfigError)
@@ -481,6 +492,7 @@ class Parser(argparse.ArgumentParser):
     json_errors = False  # set by main when the command line asks for --json
 
     def error(self, message: str) -> NoReturn:
+        """Refuse in one line (``fliptail CMD: error: ...``, exit 2), as JSON with ``--json``."""
         text = f"{self.prog}: error: {message} (see {self.prog} --help)"
         if Parser.json_errors:
             print(json.dumps({"error": text, "status": 2}, indent=2), flush=True)
@@ -488,6 +500,7 @@ class Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line: one subcommand per command, each with its handler."""
     p = Parser(prog="fliptail", description="Natural-oscillation control of the fliptail swimmer.")
     p.add_argument("--version", action="version", version=f"fliptail {package_version()}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND",
@@ -664,6 +677,7 @@ def _negative_numbers_are_values(argv: list[str]) -> list[str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``fliptail`` entry point: parse, run the command, refuse bad input in one line; returns the exit status."""
     parser = build_parser()
     args = list(sys.argv[1:] if argv is None else argv)
     Parser.json_errors = "--json" in args

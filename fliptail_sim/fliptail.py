@@ -76,6 +76,7 @@ class FliptailParameters:
         return cls(kappa=float(k_o) / STIFFNESS_PER_KAPPA, **kwargs)
 
     def model(self) -> LocomotorModel:
+        """The bilinear model (1)-(2) of this body (Section V.A)."""
         return fliptail_model(self)
 
 

@@ -81,6 +81,7 @@ class LocomotorModel:
 
     @property
     def n(self) -> int:
+        """Joints per chain."""
         return int(self.J.shape[0])
 
     @property
@@ -90,6 +91,7 @@ class LocomotorModel:
 
     @property
     def J_inv(self) -> FloatArray:
+        """J⁻¹, computed once."""
         return self._J_inv
 
     def K(self, v: float) -> FloatArray:

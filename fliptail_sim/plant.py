@@ -23,9 +23,13 @@ class Plant(Protocol):
 
     n: int
 
-    def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray: ...
+    def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
+        """The state's time derivative under the held torque τ."""
+        ...
 
-    def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray: ...
+    def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
+        """The state after ``duration`` s of the held torque τ, by RK4 steps of at most ``step``."""
+        ...
 
 
 def make_state(theta: ArrayLike, dtheta: ArrayLike, v: float, x: float = 0.0) -> FloatArray:
@@ -75,9 +79,11 @@ class SecondOrderPlant:
     n: int
 
     def accelerations(self, state: FloatArray, tau: FloatArray) -> tuple[FloatArray, float]:
+        """(θ'', v') at the state under the torque τ."""
         raise NotImplementedError
 
     def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
+        """The state's time derivative under the held torque τ."""
         n = self.n
         ddth, dv = self.accelerations(state, tau)
         out = np.empty(2 * n + 2)

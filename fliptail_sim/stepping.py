@@ -33,56 +33,17 @@ from typing import Literal
 
 import numpy as np
 
+from fliptail_sim.envelope import Envelope
 from fliptail_sim.plant import Plant
 from fliptail_sim.validation import FloatArray
+
+__all__ = ["MODES", "Envelope", "Mode", "Stepper", "SteppingConfig", "Verdict"]
 
 Mode = Literal["lockstep", "realtime"]
 MODES: tuple[Mode, ...] = ("lockstep", "realtime")
 
 #: Wall seconds a lockstep state waits unanswered before it is published again.
 RESEND_AFTER = 0.2
-
-
-@dataclass(frozen=True)
-class Envelope:
-    """Where a simulated state may be: |θ_i| ≤ theta_max, |θ'_i| ≤ dtheta_max, |v| ≤ speed_max, all finite."""
-
-    theta_max: float = 2 * math.pi
-    dtheta_max: float = 200.0
-    speed_max: float = 10.0
-
-    def inside(self, state: FloatArray, n: int) -> bool:
-        """Whether ``state`` = (θ, θ', v, x_o) is finite and inside (a NaN fails every comparison)."""
-        a = np.abs(state)
-        return bool(a[:n].max() <= self.theta_max and a[n : 2 * n].max() <= self.dtheta_max and a[2 * n] <= self.speed_max
-                    and a[2 * n + 1] < math.inf)
-
-    def as_array(self) -> FloatArray:
-        """(θ_max, θ'_max, v_max), as the compiled check :func:`fliptail_sim.kernels.inside_envelope` takes it."""
-        return np.array([self.theta_max, self.dtheta_max, self.speed_max])
-
-    def violation(self, state: FloatArray, n: int) -> str | None:
-        """None when ``state`` = (θ, θ', v, x_o) is inside; else what left it."""
-        if self.inside(state, n):
-            return None
-        if not np.all(np.isfinite(state)):
-            bad = int(np.nonzero(~np.isfinite(state))[0][0])
-            return f"{_state_name(bad, n)} became {state[bad]}"
-        for lo, hi, bound, label in ((0, n, self.theta_max, "rad"), (n, 2 * n, self.dtheta_max, "rad/s"),
-                                     (2 * n, 2 * n + 1, self.speed_max, "m/s")):
-            seg = np.abs(state[lo:hi])
-            i = int(np.argmax(seg))
-            if seg[i] > bound:
-                return f"{_state_name(lo + i, n)} = {state[lo + i]:.6g} {label} left the envelope ±{bound:g} {label}"
-        return None
-
-
-def _state_name(i: int, n: int) -> str:
-    if i < n:
-        return f"θ_{i + 1}"
-    if i < 2 * n:
-        return f"θ'_{i - n + 1}"
-    return "v" if i == 2 * n else "x_o"
 
 
 @dataclass(frozen=True)
@@ -101,10 +62,12 @@ class SteppingConfig:
 
     @property
     def period(self) -> float:
+        """The control period, s."""
         return self.period_ns * 1e-9
 
     @property
     def n(self) -> int:
+        """Joints per chain."""
         return len(self.names)
 
 
@@ -175,10 +138,12 @@ class Stepper:
     # ------------------------------------------------------------------ time
     @property
     def stamp_ns(self) -> int:
+        """The stamp of the current state, ns."""
         return self.k * self.config.period_ns
 
     @property
     def t(self) -> float:
+        """The current sim time, s."""
         return self.k * self.config.period
 
     def set_average_window(self, seconds: float) -> None:
@@ -206,6 +171,7 @@ class Stepper:
         self._send()
 
     def hold_reached(self) -> bool:
+        """Whether the lockstep run is at its hold time."""
         return self.config.mode == "lockstep" and self.hold_at > 0.0 and self.t >= self.hold_at - 1e-12
 
     def set_hold_at(self, t: float) -> None:
@@ -263,6 +229,7 @@ class Stepper:
         return Verdict.QUEUED, ""
 
     def saturate(self, tau: FloatArray) -> FloatArray:
+        """τ clipped to ±torque_limit (counted when it was)."""
         lim = self.config.torque_limit
         if max(map(abs, tau)) > lim:
             self.counts["saturated"] += 1
@@ -385,11 +352,13 @@ class Stepper:
 
     # ------------------------------------------------------------------ reporting
     def steps_per_second(self) -> float:
+        """Steps per wall second since the first step."""
         steps = self.counts["steps"]
         dt = self.last_step_wall - self.first_step_wall
         return (steps - 1) / dt if steps > 1 and dt > 0 else math.nan
 
     def cpu_per_step_us(self) -> float:
+        """CPU time of this process per step since the first, µs."""
         steps = self.counts["steps"]
         return 1e6 * (self.cpu_clock() - self.first_step_cpu) / (steps - 1) if steps > 1 else math.nan
 

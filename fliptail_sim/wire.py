@@ -104,6 +104,7 @@ class TopicSpec:
 
     @property
     def latched(self) -> bool:
+        """This QoS with transient-local durability (a late reader gets the last message)."""
         return self.qos.transient_local
 
 
@@ -127,6 +128,7 @@ def joint_names(n: int) -> list[str]:
 
 
 class Stamp(Protocol):
+    """A builtin_interfaces/Time of rclpy or of rosbags."""
     sec: int
     nanosec: int
 
@@ -143,6 +145,7 @@ def seconds(ns: int) -> float:
 
 
 def seconds_from_stamp(t: Stamp) -> float:
+    """Sim time in seconds of a builtin_interfaces/Time."""
     return seconds(ns_from_stamp(t))
 
 
@@ -152,6 +155,7 @@ def sec_nanosec(ns: int) -> tuple[int, int]:
 
 
 class KeyValueLike(Protocol):
+    """A diagnostic_msgs/KeyValue of rclpy or of rosbags."""
     key: str
     value: str
 
@@ -229,6 +233,7 @@ def sign_command(key: bytes, stamp_ns: int, effort: Iterable[float]) -> str:
 
 
 def signature_ok(key: bytes, stamp_ns: int, effort: Iterable[float], frame_id: str) -> bool:
+    """Whether ``frame_id`` is the command's signature with ``key``."""
     return hmac.compare_digest(sign_command(key, stamp_ns, effort), frame_id)
 
 

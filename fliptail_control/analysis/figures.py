@@ -12,6 +12,7 @@ from typing import Any, TypedDict
 
 
 class AxisInfo(TypedDict):
+    """What one axes of a figure shows (labels, limits, lines), for tests to read back."""
     title: str
     xlabel: str
     ylabel: str
@@ -20,6 +21,7 @@ class AxisInfo(TypedDict):
 
 
 class FigureInfo(TypedDict):
+    """What a written figure shows: its file and its axes."""
     path: str
     axes: list[AxisInfo]
 

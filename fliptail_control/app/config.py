@@ -89,6 +89,7 @@ class ScenarioStep:
 
 @dataclass(frozen=True)
 class Scenario:
+    """A scenario file: its duration (s, optional) and its steps in time order."""
     duration: float | None = None
     steps: list[ScenarioStep] = field(default_factory=list)
 

@@ -52,11 +52,13 @@ class Monitor(GraphClient):
 
     @property
     def t(self) -> float:
+        """The simulator's sim time, s (0 before its first status)."""
         t = self._num("sim_time")
         return 0.0 if math.isnan(t) else t
 
     @property
     def v(self) -> float:
+        """The head speed v in the last status, m/s."""
         return self._num("speed")
 
     @property
@@ -66,12 +68,15 @@ class Monitor(GraphClient):
 
     @property
     def held(self) -> bool:
+        """Whether the simulator is at a lockstep hold."""
         return self.values().get("held") is True
 
     def design_values(self) -> dict[str, Any]:
+        """The designer's latched design values (empty before the first)."""
         return self.design.values()
 
     def period(self) -> float:
+        """The gait period of the design in force, s (NaN before the first design)."""
         p = self.design_values().get("period_s")
         return float(p) if isinstance(p, (int, float)) else math.nan
 
@@ -141,6 +146,7 @@ class Holds:
         return True
 
     def next_hold(self, mon: Monitor) -> float:
+        """The next sim time to hold at: the next scenario step, or the start of the joint window (0 = none)."""
         if not self.lockstep:
             return 0.0
         times = [self.pending[0].t] if self.pending else []
@@ -150,9 +156,11 @@ class Holds:
         return min(times) if times else 0.0
 
     def sim_parameters(self, mon: Monitor) -> dict[str, float]:
+        """The simulator parameters this plan asks for: the averaging window and the next hold."""
         return {"average_window": 10 * self.period, "hold_at": self.next_hold(mon)}
 
     def sync(self, mon: Monitor) -> None:
+        """Send :meth:`sim_parameters` to the simulator when they changed (this releases a hold that is done)."""
         vals = self.sim_parameters(mon)
         if vals != self.sent:
             ok, why = mon.set_parameters(wire.SIMULATOR_NODE, vals, timeout=30.0)

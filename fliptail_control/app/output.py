@@ -27,6 +27,7 @@ _S = _State()
 
 
 def begin(json_mode: bool, quiet: bool = False) -> None:
+    """Start a command's output: ``--json`` (one document on stdout) and ``--quiet`` (no progress bars)."""
     _S.json, _S.quiet, _S.emitted = json_mode, quiet, False
     _S.stdout = sys.stdout
     if json_mode:
@@ -34,6 +35,7 @@ def begin(json_mode: bool, quiet: bool = False) -> None:
 
 
 def json_mode() -> bool:
+    """Whether this command prints one JSON document."""
     return _S.json
 
 

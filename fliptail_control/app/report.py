@@ -20,11 +20,13 @@ from fliptail_sim.worlds import make_plant
 
 
 class JointErrors(TypedDict):
+    """Amplitude (%) and phase (deg) error of each joint against the design."""
     amplitude_error_pct: list[float]
     phase_error_deg: list[float]
 
 
 class Segment(TypedDict):
+    """One segment of a scenario run: its time span, target and measured average speed."""
     start: float
     end: float
     target_speed: float
@@ -33,6 +35,7 @@ class Segment(TypedDict):
 
 
 class UpReport(TypedDict, total=False):
+    """What ``fliptail up`` reports at the end of a run (its ``--json`` document)."""
     sim_time: float
     duration: float
     average_speed_last_10_periods: float  # the simulator's: x_o over the window of 10 design periods

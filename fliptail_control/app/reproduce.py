@@ -109,6 +109,7 @@ def reproduce(out: Path, domain: int = 60) -> Path:
 
 
 def write_report(out: Path, results: dict[str, dict], figs: Mapping[str, FigureInfo]) -> Path:
+    """Write the report of a reproduction run (its cases, figures and numbers beside the paper's)."""
     L = ["# fliptail: the paper's closed-loop results, reproduced through the ROS graph", "",
          "Every number below was measured from a recorded rosbag2 bag (`bags/`) of a lockstep run at 200 Hz",
          "with `fliptail analyze`; averages are over the last 10 periods of each segment. Designs use the exact",

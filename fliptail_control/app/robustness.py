@@ -40,6 +40,7 @@ def executor_for(scheduler: str | None, workers: int | None) -> Iterator[Executo
 
 def robustness(out: Path, s: StudySettings, scheduler: str | None = None, workers: int | None = None,
                floquet: bool = True) -> dict[str, Any]:
+    """Run the robustness map for ``settings`` and write its CSV, heatmaps and report into ``out``."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; give a directory")
     out.mkdir(parents=True, exist_ok=True)

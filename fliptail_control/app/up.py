@@ -97,6 +97,7 @@ class Progress:
         self.since = time.monotonic()
 
     def stalled(self, t: float, held: bool) -> float | None:
+        """Seconds of wall time the sim time has not advanced (outside holds), once that passes ``stall_after``; else None."""
         now = time.monotonic()
         if t != self.last_t:
             self.last_t, self.since = t, now
@@ -474,6 +475,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
 def final_report(mon: Monitor, settings: dict[str, Any], sim: dict[str, Any], duration: float, scenario: Scenario,
                  applied: list[tuple[float, ScenarioStep]], seg_averages: list[float], options: UpOptions,
                  domain: int) -> UpReport:
+    """The end-of-run report: speeds, design, simulator counters, joint errors, segments and the offline reference."""
     dv = mon.design_values()
     avg = mon.average
     report: UpReport = {

@@ -46,6 +46,7 @@ FIG7_ALPHA = 1.25
 
 
 class PrintedCells(TypedDict):
+    """The cells of a Table I row as the paper prints them."""
     period_s: str
     phases_deg: tuple[str, ...]
     amplitudes_deg: tuple[str, ...]
@@ -70,6 +71,7 @@ class TableIRow(TypedDict):
 
 
 class Fig2Curve(TypedDict):
+    """One curve of Fig. 2: the speed function over α at a speed."""
     v_o: float
     kappa: float
     alpha: list[float]
@@ -80,6 +82,7 @@ class Fig2Curve(TypedDict):
 
 
 class Fig7Curve(TypedDict):
+    """One curve of Fig. 7: f(v_o, α) over v_o at a κ_eff."""
     kappa: float
     x: list[float]
     f_exact: list[float]
@@ -88,6 +91,7 @@ class Fig7Curve(TypedDict):
 
 
 class Fig2Summary(TypedDict):
+    """What Fig. 2 shows, in numbers."""
     v_o: float
     kappa: float
     alpha_exact: float
@@ -95,6 +99,7 @@ class Fig2Summary(TypedDict):
 
 
 class Fig7Summary(TypedDict):
+    """What Fig. 7 shows, in numbers: each curve's intersection with y = x."""
     kappa: float
     intersection_exact: float
     intersection_fbar: float
@@ -102,6 +107,7 @@ class Fig7Summary(TypedDict):
 
 
 class PaperResult(TypedDict):
+    """Table I, Fig. 2 and Fig. 7 as computed, beside the paper's values."""
     table_i: list[TableIRow]
     fig2: list[Fig2Summary]
     fig7: list[Fig7Summary]
@@ -189,6 +195,7 @@ def fig7_curves(base: FliptailParameters | None = None, points: int = 60) -> lis
 
 
 def format_table_i(rows: list[TableIRow]) -> str:
+    """Table I as text, each cell beside the paper's."""
     lines = [
         "Table I: natural oscillation profiles (φ_5 = 0), ours beside the paper's printed cells",
         f"{'v_o':>5} {'κ':>3} {'period s':>15} {'φ_1..φ_4 (deg)':>36} {'|z_1|..|z_5| (deg)':>44}",
@@ -213,6 +220,7 @@ def format_table_i(rows: list[TableIRow]) -> str:
 
 
 def format_fig7(curves: list[Fig7Curve]) -> str:
+    """Fig. 7's intersections as text."""
     lines = [f"Fig. 7: intersections x = f(x, {FIG7_ALPHA}) (m/s)", f"{'κ':>3} {'exact':>7} {'from f̄':>7} {'paper':>6}"]
     for c, printed in zip(curves, FIG7_PRINTED, strict=False):
         lines.append(f"{c['kappa']:3.0f} {c['intersection_exact']:7.3f} {c['intersection_fbar']:7.3f} {printed:6.2f}")
@@ -220,6 +228,7 @@ def format_fig7(curves: list[Fig7Curve]) -> str:
 
 
 def plot_fig2(curves: list[Fig2Curve], path: Path) -> Path:
+    """Draw Fig. 2 into ``path``."""
     fig, axes = new_figure(1, 2, figsize=(10, 4))
     for ax, c in zip(axes[0], curves, strict=False):
         ax.plot(c["alpha"], c["f_exact"], "k-", lw=2, label="f(v_o, α) exact (7)")
@@ -237,6 +246,7 @@ def plot_fig2(curves: list[Fig2Curve], path: Path) -> Path:
 
 
 def plot_fig7(curves: list[Fig7Curve], path: Path) -> Path:
+    """Draw Fig. 7 into ``path``."""
     fig, axes = new_figure(figsize=(6, 5))
     ax = axes[0, 0]
     for c in curves:

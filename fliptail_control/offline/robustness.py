@@ -97,6 +97,7 @@ class StudySettings:
 
 @dataclass(frozen=True)
 class Case:
+    """One world of the map: its factors on the nominal body and its seed."""
     kind: str  # "grid" or "monte_carlo"
     index: int
     factors: dict[str, float]
@@ -119,6 +120,7 @@ def make_cases(s: StudySettings) -> list[Case]:
 
 
 def world_of(nominal: FliptailParameters, factors: dict[str, float]) -> FliptailParameters:
+    """The nominal body with each parameter scaled by its factor."""
     values = {k: getattr(nominal, k) for k in nominal.FIELDS}
     for name, f in factors.items():
         values[name] = values[name] * f
@@ -234,6 +236,7 @@ def _stats(values: Iterable[float]) -> dict[str, float]:
 
 
 def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Entrained and diverged counts and the speed-error statistics of the map's rows, loop off and on."""
     out: dict[str, Any] = {}
     for loop_on in (False, True):
         sel = [r for r in rows if r["speed_loop"] == loop_on]
@@ -247,6 +250,7 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """Write the map's rows as CSV."""
     with path.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0].keys()))
         w.writeheader()
@@ -305,6 +309,7 @@ def heatmap(path: Path, rows: Sequence[dict[str, Any]], s: StudySettings) -> Fig
 
 
 def write_report(path: Path, summary: dict[str, Any], s: StudySettings, floquet: dict[str, Any] | None) -> None:
+    """Write the map's report.md (settings, summary, Floquet multipliers)."""
     lines = ["# Robustness of the entrained gait", "",
              f"{s.loops} closed loops of {s.duration:g} s (law sampled every {s.control_period * 1e3:g} ms): a "
              f"{s.grid[0]} × {s.grid[1]} grid over μ_n × κ and {s.samples} Monte Carlo worlds (seed {s.seed}), each "
@@ -339,4 +344,5 @@ def write_report(path: Path, summary: dict[str, Any], s: StudySettings, floquet:
 
 
 def settings_dict(s: StudySettings) -> dict[str, Any]:
+    """The study's settings as a plain dict (for the report and the JSON)."""
     return asdict(s)

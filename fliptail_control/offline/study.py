@@ -40,6 +40,7 @@ DEFAULT_ALPHAS: tuple[float, ...] = (0.27, 0.53, 1.07, 1.6)
 
 @dataclass(frozen=True)
 class StudyRow:
+    """One row of Table II: a design's α and what the bilinear and the nonlinear body swim."""
     alpha: float
     designed_speed: float  # v_o = f(v_o, α), exact
     bilinear_speed: float
@@ -75,6 +76,7 @@ def harmonic_share(t: np.ndarray, y: np.ndarray, omega: float) -> np.ndarray:
 
 
 def run_case(body: FliptailParameters, alpha: float, eta: float, duration: float, step: float) -> StudyRow:
+    """One Table II case: the design at α, simulated on the bilinear and the nonlinear body."""
     model = body.model()
     v_o = consistent_speed(model, alpha, "exact")
     osc = natural_oscillation(model, v_o, alpha)
@@ -156,6 +158,7 @@ def large_amplitude_study(
 
 
 def format_table(rows: list[StudyRow]) -> str:
+    """Table II as text."""
     head = ("| α rad | v_o designed m/s | bilinear m/s | nonlinear m/s | speed error % | ω design / nonlinear rad/s "
             "| max amplitude error % | max phase error ° | max harmonic share % |")
     lines = [head, "|" + "---|" * 9]
@@ -181,6 +184,7 @@ def format_table(rows: list[StudyRow]) -> str:
 
 
 def plot_study(rows: list[StudyRow], path: Path) -> FigureInfo:
+    """Draw Table II's speeds over α."""
     a = [r.alpha for r in rows]
     fig, grid = new_figure(1, 3, figsize=(13, 4))
     axes = grid[0]
@@ -210,11 +214,13 @@ def plot_study(rows: list[StudyRow], path: Path) -> FigureInfo:
 
 
 class StudyFiles(TypedDict):
+    """The files a study wrote."""
     table: str
     files: list[str]
 
 
 def write_study(out: Path, rows: list[StudyRow]) -> StudyFiles:
+    """Write Table II's CSV, JSON and figure into a directory."""
     import json
 
     out.mkdir(parents=True, exist_ok=True)

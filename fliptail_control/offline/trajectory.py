@@ -43,22 +43,27 @@ class Trajectory:
 
     @property
     def n(self) -> int:
+        """Joints per chain."""
         return int(self.tau.shape[1])
 
     @property
     def theta(self) -> FloatArray:
+        """Joint angles θ (k, n), rad."""
         return self.state[:, : self.n]
 
     @property
     def dtheta(self) -> FloatArray:
+        """Joint rates θ' (k, n), rad/s."""
         return self.state[:, self.n : 2 * self.n]
 
     @property
     def v(self) -> FloatArray:
+        """Head velocity v (k,), m/s."""
         return self.state[:, 2 * self.n]
 
     @property
     def x(self) -> FloatArray:
+        """Head position x_o (k,), m."""
         return self.state[:, 2 * self.n + 1]
 
 

@@ -22,8 +22,6 @@ shared body and settings parameters (the same library call the designer makes).
 from __future__ import annotations
 
 import os
-import time
-from collections import OrderedDict
 from typing import Any
 
 import numpy as np
@@ -33,6 +31,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from fliptail_control.policy.pairing import Pairing
 from fliptail_control.ros.settings import declare_body, declare_settings, design_from_values, settings_from_node
 from fliptail_control.theory.law import (
     GAIN_NAMES,
@@ -63,6 +62,8 @@ GAIN_DESCRIPTIONS: dict[str, str] = {
 
 
 class ControllerNode(Node):
+    """The controller: law (12) answering each paired state with its torque command; the gains whole or not at all."""
+
     def __init__(self) -> None:
         super().__init__(wire.CONTROLLER, namespace=wire.NS)
         self.containment = rc.Containment(self)
@@ -89,10 +90,9 @@ class ControllerNode(Node):
         gains = EntrainmentGains.from_parameters(self._gain_values())
         self.alpha = check_gains(gains, self.model)
         self.law = EntrainmentLaw(gains)
-        self.gains_due_at = float(self.get_parameter("gains_due_at").value)
-        self.gains_wait_timeout = float(self.get_parameter("gains_wait_timeout").value)
-        self.parked: tuple[JointState, float, float] | None = None  # (state, v, wall time) waiting at the barrier
-        self.counts = {"answered": 0, "refused_gain_sets": 0, "barrier_timeouts": 0}
+        self.pairing: Pairing[JointState] = Pairing(self._publish, float(self.get_parameter("gains_wait_timeout").value),
+                                                    float(self.get_parameter("gains_due_at").value))
+        self.counts = {"answered": 0, "refused_gain_sets": 0}
         self._log_refusal, self._log_gains, self._log_state = rc.Throttle(1.0), rc.Throttle(5.0), rc.Throttle(5.0)
         self.spinner = rc.declare_spinner(self)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -101,8 +101,6 @@ class ControllerNode(Node):
             self.command_key = wire.command_key(os.environ)  # signs every command (see wire.sign_command)
         except ValueError as exc:
             raise ConfigError(str(exc)) from exc
-        self._vel: OrderedDict[int, float] = OrderedDict()
-        self._pending: OrderedDict[int, JointState] = OrderedDict()
         self.declare_parameter("wait_for_command_readers", 1, rc.int_range(
             0, 100, "torque_command readers to match before the state subscriptions open (simulator, plus a recorder): "
             "no command is published unread", read_only=True))
@@ -147,41 +145,19 @@ class ControllerNode(Node):
             self.law, self.alpha = law, alpha  # one assignment: the next state sees the whole new set
             rc.warn_throttled(self, self._log_gains, f"new gains: v_o = {gains.v_o:.4g} m/s, k_c = {gains.k_c:.4g} N·m/rad, "
                                                      f"ω = {gains.omega:.4g} rad/s, α = {alpha:.4g} rad", "info")
-        if "gains_due_at" in names:
-            self.gains_due_at = float(next(p.value for p in params if p.name == "gains_due_at"))
-            self._release()  # the redesign for the parked instant has come (with the time of the next one)
+        if "gains_due_at" in names:  # the redesign for the parked instant has come (with the time of the next one)
+            self.pairing.set_barrier(float(next(p.value for p in params if p.name == "gains_due_at")))
         return SetParametersResult(successful=True)
 
-    # Exact-time pairing of the two state topics (like message_filters' TimeSynchronizer).
     def _on_velocity(self, msg: TwistStamped) -> None:
-        ns = wire.ns_from_stamp(msg.header.stamp)
-        self._vel[ns] = msg.twist.linear.x
-        while len(self._vel) > 100:
-            self._vel.popitem(last=False)
-        state = self._pending.pop(ns, None)
-        if state is not None:
-            self._answer(state, msg.twist.linear.x)
+        self.pairing.on_velocity(wire.ns_from_stamp(msg.header.stamp), msg.twist.linear.x)
 
     def _on_state(self, msg: JointState) -> None:
-        ns = wire.ns_from_stamp(msg.header.stamp)
-        v = self._vel.get(ns)
-        if v is None:
-            self._pending[ns] = msg
-            while len(self._pending) > 100:
-                self._pending.popitem(last=False)
-            return
-        self._answer(msg, v)
-
-    def _answer(self, msg: JointState, v: float) -> None:
         n = self.law.n
         if len(msg.position) != n or len(msg.velocity) != n:
             rc.warn_throttled(self, self._log_state, f"ignored joint state with {len(msg.position)} positions for {n} joints")
             return
-        if self.gains_due_at > 0.0 and wire.seconds_from_stamp(msg.header.stamp) >= self.gains_due_at - 1e-12:
-            if self.parked is None or wire.ns_from_stamp(self.parked[0].header.stamp) != wire.ns_from_stamp(msg.header.stamp):
-                self.parked = (msg, v, time.monotonic())
-            return  # its redesign is on the way
-        self._publish(msg, v)
+        self.pairing.on_state(wire.ns_from_stamp(msg.header.stamp), msg)
 
     def _publish(self, msg: JointState, v: float) -> None:
         tau = self.law.torque(np.asarray(msg.position), np.asarray(msg.velocity), v)
@@ -194,36 +170,24 @@ class ControllerNode(Node):
         self.pub.publish(cmd)
         self.counts["answered"] += 1
 
-    def _release(self) -> None:
-        """Answer the parked state with the law in force, if the (new) barrier no longer holds it."""
-        if self.parked is None:
-            return
-        msg, v, _ = self.parked
-        if self.gains_due_at > 0.0 and wire.seconds_from_stamp(msg.header.stamp) >= self.gains_due_at - 1e-12:
-            return
-        self.parked = None
-        self._publish(msg, v)
-
     def _barrier_watch(self) -> None:
-        if self.parked is not None and time.monotonic() - self.parked[2] > self.gains_wait_timeout:
-            self.counts["barrier_timeouts"] += 1
-            self.get_logger().warning(f"no gain set for the redesign at t = {self.gains_due_at:g} s within "
-                                      f"{self.gains_wait_timeout:g} s: answering with the gains in force and dropping the barrier")
-            self.gains_due_at = 0.0
-            self._release()
-
+        line = self.pairing.watch()
+        if line is not None:
+            self.get_logger().warning(line)
 
     def _diagnose(self) -> tuple[bytes, str, dict[str, object]]:
         """Gains in force and what was refused or timed out: WARN when a gain set was refused or a barrier timed out."""
         g = self.law.gains
         values: dict[str, object] = {"v_o": g.v_o, "k_c": g.k_c, "rho_o": g.rho_o, "omega": g.omega, "eta": g.eta,
-                                     "alpha": self.alpha, "gains_due_at": self.gains_due_at, "parked": self.parked is not None,
-                                     "signed": self.command_key is not None, **self.counts, **self.containment.counts}
+                                     "alpha": self.alpha, "gains_due_at": self.pairing.gains_due_at,
+                                     "parked": self.pairing.parked is not None, "signed": self.command_key is not None,
+                                     "barrier_timeouts": self.pairing.barrier_timeouts, **self.counts,
+                                     **self.containment.counts}
         notes = []
         if self.counts["refused_gain_sets"]:
             notes.append(f"{self.counts['refused_gain_sets']} gain sets refused")
-        if self.counts["barrier_timeouts"]:
-            notes.append(f"{self.counts['barrier_timeouts']} redesign barriers timed out")
+        if self.pairing.barrier_timeouts:
+            notes.append(f"{self.pairing.barrier_timeouts} redesign barriers timed out")
         if self.containment.counts["refused_requests"] or self.containment.counts["contained_errors"]:
             notes.append(f"{self.containment.counts['refused_requests']} requests refused, "
                          f"{self.containment.counts['contained_errors']} errors contained")
@@ -236,6 +200,7 @@ def _spin(node: ControllerNode) -> None:
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the controller node (``ros2 run fliptail controller``)."""
     return rc.run_node(ControllerNode, args, _spin)
 
 

@@ -25,22 +25,19 @@ Whenever the controller (re)appears, the designer pushes the design in force to 
 from __future__ import annotations
 
 import math
-import threading
 from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent, SetParametersResult
-from rcl_interfaces.srv import GetParameters, SetParametersAtomically
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
 
 from fliptail_control.policy.requests import LOOP_SETTINGS, SETTINGS, decide, design_from_values
 from fliptail_control.policy.safety import steady_violation
+from fliptail_control.ros.controller_link import ControllerLink
 from fliptail_control.ros.settings import declare_body, declare_limits, declare_settings, settings_from_node
 from fliptail_control.theory.design import Design, design_from_gains
 from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains
@@ -52,7 +49,6 @@ from fliptail_sim.validation import ConfigError, FliptailError
 
 CONTROLLER_DIAGNOSTICS = f"fliptail: {wire.CONTROLLER}"  # the controller's entry on /diagnostics
 
-CONTROLLER_SET = f"{wire.CONTROLLER_NODE}/set_parameters_atomically"
 
 
 def design_message(design: Design, target_speed: float, loop: SpeedLoopState | None,
@@ -81,64 +77,6 @@ def gain_parameters(design: Design, extra: dict[str, object] | None = None) -> l
     """The gain set as parameter messages (``n`` is the body's, read-only, and is not sent), with ``extra``."""
     values = {k: v for k, v in design.gains().as_parameters().items() if k != "n"} | (extra or {})
     return [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-
-
-class ControllerLink:
-    """The designer's line to the controller's ``set_parameters_atomically``: a node and an executor of its own
-    on a thread, so that the designer can wait for the answer inside one of its own callbacks."""
-
-    def __init__(self, context: Context) -> None:
-        self.node = Node("designer_link", namespace=wire.NS, context=context)
-        self.client = self.node.create_client(SetParametersAtomically, CONTROLLER_SET)
-        self.getter = self.node.create_client(GetParameters, f"{wire.CONTROLLER_NODE}/get_parameters")
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, name="designer_link", daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set() and self.node.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if self.node.context.ok() and not self._stop.is_set():
-                    raise
-                return
-
-    def ready(self) -> bool:
-        return bool(self.client.service_is_ready())
-
-    def push(self, params: list[Any], timeout: float) -> str | None:
-        """Send one atomic set; None on success, else the reason."""
-        if not self.client.wait_for_service(timeout_sec=timeout):
-            return f"the controller ({CONTROLLER_SET}) is not reachable; nothing was changed"
-        done = threading.Event()
-        fut = self.client.call_async(SetParametersAtomically.Request(parameters=params))
-        fut.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            fut.cancel()
-            return f"the controller did not answer within {timeout:g} s; nothing was changed"
-        res = fut.result().result
-        return None if res.successful else f"the controller refused the gains: {res.reason}"
-
-    def gains_in_force(self, timeout: float) -> dict[str, object] | None:
-        """The controller's gain parameters (None when it does not answer within ``timeout``)."""
-        if not self.getter.wait_for_service(timeout_sec=timeout):
-            return None
-        names = [k for k in GAIN_NAMES if k != "n"]
-        done = threading.Event()
-        fut = self.getter.call_async(GetParameters.Request(names=names))
-        fut.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout) or fut.result() is None or len(fut.result().values) != len(names):
-            return None
-        return {k: parameter_value_to_python(v) for k, v in zip(names, fut.result().values, strict=True)}
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self.executor.shutdown()
-        self.node.destroy_node()
 
 
 class DesignerNode(Node):
@@ -262,9 +200,11 @@ class DesignerNode(Node):
 
     # ------------------------------------------------------------------ describing
     def loop_state(self) -> SpeedLoopState | None:
+        """The speed loop's state, or None when it is off."""
         return None if self.loop is None else self.loop.state()
 
     def publish_design(self) -> None:
+        """Publish the design in force on the latched ``~/natural_oscillation``."""
         self.pub.publish(design_message(self.design, self.target, self.loop_state(), self.foreign, self.key))
 
     def _log_design(self, what: str) -> None:
@@ -283,6 +223,7 @@ class DesignerNode(Node):
         return {"gains_due_at": 0.0}
 
     def push(self, design: Design, barrier: dict[str, object] | None = None) -> str | None:
+        """Send ``design``'s gains to the controller as one atomic set; None on success, else the reason."""
         return self.link.push(gain_parameters(design, barrier if barrier is not None else self._barrier()),
                               float(self.get_parameter("push_timeout").value))
 
@@ -423,6 +364,7 @@ class DesignerNode(Node):
         return (DiagnosticStatus.WARN if notes else DiagnosticStatus.OK), "; ".join([message, *notes]), values
 
     def destroy_node(self) -> None:
+        """Close the line to the controller, then the node."""
         self.link.close()
         super().destroy_node()
 
@@ -432,6 +374,7 @@ def _spin(node: DesignerNode) -> None:
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the designer node (``ros2 run fliptail designer``)."""
     return rc.run_node(DesignerNode, args, _spin)
 
 

@@ -97,6 +97,7 @@ class GraphClient:
         self.executor.add_node(self.node)
 
     def spin_once(self, timeout: float = 0.05) -> None:
+        """Take what is ready, waiting at most ``timeout`` s."""
         self.executor.spin_once(timeout_sec=timeout)
 
     def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
@@ -109,6 +110,7 @@ class GraphClient:
         return bool(cond())
 
     def spin_for(self, seconds: float) -> None:
+        """Spin for ``seconds`` of wall time."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.spin_once(min(0.05, max(0.0, end - time.monotonic())))
@@ -155,6 +157,7 @@ class GraphClient:
         return self.set_parameters(wire.DESIGNER_NODE, values, timeout, label=f"the designer ({wire.DESIGNER_NODE})")
 
     def close(self) -> None:
+        """Destroy the client's executor and node."""
         self.executor.shutdown()
         self.node.destroy_node()
 

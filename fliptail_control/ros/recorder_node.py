@@ -55,6 +55,7 @@ def offered_qos(profile: QoSProfile) -> Qos:
 
 
 class RecorderNode(Node):
+    """The recorder: the stack's topics into a rosbag2 bag (MCAP or sqlite3), each with its offered QoS."""
     def __init__(self) -> None:
         super().__init__(wire.RECORDER, namespace=wire.NS)
         self.containment = rc.Containment(self)
@@ -138,6 +139,7 @@ class RecorderNode(Node):
         self.writer.maybe_rotate()
 
     def destroy_node(self) -> None:
+        """Close the bag (it stays readable however the run ended), then the node."""
         self._flush_early(max(1, self.get_clock().now().nanoseconds))  # never a clock: at its first instant
         self.writer.close()
         print(f"[recorder] closed {self.writer.path} with {self.count} messages", file=sys.stderr)  # the context may be gone
@@ -149,6 +151,7 @@ def _spin(node: RecorderNode) -> None:
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the recorder node (``ros2 run fliptail recorder``)."""
     return rc.run_node(RecorderNode, args, _spin)
 
 

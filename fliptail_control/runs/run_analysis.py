@@ -61,6 +61,7 @@ class RunData:
 
     @property
     def n(self) -> int:
+        """Joints per chain."""
         return int(self.theta.shape[1]) if self.theta.ndim == 2 else 0
 
 
@@ -165,6 +166,7 @@ def _load_run(bag: Path) -> RunData:
 
 @dataclass
 class SegmentReport:
+    """What one segment of a recorded run swam: speed, frequency, shape errors, latency."""
     start: float
     end: float
     target_speed: float | None
@@ -234,6 +236,7 @@ def _number(d: dict | None, *keys: str) -> float | None:
 
 
 def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
+    """Per-segment reports of a recorded run, each over the last ``periods`` whole periods of its segment."""
     reports = []
     for t0, t1, d in _segments(run):
         sel = (run.t >= t0) & (run.t <= t1)
@@ -293,6 +296,7 @@ def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
 
 
 def format_reports(reports: list[SegmentReport]) -> str:
+    """The segment reports as text."""
     lines = []
     for i, r in enumerate(reports):
         tgt = "—" if r.target_speed is None else f"{r.target_speed:.4f}"
@@ -319,4 +323,5 @@ def format_reports(reports: list[SegmentReport]) -> str:
 
 
 def reports_json(reports: list[SegmentReport]) -> list[dict]:
+    """The segment reports as JSON-ready dicts."""
     return [asdict(r) for r in reports]

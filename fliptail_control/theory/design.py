@@ -90,10 +90,12 @@ class Design:
 
     @property
     def alpha(self) -> float:
+        """Amplitude α = ‖z‖ of the natural oscillation, rad."""
         return self.oscillation.alpha
 
     @property
     def compensated_model(self) -> LocomotorModel:
+        """The closed-loop body K_o + k_c B Bᵀ (PAPER-NOTES item 4)."""
         return self._model.with_stiffness_compensation(self.k_c)
 
     @property
@@ -103,12 +105,15 @@ class Design:
 
     @property
     def predicted_speed_fbar(self) -> float:
+        """f̄(v_o, α) of the design (10)."""
         return average_speed_fbar(self.compensated_model, self.oscillation.v_o, self.alpha, self.oscillation)
 
     def gains(self) -> EntrainmentGains:
+        """Law (12)'s gain set for this design."""
         return EntrainmentGains.from_design(self._model, self.oscillation, self.eta, self.k_c)
 
     def law(self) -> EntrainmentLaw:
+        """Law (12) with this design's gains."""
         return EntrainmentLaw(self.gains())
 
     def summary(self) -> DesignSummary:

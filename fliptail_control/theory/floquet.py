@@ -28,6 +28,7 @@ from fliptail_sim.validation import ConfigError, FloatArray, in_range, positive
 
 @dataclass(frozen=True)
 class FloquetResult:
+    """The Floquet multipliers of the closed loop's limit cycle, continuous or sampled."""
     multipliers: np.ndarray  # complex, by |μ| descending
     period: float  # s, of the limit cycle found (not the design's)
     point: FloatArray  # y* on the cycle (θ_n crossing zero upwards), reduced state
@@ -42,6 +43,7 @@ class FloquetResult:
 
     @property
     def nontrivial(self) -> np.ndarray:
+        """The multipliers without the trivial one (the phase along the cycle)."""
         k = int(np.argmin(np.abs(self.multipliers - 1.0)))
         return np.delete(self.multipliers, k)
 
@@ -51,6 +53,7 @@ class FloquetResult:
         return float(np.max(np.abs(self.nontrivial)))
 
     def summary(self) -> dict[str, Any]:
+        """A JSON-ready summary: the largest non-trivial multiplier and its decay per period."""
         return {"period_s": self.period, "control_period_s": self.control_period,
                 "multipliers": [[float(m.real), float(m.imag)] for m in self.multipliers],
                 "abs": [float(abs(m)) for m in self.multipliers], "trivial": [self.trivial.real, self.trivial.imag],

@@ -64,6 +64,7 @@ class EntrainmentGains:
 
     @property
     def n(self) -> int:
+        """Joints per chain."""
         return int(self.J.shape[0])
 
     @classmethod

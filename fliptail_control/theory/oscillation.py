@@ -66,6 +66,7 @@ class NaturalOscillation:
 
     @property
     def n(self) -> int:
+        """Joints per chain."""
         return int(self.z.size)
 
     @property
@@ -75,6 +76,7 @@ class NaturalOscillation:
 
     @property
     def period(self) -> float:
+        """Period 2π/ω of the natural oscillation, s."""
         return 2.0 * math.pi / self.omega
 
     @property

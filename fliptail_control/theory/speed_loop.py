@@ -115,6 +115,7 @@ class DesignPath:
         s(self, "low", low)
 
     def k_c(self, kappa_eff: float) -> float:
+        """The stiffness compensation k_c = 2.5e-4 (κ_eff − κ) of a closed-loop κ_eff, N·m/rad."""
         return STIFFNESS_PER_KAPPA * (kappa_eff - self.body.kappa)
 
     def _fastest(self, kappa_eff: float, a_lo: float, a_hi: float) -> PathPoint:
@@ -323,6 +324,7 @@ class SpeedLoop:
         return self._move(self.v_cmd + shift, t)
 
     def state(self, enabled: bool = True) -> SpeedLoopState:
+        """What the loop says of itself (the designer's latched message carries it)."""
         err = 100 * (self.measured / self.target - 1) if not math.isnan(self.measured) else math.nan
         on = (not math.isnan(err)) and abs(err) < 100 * ON_TARGET
         if self.saturated == "high" and not on:

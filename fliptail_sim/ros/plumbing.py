@@ -31,6 +31,7 @@ LATCHED_QOS = wire.LATCHED_QOS.profile()
 
 
 def stamp_from_ns(ns: int) -> Time:
+    """A builtin_interfaces/Time of a time in nanoseconds."""
     sec, nanosec = wire.sec_nanosec(ns)
     return Time(sec=sec, nanosec=nanosec)
 
@@ -72,12 +73,14 @@ def wall_timer(node: Node, period: float, callback: Callable[[], None], **kwargs
 
 
 def float_range(lo: float, hi: float, description: str, read_only: bool = False) -> ParameterDescriptor:
+    """A parameter descriptor with a floating-point range and a description."""
     return ParameterDescriptor(
         description=description, read_only=read_only, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
     )
 
 
 def int_range(lo: int, hi: int, description: str, read_only: bool = False) -> ParameterDescriptor:
+    """A parameter descriptor with an integer range and a description."""
     return ParameterDescriptor(
         description=description, read_only=read_only, integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)]
     )
@@ -169,6 +172,7 @@ class Containment:
         self._refused, self._refusal, self._bug = Throttle(), Throttle(), Throttle()
 
     def refused(self, reason: str) -> None:
+        """A refused request: counted and logged (throttled)."""
         self.counts["refused_requests"] += 1
         warn_throttled(self.node, self._refused, f"refused request: {reason}")
 
@@ -289,6 +293,7 @@ def declare_body(node: Node) -> FliptailParameters:
 
 
 def body_from_node(node: Node) -> FliptailParameters:
+    """The body (Section V.A) from the node's parameters."""
     return FliptailParameters.from_mapping({k: node.get_parameter(k).value for k in FliptailParameters.FIELDS})
 
 
@@ -376,6 +381,7 @@ class Diagnostics:
                 raise
 
     def publish(self) -> None:
+        """Publish the node's entry on /diagnostics now, signed with the run's key."""
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         level, message, values = self.report()

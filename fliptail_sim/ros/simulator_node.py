@@ -97,6 +97,7 @@ def clear_markers(stamp: Any) -> MarkerArray:
 
 
 class SimulatorNode(Node):
+    """The simulator: the stepping protocol on DDS, the clock, the status, the markers."""
     def __init__(self) -> None:
         super().__init__(wire.SIMULATOR, namespace=wire.NS)
         self.containment = rc.Containment(self)
@@ -317,6 +318,7 @@ class SimulatorNode(Node):
 
     # ---------------------------------------------------------------- status
     def status_values(self) -> dict[str, object]:
+        """The stepper's status values, with the simulated world and what was contained."""
         vals = self.stepper.status_values()
         vals.update(model=self.model_kind, world={k: getattr(self.body, k) for k in self.body.FIELDS}, **self.containment.counts)
         return vals
@@ -375,6 +377,7 @@ def _spin(node: SimulatorNode) -> None:
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the simulator node (``ros2 run fliptail simulator``)."""
     return rc.run_node(SimulatorNode, args, _spin)
 
 

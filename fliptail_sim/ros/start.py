@@ -18,6 +18,7 @@ from types import FrameType
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Start the node module named first with the rest as its arguments; a stop before it runs ends quietly."""
     args = list(sys.argv[1:] if argv is None else argv)
     if not args:
         print("usage: python -m fliptail_sim.ros.start MODULE [ARGS...]", file=sys.stderr)

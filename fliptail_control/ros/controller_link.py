@@ -1,0 +1,78 @@
+"""The designer's line to the controller: its ``set_parameters_atomically`` (one gain set, applied whole) and its
+``get_parameters`` (the gains in force), answered while the designer waits inside one of its own callbacks."""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from rcl_interfaces.srv import GetParameters, SetParametersAtomically
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
+
+from fliptail_control.theory.law import GAIN_NAMES
+from fliptail_sim import wire
+
+CONTROLLER_SET = f"{wire.CONTROLLER_NODE}/set_parameters_atomically"
+
+
+class ControllerLink:
+    """The designer's line to the controller's ``set_parameters_atomically``: a node and an executor of its own
+    on a thread, so that the designer can wait for the answer inside one of its own callbacks."""
+
+    def __init__(self, context: Context) -> None:
+        self.node = Node("designer_link", namespace=wire.NS, context=context)
+        self.client = self.node.create_client(SetParametersAtomically, CONTROLLER_SET)
+        self.getter = self.node.create_client(GetParameters, f"{wire.CONTROLLER_NODE}/get_parameters")
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name="designer_link", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.node.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self.node.context.ok() and not self._stop.is_set():
+                    raise
+                return
+
+    def ready(self) -> bool:
+        """Whether the controller's set service is discovered."""
+        return bool(self.client.service_is_ready())
+
+    def push(self, params: list[Any], timeout: float) -> str | None:
+        """Send one atomic set; None on success, else the reason."""
+        if not self.client.wait_for_service(timeout_sec=timeout):
+            return f"the controller ({CONTROLLER_SET}) is not reachable; nothing was changed"
+        done = threading.Event()
+        fut = self.client.call_async(SetParametersAtomically.Request(parameters=params))
+        fut.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout):
+            fut.cancel()
+            return f"the controller did not answer within {timeout:g} s; nothing was changed"
+        res = fut.result().result
+        return None if res.successful else f"the controller refused the gains: {res.reason}"
+
+    def gains_in_force(self, timeout: float) -> dict[str, object] | None:
+        """The controller's gain parameters (None when it does not answer within ``timeout``)."""
+        if not self.getter.wait_for_service(timeout_sec=timeout):
+            return None
+        names = [k for k in GAIN_NAMES if k != "n"]
+        done = threading.Event()
+        fut = self.getter.call_async(GetParameters.Request(names=names))
+        fut.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout) or fut.result() is None or len(fut.result().values) != len(names):
+            return None
+        return {k: parameter_value_to_python(v) for k, v in zip(names, fut.result().values, strict=True)}
+
+    def close(self) -> None:
+        """Stop the thread and destroy the link's node."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()

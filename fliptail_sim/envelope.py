@@ -1,0 +1,55 @@
+"""Where a simulated state may be: the envelope the simulator stops a run at, and the offline loops raise at."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fliptail_sim.validation import FloatArray
+
+__all__ = ["Envelope", "state_name"]
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Where a simulated state may be: |θ_i| ≤ theta_max, |θ'_i| ≤ dtheta_max, |v| ≤ speed_max, all finite."""
+
+    theta_max: float = 2 * math.pi
+    dtheta_max: float = 200.0
+    speed_max: float = 10.0
+
+    def inside(self, state: FloatArray, n: int) -> bool:
+        """Whether ``state`` = (θ, θ', v, x_o) is finite and inside (a NaN fails every comparison)."""
+        a = np.abs(state)
+        return bool(a[:n].max() <= self.theta_max and a[n : 2 * n].max() <= self.dtheta_max and a[2 * n] <= self.speed_max
+                    and a[2 * n + 1] < math.inf)
+
+    def as_array(self) -> FloatArray:
+        """(θ_max, θ'_max, v_max), as the compiled check :func:`fliptail_sim.kernels.inside_envelope` takes it."""
+        return np.array([self.theta_max, self.dtheta_max, self.speed_max])
+
+    def violation(self, state: FloatArray, n: int) -> str | None:
+        """None when ``state`` = (θ, θ', v, x_o) is inside; else what left it."""
+        if self.inside(state, n):
+            return None
+        if not np.all(np.isfinite(state)):
+            bad = int(np.nonzero(~np.isfinite(state))[0][0])
+            return f"{state_name(bad, n)} became {state[bad]}"
+        for lo, hi, bound, label in ((0, n, self.theta_max, "rad"), (n, 2 * n, self.dtheta_max, "rad/s"),
+                                     (2 * n, 2 * n + 1, self.speed_max, "m/s")):
+            seg = np.abs(state[lo:hi])
+            i = int(np.argmax(seg))
+            if seg[i] > bound:
+                return f"{state_name(lo + i, n)} = {state[lo + i]:.6g} {label} left the envelope ±{bound:g} {label}"
+        return None
+
+
+def state_name(i: int, n: int) -> str:
+    """The name of entry ``i`` of a state (θ, θ', v, x_o) of ``n`` joints."""
+    if i < n:
+        return f"θ_{i + 1}"
+    if i < 2 * n:
+        return f"θ'_{i - n + 1}"
+    return "v" if i == 2 * n else "x_o"
