@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, TypedDict
 
 from fliptail_control.analysis.steady_state import whole_cycle_mean, window_mean
@@ -104,6 +105,11 @@ def world_differences(model: dict[str, Any] | None, world: dict[str, Any] | None
     return [f"{k} {world[k]:g} (model {model[k]:g})" for k in model if k in world and world[k] != model[k]]
 
 
+def ms_text(value: object) -> str:
+    """A latency in ms to the µs, like the other figures ("n/a" when there is none)."""
+    return f"{float(value):.3f} ms" if isinstance(value, (int, float)) and math.isfinite(value) else "n/a"
+
+
 def report_lines(rep: UpReport, control_period: float) -> list[str]:
     """The human summary of a report."""
     avg = rep.get("average_speed_last_10_periods", float("nan"))
@@ -135,5 +141,5 @@ def report_lines(rep: UpReport, control_period: float) -> list[str]:
     if s:
         lines.append(f"  simulator: {int(s.get('steps', 0))} steps, {int(s.get('rejected', 0))} rejected commands, "
                      f"{int(s.get('missing', 0))} missing, {int(s.get('saturated', 0))} saturated, latency p50 "
-                     f"{s.get('latency_p50_ms')} ms p99 {s.get('latency_p99_ms')} ms")
+                     f"{ms_text(s.get('latency_p50_ms'))} p99 {ms_text(s.get('latency_p99_ms'))}")
     return lines

@@ -1,0 +1,81 @@
+"""``fliptail simulate``'s work: the offline closed loop of a design on a world, and what it swam.
+
+The design is made on the model; law (12) then drives the world (by default the model itself, else a world spec
+of :func:`~fliptail_control.app.config.parse_world`), sampled at ``control_rate`` (0: the continuous-time law), with
+the speed loop optional. The result is measured over the last whole periods of the design in force at the end.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
+from fliptail_control.app.config import parse_world, world_body
+from fliptail_control.offline.closed_loop import random_initial_state, simulate
+from fliptail_control.theory.design import Design
+from fliptail_control.theory.speed_loop import SpeedLoop
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.validation import ConfigError, in_range
+from fliptail_sim.worlds import make_plant
+
+__all__ = ["SimulateRun", "simulate_design"]
+
+
+@dataclass(frozen=True)
+class SimulateRun:
+    """What an offline run swam: the JSON-ready result, the design in force at its end, the world, the periods."""
+
+    result: dict[str, Any]
+    design: Design
+    final: Design
+    world: FliptailParameters
+    periods: int
+    loop: SpeedLoop | None
+
+
+def simulate_design(d: Design, world_spec: str | None, model: str, duration: float, control_rate: float,
+                    plant_step: float, seed: int, speed_loop: bool,
+                    progress: Callable[[float], None] | None = None) -> SimulateRun:
+    """Run law (12) of ``d`` on the world from a random state (``seed``) and measure the last ≤ 10 whole periods."""
+    duration = in_range("--duration", duration, 0.0, 1e4, "s", ConfigError, lo_open=True)
+    plant_step = in_range("--plant-step", plant_step, 1e-6, 0.1, "s", ConfigError)
+    world = parse_world(world_spec) if world_spec else {}
+    model_kind = str(world.pop("model", model))
+    simulated = world_body({k: getattr(d.body, k) for k in d.body.FIELDS}, world)
+    plant = make_plant(simulated, model_kind)
+    x0 = random_initial_state(d.body.n, np.random.default_rng(seed))
+    period = None if control_rate == 0 else 1.0 / in_range("--control-rate", control_rate, 1.0, 1e5,
+                                                           "Hz (or 0 for the continuous law)", ConfigError)
+    loop = None
+    if speed_loop:
+        if period is None:
+            raise ConfigError("--speed-loop needs a sampled loop: give --control-rate > 0")
+        loop = SpeedLoop.from_design(d, d.target_speed)
+    tr = simulate(plant, d.law(), x0, duration, period, plant_step, speed_loop=loop, progress=progress)
+    final = loop.design if loop is not None else d
+    osc = final.oscillation
+    periods = min(10, int(duration / osc.period) - 1)
+    if periods < 1:
+        raise ConfigError(f"--duration {duration:g} s is shorter than two periods of the design ({osc.period:.3g} s); "
+                          "nothing to measure")
+    prof = steady_profile(tr.t, tr.theta, osc.omega, periods, osc.amplitudes, osc.phases)
+    assert prof.amplitude_error_pct is not None and prof.phase_error_deg is not None
+    result: dict[str, Any] = {
+        "design": final.summary(),
+        "duration_s": duration,
+        "control_rate_hz": control_rate,
+        "model": model_kind,
+        "world": {k: getattr(simulated, k) for k in simulated.FIELDS},
+        "average_speed": whole_cycle_mean(tr.t, tr.v, osc.period, periods),
+        "target_speed": d.target_speed,
+        "predicted_speed": final.predicted_speed,
+        "frequency_shift_pct": 100 * (prof.omega / osc.omega - 1),
+        "amplitude_error_pct": prof.amplitude_error_pct.tolist(),
+        "phase_error_deg": prof.phase_error_deg.tolist(),
+        "speed_loop": loop.state() if loop is not None else {"enabled": False},
+    }
+    return SimulateRun(result, d, final, simulated, periods, loop)

@@ -1,0 +1,148 @@
+"""``fliptail up``, step 1: the plan. What to start, with which parameters, in which environment; every refusal
+(a bad option, file, world or scenario; discovery off) before anything starts. No ROS."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fliptail_control.app.config import (
+    GraphEnvironment,
+    Scenario,
+    check_steps_fit,
+    config_dir,
+    graph_environment,
+    load_parameters,
+    load_scenario,
+    parse_world,
+    world_body,
+)
+from fliptail_control.policy.requests import DEFAULTS
+from fliptail_sim import wire
+from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer
+
+#: The nodes of the graph: name -> module run with ``python -m``.
+NODE_MODULES: dict[str, str] = {
+    "designer": "fliptail_control.ros.designer_node",
+    "controller": "fliptail_control.ros.controller_node",
+    "simulator": "fliptail_sim.ros.simulator_node",
+    "recorder": "fliptail_control.ros.recorder_node",
+}
+#: Periods before the final window at which the monitor starts reading the joints and the head speed: discovery takes
+#: a while, and the whole-cycle average of the last 10 periods needs the cycles before them (a world's gait may be slower).
+EARLY_JOINT_PERIODS = 12.0
+#: Children ``--respawn`` may name, and how often each may be restarted in one run.
+RESPAWNABLE = ("controller", "designer")
+MAX_RESPAWNS = 5
+#: The order in which ``up`` stops its children: the clock first, the recorder (closing the bag) last.
+STOP_ORDER = ("simulator", "controller", "designer", "recorder")
+
+
+@dataclass(frozen=True)
+class UpOptions:
+    """What ``fliptail up`` is asked to do (the command line's options, typed)."""
+
+    params: Path | None = None
+    duration: float | None = None
+    scenario: Path | None = None
+    domain_id: int | None = None
+    mode: str | None = None
+    control_rate: float | None = None
+    seed: int | None = None
+    model: str | None = None
+    quiet: bool = False
+    offline: bool = True
+    json: bool = False
+    record: Path | None = None
+    overwrite: bool = False
+    report: Path | None = None
+    world: str | None = None  # key=value pairs or a YAML file: the simulated body, where it differs from the model
+    speed_loop: bool = False
+    respawn: tuple[str, ...] = ()  # children restarted, with the same command line, when they die
+
+
+#: Wall seconds ``up`` waits for the designer's first design (its start and its first design take a few seconds).
+DESIGN_WAIT = 30.0
+
+
+class GraphUnreachable(FliptailError):
+    """``up`` cannot hear its own children: a one-line refusal (exit 2), not a traceback."""
+
+
+def no_design_reason(waited: float, env: Mapping[str, str]) -> str:
+    """Why no design arrived, as likely as can be told from the environment the children run in."""
+    peers = env.get("ROS_STATIC_PEERS", "").strip()
+    setting = f"ROS_AUTOMATIC_DISCOVERY_RANGE={env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '')}" + (
+        f", ROS_STATIC_PEERS={peers}" if peers else "")
+    return (f"the designer ({wire.DESIGNER_NODE}) published no design on {wire.DESIGNER_NODE}/natural_oscillation within "
+            f"{waited:g} s while its process runs: this process cannot hear the graph's nodes, most likely the discovery "
+            f"settings ({setting}, ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '')}) or a blocked loopback or shared memory")
+
+
+def second_terminal(domain: int, discovery: str) -> list[str]:
+    """What ``up`` prints first: the ROS domain of the graph and the exact lines that reach it from another terminal."""
+    env = f"ROS_DOMAIN_ID={domain} ROS_AUTOMATIC_DISCOVERY_RANGE={discovery}"
+    return [f"fliptail up: the graph runs on ROS domain {domain} (discovery {discovery}); from a second terminal:",
+            f"    {env} fliptail set-speed 0.26",
+            f"    {env} ros2 param set {wire.DESIGNER_NODE} target_speed 0.26"]
+
+
+@dataclass
+class Plan:
+    """What ``up`` starts: the parameter file and what it sets, the overrides of the simulator and the designer,
+    the scenario, the duration and the children's environment."""
+
+    options: UpOptions
+    params_file: Path
+    settings: dict[str, Any]  # the designer's settings (the model and the design)
+    sim: dict[str, Any]  # the simulator's parameters, the overrides included
+    sim_over: dict[str, Any]  # what up sets for the simulator beyond the file
+    designer_over: dict[str, Any]  # what up sets for the designer beyond the file
+    scenario: Scenario
+    duration: float
+    graph: GraphEnvironment
+    lockstep: bool
+    warnings: list[str] = field(default_factory=list)
+
+
+def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> Plan:
+    """The plan for ``options``; raises ConfigError with the reason for anything that cannot run."""
+    params_file = options.params or config_dir() / "fliptail.yaml"
+    settings = load_parameters(params_file, wire.DESIGNER_NODE)
+    for key, value in DEFAULTS.items():
+        settings.setdefault(key, value)
+    sim = load_parameters(params_file, wire.SIMULATOR_NODE)
+    scenario = load_scenario(options.scenario) if options.scenario else Scenario()
+    duration = in_range("--duration", options.duration if options.duration is not None else (scenario.duration or 60.0),
+                        0.0, 1e7, "simulated s", ConfigError, lo_open=True)
+    check_steps_fit(scenario, duration)
+    unknown = sorted(set(options.respawn) - set(RESPAWNABLE))
+    if unknown:
+        raise ConfigError(f"--respawn names {', '.join(unknown)}; it may name {', '.join(RESPAWNABLE)} (the simulator is the clock)")
+    if options.record and options.record.exists() and not options.overwrite:
+        raise ConfigError(f"{options.record} exists; refusing to overwrite it (pass --overwrite)")
+    graph = graph_environment(os.environ if environ is None else environ, options.domain_id)
+    sim_over: dict[str, Any] = {"duration": float(duration)}
+    if options.mode:
+        sim_over["mode"] = options.mode
+    if options.control_rate is not None:  # the simulator's control_period: 1e-4 .. 1 s
+        sim_over["control_period"] = 1.0 / in_range("--control-rate", options.control_rate, 1.0, 1e4, "Hz", ConfigError)
+    if options.seed is not None:
+        sim_over["seed"] = integer("--seed", options.seed, 0, 2**31 - 1, ConfigError)
+    world = parse_world(options.world) if options.world else {}
+    if options.model:
+        if world.get("model", options.model) != options.model:
+            raise ConfigError(f"--model {options.model} and --world model={world['model']} disagree; give one")
+        world["model"] = options.model
+    world_body(settings, world)  # refused here, with the reason, if the world is not a body or has other links
+    sim_over.update(world)
+    sim.update(sim_over)
+    lockstep = sim.get("mode", "lockstep") == "lockstep"
+    designer_over: dict[str, Any] = {k: sim_over[k] for k in ("control_period",) if k in sim_over}  # it designs within
+    if options.speed_loop:  # on from t = 0; the barrier keeps lockstep redesigns at their instants (realtime has none)
+        designer_over.update(speed_loop=True, redesign_barrier=lockstep)
+    return Plan(options, params_file, settings, sim, sim_over, designer_over, scenario, float(duration), graph, lockstep,
+                list(graph.warnings))

@@ -1,0 +1,1 @@
+"""The commands of ``fliptail``: each module holds its commands' parsers beside their handlers."""

@@ -1,0 +1,184 @@
+"""``fliptail up``, ``fliptail set-speed`` and ``fliptail status``: the running ROS graph."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from fliptail_control.app import output
+from fliptail_control.commands.common import (
+    Client,
+    client_domain,
+    format_design,
+)
+from fliptail_sim.validation import ConfigError, positive
+
+
+def cmd_up(a: argparse.Namespace) -> int:
+    """``fliptail up``: start the ROS graph (see :func:`fliptail_control.app.up.up`)."""
+    from fliptail_control.app.up import UpOptions, up
+
+    return up(UpOptions(
+        params=Path(a.params) if a.params else None, duration=a.duration, scenario=Path(a.scenario) if a.scenario else None,
+        domain_id=a.domain_id, mode=a.mode, control_rate=a.control_rate, seed=a.seed, model=a.model, quiet=a.quiet,
+        offline=not a.no_offline, json=a.json, record=Path(a.record) if a.record else None, overwrite=a.overwrite,
+        report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop,
+        respawn=tuple(x.strip() for x in a.respawn.split(",") if x.strip()),
+    ))
+
+
+def cmd_set_speed(a: argparse.Namespace) -> int:
+    """``fliptail set-speed``: a new target speed (or κ_eff) for the running graph, through the designer's parameter service."""
+    from fliptail_sim import wire
+
+    if (a.speed is None) == (a.kappa_eff is None):
+        raise ConfigError("give a target speed (fliptail set-speed 0.26) or a target stiffness (fliptail set-speed "
+                          "--kappa-eff 3 [--alpha 1.25]), one of the two")
+    values: dict[str, object]
+    if a.speed is not None:
+        values = {"target_speed": positive("speed", a.speed, "m/s", ConfigError)}
+    else:
+        values = {"target_kappa_eff": positive("--kappa-eff", a.kappa_eff, "", ConfigError)}
+    if a.strategy:
+        values["strategy"] = a.strategy
+    if a.alpha is not None:
+        values["alpha"] = positive("--alpha", a.alpha, "rad", ConfigError)
+    if a.speed_loop is not None:
+        values["speed_loop"] = a.speed_loop
+    timeout = positive("--timeout", a.timeout, "s", ConfigError)
+    with Client(a, "fliptail_set_speed") as client:
+        latest = client.latest(wire.DESIGN)
+        client.spin_until(lambda: latest.msg is not None, 5.0)
+        before = latest.count
+        ok, why = client.set_designer(values, timeout=timeout)
+        if not ok:
+            output.emit({"accepted": False, "reason": why, "error": f"fliptail set-speed: refused: {why}", "status": 1})
+            print(f"fliptail set-speed: refused: {why}", file=sys.stderr)
+            return 1
+        client.spin_until(lambda: latest.count > before, 5.0)
+        design = latest.values()
+        if a.json:
+            output.emit({"accepted": True, "design": design})
+        else:
+            print("accepted")
+            if design:
+                print(format_design(design))
+        return 0
+
+
+def ignored_publishers(readers: Sequence[tuple[Any, str]]) -> list[str]:
+    """One line per latched topic whose foreign messages were ignored, naming the publishers that are not its node."""
+    lines = []
+    for latest, own in readers:
+        if latest.ignored:
+            others = latest.foreign_publishers(own)
+            who = ", ".join(others) if others else f"a publisher that takes the name {own}"
+            lines.append(f"ignored {latest.ignored} message(s) on {latest.topic} not signed by this run (from {who})")
+    return lines
+
+
+def cmd_status(a: argparse.Namespace) -> int:
+    """``fliptail status``: the running graph's design, speed and diagnostics, only as its own nodes signed them."""
+    from fliptail_control.app.report import ms_text
+    from fliptail_sim import wire
+
+    timeout = positive("--timeout", a.timeout, "s", ConfigError)
+    key = wire.read_run_key(client_domain(a))
+    with Client(a, "fliptail_status") as client:
+        design, status = client.latest(wire.DESIGN, key), client.latest(wire.SIM_STATUS, key)
+        diag = client.diagnostics(key)
+        names = {f"fliptail: {n}" for n in (wire.SIMULATOR, wire.CONTROLLER, wire.DESIGNER)}
+        client.spin_until(lambda: design.msg is not None and status.msg is not None, timeout)
+        if design.msg is not None or status.msg is not None:
+            client.spin_until(lambda: names <= set(diag.entries), min(timeout, 2.5))  # /diagnostics comes once a second
+        if design.msg is None and status.msg is None:
+            text = f"fliptail status: no fliptail graph found in ROS domain {client_domain(a)}"
+            print(text, file=sys.stderr)
+            output.error(text, 1)
+            return 1
+        d = design.values() or None
+        st = status.values() or None
+        ignored = ignored_publishers(((design, wire.DESIGNER_NODE), (status, wire.SIMULATOR_NODE)))
+        for line in ignored:
+            print(f"fliptail status: warning: {line}", file=sys.stderr)
+        if key is None:
+            print("fliptail status: warning: no run key for this domain (fliptail up leaves one for its user): what is "
+                  "shown is not checked to come from the graph's own nodes", file=sys.stderr)
+        if a.json:
+            output.emit({"design": d, "simulator": st, "diagnostics": diag.entries, "verified": key is not None,
+                         "ignored": ignored})
+            return 0
+        if d:
+            print(format_design(d))
+            loop = d.get("speed_loop") or {}
+            if loop.get("enabled"):
+                print(f"  speed loop: target {loop['target_speed']:.4f} m/s, v_cmd {loop['v_cmd']:.4f} m/s ({loop['knob']} knob), "
+                      f"{loop['updates']} updates; {loop['message']}")
+        if d and st:
+            from fliptail_control.app.report import world_differences
+
+            diff = world_differences(d.get("body"), st.get("world"))
+            if diff:
+                print("  the simulated world differs from the model: " + ", ".join(diff))
+        if st:
+            print(f"simulator ({st['mode']}): t = {st['sim_time']:.2f} s, v = {st['speed']:.4f} m/s, average over the last "
+                  f"{st['average_window']:g} s {st['average_speed']:.4f} m/s")
+            print(f"  steps {int(st['steps'])}, commands {int(st['commands'])}, rejected {int(st['rejected'])}, "
+                  f"missing {int(st['missing'])}, late {int(st['late'])}, saturated {int(st['saturated'])}, "
+                  f"timeouts {int(st['timeouts'])}; latency p50 {ms_text(st['latency_p50_ms'])}, p99 {ms_text(st['latency_p99_ms'])}")
+            if st.get("held"):
+                print(f"  HELD at t = {st['sim_time']:.3f} s (hold_at {st.get('hold_at', 0.0):g} s) for "
+                      f"{float(st.get('held_for', 0.0)):.1f} s of wall time; a hold lasts at most the simulator's hold_timeout")
+        for name in sorted(diag.entries):
+            e = diag.entries[name]
+            print(f"{name}: {e['level']}: {e['message']}")
+        return 0
+
+
+def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
+    """The parsers of up, set-speed, status, each with its handler; ``parents`` carry the shared options."""
+    q = sub.add_parser("up", parents=parents, help="start the ROS graph: simulator, controller and designer processes")
+    q.add_argument("--params", default=None, help="ROS parameter file (default config/fliptail.yaml)")
+    q.add_argument("--duration", type=float, default=None, help="simulated seconds (default 60, or the scenario's)")
+    q.add_argument("--scenario", default=None, help="YAML file of timed designer changes (e.g. config/fig8.yaml)")
+    q.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID for the graph (default $ROS_DOMAIN_ID, else ROS's default 0); discovery stays on localhost")
+    q.add_argument("--mode", choices=("lockstep", "realtime"), default=None, help="simulator mode (default: the file's)")
+    q.add_argument("--control-rate", type=float, default=None, help="control rate in Hz (default: the file's, 200)")
+    q.add_argument("--seed", type=int, default=None, help="seed of the initial state (default: the file's)")
+    q.add_argument("--model", choices=("bilinear", "nonlinear"), default=None, help="the simulated body (default: the file's)")
+    q.add_argument("--world", default=None, metavar="SPEC",
+                   help="a simulated world apart from the model: key=value pairs (mu_n=0.75,mu_t=0.03) or a YAML file "
+                        "(config/world_*.yaml); keys m_o, l_o, mu_n, mu_t, kappa, model")
+    q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop from t = 0 (the designer moves v_cmd)")
+    q.add_argument("--respawn", default="", metavar="NODES",
+                   help="restart these children, with the same command line, when they die (comma-separated: controller, "
+                        "designer); without it a dead child stops the rest")
+    q.add_argument("--no-offline", action="store_true", help="skip the offline closed-loop comparison at the end")
+    q.add_argument("--report", default=None, metavar="FILE", help="also write the final report (JSON) to FILE")
+    q.add_argument("--record", default=None, metavar="BAG", help="also record the run into this rosbag2 bag (MCAP)")
+    q.add_argument("--overwrite", action="store_true", help="with --record: replace an existing bag")
+    q.set_defaults(func=cmd_up)
+
+    for name, func, text in (("set-speed", cmd_set_speed, "change the target speed of the running graph"),
+                             ("status", cmd_status, "the running graph's design, speed and loop statistics")):
+        q = sub.add_parser(name, parents=parents, help=text)
+        if name == "set-speed":
+            q.add_argument("speed", type=float, nargs="?", default=None, help="target average speed in m/s")
+            q.add_argument("--kappa-eff", type=float, default=None, metavar="K",
+                           help="instead of a speed: the closed-loop stiffness κ_eff at the fixed --alpha (the "
+                                "designer's target_kappa_eff; the speed is Fig. 7's intersection)")
+            q.add_argument("--strategy", choices=("amplitude", "stiffness"), default=None,
+                           help="amplitude: solve α at the body's κ; stiffness: solve k_c at the fixed --alpha")
+            q.add_argument("--alpha", type=float, default=None, help="fixed amplitude for the stiffness strategy, rad")
+            loop = q.add_mutually_exclusive_group()
+            loop.add_argument("--speed-loop", dest="speed_loop", action="store_const", const=True, default=None,
+                              help="also switch the outer speed loop on (it then holds the measured speed at SPEED)")
+            loop.add_argument("--no-speed-loop", dest="speed_loop", action="store_const", const=False,
+                              help="also switch the outer speed loop off (the design in force stays)")
+        q.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the graph (default $ROS_DOMAIN_ID)")
+        q.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the graph (default 30)")
+        q.set_defaults(func=func)

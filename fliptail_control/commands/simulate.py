@@ -1,0 +1,61 @@
+"""``fliptail simulate``: the offline closed loop (its work is :mod:`fliptail_control.app.simulate`'s)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from fliptail_control.app import output
+from fliptail_control.commands.common import (
+    add_design_arguments,
+    design_from_args,
+    format_design,
+)
+
+
+def cmd_simulate(a: argparse.Namespace) -> int:
+    """``fliptail simulate``: design on the model, run law (12) on the world (by default the model itself), report."""
+    from fliptail_control.app.simulate import simulate_design
+
+    d = design_from_args(a)
+    with output.progress(total=float(a.duration), desc="simulate", unit="sim s") as bar:
+        run = simulate_design(d, a.world, a.model, a.duration, a.control_rate, a.plant_step, a.seed, a.speed_loop,
+                              progress=lambda t: bar.update(t - bar.n))
+    res = run.result
+    if a.json:
+        output.emit(res)
+        return 0
+    final, simulated = run.final, run.world
+    print(format_design(final.summary()))
+    rate = "continuous-time law" if a.control_rate == 0 else f"law sampled at {a.control_rate:g} Hz"
+    differs = [f"{k} {getattr(simulated, k):g} (model {getattr(d.body, k):g})" for k in d.body.FIELDS
+               if getattr(simulated, k) != getattr(d.body, k)]
+    print(f"closed loop on the {res['model']} body, {res['duration_s']:g} s from a random state (seed {a.seed}), {rate}"
+          + (f"; the world differs from the model: {', '.join(differs)}" if differs else "") + ":")
+    print(f"  average speed over the last {run.periods} periods {res['average_speed']:.4f} m/s   target "
+          f"{d.target_speed:.4f} m/s   f(v_o, α) of the design in force {final.predicted_speed:.4f} m/s")
+    if run.loop is not None:
+        st = run.loop.state()
+        print(f"  speed loop: v_cmd {st['v_cmd']:.4f} m/s, κ_eff {st['kappa_eff']:.3g}, α {st['alpha']:.3f} rad after "
+              f"{st['updates']} updates; {st['message']}")
+    print(f"  joint amplitude error {np.array2string(np.array(res['amplitude_error_pct']), precision=2)} %   phase error "
+          f"{np.array2string(np.array(res['phase_error_deg']), precision=2)} deg   frequency "
+          f"{res['frequency_shift_pct']:+.2f} %")
+    return 0
+
+
+def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
+    """The parsers of simulate, each with its handler; ``parents`` carry the shared options."""
+    q = sub.add_parser("simulate", parents=parents, help="offline closed loop of law (12) on the bilinear plant")
+    add_design_arguments(q)
+    q.add_argument("--duration", type=float, default=60.0, help="simulated seconds (default 60)")
+    q.add_argument("--control-rate", type=float, default=1000.0, help="law sampling rate in Hz, 0 = continuous (default 1000)")
+    q.add_argument("--plant-step", type=float, default=1e-3, help="RK4 step of the plant in s (default 1e-3)")
+    q.add_argument("--seed", type=int, default=0, help="seed of the random initial state (default 0)")
+    q.add_argument("--model", choices=("bilinear", "nonlinear"), default="bilinear", help="the body to drive (default bilinear)")
+    q.add_argument("--world", default=None, metavar="SPEC",
+                   help="a world apart from the model (key=value pairs or a YAML file; see fliptail up --help)")
+    q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop (needs --control-rate > 0)")
+    q.set_defaults(func=cmd_simulate)

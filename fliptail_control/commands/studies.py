@@ -1,0 +1,89 @@
+"""``fliptail study`` (Table II) and ``fliptail robustness`` (the robustness map)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from fliptail_control.app import output
+from fliptail_sim.validation import ConfigError, in_range
+
+
+def cmd_study(a: argparse.Namespace) -> int:
+    """``fliptail study``: Table II, designs for several α applied to the nonlinear body."""
+    from fliptail_control.offline.study import large_amplitude_study, write_study
+
+    alphas = tuple(in_range("--alphas", x, 0.0, 10.0, "rad", ConfigError, lo_open=True) for x in a.alphas)
+    eta = in_range("--eta", a.eta, 0.0, 100.0, "s", ConfigError)
+    duration = in_range("--duration", a.duration, 0.0, 1e5, "s", ConfigError, lo_open=True)
+    step = in_range("--plant-step", a.plant_step, 0.0, 0.1, "s", ConfigError, lo_open=True)
+    kappa = in_range("--kappa", a.kappa, 0.0, 1e4, "", ConfigError, lo_open=True)
+    with output.progress(total=len(alphas) * (2 if a.speed_loop else 1), desc="study", unit="case") as bar:
+        def done(what: str) -> None:
+            bar.update(1)
+            bar.set_postfix_str(what)
+
+        rows = large_amplitude_study(alphas, eta, duration, step, kappa, a.speed_loop, progress=done)
+    res = write_study(Path(a.out), rows)
+    output.emit({"files": res["files"], "study": json.loads((Path(a.out) / "study.json").read_text())})
+    print(res["table"])
+    print("wrote " + ", ".join(res["files"]))
+    return 0
+
+
+def cmd_robustness(a: argparse.Namespace) -> int:
+    """``fliptail robustness``: the robustness map of the nominal design over mismatched worlds."""
+    from fliptail_control.app.robustness import robustness
+    from fliptail_control.offline.robustness import StudySettings
+
+    rate = in_range("--control-rate", a.control_rate, 10.0, 1e4, "Hz", ConfigError)
+    ranges = {name: tuple(getattr(a, name)) for name in ("mu_n", "mu_t", "kappa", "m_o")}
+    s = StudySettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
+                      samples=a.samples, seed=a.seed, ranges=ranges, tolerance=a.tolerance, chunk=a.chunk, model=a.model,
+                      alpha_max=a.alpha_max)
+    doc = robustness(Path(a.out), s, a.scheduler, a.workers, floquet=not a.no_floquet)
+    output.emit(doc)
+    print(Path(a.out, "report.md").read_text())
+    print("wrote " + ", ".join(doc["files"]))
+    return 0
+
+
+def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
+    """The parsers of study, robustness, each with its handler; ``parents`` carry the shared options."""
+    q = sub.add_parser("study", parents=parents, help="Table II: designs for several α applied to the nonlinear body (μ_t = 0)")
+    q.add_argument("--out", default="study-out", help="directory for table_ii.md, study.json, study.png")
+    q.add_argument("--alphas", type=float, nargs="+", default=[0.27, 0.53, 1.07, 1.6], help="amplitudes α in rad")
+    q.add_argument("--eta", type=float, default=2.0, help="slope η of ε(x) (15) (default 2)")
+    q.add_argument("--kappa", type=float, default=5.0, help="body stiffness κ of the study's body (default 5)")
+    q.add_argument("--duration", type=float, default=120.0, help="simulated seconds per case (default 120)")
+    q.add_argument("--plant-step", type=float, default=2e-3, help="RK4 step of the loop-off runs (continuous-time law), s")
+    q.add_argument("--speed-loop", action="store_true", help="also run every case with the speed loop on (law at 200 Hz)")
+    q.set_defaults(func=cmd_study)
+
+    q = sub.add_parser("robustness", parents=parents, help="the robustness map: the nominal design in mismatched worlds, loop off and on")
+    q.add_argument("--out", default="robustness-out", help="directory for cases.csv, heatmap.png, report.md, summary.json")
+    q.add_argument("--speed", type=float, default=0.3, help="target speed of the nominal design, m/s (default 0.3)")
+    q.add_argument("--duration", type=float, default=60.0, help="simulated seconds per closed loop (default 60)")
+    q.add_argument("--control-rate", type=float, default=200.0, help="law sampling rate, Hz (default 200, as the graph)")
+    q.add_argument("--grid", type=int, nargs=2, default=[9, 9], metavar=("NMU", "NKAPPA"),
+                   help="grid points over μ_n × κ for the heatmaps (default 9 9)")
+    q.add_argument("--samples", type=int, default=419, help="Monte Carlo worlds (default 419: with the grid, 1,000 loops)")
+    q.add_argument("--seed", type=int, default=0, help="seed of the draw and of the initial states (default 0)")
+    for name, flag, (lo, hi) in (("mu_n", "--mu-n", (0.5, 1.5)), ("mu_t", "--mu-t", (0.0, 3.0)),
+                                 ("kappa", "--kappa", (0.7, 1.3)), ("m_o", "--m-o", (0.7, 1.3))):
+        q.add_argument(flag, dest=name, type=float, nargs=2, default=[lo, hi], metavar=("LO", "HI"),
+                       help=f"range of the world's {name} as a factor on the model's (default {lo:g} {hi:g})")
+    q.add_argument("--tolerance", type=float, default=0.005,
+                   help="entrained: cycle-to-cycle change of period and amplitude below this (default 0.005)")
+    q.add_argument("--model", choices=("bilinear", "nonlinear"), default="bilinear",
+                   help="the worlds' body: the bilinear model (1)-(2) or the exact nonlinear fliptail (default bilinear)")
+    q.add_argument("--alpha-max", type=float, default=3.0,
+                   help="largest amplitude α (rad) the speed loop may command, as the designer's alpha_max (default 3)")
+    q.add_argument("--chunk", type=int, default=20, help="cases per task handed to the executor (default 20)")
+    q.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
+    q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the chunks on this Dask distributed scheduler instead (pip install distributed)")
+    q.add_argument("--no-floquet", action="store_true", help="skip the nominal case's Floquet multipliers")
+    q.set_defaults(func=cmd_robustness)
