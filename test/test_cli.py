@@ -200,6 +200,7 @@ def test_the_live_line_shows_a_hold_up_did_not_set():
     held = {"held": True, "hold_at": 30.0, "sim_time": 30.0, "held_for": 7.2}
     assert foreign_hold(held, {"hold_at": 30.0}) == ""  # up's own hold (a scenario step)
     assert foreign_hold({**held, "held": False}, {"hold_at": 0.0}) == ""
+    assert foreign_hold({**held, "held_for": 0.3}, {"hold_at": 0.0}) == ""  # up's own, just moved on: the status lags
     note = foreign_hold(held, {"hold_at": 0.0})
     assert "HELD at t = 30.00 s by a hold_at up did not set" in note and "7 s" in note
     assert live_text(True, 30.0, 0.3, 0.3, 0.3, note).endswith(note)

@@ -203,13 +203,13 @@ def foreign_hold_is_reported_and_released(client: Client) -> None:
             time.sleep(0.02)
         return bool(cond())
 
-    assert wait(lambda: status.msg is not None, 10)
+    assert wait(lambda: status.msg is not None and not status.values().get("held"), 10), status.values()  # the last hold went
     before = status.values()
     hold = round(float(before["sim_time"]) + 3.0, 3)  # ahead of the status, which lags the loop by up to a period of it
     client.call(wire.SIMULATOR_NODE, SetParameters, "set_parameters", SetParameters.Request(
         parameters=[rclpy.parameter.Parameter("hold_at", value=hold).to_parameter_msg()]))
-    assert wait(lambda: bool(status.values().get("held")) and float(status.values().get("held_for", 0)) > 1.1, 15), \
-        status.values()
+    assert wait(lambda: bool(status.values().get("held")) and float(status.values().get("held_for", 0)) > 1.1
+                and float(status.values()["sim_time"]) == pytest.approx(hold, abs=0.01), 15), status.values()
     during = status.values()
     assert wait(lambda: "held at" in diag.entries.get("fliptail: simulator", {}).get("message", ""), 3), diag.entries
     entry = diag.entries["fliptail: simulator"]

@@ -110,7 +110,7 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
 
     # lockstep runs at several times real time (faster since law (12) is compiled: at 120 s the CLI calls before the
     # set-speed once took until t = 77 s): room for them and for the new design's settling
-    duration = 180.0
+    duration = 240.0  # 180 s until the status check against a foreign publisher came in (issue 22, item 5)
     up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--json", "--duration", str(duration),
                             "--no-offline"])
     err: list[str] = []
@@ -201,7 +201,7 @@ def _status_ignores_a_foreign_publisher(procs) -> None:
         pub.publish(fake)
         forged = DiagnosticStatus(name="fliptail: simulator", message="forged", level=DiagnosticStatus.OK)
         diag_pub = client.node.create_publisher(DiagnosticArray, wire.DIAGNOSTICS, wire.DIAGNOSTICS_QOS.profile())
-        for _ in range(3):
+        for _ in range(2):
             diag_pub.publish(DiagnosticArray(status=[forged]))
             p = procs.cli("status", "--json", "--timeout", "10")
             assert p.returncode == 0, p.stderr

@@ -81,9 +81,15 @@ def live_text(started: bool, t: float, v: float, average: float, target: float |
     return f"t = {t:7.2f} s   v = {speed}   average over 10 periods {avg}   target {tgt}" + (f"   {note}" if note else "")
 
 
+#: Wall seconds a hold must last before the live line calls it foreign: up's own end within a fraction of a second, and
+#: the status that shows one may come after up has moved the hold on.
+FOREIGN_HOLD_AFTER = 2.0
+
+
 def foreign_hold(values: Mapping[str, Any], sent: Mapping[str, float] | None) -> str:
     """The note for a hold ``up`` did not ask for (the simulator's ``hold_at`` is not the one up sent), or ""."""
-    if not values.get("held") or float(values.get("hold_at", 0.0)) == float((sent or {}).get("hold_at", 0.0)):
+    if (not values.get("held") or float(values.get("held_for", 0.0)) < FOREIGN_HOLD_AFTER
+            or float(values.get("hold_at", 0.0)) == float((sent or {}).get("hold_at", 0.0))):
         return ""
     return (f"HELD at t = {float(values.get('sim_time', math.nan)):.2f} s by a hold_at up did not set "
             f"({float(values.get('held_for', 0.0)):.0f} s; released after hold_timeout)")

@@ -70,13 +70,16 @@ def cmd_set_speed(a: argparse.Namespace) -> int:
 
 
 def ignored_publishers(readers: Sequence[tuple[Any, str]]) -> list[str]:
-    """One line per latched topic whose foreign messages were ignored, naming the publishers that are not its node."""
+    """One line per latched topic with a foreign publisher (another node than its own, as discovery lists them) or with
+    messages not signed by this run: what is ignored, and from whom. A foreign publisher is named even when its message
+    has not arrived yet (discovery lists it first); one that takes the own node's name is told by its messages alone."""
     lines = []
     for latest, own in readers:
-        if latest.ignored:
-            others = latest.foreign_publishers(own)
+        others = latest.foreign_publishers(own) if latest.key is not None else []
+        if latest.ignored or others:
             who = ", ".join(others) if others else f"a publisher that takes the name {own}"
-            lines.append(f"ignored {latest.ignored} message(s) on {latest.topic} not signed by this run (from {who})")
+            lines.append(f"ignored {latest.ignored} message(s) on {latest.topic} not signed by this run, and anything "
+                         f"else from {who}")
     return lines
 
 

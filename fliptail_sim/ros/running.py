@@ -1,0 +1,47 @@
+"""Running a node: the ros2/examples ``main``."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from fliptail_sim.validation import FliptailError
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spin: Callable[[Any], None] | None = None) -> int:
+    """The ros2/examples main(): init, spin, clean shutdown on Ctrl-C / SIGTERM / external shutdown.
+
+    A refused configuration (a :class:`~fliptail_sim.validation.FliptailError` while the node is built)
+    is one line on stderr and exit status 2; any other exception keeps its traceback.
+    """
+    from fliptail_sim.ros.spinning import interrupted, shutdown
+
+    rclpy.init(args=None if args is None else list(args))
+    context = rclpy.get_default_context()
+    node = None
+    code = 0
+    try:
+        node = factory()
+        if spin is None:
+            rclpy.spin(node)
+        else:
+            spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except FliptailError as exc:  # refused configuration: say what and exit non-zero
+        print(f"fliptail: {exc}", file=sys.stderr)
+        code = 2
+    except Exception as exc:
+        if not interrupted(exc, context):
+            raise
+        # a signal shut the context down while a callback was publishing: that is a shutdown, not a failure
+    finally:
+        if node is not None:
+            node.destroy_node()
+        shutdown(context)
+    return code
