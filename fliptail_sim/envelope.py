@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fliptail_sim.state import dtheta, position, speed, state_name, theta
 from fliptail_sim.validation import FloatArray
 
 __all__ = ["Envelope", "state_name"]
@@ -23,8 +24,8 @@ class Envelope:
     def inside(self, state: FloatArray, n: int) -> bool:
         """Whether ``state`` = (θ, θ', v, x_o) is finite and inside (a NaN fails every comparison)."""
         a = np.abs(state)
-        return bool(a[:n].max() <= self.theta_max and a[n : 2 * n].max() <= self.dtheta_max and a[2 * n] <= self.speed_max
-                    and a[2 * n + 1] < math.inf)
+        return bool(theta(a, n).max() <= self.theta_max and dtheta(a, n).max() <= self.dtheta_max
+                    and speed(a, n) <= self.speed_max and position(a, n) < math.inf)
 
     def as_array(self) -> FloatArray:
         """(θ_max, θ'_max, v_max), as the compiled check :func:`fliptail_sim.kernels.inside_envelope` takes it."""
@@ -45,11 +46,3 @@ class Envelope:
                 return f"{state_name(lo + i, n)} = {state[lo + i]:.6g} {label} left the envelope ±{bound:g} {label}"
         return None
 
-
-def state_name(i: int, n: int) -> str:
-    """The name of entry ``i`` of a state (θ, θ', v, x_o) of ``n`` joints."""
-    if i < n:
-        return f"θ_{i + 1}"
-    if i < 2 * n:
-        return f"θ'_{i - n + 1}"
-    return "v" if i == 2 * n else "x_o"

@@ -1,8 +1,8 @@
 """Compiled inner loops (numba): the bilinear body (1)-(2), the exact fliptail, and one fixed-step RK4 driver for both.
 
 The numpy forms in :mod:`fliptail_sim.plant` are the reference; these compute the same
-expressions in the same order, element by element, without a Python call per operation (a
-5-link RK4 step costs about a microsecond instead of about a hundred). Compiled functions are
+expressions in the same order, element by element, without a Python call per operation
+(``benchmarks/bench_batch.py`` measures the step). Compiled functions are
 cached on disk (``cache=True``), so a process pays the compilation once per installation. Numba checks a
 cached function against its own file only: after editing this file or ``theory/law.py``, remove the
 ``__pycache__/*.nbi`` and ``*.nbc`` files of ``fliptail_control/offline`` too, or the batch keeps the old code
@@ -62,6 +62,58 @@ def bilinear_derivative(x: FloatArray, tau: FloatArray, JB: FloatArray, JK: Floa
         qd += x[n + i] * qi
     out[2 * n] = -(c + xi) * v - (sd + sdd + qd)
     out[2 * n + 1] = v
+
+
+#: Members of a lane block (two AVX2 vectors of doubles): the lane forms take every quantity as a row of LANES values.
+LANES = 8
+
+@njit(cache=True)
+def bilinear_derivative_lanes(X: FloatArray, T: FloatArray, JB: FloatArray, JK: FloatArray, JL: FloatArray, mu: FloatArray, c: FloatArray,
+          C: FloatArray, S: FloatArray, Q: FloatArray, Od: FloatArray, w: FloatArray) -> None:
+    """The lane form of :func:`bilinear_derivative`: x' of (1)-(2) for every lane into Od, its operations in its order. w (8, L) work."""
+    n = T.shape[0]
+    L = LANES
+    a, b, lam, xi, sd, sdd, qd = w[0], w[1], w[2], w[3], w[4], w[5], w[6]
+    for i in range(n):
+        for ln in range(L):
+            a[ln] = 0.0
+            b[ln] = 0.0
+            lam[ln] = 0.0
+        for j in range(n):
+            for ln in range(L):
+                a[ln] += JB[i, j, ln] * T[j, ln]
+                b[ln] += JK[i, j, ln] * X[j, ln]
+                lam[ln] += JL[i, j, ln] * X[j, ln]
+        for ln in range(L):
+            Od[i, ln] = X[n + i, ln]
+            Od[n + i, ln] = a[ln] - mu[ln] * X[n + i, ln] - b[ln] - X[2 * n, ln] * lam[ln]
+    for ln in range(L):
+        xi[ln] = 0.0
+        sd[ln] = 0.0
+        sdd[ln] = 0.0
+        qd[ln] = 0.0
+    ci, si_d, si_dd = a, b, lam
+    qi = w[7]
+    for i in range(n):
+        for ln in range(L):
+            ci[ln] = 0.0
+            si_d[ln] = 0.0
+            si_dd[ln] = 0.0
+            qi[ln] = 0.0
+        for j in range(n):
+            for ln in range(L):
+                ci[ln] += C[i, j, ln] * X[j, ln]
+                si_d[ln] += S[i, j, ln] * X[n + j, ln]
+                si_dd[ln] += S[i, j, ln] * Od[n + j, ln]
+                qi[ln] += Q[i, j, ln] * X[j, ln]
+        for ln in range(L):
+            xi[ln] += X[i, ln] * ci[ln]
+            sd[ln] += X[n + i, ln] * si_d[ln]
+            sdd[ln] += X[i, ln] * si_dd[ln]
+            qd[ln] += X[n + i, ln] * qi[ln]
+    for ln in range(L):
+        Od[2 * n, ln] = -(c[ln] + xi[ln]) * X[2 * n, ln] - (sd[ln] + sdd[ln] + qd[ln])
+        Od[2 * n + 1, ln] = X[2 * n, ln]
 
 
 @njit(cache=True)
@@ -141,7 +193,7 @@ def nonlinear_derivative(x: FloatArray, tau: FloatArray, lW: FloatArray, colsum:
 def spd_solve(A: FloatArray, b: FloatArray) -> None:
     """Solve A z = b for a symmetric positive definite A (the mass matrix) by Cholesky, in place: A's lower
     triangle becomes L (A = L Lᵀ), b becomes z. No allocation and no LAPACK call: for the 6 x 6 mass matrix of
-    five links this is several times cheaper than ``np.linalg.solve``."""
+    five links this is cheaper than ``np.linalg.solve``."""
     n = b.shape[0]
     for j in range(n):
         d = A[j, j]

@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike
 
 from fliptail_sim.kernels import bilinear_derivative, bilinear_rk4
 from fliptail_sim.model import LocomotorModel
+from fliptail_sim.state import dtheta, speed, state_size, theta
 from fliptail_sim.validation import FloatArray, ModelError, nonnegative, positive
 
 
@@ -86,11 +87,11 @@ class SecondOrderPlant:
         """The state's time derivative under the held torque τ."""
         n = self.n
         ddth, dv = self.accelerations(state, tau)
-        out = np.empty(2 * n + 2)
-        out[:n] = state[n : 2 * n]
-        out[n : 2 * n] = ddth
-        out[2 * n] = dv
-        out[2 * n + 1] = state[2 * n]
+        out = np.empty(state_size(n))
+        theta(out, n)[:] = dtheta(state, n)
+        dtheta(out, n)[:] = ddth
+        out[2 * n] = dv  # v'
+        out[2 * n + 1] = speed(state, n)  # x_o' = v
         return out
 
     def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
@@ -121,7 +122,7 @@ class BilinearPlant(SecondOrderPlant):
 
     def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
         """x' = (θ', θ'', v', v) of (1)-(2), compiled (:func:`fliptail_sim.kernels.bilinear_derivative`)."""
-        out = np.empty(2 * self.n + 2)
+        out = np.empty(state_size(self.n))
         bilinear_derivative(np.asarray(state, dtype=float), np.asarray(tau, dtype=float), self._Jinv_B, self._Jinv_Ko,
                             self._Jinv_Lam, self._mu, self._c, self._C, self._S, self._Q, out)
         return out
@@ -139,12 +140,6 @@ class BilinearPlant(SecondOrderPlant):
         return (self._Jinv_B, self._Jinv_Ko, self._Jinv_Lam, self._mu, self._c, self._C, self._S, self._Q)
 
     def accelerations(self, state: FloatArray, tau: FloatArray) -> tuple[FloatArray, float]:
-        """(θ'', v') at ``state`` under torques τ, in numpy: the reference the compiled kernels are tested against."""
-        n = self.n
-        th = state[:n]
-        dth = state[n : 2 * n]
-        v = state[2 * n]
-        ddth = self._Jinv_B @ tau - self._mu * dth - self._Jinv_Ko @ th - v * (self._Jinv_Lam @ th)
-        xi = self._c + th @ (self._C @ th)
-        phi = dth @ (self._S @ dth) + th @ (self._S @ ddth) + dth @ (self._Q @ th)
-        return ddth, float(-xi * v - phi)
+        """(θ'', v') at ``state`` under torques τ: read off the one form of (1)-(2), the compiled derivative."""
+        x = self.derivative(state, tau)
+        return dtheta(x, self.n).copy(), float(speed(x, self.n))

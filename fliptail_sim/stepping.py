@@ -35,6 +35,7 @@ import numpy as np
 
 from fliptail_sim.envelope import Envelope
 from fliptail_sim.plant import Plant
+from fliptail_sim.state import position, speed
 from fliptail_sim.validation import FloatArray
 
 __all__ = ["MODES", "Envelope", "Mode", "Stepper", "SteppingConfig", "Verdict"]
@@ -192,7 +193,7 @@ class Stepper:
             return f"effort has {len(effort)} entries, the body has {self.n} joints"
         if names and list(names) != list(self.config.names):
             return f"joint names {list(names)} do not match {list(self.config.names)}"
-        if not all(map(math.isfinite, effort)):  # on the message's own array: ten times cheaper than numpy here
+        if not all(map(math.isfinite, effort)):  # on the message's own array: no numpy array for a few floats
             return "effort contains NaN or infinity"
         return None
 
@@ -276,7 +277,7 @@ class Stepper:
     def _send(self) -> None:
         ns = self.stamp_ns
         now = self.clock()
-        self.track.append((ns * 1e-9, float(self.state[2 * self.n + 1])))
+        self.track.append((ns * 1e-9, float(position(self.state, self.n))))
         if ns not in self.sent_wall:
             self.sent_wall[ns] = now
             if len(self.sent_wall) > 2000:
@@ -375,8 +376,8 @@ class Stepper:
             steps_per_second=round(self.steps_per_second(), 2),
             cpu_per_step_us=round(self.cpu_per_step_us(), 1),
             sim_time=round(self.t, 9),
-            speed=float(self.state[2 * n]),
-            head_position=float(self.state[2 * n + 1]),
+            speed=float(speed(self.state, n)),
+            head_position=float(position(self.state, n)),
             latency_p50_ms=float(np.percentile(lat, 50)) if lat.size else math.nan,
             latency_p99_ms=float(np.percentile(lat, 99)) if lat.size else math.nan,
             fallback=self.timed_out,

@@ -5,9 +5,12 @@ changes nothing. The command line and the nodes catch only this base, so that a 
 exception) still shows its traceback. Subclasses say where the input was refused:
 
 * :class:`ModelError` (a body or matrix), :class:`AssumptionViolation` (Assumption 2.1),
-* :class:`InfeasibleTarget` (no natural oscillation reaches the speed), :class:`GainError` (law (12)),
-* :class:`ConfigError` (files, command-line arguments, environment), :class:`BagError` (recorded runs),
+* :class:`ConfigError` (files, command-line arguments, environment),
 * :class:`DivergenceError` (a simulated state left its envelope or became non-finite).
+
+The controller side's own refusals live with their layer: :class:`~fliptail_control.theory.errors.InfeasibleTarget`
+and :class:`~fliptail_control.theory.errors.GainError` beside the design and law (12),
+:class:`~fliptail_control.runs.errors.BagError` beside the bags.
 
 The validators take the name of the value, so every message names what it refuses; ``error``
 chooses the subclass raised.
@@ -43,27 +46,14 @@ class AssumptionViolation(FliptailError):
         super().__init__(f"Assumption 2.1({item}) fails: {reason}")
 
 
-class InfeasibleTarget(FliptailError):
-    """No natural oscillation reaches the requested speed; ``reachable`` is the largest speed that does, ``lowest`` the
-    smallest (when known)."""
-
-    def __init__(self, message: str, requested: float, reachable: float | None, lowest: float | None = None) -> None:
-        self.requested = requested
-        self.reachable = reachable
-        self.lowest = lowest
-        super().__init__(message)
 
 
-class GainError(FliptailError):
-    """A gain set for law (12) is inconsistent (lengths, shapes, ranges, not the natural oscillation)."""
 
 
 class ConfigError(FliptailError):
     """A parameter file, scenario, command-line argument or environment variable is malformed."""
 
 
-class BagError(FliptailError):
-    """A directory is not a readable rosbag2 bag of the stack, or holds too little to analyse."""
 
 
 class DivergenceError(FliptailError):

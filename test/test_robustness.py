@@ -17,7 +17,7 @@ import pytest
 
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.closed_loop import Trajectory, simulate
-from fliptail_control.offline.robustness import StudySettings, entrained, make_cases
+from fliptail_control.offline.robustness import MapSettings, entrained, make_cases
 from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.speed_loop import SpeedLoop, design_path
 from fliptail_sim import BilinearPlant, FliptailParameters
@@ -144,7 +144,7 @@ def test_heatmap_marks_runs_that_left_the_envelope_or_drift(tmp_path):
     did not entrain carries a ○; the legend counts them."""
     from fliptail_control.offline.robustness import heatmap
 
-    s = StudySettings(grid=(2, 2), samples=0)
+    s = MapSettings(grid=(2, 2), samples=0)
     rows = []
     for loop_on in (False, True):
         for index in range(4):
@@ -171,16 +171,16 @@ def test_the_entrainment_criterion():
 
 
 def test_cases_cover_the_grid_then_the_draw():
-    s = StudySettings(grid=(3, 2), samples=4, seed=3)
+    s = MapSettings(grid=(3, 2), samples=4, seed=3)
     cases = make_cases(s)
     assert [c.kind for c in cases] == ["grid"] * 6 + ["monte_carlo"] * 4
     assert {(c.factors["mu_n"], c.factors["kappa"]) for c in cases[:6]} == {(a, b) for a in (0.5, 1.0, 1.5) for b in (0.7, 1.3)}
     for c in cases[6:]:
         assert 0.5 <= c.factors["mu_n"] <= 1.5 and 0.0 <= c.factors["mu_t"] <= 3.0
         assert 0.7 <= c.factors["kappa"] <= 1.3 and 0.7 <= c.factors["m_o"] <= 1.3
-    assert s.loops == 20 and StudySettings().loops >= 1000  # the default study: at least 1,000 closed loops
+    assert s.loops == 20 and MapSettings().loops >= 1000  # the default study: at least 1,000 closed loops
     with pytest.raises(ConfigError, match="ranges may be given for"):
-        StudySettings(ranges={"mass": (1.0, 2.0)})
+        MapSettings(ranges={"mass": (1.0, 2.0)})
 
 
 def _robustness(out, *extra, size=("--grid", "3", "3", "--samples", "3", "--duration", "45")):

@@ -73,7 +73,7 @@ class CaseFailed(FliptailError):
     """A case's ``fliptail up`` run ended badly."""
 
 
-def reproduce(out: Path, domain: int = 60) -> Path:
+def reproduce_cases(out: Path, domain: int = 60) -> Path:
     """Every case of CASES through the graph, one ROS domain each from ``domain`` on; report.md and the figures."""
     from fliptail_control.runs import plots
 

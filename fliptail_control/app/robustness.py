@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from fliptail_control.app import output
-from fliptail_control.offline.robustness import StudySettings, heatmap, run_study, settings_dict, summarize, write_csv, write_report
+from fliptail_control.offline.robustness import MapSettings, heatmap, run_map, settings_dict, summarize, write_csv, write_report
 from fliptail_sim.validation import ConfigError, integer
 
 
@@ -38,14 +38,14 @@ def executor_for(scheduler: str | None, workers: int | None) -> Iterator[Executo
         yield ex
 
 
-def robustness(out: Path, s: StudySettings, scheduler: str | None = None, workers: int | None = None,
+def robustness(out: Path, s: MapSettings, scheduler: str | None = None, workers: int | None = None,
                floquet: bool = True) -> dict[str, Any]:
     """Run the robustness map for ``settings`` and write its CSV, heatmaps and report into ``out``."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; give a directory")
     out.mkdir(parents=True, exist_ok=True)
     with executor_for(scheduler, workers) as ex, output.progress(total=s.loops, desc="robustness", unit="loop") as bar:
-        rows = run_study(s, ex, bar.update)
+        rows = run_map(s, ex, bar.update)
     summary = summarize(rows)
     nominal: dict[str, Any] | None = None
     if floquet:

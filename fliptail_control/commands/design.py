@@ -55,10 +55,10 @@ def floquet_of(d: Any, a: argparse.Namespace) -> list[dict[str, Any]]:
 
 def cmd_paper(a: argparse.Namespace) -> int:
     """``fliptail paper``: Table I, Fig. 2 and Fig. 7 regenerated beside the paper's values."""
-    from fliptail_control.offline.paper import format_fig7, format_table_i, reproduce
+    from fliptail_control.offline.paper import format_fig7, format_table_i, reproduce_paper
 
     out = Path(a.out)
-    res = reproduce(out, body_from_args(a))
+    res = reproduce_paper(out, body_from_args(a))
     slim = {k: v for k, v in res.items() if k not in ("fig2_curves", "fig7_curves")}  # the curves are in the figures
     (out / "paper.json").write_text(json.dumps(slim, indent=2))
     output.emit(slim)

@@ -13,7 +13,8 @@ from fliptail_control.app import output
 from fliptail_control.commands.common import (
     client_domain,
 )
-from fliptail_sim.validation import BagError, ConfigError, integer, positive
+from fliptail_control.runs.errors import BagError
+from fliptail_sim.validation import ConfigError, integer, positive
 
 
 def cmd_analyze(a: argparse.Namespace) -> int:
@@ -51,10 +52,10 @@ def cmd_analyze(a: argparse.Namespace) -> int:
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
     """``fliptail reproduce``: the paper's cases through the ROS graph, recorded, with figures and a report."""
-    from fliptail_control.app.reproduce import CaseFailed, reproduce
+    from fliptail_control.app.reproduce import CaseFailed, reproduce_cases
 
     try:
-        path = reproduce(Path(a.out), a.domain_id)
+        path = reproduce_cases(Path(a.out), a.domain_id)
     except CaseFailed as exc:  # a run went wrong, not the input: exit 1
         text = f"fliptail reproduce: {exc}"
         print(text, file=sys.stderr)

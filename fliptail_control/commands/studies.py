@@ -36,11 +36,11 @@ def cmd_study(a: argparse.Namespace) -> int:
 def cmd_robustness(a: argparse.Namespace) -> int:
     """``fliptail robustness``: the robustness map of the nominal design over mismatched worlds."""
     from fliptail_control.app.robustness import robustness
-    from fliptail_control.offline.robustness import StudySettings
+    from fliptail_control.offline.robustness import MapSettings
 
     rate = in_range("--control-rate", a.control_rate, 10.0, 1e4, "Hz", ConfigError)
     ranges = {name: tuple(getattr(a, name)) for name in ("mu_n", "mu_t", "kappa", "m_o")}
-    s = StudySettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
+    s = MapSettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
                       samples=a.samples, seed=a.seed, ranges=ranges, tolerance=a.tolerance, chunk=a.chunk, model=a.model,
                       alpha_max=a.alpha_max)
     doc = robustness(Path(a.out), s, a.scheduler, a.workers, floquet=not a.no_floquet)

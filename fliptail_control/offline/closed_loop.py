@@ -13,9 +13,10 @@ import numpy as np
 
 from fliptail_control.offline.batch import compiled, run_sampled
 from fliptail_control.offline.trajectory import LoopEvent, Trajectory, control_instants, loop_sample
-from fliptail_control.theory.law import EntrainmentLaw
+from fliptail_control.theory.law import EntrainmentLaw, closed_loop, sampled_step
 from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim.plant import Plant, random_initial_state, rk4_advance
+from fliptail_sim.state import speed, state_size
 from fliptail_sim.stepping import Envelope
 from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, positive
 
@@ -61,11 +62,11 @@ def simulate(
     ``progress`` (sampled loops) hears the simulated time about every 1,000 control periods and at the end.
 
     A sampled loop of law (12) on the bilinear or the exact body runs on the compiled kernel of
-    :mod:`~fliptail_control.offline.batch` (about 1.6 µs per 1 ms step for n = 5, benchmarks/bench_batch.py); it
+    :mod:`~fliptail_control.offline.batch` (``benchmarks/bench_batch.py`` measures it against the Python loop); it
     computes what the Python loop computes, operation for operation, and what the lockstep graph computes, to the
     last bit. Other
     plants, zero torque, the continuous loop, or ``reference=True`` take the Python loop: one call of
-    ``law.torque`` and ``plant.advance`` per control period (about 14 µs).
+    ``law.torque`` and ``plant.advance`` per control period.
     """
     envelope = envelope or Envelope()
     duration = positive("duration", duration, "s")
@@ -82,8 +83,8 @@ def simulate(
         raise ConfigError(f"duration {duration:g} s is shorter than one control period ({control_period:g} s)")
     n = plant.n
     x = np.asarray(state0, dtype=float).copy()
-    if x.shape != (2 * n + 2,):
-        raise ConfigError(f"initial state must have 2n+2 = {2 * n + 2} entries, got {x.shape}")
+    if x.shape != (state_size(n),):
+        raise ConfigError(f"initial state must have 2n+2 = {state_size(n)} entries, got {x.shape}")
     pending = sorted(schedule or [], key=lambda p: p[0])
     pending_targets = sorted(targets or [], key=lambda p: p[0])
     ts = control_instants(control_period, steps)
@@ -91,9 +92,8 @@ def simulate(
         assert law is not None
         return run_sampled(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
                            progress)
-    states = np.empty((steps + 1, 2 * n + 2))
+    states = np.empty((steps + 1, state_size(n)))
     taus = np.zeros((steps + 1, n))
-    zero = np.zeros(n)
     events: list[LoopEvent] = []
     for k in range(steps + 1):
         t = float(ts[k])
@@ -106,13 +106,10 @@ def simulate(
             due: list[float] = []
             while pending_targets and pending_targets[0][0] <= t + 1e-12:
                 due.append(pending_targets.pop(0)[1])
-            changed = loop_sample(speed_loop, t, float(x[2 * n]), due, events)
+            changed = loop_sample(speed_loop, t, float(speed(x, n)), due, events)
             if changed is not None:
                 law = changed.law()
-        tau = zero if law is None else law.torque(x[:n], x[n : 2 * n], x[2 * n])
-        taus[k] = tau
-        with np.errstate(all="ignore"):
-            x = plant.advance(x, tau, control_period, plant_step)
+        taus[k], x = sampled_step(plant, law, x, control_period, plant_step)
         if not envelope.inside(x, n):
             raise DivergenceError(f"at t = {ts[k + 1]:.4f} s {envelope.violation(x, n)}")
         if progress is not None and k % 1000 == 999:
@@ -143,25 +140,18 @@ def _simulate_continuous(
     pending = sorted(schedule or [], key=lambda p: p[0])
     x = np.asarray(state0, dtype=float).copy()
     ts = np.arange(records + 1) * record_period
-    states = np.empty((records + 1, 2 * n + 2))
+    states = np.empty((records + 1, state_size(n)))
     taus = np.zeros((records + 1, n))
-    active = [law]
-
-    def torque(s: FloatArray) -> FloatArray:
-        cur = active[0]
-        return zero if cur is None else cur.torque(s[:n], s[n : 2 * n], s[2 * n])
-
-    def closed(s: FloatArray, _tau: object) -> FloatArray:
-        return plant.derivative(s, torque(s))
-
+    field = closed_loop(plant, law)
     for k in range(records + 1):
         while pending and pending[0][0] <= ts[k] + 1e-12:
-            active[0] = pending.pop(0)[1]
+            law = pending.pop(0)[1]
+            field = closed_loop(plant, law)
         states[k] = x
-        taus[k] = torque(x)
+        taus[k] = zero if law is None else law.torque_at(x)
         if k < records:
             with np.errstate(all="ignore"):
-                x = rk4_advance(closed, x, zero, record_period, h)
+                x = rk4_advance(field, x, zero, record_period, h)
             if not envelope.inside(x, n):
                 raise DivergenceError(f"at t = {ts[k + 1]:.4f} s {envelope.violation(x, n)}")
     return Trajectory(ts, states, taus)

@@ -3,104 +3,21 @@
 :func:`~fliptail_control.offline.batch._member` runs one member at a time, one scalar operation after another. Here
 a block of :data:`LANES` bilinear members that share their control instants is run together: every quantity of the
 law (12) and of the body (1)-(2) is a row of LANES values, and every loop runs innermost over the lanes, so that the
-compiler issues one vector instruction for LANES members. Each lane performs the operations of
-:func:`~fliptail_control.theory.law.law_torque` and :func:`~fliptail_sim.kernels.rk4_held` with
-:func:`~fliptail_sim.kernels.bilinear_derivative` in their order, without fused multiply-adds (numba compiles
-without fastmath), so each member's numbers are those of its single run, to the last bit (tested).
+compiler issues one vector instruction for LANES members. The lane forms of law (12) and of the body sit beside
+their scalar forms (:func:`~fliptail_control.theory.law.law_torque_lanes`,
+:func:`~fliptail_sim.kernels.bilinear_derivative_lanes`); each lane performs their operations in their order, without
+fused multiply-adds (numba compiles without fastmath), so each member's numbers are those of its single run, to the
+last bit (tested).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
-from fliptail_sim.kernels import inside_envelope
+from fliptail_control.theory.law import law_torque_lanes
+from fliptail_sim.kernels import LANES, bilinear_derivative_lanes, inside_envelope
 from fliptail_sim.validation import FloatArray
-
-#: Members per block (two AVX2 vectors of doubles).
-LANES = 8
-
-
-@njit(cache=True)
-def _law(X: FloatArray, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, Rd: FloatArray, sc: FloatArray, T: FloatArray,
-         w: FloatArray) -> None:
-    """τ of (12) for every lane: law_torque's operations, lane by lane. X (m, L), T (n, L), w (4, L) work."""
-    n = T.shape[0]
-    L = LANES
-    r0, r1, eps, dv = w[0], w[1], w[2], w[3]
-    for ln in range(L):
-        r0[ln] = 0.0
-        r1[ln] = 0.0
-    for j in range(n):
-        for ln in range(L):
-            r0[ln] += Rd[0, j, ln] * X[n + j, ln]
-            r1[ln] += Rd[1, j, ln] * X[n + j, ln]
-    for ln in range(L):
-        eps[ln] = sc[0, ln] + sc[2, ln] * (sc[1, ln] - math.sqrt(r0[ln] * r0[ln] + r1[ln] * r1[ln]))
-        dv[ln] = X[2 * n, ln] - sc[3, ln]
-    for i in range(n):
-        for ln in range(L):
-            r0[ln] = 0.0
-            r1[ln] = 0.0
-            T[i, ln] = 0.0
-        for j in range(n):
-            for ln in range(L):
-                r0[ln] += PJ[i, j, ln] * X[n + j, ln]
-                r1[ln] += PL[i, j, ln] * X[j, ln]
-                T[i, ln] += kBt[i, j, ln] * X[j, ln]
-        for ln in range(L):
-            T[i, ln] = eps[ln] * r0[ln] + dv[ln] * r1[ln] - T[i, ln]
-
-
-@njit(cache=True)
-def _body(X: FloatArray, T: FloatArray, JB: FloatArray, JK: FloatArray, JL: FloatArray, mu: FloatArray, c: FloatArray,
-          C: FloatArray, S: FloatArray, Q: FloatArray, Od: FloatArray, w: FloatArray) -> None:
-    """x' of (1)-(2) for every lane into Od: bilinear_derivative's operations, lane by lane. w (8, L) work."""
-    n = T.shape[0]
-    L = LANES
-    a, b, lam, xi, sd, sdd, qd = w[0], w[1], w[2], w[3], w[4], w[5], w[6]
-    for i in range(n):
-        for ln in range(L):
-            a[ln] = 0.0
-            b[ln] = 0.0
-            lam[ln] = 0.0
-        for j in range(n):
-            for ln in range(L):
-                a[ln] += JB[i, j, ln] * T[j, ln]
-                b[ln] += JK[i, j, ln] * X[j, ln]
-                lam[ln] += JL[i, j, ln] * X[j, ln]
-        for ln in range(L):
-            Od[i, ln] = X[n + i, ln]
-            Od[n + i, ln] = a[ln] - mu[ln] * X[n + i, ln] - b[ln] - X[2 * n, ln] * lam[ln]
-    for ln in range(L):
-        xi[ln] = 0.0
-        sd[ln] = 0.0
-        sdd[ln] = 0.0
-        qd[ln] = 0.0
-    ci, si_d, si_dd = a, b, lam
-    qi = w[7]
-    for i in range(n):
-        for ln in range(L):
-            ci[ln] = 0.0
-            si_d[ln] = 0.0
-            si_dd[ln] = 0.0
-            qi[ln] = 0.0
-        for j in range(n):
-            for ln in range(L):
-                ci[ln] += C[i, j, ln] * X[j, ln]
-                si_d[ln] += S[i, j, ln] * X[n + j, ln]
-                si_dd[ln] += S[i, j, ln] * Od[n + j, ln]
-                qi[ln] += Q[i, j, ln] * X[j, ln]
-        for ln in range(L):
-            xi[ln] += X[i, ln] * ci[ln]
-            sd[ln] += X[n + i, ln] * si_d[ln]
-            sdd[ln] += X[i, ln] * si_dd[ln]
-            qd[ln] += X[n + i, ln] * qi[ln]
-    for ln in range(L):
-        Od[2 * n, ln] = -(c[ln] + xi[ln]) * X[2 * n, ln] - (sd[ln] + sdd[ln] + qd[ln])
-        Od[2 * n + 1, ln] = X[2 * n, ln]
 
 
 @njit(cache=True)
@@ -126,7 +43,7 @@ def _block(k0: int, k1: int, members: np.ndarray, cur: FloatArray, states: Float
         for ln in range(L):
             X[i, ln] = cur[members[ln], i]
     for k in range(k0, k1):
-        _law(X, PJ, PL, kBt, Rd, sc, T, w)
+        law_torque_lanes(X, PJ, PL, kBt, Rd, sc, T, w)
         if k % every == 0:
             for ln in range(L):
                 b = members[ln]
@@ -135,19 +52,19 @@ def _block(k0: int, k1: int, members: np.ndarray, cur: FloatArray, states: Float
                 for i in range(n):
                     taus[b, k // every, i] = T[i, ln]
         for _ in range(sub):
-            _body(X, T, JB, JK, JL, mu, c, C, S, Q, K[0], w)
+            bilinear_derivative_lanes(X, T, JB, JK, JL, mu, c, C, S, Q, K[0], w)
             for i in range(m):
                 for ln in range(L):
                     Y[i, ln] = X[i, ln] + 0.5 * hs * K[0, i, ln]
-            _body(Y, T, JB, JK, JL, mu, c, C, S, Q, K[1], w)
+            bilinear_derivative_lanes(Y, T, JB, JK, JL, mu, c, C, S, Q, K[1], w)
             for i in range(m):
                 for ln in range(L):
                     Y[i, ln] = X[i, ln] + 0.5 * hs * K[1, i, ln]
-            _body(Y, T, JB, JK, JL, mu, c, C, S, Q, K[2], w)
+            bilinear_derivative_lanes(Y, T, JB, JK, JL, mu, c, C, S, Q, K[2], w)
             for i in range(m):
                 for ln in range(L):
                     Y[i, ln] = X[i, ln] + hs * K[2, i, ln]
-            _body(Y, T, JB, JK, JL, mu, c, C, S, Q, K[3], w)
+            bilinear_derivative_lanes(Y, T, JB, JK, JL, mu, c, C, S, Q, K[3], w)
             for i in range(m):
                 for ln in range(L):
                     X[i, ln] = X[i, ln] + (hs / 6.0) * (K[0, i, ln] + 2.0 * K[1, i, ln] + 2.0 * K[2, i, ln] + K[3, i, ln])

@@ -263,7 +263,7 @@ def plot_fig7(curves: list[Fig7Curve], path: Path) -> Path:
     return path
 
 
-def reproduce(out: Path, base: FliptailParameters | None = None) -> PaperResult:
+def reproduce_paper(out: Path, base: FliptailParameters | None = None) -> PaperResult:
     """Compute Table I, Fig. 2 and Fig. 7, write fig2.png and fig7.png into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     rows = table_i(base)

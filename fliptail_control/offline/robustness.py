@@ -50,8 +50,8 @@ DEFAULT_RANGES: dict[str, tuple[float, float]] = {"mu_n": (0.5, 1.5), "mu_t": (0
 
 
 @dataclass(frozen=True)
-class StudySettings:
-    """What a robustness study runs (the nominal design is the package's default unless given)."""
+class MapSettings:
+    """What a robustness map runs (the nominal design is the package's default unless given)."""
 
     target_speed: float = 0.3
     duration: float = 60.0
@@ -91,7 +91,7 @@ class StudySettings:
 
     @property
     def loops(self) -> int:
-        """How many closed loops the study runs (every case twice: loop off and on)."""
+        """How many closed loops the map runs (every case twice: loop off and on)."""
         return 2 * (self.grid[0] * self.grid[1] + self.samples)
 
 
@@ -104,7 +104,7 @@ class Case:
     seed: int
 
 
-def make_cases(s: StudySettings) -> list[Case]:
+def make_cases(s: MapSettings) -> list[Case]:
     """The grid (μ_n × κ, the others nominal) and then the Monte Carlo draw (numpy's PCG64 from ``seed``)."""
     cases: list[Case] = []
     r = {**DEFAULT_RANGES, **s.ranges}
@@ -148,7 +148,7 @@ MEASURES = ("average_speed", "speed_error_pct", "frequency_shift_pct", "worst_am
 
 
 def _measure(tr: Trajectory, diverged: float | None, final: Design, nominal: Design, world: LocomotorModel,
-             s: StudySettings) -> dict[str, Any]:
+             s: MapSettings) -> dict[str, Any]:
     n = nominal.body.n
     row: dict[str, Any] = {"entrained": False, "diverged_at_s": diverged, **dict.fromkeys(MEASURES, math.nan)}
     if diverged is not None:
@@ -179,7 +179,7 @@ def _measure(tr: Trajectory, diverged: float | None, final: Design, nominal: Des
     return row
 
 
-def run_chunk(cases: Sequence[Case], s: StudySettings) -> list[dict[str, Any]]:
+def run_chunk(cases: Sequence[Case], s: MapSettings) -> list[dict[str, Any]]:
     """Every case of the chunk twice (loop off, loop on) in one batch; picklable, for any executor."""
     nominal_body = FliptailParameters()
     d = design_amplitude(nominal_body, s.target_speed)
@@ -211,7 +211,7 @@ def run_chunk(cases: Sequence[Case], s: StudySettings) -> list[dict[str, Any]]:
     return rows
 
 
-def run_study(s: StudySettings, executor: Executor, progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
+def run_map(s: MapSettings, executor: Executor, progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
     """All cases, in chunks on ``executor``; rows in case order. ``progress`` hears how many loops each chunk ran."""
     cases = make_cases(s)
     chunks = [cases[i : i + s.chunk] for i in range(0, len(cases), s.chunk)]
@@ -257,7 +257,7 @@ def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
         w.writerows(rows)
 
 
-def heatmap(path: Path, rows: Sequence[dict[str, Any]], s: StudySettings) -> FigureInfo:
+def heatmap(path: Path, rows: Sequence[dict[str, Any]], s: MapSettings) -> FigureInfo:
     """Speed error (%) over the μ_n × κ grid, loop off beside loop on, one colour scale. A run that left the
     envelope has no speed: its cell is dark grey with a ×, not white (white is "no error" on this scale); a run that
     did not entrain is marked with a ○ on its colour."""
@@ -308,7 +308,7 @@ def heatmap(path: Path, rows: Sequence[dict[str, Any]], s: StudySettings) -> Fig
     return save(fig, path)
 
 
-def write_report(path: Path, summary: dict[str, Any], s: StudySettings, floquet: dict[str, Any] | None) -> None:
+def write_report(path: Path, summary: dict[str, Any], s: MapSettings, floquet: dict[str, Any] | None) -> None:
     """Write the map's report.md (settings, summary, Floquet multipliers)."""
     lines = ["# Robustness of the entrained gait", "",
              f"{s.loops} closed loops of {s.duration:g} s (law sampled every {s.control_period * 1e3:g} ms): a "
@@ -343,6 +343,6 @@ def write_report(path: Path, summary: dict[str, Any], s: StudySettings, floquet:
     path.write_text("\n".join(lines) + "\n")
 
 
-def settings_dict(s: StudySettings) -> dict[str, Any]:
-    """The study's settings as a plain dict (for the report and the JSON)."""
+def settings_dict(s: MapSettings) -> dict[str, Any]:
+    """The map's settings as a plain dict (for the report and the JSON)."""
     return asdict(s)

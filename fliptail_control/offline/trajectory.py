@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fliptail_sim import wire
+from fliptail_sim import state, wire
 from fliptail_sim.validation import FloatArray
 
 if TYPE_CHECKING:
@@ -49,22 +49,22 @@ class Trajectory:
     @property
     def theta(self) -> FloatArray:
         """Joint angles θ (k, n), rad."""
-        return self.state[:, : self.n]
+        return state.theta(self.state, self.n)
 
     @property
     def dtheta(self) -> FloatArray:
         """Joint rates θ' (k, n), rad/s."""
-        return self.state[:, self.n : 2 * self.n]
+        return state.dtheta(self.state, self.n)
 
     @property
     def v(self) -> FloatArray:
         """Head velocity v (k,), m/s."""
-        return self.state[:, 2 * self.n]
+        return state.speed(self.state, self.n)
 
     @property
     def x(self) -> FloatArray:
         """Head position x_o (k,), m."""
-        return self.state[:, 2 * self.n + 1]
+        return state.position(self.state, self.n)
 
 
 def control_instants(control_period: float, steps: int) -> FloatArray:

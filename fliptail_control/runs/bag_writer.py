@@ -25,7 +25,8 @@ import yaml
 from rosbags.interfaces import Connection, Qos
 from rosbags.rosbag2 import Writer
 
-from fliptail_sim.validation import BagError, ConfigError, positive
+from fliptail_control.runs.errors import BagError
+from fliptail_sim.validation import ConfigError, positive
 
 STORAGES = ("mcap", "sqlite3")
 

@@ -25,8 +25,8 @@ from fliptail_control.analysis.steady_state import (
     whole_cycle_mean,
     window_mean,
 )
+from fliptail_control.runs.errors import BagError
 from fliptail_sim import wire
-from fliptail_sim.validation import BagError
 
 JOINT_STATES, HEAD_VELOCITY, TORQUE_COMMAND, DESIGN, STATUS = (wire.JOINT_STATES, wire.HEAD_VELOCITY, wire.TORQUE_COMMAND,
                                                                  wire.DESIGN, wire.SIM_STATUS)

@@ -25,9 +25,10 @@ import numpy as np
 from scipy.linalg import solve_banded
 from scipy.optimize import brentq
 
+from fliptail_control.theory.errors import InfeasibleTarget
 from fliptail_control.theory.oscillation import NaturalOscillation, natural_oscillation
 from fliptail_sim.model import LocomotorModel
-from fliptail_sim.validation import AssumptionViolation, FliptailError, InfeasibleTarget, choice, positive
+from fliptail_sim.validation import AssumptionViolation, FliptailError, choice, positive
 
 __all__ = [
     "METHODS",

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from fliptail_control.theory.design import Design
-from fliptail_control.theory.law import EntrainmentLaw
+from fliptail_control.theory.law import EntrainmentLaw, closed_loop, sampled_step
 from fliptail_sim.plant import Plant, make_state, rk4_advance
 from fliptail_sim.validation import ConfigError, FloatArray, in_range, positive
 
@@ -73,21 +73,17 @@ class _ClosedLoop:
         return np.append(y, 0.0)
 
     def torque(self, s: FloatArray) -> FloatArray:
-        n = self.n
-        return self.law.torque(s[:n], s[n : 2 * n], float(s[2 * n]))
+        return self.law.torque_at(s)
 
     def flow(self, y: FloatArray, duration: float) -> FloatArray:
         """The continuous closed loop over ``duration``."""
-        def f(s: FloatArray, _tau: object) -> FloatArray:
-            return self.plant.derivative(s, self.torque(s))
-
-        return rk4_advance(f, self.full(y), self._zero, duration, self.step)[:-1]
+        return rk4_advance(closed_loop(self.plant, self.law), self.full(y), self._zero, duration, self.step)[:-1]
 
     def sampled(self, y: FloatArray, h: float, periods: int) -> FloatArray:
         """``periods`` control periods of the sampled law (zero-order hold), as the graph runs it."""
         s = self.full(y)
         for _ in range(periods):
-            s = self.plant.advance(s, self.torque(s), h, self.step)
+            s = sampled_step(self.plant, self.law, s, h, self.step)[1]
         return s[:-1]
 
 

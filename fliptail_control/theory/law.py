@@ -16,19 +16,22 @@ the same τ to the last bit.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numba import njit
 
+from fliptail_control.theory.errors import GainError
 from fliptail_control.theory.oscillation import NaturalOscillation
+from fliptail_sim.kernels import LANES
 from fliptail_sim.model import LocomotorModel
-from fliptail_sim.validation import FliptailError, FloatArray, GainError, in_range, matrix
+from fliptail_sim.plant import Plant
+from fliptail_sim.validation import FliptailError, FloatArray, in_range, matrix
 
 __all__ = ["GAIN_NAMES", "GAIN_RANGES", "PARAMETER_OF", "EntrainmentGains", "EntrainmentLaw", "GainError", "check_gains",
-           "law_torque"]
+           "closed_loop", "law_torque", "law_torque_lanes", "sampled_step"]
 
 #: The ROS parameter (snake_case) of each gain of :class:`EntrainmentGains` (the paper's symbols).
 PARAMETER_OF: dict[str, str] = {"J": "inertia", "Lam": "stiffness_skew", "B": "actuation", "v_o": "v_o", "k_c": "k_c",
@@ -187,6 +190,59 @@ def law_torque(x: FloatArray, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, R
             c += kBt[i, j] * x[j]
         out[i] = eps * a + (v - v_o) * b - c
 
+@njit(cache=True)
+def law_torque_lanes(X: FloatArray, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, Rd: FloatArray, sc: FloatArray, T: FloatArray,
+         w: FloatArray) -> None:
+    """The lane form of :func:`law_torque`: τ of (12) for every lane, its operations in its order, lane by lane.
+
+    X (m, L) the states, T (n, L) the torques, w (4, L) work; the gains are (n, n, L) and (4, L) rows of the lanes."""
+    n = T.shape[0]
+    L = LANES
+    r0, r1, eps, dv = w[0], w[1], w[2], w[3]
+    for ln in range(L):
+        r0[ln] = 0.0
+        r1[ln] = 0.0
+    for j in range(n):
+        for ln in range(L):
+            r0[ln] += Rd[0, j, ln] * X[n + j, ln]
+            r1[ln] += Rd[1, j, ln] * X[n + j, ln]
+    for ln in range(L):
+        eps[ln] = sc[0, ln] + sc[2, ln] * (sc[1, ln] - math.sqrt(r0[ln] * r0[ln] + r1[ln] * r1[ln]))
+        dv[ln] = X[2 * n, ln] - sc[3, ln]
+    for i in range(n):
+        for ln in range(L):
+            r0[ln] = 0.0
+            r1[ln] = 0.0
+            T[i, ln] = 0.0
+        for j in range(n):
+            for ln in range(L):
+                r0[ln] += PJ[i, j, ln] * X[n + j, ln]
+                r1[ln] += PL[i, j, ln] * X[j, ln]
+                T[i, ln] += kBt[i, j, ln] * X[j, ln]
+        for ln in range(L):
+            T[i, ln] = eps[ln] * r0[ln] + dv[ln] * r1[ln] - T[i, ln]
+
+
+def closed_loop(plant: Plant, law: EntrainmentLaw | None) -> Callable[[FloatArray, object], FloatArray]:
+    """x' of the continuous-time closed loop of Theorem 4.1: the body's derivative under law (12)'s torque at the same
+    state (zero torque without a law), in the (state, held torque) form :func:`fliptail_sim.plant.rk4_advance` takes
+    (the held torque is unused: the law is evaluated inside every stage)."""
+    zero = np.zeros(plant.n)
+
+    def f(s: FloatArray, _tau: object) -> FloatArray:
+        return plant.derivative(s, zero if law is None else law.torque_at(s))
+
+    return f
+
+
+def sampled_step(plant: Plant, law: EntrainmentLaw | None, x: FloatArray, control_period: float, step: float) -> tuple[
+        FloatArray, FloatArray]:
+    """One control period of the sampled closed loop, as the graph runs it: τ of (12) at x (zero without a law), held
+    while the body is integrated by RK4 steps of at most ``step``. Returns (τ, the next state)."""
+    tau = np.zeros(plant.n) if law is None else law.torque_at(x)
+    with np.errstate(all="ignore"):
+        return tau, plant.advance(x, tau, control_period, step)
+
 
 class EntrainmentLaw:
     """Law (12) as an object: ``torque(θ, θ', v)`` returns τ = B⁻¹u.
@@ -226,6 +282,15 @@ class EntrainmentLaw:
         out = np.empty(self.n)
         law_torque(np.concatenate((theta, dtheta, (float(v),))), self._PJ, self._PL, self._kBt, self._Rd, self._rho_o,
                    self._omega, self._eta, self._v_o, out)
+        return out
+
+    def torque_at(self, x: FloatArray) -> FloatArray:
+        """τ of (12) at a full state x = (θ, θ', v, x_o) (:mod:`fliptail_sim.state`), compiled like :meth:`torque`."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (2 * self.n + 2,):
+            raise ValueError(f"law (12) of {self.n} joints needs a state of 2n+2 = {2 * self.n + 2} entries, got shape {x.shape}")
+        out = np.empty(self.n)
+        law_torque(x, self._PJ, self._PL, self._kBt, self._Rd, self._rho_o, self._omega, self._eta, self._v_o, out)
         return out
 
     def scalars(self) -> FloatArray:

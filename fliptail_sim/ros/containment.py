@@ -15,8 +15,8 @@ from fliptail_sim.validation import FliptailError
 class Throttle:
     """At most one log line per ``period`` wall seconds, and how many were held back: a clock check per call.
 
-    rclpy's ``throttle_duration_sec`` does its call-site bookkeeping in Python on every call, printed or not
-    (about a millisecond each on this machine): under a flood of 10,000 bad messages that alone starved the loop.
+    rclpy's ``throttle_duration_sec`` does its call-site bookkeeping in Python on every call, printed or not, which
+    under a flood of bad messages is what starves the loop.
     """
 
     def __init__(self, period: float = 2.0) -> None:

@@ -31,6 +31,7 @@ from fliptail_sim.geometry import chain_points
 from fliptail_sim.plant import make_state, random_initial_state
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
+from fliptail_sim.state import dtheta, position, speed, theta
 from fliptail_sim.stepping import MODES, Envelope, Stepper, SteppingConfig, Verdict
 from fliptail_sim.validation import ConfigError, choice
 from fliptail_sim.worlds import MODELS, make_plant
@@ -188,7 +189,7 @@ class SimulatorNode(Node):
         self.pub_status = rc.publisher(self, DiagnosticStatus, "~/status", rc.LATCHED_QOS)
         self.pub_markers = rc.publisher(self, MarkerArray, "~/markers", wire.MARKER_QOS.profile())
         guard = self.containment.guard
-        # raw: a command is read straight from its CDR (wire.parse_joint_state_command), three times cheaper than rclpy's
+        # raw: a command is read straight from its CDR (wire.parse_joint_state_command), cheaper than rclpy's
         # deserialisation, which matters under a flood of bad commands
         self.sub_cmd = rc.subscription(self, JointState, wire.TORQUE_COMMAND, guard("torque command", self._on_command), rc.STREAM_QOS,
                                        raw=True)
@@ -230,7 +231,8 @@ class SimulatorNode(Node):
         x = st.state
         if self.marker_period_ns and ns >= self.next_marker_ns:
             if self.pub_markers.get_subscription_count() > 0:  # built only for a viewer (RViz, Foxglove, a recorder)
-                self.pub_markers.publish(body_markers(x[:n], float(x[2 * n + 1]), self.body.l_o, stamp, self.markers_follow))
+                self.pub_markers.publish(body_markers(theta(x, n), float(position(x, n)), self.body.l_o, stamp,
+                                                      self.markers_follow))
             self.next_marker_ns = ns + self.marker_period_ns
         if ns >= self.next_clock_ns:
             self.pub_clock.publish(Clock(clock=stamp))
@@ -238,13 +240,13 @@ class SimulatorNode(Node):
         vel = TwistStamped()
         vel.header.stamp = stamp
         vel.header.frame_id = wire.WORLD_FRAME
-        vel.twist.linear.x = float(x[2 * n])
+        vel.twist.linear.x = float(speed(x, n))
         self.pub_vel.publish(vel)
         js = JointState()
         js.header.stamp = stamp
         js.name = self.names
-        js.position = x[:n].tolist()
-        js.velocity = x[n : 2 * n].tolist()
+        js.position = theta(x, n).tolist()
+        js.velocity = dtheta(x, n).tolist()
         js.effort = st.tau.tolist()
         self.pub_state.publish(js)
 

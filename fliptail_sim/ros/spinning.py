@@ -4,8 +4,7 @@ The simulator, controller and recorder take the choice as a read-only parameter 
 ``benchmarks/bench_graph.py`` measures each against a bare rclpy echo in one run. The
 EventsExecutor (``rclpy.experimental``, shipped with rclpy since Jazzy) dispatches from C++ and
 takes each ready message at once; the SingleThreadedExecutor rebuilds its wait set in Python at
-every wake-up. A hand-made fast lane on rclpy's private wait-set API was measured beside them
-and did not win (README, "How the nodes spin"), so it is gone.
+every wake-up. The README ("How the nodes spin") gives the measured figures.
 """
 
 from __future__ import annotations
@@ -69,8 +68,8 @@ def interrupted(exc: BaseException, context, grace: float = 1.0) -> bool:
 def shutdown(context: Context | None = None) -> None:
     """``rclpy.try_shutdown`` for the moment after a signal. rclpy's handler shuts the context down from a second
     thread; when it does so between try_shutdown's check and its call, rcl answers "rcl_shutdown already called"
-    (an RCLError: its traceback was seen once, in a fresh-clone run of the random Ctrl-C test). The context is down then, which is all
-    that was asked; any other failure, or one that leaves the context up, is raised."""
+    (an RCLError). The context is down then, which is all that was asked; any other failure, or one that leaves the
+    context up, is raised."""
     ctx = context if context is not None else rclpy.get_default_context()
     try:
         rclpy.try_shutdown(context=ctx)
