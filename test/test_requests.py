@@ -56,7 +56,7 @@ def test_a_kappa_outside_the_range_is_refused():
 from fliptail_control.policy.requests import decide  # noqa: E402
 from fliptail_control.policy.safety import GaitLimits, UnsafeDesign  # noqa: E402
 from fliptail_control.theory.design import design_amplitude  # noqa: E402
-from fliptail_sim.validation import InfeasibleTarget  # noqa: E402
+from fliptail_control.theory.errors import InfeasibleTarget  # noqa: E402
 
 IN_FORCE = design_amplitude(BODY, 0.3)
 
@@ -118,3 +118,14 @@ def test_the_eta_limit_named_is_the_edge_of_what_the_body_swims():
     decide(BODY, BASE, IN_FORCE, {"target_speed": 0.26, "eta": eta}, limits=GaitLimits())
     with pytest.raises(UnsafeDesign):
         decide(BODY, BASE, IN_FORCE, {"target_speed": 0.26, "eta": eta * 1.1}, limits=GaitLimits())
+
+
+def test_two_requests_at_one_instant_combine_as_one():
+    """A speed replaces a κ_eff request and the other way round (the scenario's steps at one time, issue 17)."""
+    from fliptail_control.policy.requests import combine_requests
+
+    assert combine_requests({"target_kappa_eff": 3.0, "alpha": 1.25}, {"target_speed": 0.2}) == {"alpha": 1.25,
+                                                                                                "target_speed": 0.2}
+    assert combine_requests({"target_speed": 0.2, "eta": 2.0}, {"target_kappa_eff": 5.0}) == {"eta": 2.0,
+                                                                                             "target_kappa_eff": 5.0}
+    assert combine_requests({"target_speed": 0.2}, {"alpha": 1.0}) == {"target_speed": 0.2, "alpha": 1.0}

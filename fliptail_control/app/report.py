@@ -13,6 +13,7 @@ from fliptail_control.analysis.steady_state import whole_cycle_mean, window_mean
 from fliptail_control.app.config import ScenarioStep, world_body
 from fliptail_control.offline.closed_loop import Trajectory, simulate
 from fliptail_control.policy.requests import DEFAULTS, SETTINGS, design_from_values, merge_request
+from fliptail_control.theory.describe import loop_text
 from fliptail_control.theory.design import Design
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop
 from fliptail_sim.fliptail import FliptailParameters
@@ -123,8 +124,7 @@ def report_lines(rep: UpReport, control_period: float) -> list[str]:
         lines.append("  the simulated world differs from the model: " + ", ".join(diff))
     loop = rep.get("speed_loop") or {}
     if loop.get("enabled"):
-        lines.append(f"  speed loop: v_cmd {loop['v_cmd']:.4f} m/s at κ_eff {loop['kappa_eff']:.3g}, α {loop['alpha']:.3f} rad "
-                     f"after {loop['updates']} updates; {loop['message']}")
+        lines.append("  " + loop_text(loop))
     errs = rep.get("joint_errors")
     if errs:
         lines.append("  joint amplitude error " + " ".join(f"{x:+.2f}" for x in errs["amplitude_error_pct"]) + " %, phase error "

@@ -29,7 +29,7 @@ from fliptail_control.app import output
 from fliptail_control.app.config import ScenarioStep, pop_due
 from fliptail_control.app.processes import Children, node_command
 from fliptail_control.app.report import UpReport, offline_reference, report_lines, segments_of
-from fliptail_control.app.up_output import StallWatch, UpOutput, fail, foreign_hold, live_text, merged_steps
+from fliptail_control.app.up_output import StallWatch, UpOutput, fail, foreign_hold, live_text
 from fliptail_control.app.up_plan import (
     DESIGN_WAIT,
     EARLY_JOINT_PERIODS,
@@ -43,6 +43,7 @@ from fliptail_control.app.up_plan import (
     no_design_reason,
     second_terminal,
 )
+from fliptail_control.policy.requests import combine_requests
 from fliptail_sim import wire
 from fliptail_sim.validation import ConfigError
 
@@ -243,7 +244,7 @@ class Run:
                          + ("accepted" if ok else f"REFUSED: {why}"))
             if ok:
                 if self.applied and self.applied[-1][0] == t:  # the same time as the last one: the same segment
-                    self.applied[-1] = (t, ScenarioStep(t, merged_steps(self.applied[-1][1].values, step.values)))
+                    self.applied[-1] = (t, ScenarioStep(t, combine_requests(self.applied[-1][1].values, step.values)))
                 else:
                     self.applied.append((t, step))
                     self.seg_averages.append(seg_average)

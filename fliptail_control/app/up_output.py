@@ -95,16 +95,6 @@ def foreign_hold(values: Mapping[str, Any], sent: Mapping[str, float] | None) ->
             f"({float(values.get('held_for', 0.0)):.0f} s; released after hold_timeout)")
 
 
-def merged_steps(first: Mapping[str, Any], then: Mapping[str, Any]) -> dict[str, Any]:
-    """Two steps applied at one instant as one segment: the later request of a kind replaces the earlier (a speed
-    replaces a κ_eff request and the other way round)."""
-    merged = dict(first)
-    if "target_speed" in then:
-        merged.pop("target_kappa_eff", None)
-    if "target_kappa_eff" in then:
-        merged.pop("target_speed", None)
-    return merged | dict(then)
-
 
 def fail(text: str, code: int) -> int:
     """A run that ends badly: one line on stderr, and the --json document says the same."""

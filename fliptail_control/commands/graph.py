@@ -14,6 +14,7 @@ from fliptail_control.commands.common import (
     client_domain,
     format_design,
 )
+from fliptail_control.theory.describe import loop_text
 from fliptail_sim.validation import ConfigError, positive
 
 
@@ -118,8 +119,7 @@ def cmd_status(a: argparse.Namespace) -> int:
             print(format_design(d))
             loop = d.get("speed_loop") or {}
             if loop.get("enabled"):
-                print(f"  speed loop: target {loop['target_speed']:.4f} m/s, v_cmd {loop['v_cmd']:.4f} m/s ({loop['knob']} knob), "
-                      f"{loop['updates']} updates; {loop['message']}")
+                print("  " + loop_text(loop))
         if d and st:
             from fliptail_control.app.report import world_differences
 

@@ -13,6 +13,7 @@ from fliptail_control.commands.common import (
     design_from_args,
     format_design,
 )
+from fliptail_control.theory.describe import loop_text
 
 
 def cmd_simulate(a: argparse.Namespace) -> int:
@@ -37,9 +38,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     print(f"  average speed over the last {run.periods} periods {res['average_speed']:.4f} m/s   target "
           f"{d.target_speed:.4f} m/s   f(v_o, α) of the design in force {final.predicted_speed:.4f} m/s")
     if run.loop is not None:
-        st = run.loop.state()
-        print(f"  speed loop: v_cmd {st['v_cmd']:.4f} m/s, κ_eff {st['kappa_eff']:.3g}, α {st['alpha']:.3f} rad after "
-              f"{st['updates']} updates; {st['message']}")
+        print("  " + loop_text(run.loop.state()))
     print(f"  joint amplitude error {np.array2string(np.array(res['amplitude_error_pct']), precision=2)} %   phase error "
           f"{np.array2string(np.array(res['phase_error_deg']), precision=2)} deg   frequency "
           f"{res['frequency_shift_pct']:+.2f} %")

@@ -46,6 +46,17 @@ DEFAULTS: dict[str, object] = {"kappa_min": DEFAULT_KAPPA_RANGE[0], "kappa_max":
 SAME = 1e-9
 
 
+#: The two kinds of request, each of which replaces the other: a speed, or a stiffness (κ_eff at the fixed α).
+REQUEST_KINDS = ("target_speed", "target_kappa_eff")
+
+
+def combine_requests(first: Mapping[str, Any], then: Mapping[str, Any]) -> dict[str, Any]:
+    """Two requests made at one instant as one: ``then``'s values win, and a request of one kind drops the other kind
+    from ``first`` (a speed replaces a κ_eff request and the other way round), as :func:`merge_request` reads them."""
+    merged = {k: v for k, v in first.items() if not (k in REQUEST_KINDS and any(o in then for o in REQUEST_KINDS if o != k))}
+    return merged | dict(then)
+
+
 def merge_request(values: Mapping[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
     """The settings after a request: a speed request (``target_speed`` without ``target_kappa_eff``) clears a
     stiffness request; a stiffness request (``target_kappa_eff`` > 0) means the stiffness strategy."""

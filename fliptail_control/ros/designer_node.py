@@ -39,6 +39,7 @@ from fliptail_control.policy.requests import LOOP_SETTINGS, SETTINGS, decide, de
 from fliptail_control.policy.safety import steady_violation
 from fliptail_control.ros.controller_link import ControllerLink
 from fliptail_control.ros.settings import declare_body, declare_limits, declare_settings, settings_from_node
+from fliptail_control.theory.describe import design_text, loop_text
 from fliptail_control.theory.design import Design, design_from_gains
 from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, SpeedLoopState
@@ -61,8 +62,7 @@ def design_message(design: Design, target_speed: float, loop: SpeedLoopState | N
     s["speed_loop"] = loop if loop is not None else {"enabled": False}
     s["body"] = {k: getattr(design.body, k) for k in design.body.FIELDS}
     st = DiagnosticStatus(name="fliptail/natural_oscillation", hardware_id="fliptail_designer", level=DiagnosticStatus.OK)
-    st.message = (f"target {target_speed:.4g} m/s, v_cmd {s['v_o']:.4g} m/s, period {s['period_s']:.4g} s, α {s['alpha']:.4g} rad, "
-                  f"κ_eff {s['kappa_eff']:.4g} ({s['strategy']})" + (f"; speed loop: {loop['message']}" if loop else ""))
+    st.message = design_text(s, target_speed) + (f"; {loop_text(loop)}" if loop else "")
     if loop is not None and loop["saturated"] and not loop["on_target"]:
         st.level = DiagnosticStatus.WARN
     s["gains_in_force"] = foreign if foreign is not None else "this design"
@@ -208,12 +208,8 @@ class DesignerNode(Node):
         self.pub.publish(design_message(self.design, self.target, self.loop_state(), self.foreign, self.key))
 
     def _log_design(self, what: str) -> None:
-        s = self.design.summary()
         loop = "" if self.loop is None else f"; speed loop on (gain {self.loop.gain:g}, every {self.loop.update_periods} periods)"
-        self.get_logger().info(
-            f"{what}: target {self.target:.4g} m/s ({s['strategy']}), v_cmd {s['v_o']:.4g} m/s, period {s['period_s']:.4f} s, "
-            f"α {s['alpha']:.4f} rad, κ_eff {s['kappa_eff']:.4g}, k_c {s['k_c']:.4g} N·m/rad, ρ_o {s['rho_o']:.4f}{loop}"
-        )
+        self.get_logger().info(f"{what}: {design_text(self.design.summary(), self.target)}{loop}")
 
     # ------------------------------------------------------------------ the controller
     def _barrier(self) -> dict[str, object]:
@@ -360,7 +356,7 @@ class DesignerNode(Node):
             notes.append("no controller")
         if self.refused:
             notes.append(f"{self.refused} requests refused")
-        message = f"target {self.target:.4g} m/s, v_cmd {d.oscillation.v_o:.4g} m/s, κ_eff {d.kappa_eff:.4g}, α {d.alpha:.4g} rad"
+        message = design_text(d.summary(), self.target)
         return (DiagnosticStatus.WARN if notes else DiagnosticStatus.OK), "; ".join([message, *notes]), values
 
     def destroy_node(self) -> None:

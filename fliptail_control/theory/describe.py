@@ -1,0 +1,22 @@
+"""One wording of a design in force and of the speed loop's state, for every log line, message and report."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = ["design_text", "loop_text"]
+
+
+def design_text(summary: Mapping[str, Any], target: float) -> str:
+    """The design in force in one line: the target, v_cmd (its design speed), period, α, κ_eff and the strategy."""
+    s = summary
+    return (f"target {target:.4g} m/s, v_cmd {s['v_o']:.4g} m/s, period {s['period_s']:.4g} s, α {s['alpha']:.4g} rad, "
+            f"κ_eff {s['kappa_eff']:.4g} ({s['strategy']})")
+
+
+def loop_text(state: Mapping[str, Any]) -> str:
+    """The speed loop's state in one line: where v_cmd is on the design path, after how many updates, and its word."""
+    return (f"speed loop: target {state['target_speed']:.4f} m/s, v_cmd {state['v_cmd']:.4f} m/s at κ_eff "
+            f"{state['kappa_eff']:.3g}, α {state['alpha']:.3f} rad ({state['knob']} knob) after {state['updates']} updates; "
+            f"{state['message']}")
