@@ -32,6 +32,7 @@ from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim.kernels import inside_envelope, rk4_held
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, Plant, rk4_steps
+from fliptail_sim.state import state_size
 from fliptail_sim.stepping import Envelope
 from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, integer, positive
 
@@ -159,43 +160,18 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     still samples, every instant). A map over a thousand 60 s loops at 1 kHz would otherwise write 8 GB; at 10 ms it
     writes 0.8 GB, and on a virtual machine first touching memory costs as much as the arithmetic."""
     count = len(plants)
-    if not (len(laws) == count == len(states0)) or count == 0:
-        raise ConfigError(f"a batch needs as many laws and initial states as plants (got {count} plants, {len(laws)} laws, "
-                          f"{len(states0)} states; at least one)")
     loops = list(speed_loops) if speed_loops is not None else [None] * count
-    if len(loops) != count:
-        raise ConfigError(f"speed_loops must have one entry (or None) per member, got {len(loops)} for {count}")
-    duration = positive("duration", duration, "s")
-    control_period = in_range("control period", control_period, 1e-6, 10.0, "s", ConfigError)
+    n, steps, every, cur = _batch_shape(plants, laws, states0, loops, duration, control_period, record_every)
+    control_period = float(control_period)
     env = envelope or Envelope()
-    n = plants[0].n
-    if any(p.n != n for p in plants) or any(law.n != n for law in laws):
-        raise ConfigError("every member of a batch must have the same number of links")
-    steps = round(duration / control_period)
-    if steps < 1:
-        raise ConfigError(f"duration {duration:g} s is shorter than one control period ({control_period:g} s)")
-    every = integer("record_every", record_every, 1, steps, ConfigError)
-    if steps % every:
-        raise ConfigError(f"record_every = {every} does not divide the {steps} control periods of the run: choose a "
-                          f"divisor, or a duration that is a whole number of {every} control periods")
     records = steps // every
     sub = rk4_steps(control_period, plant_step)
-    m = 2 * n + 2
+    m = state_size(n)
     ts = control_instants(control_period, steps)
-    cur = np.empty((count, m))
-    for b, x0 in enumerate(states0):
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (m,):
-            raise ConfigError(f"initial state {b} must have 2n+2 = {m} entries, got {x0.shape}")
-        cur[b] = x0
     states = np.empty((count, records + 1, m))
     states[:, 0] = cur
     taus = np.empty((count, records + 1, n))
-    vrow = np.full(count, -1, dtype=np.int64)
-    with_loop = [b for b in range(count) if loops[b] is not None]
-    vrow[with_loop] = np.arange(len(with_loop))
-    vs = np.empty((len(with_loop), steps + 1))
-    vs[:, 0] = cur[with_loop, 2 * n]
+    vrow, vs = _speed_samples(loops, cur, n, steps)
     PJ, PL, kBt, Rd, scal = (np.zeros((count, n, n)), np.zeros((count, n, n)), np.zeros((count, n, n)),
                              np.zeros((count, 2, n)), np.zeros((count, 4)))
 
@@ -205,7 +181,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     for b, law in enumerate(laws):
         set_law(b, law)
     body = _plant_arrays(plants, n)
-    kind, JB, JK, JL, mu, c, C, S, Q = body[:9]
+    kind = body[0]
     env_arr = env.as_array()
     events: list[list[LoopEvent]] = [[] for _ in range(count)]
     at = np.zeros(count, dtype=np.int64)  # the next control instant of each member
@@ -241,30 +217,82 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
         # each member runs to its own next update; the samples in between only accumulate in its regulator. Bilinear
         # members that share their instants run in SIMD lanes, the others one by one
         blocks, alone = _lane_blocks([b for b in live if kind[b] == 0], at, k1)
-        if blocks.size:
-            q0 = at[blocks[:, 0]].copy()
-            q1 = k1[blocks[:, 0]].copy()
-            run_blocks(q0, q1, blocks, cur, states, taus, vs, vrow, every, control_period, sub, PJ, PL, kBt, Rd, scal, JB,
-                       JK, JL, mu, c, C, S, Q, env_arr, out)
         active = np.zeros(count, dtype=np.bool_)
         active[alone + [b for b in live if kind[b] != 0]] = True
-        if active.any():
-            args: tuple[Any, ...] = (at, k1, cur, states, taus, vs, vrow, every, control_period, sub, PJ, PL, kBt, Rd,
-                                     scal, *body, env_arr, active, out)
-            _batch(*args)
+        arrays = (cur, states, taus, vs, vrow, every, control_period, sub, PJ, PL, kBt, Rd, scal)
+        _run_round(at, k1, blocks, active, arrays, body, env_arr, out)
         for b in live:
             if out[b] != RUNNING:
                 stopped[b] = int(out[b])
                 continue
-            if loops[b] is not None:
-                for k in range(int(at[b]) + 1, int(k1[b])):
-                    observe(b, k)
+            for k in range(int(at[b]) + 1, int(k1[b]) + (1 if k1[b] < steps else 0)):  # the samples run through
+                observe(b, k)
             at[b] = k1[b]
-            if at[b] < steps:
-                observe(b, int(at[b]))
+    return _results(ts, every, records, states, taus, cur, stopped, events)
+
+
+def _run_round(at: np.ndarray, k1: np.ndarray, blocks: np.ndarray, active: np.ndarray, arrays: tuple[Any, ...],
+               body: tuple[Any, ...], env: FloatArray, out: np.ndarray) -> None:
+    """One round of the batch: the lane blocks from their instant ``at`` to ``k1``, then the other active members one by
+    one (``arrays``: the states, trajectories, samples and laws; ``body``: :func:`_plant_arrays`)."""
+    if blocks.size:
+        lane_args: tuple[Any, ...] = (at[blocks[:, 0]].copy(), k1[blocks[:, 0]].copy(), blocks, *arrays, *body[1:9], env, out)
+        run_blocks(*lane_args)  # a numba dispatcher: its arity is checked when it is called
+    if active.any():
+        member_args: tuple[Any, ...] = (at, k1, *arrays, *body, env, active, out)
+        _batch(*member_args)
+
+
+def _speed_samples(loops: Sequence[SpeedLoop | None], cur: FloatArray, n: int, steps: int) -> tuple[np.ndarray, FloatArray]:
+    """Where each member with a speed loop keeps its samples of v (its row of the second array; -1 for none), the
+    first sample in."""
+    vrow = np.full(len(loops), -1, dtype=np.int64)
+    with_loop = [b for b, loop in enumerate(loops) if loop is not None]
+    vrow[with_loop] = np.arange(len(with_loop))
+    vs = np.empty((len(with_loop), steps + 1))
+    vs[:, 0] = cur[with_loop, 2 * n]
+    return vrow, vs
+
+
+def _batch_shape(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], states0: Sequence[FloatArray],
+                 loops: Sequence[SpeedLoop | None], duration: float, control_period: float,
+                 record_every: int) -> tuple[int, int, int, FloatArray]:
+    """Refuse a batch that cannot run (ConfigError naming why); else (n, control periods, record_every, the initial
+    states as one (count, 2n + 2) array)."""
+    count = len(plants)
+    if not (len(laws) == count == len(states0)) or count == 0:
+        raise ConfigError(f"a batch needs as many laws and initial states as plants (got {count} plants, {len(laws)} laws, "
+                          f"{len(states0)} states; at least one)")
+    if len(loops) != count:
+        raise ConfigError(f"speed_loops must have one entry (or None) per member, got {len(loops)} for {count}")
+    duration = positive("duration", duration, "s")
+    control_period = in_range("control period", control_period, 1e-6, 10.0, "s", ConfigError)
+    n = plants[0].n
+    if any(p.n != n for p in plants) or any(law.n != n for law in laws):
+        raise ConfigError("every member of a batch must have the same number of links")
+    steps = round(duration / control_period)
+    if steps < 1:
+        raise ConfigError(f"duration {duration:g} s is shorter than one control period ({control_period:g} s)")
+    every = integer("record_every", record_every, 1, steps, ConfigError)
+    if steps % every:
+        raise ConfigError(f"record_every = {every} does not divide the {steps} control periods of the run: choose a "
+                          f"divisor, or a duration that is a whole number of {every} control periods")
+    m = state_size(n)
+    cur = np.empty((count, m))
+    for b, x0 in enumerate(states0):
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (m,):
+            raise ConfigError(f"initial state {b} must have 2n+2 = {m} entries, got {x0.shape}")
+        cur[b] = x0
+    return n, steps, every, cur
+
+
+def _results(ts: FloatArray, every: int, records: int, states: FloatArray, taus: FloatArray, cur: FloatArray,
+             stopped: Sequence[int | None], events: Sequence[list[LoopEvent]]) -> BatchResult:
+    """Each member's trajectory (a view of the batch's arrays when it ran to the end) and when it left the envelope."""
     trajectories, diverged = [], []
     t_rec = ts[::every]
-    for b in range(count):
+    for b in range(len(stopped)):
         end = stopped[b]
         if end is None:
             # views of the batch's arrays: no copy of what may be gigabytes; the last instant has no torque of its own

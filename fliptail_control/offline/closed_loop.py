@@ -92,6 +92,18 @@ def simulate(
         assert law is not None
         return run_sampled(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
                            progress)
+    return _simulate_python(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
+                            progress)
+
+
+def _simulate_python(plant: Plant, law: EntrainmentLaw | None, x: FloatArray, ts: FloatArray, control_period: float,
+                     plant_step: float, envelope: Envelope, speed_loop: SpeedLoop | None,
+                     pending: list[tuple[float, EntrainmentLaw]], pending_targets: list[tuple[float, float]],
+                     progress: Callable[[float], None] | None) -> Trajectory:
+    """The sampled loop one control period at a time in Python (:func:`~fliptail_control.theory.law.sampled_step`):
+    the reference the compiled loop is held to, and the loop of plants and laws the kernel does not know."""
+    n = plant.n
+    steps = len(ts) - 1
     states = np.empty((steps + 1, state_size(n)))
     taus = np.zeros((steps + 1, n))
     events: list[LoopEvent] = []

@@ -33,7 +33,7 @@ from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
 from fliptail_sim.state import dtheta, position, speed, theta
 from fliptail_sim.stepping import MODES, Envelope, Stepper, SteppingConfig, Verdict
-from fliptail_sim.validation import ConfigError, choice
+from fliptail_sim.validation import ConfigError, FloatArray, choice
 from fliptail_sim.worlds import MODELS, make_plant
 
 #: Wall seconds between lockstep watchdog checks (start-up, command timeout, re-send, hold expiry): the timeout's resolution.
@@ -97,6 +97,63 @@ def clear_markers(stamp: Any) -> MarkerArray:
     return MarkerArray(markers=[m])
 
 
+def declare_parameters(node: Node) -> None:
+    """Declare the simulator's own parameters (the body's are :func:`~fliptail_sim.ros.parameters.declare_body`'s)."""
+    ro = True
+    d = Envelope()
+    node.declare_parameter("model", "bilinear", rc.choice_descriptor(MODELS, "the simulated body: bilinear (1)-(2) or the "
+                                                                           "nonlinear fliptail of Section V.D", ro))
+    node.declare_parameter("mode", "lockstep", rc.choice_descriptor(MODES, "stepping protocol", ro))
+    node.declare_parameter("control_period", 0.005, rc.float_range(1e-4, 1.0, "torque hold time, s", ro))
+    node.declare_parameter("plant_step", 0.005, rc.float_range(1e-5, 0.1, "RK4 step, s", ro))
+    node.declare_parameter("seed", 0, rc.int_range(0, 2**31 - 1, "seed of the random initial state", ro))
+    node.declare_parameter("initial_state", [0.0], ParameterDescriptor(
+        description="θ (n), θ' (n), v: overrides the seed when it has 2n+1 entries", read_only=ro))
+    node.declare_parameter("torque_limit", 0.5, rc.float_range(1e-3, 10.0, "|τ_i| limit, N·m (saturation)"))
+    node.declare_parameter("command_timeout", 0.5, rc.float_range(
+        1e-3, 60.0, f"s before zero torque (lockstep: wall s, checked every {WATCHDOG_PERIOD:g} s; realtime: sim s)"))
+    node.declare_parameter("clock_period", 0.02, rc.float_range(0.0, 1.0, "sim s between /clock messages (0 = every step)", ro))
+    node.declare_parameter("marker_period", 0.05, rc.float_range(0.0, 10.0, "sim s between ~/markers (0 = off)", ro))
+    node.declare_parameter("markers_follow_head", True, ParameterDescriptor(
+        description="draw ~/markers in frame fliptail_follow that moves with the head, over a grid fixed in the water "
+                    "(false: in frame world)", read_only=ro))
+    node.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "readers of both state topics to match before t = 0", ro))
+    node.declare_parameter("wait_for_velocity_readers", 0, rc.int_range(
+        0, 100, "readers of head_velocity to match before t = 0 (the designer's speed loop reads it alone); 0 = as "
+        "wait_for_subscribers", ro))
+    node.declare_parameter("average_window", 10.0, rc.float_range(0.01, 1e4, "s of sim time behind ~/status average_speed"))
+    node.declare_parameter("hold_at", 0.0, rc.float_range(0.0, 1e7, "lockstep: pause at this sim time, before publishing its "
+                                                            "state, until the value is moved on (0 = never)"))
+    node.declare_parameter("hold_timeout", 60.0, rc.float_range(0.1, 3600.0, "wall s a hold may last before the run goes on "
+                                                                      "(read-only: no client can lengthen it)", ro))
+    node.declare_parameter("status_period", 1.0, rc.float_range(0.01, 60.0, "wall s between ~/status messages", ro))
+    node.declare_parameter("duration", 0.0, rc.float_range(0.0, 1e7, "simulated seconds, 0 = run until stopped", ro))
+    node.declare_parameter("theta_max", d.theta_max, rc.float_range(0.1, 100.0, "envelope: largest |θ_i|, rad", ro))
+    node.declare_parameter("dtheta_max", d.dtheta_max, rc.float_range(0.1, 1e5, "envelope: largest |θ'_i|, rad/s", ro))
+    node.declare_parameter("speed_max", d.speed_max, rc.float_range(0.01, 1e3, "envelope: largest |v|, m/s", ro))
+
+
+def initial_state(node: Node, n: int) -> FloatArray:
+    """The state at t = 0: ``initial_state`` (θ, θ', v) when it has 2n+1 entries, else random from ``seed``."""
+    init = list(node.get_parameter("initial_state").value)
+    if len(init) == 2 * n + 1:
+        return make_state(init[:n], init[n : 2 * n], init[-1])
+    if len(init) <= 1:
+        return random_initial_state(n, int(node.get_parameter("seed").value))
+    raise ConfigError(f"initial_state must have 2n+1 = {2 * n + 1} entries (θ, θ', v), got {len(init)}")
+
+
+def stepping_config(node: Node, mode: str, names: tuple[str, ...]) -> SteppingConfig:
+    """The stepping protocol's settings from the node's parameters."""
+    gp = node.get_parameter
+    return SteppingConfig(
+        mode=mode, period_ns=round(gp("control_period").value * 1e9), plant_step=float(gp("plant_step").value),  # type: ignore[arg-type]
+        names=names, duration=float(gp("duration").value), command_timeout=float(gp("command_timeout").value),
+        torque_limit=float(gp("torque_limit").value), hold_timeout=float(gp("hold_timeout").value),
+        envelope=Envelope(float(gp("theta_max").value), float(gp("dtheta_max").value), float(gp("speed_max").value)),
+    )
+
+
 class SimulatorNode(Node):
     """The simulator: the stepping protocol on DDS, the clock, the status, the markers."""
     def __init__(self) -> None:
@@ -104,38 +161,7 @@ class SimulatorNode(Node):
         self.containment = rc.Containment(self)
         rc.contain_parameter_services(self, self.containment)
         body = rc.declare_body(self)
-        ro = True
-        d = Envelope()
-        self.declare_parameter("model", "bilinear", rc.choice_descriptor(MODELS, "the simulated body: bilinear (1)-(2) or the "
-                                                                               "nonlinear fliptail of Section V.D", ro))
-        self.declare_parameter("mode", "lockstep", rc.choice_descriptor(MODES, "stepping protocol", ro))
-        self.declare_parameter("control_period", 0.005, rc.float_range(1e-4, 1.0, "torque hold time, s", ro))
-        self.declare_parameter("plant_step", 0.005, rc.float_range(1e-5, 0.1, "RK4 step, s", ro))
-        self.declare_parameter("seed", 0, rc.int_range(0, 2**31 - 1, "seed of the random initial state", ro))
-        self.declare_parameter("initial_state", [0.0], ParameterDescriptor(
-            description="θ (n), θ' (n), v: overrides the seed when it has 2n+1 entries", read_only=ro))
-        self.declare_parameter("torque_limit", 0.5, rc.float_range(1e-3, 10.0, "|τ_i| limit, N·m (saturation)"))
-        self.declare_parameter("command_timeout", 0.5, rc.float_range(
-            1e-3, 60.0, f"s before zero torque (lockstep: wall s, checked every {WATCHDOG_PERIOD:g} s; realtime: sim s)"))
-        self.declare_parameter("clock_period", 0.02, rc.float_range(0.0, 1.0, "sim s between /clock messages (0 = every step)", ro))
-        self.declare_parameter("marker_period", 0.05, rc.float_range(0.0, 10.0, "sim s between ~/markers (0 = off)", ro))
-        self.declare_parameter("markers_follow_head", True, ParameterDescriptor(
-            description="draw ~/markers in frame fliptail_follow that moves with the head, over a grid fixed in the water "
-                        "(false: in frame world)", read_only=ro))
-        self.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "readers of both state topics to match before t = 0", ro))
-        self.declare_parameter("wait_for_velocity_readers", 0, rc.int_range(
-            0, 100, "readers of head_velocity to match before t = 0 (the designer's speed loop reads it alone); 0 = as "
-            "wait_for_subscribers", ro))
-        self.declare_parameter("average_window", 10.0, rc.float_range(0.01, 1e4, "s of sim time behind ~/status average_speed"))
-        self.declare_parameter("hold_at", 0.0, rc.float_range(0.0, 1e7, "lockstep: pause at this sim time, before publishing its "
-                                                                "state, until the value is moved on (0 = never)"))
-        self.declare_parameter("hold_timeout", 60.0, rc.float_range(0.1, 3600.0, "wall s a hold may last before the run goes on "
-                                                                          "(read-only: no client can lengthen it)", ro))
-        self.declare_parameter("status_period", 1.0, rc.float_range(0.01, 60.0, "wall s between ~/status messages", ro))
-        self.declare_parameter("duration", 0.0, rc.float_range(0.0, 1e7, "simulated seconds, 0 = run until stopped", ro))
-        self.declare_parameter("theta_max", d.theta_max, rc.float_range(0.1, 100.0, "envelope: largest |θ_i|, rad", ro))
-        self.declare_parameter("dtheta_max", d.dtheta_max, rc.float_range(0.1, 1e5, "envelope: largest |θ'_i|, rad/s", ro))
-        self.declare_parameter("speed_max", d.speed_max, rc.float_range(0.01, 1e3, "envelope: largest |v|, m/s", ro))
+        declare_parameters(self)
         self.spinner = rc.declare_spinner(self)
 
         gp = self.get_parameter
@@ -145,21 +171,9 @@ class SimulatorNode(Node):
         self.n = body.n
         self.names = wire.joint_names(self.n)
         plant = make_plant(body, self.model_kind)
-        period_ns = round(gp("control_period").value * 1e9)
-        init = list(gp("initial_state").value)
-        if len(init) == 2 * self.n + 1:
-            state = make_state(init[: self.n], init[self.n : 2 * self.n], init[-1])
-        elif len(init) <= 1:
-            state = random_initial_state(self.n, int(gp("seed").value))
-        else:
-            raise ConfigError(f"initial_state must have 2n+1 = {2 * self.n + 1} entries (θ, θ', v), got {len(init)}")
-        config = SteppingConfig(
-            mode=mode, period_ns=period_ns, plant_step=float(gp("plant_step").value), names=tuple(self.names),
-            duration=float(gp("duration").value), command_timeout=float(gp("command_timeout").value),
-            torque_limit=float(gp("torque_limit").value), hold_timeout=float(gp("hold_timeout").value),
-            envelope=Envelope(float(gp("theta_max").value), float(gp("dtheta_max").value), float(gp("speed_max").value)),
-        )
-        self.stepper = Stepper(plant, state, config, self._publish_state, average_window=float(gp("average_window").value))
+        config = stepping_config(self, mode, tuple(self.names))
+        self.stepper = Stepper(plant, initial_state(self, self.n), config, self._publish_state,
+                               average_window=float(gp("average_window").value))
         self.stepper.hold_at = float(gp("hold_at").value)
         self.clock_period_ns = round(float(gp("clock_period").value) * 1e9)
         self.next_clock_ns = 0
