@@ -60,6 +60,7 @@ from fliptail_sim.fliptail import FliptailParameters, chain_matrices
 from fliptail_sim.kernels import nonlinear_derivative, nonlinear_rk4
 from fliptail_sim.model import FloatArray
 from fliptail_sim.plant import SecondOrderPlant, rk4_steps
+from fliptail_sim.state import dtheta, speed, state_size, theta
 
 
 class NonlinearFliptail(SecondOrderPlant):
@@ -119,8 +120,8 @@ class NonlinearFliptail(SecondOrderPlant):
         n = self.n
         p = self.params
         th = state[:n]
-        dth = state[n : 2 * n]
-        v = state[2 * n]
+        dth = dtheta(state, n)
+        v = speed(state, n)
         c, s = np.cos(th), np.sin(th)
         w2 = dth * dth
         cols = self._cols
@@ -164,7 +165,7 @@ class NonlinearFliptail(SecondOrderPlant):
         """x' = (θ', θ'', v', v), compiled (:func:`fliptail_sim.kernels.nonlinear_derivative`; numpy reference:
         :meth:`accelerations`)."""
         n = self.n
-        out = np.empty(2 * n + 2)
+        out = np.empty(state_size(n))
         args = (np.asarray(state, dtype=float), np.asarray(tau, dtype=float), *self._kernel_args(),
                 np.empty((n + 1, n + 1)), np.empty(n + 1), out)
         nonlinear_derivative(*args)
@@ -192,18 +193,18 @@ class NonlinearFliptail(SecondOrderPlant):
         """Stored energy T + V of one chain (J)."""
         n = self.n
         th = state[:n]
-        qd = np.concatenate([[state[2 * n]], state[n : 2 * n]])
+        qd = np.concatenate([[speed(state, n)], dtheta(state, n)])
         return float(0.5 * qd @ self.mass_matrix(th) @ qd + 0.5 * th @ self._K_o @ th)
 
     def power_in(self, state: FloatArray, tau: FloatArray) -> float:
         """Power of the joint torques, τᵀ Bᵀ θ' (W)."""
         n = self.n
-        return float(np.asarray(tau) @ (self._B.T @ state[n : 2 * n]))
+        return float(np.asarray(tau) @ (self._B.T @ dtheta(state, n)))
 
     def power_dissipated(self, state: FloatArray) -> float:
         """Power taken by the resistive forces and moments, Σ μ_n v_n² + μ_t v_t² + μ_n l_o² θ'²/3 (W)."""
         n = self.n
         p = self.params
-        _, _, _, _, vn, vt = self._kinematics(state[:n], state[n : 2 * n], state[2 * n])
-        dth = state[n : 2 * n]
+        _, _, _, _, vn, vt = self._kinematics(theta(state, n), dtheta(state, n), speed(state, n))
+        dth = dtheta(state, n)
         return float(p.mu_n * vn @ vn + p.mu_t * vt @ vt + self._rot * dth @ dth)

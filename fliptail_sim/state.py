@@ -6,6 +6,8 @@ same layout); a trajectory (k, 2n + 2) is read along its last axis.
 
 from __future__ import annotations
 
+from typing import Any
+
 from fliptail_sim.validation import FloatArray
 
 __all__ = ["dtheta", "position", "speed", "state_name", "state_size", "theta"]
@@ -26,13 +28,13 @@ def dtheta(x: FloatArray, n: int) -> FloatArray:
     return x[..., n : 2 * n]
 
 
-def speed(x: FloatArray, n: int) -> FloatArray:
+def speed(x: FloatArray, n: int) -> Any:
     """Head velocity v, m/s (a float for one state, an array for a trajectory)."""
     return x[..., 2 * n]
 
 
-def position(x: FloatArray, n: int) -> FloatArray:
-    """Head position x_o, m."""
+def position(x: FloatArray, n: int) -> Any:
+    """Head position x_o, m (a float for one state, an array for a trajectory)."""
     return x[..., 2 * n + 1]
 
 

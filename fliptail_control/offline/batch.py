@@ -32,7 +32,7 @@ from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim.kernels import inside_envelope, rk4_held
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, Plant, rk4_steps
-from fliptail_sim.state import state_size
+from fliptail_sim.state import speed, state_size
 from fliptail_sim.stepping import Envelope
 from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, integer, positive
 
@@ -250,7 +250,7 @@ def _speed_samples(loops: Sequence[SpeedLoop | None], cur: FloatArray, n: int, s
     with_loop = [b for b, loop in enumerate(loops) if loop is not None]
     vrow[with_loop] = np.arange(len(with_loop))
     vs = np.empty((len(with_loop), steps + 1))
-    vs[:, 0] = cur[with_loop, 2 * n]
+    vs[:, 0] = speed(cur[with_loop], n)
     return vrow, vs
 
 
@@ -329,7 +329,7 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
     it after the kernel has run through them."""
     steps = ts.size - 1
     n = plant.n
-    states = np.empty((steps + 1, 2 * n + 2))
+    states = np.empty((steps + 1, state_size(n)))
     states[0] = x0
     cur = np.array(x0, dtype=float)
     none = np.empty(0)
@@ -349,7 +349,7 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
             due: list[float] = []
             while due_targets and due_targets[0][0] <= k:
                 due.append(due_targets.pop(0)[1])
-            changed = loop_sample(speed_loop, float(ts[k]), float(states[k, 2 * n]), due, events)
+            changed = loop_sample(speed_loop, float(ts[k]), float(speed(states[k], n)), due, events)
             if changed is not None:
                 gains = list(_law_arrays(changed.law()))
         k1 = min(steps, (k // 1000 + 1) * 1000)
@@ -364,7 +364,7 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
             raise DivergenceError(f"at t = {ts[bad]:.4f} s {envelope.violation(states[bad], n)}")
         if speed_loop is not None:
             for j in range(k + 1, k1):
-                if speed_loop.observe(float(ts[j]), float(states[j, 2 * n])) is not None:
+                if speed_loop.observe(float(ts[j]), float(speed(states[j], n))) is not None:
                     raise AssertionError(f"the speed loop moved the design at t = {ts[j]} s, before its update at "
                                          f"{speed_loop.next_update} s")
         if progress is not None and k1 % 1000 == 0:

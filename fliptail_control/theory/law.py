@@ -28,6 +28,7 @@ from fliptail_control.theory.oscillation import NaturalOscillation
 from fliptail_sim.kernels import LANES
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.plant import Plant
+from fliptail_sim.state import state_size
 from fliptail_sim.validation import FliptailError, FloatArray, in_range, matrix
 
 __all__ = ["GAIN_NAMES", "GAIN_RANGES", "PARAMETER_OF", "EntrainmentGains", "EntrainmentLaw", "GainError", "check_gains",
@@ -287,8 +288,8 @@ class EntrainmentLaw:
     def torque_at(self, x: FloatArray) -> FloatArray:
         """τ of (12) at a full state x = (θ, θ', v, x_o) (:mod:`fliptail_sim.state`), compiled like :meth:`torque`."""
         x = np.asarray(x, dtype=float)
-        if x.shape != (2 * self.n + 2,):
-            raise ValueError(f"law (12) of {self.n} joints needs a state of 2n+2 = {2 * self.n + 2} entries, got shape {x.shape}")
+        if x.shape != (state_size(self.n),):
+            raise ValueError(f"law (12) of {self.n} joints needs a state of 2n+2 = {state_size(self.n)} entries, got shape {x.shape}")
         out = np.empty(self.n)
         law_torque(x, self._PJ, self._PL, self._kBt, self._Rd, self._rho_o, self._omega, self._eta, self._v_o, out)
         return out
