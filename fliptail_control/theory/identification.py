@@ -1,0 +1,164 @@
+"""The world identified from the streams the stack already has: m_o, μ_n, μ_t and κ of the bilinear model (1)-(2).
+
+The fliptail's matrices (Section V.A) are linear in the four physical parameters p = (m_o, μ_n, μ_t, κ) once l_o and
+n (geometry) are known. With G = F Fᵀ + I/3, the joint equation (1),
+
+    J θ'' + D θ' + K_o θ + v Λ θ = B τ,   J = m_o l_o² G,  D = μ_n l_o² G,  K_o = 2.5e-4 κ B Bᵀ,  Λ = l_o (μ_n − μ_t) F,
+
+reads  B τ = m_o [l_o² G θ''] + μ_n [l_o² G θ' + l_o v F θ] + μ_t [−l_o v F θ] + κ [2.5e-4 B Bᵀ θ],  and the head
+equation (2) multiplied by the body's mass n m_o, with θᵀSθ'' + θ'ᵀSθ' = d/dt(θᵀSθ') (S is diagonal),
+
+    0 = m_o [n d/dt(v + θᵀSθ')] + μ_n [θᵀθ v + l_o θ'ᵀFθ] + μ_t [n v − l_o θ'ᵀFθ + l_o θ'ᵀ diag(Fe) θ].
+
+No derivative is taken of a measured signal: both equations are integrated over windows of ``window`` control
+periods, the derivatives becoming the differences of θ' and of v + θᵀSθ' across the window and the other terms their
+trapezoid integrals; τ is the torque applied, held over each period. Each window gives n + 1 rows of a linear
+regression y = Φ p (the head row is scaled to the joint rows' size); :class:`WorldEstimator` solves it by least
+squares over a sliding window of ``horizon`` seconds (forgetting what is older), so that it follows a world that
+changes.
+
+It reports an estimate only when the data support it: enough windows, and the regressor's columns excited
+(the smallest singular value of the column-normalised Φ above ``min_excitation``). Each parameter comes with its
+standard error (from the residual and (ΦᵀΦ)⁻¹, which takes the regressor as exact: noise on the angles also biases
+the estimate by errors in the variables, a few standard errors at σ = 0.5°) and the fit residual relative to the
+data: on the exact body the estimate is the bilinear model that fits it best, and the residual says how far the
+model is from that body.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from fliptail_sim.fliptail import STIFFNESS_PER_KAPPA, FliptailParameters, chain_matrices
+from fliptail_sim.validation import ConfigError, FloatArray, in_range, integer
+
+__all__ = ["PARAMETERS", "WorldEstimate", "WorldEstimator"]
+
+#: The identified parameters, in the order of the regression.
+PARAMETERS: tuple[str, ...] = ("m_o", "mu_n", "mu_t", "kappa")
+
+
+@dataclass(frozen=True)
+class WorldEstimate:
+    """The identified world: each parameter with its standard error, the fit residual, and what it rests on."""
+
+    values: dict[str, float]
+    std: dict[str, float]
+    residual: float  # RMS residual over RMS of y: 0 for data the bilinear model fits exactly
+    excitation: float  # smallest singular value of the column-normalised regressor (1 = orthogonal columns)
+    windows: int
+
+    def body(self, model: FliptailParameters) -> FliptailParameters:
+        """The identified body: the model's geometry (n, l_o) with the identified m_o, μ_n, μ_t, κ (μ_t ≥ 0)."""
+        v = self.values
+        return FliptailParameters(model.n, v["m_o"], model.l_o, v["mu_n"], max(0.0, v["mu_t"]), v["kappa"])
+
+    def summary(self) -> dict[str, object]:
+        """JSON-ready: values, standard errors, residual, excitation, windows."""
+        return {"values": dict(self.values), "std": dict(self.std), "residual": self.residual,
+                "excitation": self.excitation, "windows": self.windows}
+
+
+class WorldEstimator:
+    """Identifies (m_o, μ_n, μ_t, κ) from samples (t, θ, θ', v, τ) at the control instants; see the module docstring.
+
+    ``observe`` takes each sample in time order (τ: the torque applied from t on); ``estimate`` returns the
+    :class:`WorldEstimate`, or None while the data cannot support one.
+    """
+
+    def __init__(self, geometry: FliptailParameters, window: int = 20, horizon: float = 20.0, min_windows: int = 40,
+                 min_excitation: float = 1e-3) -> None:
+        self.n = geometry.n
+        self.l_o = geometry.l_o
+        self.window = integer("identification window (control periods)", window, 1, 10_000, ConfigError)
+        self.horizon = in_range("identification horizon", horizon, 0.0, 1e5, "s", ConfigError, lo_open=True)
+        self.min_windows = integer("identification windows needed", min_windows, 1, 10**6, ConfigError)
+        self.min_excitation = float(min_excitation)
+        F, B = chain_matrices(self.n)
+        self._G = F @ F.T + np.eye(self.n) / 3.0
+        self._F = F
+        self._B = B
+        self._K1 = STIFFNESS_PER_KAPPA * (B @ B.T)
+        self._Fe = np.diag(F @ np.ones(self.n))
+        self._S = (self.l_o / self.n) * self._Fe
+        self._samples: list[tuple[float, FloatArray, FloatArray, float, FloatArray]] = []
+        self._rows: deque[tuple[float, FloatArray, FloatArray]] = deque()  # (t_end, Φ rows, y rows) per window
+
+    def observe(self, t: float, theta: FloatArray, dtheta: FloatArray, v: float, tau: FloatArray) -> None:
+        """One sample at a control instant; a window is closed every ``window`` periods."""
+        self._samples.append((float(t), np.asarray(theta, dtype=float), np.asarray(dtheta, dtype=float), float(v),
+                              np.asarray(tau, dtype=float)))
+        if len(self._samples) == self.window + 1:
+            phi, y = self._window_rows(self._samples)
+            self._rows.append((float(t), phi, y))
+            self._samples = self._samples[-1:]  # the window's last sample opens the next
+            while self._rows and self._rows[0][0] < float(t) - self.horizon:
+                self._rows.popleft()
+
+    def _integrands(self, th: FloatArray, dth: FloatArray, v: float) -> tuple[FloatArray, FloatArray]:
+        """The non-derivative terms at one instant: (n x 3) for μ_n, μ_t, κ of the joint rows; (2,) of the head row."""
+        l, F = self.l_o, self._F
+        vF = l * v * (F @ th)
+        joint = np.column_stack((l * l * (self._G @ dth) + vF, -vF, self._K1 @ th))
+        dFt = l * float(dth @ (F @ th))
+        head = np.array([float(th @ th) * v + dFt, self.n * v - dFt + l * float(dth @ (self._Fe @ th))])
+        return joint, head
+
+    def _window_rows(self, samples: list[tuple[float, FloatArray, FloatArray, float, FloatArray]]) -> tuple[FloatArray,
+                                                                                                            FloatArray]:
+        """The n + 1 rows of one window: Φ (n + 1, 4) and y (n + 1,)."""
+        n, l = self.n, self.l_o
+        joint_int = np.zeros((n, 3))
+        head_int = np.zeros(2)
+        torque = np.zeros(n)
+        prev = self._integrands(samples[0][1], samples[0][2], samples[0][3])
+        for (t0, _, _, _, tau0), (t1, th1, dth1, v1, _) in zip(samples[:-1], samples[1:], strict=True):
+            h = t1 - t0
+            cur = self._integrands(th1, dth1, v1)
+            joint_int += 0.5 * h * (prev[0] + cur[0])
+            head_int += 0.5 * h * (prev[1] + cur[1])
+            torque += h * tau0
+            prev = cur
+        (_, th_a, dth_a, v_a, _), (_, th_b, dth_b, v_b, _) = samples[0], samples[-1]
+        phi = np.zeros((n + 1, 4))
+        phi[:n, 0] = l * l * (self._G @ (dth_b - dth_a))
+        phi[:n, 1:] = joint_int
+        momentum = n * ((v_b + float(th_b @ (self._S @ dth_b))) - (v_a + float(th_a @ (self._S @ dth_a))))
+        phi[n] = (momentum, head_int[0], head_int[1], 0.0)
+        y = np.zeros(n + 1)
+        y[:n] = self._B @ torque
+        return phi, y
+
+    def estimate(self) -> WorldEstimate | None:
+        """The least-squares estimate over the horizon, or None while too few windows or too little excitation."""
+        if len(self._rows) < self.min_windows:
+            return None
+        n = self.n
+        phi = np.vstack([r[1] for r in self._rows])
+        y = np.concatenate([r[2] for r in self._rows])
+        joint_scale = math.sqrt(float(np.mean(phi[np.arange(len(phi)) % (n + 1) != n] ** 2)) or 1.0)
+        head = np.arange(len(phi)) % (n + 1) == n
+        head_scale = math.sqrt(float(np.mean(phi[head] ** 2)) or 1.0)
+        w = np.where(head, joint_scale / head_scale, 1.0)  # the head rows weigh as much as a joint row
+        A = phi * w[:, None]
+        b = y * w
+        norms = np.linalg.norm(A, axis=0)
+        if not np.all(norms > 0):
+            return None
+        sv = np.linalg.svd(A / norms, compute_uv=False)
+        excitation = float(sv[-1] / sv[0])
+        if excitation < self.min_excitation:
+            return None
+        p, *_ = np.linalg.lstsq(A, b, rcond=None)
+        r = b - A @ p
+        dof = max(1, len(b) - 4)
+        sigma2 = float(r @ r) / dof
+        cov = sigma2 * np.linalg.inv(A.T @ A)
+        values = {k: float(x) for k, x in zip(PARAMETERS, p, strict=True)}
+        std = {k: math.sqrt(max(0.0, float(cov[i, i]))) for i, k in enumerate(PARAMETERS)}
+        residual = math.sqrt(float(r @ r) / max(1e-300, float(b @ b)))
+        return WorldEstimate(values, std, residual, excitation, len(self._rows))

@@ -1,0 +1,90 @@
+"""Online identification of the world (issue 18, item 1, ROS-free part): m_o, μ_n, μ_t, κ of the bilinear model
+from the streams the stack has (θ, θ', v and the applied τ at the control instants), against the true world."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fliptail_control.offline.closed_loop import simulate
+from fliptail_control.theory.design import design_amplitude
+from fliptail_control.theory.identification import PARAMETERS, WorldEstimator
+from fliptail_sim import BilinearPlant, FliptailParameters
+from fliptail_sim.nonlinear import NonlinearFliptail
+from fliptail_sim.plant import random_initial_state
+
+MODEL = FliptailParameters()
+DESIGN = design_amplitude(MODEL, 0.3)
+FACTORS = [{"mu_n": 0.5}, {"mu_n": 1.5}, {"mu_t": 0.0}, {"mu_t": 3.0}, {"kappa": 0.7}, {"kappa": 1.3}, {"m_o": 0.7},
+           {"m_o": 1.3}, {"mu_n": 1.5, "kappa": 0.7}, {"m_o": 1.3, "mu_t": 3.0}, {"mu_n": 0.5, "m_o": 0.7}]
+
+
+def world(factors: dict[str, float]) -> FliptailParameters:
+    return FliptailParameters(**{k: getattr(MODEL, k) * factors.get(k, 1.0) for k in ("m_o", "mu_n", "mu_t", "kappa")})
+
+
+def identify(plant, noise: bool = False, swim: float = 20.0, settle: float = 20.0):
+    """The nominal design's law on the world at 200 Hz; the estimator sees the last ``swim`` s (entrained)."""
+    tr = simulate(plant, DESIGN.law(), random_initial_state(MODEL.n, 0), settle + swim, 0.005, 0.005)
+    th, dth, v = tr.theta.copy(), tr.dtheta.copy(), tr.v.copy()
+    if noise:  # σ = 0.5° on the angles, 2 % of their RMS on the rates and the head velocity, seeded
+        rng = np.random.default_rng(7)
+        th += rng.normal(0.0, np.radians(0.5), th.shape)
+        dth += rng.normal(0.0, 1.0, dth.shape) * 0.02 * np.sqrt(np.mean(tr.dtheta**2, axis=0))
+        v += rng.normal(0.0, 1.0, v.shape) * 0.02 * np.sqrt(np.mean(tr.v**2))
+    est = WorldEstimator(MODEL)
+    for k in np.nonzero(tr.t >= settle - 1e-9)[0]:
+        est.observe(tr.t[k], th[k], dth[k], v[k], tr.tau[k])
+    return est.estimate()
+
+
+def _within(estimate, truth: FliptailParameters, rel: float, mu_t_abs: float) -> list[str]:
+    off = []
+    for k in PARAMETERS:
+        want, got = getattr(truth, k), estimate.values[k]
+        ok = abs(got - want) <= mu_t_abs if k == "mu_t" else abs(got / want - 1) <= rel
+        if not ok:
+            off.append(f"{k}: {got:.5g} against {want:.5g}")
+    return off
+
+
+@pytest.mark.parametrize("factors", FACTORS, ids=lambda f: ",".join(f"{k}x{v:g}" for k, v in f.items()))
+def test_each_parameter_within_3_percent_after_20_s(factors):
+    truth = world(factors)
+    e = identify(BilinearPlant(truth.model()))
+    assert e is not None
+    assert _within(e, truth, 0.03, 0.003) == []
+    assert e.residual < 1e-3  # the bilinear world is the model: it fits to the integration's error
+    assert all(0.0 < e.std[k] < 0.01 * max(getattr(truth, k), 0.01) for k in PARAMETERS), e.std
+
+
+@pytest.mark.parametrize("factors", [{}, {"mu_n": 1.5}, {"m_o": 0.7, "mu_n": 1.5}])
+def test_within_10_percent_with_noisy_sensors(factors):
+    truth = world(factors)
+    e = identify(BilinearPlant(truth.model()), noise=True)
+    assert e is not None
+    assert _within(e, truth, 0.10, 0.003) == []
+    exact = identify(BilinearPlant(truth.model()))
+    assert e.residual > 10 * exact.residual  # the noise shows in the residual and in the standard errors
+    assert all(e.std[k] > exact.std[k] for k in PARAMETERS)
+
+
+def test_no_estimate_the_data_cannot_support():
+    est = WorldEstimator(MODEL)
+    n = MODEL.n
+    for k in range(2000):  # a body at rest, no torque: no column of the regressor is excited
+        est.observe(k * 0.005, np.zeros(n), np.zeros(n), 0.0, np.zeros(n))
+    assert est.estimate() is None
+    few = WorldEstimator(MODEL)
+    for k in range(100):  # five windows: fewer than asked for
+        few.observe(k * 0.005, np.full(n, 0.1), np.full(n, 0.1), 0.2, np.full(n, 0.01))
+    assert few.estimate() is None
+
+
+def test_on_the_exact_body_the_residual_says_how_far_the_model_is():
+    """The exact fliptail is not bilinear: its effective parameters fit with a residual far above the bilinear one."""
+    bilinear = identify(BilinearPlant(MODEL.model()))
+    exact = identify(NonlinearFliptail(MODEL))
+    assert bilinear is not None and exact is not None
+    assert exact.residual > 10 * bilinear.residual
+    assert 0.5 < exact.values["m_o"] / MODEL.m_o < 2.0  # effective, but of the body's order
