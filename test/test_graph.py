@@ -201,7 +201,8 @@ def _status_ignores_a_foreign_publisher(procs) -> None:
         pub.publish(fake)
         forged = DiagnosticStatus(name="fliptail: simulator", message="forged", level=DiagnosticStatus.OK)
         diag_pub = client.node.create_publisher(DiagnosticArray, wire.DIAGNOSTICS, wire.DIAGNOSTICS_QOS.profile())
-        for _ in range(2):
+        named = False
+        for _ in range(4):
             diag_pub.publish(DiagnosticArray(status=[forged]))
             p = procs.cli("status", "--json", "--timeout", "10")
             assert p.returncode == 0, p.stderr
@@ -209,10 +210,13 @@ def _status_ignores_a_foreign_publisher(procs) -> None:
             assert st["verified"] is True
             assert st["simulator"]["sim_time"] < 12345.0 and st["simulator"]["speed"] != pytest.approx(9.99), st["simulator"]
             assert st["diagnostics"].get("fliptail: simulator", {}).get("message") != "forged"
-            if st["ignored"]:
-                assert "/fuzz" in st["ignored"][0] and wire.SIM_STATUS in st["ignored"][0], st["ignored"]
+            lines = [line for line in st["ignored"] if wire.SIM_STATUS in line]
+            assert all(wire.DESIGN not in line for line in st["ignored"]), st["ignored"]  # no foreign designer here
+            if any("/fuzz" in line for line in lines):
                 assert "ignored" in p.stderr and "/fuzz" in p.stderr
-        assert st["ignored"], "the foreign status never reached fliptail status: the check did not run"
+                named = True
+                break
+        assert named, "fliptail status never named the foreign publisher: the check did not run"
     finally:
         client.close()
 

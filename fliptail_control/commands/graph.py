@@ -78,7 +78,7 @@ def ignored_publishers(readers: Sequence[tuple[Any, str]]) -> list[str]:
     for latest, own in readers:
         others = latest.foreign_publishers(own) if latest.key is not None else []
         if latest.ignored or others:
-            who = ", ".join(others) if others else f"a publisher that takes the name {own}"
+            who = ", ".join(others) if others else f"a publisher discovery has not named yet, or one that takes the name {own}"
             lines.append(f"ignored {latest.ignored} message(s) on {latest.topic} not signed by this run, and anything "
                          f"else from {who}")
     return lines

@@ -83,7 +83,8 @@ def switch_violation(current: Design, design: Design, limits: GaitLimits) -> str
         w = old.z * complex(math.cos(2 * math.pi * k / SWITCH_PHASES), math.sin(2 * math.pi * k / SWITCH_PHASES))
         x0 = make_state(w.real, (1j * old.omega * w).real, v0)
         try:
-            tr = simulate(plant, law, x0, duration, limits.control_period, limits.plant_step, envelope=limits.envelope)
+            tr = simulate(plant, law, x0, duration, limits.control_period, limits.plant_step, envelope=limits.envelope,
+                          reference=True)  # the Python loop: no batch kernel to compile in the designer
         except DivergenceError as exc:
             return f"the switch from the gait in force leaves the envelope: {exc}"
         peak = np.abs(tr.tau).max(axis=1)

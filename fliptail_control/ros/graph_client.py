@@ -21,10 +21,15 @@ from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros.spinning import make_executor
 
+#: What discovery names an endpoint whose node it has not heard of yet.
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
 
 def publishers_of(node: Node, topic: str) -> list[str]:
-    """The full names of the nodes that publish ``topic``, as discovery lists them."""
-    return sorted({f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in node.get_publishers_info_by_topic(topic)})
+    """The full names of the nodes that publish ``topic``, as discovery lists them (endpoints whose node discovery has
+    not named yet are left out: they cannot be told apart)."""
+    return sorted({f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in node.get_publishers_info_by_topic(topic)
+                   if e.node_name != UNKNOWN_NODE})
 
 
 class Latest:

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -101,22 +102,22 @@ class WorldEstimator:
 
     def _integrands(self, th: FloatArray, dth: FloatArray, v: float) -> tuple[FloatArray, FloatArray]:
         """The non-derivative terms at one instant: (n x 3) for μ_n, μ_t, κ of the joint rows; (2,) of the head row."""
-        l, F = self.l_o, self._F
-        vF = l * v * (F @ th)
-        joint = np.column_stack((l * l * (self._G @ dth) + vF, -vF, self._K1 @ th))
-        dFt = l * float(dth @ (F @ th))
-        head = np.array([float(th @ th) * v + dFt, self.n * v - dFt + l * float(dth @ (self._Fe @ th))])
+        lo, F = self.l_o, self._F
+        vF = lo * v * (F @ th)
+        joint = np.column_stack((lo * lo * (self._G @ dth) + vF, -vF, self._K1 @ th))
+        dFt = lo * float(dth @ (F @ th))
+        head = np.array([float(th @ th) * v + dFt, self.n * v - dFt + lo * float(dth @ (self._Fe @ th))])
         return joint, head
 
     def _window_rows(self, samples: list[tuple[float, FloatArray, FloatArray, float, FloatArray]]) -> tuple[FloatArray,
                                                                                                             FloatArray]:
         """The n + 1 rows of one window: Φ (n + 1, 4) and y (n + 1,)."""
-        n, l = self.n, self.l_o
+        n, lo = self.n, self.l_o
         joint_int = np.zeros((n, 3))
         head_int = np.zeros(2)
         torque = np.zeros(n)
         prev = self._integrands(samples[0][1], samples[0][2], samples[0][3])
-        for (t0, _, _, _, tau0), (t1, th1, dth1, v1, _) in zip(samples[:-1], samples[1:], strict=True):
+        for (t0, _, _, _, tau0), (t1, th1, dth1, v1, _) in pairwise(samples):
             h = t1 - t0
             cur = self._integrands(th1, dth1, v1)
             joint_int += 0.5 * h * (prev[0] + cur[0])
@@ -125,7 +126,7 @@ class WorldEstimator:
             prev = cur
         (_, th_a, dth_a, v_a, _), (_, th_b, dth_b, v_b, _) = samples[0], samples[-1]
         phi = np.zeros((n + 1, 4))
-        phi[:n, 0] = l * l * (self._G @ (dth_b - dth_a))
+        phi[:n, 0] = lo * lo * (self._G @ (dth_b - dth_a))
         phi[:n, 1:] = joint_int
         momentum = n * ((v_b + float(th_b @ (self._S @ dth_b))) - (v_a + float(th_a @ (self._S @ dth_a))))
         phi[n] = (momentum, head_int[0], head_int[1], 0.0)
