@@ -86,7 +86,7 @@ def test_every_option_of_every_command_has_help_and_the_json_quiet_contract():
     import argparse
 
     top, commands = _parsers()
-    assert len(commands) == 11  # design paper simulate study robustness analyze reproduce record up set-speed status
+    assert len(commands) == 12  # design paper simulate study robustness reach analyze reproduce record up set-speed status
     assert all((act.help or '').strip() for act in top._actions)
     missing = [(name, act.option_strings or act.dest) for name, q in commands.items() for act in q._actions
                if not isinstance(act, argparse._HelpAction) and not (act.help or "").strip()]
@@ -125,6 +125,8 @@ def test_json_contract_of_every_command(tmp_path):
         (("simulate", "--duration", "0.5"), 2),
         (("study", "--alphas", "0.27", "--duration", "15", "--out", str(tmp_path / "study")), 0),
         (("study", "--alphas", "-1"), 2),
+        (("reach", "--grid", "2", "2", "--duration", "10", "--out", str(tmp_path / "reach")), 0),
+        (("reach", "--kappa-range", "5", "1"), 2),
         (("analyze", str(tmp_path / "bag"), "--out", str(tmp_path / "an")), 0),
         (("analyze", str(tmp_path)), 2),
         (("paper", "--out", str(tmp_path / "paper"), "--links", "1"), 2),

@@ -1,4 +1,4 @@
-"""``fliptail study`` (Table II) and ``fliptail robustness`` (the robustness map)."""
+"""``fliptail study`` (Table II), ``fliptail robustness`` (the robustness map) and ``fliptail reach`` (how fast a world swims)."""
 
 from __future__ import annotations
 
@@ -50,6 +50,33 @@ def cmd_robustness(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reach(a: argparse.Namespace) -> int:
+    """``fliptail reach``: the steady speed of fixed designs over κ_eff × α in a world, its best design, a heatmap."""
+    from fliptail_control.app.config import parse_world, world_body
+    from fliptail_control.offline.reach import ReachSettings, reach_map, write_reach
+    from fliptail_sim.fliptail import FliptailParameters
+
+    model = FliptailParameters()
+    world = parse_world(a.world) if a.world else {}
+    kind = str(world.pop("model", a.model))
+    rate = in_range("--control-rate", a.control_rate, 10.0, 1e4, "Hz", ConfigError)
+    s = ReachSettings(tuple(a.kappa_range), tuple(a.alpha_range), tuple(a.grid), a.duration, 1.0 / rate, model=kind)
+    simulated = world_body({k: getattr(model, k) for k in model.FIELDS}, world)
+    with output.progress(total=1, desc="reach", unit="map") as bar:
+        rmap = reach_map(model, simulated, s)
+        bar.update(1)
+    doc = write_reach(Path(a.out), rmap)
+    output.emit(doc)
+    best = rmap.best
+    print(f"{doc['swimming']} of {doc['cells']} fixed designs swim in this world ({kind} body), "
+          f"{doc['left_the_envelope']} leave the envelope")
+    print("no design swims here" if best is None else
+          f"this world swims at most {best.speed:.4f} m/s: κ_eff {best.kappa_eff:.3g}, α {best.alpha:.3g} rad "
+          f"(designed for {best.v_design:.4f} m/s on the model)")
+    print("wrote " + ", ".join(doc["files"].values()))
+    return 0
+
+
 def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     """The parsers of study, robustness, each with its handler; ``parents`` carry the shared options."""
     q = sub.add_parser("study", parents=parents, help="Table II: designs for several α applied to the nonlinear body (μ_t = 0)")
@@ -87,3 +114,19 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                    help="run the chunks on this Dask distributed scheduler instead (pip install distributed)")
     q.add_argument("--no-floquet", action="store_true", help="skip the nominal case's Floquet multipliers")
     q.set_defaults(func=cmd_robustness)
+
+    q = sub.add_parser("reach", parents=parents, help="how fast a world swims: fixed designs over κ_eff × α, the best one")
+    q.add_argument("--world", default=None, metavar="SPEC",
+                   help="the world (key=value pairs or a YAML file, as fliptail up --world); default: the model itself")
+    q.add_argument("--model", choices=("bilinear", "nonlinear"), default="bilinear",
+                   help="the world's body (default bilinear; --world model=... says the same)")
+    q.add_argument("--out", default="reach-out", help="directory for reach.csv, reach.png, reach.json (default reach-out)")
+    q.add_argument("--grid", type=int, nargs=2, default=[10, 7], metavar=("NKAPPA", "NALPHA"),
+                   help="grid points over κ_eff and α (default 10 7)")
+    q.add_argument("--kappa-range", type=float, nargs=2, default=[1.0, 10.0], metavar=("LO", "HI"),
+                   help="κ_eff range of the designs (default 1 10)")
+    q.add_argument("--alpha-range", type=float, nargs=2, default=[0.6, 1.8], metavar=("LO", "HI"),
+                   help="amplitude range α of the designs, rad (default 0.6 1.8)")
+    q.add_argument("--duration", type=float, default=40.0, help="simulated seconds per design (default 40)")
+    q.add_argument("--control-rate", type=float, default=200.0, help="law sampling rate, Hz (default 200, as the graph)")
+    q.set_defaults(func=cmd_reach)
