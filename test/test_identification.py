@@ -88,3 +88,16 @@ def test_on_the_exact_body_the_residual_says_how_far_the_model_is():
     assert bilinear is not None and exact is not None
     assert exact.residual > 10 * bilinear.residual
     assert 0.5 < exact.values["m_o"] / MODEL.m_o < 2.0  # effective, but of the body's order
+
+
+def test_identified_from_recorded_samples_with_the_torque_a_state_carries():
+    """A recorded state carries the torque applied over the period before it: identify_samples takes the torque from
+    each instant on, as analyze hands it (the effort of the next state)."""
+    from fliptail_control.theory.identification import identify_samples
+
+    truth = world({"mu_n": 1.5})
+    tr = simulate(BilinearPlant(truth.model()), DESIGN.law(), random_initial_state(MODEL.n, 0), 30.0, 0.005, 0.005)
+    e = identify_samples(MODEL, tr.t, tr.theta, tr.dtheta, tr.v, tr.tau)
+    assert e is not None and _within(e, truth, 0.03, 0.003) == []
+    shifted = identify_samples(MODEL, tr.t[1:], tr.theta[1:], tr.dtheta[1:], tr.v[1:], tr.tau[:-1])  # one period off
+    assert shifted is not None and shifted.residual > 10 * e.residual

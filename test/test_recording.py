@@ -100,7 +100,7 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     from fliptail_sim.plant import random_initial_state
 
     bag = tmp_path / "run"
-    rep_up, _ = procs.run_up("--duration", "25", "--no-offline", "--record", str(bag))
+    rep_up, _ = procs.run_up("--duration", "25", "--no-offline", "--record", str(bag), "--identify")
     run = load_run(bag)
     # nothing lost (a re-sent initial state may be answered twice: count stamps)
     assert run.t.size == 5001 and run.tv.size == 5001 and np.unique(run.cmd_stamp).size == 5001
@@ -108,6 +108,18 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     d = design_amplitude(FliptailParameters(), 0.3)
     tr = simulate(BilinearPlant(d.model), d.law(), random_initial_state(5, 0), 25.0, 5e-3, 5e-3)
     np.testing.assert_array_equal(run.theta, tr.theta)  # the same numbers, bit for bit
+    # the world identified from the bag (issue 18, item 1): the run's world is the model, each parameter within 3 %
+    w = rep.world_identified
+    assert w is not None and w["windows"] >= 40, w
+    truth = FliptailParameters()
+    for k in ("m_o", "mu_n", "kappa"):
+        assert w["values"][k] == pytest.approx(getattr(truth, k), rel=0.03), (k, w)
+    assert abs(w["values"]["mu_t"] - truth.mu_t) <= 0.003, w
+    # and online, by the designer through the graph (up --identify): the same world, in its message and the report
+    online = rep_up["design"]["world_identified"]
+    assert isinstance(online, dict), online
+    for k in ("m_o", "mu_n", "kappa"):
+        assert online["values"][k] == pytest.approx(getattr(truth, k), rel=0.03), (k, online)
     # analyze averages over whole ripple cycles of the last 10 gait periods; independently: the upward crossings of v
     # through its mean over the last 12 periods (steady: the mean is constant), and the exact displacement of x_o
     # (integrated with v) between the 21st-last and the last crossing

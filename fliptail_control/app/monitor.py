@@ -20,6 +20,7 @@ from sensor_msgs.msg import JointState
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.app.config import ScenarioStep
 from fliptail_control.app.report import JointErrors
+from fliptail_control.app.up_plan import GraphUnreachable
 from fliptail_control.ros.graph_client import GraphClient
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
@@ -165,5 +166,5 @@ class Holds:
         if vals != self.sent:
             ok, why = mon.set_parameters(wire.SIMULATOR_NODE, vals, timeout=30.0)
             if not ok:
-                raise RuntimeError(f"could not set the simulator's {vals}: {why}")
+                raise GraphUnreachable(f"could not set the simulator's {vals}: {why}")
             self.sent = vals

@@ -13,7 +13,7 @@ from fliptail_control.analysis.steady_state import whole_cycle_mean, window_mean
 from fliptail_control.app.config import ScenarioStep, world_body
 from fliptail_control.offline.closed_loop import Trajectory, simulate
 from fliptail_control.policy.requests import DEFAULTS, SETTINGS, design_from_values, merge_request
-from fliptail_control.theory.describe import loop_text
+from fliptail_control.theory.describe import loop_text, world_text
 from fliptail_control.theory.design import Design
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop
 from fliptail_sim.fliptail import FliptailParameters
@@ -125,6 +125,9 @@ def report_lines(rep: UpReport, control_period: float) -> list[str]:
     loop = rep.get("speed_loop") or {}
     if loop.get("enabled"):
         lines.append("  " + loop_text(loop))
+    world_id = (rep.get("design") or {}).get("world_identified")
+    if world_id is not None:
+        lines.append("  " + world_text(world_id))
     errs = rep.get("joint_errors")
     if errs:
         lines.append("  joint amplitude error " + " ".join(f"{x:+.2f}" for x in errs["amplitude_error_pct"]) + " %, phase error "

@@ -126,7 +126,8 @@ class Run:
         children.start("designer", node_command(NODE_MODULES["designer"], designer_args))
         children.start("controller", node_command(NODE_MODULES["controller"],
                                                   [*common, "-p", f"wait_for_command_readers:={2 if record else 1}"]))
-        readers = 1  # the controller (this monitor reads the joints only for the final window)
+        readers = 1 + (1 if plan.options.identify else 0)  # the controller, the designer's identification (this monitor
+        # reads the joints only for the final window)
         if record:
             children.start("recorder", node_command(NODE_MODULES["recorder"], [
                 "-p", f"bag:={record}", "-p", "use_sim_time:=true", "-p", f"overwrite:={str(plan.options.overwrite).lower()}"]))

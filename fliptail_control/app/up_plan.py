@@ -61,6 +61,7 @@ class UpOptions:
     report: Path | None = None
     world: str | None = None  # key=value pairs or a YAML file: the simulated body, where it differs from the model
     speed_loop: bool = False
+    identify: bool = False  # the designer identifies the world online
     respawn: tuple[str, ...] = ()  # children restarted, with the same command line, when they die
 
 
@@ -142,6 +143,8 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
     sim.update(sim_over)
     lockstep = sim.get("mode", "lockstep") == "lockstep"
     designer_over: dict[str, Any] = {k: sim_over[k] for k in ("control_period",) if k in sim_over}  # it designs within
+    if options.identify:
+        designer_over["identify"] = True
     if options.speed_loop:  # on from t = 0; the barrier keeps lockstep redesigns at their instants (realtime has none)
         designer_over.update(speed_loop=True, redesign_barrier=lockstep)
     return Plan(options, params_file, settings, sim, sim_over, designer_over, scenario, float(duration), graph, lockstep,

@@ -14,7 +14,7 @@ from fliptail_control.commands.common import (
     client_domain,
     format_design,
 )
-from fliptail_control.theory.describe import loop_text
+from fliptail_control.theory.describe import loop_text, world_text
 from fliptail_sim.validation import ConfigError, positive
 
 
@@ -26,7 +26,7 @@ def cmd_up(a: argparse.Namespace) -> int:
         params=Path(a.params) if a.params else None, duration=a.duration, scenario=Path(a.scenario) if a.scenario else None,
         domain_id=a.domain_id, mode=a.mode, control_rate=a.control_rate, seed=a.seed, model=a.model, quiet=a.quiet,
         offline=not a.no_offline, json=a.json, record=Path(a.record) if a.record else None, overwrite=a.overwrite,
-        report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop,
+        report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop, identify=a.identify,
         respawn=tuple(x.strip() for x in a.respawn.split(",") if x.strip()),
     ))
 
@@ -120,6 +120,8 @@ def cmd_status(a: argparse.Namespace) -> int:
             loop = d.get("speed_loop") or {}
             if loop.get("enabled"):
                 print("  " + loop_text(loop))
+            if "world_identified" in d:
+                print("  " + world_text(d["world_identified"]))
         if d and st:
             from fliptail_control.app.report import world_differences
 
@@ -157,6 +159,8 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                    help="a simulated world apart from the model: key=value pairs (mu_n=0.75,mu_t=0.03) or a YAML file "
                         "(config/world_*.yaml); keys m_o, l_o, mu_n, mu_t, kappa, model")
     q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop from t = 0 (the designer moves v_cmd)")
+    q.add_argument("--identify", action="store_true",
+                   help="the designer identifies the world online (m_o, μ_n, μ_t, κ), shown in status and the report")
     q.add_argument("--respawn", default="", metavar="NODES",
                    help="restart these children, with the same command line, when they die (comma-separated: controller, "
                         "designer); without it a dead child stops the rest")

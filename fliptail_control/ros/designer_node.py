@@ -39,6 +39,7 @@ from fliptail_control.policy.requests import LOOP_SETTINGS, SETTINGS, decide, de
 from fliptail_control.policy.safety import steady_violation
 from fliptail_control.ros.controller_link import ControllerLink
 from fliptail_control.ros.settings import declare_body, declare_limits, declare_settings, settings_from_node
+from fliptail_control.ros.world_watch import WorldWatch
 from fliptail_control.theory.describe import design_text, loop_text
 from fliptail_control.theory.design import Design, design_from_gains
 from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains
@@ -53,7 +54,8 @@ CONTROLLER_DIAGNOSTICS = f"fliptail: {wire.CONTROLLER}"  # the controller's entr
 
 
 def design_message(design: Design, target_speed: float, loop: SpeedLoopState | None,
-                   foreign: dict[str, float] | None = None, key: bytes | None = None) -> DiagnosticStatus:
+                   foreign: dict[str, float] | None = None, key: bytes | None = None,
+                   world: dict[str, Any] | str | None = None) -> DiagnosticStatus:
     """The latched description: the design's summary, the user's target, v_cmd, the speed loop's state, and the gains in
     force on the controller when they are not this design (``foreign``, level WARN)."""
     s: dict[str, Any] = dict(design.summary())
@@ -66,6 +68,8 @@ def design_message(design: Design, target_speed: float, loop: SpeedLoopState | N
     if loop is not None and loop["saturated"] and not loop["on_target"]:
         st.level = DiagnosticStatus.WARN
     s["gains_in_force"] = foreign if foreign is not None else "this design"
+    if world is not None:
+        s["world_identified"] = world  # the online identification's estimate (identify: true)
     if foreign is not None:
         st.level = DiagnosticStatus.WARN
         st.message += f"; the controller runs other gains (v_o {foreign['v_o']:.4g} m/s, k_c {foreign['k_c']:.4g} N·m/rad)"
@@ -99,6 +103,10 @@ class DesignerNode(Node):
             description="speed loop: each redesign names the sim time of the next (the controller's gains_due_at), so a lockstep "
                         "run applies it at exactly that instant; off in realtime"))
         self.limits = declare_limits(self)
+        self.declare_parameter("identify", False, ParameterDescriptor(
+            description="identify the world online (m_o, μ_n, μ_t, κ of the bilinear model) from the joint states, head "
+                        "velocity and applied torques; the estimate goes out on ~/natural_oscillation and /diagnostics",
+            read_only=True))
         self.key = rc.run_key()
         self.model = self.body.model()
         self.design = design_from_values(self.body, settings_from_node(self))
@@ -113,6 +121,8 @@ class DesignerNode(Node):
         self.link = ControllerLink(self.context)
         self._adopting = False
         self._adopt_design_in_force(float(self.get_parameter("push_timeout").value))
+        self.world = WorldWatch(self, self.body) if bool(self.get_parameter("identify").value) else None
+        self.world_published = 0.0
         self.pub = self.create_publisher(DiagnosticStatus, "~/natural_oscillation", rc.LATCHED_QOS)
         self._follow: dict[str, Any] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -124,6 +134,7 @@ class DesignerNode(Node):
                                  wire.DIAGNOSTICS_QOS.profile())
         guard = self.containment.guard
         rc.wall_timer(self, 0.2, guard("controller watch", self._watch_controller))
+        rc.wall_timer(self, 5.0, guard("identified world", self._publish_world))
         self.refused = 0
         self._log_push, self._log_refusal = rc.Throttle(5.0), rc.Throttle(1.0)
         self.diagnostics = rc.Diagnostics(self, self._diagnose)
@@ -205,7 +216,14 @@ class DesignerNode(Node):
 
     def publish_design(self) -> None:
         """Publish the design in force on the latched ``~/natural_oscillation``."""
-        self.pub.publish(design_message(self.design, self.target, self.loop_state(), self.foreign, self.key))
+        world = self.world.summary() if self.world is not None else None
+        self.pub.publish(design_message(self.design, self.target, self.loop_state(), self.foreign, self.key, world))
+        self.world_published = self.world.updated if self.world is not None else 0.0
+
+    def _publish_world(self) -> None:
+        """A new estimate of the world goes out with the design in force (at most every 5 s)."""
+        if self.world is not None and self.world.updated > self.world_published:
+            self.publish_design()
 
     def _log_design(self, what: str) -> None:
         loop = "" if self.loop is None else f"; speed loop on (gain {self.loop.gain:g}, every {self.loop.update_periods} periods)"
@@ -346,6 +364,7 @@ class DesignerNode(Node):
                                      "period_s": d.oscillation.period, "strategy": d.strategy, "controller_up": self.controller_seen,
                                      "gains_in_force": self.foreign if self.foreign is not None else "this design",
                                      "speed_loop": loop if loop is not None else {"enabled": False}, "refused": self.refused,
+                                     "world_identified": self.world.summary() if self.world is not None else "off",
                                      **self.containment.counts}
         notes = []
         if self.foreign is not None:

@@ -27,6 +27,7 @@ from fliptail_control.analysis.steady_state import (
 )
 from fliptail_control.runs.errors import BagError
 from fliptail_sim import wire
+from fliptail_sim.validation import FliptailError
 
 JOINT_STATES, HEAD_VELOCITY, TORQUE_COMMAND, DESIGN, STATUS = (wire.JOINT_STATES, wire.HEAD_VELOCITY, wire.TORQUE_COMMAND,
                                                                  wire.DESIGN, wire.SIM_STATUS)
@@ -192,6 +193,32 @@ class SegmentReport:
     kappa_eff: float | None = None
     alpha: float | None = None
     speed_loop: bool = False
+    world_identified: dict | None = None  # the bilinear model that fits the segment's last 20 s (theory.identification)
+
+
+def identify_segment(run: RunData, t0: float, t1: float, design: dict | None) -> dict | None:
+    """The world identified from a segment's states, head velocities (matched by stamp) and applied torques: the
+    effort a state carries is the torque applied over the period before it, so the torque from t_k is the effort at
+    t_(k+1). None when the segment's data cannot support an estimate."""
+    from fliptail_control.theory.identification import identify_samples
+    from fliptail_sim.fliptail import FliptailParameters
+
+    body = (design or {}).get("body")
+    try:
+        geometry = FliptailParameters.from_mapping(body) if isinstance(body, dict) else FliptailParameters(n=run.n)
+    except (KeyError, TypeError, FliptailError):
+        return None
+    sel = np.nonzero((run.t >= t0) & (run.t <= t1))[0][:-1]  # each state with the next one's effort
+    if sel.size < 50 or geometry.n != run.n:
+        return None
+    j = np.searchsorted(run.tv, run.t[sel])
+    j = np.clip(j, 0, max(run.tv.size - 1, 0))
+    keep = np.abs(run.tv[j] - run.t[sel]) < 1e-9 if run.tv.size else np.zeros(sel.size, dtype=bool)
+    sel, j = sel[keep], j[keep]
+    if sel.size < 50:
+        return None
+    e = identify_samples(geometry, run.t[sel], run.theta[sel], run.dtheta[sel], run.v[j], run.tau[sel + 1])
+    return None if e is None else e.summary()
 
 
 def moving_average(t: np.ndarray, y: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
@@ -291,6 +318,7 @@ def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
             window_s=float(window),
             v_cmd=_number(d, "v_cmd", "v_o"), kappa_eff=_number(d, "kappa_eff"), alpha=_number(d, "alpha"),
             speed_loop=bool((d.get("speed_loop") or {}).get("enabled")) if d else False,
+            world_identified=identify_segment(run, t0, t1, d),
         ))
     return reports
 
@@ -319,6 +347,11 @@ def format_reports(reports: list[SegmentReport]) -> str:
                 else f"; wall clock (simulator) p50 {r.latency_wall_p50_ms:.3f} p99 {r.latency_wall_p99_ms:.3f} ms")
         lines.append(f"  latency   command behind its state, bag time p50 {r.latency_bag_p50_ms:.3f}"
                      f" p99 {r.latency_bag_p99_ms:.3f} ms{wall}")
+        w = r.world_identified
+        if w is not None:
+            vals, std = w["values"], w["std"]
+            lines.append("  world     identified " + ", ".join(f"{k} {vals[k]:.4g} ± {std[k]:.2g}" for k in vals)
+                         + f"   (fit residual {100 * w['residual']:.2g} %)")
     return "\n".join(lines)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["design_text", "loop_text"]
+__all__ = ["design_text", "loop_text", "world_text"]
 
 
 def design_text(summary: Mapping[str, Any], target: float) -> str:
@@ -20,3 +20,12 @@ def loop_text(state: Mapping[str, Any]) -> str:
     return (f"speed loop: target {state['target_speed']:.4f} m/s, v_cmd {state['v_cmd']:.4f} m/s at κ_eff "
             f"{state['kappa_eff']:.3g}, α {state['alpha']:.3f} rad ({state['knob']} knob) after {state['updates']} updates; "
             f"{state['message']}")
+
+
+def world_text(estimate: Mapping[str, Any] | str) -> str:
+    """The identified world in one line: each parameter with its standard error, and the fit residual."""
+    if isinstance(estimate, str):
+        return f"world identified: {estimate}"
+    vals, std = estimate["values"], estimate["std"]
+    return ("world identified: " + ", ".join(f"{k} {vals[k]:.4g} ± {std[k]:.2g}" for k in vals)
+            + f" (fit residual {100 * estimate['residual']:.2g} %, {estimate['windows']} windows)")

@@ -37,7 +37,7 @@ import numpy as np
 from fliptail_sim.fliptail import STIFFNESS_PER_KAPPA, FliptailParameters, chain_matrices
 from fliptail_sim.validation import ConfigError, FloatArray, in_range, integer
 
-__all__ = ["PARAMETERS", "WorldEstimate", "WorldEstimator"]
+__all__ = ["PARAMETERS", "WorldEstimate", "WorldEstimator", "identify_samples"]
 
 #: The identified parameters, in the order of the regression.
 PARAMETERS: tuple[str, ...] = ("m_o", "mu_n", "mu_t", "kappa")
@@ -163,3 +163,15 @@ class WorldEstimator:
         std = {k: math.sqrt(max(0.0, float(cov[i, i]))) for i, k in enumerate(PARAMETERS)}
         residual = math.sqrt(float(r @ r) / max(1e-300, float(b @ b)))
         return WorldEstimate(values, std, residual, excitation, len(self._rows))
+
+
+def identify_samples(geometry: FliptailParameters, t: FloatArray, theta: FloatArray, dtheta: FloatArray, v: FloatArray,
+                     tau: FloatArray, seconds: float = 20.0) -> WorldEstimate | None:
+    """The world identified from recorded samples at the control instants (the last ``seconds`` of them): ``tau[k]``
+    is the torque applied from t[k] to t[k+1]."""
+    est = WorldEstimator(geometry, horizon=max(seconds, 1e-3))
+    t = np.asarray(t, dtype=float)
+    for k in np.nonzero(t >= t[-1] - seconds - 1e-9)[0]:
+        est.observe(float(t[k]), theta[k], dtheta[k], float(v[k]), tau[k])
+    return est.estimate()
+

@@ -11,10 +11,12 @@ node turns messages into its calls and its states into messages.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -40,6 +42,27 @@ WATCHDOG_PERIOD = 0.05
 
 #: Wall seconds after which a hold is reported (WARN), at most half of ``hold_timeout``.
 HOLD_WARN_AFTER = 5.0
+
+class SensorNoise:
+    """White noise on what the simulator publishes (θ, θ', v), seeded: the plant itself stays exact."""
+
+    def __init__(self, sigma: tuple[float, float, float], seed: int) -> None:
+        self.sigma = sigma
+        self.rng = np.random.default_rng(seed)
+
+    @classmethod
+    def from_parameters(cls, sigma: list[float], seed: int) -> SensorNoise | None:
+        """The noise ``sensor_noise`` asks for (None for none); a value that is not three σ ≥ 0 is refused."""
+        if len(sigma) != 3 or not all(math.isfinite(s) and s >= 0.0 for s in sigma):
+            raise ConfigError(f"sensor_noise must be three finite σ ≥ 0 (θ rad, θ' rad/s, v m/s), got {sigma}")
+        return None if not any(sigma) else cls((float(sigma[0]), float(sigma[1]), float(sigma[2])), seed)
+
+    def measure(self, th: FloatArray, dth: FloatArray, v: float) -> tuple[FloatArray, FloatArray, float]:
+        """The noisy readings of one state."""
+        s = self.sigma
+        return (th + self.rng.normal(0.0, s[0], th.shape), dth + self.rng.normal(0.0, s[1], dth.shape),
+                v + float(self.rng.normal(0.0, s[2])))
+
 
 def declare_parameters(node: Node) -> None:
     """Declare the simulator's own parameters (the body's are :func:`~fliptail_sim.ros.parameters.declare_body`'s)."""
@@ -75,6 +98,10 @@ def declare_parameters(node: Node) -> None:
     node.declare_parameter("theta_max", d.theta_max, rc.float_range(0.1, 100.0, "envelope: largest |θ_i|, rad", ro))
     node.declare_parameter("dtheta_max", d.dtheta_max, rc.float_range(0.1, 1e5, "envelope: largest |θ'_i|, rad/s", ro))
     node.declare_parameter("speed_max", d.speed_max, rc.float_range(0.01, 1e3, "envelope: largest |v|, m/s", ro))
+    node.declare_parameter("sensor_noise", [0.0, 0.0, 0.0], ParameterDescriptor(
+        description="σ of the white noise on the published θ (rad), θ' (rad/s) and v (m/s): a robot's sensors (the plant "
+                    "and the applied τ stay exact); 0 = none", read_only=ro))
+    node.declare_parameter("sensor_noise_seed", 0, rc.int_range(0, 2**31 - 1, "seed of the sensor noise", ro))
 
 
 def initial_state(node: Node, n: int) -> FloatArray:
@@ -119,6 +146,7 @@ class SimulatorNode(Node):
         self.stepper = Stepper(plant, initial_state(self, self.n), config, self._publish_state,
                                average_window=float(gp("average_window").value))
         self.stepper.hold_at = float(gp("hold_at").value)
+        self.noise = SensorNoise.from_parameters(list(gp("sensor_noise").value), int(gp("sensor_noise_seed").value))
         self.clock_period_ns = round(float(gp("clock_period").value) * 1e9)
         self.next_clock_ns = 0
         self.marker_period_ns = round(float(gp("marker_period").value) * 1e9)
@@ -198,13 +226,16 @@ class SimulatorNode(Node):
         vel = TwistStamped()
         vel.header.stamp = stamp
         vel.header.frame_id = wire.WORLD_FRAME
-        vel.twist.linear.x = float(speed(x, n))
+        th, dth, v = theta(x, n), dtheta(x, n), float(speed(x, n))
+        if self.noise is not None:
+            th, dth, v = self.noise.measure(th, dth, v)
+        vel.twist.linear.x = v
         self.pub_vel.publish(vel)
         js = JointState()
         js.header.stamp = stamp
         js.name = self.names
-        js.position = theta(x, n).tolist()
-        js.velocity = dtheta(x, n).tolist()
+        js.position = th.tolist()
+        js.velocity = dth.tolist()
         js.effort = st.tau.tolist()
         self.pub_state.publish(js)
 

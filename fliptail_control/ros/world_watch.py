@@ -1,0 +1,70 @@
+"""The designer's view of the world it swims in: the joint states and head velocity, paired by stamp, fed to the
+online identification (:class:`~fliptail_control.theory.identification.WorldEstimator`).
+
+The designer runs it (not a fourth node): it is the node that will design for the world as identified, the estimate
+goes out with its design, and the estimator costs a few tens of µs a state, which a process of its own would spend
+again on discovery and a second copy of the streams.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import TwistStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from fliptail_control.policy.pairing import Pairing
+from fliptail_control.theory.identification import WorldEstimate, WorldEstimator
+from fliptail_sim import wire
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.ros import plumbing as rc
+
+__all__ = ["WorldWatch"]
+
+#: Wall seconds between estimates (a least-squares solve over the horizon each time).
+ESTIMATE_PERIOD = 1.0
+
+
+class WorldWatch:
+    """Subscribes the node to the state streams and keeps the world's latest estimate (``estimate``)."""
+
+    def __init__(self, node: Node, geometry: FliptailParameters, horizon: float = 20.0) -> None:
+        self.estimator = WorldEstimator(geometry, horizon=horizon)
+        self.estimate: WorldEstimate | None = None
+        self.updated = 0.0  # wall time of the last estimate
+        self._last: tuple[int, JointState, float] | None = None  # the previous paired state: its torque is the next's
+        self.pairing: Pairing[JointState] = Pairing(self._paired, wait_timeout=1.0)
+        guard = node.containment.guard  # type: ignore[attr-defined]
+        rc.subscription(node, JointState, wire.JOINT_STATES, guard("identification: joint state", self._on_state),
+                        rc.STREAM_QOS)
+        rc.subscription(node, TwistStamped, wire.HEAD_VELOCITY, guard("identification: head velocity", self._on_velocity),
+                        rc.STREAM_QOS)
+
+    def _on_state(self, msg: JointState) -> None:
+        self.pairing.on_state(wire.ns_from_stamp(msg.header.stamp), msg)
+
+    def _on_velocity(self, msg: TwistStamped) -> None:
+        self.pairing.on_velocity(wire.ns_from_stamp(msg.header.stamp), msg.twist.linear.x)
+
+    def _paired(self, msg: JointState, v: float) -> None:
+        """A state with its head velocity: the previous one goes to the estimator with this state's effort (the torque
+        applied over the period between them)."""
+        ns = wire.ns_from_stamp(msg.header.stamp)
+        last = self._last
+        if last is not None and ns > last[0] and len(msg.effort) == len(last[1].position):
+            prev = last[1]
+            self.estimator.observe(wire.seconds(last[0]), np.asarray(prev.position), np.asarray(prev.velocity), last[2],
+                                   np.asarray(msg.effort))
+        if last is None or ns > last[0]:
+            self._last = (ns, msg, v)
+        now = time.monotonic()
+        if now - self.updated >= ESTIMATE_PERIOD:
+            self.updated = now
+            self.estimate = self.estimator.estimate()
+
+    def summary(self) -> dict[str, Any] | str:
+        """The estimate for the designer's message and diagnostics, or why there is none yet."""
+        return self.estimate.summary() if self.estimate is not None else "not yet: too few or too little excited data"
