@@ -139,6 +139,7 @@ def test_plots_from_a_bag(tmp_path):
         assert img.shape[0] > 200 and img.shape[1] > 400 and img.std() > 5  # not blank
     ax = made["fig5"]["axes"][0]
     assert ax["xlabel"] == "time [s]" and ax["ylabel"] == "head speed v [m/s]"
+    assert ax["covered_points"] == 0  # Fig. 5's legend sits beside the axes (issue 21, item 6): it hides no speed
     assert made["fig4"]["axes"][0]["ylabel"] == "joint angle θ_i [deg]"
     assert made["fig4"]["axes"][0]["covered_points"] == 0  # the legend hides none of the joint angles (θ_5's trough)
     assert len(made["fig3"]["axes"]) == 4

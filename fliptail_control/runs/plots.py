@@ -43,7 +43,7 @@ def fig5_speed(runs: list[tuple[str, RunData, list[SegmentReport]]], path: Path)
         ax.set_ylabel("head speed v [m/s]")
         ax.set_title(f"Fig. 5: {label}")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # beside: it hides no data
     return save(fig, path)
 
 
