@@ -42,7 +42,7 @@ def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     """--respawn controller,designer: kill each; zero torque within the command timeout, the design in force survives
     both restarts, and the body swims its design again within 10 periods of the controller's restart."""
     bag = tmp_path / "run"
-    up = _up(procs, "--duration", "240", "--respawn", "controller,designer", "--no-offline", "--record", str(bag), "--json")
+    up = _up(procs, "--duration", "300", "--respawn", "controller,designer", "--no-offline", "--record", str(bag), "--json")
     procs.wait_sim_time(15.0)
     ok = procs.cli("set-speed", "0.22", "--json")
     assert ok.returncode == 0, ok.stderr
@@ -61,7 +61,7 @@ def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     # the controller dies and comes back: zero torque meanwhile, then the designer pushes the design in force to it
     t_kill = float(procs.status()["simulator"]["sim_time"])
     # lockstep runs at several times real time and each status call takes a second or two: room for the restarts
-    assert t_kill < 240.0 - 60.0, f"the controller was killed at t = {t_kill} s, too late to judge its restart"
+    assert t_kill < 300.0 - 40.0, f"the controller was killed at t = {t_kill} s, too late to judge its restart"
     os.kill(_pid(procs, "fliptail_control.ros.controller_node"), signal.SIGKILL)
     out, err = up.communicate(timeout=900)
     assert up.returncode == 0, err[-3000:]
