@@ -69,8 +69,9 @@ def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     assert rep["target_speed"] == pytest.approx(0.22)
     waited = [float(x) for x in re.findall(r"no torque command for ([0-9.]+) s: applying zero torque", err)]
     # command_timeout 0.5 s, checked every 50 ms: on a quiet machine 0.50 s; the bound only catches a broken watchdog
-    # (a loaded 2-core machine has shown 0.61 s; the stepping unit tests check the rule itself without a clock)
-    assert waited and waited[-1] <= 1.0, waited
+    # (a loaded 2-core machine has shown 0.61 s, and 1.01 s in a fresh-clone CI run while the respawned controller's
+    # interpreter started beside five busy processes; the stepping unit tests check the rule itself without a clock)
+    assert waited and waited[-1] <= 2.0, waited
     back = re.findall(r"torque commands are back at t = ([0-9.]+) s after ([0-9.]+) s of zero torque", err)
     assert back, err[-3000:]
     t_back = float(back[-1][0])
