@@ -36,6 +36,12 @@ def pyplot() -> Any:
     return plt
 
 
+def cell_edges(lo: float, hi: float, count: int) -> tuple[float, float]:
+    """The outer edges of ``count`` heatmap cells centred on the grid points from ``lo`` to ``hi``."""
+    half = 0.5 * (hi - lo) / (count - 1) if count > 1 else 0.05 * max(abs(lo), 1e-3)
+    return lo - half, hi + half
+
+
 def new_figure(rows: int = 1, cols: int = 1, **kwargs: Any) -> tuple[Any, Any]:
     """``plt.subplots(rows, cols, squeeze=False, ...)``: the figure and a 2-D array of axes."""
     return pyplot().subplots(rows, cols, squeeze=False, **kwargs)

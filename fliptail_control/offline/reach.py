@@ -118,7 +118,7 @@ def heatmap(path: Path, rmap: ReachMap) -> FigureInfo:
     the envelope."""
     import matplotlib
 
-    from fliptail_control.analysis.figures import new_figure, save
+    from fliptail_control.analysis.figures import cell_edges, new_figure, save
 
     s = rmap.settings
     nk, na = s.grid
@@ -127,12 +127,8 @@ def heatmap(path: Path, rmap: ReachMap) -> FigureInfo:
     fig, axes = new_figure(1, 1, figsize=(6.4, 4.6))
     ax = axes[0, 0]
 
-    def edges(lo: float, hi: float, count: int) -> tuple[float, float]:
-        half = 0.5 * (hi - lo) / (count - 1) if count > 1 else 0.05 * max(abs(lo), 1e-3)
-        return lo - half, hi + half
-
     im = ax.imshow(np.ma.masked_invalid(z).T, origin="lower", aspect="auto", cmap=cmap,
-                   extent=(*edges(*s.kappa_range, nk), *edges(*s.alpha_range, na)))
+                   extent=(*cell_edges(*s.kappa_range, nk), *cell_edges(*s.alpha_range, na)))
     fig.colorbar(im, ax=ax, label="steady speed, m/s")
     left = [(c.kappa_eff, c.alpha) for c in rmap.cells if c.diverged_at_s is not None]
     if left:

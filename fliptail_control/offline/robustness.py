@@ -263,7 +263,7 @@ def heatmap(path: Path, rows: Sequence[dict[str, Any]], s: MapSettings) -> Figur
     did not entrain is marked with a ○ on its colour."""
     import matplotlib
 
-    from fliptail_control.analysis.figures import new_figure, save  # matplotlib only where a figure is drawn
+    from fliptail_control.analysis.figures import cell_edges, new_figure, save  # matplotlib only where a figure is drawn
 
     r = {**DEFAULT_RANGES, **s.ranges}
     nx, ny = s.grid
@@ -283,15 +283,11 @@ def heatmap(path: Path, rows: Sequence[dict[str, Any]], s: MapSettings) -> Figur
         grids[loop_on], marks[loop_on] = z, (diverged, drifting)
     finite = np.concatenate([g[np.isfinite(g)] for g in grids.values()])
     lim = float(np.max(np.abs(finite))) if finite.size else 1.0
-    def edges(lo: float, hi: float, count: int) -> tuple[float, float]:  # cells centred on the grid points
-        half = 0.5 * (hi - lo) / (count - 1) if count > 1 else 0.05 * max(abs(lo), 1e-3)
-        return lo - half, hi + half
-
     cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="0.25")
     fig, axes = new_figure(1, 2, figsize=(11, 4.4))
     for ax, loop_on in zip(axes[0], (False, True), strict=True):
         im = ax.imshow(grids[loop_on].T, origin="lower", aspect="auto", cmap=cmap, vmin=-lim, vmax=lim,
-                       extent=(*edges(*r["mu_n"], nx), *edges(*r["kappa"], ny)))
+                       extent=(*cell_edges(*r["mu_n"], nx), *cell_edges(*r["kappa"], ny)))
         diverged, drifting = marks[loop_on]
         if diverged:
             ax.plot(*zip(*diverged, strict=True), "x", color="white", markersize=9, linestyle="none",
