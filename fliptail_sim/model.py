@@ -129,6 +129,14 @@ class LocomotorModel:
             allowed when C is positive definite, as (e) only asks ξ(θ) > 0 for θ ≠ 0.
         """
         v_o = finite("v_o", v_o, "m/s", ModelError)
+        if not self.__dict__.get("_static_ok", False):
+            self._check_static()
+            object.__setattr__(self, "_static_ok", True)  # J and C do not depend on v_o: checked once per model
+        return spectrum(self.M(v_o), v_o)
+
+    def _check_static(self) -> None:
+        """Assumption 2.1 (a) and (e): J symmetric positive definite, ξ(θ) = c + θᵀCθ positive (see
+        :meth:`check_assumption`)."""
         J = self.J
         if not np.allclose(J, J.T, rtol=1e-12, atol=1e-15 * np.abs(J).max()):
             raise AssumptionViolation("a", "J is not symmetric")
@@ -146,7 +154,6 @@ class LocomotorModel:
             raise AssumptionViolation("e", f"C is not positive definite (smallest eigenvalue {c_min:.3g}), so ξ(θ) is not positive")
         if self.c == 0.0 and c_min <= 1e-14 * max(np.abs(C).max(), 1e-300):
             raise AssumptionViolation("e", "with c = 0, C must be positive definite for ξ(θ) > 0")
-        return spectrum(self.M(v_o), v_o)
 
 
 def spectrum(M: FloatArray, v_o: float) -> EigenData:

@@ -97,7 +97,8 @@ def test_compiled_loop_is_the_python_loop_bit_for_bit(body, body_kind):
     update, a progress tick); its Python loop calls law.torque and plant.advance once per period. Both must give the
     same numbers to the last bit, with every event kind in one run and chunk edges off the progress grid."""
     from fliptail_control.theory.design import design_amplitude
-    from fliptail_control.theory.speed_loop import SpeedLoop, design_path
+    from fliptail_control.theory.design_path import design_path
+    from fliptail_control.theory.speed_loop import SpeedLoop
     from fliptail_sim import FliptailParameters
     from fliptail_sim.nonlinear import NonlinearFliptail
 

@@ -19,7 +19,8 @@ from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.closed_loop import Trajectory, simulate
 from fliptail_control.offline.robustness import MapSettings, entrained, make_cases
 from fliptail_control.theory.design import design_amplitude
-from fliptail_control.theory.speed_loop import SpeedLoop, design_path
+from fliptail_control.theory.design_path import design_path
+from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim import BilinearPlant, FliptailParameters
 from fliptail_sim.plant import random_initial_state
 from fliptail_sim.stepping import Envelope

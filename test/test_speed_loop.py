@@ -16,7 +16,8 @@ import pytest
 from fliptail_control.analysis.steady_state import overshoot_pct, settle_time, whole_cycle_mean, window_mean
 from fliptail_control.offline.closed_loop import simulate
 from fliptail_control.theory.design import design_amplitude, design_at_stiffness
-from fliptail_control.theory.speed_loop import DesignPath, SpeedLoop, design_path
+from fliptail_control.theory.design_path import DesignPath, design_path
+from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_sim import BilinearPlant, FliptailParameters
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import make_state, random_initial_state
