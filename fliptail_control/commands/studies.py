@@ -42,7 +42,7 @@ def cmd_robustness(a: argparse.Namespace) -> int:
     ranges = {name: tuple(getattr(a, name)) for name in ("mu_n", "mu_t", "kappa", "m_o")}
     s = MapSettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
                       samples=a.samples, seed=a.seed, ranges=ranges, tolerance=a.tolerance, chunk=a.chunk, model=a.model,
-                      alpha_max=a.alpha_max)
+                      alpha_max=a.alpha_max, identify=a.identify)
     doc = robustness(Path(a.out), s, a.scheduler, a.workers, floquet=not a.no_floquet)
     output.emit(doc)
     print(Path(a.out, "report.md").read_text())
@@ -108,6 +108,8 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                    help="the worlds' body: the bilinear model (1)-(2) or the exact nonlinear fliptail (default bilinear)")
     q.add_argument("--alpha-max", type=float, default=3.0,
                    help="largest amplitude α (rad) the speed loop may command, as the designer's alpha_max (default 3)")
+    q.add_argument("--identify", action="store_true",
+                   help="the speed loop identifies each world online and designs for it once the estimate allows")
     q.add_argument("--chunk", type=int, default=20, help="cases per task handed to the executor (default 20)")
     q.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
     q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",

@@ -225,6 +225,9 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
             if out[b] != RUNNING:
                 stopped[b] = int(out[b])
                 continue
+            loop = loops[b]
+            if loop is not None:  # the estimator's samples at..k1 − 1 (τ applied from each on), before the update at k1
+                loop.sample_block(ts[at[b]:k1[b]], states[b, at[b]:k1[b]], taus[b, at[b]:k1[b]])
             for k in range(int(at[b]) + 1, int(k1[b]) + (1 if k1[b] < steps else 0)):  # the samples run through
                 observe(b, k)
             at[b] = k1[b]
@@ -274,6 +277,8 @@ def _batch_shape(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], states
     if steps < 1:
         raise ConfigError(f"duration {duration:g} s is shorter than one control period ({control_period:g} s)")
     every = integer("record_every", record_every, 1, steps, ConfigError)
+    if every > 1 and any(loop is not None and loop.estimator is not None for loop in loops):
+        raise ConfigError("a speed loop that identifies the world needs every control instant: record_every must be 1")
     if steps % every:
         raise ConfigError(f"record_every = {every} does not divide the {steps} control periods of the run: choose a "
                           f"divisor, or a duration that is a whole number of {every} control periods")
@@ -319,12 +324,12 @@ def compiled(plant: Plant, laws: Sequence[EntrainmentLaw | None]) -> bool:
 def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArray, control_period: float, plant_step: float,
                 envelope: Envelope, speed_loop: SpeedLoop | None = None,
                 schedule: Sequence[tuple[float, EntrainmentLaw]] = (), targets: Sequence[tuple[float, float]] = (),
-                progress: Any = None) -> Trajectory:
+                progress: Any = None, worlds: Sequence[tuple[float, Plant]] = ()) -> Trajectory:
     """The sampled loop of :func:`~fliptail_control.offline.closed_loop.simulate` on the compiled kernel (the caller
     has validated the arguments; ``schedule`` and ``targets`` sorted by time, ``ts`` the control instants).
 
-    The kernel runs from one event to the next: a scheduled law, a target change, an update of the speed loop, a
-    progress tick. At each event instant t_k the order is simulate's: the laws due, the targets due, the loop's
+    The kernel runs from one event to the next: a scheduled law, a target change, a change of world, an update of
+    the speed loop, a progress tick. At each event instant t_k the order is simulate's: the laws due, the targets due, the loop's
     sample of v(t_k), then τ_k. The loop's samples between two of its updates only accumulate, so they are given to
     it after the kernel has run through them."""
     steps = ts.size - 1
@@ -339,12 +344,15 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
     env_arr = envelope.as_array()
     gains = list(_law_arrays(law))
     laws = [(instant_at(ts, t), g) for t, g in schedule]
+    changes = [(instant_at(ts, t), p) for t, p in worlds]
     due_targets = [(instant_at(ts, t), v) for t, v in targets] if speed_loop is not None else []
     events: list[LoopEvent] = []
     k = 0
     while k < steps:
         while laws and laws[0][0] <= k:
             gains = list(_law_arrays(laws.pop(0)[1]))
+        while changes and changes[0][0] <= k:
+            body = tuple(a[0] for a in _plant_arrays([changes.pop(0)[1]], n))
         if speed_loop is not None:
             due: list[float] = []
             while due_targets and due_targets[0][0] <= k:
@@ -353,7 +361,7 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
             if changed is not None:
                 gains = list(_law_arrays(changed.law()))
         k1 = min(steps, (k // 1000 + 1) * 1000)
-        for pending in (laws, due_targets):
+        for pending in (laws, due_targets, changes):
             if pending:
                 k1 = min(k1, pending[0][0])
         if speed_loop is not None and not math.isnan(speed_loop.next_update):
@@ -363,6 +371,7 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
         if bad != RUNNING:
             raise DivergenceError(f"at t = {ts[bad]:.4f} s {envelope.violation(states[bad], n)}")
         if speed_loop is not None:
+            speed_loop.sample_block(ts[k:k1], states[k:k1], taus[k:k1])  # the estimator's (τ applied from each on)
             for j in range(k + 1, k1):
                 if speed_loop.observe(float(ts[j]), float(speed(states[j], n))) is not None:
                     raise AssertionError(f"the speed loop moved the design at t = {ts[j]} s, before its update at "

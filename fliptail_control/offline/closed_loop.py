@@ -41,6 +41,7 @@ def simulate(
     envelope: Envelope | None = None,
     progress: Callable[[float], None] | None = None,
     reference: bool = False,
+    worlds: list[tuple[float, Plant]] | None = None,
 ) -> Trajectory:
     """Run the closed loop for ``duration`` seconds.
 
@@ -60,6 +61,10 @@ def simulate(
     as the simulator node stops its run.
 
     ``progress`` (sampled loops) hears the simulated time about every 1,000 control periods and at the end.
+
+    ``worlds`` (sampled loops) holds (time, plant) pairs: from the first control instant at or after that time on,
+    the state is advanced in that plant (a world that changes during the run, as the simulator node's world
+    parameters set at runtime; :func:`~fliptail_sim.worlds.changed_world`). Its joints must be the first plant's.
 
     A sampled loop of law (12) on the bilinear or the exact body runs on the compiled kernel of
     :mod:`~fliptail_control.offline.batch` (``benchmarks/bench_batch.py`` measures it against the Python loop); it
@@ -87,19 +92,23 @@ def simulate(
         raise ConfigError(f"initial state must have 2n+2 = {state_size(n)} entries, got {x.shape}")
     pending = sorted(schedule or [], key=lambda p: p[0])
     pending_targets = sorted(targets or [], key=lambda p: p[0])
+    pending_worlds = sorted(worlds or [], key=lambda p: p[0])
+    if any(p.n != n for _, p in pending_worlds):
+        raise ConfigError(f"every world of the schedule must have the first one's n = {n} joints")
     ts = control_instants(control_period, steps)
-    if not reference and compiled(plant, [law, *(g for _, g in pending)]):
+    if not reference and all(compiled(p, [law, *(g for _, g in pending)]) for p in (plant, *(q for _, q in pending_worlds))):
         assert law is not None
         return run_sampled(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
-                           progress)
+                           progress, pending_worlds)
     return _simulate_python(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
-                            progress)
+                            progress, pending_worlds)
 
 
 def _simulate_python(plant: Plant, law: EntrainmentLaw | None, x: FloatArray, ts: FloatArray, control_period: float,
                      plant_step: float, envelope: Envelope, speed_loop: SpeedLoop | None,
                      pending: list[tuple[float, EntrainmentLaw]], pending_targets: list[tuple[float, float]],
-                     progress: Callable[[float], None] | None) -> Trajectory:
+                     progress: Callable[[float], None] | None,
+                     pending_worlds: list[tuple[float, Plant]] | None = None) -> Trajectory:
     """The sampled loop one control period at a time in Python (:func:`~fliptail_control.theory.law.sampled_step`):
     the reference the compiled loop is held to, and the loop of plants and laws the kernel does not know."""
     n = plant.n
@@ -111,6 +120,8 @@ def _simulate_python(plant: Plant, law: EntrainmentLaw | None, x: FloatArray, ts
         t = float(ts[k])
         while pending and pending[0][0] <= t + 1e-12:
             law = pending.pop(0)[1]
+        while pending_worlds and pending_worlds[0][0] <= t + 1e-12:
+            plant = pending_worlds.pop(0)[1]
         states[k] = x
         if k == steps:
             break
@@ -122,6 +133,8 @@ def _simulate_python(plant: Plant, law: EntrainmentLaw | None, x: FloatArray, ts
             if changed is not None:
                 law = changed.law()
         taus[k], x = sampled_step(plant, law, x, control_period, plant_step)
+        if speed_loop is not None:
+            speed_loop.sample(t, states[k], taus[k])
         if not envelope.inside(x, n):
             raise DivergenceError(f"at t = {ts[k + 1]:.4f} s {envelope.violation(x, n)}")
         if progress is not None and k % 1000 == 999:

@@ -35,8 +35,10 @@ from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_m
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.closed_loop import Trajectory
 from fliptail_control.theory.design import Design, design_amplitude
+from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.mismatch import world_mode
 from fliptail_control.theory.speed_loop import SpeedLoop
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.plant import random_initial_state
@@ -65,6 +67,7 @@ class MapSettings:
     chunk: int = 20
     model: str = "bilinear"  # the worlds' body: "bilinear" (1)-(2) or "nonlinear" (the exact fliptail)
     alpha_max: float = 3.0  # the largest amplitude the speed loop may command (the designer's alpha_max)
+    identify: bool = False  # the loop identifies the world and designs for it (theory/world_design.py)
 
     def __post_init__(self) -> None:
         in_range("target speed", self.target_speed, 0.0, 10.0, "m/s", ConfigError, lo_open=True)
@@ -195,7 +198,9 @@ def run_chunk(cases: Sequence[Case], s: MapSettings) -> list[dict[str, Any]]:
             plants.append(plant)
             laws.append(d.law())
             x0s.append(x0)
-            loops.append(SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max) if loop_on else None)
+            estimator = WorldEstimator(nominal_body, horizon=IDENTIFY_HORIZON) if loop_on and s.identify else None
+            loops.append(SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max, estimator=estimator)
+                         if loop_on else None)
     res = simulate_batch(plants, laws, x0s, s.duration, s.control_period, s.control_period, loops)
     rows = []
     for k, case in enumerate(cases):
@@ -207,6 +212,11 @@ def run_chunk(cases: Sequence[Case], s: MapSettings) -> list[dict[str, Any]]:
                    **{f"{name}_factor": case.factors[name] for name in FACTORS}}
             row.update(_measure(res.trajectories[b], res.diverged_at[b], final, d, worlds[k], s))
             row["v_cmd"] = final.oscillation.v_o
+            state = loop.state() if loop is not None else None
+            row["loop_mode"] = state["mode"] if state is not None else ""
+            row["out_of_reach"] = bool(state is not None and state["saturated"] == "high" and not state["on_target"])
+            row["reachable_speed"] = state["reachable_speed"] if state is not None else None
+            row["designed_for"] = state["designed_for"] if state is not None else ""
             rows.append(row)
     return rows
 

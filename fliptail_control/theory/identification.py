@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from itertools import pairwise
 
 import numpy as np
 
@@ -86,56 +85,83 @@ class WorldEstimator:
         self._K1 = STIFFNESS_PER_KAPPA * (B @ B.T)
         self._Fe = np.diag(F @ np.ones(self.n))
         self._S = (self.l_o / self.n) * self._Fe
-        self._samples: list[tuple[float, FloatArray, FloatArray, float, FloatArray]] = []
+        self._pending: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []  # sample blocks
+        self._pending_count = 0
         self._rows: deque[tuple[float, FloatArray, FloatArray]] = deque()  # (t_end, Φ rows, y rows) per window
 
     def observe(self, t: float, theta: FloatArray, dtheta: FloatArray, v: float, tau: FloatArray) -> None:
-        """One sample at a control instant; a window is closed every ``window`` periods."""
-        self._samples.append((float(t), np.asarray(theta, dtype=float), np.asarray(dtheta, dtype=float), float(v),
-                              np.asarray(tau, dtype=float)))
-        if len(self._samples) == self.window + 1:
-            phi, y = self._window_rows(self._samples)
-            self._rows.append((float(t), phi, y))
-            self._samples = self._samples[-1:]  # the window's last sample opens the next
-            while self._rows and self._rows[0][0] < float(t) - self.horizon:
-                self._rows.popleft()
+        """One sample at a control instant (τ: the torque applied from t on); every ``window`` periods close a
+        window, processed (vectorised) when the estimate is asked for."""
+        self.observe_block(np.array([t], dtype=float), np.asarray(theta, dtype=float)[None],
+                           np.asarray(dtheta, dtype=float)[None], np.array([v], dtype=float),
+                           np.asarray(tau, dtype=float)[None])
 
-    def _integrands(self, th: FloatArray, dth: FloatArray, v: float) -> tuple[FloatArray, FloatArray]:
-        """The non-derivative terms at one instant: (n x 3) for μ_n, μ_t, κ of the joint rows; (2,) of the head row."""
-        lo, F = self.l_o, self._F
-        vF = lo * v * (F @ th)
-        joint = np.column_stack((lo * lo * (self._G @ dth) + vF, -vF, self._K1 @ th))
-        dFt = lo * float(dth @ (F @ th))
-        head = np.array([float(th @ th) * v + dFt, self.n * v - dFt + lo * float(dth @ (self._Fe @ th))])
+    def observe_block(self, t: FloatArray, theta: FloatArray, dtheta: FloatArray, v: FloatArray, tau: FloatArray) -> None:
+        """K samples at once, in time order (arrays of K, K x n): what K calls of :meth:`observe` do."""
+        self._pending.append((np.asarray(t, dtype=float), np.asarray(theta, dtype=float), np.asarray(dtheta, dtype=float),
+                              np.asarray(v, dtype=float), np.asarray(tau, dtype=float)))
+        self._pending_count += len(t)
+        if self._pending_count > 50 * self.window:  # keep the pending samples bounded between estimates
+            self._close_windows()
+
+    def _close_windows(self) -> None:
+        """Turn the complete windows of the pending samples into regression rows, and forget rows older than the
+        horizon."""
+        w = self.window
+        count = (self._pending_count - 1) // w
+        if count < 1:
+            return
+        t, th, dth, v, tau = (np.concatenate([b[i] for b in self._pending]) for i in range(5))
+        used = count * w + 1
+        phi, y = self._window_rows(t[:used], th[:used], dth[:used], v[:used], tau[:used], count)
+        for k in range(count):
+            self._rows.append((float(t[(k + 1) * w]), phi[k], y[k]))
+        rest = slice(count * w, None)  # the last window's last sample opens the next
+        self._pending = [(t[rest], th[rest], dth[rest], v[rest], tau[rest])]
+        self._pending_count = len(t) - count * w
+        end = float(t[used - 1])
+        while self._rows and self._rows[0][0] < end - self.horizon:
+            self._rows.popleft()
+
+    def _integrands(self, th: FloatArray, dth: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The non-derivative terms at K instants: (K, n, 3) for μ_n, μ_t, κ of the joint rows; (K, 2) of the head
+        row."""
+        lo = self.l_o
+        Fth = th @ self._F.T
+        vF = lo * v[:, None] * Fth
+        joint = np.stack((lo * lo * (dth @ self._G.T) + vF, -vF, th @ self._K1.T), axis=2)
+        dFt = lo * np.einsum("ki,ki->k", dth, Fth)
+        head = np.stack((np.einsum("ki,ki->k", th, th) * v + dFt,
+                         self.n * v - dFt + lo * np.einsum("ki,ki->k", dth, th @ self._Fe.T)), axis=1)
         return joint, head
 
-    def _window_rows(self, samples: list[tuple[float, FloatArray, FloatArray, float, FloatArray]]) -> tuple[FloatArray,
-                                                                                                            FloatArray]:
-        """The n + 1 rows of one window: Φ (n + 1, 4) and y (n + 1,)."""
-        n, lo = self.n, self.l_o
-        joint_int = np.zeros((n, 3))
-        head_int = np.zeros(2)
-        torque = np.zeros(n)
-        prev = self._integrands(samples[0][1], samples[0][2], samples[0][3])
-        for (t0, _, _, _, tau0), (t1, th1, dth1, v1, _) in pairwise(samples):
-            h = t1 - t0
-            cur = self._integrands(th1, dth1, v1)
-            joint_int += 0.5 * h * (prev[0] + cur[0])
-            head_int += 0.5 * h * (prev[1] + cur[1])
-            torque += h * tau0
-            prev = cur
-        (_, th_a, dth_a, v_a, _), (_, th_b, dth_b, v_b, _) = samples[0], samples[-1]
-        phi = np.zeros((n + 1, 4))
-        phi[:n, 0] = lo * lo * (self._G @ (dth_b - dth_a))
-        phi[:n, 1:] = joint_int
-        momentum = n * ((v_b + float(th_b @ (self._S @ dth_b))) - (v_a + float(th_a @ (self._S @ dth_a))))
-        phi[n] = (momentum, head_int[0], head_int[1], 0.0)
-        y = np.zeros(n + 1)
-        y[:n] = self._B @ torque
+    def _window_rows(self, t: FloatArray, th: FloatArray, dth: FloatArray, v: FloatArray, tau: FloatArray,
+                     count: int) -> tuple[FloatArray, FloatArray]:
+        """The n + 1 rows of ``count`` consecutive windows of ``window`` periods each: Φ (count, n + 1, 4) and
+        y (count, n + 1), from the count·window + 1 samples (trapezoid integrals, τ held over each period)."""
+        n, lo, w = self.n, self.l_o, self.window
+        joint_f, head_f = self._integrands(th, dth, v)
+        h = np.diff(t)  # (K - 1,)
+        joint_step = 0.5 * h[:, None, None] * (joint_f[:-1] + joint_f[1:])
+        head_step = 0.5 * h[:, None] * (head_f[:-1] + head_f[1:])
+        torque_step = h[:, None] * tau[:-1]
+        joint_int = joint_step.reshape(count, w, n, 3).sum(axis=1)
+        head_int = head_step.reshape(count, w, 2).sum(axis=1)
+        torque = torque_step.reshape(count, w, n).sum(axis=1)
+        a, b = np.arange(count) * w, (np.arange(count) + 1) * w  # each window's first and last sample
+        momentum_at = v + np.einsum("ki,ki->k", th, dth @ self._S.T)
+        phi = np.zeros((count, n + 1, 4))
+        phi[:, :n, 0] = lo * lo * ((dth[b] - dth[a]) @ self._G.T)
+        phi[:, :n, 1:] = joint_int
+        phi[:, n, 0] = n * (momentum_at[b] - momentum_at[a])
+        phi[:, n, 1:3] = head_int
+        y = np.zeros((count, n + 1))
+        y[:, :n] = torque @ self._B.T
         return phi, y
 
     def estimate(self) -> WorldEstimate | None:
         """The least-squares estimate over the horizon, or None while too few windows or too little excitation."""
+        self._close_windows()
         if len(self._rows) < self.min_windows:
             return None
         n = self.n

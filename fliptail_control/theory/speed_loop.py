@@ -14,12 +14,12 @@ transient). The clamp is the anti-windup: v_cmd never leaves the speeds the desi
 so a target the world cannot reach leaves the loop at the best reachable design, saying so, with
 no integrator to unwind when the target comes back within reach.
 
-The design path (:class:`DesignPath`) turns v_cmd into a design with the designer's two knobs:
-stiffness first (κ_eff = κ + k_c/2.5e-4 in [κ_min, κ_max] at the base amplitude α_0, the design
-card's k_c knob), then amplitude once κ saturates (α up to α_max at κ_max; below the κ_min end, α
-down to α_min at κ_min), and back in the reverse order when the speed must fall: one monotone
-curve through (κ_eff, α) on which the design speed grows. Every point on it is a natural
-oscillation consistent with its own v_o (Theorem 3.1); the loop only picks which.
+The design path (:class:`~fliptail_control.theory.design_path.DesignPath`) turns v_cmd into a design with the
+designer's two knobs. When the world's speed peaks along the path short of the target (the measured speed falls
+as v_cmd rises, as on the exact body in slow water), the loop searches the two knobs for the world's fastest gait
+and holds it (:mod:`~fliptail_control.theory.best_search`); while it searches, a watch abandons at once a probe whose
+gait breaks down. Where the speed still rises at the path's fast end (the bilinear worlds), that end is the world's
+best along the path and the loop holds it, as the clamp says.
 
 The same object runs in the designer node and in the offline closed loop
 (:func:`fliptail_control.offline.closed_loop.simulate`), fed the same samples, so a lockstep run
@@ -30,25 +30,18 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import TypedDict
 
 import numpy as np
-from scipy.optimize import brentq
 
 from fliptail_control.analysis.steady_state import period_mean, ripple_crossings
-from fliptail_control.theory.consistency import consistent_speed, fastest_consistent_speed, speed_function
-from fliptail_control.theory.design import (
-    DEFAULT_ALPHA_MAX,
-    DEFAULT_KAPPA_RANGE,
-    Design,
-    design_amplitude,
-    design_stiffness,
-)
-from fliptail_control.theory.oscillation import natural_oscillation
-from fliptail_sim.fliptail import STIFFNESS_PER_KAPPA, FliptailParameters
-from fliptail_sim.validation import ConfigError, FliptailError, in_range, increasing_pair, integer, positive
+from fliptail_control.theory.best_search import BestFinder
+from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, DEFAULT_KAPPA_RANGE, Design
+from fliptail_control.theory.design_path import DEFAULT_ALPHA_MIN, DesignPath, design_path
+from fliptail_control.theory.identification import WorldEstimate, WorldEstimator
+from fliptail_control.theory.world_design import REDESIGN_CHANGE, body_change, designable_body
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, in_range, integer, positive
 
 #: Defaults of the loop (README, "The speed loop", says how they were chosen).
 DEFAULT_GAIN = 0.7
@@ -63,120 +56,20 @@ MAX_STEP = 0.1
 #: Gain adaptation: after an overshoot (the error changed sign) the gain in effect halves, down to gain/16;
 #: while the error keeps its sign it grows back by a quarter per update, up to the gain set.
 GAIN_DOWN, GAIN_UP, GAIN_FLOOR = 0.5, 1.25, 1.0 / 16.0
-#: The smallest amplitude the path may go down to below the κ_min end (rad).
-DEFAULT_ALPHA_MIN = 0.1
+#: An error larger than this (relative to the target) restores the gain set at once: the world (or the target) has
+#: changed, and a gain halved by the overshoots of the last convergence would take a dozen updates to grow back.
+LARGE_ERROR = 0.05
 #: Relative error under which the loop reports itself on target.
 ON_TARGET = 0.01
-
-
-@dataclass(frozen=True)
-class PathPoint:
-    """A point of the design path: closed-loop stiffness κ_eff and amplitude α, and its design speed."""
-
-    kappa_eff: float
-    alpha: float
-    speed: float
-
-
-@dataclass(frozen=True)
-class DesignPath:
-    """The designs the speed loop chooses from, ordered by design speed (see the module docstring)."""
-
-    body: FliptailParameters
-    alpha0: float
-    eta: float = 2.0
-    method: str = "exact"
-    kappa_range: tuple[float, float] = (0.5, 10.0)
-    alpha_range: tuple[float, float] = (DEFAULT_ALPHA_MIN, DEFAULT_ALPHA_MAX)
-    low: PathPoint = field(init=False)  # the slow end (κ_min and the smallest amplitude with a consistent speed)
-    low_knee: PathPoint = field(init=False)
-    high_knee: PathPoint = field(init=False)
-    high: PathPoint = field(init=False)  # the fast end: κ_max and the amplitude of the fastest design there
-
-    def __post_init__(self) -> None:
-        k_lo, k_hi = increasing_pair("kappa range", self.kappa_range, "", ConfigError)
-        a_lo, a_hi = increasing_pair("alpha range", self.alpha_range, "rad", ConfigError)
-        a0 = positive("alpha0", self.alpha0, "rad", ConfigError)
-        if not a_lo <= a0 <= a_hi:
-            raise ConfigError(f"the base amplitude α_0 = {a0:g} rad must lie in the alpha range [{a_lo:g}, {a_hi:g}] rad")
-        s = object.__setattr__
-        s(self, "low_knee", self._point(k_lo, a0))
-        s(self, "high_knee", self._point(k_hi, a0))
-        s(self, "high", self._fastest(k_hi, a0, a_hi))
-        # the slow end: the smallest amplitude down to alpha_min at κ_min that still has a consistent speed (at small
-        # α on a body with tangential drag the consistent speed falls below the speeds where (5) has an oscillation)
-        low = self.low_knee
-        for alpha in np.geomspace(a_lo, a0, 9)[:-1]:
-            try:
-                low = self._point(k_lo, float(alpha))
-                break
-            except ConfigError:
-                continue
-        s(self, "low", low)
-
-    def k_c(self, kappa_eff: float) -> float:
-        """The stiffness compensation k_c = 2.5e-4 (κ_eff − κ) of a closed-loop κ_eff, N·m/rad."""
-        return STIFFNESS_PER_KAPPA * (kappa_eff - self.body.kappa)
-
-    def _fastest(self, kappa_eff: float, a_lo: float, a_hi: float) -> PathPoint:
-        """The fastest design at κ_eff over α in [a_lo, a_hi]: the amplitude knob stops where a larger amplitude
-        no longer swims faster (:func:`~fliptail_control.theory.consistency.fastest_consistent_speed`)."""
-        model = self.body.model().with_stiffness_compensation(self.k_c(kappa_eff))
-        best = fastest_consistent_speed(model, a_lo, a_hi, self.method)
-        if best is None:
-            raise ConfigError(f"the speed loop's design path has no consistent speed at κ_eff = {kappa_eff:g} for α in "
-                              f"[{a_lo:g}, {a_hi:g}] rad")
-        return PathPoint(kappa_eff, best[0], best[1])
-
-    def _point(self, kappa_eff: float, alpha: float) -> PathPoint:
-        model = self.body.model().with_stiffness_compensation(self.k_c(kappa_eff))
-        try:
-            v = consistent_speed(model, alpha, self.method)
-        except FliptailError as exc:
-            raise ConfigError(f"the speed loop's design path has no consistent speed at κ_eff = {kappa_eff:g}, α = {alpha:g} rad: "
-                              f"{exc}") from exc
-        return PathPoint(kappa_eff, alpha, v)
-
-    @property
-    def bounds(self) -> tuple[float, float]:
-        """The slowest and the fastest design speed on the path (m/s)."""
-        return self.low.speed, self.high.speed
-
-    def design(self, v_cmd: float) -> Design:
-        """The design on the path whose design speed is ``v_cmd`` (clamped to :attr:`bounds`)."""
-        v = min(max(float(v_cmd), self.low.speed), self.high.speed)
-        if self.low_knee.speed <= v <= self.high_knee.speed:  # the stiffness knob at α_0
-            lo, hi = self.kappa_range
-            pad = 1e-9 * (hi - lo)  # the knees themselves are inside the bracket
-            return design_stiffness(self.body, v, self.alpha0, self.eta, self.method, (lo - pad, hi + pad))
-        if v > self.high_knee.speed:  # κ at κ_max, α from α_0 up to the fastest design's
-            kappa, a_lo, a_hi = self.high_knee.kappa_eff, self.alpha0, self.high.alpha
-        else:  # κ at κ_min, α from the slow end's up to α_0
-            kappa, a_lo, a_hi = self.low_knee.kappa_eff, self.low.alpha, self.alpha0
-        k_c = self.k_c(kappa)
-        model = self.body.model().with_stiffness_compensation(k_c)
-        f = speed_function(self.method)
-        osc = natural_oscillation(model, v, 1.0)
-        # v = f(v, α) on the segment: f(v, ·) − v changes sign between its ends (the design speed grows along it);
-        # at an end (a knee, the fastest design) it is zero to rounding
-        def g(a: float) -> float:
-            return f(model, v, a, osc) - v
-
-        g_lo, g_hi = g(a_lo), g(a_hi)
-        tol = 1e-9 * v
-        if abs(g_hi) <= tol or abs(g_lo) <= tol:
-            alpha = a_hi if abs(g_hi) <= abs(g_lo) else a_lo
-        else:
-            alpha = brentq(g, a_lo, a_hi, xtol=1e-13, rtol=1e-12)
-        return design_amplitude(self.body, v, self.eta, self.method, alpha=alpha, k_c=k_c, both_alphas=False)
-
-
-@lru_cache(maxsize=64)
-def design_path(body: FliptailParameters, alpha0: float, eta: float = 2.0, method: str = "exact",
-                kappa_range: tuple[float, float] = (0.5, 10.0),
-                alpha_range: tuple[float, float] = (DEFAULT_ALPHA_MIN, DEFAULT_ALPHA_MAX)) -> DesignPath:
-    """A :class:`DesignPath`, computed once per set of arguments (its ends take about a second)."""
-    return DesignPath(body, alpha0, eta, method, kappa_range, alpha_range)
+#: The world's speed has peaked along the path when a rise of v_cmd brings a fall of the measured speed by more
+#: than this (relative), v_cmd having risen by more than ON_TARGET and the speed being short of the target by more
+#: than this too; then the loop searches (:mod:`~fliptail_control.theory.best_search`).
+PEAK_DROP = 0.03
+#: The watch: while searching or holding, every WATCH periods between updates the loop looks at the mean speed of the
+#: last WATCH periods; under BREAKDOWN times the best speed measured (the held one, when holding) the gait is breaking
+#: down (on the exact body a stiff, large gait can coil and leave the envelope within three periods of its redesign),
+#: and the search abandons the probe at once (a held gait is tracked again).
+WATCH, BREAKDOWN = 0.5, 0.7
 
 
 class SpeedLoopState(TypedDict):
@@ -194,9 +87,11 @@ class SpeedLoopState(TypedDict):
     message: str
     next_update: float  # sim s
     gain: float  # the gain in effect (halved after each overshoot, recovering while the error keeps its sign)
-    knob: str  # "stiffness" or "amplitude": which knob moves at the current v_cmd
+    knob: str  # "stiffness" or "amplitude": which knob moves at the current v_cmd; "both" while searching or holding
     kappa_eff: float
     alpha: float
+    mode: str  # "track" (integral action), "search" (for the world's fastest gait), "hold" (holding it)
+    designed_for: str  # "model" (the body the loop was told about) or "identified" (the world as identified)
 
 
 class SpeedLoop:
@@ -212,8 +107,12 @@ class SpeedLoop:
     """
 
     def __init__(self, path: DesignPath, design: Design, target: float, gain: float = DEFAULT_GAIN,
-                 update_periods: int = DEFAULT_UPDATE_PERIODS) -> None:
+                 update_periods: int = DEFAULT_UPDATE_PERIODS, estimator: WorldEstimator | None = None) -> None:
         self.path = path
+        self.model = path.body  # the body the loop was told about
+        self.estimator = estimator  # when set, the loop designs for the world as identified (theory/world_design.py)
+        self.identified: WorldEstimate | None = None  # the estimate the design in force is for
+        self._unusable: FliptailParameters | None = None  # an identified body with no design path
         self.design = design
         self.target = positive("target speed", target, "m/s", ConfigError)
         self.gain = in_range("speed loop gain", gain, 0.0, 2.0, "", ConfigError, lo_open=True)
@@ -230,26 +129,41 @@ class SpeedLoop:
         self.last_error = math.nan
         self._t: deque[float] = deque()
         self._v: deque[float] = deque()
+        self.mode = "track"  # "track" (integral action on the path), "search" (the world's best), "hold" (found it)
+        self.finder: BestFinder | None = None
+        self.best_seen: tuple[Design, float] | None = None  # the fastest design measured while tracking
+        self.last_measure: tuple[float, float] = (math.nan, math.nan)  # (v_cmd, measured) of the update before
+        self.breakdowns = 0  # times the watch saw the gait break down and the loop retreated
+        self._due = math.nan  # the next update proper (next_update may be a watch before it)
 
     @classmethod
     def from_design(cls, design: Design, target: float, kappa_range: tuple[float, float] = DEFAULT_KAPPA_RANGE,
                     alpha_max: float = DEFAULT_ALPHA_MAX, gain: float = DEFAULT_GAIN,
-                    update_periods: int = DEFAULT_UPDATE_PERIODS) -> SpeedLoop:
+                    update_periods: int = DEFAULT_UPDATE_PERIODS,
+                    estimator: WorldEstimator | None = None) -> SpeedLoop:
         """The loop from the design in force, on the design path through it: κ_eff in ``kappa_range`` at the design's
         α, then α from DEFAULT_ALPHA_MIN up to ``alpha_max`` (widened to hold the design's own α). The one way every
-        caller (designer node, offline runs, studies, benchmarks) builds it."""
+        caller (designer node, offline runs, studies, benchmarks) builds it. With an ``estimator``
+        (:class:`~fliptail_control.theory.identification.WorldEstimator`, fed by :meth:`sample`) it designs for the
+        world as identified once the estimate allows it (:func:`~fliptail_control.theory.world_design.designable_body`)."""
         d = design
         path = design_path(d.body, d.alpha, d.eta, d.method, (float(kappa_range[0]), float(kappa_range[1])),
                            (min(DEFAULT_ALPHA_MIN, d.alpha), max(float(alpha_max), d.alpha)))
-        return cls(path, d, target, gain, update_periods)
+        return cls(path, d, target, gain, update_periods, estimator)
 
     @property
     def period(self) -> float:
         """The gait period of the design in force, s."""
         return self.design.oscillation.period
 
+    def _at(self, t: float, due: float) -> None:
+        """The next update is due at ``due``; while searching, the watch looks in every WATCH periods until then (a
+        probe is a design the world has not shown it can swim; a tracked design moves by one update's step)."""
+        self._due = due
+        self.next_update = min(due, t + WATCH * self.period) if self.finder is not None else due
+
     def _schedule(self, t: float, redesigned: bool) -> None:
-        self.next_update = t + self.update_periods * self.period
+        self._at(t, t + self.update_periods * self.period)
         if redesigned or math.isnan(self.measure_from):
             self.measure_from = t + min(SETTLE_PERIODS, self.update_periods - 1) * self.period
         else:
@@ -271,18 +185,83 @@ class SpeedLoop:
             return None
         if t < self.next_update - 1e-12:
             return None
+        if t < self._due - 1e-12:
+            return self._watch(t)
         return self._update(t)
+
+    def _watch(self, t: float) -> Design | None:
+        """While searching or holding: retreat at once when the gait breaks down (see BREAKDOWN)."""
+        assert self.finder is not None
+        T = self.period
+        tt, vv = np.fromiter(self._t, float), np.fromiter(self._v, float)
+        ref = self.finder.reference
+        if ref is None or math.isnan(ref) or tt[0] > t - WATCH * T + 1e-9:
+            self._at(t, self._due)
+            return None
+        speed = period_mean(tt, vv, t - WATCH * T, t)
+        if speed >= BREAKDOWN * ref:
+            self._at(t, self._due)
+            return None
+        self.breakdowns += 1
+        return self._act(t, *self.finder.abort(t, speed))
+
+    def sample(self, t: float, x: FloatArray, tau: FloatArray) -> None:
+        """The state x = (θ, θ', v, ...) at a control instant and the torque applied from it on, for the estimator
+        (a loop without one ignores it). The offline loops give it every instant; the designer, every paired state."""
+        if self.estimator is not None:
+            n = self.path.body.n
+            self.estimator.observe(t, x[:n], x[n:2 * n], float(x[2 * n]), tau)
+
+    def sample_block(self, t: FloatArray, x: FloatArray, tau: FloatArray) -> None:
+        """K samples of :meth:`sample` at once (t (K,), x (K, 2n + 2), tau (K, n)): the offline loops' way."""
+        if self.estimator is not None and len(t):
+            n = self.path.body.n
+            self.estimator.observe_block(t, x[:, :n], x[:, n:2 * n], x[:, 2 * n], tau)
+
+    def _for_world(self, t: float) -> Design | None:
+        """Design for the world as identified, when the estimate allows it and the identified body's path reaches the
+        target: the path through the design's α on that body, at v_cmd = the target (the model now is the world),
+        the integral's history dropped."""
+        if self.estimator is None:
+            return None
+        estimate = self.estimator.estimate()
+        body = designable_body(estimate, self.model, self.path.body)
+        if body is None or (self._unusable is not None and body_change(self._unusable, body) <= REDESIGN_CHANGE):
+            return None
+        p, d = self.path, self.design
+        try:
+            path = design_path(body, p.alpha0, d.eta, d.method, p.kappa_range, p.alpha_range)
+            if path.clamp(self.target)[1]:
+                raise FliptailError(f"the target {self.target:g} m/s is beyond the identified body's design path")
+            design = path.design(self.target)
+        except FliptailError:
+            # no design path on that body, or none that reaches the target (in a low-drag world the model's law,
+            # whose gait is not the world's natural oscillation, can swim faster than any natural oscillation of the
+            # world): the loop goes on with the body it has
+            self._unusable = body
+            return None
+        self.path, self.identified, self.design = path, estimate, design
+        self.v_cmd = float(design.oscillation.v_o)
+        self.saturated = path.clamp(self.target)[1]
+        self.last_error, self.gain_now, self.last_measure, self.best_seen = math.nan, self.gain, (math.nan, math.nan), None
+        self.updates += 1
+        self._schedule(t, True)
+        return design
 
     def _update(self, t: float) -> Design | None:
         tt = np.fromiter(self._t, float)
         vv = np.fromiter(self._v, float)
+        if self.finder is not None:
+            return self._act(t, *self.finder.tick(t, tt, vv, self.target * (1.0 - ON_TARGET)))
+        if (redesigned := self._for_world(t)) is not None:
+            return redesigned
         T = self.period
         tc = ripple_crossings(tt, vv, T)
         if tc.size >= 5:  # two gait periods (four ripple cycles) against each other: is the gait periodic yet?
             last, before = period_mean(tt, vv, tc[-3], tc[-1]), period_mean(tt, vv, tc[-5], tc[-3])
             if abs(last - before) > STEADY_TOLERANCE * abs(last) and self.postponed < MAX_POSTPONE:
                 self.postponed += 1  # not yet: measure one more period
-                self.next_update = t + T
+                self._at(t, t + T)
                 return None
         self.postponed = 0
         since = tc[tc >= min(self.measure_from, t - T) - 1e-12]
@@ -291,8 +270,18 @@ class SpeedLoop:
         self.measured = (period_mean(tt, vv, float(since[0]), float(since[-1])) if since.size >= 2
                          else period_mean(tt, vv, t - T, t))
         self.updates += 1
+        if self.best_seen is None or self.measured > self.best_seen[1]:
+            self.best_seen = (self.design, self.measured)
+        prev, self.last_measure = self.last_measure, (self.v_cmd, self.measured)
+        short = self.measured < self.target * (1.0 - ON_TARGET)
+        past_peak = (self.v_cmd > prev[0] * (1.0 + ON_TARGET) and self.measured < prev[1] * (1.0 - PEAK_DROP)
+                     and self.measured < self.target * (1.0 - PEAK_DROP))
+        if short and past_peak:  # the world's speed falls where the model's rises: search for the world's best
+            return self._start_search(t)
         error = self.target - self.measured
-        if not math.isnan(self.last_error) and error * self.last_error < 0.0:
+        if abs(error) > LARGE_ERROR * self.target:  # a changed world (or target), not an overshoot: the gain set
+            self.gain_now = self.gain
+        elif not math.isnan(self.last_error) and error * self.last_error < 0.0:
             self.gain_now = max(self.gain_now * GAIN_DOWN, self.gain * GAIN_FLOOR)
         elif not math.isnan(self.last_error):
             self.gain_now = min(self.gain_now * GAIN_UP, self.gain)
@@ -302,9 +291,7 @@ class SpeedLoop:
         return self._move(self.v_cmd + min(max(step, -limit), limit), t)
 
     def _move(self, v_new: float, t: float) -> Design | None:
-        lo, hi = self.path.bounds
-        self.saturated = "high" if v_new > hi else ("low" if v_new < lo else "")
-        v_new = min(max(v_new, lo), hi)
+        v_new, self.saturated = self.path.clamp(v_new)
         moved = None
         if v_new != self.v_cmd:
             self.design = self.path.design(v_new)
@@ -313,12 +300,64 @@ class SpeedLoop:
         self._schedule(t, moved is not None)
         return moved
 
+    def _start_search(self, t: float) -> Design | None:
+        """The target is beyond the world's speed along the path: search for the world's best from the fastest
+        design measured (:class:`~fliptail_control.theory.best_search.BestFinder`)."""
+        assert self.best_seen is not None
+        start = self.best_seen[0]
+        self.mode, self.saturated = "search", "high"
+        # amplitudes beyond the model's fastest design (at κ_max) swim slower on the model too, and settle slowest
+        alphas = (self.path.alpha_range[0], max(self.path.alpha0, self.path.high.alpha))
+        self.finder = BestFinder(self.path.body, start, self.path.kappa_range, alphas, t)
+        return self._put(start, t)
+
+    def _put(self, design: Design, t: float) -> Design | None:
+        """Put a design of the search in force (its design speed becomes v_cmd) until the finder's next measurement."""
+        assert self.finder is not None
+        moved = None if design is self.design else design
+        self.design, self.v_cmd = design, float(design.oscillation.v_o)
+        self.updates += 1
+        self.measure_from = min(self.finder.window_from, t)
+        self._at(t, self.finder.due)
+        return moved
+
+    def _act(self, t: float, action: str, design: Design | None) -> Design | None:
+        """Carry out what the finder answered."""
+        assert self.finder is not None
+        self.mode = self.finder.mode
+        if not math.isnan(self.finder.measured):
+            self.measured = self.finder.measured
+        if action == "retrack":
+            return self._retrack(t)
+        if action == "move":
+            assert design is not None
+            return self._put(design, t)
+        self.measure_from = min(self.finder.window_from, t)
+        self._at(t, self.finder.due)
+        return None
+
+    def _retrack(self, t: float) -> Design | None:
+        """Back to integral action, on the design path through the design in force (its α is the new base)."""
+        d, p = self.design, self.path
+        alphas = (min(p.alpha_range[0], d.alpha), max(p.alpha_range[1], d.alpha))
+        self.path = design_path(p.body, d.alpha, d.eta, d.method, p.kappa_range, alphas)
+        self.mode, self.finder, self.saturated = "track", None, ""
+        self.v_cmd = self.path.clamp(float(d.oscillation.v_o))[0]
+        self.best_seen = (d, self.measured) if not math.isnan(self.measured) else None
+        self.last_measure = (self.v_cmd, self.measured)
+        self.last_error, self.gain_now = math.nan, self.gain
+        self._schedule(t, False)
+        return None
+
     def set_target(self, target: float) -> Design | None:
         """A new target: v_cmd moves by the same amount at once (the integral's correction is kept)."""
         target = positive("target speed", target, "m/s", ConfigError)
+        if self.mode != "track":
+            self._retrack(self.last_t if not math.isnan(self.last_t) else 0.0)
         shift = target - self.target
         self.target = target
         self.last_error = math.nan  # a new set point: a sign change of the error is no overshoot
+        self.last_measure = (math.nan, math.nan)  # nor is the speed's fall toward a lower one a breakdown
         self.gain_now = self.gain
         t = self.last_t if not math.isnan(self.last_t) else 0.0
         return self._move(self.v_cmd + shift, t)
@@ -327,9 +366,20 @@ class SpeedLoop:
         """What the loop says of itself (the designer's latched message carries it)."""
         err = 100 * (self.measured / self.target - 1) if not math.isnan(self.measured) else math.nan
         on = (not math.isnan(err)) and abs(err) < 100 * ON_TARGET
-        if self.saturated == "high" and not on:
-            msg = (f"the target {self.target:.4g} m/s is out of reach: the fastest design (κ_eff {self.path.high.kappa_eff:g}, "
-                   f"α {self.path.high.alpha:g} rad) swims at {self.measured:.4g} m/s")
+        search = self.finder.search if self.finder is not None else None
+        best = search.best if search is not None and search.best.speed is not None else None
+        if self.mode == "search" and best is not None and search is not None:
+            msg = (f"the target {self.target:.4g} m/s is out of reach along the design path: searching for this world's "
+                   f"fastest gait (best so far {best.speed:.4g} m/s at κ_eff {best.design.kappa_eff:.3g}, "
+                   f"α {best.design.alpha:.3g} rad; {len(search.probes)} probes)")
+        elif self.mode == "hold" and best is not None and search is not None:
+            held = self.finder.held_speed if self.finder is not None else best.speed
+            msg = (f"out of reach: this world swims at most {held:.4g} m/s; holding the fastest gait found "
+                   f"(κ_eff {best.design.kappa_eff:.3g}, α {best.design.alpha:.3g} rad, after {len(search.probes)} "
+                   f"probes)")
+        elif self.saturated == "high" and not on:
+            msg = (f"out of reach: this world swims at most {self.measured:.4g} m/s along the design path; holding its "
+                   f"fastest design (κ_eff {self.path.high.kappa_eff:.3g}, α {self.path.high.alpha:.3g} rad)")
         elif self.saturated == "low" and not on:
             msg = (f"the target {self.target:.4g} m/s is out of reach: the slowest design (κ_eff {self.path.low.kappa_eff:g}, "
                    f"α {self.path.low.alpha:g} rad) swims at {self.measured:.4g} m/s")
@@ -339,9 +389,16 @@ class SpeedLoop:
             msg = f"{'on target' if on else 'converging'}: measured {self.measured:.4g} m/s ({err:+.2f} %)"
         d = self.design
         knob = "stiffness" if self.path.low_knee.speed <= self.v_cmd <= self.path.high_knee.speed else "amplitude"
+        if self.mode != "track":
+            knob = "both"
+        reachable = None
+        if self.saturated and not on:
+            reachable = self.finder.held_speed if self.mode == "hold" and self.finder is not None else (
+                best.speed if best is not None else self.measured)
         return {
             "enabled": enabled, "target_speed": self.target, "v_cmd": self.v_cmd, "measured_speed": self.measured,
             "error_pct": err, "updates": self.updates, "on_target": on, "saturated": self.saturated,
-            "reachable_speed": self.measured if self.saturated and not on else None, "message": msg,
+            "reachable_speed": reachable, "message": msg, "mode": self.mode,
+            "designed_for": "model" if self.identified is None else "identified",
             "next_update": self.next_update, "gain": self.gain_now, "knob": knob, "kappa_eff": d.kappa_eff, "alpha": d.alpha,
         }

@@ -1,0 +1,217 @@
+"""The world's fastest gait, found by measurement: a compass search over the designer's two knobs (κ_eff, α).
+
+When the target is beyond what the world swims, the speed loop's integral action along its design path
+(:mod:`~fliptail_control.theory.speed_loop`) would keep raising the design speed v_cmd: on the exact body in slow
+water the measured speed rises with v_cmd, peaks, and falls, and the path's end leaves the envelope. The model
+cannot say where the world's peak is (its speed grows along the whole path), so the search measures it.
+
+It is a compass (pattern) search on the measured one-period mean speed v̄(κ_eff, α) of fixed designs: each probe
+is the natural oscillation of the design body at (κ_eff, α) with its consistent speed (Fig. 7's intersection,
+:func:`~fliptail_control.theory.design.design_at_stiffness`), swum for the loop's settle-and-measure periods. From
+the best design measured so far it tries the four neighbours κ_eff ± Δκ, α ± Δα, one at a time, in turn. A probe
+that beats the best by more than ``IMPROVEMENT`` becomes the best and its direction is tried again first (the
+pattern); when all four fail, both steps halve; when both are below their floors, the search ends at the best,
+which the loop then holds. Probes outside κ_eff's range or α's, or with no consistent design on the model, are
+skipped without swimming them.
+
+Why a search on measurements and not a rule that only halts: the fastest fixed design of a slow exact world is
+often off the path (``fliptail reach --model nonlinear --world mu_n=0.25``: the best cell is κ_eff 4, α 1.8 rad,
+0.229 m/s, where the path peaks at 0.208 m/s), so stopping at the path's peak leaves 10 % of the world's speed
+unused. A probe never moves far from a design that swam well (one step of each knob), and a probe that swims
+slower is abandoned after one measurement, so the search stays near gaits the world has shown it can swim.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from fliptail_control.analysis.steady_state import period_mean
+from fliptail_control.theory.design import Design, design_at_stiffness
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.validation import FliptailError, FloatArray
+
+__all__ = ["IMPROVEMENT", "BestFinder", "CompassSearch", "Probe"]
+
+#: A probe is better when it swims faster than the best by more than this (relative): above the scatter of a
+#: 4-period mean on the exact body in slow water (whose gait is not periodic: its one-period means wander by ±2.5 %).
+IMPROVEMENT = 0.005
+#: The first steps of κ_eff and α, as fractions of their ranges, and the floors where the search ends (two rounds).
+FIRST_STEP = (0.2, 0.12)
+LAST_STEP = (0.08, 0.05)
+#: A probe swims SETTLE periods before it is measured; its measurement ends when two one-period means in a row agree
+#: to STEADY, or after MEASURE periods (a probe whose gait breaks down is abandoned at once: the speed loop's watch,
+#: :data:`~fliptail_control.theory.speed_loop.BREAKDOWN`). A held gait is measured every MEASURE periods.
+SETTLE, MEASURE, STEADY = 1, 6, 0.005
+#: While holding the fastest gait found, two MEASURE-period means in a row this far (relative) from its speed mean
+#: that the world has changed: the loop tracks again.
+HOLD_CHANGE = 0.08
+#: The four directions (dκ, dα), in the order they are tried from a fresh best: more amplitude, less stiffness, more
+#: stiffness, less amplitude (on a slow exact world the path ends stiff and large, the peak lies softer and larger).
+DIRECTIONS: tuple[tuple[int, int], ...] = ((0, 1), (-1, 0), (1, 0), (0, -1))
+
+
+@dataclass(frozen=True)
+class Probe:
+    """A design the search has swum (or is swimming), and its measured speed (None while pending)."""
+
+    design: Design
+    speed: float | None = None
+
+
+class CompassSearch:
+    """The compass search of the module docstring, one probe at a time.
+
+    ``next_probe()`` gives the design to swim next (None: the search has ended, :attr:`best` is the answer);
+    ``measured(v)`` reports the pending probe's speed.
+    """
+
+    def __init__(self, body: FliptailParameters, start: Design,
+                 kappa_range: tuple[float, float], alpha_range: tuple[float, float]) -> None:
+        self.body = body
+        self.kappa_range = (float(kappa_range[0]), float(kappa_range[1]))
+        self.alpha_range = (float(alpha_range[0]), float(alpha_range[1]))
+        dk, da = (self.kappa_range[1] - self.kappa_range[0]), (self.alpha_range[1] - self.alpha_range[0])
+        self.step = [FIRST_STEP[0] * dk, FIRST_STEP[1] * da]
+        self.floor = (LAST_STEP[0] * dk, LAST_STEP[1] * da)
+        self.best = Probe(start, None)  # the start is measured first, as a probe
+        self.probes: list[Probe] = []
+        self.pending: Design | None = start
+        self._direction = 0  # index into DIRECTIONS of the next neighbour to try
+        self._failed = 0  # neighbours tried (or skipped) since the best last changed or the steps last halved
+        self.done = False
+
+    def _neighbour(self, direction: tuple[int, int]) -> Design | None:
+        """The probe one step from the best in ``direction``, or None when it is off the ranges or has no design."""
+        b = self.best.design
+        kappa = b.kappa_eff + direction[0] * self.step[0]
+        alpha = b.alpha + direction[1] * self.step[1]
+        (k_lo, k_hi), (a_lo, a_hi) = self.kappa_range, self.alpha_range
+        if not (k_lo - 1e-12 <= kappa <= k_hi + 1e-12 and a_lo - 1e-12 <= alpha <= a_hi + 1e-12):
+            return None
+        try:
+            return design_at_stiffness(self.body, kappa, alpha, b.eta, b.method)
+        except FliptailError:
+            return None
+
+    def next_probe(self) -> Design | None:
+        """The next design to swim, or None when the search has ended (both steps under their floors)."""
+        if self.pending is not None:
+            return self.pending
+        while not self.done:
+            if self._failed >= len(DIRECTIONS):
+                self.step = [s / 2.0 for s in self.step]
+                self._failed = 0
+                if self.step[0] < self.floor[0] and self.step[1] < self.floor[1]:
+                    self.done = True
+                    break
+            probe = self._neighbour(DIRECTIONS[self._direction])
+            if probe is not None:
+                self.pending = probe
+                return probe
+            self._fail()
+        self.pending = None
+        return None
+
+    def _fail(self) -> None:
+        self._failed += 1
+        self._direction = (self._direction + 1) % len(DIRECTIONS)
+
+    def measured(self, speed: float) -> bool:
+        """The pending probe swam at ``speed``: it becomes the best if it beats it. Returns whether it did."""
+        if self.pending is None:
+            raise RuntimeError("no probe is pending")
+        probe = Probe(self.pending, float(speed))
+        self.probes.append(probe)
+        self.pending = None
+        if self.best.speed is None or speed > self.best.speed * (1.0 + IMPROVEMENT):
+            self.best = probe
+            self._failed = 0  # the same direction is tried again first
+            return True
+        self._fail()
+        return False
+
+
+class BestFinder:
+    """The speed loop's out-of-reach mode: the compass search, then holding its best (see the module docstring).
+
+    The loop calls :meth:`tick` when :attr:`due` (a measurement of the design in force is complete) and
+    :meth:`abort` when its watch sees the gait break down; each answers ``("wait", None)``, ``("move", design)``
+    (put it in force: a probe, or the best found) or ``("retrack", None)`` (back to integral action: a probe reached
+    the target, or the world the held gait swims in has changed).
+    """
+
+    def __init__(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
+                 alpha_range: tuple[float, float], t: float) -> None:
+        self.search = CompassSearch(body, start, kappa_range, alpha_range)
+        self.mode = "search"
+        self.current = start
+        self.window_from = t + SETTLE * start.oscillation.period  # where the current measurement starts
+        self.held_speed = math.nan
+        self.measured = math.nan  # the last whole measurement (MEASURE periods)
+        self._off = False  # the last hold window was off the held speed
+        self._periods = 0  # whole periods measured of the design in force
+        self._last = math.nan  # the last one-period mean
+
+    @property
+    def due(self) -> float:
+        """When the next whole period of the measurement ends (sim s): a probe is measured period by period."""
+        return self.window_from + (self._periods + 1) * self.current.oscillation.period
+
+    @property
+    def reference(self) -> float | None:
+        """The speed a breakdown is judged against: the best measured (searching), the held speed (holding)."""
+        return self.held_speed if self.mode == "hold" else self.search.best.speed
+
+    def tick(self, t: float, tt: FloatArray, vv: FloatArray, reached: float) -> tuple[str, Design | None]:
+        """A period of the measurement has ended (``reached``: the speed that counts as on target). A probe's
+        measurement is complete when its last two one-period means agree to STEADY (their mean), or after MEASURE
+        periods (the mean of all but the first two: a gait that does not settle, as on the exact body in slow water,
+        is measured by its average)."""
+        T = self.current.oscillation.period
+        self._periods += 1
+        if self.mode == "hold":
+            if self._periods < MEASURE:
+                return "wait", None
+            self.measured = v = period_mean(tt, vv, self.window_from, t)
+            off = abs(v - self.held_speed) > HOLD_CHANGE * self.held_speed
+            if v >= reached or (off and self._off):
+                return "retrack", None
+            self._off = off
+            if not off:  # the held speed follows the gait's slow wander
+                self.held_speed += 0.5 * (v - self.held_speed)
+            self.window_from, self._periods = t, 0
+            return "wait", None
+        last = period_mean(tt, vv, t - T, t)
+        if self._periods >= 2 and abs(last - self._last) <= STEADY * abs(last):
+            v = 0.5 * (last + self._last)
+        elif self._periods >= MEASURE:
+            v = period_mean(tt, vv, self.window_from + 2 * T, t)
+        else:
+            self._last = last
+            return "wait", None
+        self.measured = v
+        self.search.measured(v)
+        if v >= reached:
+            return "retrack", None
+        return self._next(t)
+
+    def abort(self, t: float, speed: float) -> tuple[str, Design | None]:
+        """The gait in force breaks down (its speed fell to ``speed``): a probe is abandoned, a held gait retracked."""
+        self.measured = speed
+        if self.mode == "hold":
+            return "retrack", None
+        if self.search.pending is not None:
+            self.search.measured(speed)
+        return self._next(t)
+
+    def _next(self, t: float) -> tuple[str, Design | None]:
+        probe = self.search.next_probe()
+        if probe is None:
+            best = self.search.best
+            assert best.speed is not None
+            self.mode, self.held_speed = "hold", best.speed
+            probe = best.design
+        self.current = probe
+        self.window_from, self._periods = t + SETTLE * probe.oscillation.period, 0
+        return "move", probe
