@@ -8,6 +8,21 @@ from fliptail_sim.validation import ConfigError, choice
 
 #: The simulated bodies: the bilinear model (1)-(2), and the nonlinear fliptail of Section V.D.
 MODELS: tuple[str, ...] = ("bilinear", "nonlinear")
+#: What of a world may change during a run (the water's drag, the body's stiffness and mass; not its geometry): the
+#: simulator's parameters of these names are writable, scenario steps set them with ``world:``, and the offline loop
+#: takes the same changes as a schedule.
+WORLD_PARAMETERS: tuple[str, ...] = ("m_o", "mu_n", "mu_t", "kappa")
+
+
+def changed_world(body: FliptailParameters, changes: dict[str, float]) -> FliptailParameters:
+    """``body`` with the world parameters of ``changes``; ConfigError naming what may change, FliptailError (a
+    ConfigError) naming a value out of its range."""
+    unknown = sorted(set(changes) - set(WORLD_PARAMETERS))
+    if unknown:
+        raise ConfigError(f"a world change sets {', '.join(unknown)}; during a run a world may change "
+                          f"{', '.join(WORLD_PARAMETERS)}")
+    return FliptailParameters.from_mapping({**{k: getattr(body, k) for k in body.FIELDS},
+                                            **{k: float(v) for k, v in changes.items()}})
 
 
 def make_plant(body: FliptailParameters, model: str = "bilinear") -> Plant:

@@ -32,12 +32,15 @@ from rclpy.serialization import serialize_message
 from ros_client import Client
 from sensor_msgs.msg import JointState
 
-from fliptail_sim import wire
+from fliptail_control.theory.design import design_amplitude
+from fliptail_sim import FliptailParameters, wire
 from fliptail_sim.ros import plumbing as rc
+from fliptail_sim.worlds import WORLD_PARAMETERS, changed_world
 
 pytestmark = pytest.mark.graph
 SEED = 1213
 NODES = (wire.SIMULATOR_NODE, wire.CONTROLLER_NODE, wire.DESIGNER_NODE)
+MODEL = FliptailParameters()
 
 
 class Tally:
@@ -76,6 +79,8 @@ def random_value(rng: random.Random) -> ParameterValue:
 def fuzz_parameters(client: Client, rng: random.Random, tally: Tally, per_node: int) -> None:
     for node in NODES:
         names = client.declared(node)
+        if node == wire.SIMULATOR_NODE:  # the world may change at runtime: world_changes_are_checked() sets it
+            names = [n for n in names if n not in WORLD_PARAMETERS]
         originals = client.get(node, names)
         for _ in range(per_node):
             count = rng.choice([1, 1, 1, 2, 3])
@@ -138,6 +143,61 @@ def fuzz_gain_sets(client: Client, rng: random.Random, tally: Tally, count: int)
             assert any(g in res.result.reason for g in chosen), res.result.reason  # the refusal names the gain
             tally.refused += 1
             assert client.get(wire.CONTROLLER_NODE, gains) == current  # nothing refused changed the law
+
+
+def identified_gain_sets(client: Client, tally: Tally) -> None:
+    """Gains for a world as identified: accepted when ``gains_body`` names the body they are law (12)'s for inside
+    the identification ranges; refused (the law unchanged) when they name another body, or one outside the ranges."""
+    def push(design, named) -> tuple[bool, str]:
+        values = {k: v for k, v in design.gains().as_parameters().items() if k != "n"}
+        values["gains_body"] = [float(getattr(named, k)) for k in ("m_o", "mu_n", "mu_t", "kappa")]
+        msgs = [rclpy.parameter.Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        res = client.call(wire.CONTROLLER_NODE, SetParametersAtomically, "set_parameters_atomically",
+                          SetParametersAtomically.Request(parameters=msgs))
+        tally.tried += 1
+        return res.result.successful, res.result.reason
+
+    names = ["v_o", "omega", "inertia", "gains_body"]
+    before = client.get(wire.CONTROLLER_NODE, names)
+    world = changed_world(MODEL, {"mu_n": 0.65, "kappa": 4.0, "m_o": 0.045})
+    other = changed_world(MODEL, {"mu_n": 0.6})
+    far = changed_world(MODEL, {"kappa": 40.0})  # 8 × the model's: outside the identification ranges
+    for design, named, words in ((design_amplitude(world, 0.3), other, "not the body's"),
+                                 (design_amplitude(far, 0.3), far, "outside the identification range")):
+        ok, why = push(design, named)
+        assert not ok and words in why, why
+        tally.refused += 1
+        assert client.get(wire.CONTROLLER_NODE, names) == before
+    ok, why = push(design_amplitude(world, 0.3), world)
+    assert ok, why
+    tally.accepted += 1
+    ok, why = push(design_amplitude(MODEL, 0.3), MODEL)  # back to the model's design
+    assert ok, why
+    assert client.get(wire.CONTROLLER_NODE, names) == before
+
+
+def world_changes_are_checked(client: Client, tally: Tally) -> None:
+    """The simulator's world parameters at runtime: out-of-range and non-finite values refused, the world unchanged;
+    a change in range in force, and put back."""
+    before = client.get(wire.SIMULATOR_NODE, list(WORLD_PARAMETERS))
+    for name, value in (("mu_n", -1.0), ("mu_n", math.nan), ("kappa", 1e9), ("m_o", 0.0), ("mu_t", math.inf)):
+        res = client.call(wire.SIMULATOR_NODE, SetParameters, "set_parameters", SetParameters.Request(
+            parameters=[rclpy.parameter.Parameter(name, value=value).to_parameter_msg()]))
+        tally.tried += 1
+        assert not res.results[0].successful and res.results[0].reason.strip(), (name, value)
+        tally.refused += 1
+        after = client.get(wire.SIMULATOR_NODE, list(WORLD_PARAMETERS))
+        assert after == before or all(after[k] == before[k] for k in before), (name, value, after)
+    for value in (0.45, before["mu_n"]):
+        res = client.call(wire.SIMULATOR_NODE, SetParameters, "set_parameters", SetParameters.Request(
+            parameters=[rclpy.parameter.Parameter("mu_n", value=value).to_parameter_msg()]))
+        tally.tried += 1
+        assert res.results[0].successful, res.results[0].reason
+        tally.accepted += 1
+        end = time.monotonic() + 10
+        while sim_values(client).get("world", {}).get("mu_n") != value and time.monotonic() < end:
+            time.sleep(0.05)
+        assert sim_values(client)["world"]["mu_n"] == value
 
 
 def fuzz_commands(client: Client, rng: random.Random, tally: Tally, publisher, seconds: float) -> None:
@@ -269,6 +329,8 @@ def test_a_hostile_client_changes_nothing_it_should_not(graph, capsys):
     params, gains, commands = Tally(), Tally(), Tally()
     fuzz_parameters(client, rng, params, per_node=170)
     fuzz_gain_sets(client, rng, gains, count=60)
+    identified_gain_sets(client, gains)
+    world_changes_are_checked(client, params)
     # commands: foreign copies of every state, malformed ones; then a flood
     pub = client.node.create_publisher(JointState, wire.TORQUE_COMMAND, rc.STREAM_QOS)
     end = time.monotonic() + 10

@@ -69,6 +69,38 @@ def test_the_nonlinear_body_of_table_ii_through_the_graph(procs, tmp_path):
     assert settle_time(run.tv, run.v, target, period) <= 20 * period  # the loop is on from t = 0
 
 
+def test_a_world_that_changes_through_the_graph(procs, tmp_path):
+    """The issue's changing world through the lockstep graph: μ_n × 0.6 at t = 60 s by a scenario's world step (the
+    simulator's runtime parameter), the designer identifying the world and the loop re-settling."""
+    bag = tmp_path / "run"
+    rep, err = _up(procs, "--scenario", str(ROOT / "config" / "world_change.yaml"), "--speed-loop", "--identify",
+                   "--record", str(bag))
+    first, second = rep["segments"]
+    assert first["world_changes"] == {} and second["world_changes"] == {"mu_n": 0.3} and second["start"] == 60.0
+    assert rep["world"]["mu_n"] == 0.3 and rep["simulator"]["world_changes"] == 1
+    assert "world mu_n 0.3" in err and "scenario step at 60 s: world {'mu_n': 0.3} in force" in err
+    assert rep["average_speed_whole_cycles"] == pytest.approx(0.3, rel=5e-3), rep
+    identified = rep["design"]["world_identified"]["values"]
+    assert identified["mu_n"] == pytest.approx(0.3, rel=0.03)  # the new world, not the model's 0.5
+    # in the bag: the loop's one-period measurements are back within 1 % of the target within 15 periods
+    loop = load_run(bag).speed_loop()
+    period = 2 * np.pi / rep["design"]["omega"]
+    back = loop[(loop[:, 0] > 60.0) & (np.abs(loop[:, 3] / 0.3 - 1) < 0.01), 0]
+    assert back.size and back[0] - 60.0 <= 15 * period, back[:3]
+
+
+def test_the_slow_exact_world_through_the_graph(procs):
+    """The exact body at μ_n = 0.25 (the loop used to leave the envelope at t = 22 s): the lockstep graph ends inside
+    the envelope, out of reach, holding a gait as fast as the offline loop's to 5 % (test_world_aware_loop.py holds
+    the offline loop to the world's best). Not bit for bit: in this world the graph and the offline loop part at
+    t = 5.975 s, with the loop of before this issue as with this one (see the closing note)."""
+    rep, err = _up(procs, "--model", "nonlinear", "--world", "mu_n=0.25", "--speed-loop", "--duration", "120")
+    loop = rep["speed_loop"]
+    assert rep["simulator"]["failure"] == "" and loop["mode"] == "hold" and not loop["on_target"]
+    assert "out of reach: this world swims at most" in err
+    assert rep["average_speed_whole_cycles"] == pytest.approx(rep["offline_whole_cycles"], rel=0.05)
+
+
 def test_fig8_with_the_speed_loop(procs):
     rep, _ = _up(procs, "--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", "--speed-loop",
                  timeout=1500)

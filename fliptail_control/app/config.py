@@ -17,10 +17,10 @@ from typing import Any
 
 import yaml
 
-from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.fliptail import BODY_RANGES, FliptailParameters
 from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer, positive
 from fliptail_sim.wire import COMMAND_KEY_ENV
-from fliptail_sim.worlds import MODELS
+from fliptail_sim.worlds import MODELS, WORLD_PARAMETERS
 
 #: Designer settings a scenario step may set (``target_kappa_eff``: a stiffness request, Fig. 7).
 STEP_KEYS: tuple[str, ...] = ("target_speed", "target_kappa_eff", "strategy", "alpha", "eta", "method", "kappa_min",
@@ -81,10 +81,11 @@ def load_parameters(path: Path, node: str) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class ScenarioStep:
-    """Designer settings applied at sim time ``t``."""
+    """Designer settings, and world changes (the simulator's, ``world:``), applied at sim time ``t``."""
 
     t: float
     values: dict[str, Any]
+    world: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -104,12 +105,14 @@ def _step(path: Path, k: int, raw: object) -> ScenarioStep:
         t = in_range("t", raw["t"], 0.0, 1e7, "s", ConfigError)
     except FliptailError as exc:
         raise ConfigError(f"{where}: {exc}") from exc
-    values = {STEP_ALIASES.get(str(k2), str(k2)): v for k2, v in raw.items() if k2 != "t"}
+    values = {STEP_ALIASES.get(str(k2), str(k2)): v for k2, v in raw.items() if k2 not in ("t", "world")}
     unknown = sorted(set(values) - set(STEP_KEYS))
+    allowed = ", ".join((*STEP_KEYS, "world"))
     if unknown:
-        raise ConfigError(f"{where} sets {', '.join(unknown)}; a step may set {', '.join(STEP_KEYS)}")
-    if not values:
-        raise ConfigError(f"{where} sets nothing; a step may set {', '.join(STEP_KEYS)}")
+        raise ConfigError(f"{where} sets {', '.join(unknown)}; a step may set {allowed}")
+    world = _world_change(where, raw.get("world", {}))
+    if not values and not world:
+        raise ConfigError(f"{where} sets nothing; a step may set {allowed}")
     for key, v in values.items():
         if key in ("strategy", "method"):
             if not isinstance(v, str):
@@ -122,7 +125,27 @@ def _step(path: Path, k: int, raw: object) -> ScenarioStep:
                 values[key] = positive(key, v, error=ConfigError) if key != "eta" else float(in_range(key, v, 0.0, 100.0))
             except FliptailError as exc:
                 raise ConfigError(f"{where}: {exc}") from exc
-    return ScenarioStep(t, values)
+    return ScenarioStep(t, values, world)
+
+
+def _world_change(where: str, raw: object) -> dict[str, float]:
+    """A step's ``world:`` mapping (the simulator's world parameters and their new values), checked."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where}: world must be a mapping like {{mu_n: 0.3}}, got {raw!r}")
+    unknown = sorted(set(map(str, raw)) - set(WORLD_PARAMETERS))
+    if unknown:
+        raise ConfigError(f"{where}: world sets {', '.join(unknown)}; during a run a world may change "
+                          f"{', '.join(WORLD_PARAMETERS)}")
+    out: dict[str, float] = {}
+    for key, v in raw.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError(f"{where}: world {key} must be a number, got {v!r}")
+        lo, hi, unit = BODY_RANGES[str(key)]
+        try:
+            out[str(key)] = in_range(f"world {key}", v, lo, hi, unit, ConfigError)
+        except FliptailError as exc:
+            raise ConfigError(f"{where}: {exc}") from exc
+    return out
 
 
 def load_scenario(path: Path) -> Scenario:

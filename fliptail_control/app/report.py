@@ -15,7 +15,9 @@ from fliptail_control.offline.closed_loop import Trajectory, simulate
 from fliptail_control.policy.requests import DEFAULTS, SETTINGS, design_from_values, merge_request
 from fliptail_control.theory.describe import loop_text, world_text
 from fliptail_control.theory.design import Design
+from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.plant import random_initial_state
 from fliptail_sim.worlds import make_plant
@@ -34,6 +36,7 @@ class Segment(TypedDict):
     target_speed: float
     kappa_eff: float
     average_speed_last_10_periods: float
+    world_changes: dict[str, float]  # the world parameters the scenario has changed, as they are in this segment
 
 
 class UpReport(TypedDict, total=False):
@@ -56,8 +59,9 @@ class UpReport(TypedDict, total=False):
 
 
 def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, world: dict[str, Any] | None = None,
-                speed_loop: bool = False) -> tuple[Trajectory, Design]:
-    """The offline closed loop of a ``fliptail up`` run: same model, world, design, seed, control period and speed loop.
+                speed_loop: bool = False, identify: bool = False) -> tuple[Trajectory, Design]:
+    """The offline closed loop of a ``fliptail up`` run: same model, world, design, seed, control period and speed loop
+    (``identify``: the loop identifies the world, as the designer's with ``identify``).
 
     Returns the trajectory and the design in force at its end.
     """
@@ -69,17 +73,18 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
     if speed_loop:
         loop = SpeedLoop.from_design(d, d.target_speed, (float(settings["kappa_min"]), float(settings["kappa_max"])),
                                      float(settings["alpha_max"]), float(settings.get("speed_loop_gain", DEFAULT_GAIN)),
-                                     int(settings.get("speed_loop_periods", DEFAULT_UPDATE_PERIODS)))
+                                     int(settings.get("speed_loop_periods", DEFAULT_UPDATE_PERIODS)),
+                                     WorldEstimator(body, horizon=IDENTIFY_HORIZON) if identify else None)
     x0 = random_initial_state(body.n, int(sim.get("seed", 0)))
     tr = simulate(plant, d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]), speed_loop=loop)
     return tr, (loop.design if loop is not None else d)
 
 
 def offline_reference(settings: dict[str, Any], sim: dict[str, Any], duration: float, world: dict[str, Any] | None = None,
-                      speed_loop: bool = False) -> tuple[float, float]:
+                      speed_loop: bool = False, identify: bool = False) -> tuple[float, float]:
     """The offline closed loop's average speed over the last 10 periods of the design in force at the end: over the
     window of 10 design periods (as the simulator's status), and over whole ripple cycles of 10 gait periods."""
-    tr, d = offline_run(settings, sim, duration, world, speed_loop)
+    tr, d = offline_run(settings, sim, duration, world, speed_loop, identify)
     period = d.oscillation.period
     return window_mean(tr.t, tr.v, float(tr.t[-1]), 10 * period), whole_cycle_mean(tr.t, tr.v, period, 10)
 
@@ -91,11 +96,13 @@ def segments_of(settings: dict[str, Any], steps: list[tuple[float, ScenarioStep]
     vals = {k: {**DEFAULTS, **settings}[k] for k in SETTINGS}
     rows: list[Segment] = []
     ends = [t for t, _ in steps[1:]] + [end]
+    world: dict[str, float] = {}
     for (t0, step), t1, avg in zip(steps, ends, averages, strict=True):
         vals = merge_request(vals, {k: v for k, v in step.values.items() if k in SETTINGS})
+        world = {**world, **step.world}
         d = design_from_values(body, vals)
         rows.append({"start": t0, "end": t1, "target_speed": d.target_speed, "kappa_eff": d.kappa_eff,
-                     "average_speed_last_10_periods": avg})
+                     "average_speed_last_10_periods": avg, "world_changes": dict(world)})
     return rows
 
 
@@ -139,7 +146,8 @@ def report_lines(rep: UpReport, control_period: float) -> list[str]:
                      f"{100 * (avg / ref - 1):+.3f} %)")
     for seg in rep.get("segments", []):
         lines.append(f"  segment {seg['start']:7.2f}..{seg['end']:7.2f} s: κ_eff {seg['kappa_eff']:.3g}, target "
-                     f"{seg['target_speed']:.4f} m/s, average over its last 10 periods {seg['average_speed_last_10_periods']:.4f} m/s")
+                     f"{seg['target_speed']:.4f} m/s, average over its last 10 periods {seg['average_speed_last_10_periods']:.4f} m/s"
+                     + "".join(f", world {k} {v:g}" for k, v in (seg.get("world_changes") or {}).items()))
     s = rep.get("simulator") or {}
     if s:
         lines.append(f"  simulator: {int(s.get('steps', 0))} steps, {int(s.get('rejected', 0))} rejected commands, "

@@ -17,10 +17,12 @@ from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_m
 from fliptail_control.app.config import parse_world, world_body
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
 from fliptail_control.theory.design import Design
+from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import ConfigError, in_range
-from fliptail_sim.worlds import make_plant
+from fliptail_sim.worlds import changed_world, make_plant
 
 __all__ = ["SimulateRun", "simulate_design"]
 
@@ -39,8 +41,12 @@ class SimulateRun:
 
 def simulate_design(d: Design, world_spec: str | None, model: str, duration: float, control_rate: float,
                     plant_step: float, seed: int, speed_loop: bool,
-                    progress: Callable[[float], None] | None = None) -> SimulateRun:
-    """Run law (12) of ``d`` on the world from a random state (``seed``) and measure the last ≤ 10 whole periods."""
+                    progress: Callable[[float], None] | None = None, identify: bool = False,
+                    world_changes: list[tuple[float, dict[str, float]]] | None = None) -> SimulateRun:
+    """Run law (12) of ``d`` on the world from a random state (``seed``) and measure the last ≤ 10 whole periods;
+    ``identify``: the speed loop identifies the world and designs for it (theory/world_design.py);
+    ``world_changes``: (sim time, world parameters) pairs, the world changing during the run as a scenario's
+    ``world:`` steps change the simulator's."""
     duration = in_range("--duration", duration, 0.0, 1e4, "s", ConfigError, lo_open=True)
     plant_step = in_range("--plant-step", plant_step, 1e-6, 0.1, "s", ConfigError)
     world = parse_world(world_spec) if world_spec else {}
@@ -54,8 +60,16 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
     if speed_loop:
         if period is None:
             raise ConfigError("--speed-loop needs a sampled loop: give --control-rate > 0")
-        loop = SpeedLoop.from_design(d, d.target_speed)
-    tr = simulate(plant, d.law(), x0, duration, period, plant_step, speed_loop=loop, progress=progress)
+        estimator = WorldEstimator(d.body, horizon=IDENTIFY_HORIZON) if identify else None
+        loop = SpeedLoop.from_design(d, d.target_speed, estimator=estimator)
+    elif identify:
+        raise ConfigError("--identify is the speed loop's: give --speed-loop too")
+    worlds, changed = [], simulated
+    for t_change, values in sorted(world_changes or [], key=lambda c: c[0]):
+        in_range("a world change's time", t_change, 0.0, duration, "s", ConfigError, hi_open=True)
+        changed = changed_world(changed, values)
+        worlds.append((t_change, make_plant(changed, model_kind)))
+    tr = simulate(plant, d.law(), x0, duration, period, plant_step, speed_loop=loop, progress=progress, worlds=worlds)
     final = loop.design if loop is not None else d
     osc = final.oscillation
     periods = min(10, int(duration / osc.period) - 1)
@@ -70,6 +84,8 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
         "control_rate_hz": control_rate,
         "model": model_kind,
         "world": {k: getattr(simulated, k) for k in simulated.FIELDS},
+        "world_changes": [{"t": t_c, **values} for t_c, values in sorted(world_changes or [], key=lambda c: c[0])],
+        "world_at_end": {k: getattr(changed, k) for k in changed.FIELDS},
         "average_speed": whole_cycle_mean(tr.t, tr.v, osc.period, periods),
         "target_speed": d.target_speed,
         "predicted_speed": final.predicted_speed,
@@ -77,5 +93,6 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
         "amplitude_error_pct": prof.amplitude_error_pct.tolist(),
         "phase_error_deg": prof.phase_error_deg.tolist(),
         "speed_loop": loop.state() if loop is not None else {"enabled": False},
+        "world_identified": (loop.identified.summary() if loop is not None and loop.identified is not None else None),
     }
     return SimulateRun(result, d, final, simulated, periods, loop)

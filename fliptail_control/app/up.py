@@ -140,6 +140,8 @@ class Run:
             if not ok:
                 raise ConfigError(f"scenario step at t = 0 refused: {why}")
             self.applied.append((0.0, step))
+        if not self.applied and self.pending:  # the first step comes later: the run's start is a segment of its own
+            self.applied.append((0.0, ScenarioStep(0.0, {})))
         if not mon.spin_until(lambda: mon.design.msg is not None or children.dead() is not None, DESIGN_WAIT):
             raise GraphUnreachable(no_design_reason(DESIGN_WAIT, plan.graph.env))
         if mon.design.msg is None and (dead := children.dead()) is not None:
@@ -240,16 +242,25 @@ class Run:
         for step in pop_due(self.pending, t):  # every step due now, in order (two may share a time)
             seg_average = mon.average  # the ending segment's last 10 periods
             count = mon.design.count
-            ok, why = mon.set_designer(step.values)
-            self.out.say(f"[t = {t:7.2f} s] scenario step at {step.t:g} s: {step.values} "
-                         + ("accepted" if ok else f"REFUSED: {why}"))
-            if ok:
+            ok, why = True, ""
+            if step.world:  # the simulator's world parameters: in force from this sim time on
+                ok, why = mon.set_parameters(wire.SIMULATOR_NODE, step.world, label=f"the simulator ({wire.SIMULATOR_NODE})")
+                self.out.say(f"[t = {t:7.2f} s] scenario step at {step.t:g} s: world {step.world} "
+                             + ("in force" if ok else f"REFUSED: {why}"))
+            if step.values:
+                ok, why = mon.set_designer(step.values)
+                self.out.say(f"[t = {t:7.2f} s] scenario step at {step.t:g} s: {step.values} "
+                             + ("accepted" if ok else f"REFUSED: {why}"))
+            if ok and step.values:
                 if self.applied and self.applied[-1][0] == t:  # the same time as the last one: the same segment
                     self.applied[-1] = (t, ScenarioStep(t, combine_requests(self.applied[-1][1].values, step.values)))
                 else:
                     self.applied.append((t, step))
                     self.seg_averages.append(seg_average)
                 mon.spin_until(partial(newer_design, mon, count), 10.0)
+            elif ok:  # a world change alone: a segment of its own, with the request in force
+                self.applied.append((t, step))
+                self.seg_averages.append(seg_average)
             acted = True
         self.follow_design()  # after every step due now: its sync must not release the hold between two of them
         if lockstep:
@@ -353,7 +364,7 @@ def final_report(mon: Monitor, plan: Plan, applied: list[tuple[float, ScenarioSt
     if not plan.scenario.steps and plan.options.offline:
         world: dict[str, Any] = {k: sim[k] for k in ("m_o", "l_o", "mu_n", "mu_t", "kappa", "n") if k in sim}
         report["offline_closed_loop_speed"], report["offline_whole_cycles"] = offline_reference(
-            settings, sim, plan.duration, world, plan.options.speed_loop)
+            settings, sim, plan.duration, world, plan.options.speed_loop, plan.options.identify)
     if applied:
         report["segments"] = segments_of(settings, applied, [*seg_averages, avg], mon.t)
     return report

@@ -41,6 +41,9 @@ MAX_RESPAWNS = 5
 STOP_ORDER = ("simulator", "controller", "designer", "recorder")
 
 
+#: Lockstep with the speed loop: the simulator's command timeout, wall s (at least).
+IDENTIFIED_REDESIGN_WAIT = 3.0
+
 @dataclass(frozen=True)
 class UpOptions:
     """What ``fliptail up`` is asked to do (the command line's options, typed)."""
@@ -147,5 +150,11 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
         designer_over["identify"] = True
     if options.speed_loop:  # on from t = 0; the barrier keeps lockstep redesigns at their instants (realtime has none)
         designer_over.update(speed_loop=True, redesign_barrier=lockstep)
+        if lockstep:
+            # a redesign that makes a design path (a newly identified world, the search handing back to integral
+            # action: 0.1-0.8 s of CPU) keeps the controller at the barrier: a lockstep simulator waits that long too
+            # instead of stepping on with zero torque
+            sim_over["command_timeout"] = sim["command_timeout"] = max(float(sim.get("command_timeout", 0.5)),
+                                                                       IDENTIFIED_REDESIGN_WAIT)
     return Plan(options, params_file, settings, sim, sim_over, designer_over, scenario, float(duration), graph, lockstep,
                 list(graph.warnings))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any
 
 import numpy as np
@@ -13,7 +14,26 @@ from fliptail_control.commands.common import (
     design_from_args,
     format_design,
 )
-from fliptail_control.theory.describe import loop_text
+from fliptail_control.theory.describe import loop_text, world_text
+from fliptail_sim.validation import ConfigError
+
+
+def parse_world_change(text: str) -> tuple[float, dict[str, float]]:
+    """``--world-at T:SPEC``: the time and the world parameters it sets (ConfigError naming what is wrong)."""
+    from fliptail_control.app.config import parse_world
+    from fliptail_sim.worlds import WORLD_PARAMETERS
+
+    head, sep, spec = text.partition(":")
+    try:
+        t = float(head)
+    except ValueError:
+        t = float("nan")
+    if not sep or not spec or not math.isfinite(t) or t < 0.0:
+        raise ConfigError(f"--world-at takes T:SPEC with T a sim time ≥ 0 s (e.g. 60:mu_n=0.3), got {text!r}")
+    values = parse_world(spec)
+    if set(values) - set(WORLD_PARAMETERS):
+        raise ConfigError(f"--world-at {text}: during a run a world may change {', '.join(WORLD_PARAMETERS)}")
+    return t, {k: float(v) for k, v in values.items()}
 
 
 def cmd_simulate(a: argparse.Namespace) -> int:
@@ -23,7 +43,8 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     d = design_from_args(a)
     with output.progress(total=float(a.duration), desc="simulate", unit="sim s") as bar:
         run = simulate_design(d, a.world, a.model, a.duration, a.control_rate, a.plant_step, a.seed, a.speed_loop,
-                              progress=lambda t: bar.update(t - bar.n))
+                              progress=lambda t: bar.update(t - bar.n), identify=a.identify,
+                              world_changes=[parse_world_change(x) for x in a.world_at])
     res = run.result
     if a.json:
         output.emit(res)
@@ -35,10 +56,14 @@ def cmd_simulate(a: argparse.Namespace) -> int:
                if getattr(simulated, k) != getattr(d.body, k)]
     print(f"closed loop on the {res['model']} body, {res['duration_s']:g} s from a random state (seed {a.seed}), {rate}"
           + (f"; the world differs from the model: {', '.join(differs)}" if differs else "") + ":")
+    for change in res["world_changes"]:
+        print(f"  the world changed at t = {change['t']:g} s: " + ", ".join(f"{k} {v:g}" for k, v in change.items() if k != "t"))
     print(f"  average speed over the last {run.periods} periods {res['average_speed']:.4f} m/s   target "
           f"{d.target_speed:.4f} m/s   f(v_o, α) of the design in force {final.predicted_speed:.4f} m/s")
     if run.loop is not None:
         print("  " + loop_text(run.loop.state()))
+        if res["world_identified"] is not None:
+            print("  designed for the " + world_text(res["world_identified"]))
     print(f"  joint amplitude error {np.array2string(np.array(res['amplitude_error_pct']), precision=2)} %   phase error "
           f"{np.array2string(np.array(res['phase_error_deg']), precision=2)} deg   frequency "
           f"{res['frequency_shift_pct']:+.2f} %")
@@ -57,4 +82,9 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--world", default=None, metavar="SPEC",
                    help="a world apart from the model (key=value pairs or a YAML file; see fliptail up --help)")
     q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop (needs --control-rate > 0)")
+    q.add_argument("--world-at", action="append", default=[], metavar="T:SPEC",
+                   help="the world changes at sim time T s (repeatable): SPEC sets m_o, mu_n, mu_t or kappa as --world "
+                        "does, e.g. 60:mu_n=0.3 (a scenario's world: step, offline)")
+    q.add_argument("--identify", action="store_true",
+                   help="the speed loop identifies the world online and designs for it once the estimate allows")
     q.set_defaults(func=cmd_simulate)

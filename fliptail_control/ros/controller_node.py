@@ -4,8 +4,10 @@ Subscribes ``/fliptail/joint_states`` and ``/fliptail/head_velocity`` (paired by
 time), publishes ``/fliptail/torque_command`` (JointState, effort = τ = B⁻¹u). Its parameters
 are the complete gain set of (12) (``inertia`` J, ``stiffness_skew`` Λ, ``actuation`` B, ``v_o``,
 ``k_c``, ``rho_o``, ``omega``, ``eta``, ``r_dagger`` R†); a change is accepted only if the whole
-resulting set is law (12)'s for this node's body: J, Λ, B the body's, ρ_o, ω and R† those of the
-natural oscillation of K(v_o) + k_c B Bᵀ (:func:`~fliptail_control.theory.law.check_gains`), and the
+resulting set is law (12)'s for the body ``gains_body`` names (this node's body, or a world the designer identified
+inside the read-only ``identify_ranges`` around it, :mod:`~fliptail_control.theory.world_design`): J, Λ, B that
+body's, ρ_o, ω and R† those of the natural oscillation of K(v_o) + k_c B Bᵀ
+(:func:`~fliptail_control.theory.law.check_gains`), and the
 law object is swapped in one assignment, so no state is ever answered with a half-updated set. The
 designer uses ``set_parameters_atomically``.
 
@@ -33,6 +35,7 @@ from sensor_msgs.msg import JointState
 
 from fliptail_control.policy.pairing import Pairing
 from fliptail_control.ros.settings import declare_body, declare_settings, design_from_values, settings_from_node
+from fliptail_control.theory.identification import PARAMETERS
 from fliptail_control.theory.law import (
     GAIN_NAMES,
     GAIN_RANGES,
@@ -42,10 +45,13 @@ from fliptail_control.theory.law import (
     GainError,
     check_gains,
 )
+from fliptail_control.theory.world_design import IDENTIFY_RANGES, in_ranges
 from fliptail_sim import wire
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.model import LocomotorModel
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
-from fliptail_sim.validation import ConfigError
+from fliptail_sim.validation import ConfigError, FliptailError
 
 #: What each gain parameter is, in the paper's symbols.
 GAIN_DESCRIPTIONS: dict[str, str] = {
@@ -87,8 +93,17 @@ class ControllerNode(Node):
         self.declare_parameter("gains_wait_timeout", 5.0, rc.float_range(0.1, 600.0, "wall s a state waits at the redesign "
                                                                                "barrier before the gains in force answer it "
                                                                                "(read-only: no client can lengthen it)", read_only=True))
+        self.body = body
+        self.declare_parameter("gains_body", [body.m_o, body.mu_n, body.mu_t, body.kappa], ParameterDescriptor(
+            description="the body (m_o kg, μ_n N·s/m, μ_t N·s/m, κ) the gain set is law (12)'s for: the model's, or the "
+                        "world as the designer identified it, inside the identification ranges (identify_ranges)"))
+        self.declare_parameter("identify_ranges", [x for name in PARAMETERS for x in IDENTIFY_RANGES[name]],
+                               ParameterDescriptor(description="the bodies gains_body may name: [lo, hi] factors on the "
+                                                   "model's m_o, μ_n, μ_t (of μ_n), κ, in that order", read_only=True))
+        flat = [float(x) for x in self.get_parameter("identify_ranges").value]
+        self.ranges = {name: (flat[2 * i], flat[2 * i + 1]) for i, name in enumerate(PARAMETERS)}
         gains = EntrainmentGains.from_parameters(self._gain_values())
-        self.alpha = check_gains(gains, self.model)
+        self.alpha = check_gains(gains, self._gains_model(self.get_parameter("gains_body").value))
         self.law = EntrainmentLaw(gains)
         self.pairing: Pairing[JointState] = Pairing(self._publish, float(self.get_parameter("gains_wait_timeout").value),
                                                     float(self.get_parameter("gains_due_at").value))
@@ -130,13 +145,30 @@ class ControllerNode(Node):
         vals.update(overrides or {})
         return vals
 
+    def _gains_model(self, values: Any) -> LocomotorModel:
+        """The model of the body a gain set is for (``gains_body``): refused (GainError) outside the identification
+        ranges around this node's body."""
+        items = [float(x) for x in values]
+        if len(items) != len(PARAMETERS):
+            raise GainError(f"gains_body must be {len(PARAMETERS)} numbers (m_o, μ_n, μ_t, κ), got {len(items)}")
+        try:
+            body = FliptailParameters(self.body.n, items[0], self.body.l_o, items[1], items[2], items[3])
+        except FliptailError as exc:
+            raise GainError(f"gains_body is not a body: {exc}") from exc
+        if (why := in_ranges(body, self.body, self.ranges)) is not None:
+            raise GainError(f"gains_body: {why}")
+        return self.model if body == self.body else body.model()
+
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         changes = {p.name: p.value for p in params if p.name in GAIN_NAMES}
         names = {p.name for p in params}
-        if changes:
+        body_values = next((p.value for p in params if p.name == "gains_body"), None)
+        if changes or body_values is not None:
             try:
                 gains = EntrainmentGains.from_parameters(self._gain_values(changes))
-                alpha = check_gains(gains, self.model)
+                if body_values is None:
+                    body_values = self.get_parameter("gains_body").value
+                alpha = check_gains(gains, self._gains_model(body_values))
                 law = EntrainmentLaw(gains)
             except GainError as exc:
                 self.counts["refused_gain_sets"] += 1

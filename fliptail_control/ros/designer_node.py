@@ -42,8 +42,10 @@ from fliptail_control.ros.settings import declare_body, declare_limits, declare_
 from fliptail_control.ros.world_watch import WorldWatch
 from fliptail_control.theory.describe import design_text, loop_text
 from fliptail_control.theory.design import Design, design_from_gains
+from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, SpeedLoopState
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
@@ -78,8 +80,11 @@ def design_message(design: Design, target_speed: float, loop: SpeedLoopState | N
 
 
 def gain_parameters(design: Design, extra: dict[str, object] | None = None) -> list[Any]:
-    """The gain set as parameter messages (``n`` is the body's, read-only, and is not sent), with ``extra``."""
-    values = {k: v for k, v in design.gains().as_parameters().items() if k != "n"} | (extra or {})
+    """The gain set as parameter messages (``n`` is the body's, read-only, and is not sent), with the body it is for
+    (``gains_body``: the model's, or the world as identified) and ``extra``."""
+    b = design.body
+    values = ({k: v for k, v in design.gains().as_parameters().items() if k != "n"}
+              | {"gains_body": [float(b.m_o), float(b.mu_n), float(b.mu_t), float(b.kappa)]} | (extra or {}))
     return [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
 
 
@@ -265,15 +270,21 @@ class DesignerNode(Node):
 
     def _start_loop(self, vals: dict[str, Any]) -> None:
         settings = settings_from_node(self)
+        # with identify on, the loop designs for the world as identified (its own estimator, the offline loop's horizon)
+        estimator = WorldEstimator(self.body, horizon=IDENTIFY_HORIZON) if self.world is not None else None
         self.loop = SpeedLoop.from_design(self.design, self.target, (float(settings["kappa_min"]), float(settings["kappa_max"])),
                                           float(settings["alpha_max"]), float(vals["speed_loop_gain"]),
-                                          int(vals["speed_loop_periods"]))
+                                          int(vals["speed_loop_periods"]), estimator)
+        if self.world is not None:
+            self.world.sink = self.loop.sample
         if self.loop_sub is None:
             self.loop_sub = rc.subscription(self, TwistStamped, wire.HEAD_VELOCITY,
                                             self.containment.guard("speed loop", self._on_velocity), rc.STREAM_QOS)
 
     def _stop_loop(self) -> None:
         self.loop = None
+        if self.world is not None:
+            self.world.sink = None
         if self.loop_sub is not None:
             self.destroy_subscription(self.loop_sub)
             self.loop_sub = None

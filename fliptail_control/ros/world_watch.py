@@ -9,6 +9,7 @@ again on discovery and a second copy of the streams.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ class WorldWatch:
         self.estimator = WorldEstimator(geometry, horizon=horizon)
         self.estimate: WorldEstimate | None = None
         self.updated = 0.0  # wall time of the last estimate
+        self.sink: Callable[[float, Any, Any], None] | None = None  # also fed every sample (the speed loop's)
         self._last: tuple[int, JointState, float] | None = None  # the previous paired state: its torque is the next's
         self.pairing: Pairing[JointState] = Pairing(self._paired, wait_timeout=1.0)
         guard = node.containment.guard  # type: ignore[attr-defined]
@@ -56,8 +58,10 @@ class WorldWatch:
         last = self._last
         if last is not None and ns > last[0] and len(msg.effort) == len(last[1].position):
             prev = last[1]
-            self.estimator.observe(wire.seconds(last[0]), np.asarray(prev.position), np.asarray(prev.velocity), last[2],
-                                   np.asarray(msg.effort))
+            t, theta, dtheta, tau = wire.seconds(last[0]), np.asarray(prev.position), np.asarray(prev.velocity), np.asarray(msg.effort)
+            self.estimator.observe(t, theta, dtheta, last[2], tau)
+            if self.sink is not None:  # the speed loop's own estimator
+                self.sink(t, np.concatenate((theta, dtheta, [last[2]])), tau)
         if last is None or ns > last[0]:
             self._last = (ns, msg, v)
         now = time.monotonic()

@@ -149,6 +149,7 @@ class SpeedLoop:
         d = design
         path = design_path(d.body, d.alpha, d.eta, d.method, (float(kappa_range[0]), float(kappa_range[1])),
                            (min(DEFAULT_ALPHA_MIN, d.alpha), max(float(alpha_max), d.alpha)))
+        path.high, path.low  # noqa: B018  (the ends are found now, not during a run: a redesign stays in ms)
         return cls(path, d, target, gain, update_periods, estimator)
 
     @property

@@ -135,15 +135,16 @@ def declare_spinner(node: Node, default: str = "events") -> str:
     return choice("spinner", value, SPINNERS, ConfigError)
 
 
-def declare_body(node: Node) -> FliptailParameters:
-    """Declare the read-only body parameters of Section V.A and build the body from them."""
+def declare_body(node: Node, writable: tuple[str, ...] = ()) -> FliptailParameters:
+    """Declare the body parameters of Section V.A (read-only but those in ``writable``) and build the body from
+    them."""
     d = FliptailParameters()
     ro = True
     node.declare_parameter("n", d.n, int_range(2, MAX_LINKS, "links per chain n (Section V.A)", ro))
     text = {"m_o": "link mass m_o, kg", "l_o": "half link length l_o, m", "mu_n": "normal drag μ_n, N·s/m (0.5 reproduces Table I)",
             "mu_t": "tangential drag μ_t, N·s/m", "kappa": "body stiffness κ, k_o = 2.5e-4 κ N·m/rad"}
     for name, (lo, hi, _unit) in BODY_RANGES.items():
-        node.declare_parameter(name, getattr(d, name), float_range(lo, hi, text[name], ro))
+        node.declare_parameter(name, getattr(d, name), float_range(lo, hi, text[name], name not in writable))
     return body_from_node(node)
 
 

@@ -33,8 +33,8 @@ from fliptail_sim.ros import spinning
 from fliptail_sim.ros.markers import body_markers, clear_markers
 from fliptail_sim.state import dtheta, position, speed, theta
 from fliptail_sim.stepping import MODES, Envelope, Stepper, SteppingConfig, Verdict
-from fliptail_sim.validation import ConfigError, FloatArray, choice
-from fliptail_sim.worlds import MODELS, make_plant
+from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, choice
+from fliptail_sim.worlds import MODELS, WORLD_PARAMETERS, changed_world, make_plant
 
 #: Wall seconds between lockstep watchdog checks (start-up, command timeout, re-send, hold expiry): the timeout's resolution.
 WATCHDOG_PERIOD = 0.05
@@ -131,7 +131,7 @@ class SimulatorNode(Node):
         super().__init__(wire.SIMULATOR, namespace=wire.NS)
         self.containment = rc.Containment(self)
         rc.contain_parameter_services(self, self.containment)
-        body = rc.declare_body(self)
+        body = rc.declare_body(self, writable=WORLD_PARAMETERS)  # the world may change during a run
         declare_parameters(self)
         self.spinner = rc.declare_spinner(self)
 
@@ -162,6 +162,7 @@ class SimulatorNode(Node):
             self.get_logger().warning(f"torque commands are not signed ({wire.COMMAND_KEY_ENV} unset): any publisher on "
                                       f"{wire.TORQUE_COMMAND} reaches the plant (fliptail up signs them; see the README)")
         self.refusals = rc.Throttle()
+        self.world_changes = 0  # runtime changes of the world parameters (WORLD_PARAMETERS)
         self.finished = False  # the requested duration was reached and reported
         self.failure_reported = False
         self.held_reported = False
@@ -200,6 +201,19 @@ class SimulatorNode(Node):
         if hold is not None and 0.0 < hold < st.config.period:
             return SetParametersResult(successful=False, reason=f"hold_at must be 0 (no hold) or at least one control period "
                                                                 f"({st.config.period:g} s), got {hold!r}")
+        world = {k: float(v) for k, v in changes.items() if k in WORLD_PARAMETERS}
+        if world:
+            try:
+                body = changed_world(self.body, world)
+                plant = make_plant(body, self.model_kind)
+            except FliptailError as exc:
+                return SetParametersResult(successful=False, reason=f"refused world change {world}: {exc}")
+            was = {k: getattr(self.body, k) for k in world}
+            self.body, st.plant = body, plant  # the next step advances the new world from the state it is in
+            self.world_changes += 1
+            self.get_logger().info(f"the world changed at sim t = {st.t:.4f} s: " + ", ".join(
+                f"{k} {was[k]:g} → {v:g}" for k, v in world.items()))
+            self._publish_status()  # the bag has the change at its sim time, not at the next status tick
         cfg = st.config
         st.config = replace(cfg, torque_limit=float(changes.get("torque_limit", cfg.torque_limit)),
                             command_timeout=float(changes.get("command_timeout", cfg.command_timeout)))
@@ -311,7 +325,8 @@ class SimulatorNode(Node):
     def status_values(self) -> dict[str, object]:
         """The stepper's status values, with the simulated world and what was contained."""
         vals = self.stepper.status_values()
-        vals.update(model=self.model_kind, world={k: getattr(self.body, k) for k in self.body.FIELDS}, **self.containment.counts)
+        vals.update(model=self.model_kind, world={k: getattr(self.body, k) for k in self.body.FIELDS},
+                    world_changes=self.world_changes, **self.containment.counts)
         return vals
 
     def _level(self) -> tuple[bytes, str]:

@@ -1,0 +1,131 @@
+"""The speed loop that knows its world (issue 18): it designs for the world as identified, finds the world's fastest
+gait when the target is out of reach, and follows a world that changes during the run.
+
+Expected numbers come from the worlds themselves (their parameters, and the steady speeds of fixed designs that
+``fliptail reach`` measures without any loop), or from a function whose optimum is known in closed form.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
+from fliptail_control.offline.closed_loop import random_initial_state, simulate
+from fliptail_control.offline.reach import ReachSettings, reach_map
+from fliptail_control.offline.robustness import world_of
+from fliptail_control.theory.best_search import CompassSearch
+from fliptail_control.theory.design import design_amplitude
+from fliptail_control.theory.identification import PARAMETERS, WorldEstimator
+from fliptail_control.theory.speed_loop import SpeedLoop
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON, in_ranges
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.worlds import changed_world, make_plant
+
+MODEL = FliptailParameters()
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return design_amplitude(MODEL, 0.3)
+
+
+def _identifying_loop(d, target=0.3):
+    return SpeedLoop.from_design(d, target, estimator=WorldEstimator(d.body, horizon=IDENTIFY_HORIZON))
+
+
+def test_the_compass_search_climbs_to_a_known_optimum(nominal):
+    """On speeds given by a function with its maximum at κ_eff = 4, α = 1.8 rad, the search ends within its last
+    steps of the maximum (the designs are real natural oscillations; only their speeds are synthetic)."""
+    def speed(d):
+        return 0.23 - 0.002 * (d.kappa_eff - 4.0) ** 2 - 0.05 * (d.alpha - 1.8) ** 2
+
+    search = CompassSearch(MODEL, nominal, (0.5, 10.0), (0.1, 3.0))
+    probes = 0
+    while (probe := search.next_probe()) is not None:
+        search.measured(speed(probe))
+        probes += 1
+    best = search.best.design
+    assert abs(best.kappa_eff - 4.0) <= 0.95 and abs(best.alpha - 1.8) <= 0.18, (best.kappa_eff, best.alpha)
+    assert search.best.speed >= 0.98 * 0.23 and probes <= 40
+
+
+@pytest.mark.parametrize("factors", [{"mu_n": 1.5, "mu_t": 3.0, "kappa": 0.7, "m_o": 1.3},
+                                     {"mu_n": 1.3, "kappa": 0.7}, {"mu_t": 0.0, "m_o": 0.7}])
+def test_in_a_bilinear_world_the_loop_designs_for_the_world_and_the_shape_is_the_designs(nominal, factors):
+    world = world_of(MODEL, factors)
+    loop = _identifying_loop(nominal)
+    tr = simulate(make_plant(world), nominal.law(), random_initial_state(5, 0), 60.0, 0.005, 0.005, speed_loop=loop)
+    st = loop.state()
+    assert st["designed_for"] == "identified" and st["on_target"], st["message"]
+    assert loop.identified is not None
+    for name in PARAMETERS:  # the design is for the world itself (its parameters, not the model's)
+        true = getattr(world, name)
+        assert loop.design.body.__getattribute__(name) == pytest.approx(true, rel=0.01, abs=0.003 * world.mu_n)
+    osc = loop.design.oscillation
+    prof = steady_profile(tr.t, tr.theta, osc.omega, 10, osc.amplitudes, osc.phases)
+    assert np.abs(prof.amplitude_error_pct).max() <= 5.0 and np.abs(prof.phase_error_deg).max() <= 5.0
+    assert whole_cycle_mean(tr.t, tr.v, 2 * math.pi / prof.omega, 10) == pytest.approx(0.3, rel=5e-3)
+    # little integral action: the design speed is within 1 % of the target (the zero-order hold's share)
+    assert loop.v_cmd == pytest.approx(0.3, rel=0.01)
+
+
+def test_the_identification_ranges_are_the_gain_checks():
+    assert in_ranges(MODEL, MODEL) is None
+    assert in_ranges(changed_world(MODEL, {"mu_n": 0.3, "kappa": 7.0}), MODEL) is None
+    why = in_ranges(changed_world(MODEL, {"kappa": 40.0}), MODEL)
+    assert why is not None and "kappa = 40" in why and "1.25…20" in why
+    assert "geometry" in (in_ranges(FliptailParameters(n=4), MODEL) or "")
+
+
+@pytest.fixture(scope="module")
+def slow_exact_world():
+    """The issue's slow exact world and its ground truth: the fastest fixed design of ``fliptail reach``."""
+    world = FliptailParameters(mu_n=0.25)
+    best = reach_map(MODEL, world, ReachSettings(model="nonlinear")).best
+    assert best is not None
+    return world, best.speed
+
+
+def test_in_the_slow_exact_world_the_loop_finds_the_worlds_best_and_says_so(nominal, slow_exact_world):
+    """The loop that used to leave the envelope at t = 22 s (integral action past the speed's peak) ends inside it,
+    out of reach, within 5 % of the world's fastest fixed design."""
+    world, best = slow_exact_world
+    loop = SpeedLoop.from_design(nominal, 0.3)
+    tr = simulate(make_plant(world, "nonlinear"), nominal.law(), random_initial_state(5, 0), 120.0, 0.005, 0.005,
+                  speed_loop=loop)  # a DivergenceError here fails the test
+    st = loop.state()
+    assert st["mode"] == "hold" and st["saturated"] == "high" and not st["on_target"]
+    assert "out of reach: this world swims at most" in st["message"]
+    final = whole_cycle_mean(tr.t, tr.v, loop.period, 10)
+    assert final >= 0.95 * best, (final, best)
+    assert st["reachable_speed"] == pytest.approx(final, rel=0.05)
+
+
+def test_a_world_that_changes_is_followed(nominal):
+    """μ_n × 0.6 at t = 60 s (the issue's scenario): the one-period average is back within 1 % of the target within
+    15 periods, and the estimate is within 3 % of the new μ_n within 20 s."""
+    new = changed_world(MODEL, {"mu_n": 0.6 * MODEL.mu_n})
+    loop = _identifying_loop(nominal)
+    estimates = []
+    original = loop.estimator.estimate
+
+    def watched():
+        e = original()
+        if e is not None:
+            estimates.append((loop.last_t, e.values["mu_n"]))
+        return e
+
+    loop.estimator.estimate = watched
+    tr = simulate(make_plant(MODEL), nominal.law(), random_initial_state(5, 0), 110.0, 0.005, 0.005, speed_loop=loop,
+                  worlds=[(60.0, make_plant(new))])
+    T = loop.period
+    back = next((e.t for e in tr.loop if e.t > 60.0 and abs(e.measured / 0.3 - 1) < 0.01), math.inf)
+    assert back - 60.0 <= 15 * T, back
+    after = [t for t, mu in estimates if t > 60.0 and abs(mu / new.mu_n - 1) <= 0.03]
+    assert after and after[0] - 60.0 <= 20.0
+    # and stays there: every measurement of the last 20 s (whole ripple cycles of the gait) within 1 %
+    late = [e.measured for e in tr.loop if e.t >= 90.0]
+    assert late and all(abs(m / 0.3 - 1) < 0.01 for m in late), late
