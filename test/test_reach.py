@@ -28,10 +28,10 @@ def test_in_the_model_itself_every_design_swims_its_design_speed(tmp_path):
     assert json.loads((tmp_path / "reach.json").read_text())["best"]["speed"] == doc["best"]["speed"]
 
 
-def test_the_slow_exact_world_of_the_issue_swims_at_most_about_0_228():
+def test_the_slow_exact_world_of_the_issue_swims_at_most_about_0_228(slow_exact_reach):
     """The issue's own grid of fixed designs in the exact body at μ_n = 0.25 (no loop, 40 s, 200 Hz, κ_eff 1-10 ×
     α 0.6-1.8 rad) found at most 0.228 m/s at κ_eff 4.25, α 1.8 rad: the map finds the same water as slow."""
-    rmap = reach_map(MODEL, FliptailParameters(mu_n=0.25), ReachSettings(model="nonlinear"))
+    rmap = slow_exact_reach
     best = rmap.best
     assert best is not None and abs(best.speed / 0.228 - 1) < 0.03, best
     assert best.alpha == 1.8 and 3.0 <= best.kappa_eff <= 5.0

@@ -14,7 +14,6 @@ import pytest
 
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
-from fliptail_control.offline.reach import ReachSettings, reach_map
 from fliptail_control.offline.robustness import world_of
 from fliptail_control.theory.best_search import CompassSearch
 from fliptail_control.theory.design import design_amplitude
@@ -81,12 +80,11 @@ def test_the_identification_ranges_are_the_gain_checks():
 
 
 @pytest.fixture(scope="module")
-def slow_exact_world():
+def slow_exact_world(slow_exact_reach):
     """The issue's slow exact world and its ground truth: the fastest fixed design of ``fliptail reach``."""
-    world = FliptailParameters(mu_n=0.25)
-    best = reach_map(MODEL, world, ReachSettings(model="nonlinear")).best
+    best = slow_exact_reach.best
     assert best is not None
-    return world, best.speed
+    return slow_exact_reach.world, best.speed
 
 
 def test_in_the_slow_exact_world_the_loop_finds_the_worlds_best_and_says_so(nominal, slow_exact_world):

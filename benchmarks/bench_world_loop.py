@@ -1,0 +1,151 @@
+"""The world-aware speed loop's targets (issue 18), measured in one run and printed beside what they are held to.
+
+1. The robustness maps (``fliptail robustness``'s worlds and settings): bilinear worlds with the loop off, on, and on
+   with identification (``--identify``); exact-body worlds with the loop off and on. Per map: entrained, diverged,
+   speed error median / p95 / max, runs reported out of reach, the worst joint's shape error p95 against the design
+   in force (over all runs, and over the runs designed for the identified world). The exact-body map's runs last
+   ``--exact-duration`` s.
+2. The world's best, checked on ``--worlds`` of the exact-body map's out-of-reach runs: the loop's final speed
+   against the fastest fixed design ``fliptail reach`` finds in the same world (no loop; target: within 5 %).
+3. The changing world (μ_n × 0.6 at t = 60 s, bilinear, loop and identification on): periods until the one-period
+   average is back within 1 % of the target (target ≤ 15), seconds until the estimate is within 3 % of the new μ_n
+   (target ≤ 20).
+
+The maps take minutes each on the 2-core machine; ``--samples`` and ``--grid`` shrink them.
+
+Run: .venv/bin/python benchmarks/bench_world_loop.py [--samples 419] [--grid 9 9] [--worlds 20] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from fliptail_control.offline.closed_loop import random_initial_state, simulate
+from fliptail_control.offline.reach import ReachSettings, reach_map
+from fliptail_control.offline.robustness import MapSettings, run_map, summarize, world_of
+from fliptail_control.theory.design import design_amplitude
+from fliptail_control.theory.identification import WorldEstimator
+from fliptail_control.theory.speed_loop import SpeedLoop
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.worlds import changed_world, make_plant
+
+
+def _p95(values: list[float]) -> float:
+    a = np.array([x for x in values if math.isfinite(x)])
+    return float(np.percentile(np.abs(a), 95)) if a.size else math.nan
+
+
+def map_rows(s: MapSettings, workers: int) -> tuple[list[dict], float]:
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(workers) as ex:
+        rows = run_map(s, ex)
+    return rows, time.perf_counter() - t0
+
+
+def print_map(name: str, rows: list[dict], seconds: float, loop_on: bool) -> None:
+    sel = [r for r in rows if r["speed_loop"] == loop_on]
+    m = summarize(rows)["loop_on" if loop_on else "loop_off"]
+    se = m["speed_error_pct"]
+    out = sum(1 for r in sel if r.get("out_of_reach"))
+    within = sum(1 for r in sel if math.isfinite(r["speed_error_pct"]) and abs(r["speed_error_pct"]) < 1.0)
+    ident = [r for r in sel if r.get("designed_for") == "identified"]
+    shape = f"{_p95([r['worst_amplitude_error_pct'] for r in sel]):.1f} % / {_p95([r['worst_phase_error_deg'] for r in sel]):.1f}°"
+    shape_id = (f"{_p95([r['worst_amplitude_error_pct'] for r in ident]):.2f} % / "
+                f"{_p95([r['worst_phase_error_deg'] for r in ident]):.2f}° over {len(ident)}") if ident else "none"
+    print(f"| {name} | {m['runs']} | {m['entrained']} | {m['diverged']} | {se['median_abs']:.3f} / {se['p95_abs']:.3f} / "
+          f"{se['max_abs']:.3f} | {within} | {out} | {shape} | {shape_id} | {seconds:.0f} s |")
+
+
+def worlds_best(rows: list[dict], count: int, s: MapSettings) -> None:
+    """The exact-body map's out-of-reach runs against ``fliptail reach`` in the same worlds."""
+    picked = [r for r in rows if r["speed_loop"] and r.get("out_of_reach") and r["diverged_at_s"] is None][:count]
+    print(f"\n{len(picked)} out-of-reach runs of the exact-body map against the world's best fixed design (fliptail reach, "
+          "no loop; target: the run ends within 5 % of it)\n")
+    print("| μ_n | μ_t | κ | m_o | loop ends at m/s | world's best m/s | ratio |")
+    print("|---|---|---|---|---|---|---|")
+    ratios = []
+    for r in picked:
+        factors = {k: r[f"{k}_factor"] for k in ("mu_n", "mu_t", "kappa", "m_o")}
+        best = reach_map(FliptailParameters(), world_of(FliptailParameters(), factors),
+                         ReachSettings(model="nonlinear", control_period=s.control_period)).best
+        b = best.speed if best is not None else math.nan
+        ratios.append(r["average_speed"] / b)
+        print(f"| {factors['mu_n']:.3f} | {factors['mu_t']:.3f} | {factors['kappa']:.3f} | {factors['m_o']:.3f} | "
+              f"{r['average_speed']:.4f} | {b:.4f} | {ratios[-1]:.3f} |")
+    if ratios:
+        a = np.array(ratios)
+        print(f"\nwithin 5 % of the world's best: {int(np.sum(a >= 0.95))} of {a.size} (worst ratio {a.min():.3f}, median "
+              f"{np.median(a):.3f})")
+
+
+def changing_world() -> None:
+    body = FliptailParameters()
+    d = design_amplitude(body, 0.3)
+    new = changed_world(body, {"mu_n": 0.6 * body.mu_n})
+    loop = SpeedLoop.from_design(d, 0.3, estimator=WorldEstimator(body, horizon=IDENTIFY_HORIZON))
+    seen: list[tuple[float, float]] = []
+    original = loop.estimator.estimate  # type: ignore[union-attr]
+
+    def watched():
+        e = original()
+        if e is not None:
+            seen.append((loop.last_t, e.values["mu_n"]))
+        return e
+
+    loop.estimator.estimate = watched  # type: ignore[union-attr,method-assign]
+    tr = simulate(make_plant(body), d.law(), random_initial_state(5, 0), 120.0, 0.005, 0.005, speed_loop=loop,
+                  worlds=[(60.0, make_plant(new))])
+    back = next((e.t for e in tr.loop if e.t > 60.0 and abs(e.measured / 0.3 - 1) < 0.01), math.inf)
+    est = next((t for t, mu in seen if t > 60.0 and abs(mu / new.mu_n - 1) <= 0.03), math.inf)
+    print(f"\nchanging world (μ_n 0.5 → 0.3 at t = 60 s, bilinear, loop and identification on): back within 1 % after "
+          f"{(back - 60.0) / loop.period:.1f} periods (target ≤ 15), estimate within 3 % after {est - 60.0:.1f} s "
+          f"(target ≤ 20); final {loop.state()['message']}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--samples", type=int, default=419)
+    ap.add_argument("--grid", type=int, nargs=2, default=(9, 9))
+    ap.add_argument("--worlds", type=int, default=20)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--exact-duration", type=float, default=150.0,
+                    help="s per run of the exact-body map (default 150: the search for the world's best takes up to a "
+                         "minute after the loop finds the peak)")
+    ap.add_argument("--out", default=None, help="write each map's rows as CSV here")
+    a = ap.parse_args()
+    out = Path(a.out or tempfile.mkdtemp(prefix="bench_world_loop-"))
+    out.mkdir(parents=True, exist_ok=True)
+    print("| map, speed loop | runs | entrained | diverged | speed error % median / p95 / max | within 1 % | out of reach "
+          "| shape p95 (all) | shape p95 (designed for the identified world) | wall |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    maps = {}
+    for name, model, identify in (("bilinear", "bilinear", False), ("bilinear, identify", "bilinear", True),
+                                  ("exact", "nonlinear", False)):
+        s = MapSettings(grid=tuple(a.grid), samples=a.samples, model=model, identify=identify,
+                        duration=a.exact_duration if model == "nonlinear" else 60.0)
+        rows, seconds = map_rows(s, a.workers)
+        maps[name] = (rows, s)
+        with (out / f"{name.replace(', ', '-')}.csv").open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0].keys()))
+            w.writeheader()
+            w.writerows(rows)
+        if not identify:
+            print_map(f"{name}, off", rows, seconds, False)
+        print_map(f"{name}, on", rows, seconds, True)
+    worlds_best(maps["exact"][0], a.worlds, maps["exact"][1])
+    changing_world()
+    print(f"\nrows: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
