@@ -70,23 +70,32 @@ def test_the_nonlinear_body_of_table_ii_through_the_graph(procs, tmp_path):
 
 
 def test_a_world_that_changes_through_the_graph(procs, tmp_path):
-    """The issue's changing world through the lockstep graph: μ_n × 0.6 at t = 60 s by a scenario's world step (the
-    simulator's runtime parameter), the designer identifying the world and the loop re-settling."""
+    """The issue's changing world through the lockstep graph: μ_n × 0.6 by a scenario's world step (the simulator's
+    runtime parameter), the designer identifying the world and the loop re-settling."""
     bag = tmp_path / "run"
-    rep, err = _up(procs, "--scenario", str(ROOT / "config" / "world_change.yaml"), "--speed-loop", "--identify",
-                   "--record", str(bag))
+    scenario = yaml.safe_load((ROOT / "config" / "world_change.yaml").read_text())
+    t_change = 40.0  # config/world_change.yaml's change 20 s earlier, 20 s shorter: the loop is on target well before
+    scenario["duration"] = scenario["duration"] - 40.0
+    scenario["steps"][0]["t"] = t_change
+    path = tmp_path / "world_change.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    rep, err = _up(procs, "--scenario", str(path), "--speed-loop", "--identify", "--record", str(bag))
     first, second = rep["segments"]
-    assert first["world_changes"] == {} and second["world_changes"] == {"mu_n": 0.3} and second["start"] == 60.0
+    assert first["world_changes"] == {} and second["world_changes"] == {"mu_n": 0.3} and second["start"] == t_change
     assert rep["world"]["mu_n"] == 0.3 and rep["simulator"]["world_changes"] == 1
-    assert "world mu_n 0.3" in err and "scenario step at 60 s: world {'mu_n': 0.3} in force" in err
+    assert "world mu_n 0.3" in err and "scenario step at 40 s: world {'mu_n': 0.3} in force" in err
     assert rep["average_speed_whole_cycles"] == pytest.approx(0.3, rel=5e-3), rep
-    identified = rep["design"]["world_identified"]["values"]
-    assert identified["mu_n"] == pytest.approx(0.3, rel=0.03)  # the new world, not the model's 0.5
+    # the world identified from the bag's last 20 s: the new world, not the model's 0.5 (the designer's message has the
+    # estimate of its last publication, every 5 wall s: in lockstep up to 25 sim s old)
+    run = load_run(bag)
+    (seg,) = analyze(run)  # one target: one segment
+    assert seg.world_identified is not None and seg.world_identified["values"]["mu_n"] == pytest.approx(0.3, rel=0.03)
+    assert rep["design"]["world_identified"]["values"]["mu_n"] < 0.45  # the designer's own saw the change too
     # in the bag: the loop's one-period measurements are back within 1 % of the target within 15 periods
-    loop = load_run(bag).speed_loop()
+    loop = run.speed_loop()
     period = 2 * np.pi / rep["design"]["omega"]
-    back = loop[(loop[:, 0] > 60.0) & (np.abs(loop[:, 3] / 0.3 - 1) < 0.01), 0]
-    assert back.size and back[0] - 60.0 <= 15 * period, back[:3]
+    back = loop[(loop[:, 0] > t_change) & (np.abs(loop[:, 3] / 0.3 - 1) < 0.01), 0]
+    assert back.size and back[0] - t_change <= 15 * period, back[:3]
 
 
 def test_the_slow_exact_world_through_the_graph(procs):
