@@ -3,6 +3,8 @@ from the streams the stack has (θ, θ', v and the applied τ at the control ins
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -101,3 +103,30 @@ def test_identified_from_recorded_samples_with_the_torque_a_state_carries():
     assert e is not None and _within(e, truth, 0.03, 0.003) == []
     shifted = identify_samples(MODEL, tr.t[1:], tr.theta[1:], tr.dtheta[1:], tr.v[1:], tr.tau[:-1])  # one period off
     assert shifted is not None and shifted.residual > 10 * e.residual
+
+
+def test_a_lost_state_restarts_the_window_instead_of_corrupting_it():
+    """The designer pairs each state with the next one's effort (the torque applied between them). When states are
+    lost, that effort is not the torque of the state before the gap: fed anyway, the windows across the gaps spoil
+    the fit; with ``break_window`` at each gap the estimate is as good as without gaps."""
+    d = design_amplitude(MODEL, 0.3)
+    tr = simulate(BilinearPlant(MODEL.model()), d.law(), random_initial_state(5, 0), 20.0, 0.005, 0.005)
+    n = MODEL.n
+    lost = set(range(700, 4000, 97))  # one state in 97 lost from t = 3.5 s on
+
+    def fed(breaks: bool) -> dict[str, float]:
+        est = WorldEstimator(MODEL)
+        kept = [k for k in range(tr.t.size - 1) if k not in lost]
+        for a, b in pairwise(kept):
+            if b != a + 1 and breaks:
+                est.break_window()
+                continue
+            # the state a with the effort b carries: τ applied from b − 1 on, which is a's only without a gap
+            est.observe(float(tr.t[a]), tr.state[a, :n], tr.state[a, n:2 * n], float(tr.v[a]), tr.tau[b - 1])
+        e = est.estimate()
+        assert e is not None
+        return {"residual": e.residual, **{k: e.values[k] / getattr(MODEL, k) - 1 for k in ("m_o", "mu_n", "kappa")}}
+
+    spoiled, clean = fed(False), fed(True)
+    assert clean["residual"] < 1e-3 and all(abs(clean[k]) < 1e-3 for k in ("m_o", "mu_n", "kappa")), clean
+    assert spoiled["residual"] > 10 * clean["residual"], (spoiled, clean)

@@ -275,8 +275,8 @@ class DesignerNode(Node):
         self.loop = SpeedLoop.from_design(self.design, self.target, (float(settings["kappa_min"]), float(settings["kappa_max"])),
                                           float(settings["alpha_max"]), float(vals["speed_loop_gain"]),
                                           int(vals["speed_loop_periods"]), estimator)
-        if self.world is not None:
-            self.world.sink = self.loop.sample
+        if self.world is not None and estimator is not None:
+            self.world.sink, self.world.sink_gap = self.loop.sample, estimator.break_window
         if self.loop_sub is None:
             self.loop_sub = rc.subscription(self, TwistStamped, wire.HEAD_VELOCITY,
                                             self.containment.guard("speed loop", self._on_velocity), rc.STREAM_QOS)
@@ -284,7 +284,7 @@ class DesignerNode(Node):
     def _stop_loop(self) -> None:
         self.loop = None
         if self.world is not None:
-            self.world.sink = None
+            self.world.sink = self.world.sink_gap = None
         if self.loop_sub is not None:
             self.destroy_subscription(self.loop_sub)
             self.loop_sub = None

@@ -37,7 +37,10 @@ class WorldWatch:
         self.estimate: WorldEstimate | None = None
         self.updated = 0.0  # wall time of the last estimate
         self.sink: Callable[[float, Any, Any], None] | None = None  # also fed every sample (the speed loop's)
+        self.sink_gap: Callable[[], None] | None = None  # and told of every gap
         self._last: tuple[int, JointState, float] | None = None  # the previous paired state: its torque is the next's
+        self._step: int | None = None  # the smallest stamp step seen (ns): the control period
+        self.gaps = 0  # states lost between two paired ones (the estimators' windows restarted)
         self.pairing: Pairing[JointState] = Pairing(self._paired, wait_timeout=1.0)
         guard = node.containment.guard  # type: ignore[attr-defined]
         rc.subscription(node, JointState, wire.JOINT_STATES, guard("identification: joint state", self._on_state),
@@ -56,6 +59,15 @@ class WorldWatch:
         applied over the period between them)."""
         ns = wire.ns_from_stamp(msg.header.stamp)
         last = self._last
+        if last is not None and ns > last[0]:
+            step = ns - last[0]
+            self._step = step if self._step is None else min(self._step, step)
+            if step > 1.5 * self._step:  # a state was lost between them: msg's effort is not last's torque
+                self.estimator.break_window()
+                if self.sink_gap is not None:
+                    self.sink_gap()
+                self.gaps += 1
+                last = None
         if last is not None and ns > last[0] and len(msg.effort) == len(last[1].position):
             prev = last[1]
             t, theta, dtheta, tau = wire.seconds(last[0]), np.asarray(prev.position), np.asarray(prev.velocity), np.asarray(msg.effort)

@@ -104,6 +104,13 @@ class WorldEstimator:
         if self._pending_count > 50 * self.window:  # keep the pending samples bounded between estimates
             self._close_windows()
 
+    def break_window(self) -> None:
+        """The samples stop being consecutive (a state was lost): the complete windows are kept, the open one is
+        dropped, and the next sample opens a new one (a window must not integrate across the gap, where the
+        torque applied is not known)."""
+        self._close_windows()
+        self._pending, self._pending_count = [], 0
+
     def _close_windows(self) -> None:
         """Turn the complete windows of the pending samples into regression rows, and forget rows older than the
         horizon."""
