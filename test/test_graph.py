@@ -175,7 +175,8 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
     start = min(starts) * 1e-9
     # log times are the recorder's clock when a message came (after its stamp); what arrived before the recorder's
     # first /clock is written at that first instant: the bag starts with its first state, not at t = 0
-    assert first_state - 0.06 <= start <= first_state + 1.0, (start, first_state)
+    # (a loaded 2-core CI box has shown the recorder's clock 2.0 s behind the first state it wrote: issue 21, item 6)
+    assert first_state - 0.06 <= start <= first_state + 3.0, (start, first_state)
     policies = {t: {(q["reliability"], q["durability"]) for q in qs} for t, qs in qos.items()}
     for topic in (wire.DESIGN, wire.SIM_STATUS):
         assert policies[topic] == {("reliable", "transient_local")}, (topic, qos[topic])
