@@ -133,7 +133,6 @@ class SpeedLoop:
         self.finder: BestFinder | None = None
         self.best_seen: tuple[Design, float] | None = None  # the fastest design measured while tracking
         self.last_measure: tuple[float, float] = (math.nan, math.nan)  # (v_cmd, measured) of the update before
-        self.breakdowns = 0  # times the watch saw the gait break down and the loop retreated
         self._due = math.nan  # the next update proper (next_update may be a watch before it)
 
     @classmethod
@@ -203,7 +202,6 @@ class SpeedLoop:
         if speed >= BREAKDOWN * ref:
             self._at(t, self._due)
             return None
-        self.breakdowns += 1
         return self._act(t, *self.finder.abort(t, speed))
 
     def sample(self, t: float, x: FloatArray, tau: FloatArray) -> None:
@@ -243,7 +241,7 @@ class SpeedLoop:
             return None
         self.path, self.identified, self.design = path, estimate, design
         self.v_cmd = float(design.oscillation.v_o)
-        self.saturated = path.clamp(self.target)[1]
+        self.saturated = ""  # the path reaches the target (checked above)
         self.last_error, self.gain_now, self.last_measure, self.best_seen = math.nan, self.gain, (math.nan, math.nan), None
         self.updates += 1
         self._schedule(t, True)
