@@ -146,7 +146,7 @@ def test_json_contract_of_every_command(tmp_path):
             assert "error" not in doc, (args, doc)
         if args[0] == "analyze" and status == 0:  # one segment (no target change): Figs. 3-5, no Fig. 8 of a set point
             made = sorted(p.name for p in (tmp_path / "an").iterdir())
-            assert {"fig3.png", "fig4.png", "fig5.png", "analysis.json"} <= set(made) and "fig8.png" not in made, made
+            assert {"fig3.png", "fig4.png", "fig5.png", "power.png", "analysis.json"} <= set(made) and "fig8.png" not in made, made
         if args[0] == "study" and status == 0:
             assert "| α rad |" in p.stderr and doc["study"]  # the table for people on stderr, the data on stdout
 

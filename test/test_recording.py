@@ -108,6 +108,17 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     d = design_amplitude(FliptailParameters(), 0.3)
     tr = simulate(BilinearPlant(d.model), d.law(), random_initial_state(5, 0), 25.0, 5e-3, 5e-3)
     np.testing.assert_array_equal(run.theta, tr.theta)  # the same numbers, bit for bit
+    # energy (issue 20, item 1): analyze from the bag and up's report from its monitor give the offline run's work
+    # (the same held torques and angles); the distance is the bag's trapezoid of v at 5 ms, within 1e-4
+    from fliptail_control.analysis.energy import body_energy
+
+    ref = body_energy(FliptailParameters(), tr.t, tr.theta, tr.tau, tr.x, d.oscillation.period)
+    for e in (rep.energy, rep_up["energy"]):
+        assert e is not None
+        assert e["work_per_period_j"] == pytest.approx(ref.work_per_period_j, rel=1e-9)
+        assert e["positive_work_per_period_j"] == pytest.approx(ref.positive_work_per_period_j, rel=1e-9)
+        assert e["torque_rms"] == pytest.approx(ref.torque_rms, rel=1e-9)
+        assert e["cost_of_transport"] == pytest.approx(ref.cost_of_transport, rel=1e-4)
     # the world identified from the bag (issue 18, item 1): the run's world is the model, each parameter within 3 %
     w = rep.world_identified
     assert w is not None and w["windows"] >= 40, w

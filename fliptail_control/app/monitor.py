@@ -38,7 +38,7 @@ class Monitor(GraphClient):
         super().__init__("up_monitor", namespace=wire.NS, context=context)
         self.design = self.latest(wire.DESIGN, key)  # with the run's key: only what its own nodes publish
         self.status = self.latest(wire.SIM_STATUS, key)
-        self.joints: deque[tuple[float, list[float]]] = deque(maxlen=200_000)
+        self.joints: deque[tuple[float, list[float], list[float]]] = deque(maxlen=200_000)
         self.speeds: deque[tuple[float, float]] = deque(maxlen=400_000)
         self.joint_sub: Any = None
         self.speed_sub: Any = None
@@ -100,7 +100,27 @@ class Monitor(GraphClient):
         return whole_cycle_mean(data[:, 0], data[:, 1], p, periods)
 
     def _on_joints(self, msg: JointState) -> None:
-        self.joints.append((wire.seconds_from_stamp(msg.header.stamp), list(msg.position)))
+        self.joints.append((wire.seconds_from_stamp(msg.header.stamp), list(msg.position), list(msg.effort)))
+
+    def energy(self, body: dict[str, Any] | None) -> dict[str, Any] | None:
+        """The energy measures over the last 10 periods (:func:`~fliptail_control.analysis.energy.recorded_energy`)
+        of the joint states and head speeds received, for ``body`` (the world's parameters). None when they do not
+        support them (a state lost by this best-effort reader, no body, no design)."""
+        from fliptail_control.analysis.energy import recorded_energy
+        from fliptail_sim.fliptail import FliptailParameters
+
+        p = self.period()
+        if not body or len(self.joints) < 10 or len(self.speeds) < 10 or math.isnan(p):
+            return None
+        data = {j[0]: j for j in self.joints}  # one per stamp: lockstep re-sends a state until it is answered
+        joints = [data[k] for k in sorted(data)]
+        speeds = np.array(sorted(set(self.speeds)))
+        try:
+            geometry = FliptailParameters.from_mapping(body)
+            return recorded_energy(geometry, np.array([j[0] for j in joints]), np.array([j[1] for j in joints]),
+                                   np.array([j[2] for j in joints]), speeds[:, 0], speeds[:, 1], p).as_dict()
+        except (KeyError, TypeError, ValueError, FliptailError):
+            return None
 
     def joint_errors(self) -> JointErrors | None:
         """Amplitude (%) and phase (deg) error of each joint over the last 10 periods against the design.

@@ -56,6 +56,7 @@ class UpReport(TypedDict, total=False):
     model: dict[str, Any] | None  # the body the designer and the controller assume
     world: dict[str, Any] | None  # the body the simulator integrates
     speed_loop: dict[str, Any] | None
+    energy: dict[str, Any] | None  # analysis.energy.EnergyReport over the last 10 periods (None: states lost)
 
 
 def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, world: dict[str, Any] | None = None,
@@ -139,6 +140,11 @@ def report_lines(rep: UpReport, control_period: float) -> list[str]:
     if errs:
         lines.append("  joint amplitude error " + " ".join(f"{x:+.2f}" for x in errs["amplitude_error_pct"]) + " %, phase error "
                      + " ".join(f"{x:+.2f}" for x in errs["phase_error_deg"]) + " deg (last 10 periods, against the design)")
+    energy = rep.get("energy")
+    if energy:
+        from fliptail_control.analysis.energy import energy_lines
+
+        lines.extend("  " + line for line in energy_lines(energy))
     if "offline_closed_loop_speed" in rep:
         ref, ref_cycles = rep["offline_closed_loop_speed"], rep.get("offline_whole_cycles", float("nan"))
         lines.append(f"  offline closed loop, same control period {control_period * 1e3:g} ms and seed: {ref_cycles:.4f} m/s"

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from fliptail_control.analysis.energy import body_energy
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.app.config import parse_world, world_body
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
@@ -94,5 +95,6 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
         "phase_error_deg": prof.phase_error_deg.tolist(),
         "speed_loop": loop.state() if loop is not None else {"enabled": False},
         "world_identified": (loop.identified.summary() if loop is not None and loop.identified is not None else None),
+        "energy": body_energy(changed, tr.t, tr.theta, tr.tau, tr.x, osc.period, periods).as_dict(),
     }
     return SimulateRun(result, d, final, simulated, periods, loop)

@@ -360,6 +360,8 @@ def final_report(mon: Monitor, plan: Plan, applied: list[tuple[float, ScenarioSt
         "domain_id": plan.graph.domain, "model": dv.get("body"), "world": mon.values().get("world"),
         "speed_loop": dv.get("speed_loop"),
     }
+    body = dv.get("body")
+    report["energy"] = mon.energy({**body, **(mon.values().get("world") or {})} if isinstance(body, dict) else None)
     sim, settings = plan.sim, plan.settings
     if not plan.scenario.steps and plan.options.offline:
         world: dict[str, Any] = {k: sim[k] for k in ("m_o", "l_o", "mu_n", "mu_t", "kappa", "n") if k in sim}

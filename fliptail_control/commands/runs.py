@@ -43,6 +43,7 @@ def cmd_analyze(a: argparse.Namespace) -> int:
         if run.speed_loop().size:
             plots.speed_loop_tracking(run, reps, out / "speed_loop.png")
         plots.fig3_snapshots(run, reps[-1], half_length, out / "fig3.png")
+        plots.power_and_work(run, reps[-1], out / "power.png")
     if a.json:
         output.emit(reports_json(reps))
     else:

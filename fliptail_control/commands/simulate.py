@@ -38,6 +38,7 @@ def parse_world_change(text: str) -> tuple[float, dict[str, float]]:
 
 def cmd_simulate(a: argparse.Namespace) -> int:
     """``fliptail simulate``: design on the model, run law (12) on the world (by default the model itself), report."""
+    from fliptail_control.analysis.energy import energy_lines
     from fliptail_control.app.simulate import simulate_design
 
     d = design_from_args(a)
@@ -67,6 +68,8 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     print(f"  joint amplitude error {np.array2string(np.array(res['amplitude_error_pct']), precision=2)} %   phase error "
           f"{np.array2string(np.array(res['phase_error_deg']), precision=2)} deg   frequency "
           f"{res['frequency_shift_pct']:+.2f} %")
+    for line in energy_lines(res["energy"]):
+        print("  " + line)
     return 0
 
 

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from fliptail_control.analysis.energy import body_energy
 from fliptail_control.analysis.figures import FigureInfo
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.offline.batch import simulate_batch
@@ -147,11 +148,12 @@ def entrained(tr: Trajectory, n: int, tolerance: float, cycles: int) -> tuple[bo
 #: the columns of a run's measurement (NaN when it diverged or was too short to measure)
 MEASURES = ("average_speed", "speed_error_pct", "frequency_shift_pct", "worst_amplitude_error_pct",
             "worst_phase_error_deg", "world_mode_frequency_error_pct", "world_mode_worst_shape_error_pct",
-            "world_mode_worst_phase_error_deg")
+            "world_mode_worst_phase_error_deg", "mean_power_mw", "cost_of_transport", "cost_of_transport_j_per_m",
+            "torque_rms_max_mnm", "torque_peak_max_mnm")
 
 
 def _measure(tr: Trajectory, diverged: float | None, final: Design, nominal: Design, world: LocomotorModel,
-             s: MapSettings) -> dict[str, Any]:
+             s: MapSettings, body: FliptailParameters) -> dict[str, Any]:
     n = nominal.body.n
     row: dict[str, Any] = {"entrained": False, "diverged_at_s": diverged, **dict.fromkeys(MEASURES, math.nan)}
     if diverged is not None:
@@ -169,6 +171,10 @@ def _measure(tr: Trajectory, diverged: float | None, final: Design, nominal: Des
                frequency_shift_pct=100 * (prof.omega / nominal.oscillation.omega - 1),
                worst_amplitude_error_pct=float(np.max(np.abs(prof.amplitude_error_pct))),
                worst_phase_error_deg=float(np.max(np.abs(prof.phase_error_deg))))
+    e = body_energy(body, tr.t, tr.theta, tr.tau, tr.x, 2 * math.pi / prof.omega)  # the last 10 gait periods
+    row.update(mean_power_mw=1e3 * e.mean_power_w, cost_of_transport=e.cost_of_transport,
+               cost_of_transport_j_per_m=e.cost_of_transport_j_per_m, torque_rms_max_mnm=1e3 * max(e.torque_rms),
+               torque_peak_max_mnm=1e3 * max(e.torque_peak))
     try:
         mode = world_mode(world, final.model, osc.v_o, final.k_c, v, osc.omega, osc.rho_o)
     except FliptailError:
@@ -187,9 +193,10 @@ def run_chunk(cases: Sequence[Case], s: MapSettings) -> list[dict[str, Any]]:
     nominal_body = FliptailParameters()
     d = design_amplitude(nominal_body, s.target_speed)
     plants, laws, x0s, loops = [], [], [], []
-    worlds = []
+    worlds, bodies = [], []
     for case in cases:
         body = world_of(nominal_body, case.factors)
+        bodies.append(body)
         model = body.model()
         plant = make_plant(body, s.model)
         worlds.append(model)
@@ -210,7 +217,7 @@ def run_chunk(cases: Sequence[Case], s: MapSettings) -> list[dict[str, Any]]:
             final = loop.design if loop is not None else d
             row = {"kind": case.kind, "index": case.index, "speed_loop": loop_on, "seed": case.seed,
                    **{f"{name}_factor": case.factors[name] for name in FACTORS}}
-            row.update(_measure(res.trajectories[b], res.diverged_at[b], final, d, worlds[k], s))
+            row.update(_measure(res.trajectories[b], res.diverged_at[b], final, d, worlds[k], s, bodies[k]))
             row["v_cmd"] = final.oscillation.v_o
             state = loop.state() if loop is not None else None
             row["loop_mode"] = state["mode"] if state is not None else ""
@@ -342,6 +349,17 @@ def write_report(path: Path, summary: dict[str, Any], s: MapSettings, floquet: d
                      f"{m['worst_phase_error_deg']['p95_abs']:.2f} | "
                      f"{m['world_mode_worst_shape_error_pct']['p95_abs']:.2f} / "
                      f"{m['world_mode_worst_phase_error_deg']['p95_abs']:.2f} |")
+    lines += ["", "Energy over the last 10 gait periods of each run that did not diverge (analysis/energy.py: net "
+              "actuator power ⟨uᵀθ'⟩ of one chain, cost of transport E/(m g d) with its mass n m_o):", "",
+              "| speed loop | mean power mW median / p95 / max | cost of transport median / p95 / max | J/m median | "
+              "worst joint torque rms mN·m median / p95 | peak mN·m p95 |", "|---|---|---|---|---|---|"]
+    for key, label in (("loop_off", "off"), ("loop_on", "on")):
+        m = summary[key]
+        pw, ct, tr_, tp = (m[k] for k in ("mean_power_mw", "cost_of_transport", "torque_rms_max_mnm", "torque_peak_max_mnm"))
+        lines.append(f"| {label} | {pw['median_abs']:.2f} / {pw['p95_abs']:.2f} / {pw['max']:.2f} | "
+                     f"{ct['median_abs']:.4f} / {ct['p95_abs']:.4f} / {ct['max']:.4f} | "
+                     f"{m['cost_of_transport_j_per_m']['median_abs']:.4f} | {tr_['median_abs']:.2f} / {tr_['p95_abs']:.2f} | "
+                     f"{tp['p95_abs']:.2f} |")
     if floquet:
         lines += ["", f"Floquet multipliers of the nominal case ({s.model} body): largest non-trivial |μ| "
                   + ", ".join(f"{v['largest_nontrivial_abs']:.4f} ({k})" for k, v in floquet.items()) + "."]

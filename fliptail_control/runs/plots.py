@@ -132,3 +132,41 @@ def fig3_snapshots(run: RunData, seg: SegmentReport, l_o: float, path: Path, lab
     axes[0].set_ylabel("y [m]")
     fig.suptitle(f"Fig. 3: natural oscillation snapshots every 1/4 cycle {label}".strip())
     return save(fig, path)
+
+
+def power_and_work(run: RunData, seg: SegmentReport, path: Path, periods: float = 3.0) -> FigureInfo:
+    """Actuator power over the last periods of a segment (each motor's τ_j (Bᵀθ')_j and their sum uᵀθ'), and each
+    motor's work per gait period, net and positive (analysis/energy.py; issue 20)."""
+    from fliptail_control.analysis.energy import motor_power
+    from fliptail_sim.fliptail import chain_matrices
+
+    B = chain_matrices(run.n)[1]
+    period = 1.0 / seg.frequency_hz
+    sel = np.nonzero((run.t >= seg.end - periods * period) & (run.t <= seg.end))[0]
+    held = run.tau[np.minimum(sel + 1, run.t.size - 1)]  # the effort a state carries was held over the period before it
+    p = motor_power(B, held, run.dtheta[sel])
+    fig, axes = new_figure(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [2.2, 1]})
+    ax = axes[0, 0]
+    for j in range(run.n):
+        ax.plot(run.t[sel], 1e3 * p[:, j], linewidth=1.0, label=f"motor {j + 1}")
+    ax.plot(run.t[sel], 1e3 * p.sum(axis=1), color="black", linewidth=1.8, label="total uᵀθ'")
+    if seg.energy is not None:
+        ax.axhline(1e3 * seg.energy["mean_power_w"], color="black", linestyle="--", linewidth=1.0,
+                   label=f"mean {1e3 * seg.energy['mean_power_w']:.2f} mW")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("power [mW]")
+    ax.set_title("actuator power in steady state")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    ax = axes[0, 1]
+    if seg.energy is not None:
+        k = np.arange(1, run.n + 1)
+        ax.bar(k - 0.2, 1e3 * np.asarray(seg.energy["motor_work_per_period_j"]), width=0.4, label="net")
+        ax.bar(k + 0.2, 1e3 * np.asarray(seg.energy["motor_positive_work_per_period_j"]), width=0.4, label="positive")
+        ax.axhline(0.0, color="black", linewidth=0.8)
+        ax.set_xticks(k)
+        ax.legend(fontsize=8)
+    ax.set_xlabel("motor (head to tail)")
+    ax.set_ylabel("work per gait period [mJ]")
+    ax.set_title("work per motor per period")
+    return save(fig, path)

@@ -194,6 +194,7 @@ class SegmentReport:
     alpha: float | None = None
     speed_loop: bool = False
     world_identified: dict | None = None  # the bilinear model that fits the segment's last 20 s (theory.identification)
+    energy: dict | None = None  # analysis.energy.EnergyReport over the same window
 
 
 def identify_segment(run: RunData, t0: float, t1: float, design: dict | None) -> dict | None:
@@ -219,6 +220,25 @@ def identify_segment(run: RunData, t0: float, t1: float, design: dict | None) ->
         return None
     e = identify_samples(geometry, run.t[sel], run.theta[sel], run.dtheta[sel], run.v[j], run.tau[sel + 1])
     return None if e is None else e.summary()
+
+
+def segment_energy(run: RunData, t0: float, t1: float, design: dict | None, period: float, periods: int) -> dict | None:
+    """The energy measures (:func:`fliptail_control.analysis.energy.recorded_energy`) over a segment's last whole
+    periods; None when the bag cannot support them (no body, too short, states missing)."""
+    from fliptail_control.analysis.energy import recorded_energy
+    from fliptail_sim.fliptail import FliptailParameters
+
+    body = (design or {}).get("body")
+    sel = (run.t >= t0) & (run.t <= t1)
+    selv = (run.tv >= t0) & (run.tv <= t1)
+    try:
+        geometry = FliptailParameters.from_mapping(body) if isinstance(body, dict) else FliptailParameters(n=run.n)
+        if geometry.n != run.n:
+            return None
+        return recorded_energy(geometry, run.t[sel], run.theta[sel], run.tau[sel], run.tv[selv], run.v[selv], period,
+                               periods).as_dict()
+    except (KeyError, TypeError, FliptailError):
+        return None
 
 
 def moving_average(t: np.ndarray, y: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
@@ -319,6 +339,7 @@ def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
             v_cmd=_number(d, "v_cmd", "v_o"), kappa_eff=_number(d, "kappa_eff"), alpha=_number(d, "alpha"),
             speed_loop=bool((d.get("speed_loop") or {}).get("enabled")) if d else False,
             world_identified=identify_segment(run, t0, t1, d),
+            energy=segment_energy(run, t0, t1, d, period, periods),
         ))
     return reports
 
@@ -347,6 +368,10 @@ def format_reports(reports: list[SegmentReport]) -> str:
                 else f"; wall clock (simulator) p50 {r.latency_wall_p50_ms:.3f} p99 {r.latency_wall_p99_ms:.3f} ms")
         lines.append(f"  latency   command behind its state, bag time p50 {r.latency_bag_p50_ms:.3f}"
                      f" p99 {r.latency_bag_p99_ms:.3f} ms{wall}")
+        if r.energy is not None:
+            from fliptail_control.analysis.energy import energy_lines
+
+            lines.extend("  " + line for line in energy_lines(r.energy, torques=False))
         w = r.world_identified
         if w is not None:
             vals, std = w["values"], w["std"]

@@ -60,9 +60,13 @@ class RectifierHarmonics:
 
 
 def rectifier_harmonics(model: LocomotorModel, osc: NaturalOscillation) -> RectifierHarmonics:
-    """Ξ_0, Ξ_1, Φ_0, Φ_1 of (9) evaluated on ϑ(t) = Re[z e^{jωt}]."""
-    z = osc.z
-    w = osc.omega
+    """Ξ_0, Ξ_1, Φ_0, Φ_1 of (9) evaluated on the natural oscillation ϑ(t) = Re[z e^{jωt}]."""
+    return gait_harmonics(model, osc.z, osc.omega)
+
+
+def gait_harmonics(model: LocomotorModel, z: np.ndarray, omega: float) -> RectifierHarmonics:
+    """Ξ_0, Ξ_1, Φ_0, Φ_1 of (9) on any harmonic gait θ(t) = Re[z e^{jωt}] (see module docstring)."""
+    w = float(omega)
     zC = model.C @ z
     zQ = model.Q @ z
     return RectifierHarmonics(
@@ -90,15 +94,22 @@ def periodic_solution_coefficients(h: RectifierHarmonics, N: int) -> np.ndarray:
 
 def periodic_mean(h: RectifierHarmonics, rtol: float = 1e-14) -> float:
     """The average of the periodic solution ℘ of (7), to ``rtol``."""
+    return float(periodic_harmonics(h, rtol)[0].real)
+
+
+def periodic_harmonics(h: RectifierHarmonics, rtol: float = 1e-14) -> tuple[complex, complex]:
+    """(V_0, V_1) of the periodic solution ℘ of (7): its mean and its e^{j2ωt} coefficient, V_0 to ``rtol``."""
     N = 8
-    prev = periodic_solution_coefficients(h, N)[N].real
+    V = periodic_solution_coefficients(h, N)
+    prev = V[N].real
     while N < _MAX_HARMONICS:
         N *= 2
-        cur = periodic_solution_coefficients(h, N)[N].real
+        V = periodic_solution_coefficients(h, N)
+        cur = V[N].real
         if abs(cur - prev) <= rtol * max(abs(cur), 1e-300) + 1e-300:
-            return float(cur)
+            break
         prev = cur
-    return float(prev)
+    return complex(V[N]), complex(V[N + 1])
 
 
 def average_speed(model: LocomotorModel, v_o: float, alpha: float, osc: NaturalOscillation | None = None) -> float:
