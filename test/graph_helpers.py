@@ -13,13 +13,17 @@ from fliptail_control.app.processes import node_command, stop_processes
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "config" / "fliptail.yaml"
-_next_domain = [100 + (os.getpid() % 50) * 2]
+_next_domain = [os.getpid() % 50]
+# pytest-xdist workers (gw0, gw1, ...) take disjoint slices of the domains 100..229
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
+_SLICE = 130 // max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
 
 
 def private_domain() -> int:
-    """A ROS_DOMAIN_ID used by no other test of this run (and unlikely by another run)."""
+    """A ROS_DOMAIN_ID used by no other test of this run (and unlikely by another run): each pytest-xdist worker
+    draws from its own slice of 100..229."""
     _next_domain[0] += 1
-    return 100 + (_next_domain[0] % 130)
+    return 100 + _WORKER * _SLICE + (_next_domain[0] % _SLICE)
 
 
 def graph_env(domain: int) -> dict[str, str]:

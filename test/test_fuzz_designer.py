@@ -10,6 +10,7 @@ many were tried, refused (each with a reason) and accepted.
 
 from __future__ import annotations
 
+import json
 import random
 
 import numpy as np
@@ -35,25 +36,36 @@ CHOICES = {
 }
 
 
-def swim(design_in_force, design, limits: GaitLimits, seconds: float = 20.0) -> str | None:
-    """The simulator's stepping: 20 s of the design in force from a random state, then ``seconds`` of ``design``;
-    what left the envelope, or None."""
+def _run(state, law, limits: GaitLimits, seconds: float) -> tuple[np.ndarray, str | None]:
+    """``seconds`` of ``law`` in the simulator's stepping from ``state``: the state at the end, and what left the
+    envelope (or None)."""
     n = BODY.n
     names = tuple(f"joint_{i + 1}" for i in range(n))
     config = SteppingConfig(mode="lockstep", period_ns=round(limits.control_period * 1e9), plant_step=limits.plant_step,
                             names=names, torque_limit=limits.torque_limit, envelope=limits.envelope)
-    stepper = Stepper(BilinearPlant(BODY.model()), random_initial_state(n, 0), config, lambda _ns: None)
+    stepper = Stepper(BilinearPlant(BODY.model()), state, config, lambda _ns: None)
     stepper.start()
-    law = design_in_force.law()
-    steps = round(20.0 / limits.control_period)
-    for k in range(steps + round(seconds / limits.control_period)):
-        if k == steps:
-            law = design.law()
+    for k in range(round(seconds / limits.control_period)):
         x = stepper.state
         stepper.on_command(stepper.stamp_ns, list(law.torque(x[:n], x[n:2 * n], x[2 * n])), names, True)
         if stepper.failure is not None:
-            return f"t = {k * limits.control_period:.3f} s: {stepper.failure}"
-    return None
+            return stepper.state, f"t = {k * limits.control_period:.3f} s: {stepper.failure}"
+    return stepper.state, None
+
+
+_IN_FORCE: dict[str, np.ndarray] = {}  # the state after 20 s of a design in force (the same for every request)
+
+
+def swim(design_in_force, design, limits: GaitLimits, seconds: float = 20.0) -> str | None:
+    """The simulator's stepping: 20 s of the design in force from a random state, then ``seconds`` of ``design``;
+    what left the envelope, or None. The first 20 s are run once per design in force."""
+    key = json.dumps(design_in_force.summary(), sort_keys=True, default=str)
+    if key not in _IN_FORCE:
+        state, left = _run(random_initial_state(BODY.n, 0), design_in_force.law(), limits, 20.0)
+        assert left is None, f"the design in force left the envelope: {left}"
+        _IN_FORCE[key] = state
+    left = _run(_IN_FORCE[key], design.law(), limits, seconds)[1]
+    return None if left is None else f"after the design in force's 20 s, {left}"
 
 
 def test_every_accepted_combination_keeps_the_body_inside(capsys):

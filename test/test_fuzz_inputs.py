@@ -189,11 +189,15 @@ def _argv(rng: random.Random) -> list[str]:
     if cmd == "set-speed":
         argv.append(rng.choice(values))
     bad = ["nan", "-nan", "inf", "-1", "abc", "", "1e308", "5e-324"]  # refused by every option here
+    pairs = []
     for k in range(rng.randint(1, 3)):
         # simulate and study would run for seconds on valid values, and the graph commands would look for a graph:
-        # their first option always gets a bad value (the valid paths are tested elsewhere)
-        first_bad = k == 0 and cmd in ("simulate", "study", "up", "set-speed", "status", "record")
-        argv += [rng.choice(options), rng.choice(bad if first_bad else values)]
+        # one option always gets a bad value (the valid paths are tested elsewhere), and it comes last, so that a
+        # repeat of the same option cannot override it (argparse keeps the last)
+        one_bad = k == 0 and cmd in ("simulate", "study", "up", "set-speed", "status", "record")
+        pairs.append([rng.choice(options), rng.choice(bad if one_bad else values)])
+    for pair in pairs[1:] + pairs[:1]:
+        argv += pair
     return argv
 
 
