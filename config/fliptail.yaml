@@ -42,3 +42,10 @@
     # The designer keeps no time of its own (it answers requests), so it does not follow /clock: on sim
     # time its executor would wake for every /clock message.
     use_sim_time: false
+
+/fliptail/controller:
+  ros__parameters:
+    # entrainment: law (12). tracking: the paper's "standard method", the design's natural oscillation as a fixed
+    # periodic command tracked by computed-torque PD feedback (theory/tracking.py); fliptail up --controller tracking
+    law: entrainment
+    tracking_bandwidth: 4.0   # tracking: error bandwidth ω_c = 4 × the gait frequency, critically damped on the model

@@ -93,7 +93,7 @@ def _describe_every_parameter(domain: int, nodes: list[str]) -> list[str]:
 
 
 #: the enumerated string parameters of the stack's nodes (their descriptors name the allowed values)
-ENUMERATED = {"mode", "model", "strategy", "method", "spinner", "storage"}
+ENUMERATED = {"mode", "model", "strategy", "method", "spinner", "storage", "law"}
 
 
 def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
@@ -348,6 +348,20 @@ def test_up_exits_nonzero_naming_a_dead_child(procs):
     assert up.wait(timeout=30) == 1
     assert "the controller exited" in up.stderr.read()
     assert graph_pids(procs.domain, "_node") == []
+
+
+def test_tracking_controller_in_the_graph(procs):
+    """``up --controller tracking``: the controller node runs the tracking baseline, and the lockstep run is the
+    offline tracking loop's (the same stamps drive the same reference); on the model the gait is the design's."""
+    rep = _up(procs, "--controller", "tracking", "--duration", "15")
+    assert rep["controller"] == {"law": "tracking", "tracking_bandwidth": 4.0}
+    # whole gait periods of the streams beside the offline loop's (the simulator's window of x_o is computed
+    # otherwise: 2e-5 apart for law (12) too)
+    avg, ref = rep["average_speed_whole_cycles"], rep["offline_whole_cycles"]
+    assert abs(avg / ref - 1) < 1e-9, (avg, ref)
+    errs = rep["joint_errors"]
+    assert max(abs(x) for x in errs["amplitude_error_pct"]) < 0.5, errs
+    assert rep["simulator"]["rejected"] == 0 and rep["simulator"]["missing"] == 0
 
 
 def test_nonlinear_body_in_the_graph(procs):

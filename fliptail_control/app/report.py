@@ -17,6 +17,7 @@ from fliptail_control.theory.describe import loop_text, world_text
 from fliptail_control.theory.design import Design
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop
+from fliptail_control.theory.tracking import TrackingRule
 from fliptail_control.theory.world_design import IDENTIFY_HORIZON
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.plant import random_initial_state
@@ -57,12 +58,15 @@ class UpReport(TypedDict, total=False):
     world: dict[str, Any] | None  # the body the simulator integrates
     speed_loop: dict[str, Any] | None
     energy: dict[str, Any] | None  # analysis.energy.EnergyReport over the last 10 periods (None: states lost)
+    controller: dict[str, Any]  # the controller's law (entrainment or tracking) and tracking bandwidth
 
 
 def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, world: dict[str, Any] | None = None,
-                speed_loop: bool = False, identify: bool = False) -> tuple[Trajectory, Design]:
+                speed_loop: bool = False, identify: bool = False, controller: dict[str, Any] | None = None
+                ) -> tuple[Trajectory, Design]:
     """The offline closed loop of a ``fliptail up`` run: same model, world, design, seed, control period and speed loop
-    (``identify``: the loop identifies the world, as the designer's with ``identify``).
+    (``identify``: the loop identifies the world, as the designer's with ``identify``) and the same controller
+    (``controller``: the plan's ``law`` and ``tracking_bandwidth``; default law (12)).
 
     Returns the trajectory and the design in force at its end.
     """
@@ -77,15 +81,19 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
                                      int(settings.get("speed_loop_periods", DEFAULT_UPDATE_PERIODS)),
                                      WorldEstimator(body, horizon=IDENTIFY_HORIZON) if identify else None)
     x0 = random_initial_state(body.n, int(sim.get("seed", 0)))
-    tr = simulate(plant, d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]), speed_loop=loop)
+    tracking = (TrackingRule(d.model, float(controller["tracking_bandwidth"]))
+                if controller is not None and controller.get("law") == "tracking" else None)
+    tr = simulate(plant, d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]), speed_loop=loop,
+                  tracking=tracking)
     return tr, (loop.design if loop is not None else d)
 
 
 def offline_reference(settings: dict[str, Any], sim: dict[str, Any], duration: float, world: dict[str, Any] | None = None,
-                      speed_loop: bool = False, identify: bool = False) -> tuple[float, float]:
+                      speed_loop: bool = False, identify: bool = False, controller: dict[str, Any] | None = None
+                      ) -> tuple[float, float]:
     """The offline closed loop's average speed over the last 10 periods of the design in force at the end: over the
     window of 10 design periods (as the simulator's status), and over whole ripple cycles of 10 gait periods."""
-    tr, d = offline_run(settings, sim, duration, world, speed_loop, identify)
+    tr, d = offline_run(settings, sim, duration, world, speed_loop, identify, controller)
     period = d.oscillation.period
     return window_mean(tr.t, tr.v, float(tr.t[-1]), 10 * period), whole_cycle_mean(tr.t, tr.v, period, 10)
 
@@ -127,6 +135,10 @@ def report_lines(rep: UpReport, control_period: float) -> list[str]:
     lines = [f"after {rep.get('sim_time', 0.0):.1f} simulated seconds: average speed over the last 10 periods {cycles:.4f} m/s, "
              f"target {float('nan') if target is None else target:.4f} m/s (whole gait periods; over the window of 10 design "
              f"periods {avg:.4f} m/s)"]
+    controller = rep.get("controller") or {}
+    if controller.get("law") == "tracking":
+        lines.append(f"  controller: tracking the design's natural oscillation as a fixed command (PD bandwidth "
+                     f"{float(controller['tracking_bandwidth']):g} × the gait frequency), not law (12)")
     diff = world_differences(rep.get("model"), rep.get("world"))
     if diff:
         lines.append("  the simulated world differs from the model: " + ", ".join(diff))

@@ -20,9 +20,10 @@ from fliptail_control.offline.closed_loop import random_initial_state, simulate
 from fliptail_control.theory.design import Design
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
+from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH, TrackingRule
 from fliptail_control.theory.world_design import IDENTIFY_HORIZON
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.validation import ConfigError, in_range
+from fliptail_sim.validation import ConfigError, choice, in_range
 from fliptail_sim.worlds import changed_world, make_plant
 
 __all__ = ["SimulateRun", "simulate_design"]
@@ -43,8 +44,10 @@ class SimulateRun:
 def simulate_design(d: Design, world_spec: str | None, model: str, duration: float, control_rate: float,
                     plant_step: float, seed: int, speed_loop: bool,
                     progress: Callable[[float], None] | None = None, identify: bool = False,
-                    world_changes: list[tuple[float, dict[str, float]]] | None = None) -> SimulateRun:
-    """Run law (12) of ``d`` on the world from a random state (``seed``) and measure the last ≤ 10 whole periods;
+                    world_changes: list[tuple[float, dict[str, float]]] | None = None, controller: str = "entrainment",
+                    tracking_bandwidth: float | None = None) -> SimulateRun:
+    """Run law (12) of ``d`` (``controller="tracking"``: the tracking baseline of theory/tracking.py, bandwidth
+    ``tracking_bandwidth``) on the world from a random state (``seed``) and measure the last ≤ 10 whole periods;
     ``identify``: the speed loop identifies the world and designs for it (theory/world_design.py);
     ``world_changes``: (sim time, world parameters) pairs, the world changing during the run as a scenario's
     ``world:`` steps change the simulator's."""
@@ -70,7 +73,16 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
         in_range("a world change's time", t_change, 0.0, duration, "s", ConfigError, hi_open=True)
         changed = changed_world(changed, values)
         worlds.append((t_change, make_plant(changed, model_kind)))
-    tr = simulate(plant, d.law(), x0, duration, period, plant_step, speed_loop=loop, progress=progress, worlds=worlds)
+    controller = choice("--controller", controller, CONTROLLERS, ConfigError)
+    bandwidth = DEFAULT_BANDWIDTH if tracking_bandwidth is None else in_range(
+        "--tracking-bandwidth", tracking_bandwidth, *BANDWIDTH_RANGE, "× the gait frequency", ConfigError)
+    if tracking_bandwidth is not None and controller != "tracking":
+        raise ConfigError("--tracking-bandwidth is the tracking controller's: give --controller tracking too")
+    tracking = TrackingRule(d.model, bandwidth) if controller == "tracking" else None
+    if tracking is not None and period is None:
+        raise ConfigError("--controller tracking is a sampled law: give --control-rate > 0")
+    tr = simulate(plant, d.law(), x0, duration, period, plant_step, speed_loop=loop, progress=progress, worlds=worlds,
+                  tracking=tracking)
     final = loop.design if loop is not None else d
     osc = final.oscillation
     periods = min(10, int(duration / osc.period) - 1)
@@ -83,6 +95,7 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
         "design": final.summary(),
         "duration_s": duration,
         "control_rate_hz": control_rate,
+        "controller": {"law": controller, "tracking_bandwidth": bandwidth},
         "model": model_kind,
         "world": {k: getattr(simulated, k) for k in simulated.FIELDS},
         "world_changes": [{"t": t_c, **values} for t_c, values in sorted(world_changes or [], key=lambda c: c[0])],

@@ -124,8 +124,10 @@ class Run:
         record = plan.options.record
         # with a recorder the controller's commands have two readers: open only when both are matched
         children.start("designer", node_command(NODE_MODULES["designer"], designer_args))
-        children.start("controller", node_command(NODE_MODULES["controller"],
-                                                  [*common, "-p", f"wait_for_command_readers:={2 if record else 1}"]))
+        # the law in a file under the node's name: the parameter file's /fliptail/controller entry outranks a -p
+        law_file = self._override_file("controller.yaml", wire.CONTROLLER_NODE, plan.controller)
+        children.start("controller", node_command(NODE_MODULES["controller"], [
+            *common, "--params-file", law_file, "-p", f"wait_for_command_readers:={2 if record else 1}"]))
         readers = 1 + (1 if plan.options.identify else 0)  # the controller, the designer's identification (this monitor
         # reads the joints only for the final window)
         if record:
@@ -358,7 +360,7 @@ def final_report(mon: Monitor, plan: Plan, applied: list[tuple[float, ScenarioSt
         "target_speed": dv.get("target_speed"), "design": dv, "simulator": mon.values(),
         "joint_errors": mon.joint_errors() if dv else None,
         "domain_id": plan.graph.domain, "model": dv.get("body"), "world": mon.values().get("world"),
-        "speed_loop": dv.get("speed_loop"),
+        "speed_loop": dv.get("speed_loop"), "controller": dict(plan.controller),
     }
     body = dv.get("body")
     report["energy"] = mon.energy({**body, **(mon.values().get("world") or {})} if isinstance(body, dict) else None)
@@ -366,7 +368,7 @@ def final_report(mon: Monitor, plan: Plan, applied: list[tuple[float, ScenarioSt
     if not plan.scenario.steps and plan.options.offline:
         world: dict[str, Any] = {k: sim[k] for k in ("m_o", "l_o", "mu_n", "mu_t", "kappa", "n") if k in sim}
         report["offline_closed_loop_speed"], report["offline_whole_cycles"] = offline_reference(
-            settings, sim, plan.duration, world, plan.options.speed_loop, plan.options.identify)
+            settings, sim, plan.duration, world, plan.options.speed_loop, plan.options.identify, plan.controller)
     if applied:
         report["segments"] = segments_of(settings, applied, [*seg_averages, avg], mon.t)
     return report

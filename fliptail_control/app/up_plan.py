@@ -21,8 +21,9 @@ from fliptail_control.app.config import (
     world_body,
 )
 from fliptail_control.policy.requests import DEFAULTS
+from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH
 from fliptail_sim import wire
-from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer
+from fliptail_sim.validation import ConfigError, FliptailError, choice, in_range, integer
 
 #: The nodes of the graph: name -> module run with ``python -m``.
 NODE_MODULES: dict[str, str] = {
@@ -66,6 +67,8 @@ class UpOptions:
     speed_loop: bool = False
     identify: bool = False  # the designer identifies the world online
     respawn: tuple[str, ...] = ()  # children restarted, with the same command line, when they die
+    controller: str | None = None  # the controller's law: entrainment (12) or tracking (default: the file's)
+    tracking_bandwidth: float | None = None  # the tracking law's ω_c / ω (default: the file's)
 
 
 #: Wall seconds ``up`` waits for the designer's first design (its start and its first design take a few seconds).
@@ -105,6 +108,7 @@ class Plan:
     sim: dict[str, Any]  # the simulator's parameters, the overrides included
     sim_over: dict[str, Any]  # what up sets for the simulator beyond the file
     designer_over: dict[str, Any]  # what up sets for the designer beyond the file
+    controller: dict[str, Any]  # the controller's law and tracking bandwidth (the file's, then the options)
     scenario: Scenario
     duration: float
     graph: GraphEnvironment
@@ -156,5 +160,17 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
             # instead of stepping on with zero torque
             sim_over["command_timeout"] = sim["command_timeout"] = max(float(sim.get("command_timeout", 0.5)),
                                                                        IDENTIFIED_REDESIGN_WAIT)
-    return Plan(options, params_file, settings, sim, sim_over, designer_over, scenario, float(duration), graph, lockstep,
-                list(graph.warnings))
+    return Plan(options, params_file, settings, sim, sim_over, designer_over, controller_settings(params_file, options),
+                scenario, float(duration), graph, lockstep, list(graph.warnings))
+
+
+def controller_settings(params_file: Path, options: UpOptions) -> dict[str, Any]:
+    """The controller's ``law`` and ``tracking_bandwidth``: the parameter file's, then the options'; refused
+    (ConfigError) outside :data:`~fliptail_control.theory.tracking.CONTROLLERS` and the bandwidth range."""
+    found = load_parameters(params_file, wire.CONTROLLER_NODE)
+    law = str(options.controller or found.get("law", CONTROLLERS[0]))
+    bandwidth = options.tracking_bandwidth if options.tracking_bandwidth is not None else found.get(
+        "tracking_bandwidth", DEFAULT_BANDWIDTH)
+    return {"law": choice("the controller's law", law, CONTROLLERS, ConfigError),
+            "tracking_bandwidth": in_range("the tracking bandwidth", bandwidth, *BANDWIDTH_RANGE, "× the gait frequency",
+                                           ConfigError)}

@@ -65,6 +65,16 @@ def add_design_arguments(q: argparse.ArgumentParser) -> None:
     add_body_arguments(q)
 
 
+def add_controller_options(q: argparse.ArgumentParser) -> None:
+    """``--controller`` and ``--tracking-bandwidth``: law (12) or the tracking baseline (theory/tracking.py)."""
+    q.add_argument("--controller", choices=("entrainment", "tracking"), default=None,
+                   help="entrainment: law (12) (default); tracking: the design's natural oscillation as a fixed periodic "
+                        "command, tracked by computed-torque PD feedback (the paper's standard method)")
+    q.add_argument("--tracking-bandwidth", type=float, default=None, metavar="B",
+                   help="tracking: error bandwidth ω_c = B × the gait frequency, critically damped on the model "
+                        "(default 4; 0.1-50)")
+
+
 def body_from_args(a: argparse.Namespace) -> FliptailParameters:
     """The body (Section V.A) from the command's body options."""
     return FliptailParameters(a.links, a.link_mass, a.half_length, a.mu_n, a.mu_t, a.kappa)

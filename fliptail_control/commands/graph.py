@@ -11,6 +11,7 @@ from typing import Any
 from fliptail_control.app import output
 from fliptail_control.commands.common import (
     Client,
+    add_controller_options,
     client_domain,
     format_design,
 )
@@ -28,6 +29,7 @@ def cmd_up(a: argparse.Namespace) -> int:
         offline=not a.no_offline, json=a.json, record=Path(a.record) if a.record else None, overwrite=a.overwrite,
         report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop, identify=a.identify,
         respawn=tuple(x.strip() for x in a.respawn.split(",") if x.strip()),
+        controller=a.controller, tracking_bandwidth=a.tracking_bandwidth,
     ))
 
 
@@ -159,6 +161,7 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                    help="a simulated world apart from the model: key=value pairs (mu_n=0.75,mu_t=0.03) or a YAML file "
                         "(config/world_*.yaml); keys m_o, l_o, mu_n, mu_t, kappa, model")
     q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop from t = 0 (the designer moves v_cmd)")
+    add_controller_options(q)
     q.add_argument("--identify", action="store_true",
                    help="the designer identifies the world online (m_o, μ_n, μ_t, κ), shown in status and the report")
     q.add_argument("--respawn", default="", metavar="NODES",

@@ -10,6 +10,7 @@ import numpy as np
 
 from fliptail_control.app import output
 from fliptail_control.commands.common import (
+    add_controller_options,
     add_design_arguments,
     design_from_args,
     format_design,
@@ -45,7 +46,8 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     with output.progress(total=float(a.duration), desc="simulate", unit="sim s") as bar:
         run = simulate_design(d, a.world, a.model, a.duration, a.control_rate, a.plant_step, a.seed, a.speed_loop,
                               progress=lambda t: bar.update(t - bar.n), identify=a.identify,
-                              world_changes=[parse_world_change(x) for x in a.world_at])
+                              world_changes=[parse_world_change(x) for x in a.world_at],
+                              controller=a.controller or "entrainment", tracking_bandwidth=a.tracking_bandwidth)
     res = run.result
     if a.json:
         output.emit(res)
@@ -53,6 +55,9 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     final, simulated = run.final, run.world
     print(format_design(final.summary()))
     rate = "continuous-time law" if a.control_rate == 0 else f"law sampled at {a.control_rate:g} Hz"
+    if res["controller"]["law"] == "tracking":
+        rate += (f", tracking the design's natural oscillation (PD bandwidth {res['controller']['tracking_bandwidth']:g} "
+                 "× the gait frequency), not law (12)")
     differs = [f"{k} {getattr(simulated, k):g} (model {getattr(d.body, k):g})" for k in d.body.FIELDS
                if getattr(simulated, k) != getattr(d.body, k)]
     print(f"closed loop on the {res['model']} body, {res['duration_s']:g} s from a random state (seed {a.seed}), {rate}"
@@ -85,6 +90,7 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--world", default=None, metavar="SPEC",
                    help="a world apart from the model (key=value pairs or a YAML file; see fliptail up --help)")
     q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop (needs --control-rate > 0)")
+    add_controller_options(q)
     q.add_argument("--world-at", action="append", default=[], metavar="T:SPEC",
                    help="the world changes at sim time T s (repeatable): SPEC sets m_o, mu_n, mu_t or kappa as --world "
                         "does, e.g. 60:mu_n=0.3 (a scenario's world: step, offline)")

@@ -27,8 +27,10 @@ from numba import njit, prange
 
 from fliptail_control.offline.lanes import LANES, run_blocks
 from fliptail_control.offline.trajectory import LoopEvent, Trajectory, control_instants, instant_at, loop_sample
-from fliptail_control.theory.law import EntrainmentLaw, law_torque
+from fliptail_control.theory.design import Design
+from fliptail_control.theory.law import KERNEL_SCALARS, EntrainmentLaw, SampledLaw, forced_torque, law_torque
 from fliptail_control.theory.speed_loop import SpeedLoop
+from fliptail_control.theory.tracking import TrackingRule
 from fliptail_sim.kernels import inside_envelope, rk4_held
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, Plant, rk4_steps
@@ -42,12 +44,14 @@ RUNNING = -1
 
 @njit(cache=True)
 def _member(k0: int, k1: int, cur: FloatArray, states: FloatArray, taus: FloatArray, vs: FloatArray, every: int, h: float,
-            sub: int, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, Rd: FloatArray, scal: FloatArray, kind: int,
+            sub: int, period_ns: int, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, Rd: FloatArray, scal: FloatArray,
+            F: FloatArray, kind: int,
             JB: FloatArray, JK: FloatArray, JL: FloatArray, mu: float, c: float, C: FloatArray, S: FloatArray,
             Q: FloatArray, lW: FloatArray, colsum: FloatArray, ml2G: FloatArray, K_o: FloatArray, B: FloatArray,
             nl: FloatArray, env: FloatArray) -> int:
     """Control instants k0 ≤ k < k1 of one member from its state ``cur`` at k0 (left holding the state at k1, or the
-    first state outside the envelope): τ_k of (12), then RK4 with τ_k held. Instants k that are multiples of
+    first state outside the envelope): τ_k of the law (12)'s kernel, plus its clock-driven term at t_k when scal[6] ≠ 0
+    (the tracking law; t_k = k ``period_ns`` ns, the stamp), then RK4 with τ_k held. Instants k that are multiples of
     ``every`` go to states[k // every] and taus[k // every]; v at every instant to ``vs`` when it is not empty (the
     speed loop's samples). Returns the index of the first state outside the envelope, or -1."""
     m = cur.shape[0]
@@ -62,6 +66,8 @@ def _member(k0: int, k1: int, cur: FloatArray, states: FloatArray, taus: FloatAr
     bad = -1
     for k in range(k0, k1):
         law_torque(x, PJ, PL, kBt, Rd, scal[0], scal[1], scal[2], scal[3], tau)
+        if scal[6] != 0.0:
+            forced_torque((k * period_ns) * 1e-9, F, scal[4], scal[5], tau)
         if k % every == 0:
             for i in range(m):
                 states[k // every, i] = x[i]
@@ -84,18 +90,18 @@ def _member(k0: int, k1: int, cur: FloatArray, states: FloatArray, taus: FloatAr
 
 @njit(cache=True, parallel=True)
 def _batch(k0: np.ndarray, k1: np.ndarray, cur: FloatArray, states: FloatArray, taus: FloatArray, vs: FloatArray,
-           vrow: np.ndarray, every: int, h: float, sub: int, PJ: FloatArray, PL: FloatArray, kBt: FloatArray,
-           Rd: FloatArray, scal: FloatArray, kind: np.ndarray, JB: FloatArray, JK: FloatArray, JL: FloatArray,
-           mu: FloatArray, c: FloatArray, C: FloatArray, S: FloatArray, Q: FloatArray, lW: FloatArray, colsum: FloatArray,
-           ml2G: FloatArray, K_o: FloatArray, B: FloatArray, nl: FloatArray, env: FloatArray, active: np.ndarray,
-           out: np.ndarray) -> None:
+           vrow: np.ndarray, every: int, h: float, sub: int, period_ns: int, PJ: FloatArray, PL: FloatArray,
+           kBt: FloatArray, Rd: FloatArray, scal: FloatArray, F: FloatArray, kind: np.ndarray, JB: FloatArray,
+           JK: FloatArray, JL: FloatArray, mu: FloatArray, c: FloatArray, C: FloatArray, S: FloatArray, Q: FloatArray,
+           lW: FloatArray, colsum: FloatArray, ml2G: FloatArray, K_o: FloatArray, B: FloatArray, nl: FloatArray,
+           env: FloatArray, active: np.ndarray, out: np.ndarray) -> None:
     """The active members one by one, a thread per member (``vrow[b]``: the member's row of ``vs``, or -1)."""
     none = np.empty(0)
     for b in prange(states.shape[0]):
         if active[b]:
             v_b = vs[vrow[b]] if vrow[b] >= 0 else none
-            out[b] = _member(k0[b], k1[b], cur[b], states[b], taus[b], v_b, every, h, sub, PJ[b], PL[b], kBt[b], Rd[b],
-                             scal[b], kind[b], JB[b], JK[b], JL[b], mu[b], c[b], C[b], S[b], Q[b], lW[b], colsum[b],
+            out[b] = _member(k0[b], k1[b], cur[b], states[b], taus[b], v_b, every, h, sub, period_ns, PJ[b], PL[b],
+                             kBt[b], Rd[b], scal[b], F[b], kind[b], JB[b], JK[b], JL[b], mu[b], c[b], C[b], S[b], Q[b], lW[b], colsum[b],
                              ml2G[b], K_o[b], B[b], nl[b], env)
 
 
@@ -145,16 +151,20 @@ class BatchResult:
     diverged_at: list[float | None]
 
 
-def _law_arrays(law: EntrainmentLaw) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    PJ, PL, kBt, Rd = law.prepared()
-    return PJ, PL, kBt, Rd, law.scalars()
+def law_of_design(design: Design, previous: SampledLaw | None, tracking: TrackingRule | None) -> SampledLaw:
+    """The law of a design the speed loop moved to: law (12)'s, or its tracking law continuing the phase of
+    ``previous`` (for the body the design is for, which the world-aware loop may have identified)."""
+    return design.law() if tracking is None else tracking.law(design.gains(), previous, design.model)
 
 
 def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], states0: Sequence[FloatArray],
                    duration: float, control_period: float = 5e-3, plant_step: float = 5e-3,
                    speed_loops: Sequence[SpeedLoop | None] | None = None, envelope: Envelope | None = None,
-                   record_every: int = 1) -> BatchResult:
+                   record_every: int = 1, tracking: TrackingRule | None = None) -> BatchResult:
     """N closed loops at once (bilinear or nonlinear bodies, law (12) sampled every ``control_period``); see the module.
+
+    ``tracking``: every member runs the tracking law of its gain sets instead (theory/tracking.py), as
+    :func:`~fliptail_control.offline.closed_loop.simulate` with ``tracking`` does, bit for bit.
 
     ``record_every``: the trajectories keep every k-th control instant (each member still runs, and its speed loop
     still samples, every instant). A map over a thousand 60 s loops at 1 kHz would otherwise write 8 GB; at 10 ms it
@@ -172,14 +182,18 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     states[:, 0] = cur
     taus = np.empty((count, records + 1, n))
     vrow, vs = _speed_samples(loops, cur, n, steps)
-    PJ, PL, kBt, Rd, scal = (np.zeros((count, n, n)), np.zeros((count, n, n)), np.zeros((count, n, n)),
-                             np.zeros((count, 2, n)), np.zeros((count, 4)))
+    PJ, PL, kBt, Rd, scal, F = (np.zeros((count, n, n)), np.zeros((count, n, n)), np.zeros((count, n, n)),
+                                np.zeros((count, 2, n)), np.zeros((count, KERNEL_SCALARS)), np.zeros((count, 2, n)))
+    in_force: list[SampledLaw] = []
 
-    def set_law(b: int, law: EntrainmentLaw) -> None:
-        PJ[b], PL[b], kBt[b], Rd[b], scal[b] = _law_arrays(law)
+    def set_law(b: int, law: SampledLaw, t: float) -> None:
+        PJ[b], PL[b], kBt[b], Rd[b], scal[b], F[b] = law.kernel_arrays(t)
+        in_force[b] = law
 
     for b, law in enumerate(laws):
-        set_law(b, law)
+        in_force.append(law)
+        set_law(b, law if tracking is None else tracking.law(law), 0.0)
+    period_ns = round(control_period * 1e9)
     body = _plant_arrays(plants, n)
     kind = body[0]
     env_arr = env.as_array()
@@ -195,7 +209,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
             return
         changed = loop_sample(loop, float(ts[k]), float(vs[vrow[b], k]), (), events[b])
         if changed is not None:
-            set_law(b, changed.law())
+            set_law(b, law_of_design(changed, in_force[b], tracking), float(ts[k]))
 
     def due(b: int) -> int:
         """The instant before which the member's regulator cannot move: its next update (or the end)."""
@@ -219,7 +233,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
         blocks, alone = _lane_blocks([b for b in live if kind[b] == 0], at, k1)
         active = np.zeros(count, dtype=np.bool_)
         active[alone + [b for b in live if kind[b] != 0]] = True
-        arrays = (cur, states, taus, vs, vrow, every, control_period, sub, PJ, PL, kBt, Rd, scal)
+        arrays = (cur, states, taus, vs, vrow, every, control_period, sub, period_ns, PJ, PL, kBt, Rd, scal, F)
         _run_round(at, k1, blocks, active, arrays, body, env_arr, out)
         for b in live:
             if out[b] != RUNNING:
@@ -317,14 +331,16 @@ def _results(ts: FloatArray, every: int, records: int, states: FloatArray, taus:
 
 
 def compiled(plant: Plant, laws: Sequence[EntrainmentLaw | None]) -> bool:
-    """Whether :func:`run_sampled` can run this loop: a body the kernel knows and law (12) throughout."""
+    """Whether :func:`run_sampled` can run this loop: a body the kernel knows and law (12)'s gain sets throughout (run
+    as law (12) or as its tracking law)."""
     return isinstance(plant, (BilinearPlant, NonlinearFliptail)) and all(isinstance(law, EntrainmentLaw) for law in laws)
 
 
 def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArray, control_period: float, plant_step: float,
                 envelope: Envelope, speed_loop: SpeedLoop | None = None,
                 schedule: Sequence[tuple[float, EntrainmentLaw]] = (), targets: Sequence[tuple[float, float]] = (),
-                progress: Any = None, worlds: Sequence[tuple[float, Plant]] = ()) -> Trajectory:
+                progress: Any = None, worlds: Sequence[tuple[float, Plant]] = (),
+                tracking: TrackingRule | None = None) -> Trajectory:
     """The sampled loop of :func:`~fliptail_control.offline.closed_loop.simulate` on the compiled kernel (the caller
     has validated the arguments; ``schedule`` and ``targets`` sorted by time, ``ts`` the control instants).
 
@@ -342,7 +358,9 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
     body = tuple(a[0] for a in _plant_arrays([plant], n))
     sub = rk4_steps(control_period, plant_step)
     env_arr = envelope.as_array()
-    gains = list(_law_arrays(law))
+    in_force: SampledLaw = law if tracking is None else tracking.law(law)
+    gains = list(in_force.kernel_arrays(0.0))
+    period_ns = round(control_period * 1e9)
     laws = [(instant_at(ts, t), g) for t, g in schedule]
     changes = [(instant_at(ts, t), p) for t, p in worlds]
     due_targets = [(instant_at(ts, t), v) for t, v in targets] if speed_loop is not None else []
@@ -350,7 +368,9 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
     k = 0
     while k < steps:
         while laws and laws[0][0] <= k:
-            gains = list(_law_arrays(laws.pop(0)[1]))
+            scheduled = laws.pop(0)[1]
+            in_force = scheduled if tracking is None else tracking.law(scheduled, in_force)
+            gains = list(in_force.kernel_arrays(float(ts[k])))
         while changes and changes[0][0] <= k:
             body = tuple(a[0] for a in _plant_arrays([changes.pop(0)[1]], n))
         if speed_loop is not None:
@@ -359,14 +379,15 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
                 due.append(due_targets.pop(0)[1])
             changed = loop_sample(speed_loop, float(ts[k]), float(speed(states[k], n)), due, events)
             if changed is not None:
-                gains = list(_law_arrays(changed.law()))
+                in_force = law_of_design(changed, in_force, tracking)
+                gains = list(in_force.kernel_arrays(float(ts[k])))
         k1 = min(steps, (k // 1000 + 1) * 1000)
         for pending in (laws, due_targets, changes):
             if pending:
                 k1 = min(k1, pending[0][0])
         if speed_loop is not None and not math.isnan(speed_loop.next_update):
             k1 = min(k1, max(instant_at(ts, speed_loop.next_update), k + 1))
-        args: tuple[Any, ...] = (k, k1, cur, states, taus, none, 1, control_period, sub, *gains, *body, env_arr)
+        args: tuple[Any, ...] = (k, k1, cur, states, taus, none, 1, control_period, sub, period_ns, *gains, *body, env_arr)
         bad = _member(*args)
         if bad != RUNNING:
             raise DivergenceError(f"at t = {ts[bad]:.4f} s {envelope.violation(states[bad], n)}")

@@ -11,10 +11,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from fliptail_control.offline.batch import compiled, run_sampled
+from fliptail_control.offline.batch import compiled, law_of_design, run_sampled
 from fliptail_control.offline.trajectory import LoopEvent, Trajectory, control_instants, loop_sample
-from fliptail_control.theory.law import EntrainmentLaw, closed_loop, sampled_step
+from fliptail_control.theory.law import EntrainmentLaw, SampledLaw, closed_loop, sampled_step
 from fliptail_control.theory.speed_loop import SpeedLoop
+from fliptail_control.theory.tracking import TrackingRule
 from fliptail_sim.plant import Plant, random_initial_state, rk4_advance
 from fliptail_sim.state import speed, state_size
 from fliptail_sim.stepping import Envelope
@@ -42,6 +43,7 @@ def simulate(
     progress: Callable[[float], None] | None = None,
     reference: bool = False,
     worlds: list[tuple[float, Plant]] | None = None,
+    tracking: TrackingRule | None = None,
 ) -> Trajectory:
     """Run the closed loop for ``duration`` seconds.
 
@@ -72,12 +74,19 @@ def simulate(
     last bit. Other
     plants, zero torque, the continuous loop, or ``reference=True`` take the Python loop: one call of
     ``law.torque`` and ``plant.advance`` per control period.
+
+    ``tracking`` (sampled loops) replaces law (12) by the tracking controller of
+    :mod:`~fliptail_control.theory.tracking`: every gain set of the run (``law``, ``schedule``, the speed loop's
+    designs) becomes the command of its natural oscillation, tracked by PD feedback, its phase continued across
+    changes (what the controller node does with ``law: tracking``), on the compiled kernel like law (12).
     """
     envelope = envelope or Envelope()
     duration = positive("duration", duration, "s")
     if control_period is None:
         if speed_loop is not None:
             raise ConfigError("the speed loop needs a sampled loop (a control period), as on the ROS graph")
+        if tracking is not None:
+            raise ConfigError("the tracking controller is a sampled law: give a control period")
         return _simulate_continuous(plant, law, state0, duration, plant_step, schedule, record_period, envelope)
     control_period = in_range("control period", control_period, 1e-6, 10.0, "s", ConfigError)
     steps = round(duration / control_period)
@@ -96,19 +105,23 @@ def simulate(
     if any(p.n != n for _, p in pending_worlds):
         raise ConfigError(f"every world of the schedule must have the first one's n = {n} joints")
     ts = control_instants(control_period, steps)
+    if tracking is not None and law is None:
+        raise ConfigError("the tracking controller needs a gain set to track the natural oscillation of")
     if not reference and all(compiled(p, [law, *(g for _, g in pending)]) for p in (plant, *(q for _, q in pending_worlds))):
         assert law is not None
         return run_sampled(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
-                           progress, pending_worlds)
-    return _simulate_python(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
-                            progress, pending_worlds)
+                           progress, pending_worlds, tracking)
+    first = law if tracking is None or law is None else tracking.law(law)
+    return _simulate_python(plant, first, x, ts, control_period, plant_step, envelope, speed_loop, pending,
+                            pending_targets, progress, pending_worlds, tracking)
 
 
-def _simulate_python(plant: Plant, law: EntrainmentLaw | None, x: FloatArray, ts: FloatArray, control_period: float,
+def _simulate_python(plant: Plant, law: SampledLaw | None, x: FloatArray, ts: FloatArray, control_period: float,
                      plant_step: float, envelope: Envelope, speed_loop: SpeedLoop | None,
                      pending: list[tuple[float, EntrainmentLaw]], pending_targets: list[tuple[float, float]],
                      progress: Callable[[float], None] | None,
-                     pending_worlds: list[tuple[float, Plant]] | None = None) -> Trajectory:
+                     pending_worlds: list[tuple[float, Plant]] | None = None,
+                     tracking: TrackingRule | None = None) -> Trajectory:
     """The sampled loop one control period at a time in Python (:func:`~fliptail_control.theory.law.sampled_step`):
     the reference the compiled loop is held to, and the loop of plants and laws the kernel does not know."""
     n = plant.n
@@ -119,7 +132,8 @@ def _simulate_python(plant: Plant, law: EntrainmentLaw | None, x: FloatArray, ts
     for k in range(steps + 1):
         t = float(ts[k])
         while pending and pending[0][0] <= t + 1e-12:
-            law = pending.pop(0)[1]
+            scheduled = pending.pop(0)[1]
+            law = scheduled if tracking is None else tracking.law(scheduled, law)
         while pending_worlds and pending_worlds[0][0] <= t + 1e-12:
             plant = pending_worlds.pop(0)[1]
         states[k] = x
@@ -131,8 +145,8 @@ def _simulate_python(plant: Plant, law: EntrainmentLaw | None, x: FloatArray, ts
                 due.append(pending_targets.pop(0)[1])
             changed = loop_sample(speed_loop, t, float(speed(x, n)), due, events)
             if changed is not None:
-                law = changed.law()
-        taus[k], x = sampled_step(plant, law, x, control_period, plant_step)
+                law = law_of_design(changed, law, tracking)
+        taus[k], x = sampled_step(plant, law, x, control_period, plant_step, t)
         if speed_loop is not None:
             speed_loop.sample(t, states[k], taus[k])
         if not envelope.inside(x, n):

@@ -15,16 +15,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from fliptail_control.theory.law import law_torque_lanes
+from fliptail_control.theory.law import forced_torque_lanes, law_torque_lanes
 from fliptail_sim.kernels import LANES, bilinear_derivative_lanes, inside_envelope
 from fliptail_sim.validation import FloatArray
 
 
 @njit(cache=True)
 def _block(k0: int, k1: int, members: np.ndarray, cur: FloatArray, states: FloatArray, taus: FloatArray, vs: FloatArray,
-           vrow: np.ndarray, every: int, h: float, sub: int, PJ: FloatArray, PL: FloatArray, kBt: FloatArray,
-           Rd: FloatArray, sc: FloatArray, JB: FloatArray, JK: FloatArray, JL: FloatArray, mu: FloatArray, c: FloatArray,
-           C: FloatArray, S: FloatArray, Q: FloatArray, env: FloatArray, out: np.ndarray) -> None:
+           vrow: np.ndarray, every: int, h: float, sub: int, period_ns: int, PJ: FloatArray, PL: FloatArray,
+           kBt: FloatArray, Rd: FloatArray, sc: FloatArray, F: FloatArray, JB: FloatArray, JK: FloatArray, JL: FloatArray,
+           mu: FloatArray, c: FloatArray, C: FloatArray, S: FloatArray, Q: FloatArray, env: FloatArray, out: np.ndarray) -> None:
     """Control instants k0 ≤ k < k1 of the block's members (their indices in ``members``, the last repeated to fill
     the lanes), as :func:`~fliptail_control.offline.batch._member` runs each: from ``cur``, recording every
     ``every``-th instant, v to its row of ``vs`` (``vrow``), ``out[b]`` the first instant outside the envelope
@@ -44,6 +44,7 @@ def _block(k0: int, k1: int, members: np.ndarray, cur: FloatArray, states: Float
             X[i, ln] = cur[members[ln], i]
     for k in range(k0, k1):
         law_torque_lanes(X, PJ, PL, kBt, Rd, sc, T, w)
+        forced_torque_lanes((k * period_ns) * 1e-9, F, sc, T)
         if k % every == 0:
             for ln in range(L):
                 b = members[ln]
@@ -95,9 +96,9 @@ def _block(k0: int, k1: int, members: np.ndarray, cur: FloatArray, states: Float
 
 @njit(cache=True, parallel=True)
 def run_blocks(k0: np.ndarray, k1: np.ndarray, blocks: np.ndarray, cur: FloatArray, states: FloatArray, taus: FloatArray,
-               vs: FloatArray, vrow: np.ndarray, every: int, h: float, sub: int, PJ: FloatArray, PL: FloatArray,
-               kBt: FloatArray, Rd: FloatArray, sc: FloatArray, JB: FloatArray, JK: FloatArray, JL: FloatArray,
-               mu: FloatArray, c: FloatArray, C: FloatArray, S: FloatArray, Q: FloatArray, env: FloatArray,
+               vs: FloatArray, vrow: np.ndarray, every: int, h: float, sub: int, period_ns: int, PJ: FloatArray,
+               PL: FloatArray, kBt: FloatArray, Rd: FloatArray, sc: FloatArray, F: FloatArray, JB: FloatArray,
+               JK: FloatArray, JL: FloatArray, mu: FloatArray, c: FloatArray, C: FloatArray, S: FloatArray, Q: FloatArray, env: FloatArray,
                out: np.ndarray) -> None:
     """Every block (a row of member indices) from k0[block] to k1[block], a thread per block. The law and body
     arrays are the batch's (member first); each block gathers its members' into lanes-last copies."""
@@ -108,7 +109,8 @@ def run_blocks(k0: np.ndarray, k1: np.ndarray, blocks: np.ndarray, cur: FloatArr
         bPJ, bPL, bkBt = np.empty((n, n, L)), np.empty((n, n, L)), np.empty((n, n, L))
         bJB, bJK, bJL = np.empty((n, n, L)), np.empty((n, n, L)), np.empty((n, n, L))
         bC, bS, bQ = np.empty((n, n, L)), np.empty((n, n, L)), np.empty((n, n, L))
-        bRd, bsc, bmu, bc = np.empty((2, n, L)), np.empty((4, L)), np.empty(L), np.empty(L)
+        bRd, bsc, bmu, bc = np.empty((2, n, L)), np.empty((sc.shape[1], L)), np.empty(L), np.empty(L)
+        bF = np.empty((2, n, L))
         for ln in range(L):
             b = mem[ln]
             for i in range(n):
@@ -124,9 +126,11 @@ def run_blocks(k0: np.ndarray, k1: np.ndarray, blocks: np.ndarray, cur: FloatArr
                     bQ[i, j, ln] = Q[b, i, j]
                 bRd[0, i, ln] = Rd[b, 0, i]
                 bRd[1, i, ln] = Rd[b, 1, i]
-            for i in range(4):
+                bF[0, i, ln] = F[b, 0, i]
+                bF[1, i, ln] = F[b, 1, i]
+            for i in range(sc.shape[1]):
                 bsc[i, ln] = sc[b, i]
             bmu[ln] = mu[b]
             bc[ln] = c[b]
-        _block(k0[q], k1[q], mem, cur, states, taus, vs, vrow, every, h, sub, bPJ, bPL, bkBt, bRd, bsc, bJB, bJK, bJL,
-               bmu, bc, bC, bS, bQ, env, out)
+        _block(k0[q], k1[q], mem, cur, states, taus, vs, vrow, every, h, sub, period_ns, bPJ, bPL, bkBt, bRd, bsc, bF,
+               bJB, bJK, bJL, bmu, bc, bC, bS, bQ, env, out)

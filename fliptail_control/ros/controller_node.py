@@ -45,6 +45,7 @@ from fliptail_control.theory.law import (
     GainError,
     check_gains,
 )
+from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH, TrackingLaw, TrackingRule
 from fliptail_control.theory.world_design import IDENTIFY_RANGES, in_ranges
 from fliptail_sim import wire
 from fliptail_sim.fliptail import FliptailParameters
@@ -102,9 +103,20 @@ class ControllerNode(Node):
                                                    "model's m_o, μ_n, μ_t (of μ_n), κ, in that order", read_only=True))
         flat = [float(x) for x in self.get_parameter("identify_ranges").value]
         self.ranges = {name: (flat[2 * i], flat[2 * i + 1]) for i, name in enumerate(PARAMETERS)}
+        self.declare_parameter("law", CONTROLLERS[0], rc.choice_descriptor(
+            CONTROLLERS, "the control law: entrainment (law (12)) or tracking (the gain set's natural oscillation as a "
+            "fixed periodic command, tracked by computed-torque PD feedback, theory/tracking.py)", read_only=True))
+        self.declare_parameter("tracking_bandwidth", DEFAULT_BANDWIDTH, rc.float_range(
+            *BANDWIDTH_RANGE, "tracking law: error bandwidth ω_c as a multiple of the gait frequency ω (critically "
+            "damped on the model)", read_only=True))
+        self.kind = str(self.get_parameter("law").value)
+        if self.kind not in CONTROLLERS:
+            raise ConfigError(f"law must be one of {', '.join(CONTROLLERS)}, got {self.kind!r}")
+        self.bandwidth = float(self.get_parameter("tracking_bandwidth").value)
         gains = EntrainmentGains.from_parameters(self._gain_values())
-        self.alpha = check_gains(gains, self._gains_model(self.get_parameter("gains_body").value))
-        self.law = EntrainmentLaw(gains)
+        gains_model = self._gains_model(self.get_parameter("gains_body").value)
+        self.alpha = check_gains(gains, gains_model)
+        self.law: EntrainmentLaw | TrackingLaw = self._law(gains, gains_model, None)
         self.pairing: Pairing[JointState] = Pairing(self._publish, float(self.get_parameter("gains_wait_timeout").value),
                                                     float(self.get_parameter("gains_due_at").value))
         self.counts = {"answered": 0, "refused_gain_sets": 0}
@@ -128,7 +140,8 @@ class ControllerNode(Node):
         rc.wall_timer(self, 0.1, self.containment.guard("redesign barrier", self._barrier_watch))
         self.diagnostics = rc.Diagnostics(self, self._diagnose)
         g = self.law.gains
-        self.get_logger().info(f"law (12) armed: v_o = {g.v_o:.4g} m/s, k_c = {g.k_c:.4g} N·m/rad, ρ_o = {g.rho_o:.4g}, "
+        what = "law (12)" if self.kind == "entrainment" else "tracking law"
+        self.get_logger().info(f"{what} armed: v_o = {g.v_o:.4g} m/s, k_c = {g.k_c:.4g} N·m/rad, ρ_o = {g.rho_o:.4g}, "
                                f"ω = {g.omega:.4g} rad/s, η = {g.eta:g}")
 
     def _open_when_matched(self) -> None:
@@ -159,6 +172,13 @@ class ControllerNode(Node):
             raise GainError(f"gains_body: {why}")
         return self.model if body == self.body else body.model()
 
+    def _law(self, gains: EntrainmentGains, model: LocomotorModel, previous: EntrainmentLaw | TrackingLaw | None
+             ) -> EntrainmentLaw | TrackingLaw:
+        """The law of a checked gain set: law (12), or its tracking law continuing the phase of the law in force."""
+        if self.kind == "entrainment":
+            return EntrainmentLaw(gains)
+        return TrackingRule(model, self.bandwidth).law(gains, previous)
+
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         changes = {p.name: p.value for p in params if p.name in GAIN_NAMES}
         names = {p.name for p in params}
@@ -168,8 +188,9 @@ class ControllerNode(Node):
                 gains = EntrainmentGains.from_parameters(self._gain_values(changes))
                 if body_values is None:
                     body_values = self.get_parameter("gains_body").value
-                alpha = check_gains(gains, self._gains_model(body_values))
-                law = EntrainmentLaw(gains)
+                gains_model = self._gains_model(body_values)
+                alpha = check_gains(gains, gains_model)
+                law = self._law(gains, gains_model, self.law)
             except GainError as exc:
                 self.counts["refused_gain_sets"] += 1
                 rc.warn_throttled(self, self._log_refusal, f"refused gain set: {exc}")
@@ -192,13 +213,14 @@ class ControllerNode(Node):
         self.pairing.on_state(wire.ns_from_stamp(msg.header.stamp), msg)
 
     def _publish(self, msg: JointState, v: float) -> None:
-        tau = self.law.torque(np.asarray(msg.position), np.asarray(msg.velocity), v)
+        stamp_ns = wire.ns_from_stamp(msg.header.stamp)
+        tau = self.law.torque(np.asarray(msg.position), np.asarray(msg.velocity), v, wire.seconds(stamp_ns))
         cmd = JointState()
         cmd.header.stamp = msg.header.stamp
         cmd.name = self.names
         cmd.effort = effort = tau.tolist()
         if self.command_key is not None:
-            cmd.header.frame_id = wire.sign_command(self.command_key, wire.ns_from_stamp(msg.header.stamp), effort)
+            cmd.header.frame_id = wire.sign_command(self.command_key, stamp_ns, effort)
         self.pub.publish(cmd)
         self.counts["answered"] += 1
 
@@ -210,7 +232,7 @@ class ControllerNode(Node):
     def _diagnose(self) -> tuple[bytes, str, dict[str, object]]:
         """Gains in force and what was refused or timed out: WARN when a gain set was refused or a barrier timed out."""
         g = self.law.gains
-        values: dict[str, object] = {"v_o": g.v_o, "k_c": g.k_c, "rho_o": g.rho_o, "omega": g.omega, "eta": g.eta,
+        values: dict[str, object] = {"law": self.kind, "v_o": g.v_o, "k_c": g.k_c, "rho_o": g.rho_o, "omega": g.omega, "eta": g.eta,
                                      "alpha": self.alpha, "gains_due_at": self.pairing.gains_due_at,
                                      "parked": self.pairing.parked is not None, "signed": self.command_key is not None,
                                      "barrier_timeouts": self.pairing.barrier_timeouts, **self.counts,
@@ -223,7 +245,8 @@ class ControllerNode(Node):
         if self.containment.counts["refused_requests"] or self.containment.counts["contained_errors"]:
             notes.append(f"{self.containment.counts['refused_requests']} requests refused, "
                          f"{self.containment.counts['contained_errors']} errors contained")
-        message = f"law (12) at v_o {g.v_o:.4g} m/s, k_c {g.k_c:.3g} N·m/rad, α {self.alpha:.4g} rad; {self.counts['answered']} answered"
+        what = "law (12)" if self.kind == "entrainment" else f"tracking (bandwidth {self.bandwidth:g} ω)"
+        message = f"{what} at v_o {g.v_o:.4g} m/s, k_c {g.k_c:.3g} N·m/rad, α {self.alpha:.4g} rad; {self.counts['answered']} answered"
         return (DiagnosticStatus.WARN if notes else DiagnosticStatus.OK), "; ".join([message, *notes]), values
 
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numba import njit
@@ -31,8 +31,9 @@ from fliptail_sim.plant import Plant
 from fliptail_sim.state import state_size
 from fliptail_sim.validation import FliptailError, FloatArray, in_range, matrix
 
-__all__ = ["GAIN_NAMES", "GAIN_RANGES", "PARAMETER_OF", "EntrainmentGains", "EntrainmentLaw", "GainError", "check_gains",
-           "closed_loop", "law_torque", "law_torque_lanes", "sampled_step"]
+__all__ = ["GAIN_NAMES", "GAIN_RANGES", "PARAMETER_OF", "EntrainmentGains", "EntrainmentLaw", "GainError", "KernelArrays",
+           "SampledLaw", "check_gains", "closed_loop", "forced_torque", "forced_torque_lanes", "law_torque",
+           "law_torque_lanes", "sampled_step"]
 
 #: The ROS parameter (snake_case) of each gain of :class:`EntrainmentGains` (the paper's symbols).
 PARAMETER_OF: dict[str, str] = {"J": "inertia", "Lam": "stiffness_skew", "B": "actuation", "v_o": "v_o", "k_c": "k_c",
@@ -44,6 +45,10 @@ GAIN_NAMES: tuple[str, ...] = ("n", *PARAMETER_OF.values())
 GAIN_RANGES: dict[str, tuple[float, float]] = {"v_o": (1e-3, 10.0), "k_c": (-10.0, 10.0), "rho_o": (-1e4, 1e4),
                                                "omega": (1e-3, 1e4), "eta": (0.0, 100.0)}
 GAIN_UNITS: dict[str, str] = {"v_o": "m/s", "k_c": "N·m/rad", "rho_o": "1/s", "omega": "rad/s", "eta": "s"}
+#: The compiled loops' form of a law: (P_J, P_Λ, k_c Bᵀ, R†, sc, F), sc = (ρ_o, ω, η, v_o, ω_r, φ_0, clock-driven),
+#: τ = law_torque(...) then, when sc[6] ≠ 0, + F[0] cos(ω_r t + φ_0) + F[1] sin(ω_r t + φ_0) (:func:`forced_torque`).
+KernelArrays = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+KERNEL_SCALARS = 7
 #: Relative tolerance of the check that ρ_o, ω, R† are the natural oscillation's (they travel as doubles, exactly).
 CONSISTENCY_RTOL = 1e-6
 
@@ -192,6 +197,31 @@ def law_torque(x: FloatArray, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, R
         out[i] = eps * a + (v - v_o) * b - c
 
 @njit(cache=True)
+def forced_torque(t: float, F: FloatArray, omega_r: float, phi_0: float, out: FloatArray) -> None:
+    """Adds a clock-driven term F[0] cos φ + F[1] sin φ, φ = ω_r t + φ_0, to the torques ``out``: the tracking law's
+    feed-forward (:mod:`~fliptail_control.theory.tracking`), in the same kernels as law (12)'s feedback."""
+    phi = omega_r * t + phi_0
+    c = math.cos(phi)
+    s = math.sin(phi)
+    for i in range(out.shape[0]):
+        out[i] += F[0, i] * c + F[1, i] * s
+
+
+@njit(cache=True)
+def forced_torque_lanes(t: float, F: FloatArray, sc: FloatArray, T: FloatArray) -> None:
+    """The lane form of :func:`forced_torque` for the lanes whose scalars ``sc`` (7, L) mark a clock-driven law
+    (sc[6] ≠ 0; ω_r, φ_0 in sc[4], sc[5]); F (2, n, L). Each lane's operations are the scalar form's, in its order."""
+    n = T.shape[0]
+    for ln in range(LANES):
+        if sc[6, ln] != 0.0:
+            phi = sc[4, ln] * t + sc[5, ln]
+            c = math.cos(phi)
+            s = math.sin(phi)
+            for i in range(n):
+                T[i, ln] += F[0, i, ln] * c + F[1, i, ln] * s
+
+
+@njit(cache=True)
 def law_torque_lanes(X: FloatArray, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, Rd: FloatArray, sc: FloatArray, T: FloatArray,
          w: FloatArray) -> None:
     """The lane form of :func:`law_torque`: τ of (12) for every lane, its operations in its order, lane by lane.
@@ -236,11 +266,26 @@ def closed_loop(plant: Plant, law: EntrainmentLaw | None) -> Callable[[FloatArra
     return f
 
 
-def sampled_step(plant: Plant, law: EntrainmentLaw | None, x: FloatArray, control_period: float, step: float) -> tuple[
-        FloatArray, FloatArray]:
-    """One control period of the sampled closed loop, as the graph runs it: τ of (12) at x (zero without a law), held
-    while the body is integrated by RK4 steps of at most ``step``. Returns (τ, the next state)."""
-    tau = np.zeros(plant.n) if law is None else law.torque_at(x)
+class SampledLaw(Protocol):
+    """What the sampled loop asks of a control law: τ at a full state x and its time t (law (12) ignores t; the
+    tracking law of :mod:`~fliptail_control.theory.tracking` does not), and its form for the compiled loops."""
+
+    n: int
+
+    def torque_at(self, x: FloatArray, t: float = 0.0) -> FloatArray:
+        """τ at state x and time t."""
+        ...
+
+    def kernel_arrays(self, t: float = 0.0) -> KernelArrays:
+        """The arrays of :data:`KernelArrays` for this law in force from time t on."""
+        ...
+
+
+def sampled_step(plant: Plant, law: SampledLaw | None, x: FloatArray, control_period: float, step: float,
+                 t: float = 0.0) -> tuple[FloatArray, FloatArray]:
+    """One control period of the sampled closed loop, as the graph runs it: τ of the law at (x, t) (zero without a
+    law), held while the body is integrated by RK4 steps of at most ``step``. Returns (τ, the next state)."""
+    tau = np.zeros(plant.n) if law is None else law.torque_at(x, t)
     with np.errstate(all="ignore"):
         return tau, plant.advance(x, tau, control_period, step)
 
@@ -273,8 +318,8 @@ class EntrainmentLaw:
         """ε(x) = ρ_o + η(ω − x) (15)."""
         return self._rho_o + self._eta * (self._omega - x)
 
-    def torque(self, theta: FloatArray, dtheta: FloatArray, v: float) -> FloatArray:
-        """Joint torques τ = B⁻¹u of (12) at state (θ, θ', v) (compiled: :func:`law_torque`)."""
+    def torque(self, theta: FloatArray, dtheta: FloatArray, v: float, t: float = 0.0) -> FloatArray:
+        """Joint torques τ = B⁻¹u of (12) at state (θ, θ', v) (compiled: :func:`law_torque`); autonomous, t unused."""
         theta = np.asarray(theta, dtype=float)
         dtheta = np.asarray(dtheta, dtype=float)
         if theta.shape != (self.n,) or dtheta.shape != (self.n,):
@@ -285,8 +330,9 @@ class EntrainmentLaw:
                    self._omega, self._eta, self._v_o, out)
         return out
 
-    def torque_at(self, x: FloatArray) -> FloatArray:
-        """τ of (12) at a full state x = (θ, θ', v, x_o) (:mod:`fliptail_sim.state`), compiled like :meth:`torque`."""
+    def torque_at(self, x: FloatArray, t: float = 0.0) -> FloatArray:
+        """τ of (12) at a full state x = (θ, θ', v, x_o) (:mod:`fliptail_sim.state`), compiled like :meth:`torque`.
+        The law is autonomous: the time t (taken for the tracking law's interface) does not enter."""
         x = np.asarray(x, dtype=float)
         if x.shape != (state_size(self.n),):
             raise ValueError(f"law (12) of {self.n} joints needs a state of 2n+2 = {state_size(self.n)} entries, got shape {x.shape}")
@@ -297,6 +343,13 @@ class EntrainmentLaw:
     def scalars(self) -> FloatArray:
         """(ρ_o, ω, η, v_o): the scalars :func:`law_torque` takes beside :meth:`prepared`."""
         return np.array([self._rho_o, self._omega, self._eta, self._v_o])
+
+    def kernel_arrays(self, t: float = 0.0) -> KernelArrays:
+        """What the compiled loops take for this law from time t on (:data:`KernelArrays`): law (12) has no
+        clock-driven term (sc[6] = 0, F = 0)."""
+        sc = np.zeros(KERNEL_SCALARS)
+        sc[:4] = self.scalars()
+        return self._PJ, self._PL, self._kBt, self._Rd, sc, np.zeros((2, self.n))
 
     def input(self, theta: FloatArray, dtheta: FloatArray, v: float) -> FloatArray:
         """u = B τ of (12)."""
