@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from fliptail_control.app import output
-from fliptail_control.commands import design, graph, runs, simulate, studies
+from fliptail_control.commands import compare, design, graph, runs, simulate, studies
 from fliptail_control.commands.common import Parser, package_version
 from fliptail_sim.validation import FliptailError
 
@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
                            help="one of the commands below; fliptail COMMAND --help lists its options")
 
     parents = [shared_options()]
-    for module in (design, simulate, studies, runs, graph):
+    for module in (design, simulate, studies, compare, runs, graph):
         module.add_parsers(sub, parents)
     return p
 

@@ -152,8 +152,11 @@ MEASURES = ("average_speed", "speed_error_pct", "frequency_shift_pct", "worst_am
             "torque_rms_max_mnm", "torque_peak_max_mnm")
 
 
-def _measure(tr: Trajectory, diverged: float | None, final: Design, nominal: Design, world: LocomotorModel,
+def measure(tr: Trajectory, diverged: float | None, final: Design, nominal: Design, world: LocomotorModel,
              s: MapSettings, body: FliptailParameters) -> dict[str, Any]:
+    """One run's :data:`MEASURES` (with ``entrained`` and ``diverged_at_s``): against the design in force at its end
+    (``final``), the nominal design's frequency, the world's model (the mode law (12) leaves in it) and body (the
+    energy); NaN where the run diverged or could not be measured."""
     n = nominal.body.n
     row: dict[str, Any] = {"entrained": False, "diverged_at_s": diverged, **dict.fromkeys(MEASURES, math.nan)}
     if diverged is not None:
@@ -217,7 +220,7 @@ def run_chunk(cases: Sequence[Case], s: MapSettings) -> list[dict[str, Any]]:
             final = loop.design if loop is not None else d
             row = {"kind": case.kind, "index": case.index, "speed_loop": loop_on, "seed": case.seed,
                    **{f"{name}_factor": case.factors[name] for name in FACTORS}}
-            row.update(_measure(res.trajectories[b], res.diverged_at[b], final, d, worlds[k], s, bodies[k]))
+            row.update(measure(res.trajectories[b], res.diverged_at[b], final, d, worlds[k], s, bodies[k]))
             row["v_cmd"] = final.oscillation.v_o
             state = loop.state() if loop is not None else None
             row["loop_mode"] = state["mode"] if state is not None else ""
