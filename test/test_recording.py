@@ -27,6 +27,7 @@ pub = n.create_publisher(JointState, '/test/js', rc.STREAM_QOS)
 while pub.get_subscription_count() == 0:
     rclpy.spin_once(n, timeout_sec=0.05)
 time.sleep(1.0)
+print('publishing', flush=True)
 rng = np.random.default_rng(11)
 for k in range(count):
     m = JointState()
@@ -75,7 +76,9 @@ def test_killed_recorder_leaves_a_readable_bag(procs, tmp_path, sig):
     bag = tmp_path / "bag"
     rec = _record(procs, bag)
     pub = procs.start("pub", [sys.executable, "-c", PUBLISHER, "1500", "100"])
-    time.sleep(6.0)
+    # from the first message on (on a loaded machine the two interpreters' start and discovery took 6 s): 3 s of it
+    assert pub.stdout.readline().strip() == "publishing", pub.stderr.read()
+    time.sleep(3.0)
     killed_at = time.time()
     rec.send_signal(sig)
     rec.wait(timeout=30)

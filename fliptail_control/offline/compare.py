@@ -38,6 +38,9 @@ __all__ = ["CompareSettings", "pairs", "run_compare", "summarize_compare"]
 
 #: The worlds' bodies a comparison may run: the bilinear model and the exact fliptail.
 MODELS = ("bilinear", "nonlinear")
+#: Frequencies of the floor's first search (power_floor's default is 60): its bounded search then finds the same
+#: floor to 1e-13 in the worlds tried (nominal, μ_n × 0.5, μ_t × 0.1, heavy and draggy), in half the time.
+FLOOR_GRID = 20
 #: A run counts as at the target speed within this relative error (the speed loop's own "on target").
 AT_SPEED = 0.01
 
@@ -70,7 +73,7 @@ def _floor(body: FliptailParameters, speed: float) -> float:
     if not (math.isfinite(speed) and speed > 0.0):
         return math.nan
     try:
-        return power_floor(body.model(), speed).power
+        return power_floor(body.model(), speed, grid=FLOOR_GRID).power
     except FliptailError:
         return math.nan
 
