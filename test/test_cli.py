@@ -86,8 +86,8 @@ def test_every_option_of_every_command_has_help_and_the_json_quiet_contract():
     import argparse
 
     top, commands = _parsers()
-    assert len(commands) == 13  # design paper simulate study robustness reach compare analyze reproduce record up set-speed
-    # status
+    assert len(commands) == 14  # design paper simulate study robustness reach compare floor analyze reproduce record up
+    # set-speed status
     assert all((act.help or '').strip() for act in top._actions)
     missing = [(name, act.option_strings or act.dest) for name, q in commands.items() for act in q._actions
                if not isinstance(act, argparse._HelpAction) and not (act.help or "").strip()]

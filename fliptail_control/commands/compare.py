@@ -1,4 +1,5 @@
-"""``fliptail compare``: law (12) beside the tracking baseline at equal speed, against the least-power floor."""
+"""``fliptail compare``: law (12) beside the tracking baseline at equal speed, against the least-power floor; ``fliptail
+floor``: the floor itself, beside the body's natural oscillation and the efficient one."""
 
 from __future__ import annotations
 
@@ -26,6 +27,39 @@ def cmd_compare(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_floor(a: argparse.Namespace) -> int:
+    """``fliptail floor``: the least-power gait for a speed beside the body's natural oscillation and the efficient one."""
+    import numpy as np
+
+    from fliptail_control.commands.common import body_from_args
+    from fliptail_control.theory.efficient import efficient_oscillation
+
+    body = body_from_args(a)
+    speed = in_range("--speed", a.speed, 0.0, 10.0, "m/s", ConfigError, lo_open=True)
+    e = efficient_oscillation(body, speed)
+    doc = e.summary()
+    mass = body.n * body.m_o
+    doc["floor_cost_of_transport"] = e.floor.cost_of_transport(mass)
+    doc["floor_amplitudes_deg"], doc["floor_phases_deg"] = e.floor.amplitudes_deg.tolist(), e.floor.phases_deg.tolist()
+    output.emit(doc)
+    f = e.floor
+
+    def degrees(x: Any) -> str:
+        return " ".join(f"{v:6.1f}" for v in np.asarray(x))
+
+    print(f"least-power harmonic gait at {speed:g} m/s (the floor): {1e3 * f.power:.3f} mW, ω {f.omega:.3f} rad/s, cost of "
+          f"transport {doc['floor_cost_of_transport']:.4f}\n  amplitudes {degrees(f.amplitudes_deg)} deg\n  phases     "
+          f"{degrees(f.phases_deg)} deg")
+    print(f"the body's own natural oscillation (κ {body.kappa:g}): {1e3 * e.uncompensated_power:.3f} mW, "
+          f"{e.uncompensated_power / f.power:.2f} × the floor")
+    o = e.oscillation
+    print(f"the efficient natural oscillation (per-motor compensation, joint stiffness × {degrees(e.stiffness_factors)}): "
+          f"{1e3 * e.power:.3f} mW, {e.over_floor:.2f} × the floor, α {o.alpha:.3f} rad, ω {o.omega:.3f} rad/s\n"
+          f"  amplitudes {degrees(np.degrees(o.amplitudes))} deg\n  phases     {degrees(np.degrees(o.phases))} deg\n"
+          "  (law (12) in the graph takes one k_c for every joint: the per-motor gains are not a designer strategy yet)")
+    return 0
+
+
 def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     """The parser of compare, with its handler; ``parents`` carry the shared options."""
     q = sub.add_parser("compare", parents=parents,
@@ -48,3 +82,11 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="run the chunks on this Dask distributed scheduler instead (pip install distributed)")
     q.set_defaults(func=cmd_compare)
+
+    from fliptail_control.commands.common import add_body_arguments
+
+    q = sub.add_parser("floor", parents=parents,
+                       help="the least-power gait for a speed, beside the body's natural oscillation and the efficient one")
+    q.add_argument("--speed", type=float, default=0.3, help="average speed, m/s (default 0.3)")
+    add_body_arguments(q)
+    q.set_defaults(func=cmd_floor)

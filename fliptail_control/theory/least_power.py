@@ -96,7 +96,10 @@ class LeastPowerGait:
 
     @property
     def phases_deg(self) -> np.ndarray:
-        return np.degrees(np.angle(self.z)) % 360.0
+        """∠z_i in degrees, in [0, 360) (the reference joint's −0 reads 0, not 360)."""
+        p = np.degrees(np.angle(self.z)) % 360.0
+        p[p >= 360.0 - 1e-9] = 0.0
+        return p
 
     @property
     def period(self) -> float:
