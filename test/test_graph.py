@@ -351,16 +351,18 @@ def test_up_exits_nonzero_naming_a_dead_child(procs):
 
 
 def test_tracking_controller_in_the_graph(procs):
-    """``up --controller tracking``: the controller node runs the tracking baseline, and the lockstep run is the
-    offline tracking loop's (the same stamps drive the same reference); on the model the gait is the design's."""
-    rep = _up(procs, "--controller", "tracking", "--duration", "15")
+    """``up --controller tracking --speed-loop`` in a world with three times the tangential drag: the controller node
+    runs the tracking baseline, the designer's redesigns reach it at their instants (the barrier) and each new command
+    takes up the old one's phase, so the lockstep run is the offline tracking loop's; the gait is the command's."""
+    rep = _up(procs, "--controller", "tracking", "--speed-loop", "--world", "mu_t=0.03", "--duration", "40")
     assert rep["controller"] == {"law": "tracking", "tracking_bandwidth": 4.0}
+    assert rep["speed_loop"]["on_target"] and rep["speed_loop"]["updates"] > 5
     # whole gait periods of the streams beside the offline loop's (the simulator's window of x_o is computed
     # otherwise: 2e-5 apart for law (12) too)
     avg, ref = rep["average_speed_whole_cycles"], rep["offline_whole_cycles"]
     assert abs(avg / ref - 1) < 1e-9, (avg, ref)
     errs = rep["joint_errors"]
-    assert max(abs(x) for x in errs["amplitude_error_pct"]) < 0.5, errs
+    assert max(abs(x) for x in errs["amplitude_error_pct"]) < 1.0, errs
     assert rep["simulator"]["rejected"] == 0 and rep["simulator"]["missing"] == 0
 
 
