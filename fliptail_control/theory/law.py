@@ -31,9 +31,24 @@ from fliptail_sim.plant import Plant
 from fliptail_sim.state import state_size
 from fliptail_sim.validation import FliptailError, FloatArray, in_range, matrix
 
-__all__ = ["GAIN_NAMES", "GAIN_RANGES", "PARAMETER_OF", "EntrainmentGains", "EntrainmentLaw", "GainError", "KernelArrays",
-           "SampledLaw", "check_gains", "closed_loop", "forced_torque", "forced_torque_lanes", "law_torque",
-           "law_torque_lanes", "sampled_step"]
+__all__ = [
+    "GAIN_NAMES",
+    "GAIN_RANGES",
+    "PARAMETER_OF",
+    "EntrainmentGains",
+    "EntrainmentLaw",
+    "GainError",
+    "KernelArrays",
+    "SampledLaw",
+    "check_gains",
+    "closed_loop",
+    "forced_torque",
+    "forced_torque_lanes",
+    "joint_state",
+    "law_torque",
+    "law_torque_lanes",
+    "sampled_step",
+]
 
 #: The ROS parameter (snake_case) of each gain of :class:`EntrainmentGains` (the paper's symbols).
 PARAMETER_OF: dict[str, str] = {"J": "inertia", "Lam": "stiffness_skew", "B": "actuation", "v_o": "v_o", "k_c": "k_c",
@@ -266,6 +281,16 @@ def closed_loop(plant: Plant, law: EntrainmentLaw | None) -> Callable[[FloatArra
     return f
 
 
+def joint_state(n: int, theta: FloatArray, dtheta: FloatArray, v: float, law: str) -> FloatArray:
+    """(θ, θ', v) as one array for the kernels, refused (ValueError naming ``law``) unless θ and θ' have n entries."""
+    theta = np.asarray(theta, dtype=float)
+    dtheta = np.asarray(dtheta, dtype=float)
+    if theta.shape != (n,) or dtheta.shape != (n,):
+        raise ValueError(f"{law} of {n} joints needs θ and θ' of {n} entries each, got shapes {theta.shape} and "
+                         f"{dtheta.shape}")
+    return np.concatenate((theta, dtheta, (float(v),)))
+
+
 class SampledLaw(Protocol):
     """What the sampled loop asks of a control law: τ at a full state x and its time t (law (12) ignores t; the
     tracking law of :mod:`~fliptail_control.theory.tracking` does not), and its form for the compiled loops."""
@@ -320,13 +345,8 @@ class EntrainmentLaw:
 
     def torque(self, theta: FloatArray, dtheta: FloatArray, v: float, t: float = 0.0) -> FloatArray:
         """Joint torques τ = B⁻¹u of (12) at state (θ, θ', v) (compiled: :func:`law_torque`); autonomous, t unused."""
-        theta = np.asarray(theta, dtype=float)
-        dtheta = np.asarray(dtheta, dtype=float)
-        if theta.shape != (self.n,) or dtheta.shape != (self.n,):
-            raise ValueError(f"law (12) of {self.n} joints needs θ and θ' of {self.n} entries each, got shapes "
-                             f"{theta.shape} and {dtheta.shape}")
         out = np.empty(self.n)
-        law_torque(np.concatenate((theta, dtheta, (float(v),))), self._PJ, self._PL, self._kBt, self._Rd, self._rho_o,
+        law_torque(joint_state(self.n, theta, dtheta, v, "law (12)"), self._PJ, self._PL, self._kBt, self._Rd, self._rho_o,
                    self._omega, self._eta, self._v_o, out)
         return out
 

@@ -37,6 +37,7 @@ from fliptail_control.theory.law import (
     KernelArrays,
     check_gains,
     forced_torque,
+    joint_state,
     law_torque,
 )
 from fliptail_control.theory.oscillation import ComplexArray, natural_oscillation
@@ -121,12 +122,7 @@ class TrackingLaw:
 
     def torque(self, theta: FloatArray, dtheta: FloatArray, v: float, t: float = 0.0) -> FloatArray:
         """Joint torques τ = B⁻¹u at time t and state (θ, θ', v) (compiled: the kernels of law (12))."""
-        theta = np.asarray(theta, dtype=float)
-        dtheta = np.asarray(dtheta, dtype=float)
-        if theta.shape != (self.n,) or dtheta.shape != (self.n,):
-            raise ValueError(f"the tracking law of {self.n} joints needs θ and θ' of {self.n} entries each, got shapes "
-                             f"{theta.shape} and {dtheta.shape}")
-        return self._torque(np.concatenate((theta, dtheta, (float(v),))), t)
+        return self._torque(joint_state(self.n, theta, dtheta, v, "the tracking law"), t)
 
     def _torque(self, x: FloatArray, t: float) -> FloatArray:
         PD, PL, negPK, Rd, sc, F = self.kernel_arrays(t)
