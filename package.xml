@@ -24,6 +24,9 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- bags: written and read with rosbags (pip: rosbags) -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- the MuJoCo world (fliptail_sim/mujoco_world.py, model: mujoco); pip: mujoco, rosdep key python3-mujoco-pip
+       (on Noble run rosdep with PIP_BREAK_SYSTEM_PACKAGES=1) -->
+  <exec_depend>python3-mujoco-pip</exec_depend>
   <!-- progress bars of the long commands (study, reproduce, simulate) -->
   <exec_depend>python3-tqdm</exec_depend>
   <!-- the entry script finds config/ in the installed share directory -->

@@ -57,7 +57,11 @@ class ConfigError(FliptailError):
 
 
 class DivergenceError(FliptailError):
-    """A simulated state became non-finite or left its declared envelope."""
+    """A simulated state became non-finite or left its declared envelope (``t``: when, s, if known)."""
+
+    def __init__(self, message: str, t: float | None = None) -> None:
+        super().__init__(message)
+        self.t = t
 
 
 E = TypeVar("E", bound=FliptailError)

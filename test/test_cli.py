@@ -86,7 +86,7 @@ def test_every_option_of_every_command_has_help_and_the_json_quiet_contract():
     import argparse
 
     top, commands = _parsers()
-    assert len(commands) == 14  # design paper simulate study robustness reach compare floor analyze reproduce record up
+    assert len(commands) == 15  # design paper simulate mjcf study robustness reach compare floor analyze reproduce record up
     # set-speed status
     assert all((act.help or '').strip() for act in top._actions)
     missing = [(name, act.option_strings or act.dest) for name, q in commands.items() for act in q._actions

@@ -93,7 +93,7 @@ def _describe_every_parameter(domain: int, nodes: list[str]) -> list[str]:
 
 
 #: the enumerated string parameters of the stack's nodes (their descriptors name the allowed values)
-ENUMERATED = {"mode", "model", "strategy", "method", "spinner", "storage", "law"}
+ENUMERATED = {"mode", "model", "strategy", "method", "spinner", "storage", "law", "fluid", "head"}
 
 
 def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
@@ -372,3 +372,24 @@ def test_nonlinear_body_in_the_graph(procs):
     assert s["model"] == "nonlinear" and s["steps"] == 4000 and s["rejected"] == 0
     # α = 1.17 on the nonlinear body: slower than designed (the study), but swimming forward
     assert 0.15 < rep["average_speed_last_10_periods"] < 0.3
+
+
+def test_mujoco_world_in_the_graph(procs):
+    """``up --world model=mujoco,fluid=ellipsoid,head=planar --speed-loop``: the simulator node steps MuJoCo's body
+    in MuJoCo's own water with a head free in the plane; the lockstep run is the offline loop's, the symmetric gait
+    keeps the head on its line, and the speed loop says how fast this world swims.
+
+    The streams' whole-cycle mean is up's best-effort monitor's: a sample it loses moves the mean by ~1e-8 (seen on
+    this world, whose simulator spends ~0.7 ms a step; two runs without the speed loop gave 3e-8 and 1e-8 while
+    the simulator stepped the same plant from the same single write), so 1e-6, not the bilinear runs' 1e-9."""
+    rep = _up(procs, "--world", "model=mujoco,fluid=ellipsoid,head=planar", "--speed-loop", "--duration", "20")
+    s = rep["simulator"]
+    assert s["model"] == "mujoco" and s["mujoco"]["fluid"] == "ellipsoid" and s["mujoco"]["head"] == "planar"
+    assert s["steps"] == 4000 and s["rejected"] == 0 and s["missing"] == 0
+    avg, ref = rep["average_speed_whole_cycles"], rep["offline_whole_cycles"]
+    assert abs(avg / ref - 1) < 1e-6, (avg, ref)
+    x, y, yaw = s["head_pose"]
+    assert x > 1.0 and abs(y) < 1e-4 and abs(yaw) < 1e-4 and s["chain_asymmetry"] < 1e-4
+    loop = rep["speed_loop"]
+    # MuJoCo's water drags ~15 × harder along a link than the paper's: 0.3 m/s is out of reach, and said so
+    assert not loop["on_target"] and loop["reachable_speed"] < 0.3 and "out of reach" in loop["message"]

@@ -18,6 +18,7 @@ from typing import Any
 import yaml
 
 from fliptail_sim.fliptail import BODY_RANGES, FliptailParameters
+from fliptail_sim.mujoco_world import FLUIDS, HEADS, MujocoOptions
 from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer, positive
 from fliptail_sim.wire import COMMAND_KEY_ENV
 from fliptail_sim.worlds import MODELS, WORLD_PARAMETERS
@@ -193,8 +194,11 @@ def check_steps_fit(scenario: Scenario, duration: float) -> None:
 
 # ---------------------------------------------------------------------------- the simulated world
 
-#: What a world may set apart from the model the designer and the controller assume.
-WORLD_KEYS: tuple[str, ...] = ("m_o", "l_o", "mu_n", "mu_t", "kappa", "n", "model")
+#: What a world may set apart from the model the designer and the controller assume: the body, the model it is
+#: simulated by, and a MuJoCo world's water and head (:class:`~fliptail_sim.mujoco_world.MujocoOptions`).
+WORLD_KEYS: tuple[str, ...] = ("m_o", "l_o", "mu_n", "mu_t", "kappa", "n", "model", *MujocoOptions.NAMES)
+#: The world keys whose values are words, not numbers.
+WORD_KEYS: dict[str, tuple[str, ...]] = {"model": MODELS, "fluid": FLUIDS, "head": HEADS}
 
 
 def parse_world(spec: str) -> dict[str, Any]:
@@ -223,9 +227,9 @@ def parse_world(spec: str) -> dict[str, Any]:
         raise ConfigError(f"--world sets {', '.join(unknown)}; a world may set {', '.join(WORLD_KEYS)}")
     world: dict[str, Any] = {}
     for key, value in raw.items():
-        if key == "model":
-            if value not in MODELS:
-                raise ConfigError(f"--world model must be one of {', '.join(MODELS)}, got {value!r}")
+        if key in WORD_KEYS:
+            if value not in WORD_KEYS[key]:
+                raise ConfigError(f"--world {key} must be one of {', '.join(WORD_KEYS[key])}, got {value!r}")
             world[key] = value
             continue
         try:
@@ -234,6 +238,18 @@ def parse_world(spec: str) -> dict[str, Any]:
             raise ConfigError(f"--world {key} must be a number, got {value!r}") from None
         world[key] = int(number) if key == "n" and number.is_integer() else number
     return world
+
+
+def mujoco_options(world: Mapping[str, Any], model: str) -> dict[str, Any] | None:
+    """The MuJoCo world options of ``world`` (a ``--world`` mapping or the simulator's parameters), validated, for a
+    world simulated by ``model``: None for a model that is not MuJoCo, which may not set them (ConfigError)."""
+    given = {k: world[k] for k in MujocoOptions.NAMES if k in world}
+    if model != "mujoco":
+        if given:
+            raise ConfigError(f"--world {', '.join(given)}: a MuJoCo world's options; give model=mujoco too (the model "
+                              f"here is {model})")
+        return None
+    return MujocoOptions.from_mapping(given).as_dict()
 
 
 def world_body(model: Mapping[str, Any], world: Mapping[str, Any]) -> FliptailParameters:

@@ -10,7 +10,7 @@ import math
 from typing import Any, TypedDict
 
 from fliptail_control.analysis.steady_state import whole_cycle_mean, window_mean
-from fliptail_control.app.config import ScenarioStep, world_body
+from fliptail_control.app.config import ScenarioStep, mujoco_options, world_body
 from fliptail_control.offline.closed_loop import Trajectory, simulate
 from fliptail_control.policy.requests import DEFAULTS, SETTINGS, design_from_values, merge_request
 from fliptail_control.theory.describe import loop_text, world_text
@@ -73,7 +73,8 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
     body = FliptailParameters.from_mapping(settings)  # the model the designer and the controller assume
     d = design_from_values(body, {k: {**DEFAULTS, **settings}[k] for k in SETTINGS})
     simulated = world_body(settings, world or {})
-    plant = make_plant(simulated, str(sim.get("model", "bilinear")))
+    kind = str(sim.get("model", "bilinear"))
+    plant = make_plant(simulated, kind, mujoco_options(sim, kind) if kind == "mujoco" else None)
     loop = None
     if speed_loop:
         loop = SpeedLoop.from_design(d, d.target_speed, (float(settings["kappa_min"]), float(settings["kappa_max"])),

@@ -7,6 +7,7 @@ the speed loop optional. The result is measured over the last whole periods of t
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -15,7 +16,7 @@ import numpy as np
 
 from fliptail_control.analysis.energy import body_energy
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
-from fliptail_control.app.config import parse_world, world_body
+from fliptail_control.app.config import mujoco_options, parse_world, world_body
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
 from fliptail_control.theory.design import Design
 from fliptail_control.theory.identification import WorldEstimator
@@ -23,6 +24,7 @@ from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH, TrackingRule
 from fliptail_control.theory.world_design import IDENTIFY_HORIZON
 from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.mujoco_world import MujocoPlant
 from fliptail_sim.validation import ConfigError, choice, in_range
 from fliptail_sim.worlds import changed_world, make_plant
 
@@ -55,8 +57,9 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
     plant_step = in_range("--plant-step", plant_step, 1e-6, 0.1, "s", ConfigError)
     world = parse_world(world_spec) if world_spec else {}
     model_kind = str(world.pop("model", model))
+    options = mujoco_options(world, model_kind)
     simulated = world_body({k: getattr(d.body, k) for k in d.body.FIELDS}, world)
-    plant = make_plant(simulated, model_kind)
+    plant = make_plant(simulated, model_kind, options)
     x0 = random_initial_state(d.body.n, np.random.default_rng(seed))
     period = None if control_rate == 0 else 1.0 / in_range("--control-rate", control_rate, 1.0, 1e5,
                                                            "Hz (or 0 for the continuous law)", ConfigError)
@@ -72,7 +75,7 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
     for t_change, values in sorted(world_changes or [], key=lambda c: c[0]):
         in_range("a world change's time", t_change, 0.0, duration, "s", ConfigError, hi_open=True)
         changed = changed_world(changed, values)
-        worlds.append((t_change, make_plant(changed, model_kind)))
+        worlds.append((t_change, make_plant(changed, model_kind, options)))
     controller = choice("--controller", controller, CONTROLLERS, ConfigError)
     bandwidth = DEFAULT_BANDWIDTH if tracking_bandwidth is None else in_range(
         "--tracking-bandwidth", tracking_bandwidth, *BANDWIDTH_RANGE, "× the gait frequency", ConfigError)
@@ -97,6 +100,7 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
         "control_rate_hz": control_rate,
         "controller": {"law": controller, "tracking_bandwidth": bandwidth},
         "model": model_kind,
+        "mujoco": options,
         "world": {k: getattr(simulated, k) for k in simulated.FIELDS},
         "world_changes": [{"t": t_c, **values} for t_c, values in sorted(world_changes or [], key=lambda c: c[0])],
         "world_at_end": {k: getattr(changed, k) for k in changed.FIELDS},
@@ -110,4 +114,12 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
         "world_identified": (loop.identified.summary() if loop is not None and loop.identified is not None else None),
         "energy": body_energy(changed, tr.t, tr.theta, tr.tau, tr.x, osc.period, periods).as_dict(),
     }
+    if isinstance(plant, MujocoPlant) and period is not None:
+        steps = round(periods * osc.period / period)
+        drift = plant.drift(steps)
+        x, y, yaw = plant.pose()
+        result["head"] = {"lateral_drift_m_per_period": drift["lateral_m"] / periods,
+                          "heading_change_deg_per_period": drift["heading_change_deg"] / periods,
+                          "pose_at_end": {"x": x, "y": y, "yaw_deg": math.degrees(yaw)},
+                          "chain_asymmetry_rad": plant.asymmetry()}
     return SimulateRun(result, d, final, simulated, periods, loop)

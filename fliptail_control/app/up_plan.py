@@ -17,6 +17,7 @@ from fliptail_control.app.config import (
     graph_environment,
     load_parameters,
     load_scenario,
+    mujoco_options,
     parse_world,
     world_body,
 )
@@ -146,6 +147,7 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
             raise ConfigError(f"--model {options.model} and --world model={world['model']} disagree; give one")
         world["model"] = options.model
     world_body(settings, world)  # refused here, with the reason, if the world is not a body or has other links
+    mujoco_options(world, str(world.get("model", sim.get("model", "bilinear"))))  # and a MuJoCo option without MuJoCo
     sim_over.update(world)
     sim.update(sim_over)
     lockstep = sim.get("mode", "lockstep") == "lockstep"

@@ -17,6 +17,7 @@ from fliptail_control.commands.common import (
 )
 from fliptail_control.theory.describe import loop_text, world_text
 from fliptail_sim.validation import ConfigError, positive
+from fliptail_sim.worlds import MODELS
 
 
 def cmd_up(a: argparse.Namespace) -> int:
@@ -156,7 +157,7 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--mode", choices=("lockstep", "realtime"), default=None, help="simulator mode (default: the file's)")
     q.add_argument("--control-rate", type=float, default=None, help="control rate in Hz (default: the file's, 200)")
     q.add_argument("--seed", type=int, default=None, help="seed of the initial state (default: the file's)")
-    q.add_argument("--model", choices=("bilinear", "nonlinear"), default=None, help="the simulated body (default: the file's)")
+    q.add_argument("--model", choices=MODELS, default=None, help="the simulated body (default: the file's)")
     q.add_argument("--world", default=None, metavar="SPEC",
                    help="a simulated world apart from the model: key=value pairs (mu_n=0.75,mu_t=0.03) or a YAML file "
                         "(config/world_*.yaml); keys m_o, l_o, mu_n, mu_t, kappa, model")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -16,7 +17,8 @@ from fliptail_control.commands.common import (
     format_design,
 )
 from fliptail_control.theory.describe import loop_text, world_text
-from fliptail_sim.validation import ConfigError
+from fliptail_sim.validation import ConfigError, in_range
+from fliptail_sim.worlds import MODELS
 
 
 def parse_world_change(text: str) -> tuple[float, dict[str, float]]:
@@ -62,6 +64,12 @@ def cmd_simulate(a: argparse.Namespace) -> int:
                if getattr(simulated, k) != getattr(d.body, k)]
     print(f"closed loop on the {res['model']} body, {res['duration_s']:g} s from a random state (seed {a.seed}), {rate}"
           + (f"; the world differs from the model: {', '.join(differs)}" if differs else "") + ":")
+    if res["mujoco"] is not None:
+        o = res["mujoco"]
+        water = ("the paper's resistive forces" if o["fluid"] == "rft" else
+                 f"MuJoCo's ellipsoid fluid model (density {o['fluid_density']:g} kg/m³, viscosity "
+                 f"{o['fluid_viscosity']:g} Pa·s, links {o['link_thickness']:g} m thick, {o['link_width']:g} m wide)")
+        print(f"  MuJoCo world: {water}, head {o['head']}")
     for change in res["world_changes"]:
         print(f"  the world changed at t = {change['t']:g} s: " + ", ".join(f"{k} {v:g}" for k, v in change.items() if k != "t"))
     print(f"  average speed over the last {run.periods} periods {res['average_speed']:.4f} m/s   target "
@@ -75,6 +83,33 @@ def cmd_simulate(a: argparse.Namespace) -> int:
           f"{res['frequency_shift_pct']:+.2f} %")
     for line in energy_lines(res["energy"]):
         print("  " + line)
+    if "head" in res:
+        h = res["head"]
+        print(f"  head: lateral drift {h['lateral_drift_m_per_period'] * 1e3:.4g} mm and heading change "
+              f"{h['heading_change_deg_per_period']:.4g}° per period over the last {run.periods} periods; at the end "
+              f"y {h['pose_at_end']['y'] * 1e3:.4g} mm, yaw {h['pose_at_end']['yaw_deg']:.4g}°, the chains' hinge "
+              f"angles {h['chain_asymmetry_rad']:.3g} rad apart")
+    return 0
+
+
+def cmd_mjcf(a: argparse.Namespace) -> int:
+    """``fliptail mjcf``: write the MuJoCo model of the body (and of a world's water and head) to a file."""
+    from fliptail_control.app.config import mujoco_options, parse_world, world_body
+    from fliptail_sim.mujoco_world import MujocoOptions, mjcf
+
+    d = design_from_args(a)
+    world = parse_world(a.world) if a.world else {}
+    if str(world.pop("model", "mujoco")) != "mujoco":
+        raise ConfigError("fliptail mjcf writes a MuJoCo world: --world may not set another model")
+    options = MujocoOptions.from_mapping(mujoco_options(world, "mujoco") or {})
+    body = world_body({k: getattr(d.body, k) for k in d.body.FIELDS}, world)
+    step = in_range("--timestep", a.timestep, 1e-6, 0.1, "s", ConfigError)
+    if a.out.exists() and not a.overwrite:
+        raise ConfigError(f"{a.out} exists; refusing to overwrite it (pass --overwrite)")
+    a.out.write_text(mjcf(body, options, step) + "\n")
+    print(f"wrote {a.out}: the {body.n}-link fliptail (both chains), fluid {options.fluid}, head {options.head}; "
+          f"open it with python -m mujoco.viewer --mjcf={a.out}"
+          + ("" if options.fluid == "ellipsoid" else " (the viewer has no rft water: the forces are this stack's callback)"))
     return 0
 
 
@@ -86,7 +121,8 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--control-rate", type=float, default=1000.0, help="law sampling rate in Hz, 0 = continuous (default 1000)")
     q.add_argument("--plant-step", type=float, default=1e-3, help="RK4 step of the plant in s (default 1e-3)")
     q.add_argument("--seed", type=int, default=0, help="seed of the random initial state (default 0)")
-    q.add_argument("--model", choices=("bilinear", "nonlinear"), default="bilinear", help="the body to drive (default bilinear)")
+    q.add_argument("--model", choices=MODELS, default="bilinear",
+                   help="the body to drive (default bilinear; mujoco: its water and head are --world options)")
     q.add_argument("--world", default=None, metavar="SPEC",
                    help="a world apart from the model (key=value pairs or a YAML file; see fliptail up --help)")
     q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop (needs --control-rate > 0)")
@@ -97,3 +133,11 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--identify", action="store_true",
                    help="the speed loop identifies the world online and designs for it once the estimate allows")
     q.set_defaults(func=cmd_simulate)
+    q = sub.add_parser("mjcf", parents=parents, help="write the body as a MuJoCo model (MJCF) for MuJoCo's viewer")
+    add_design_arguments(q)
+    q.add_argument("--out", type=Path, required=True, help="the MJCF file to write")
+    q.add_argument("--world", default=None, metavar="SPEC",
+                   help="the body and its MuJoCo world: key=value pairs, e.g. fluid=ellipsoid,head=planar,mu_n=0.6")
+    q.add_argument("--timestep", type=float, default=1e-3, help="MuJoCo's RK4 step in s (default 1e-3)")
+    q.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    q.set_defaults(func=cmd_mjcf)

@@ -9,6 +9,7 @@ from typing import Any
 
 from fliptail_control.app import output
 from fliptail_sim.validation import ConfigError, in_range
+from fliptail_sim.worlds import MODELS
 
 
 def cmd_study(a: argparse.Namespace) -> int:
@@ -52,7 +53,7 @@ def cmd_robustness(a: argparse.Namespace) -> int:
 
 def cmd_reach(a: argparse.Namespace) -> int:
     """``fliptail reach``: the steady speed of fixed designs over κ_eff × α in a world, its best design, a heatmap."""
-    from fliptail_control.app.config import parse_world, world_body
+    from fliptail_control.app.config import mujoco_options, parse_world, world_body
     from fliptail_control.offline.reach import ReachSettings, reach_map, write_reach
     from fliptail_sim.fliptail import FliptailParameters
 
@@ -60,7 +61,8 @@ def cmd_reach(a: argparse.Namespace) -> int:
     world = parse_world(a.world) if a.world else {}
     kind = str(world.pop("model", a.model))
     rate = in_range("--control-rate", a.control_rate, 10.0, 1e4, "Hz", ConfigError)
-    s = ReachSettings(tuple(a.kappa_range), tuple(a.alpha_range), tuple(a.grid), a.duration, 1.0 / rate, model=kind)
+    s = ReachSettings(tuple(a.kappa_range), tuple(a.alpha_range), tuple(a.grid), a.duration, 1.0 / rate, model=kind,
+                      options=mujoco_options(world, kind))
     simulated = world_body({k: getattr(model, k) for k in model.FIELDS}, world)
     with output.progress(total=1, desc="reach", unit="map") as bar:
         rmap = reach_map(model, simulated, s)
@@ -120,7 +122,7 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q = sub.add_parser("reach", parents=parents, help="how fast a world swims: fixed designs over κ_eff × α, the best one")
     q.add_argument("--world", default=None, metavar="SPEC",
                    help="the world (key=value pairs or a YAML file, as fliptail up --world); default: the model itself")
-    q.add_argument("--model", choices=("bilinear", "nonlinear"), default="bilinear",
+    q.add_argument("--model", choices=MODELS, default="bilinear",
                    help="the world's body (default bilinear; --world model=... says the same)")
     q.add_argument("--out", default="reach-out", help="directory for reach.csv, reach.png, reach.json (default reach-out)")
     q.add_argument("--grid", type=int, nargs=2, default=[10, 7], metavar=("NKAPPA", "NALPHA"),

@@ -390,7 +390,7 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
         args: tuple[Any, ...] = (k, k1, cur, states, taus, none, 1, control_period, sub, period_ns, *gains, *body, env_arr)
         bad = _member(*args)
         if bad != RUNNING:
-            raise DivergenceError(f"at t = {ts[bad]:.4f} s {envelope.violation(states[bad], n)}")
+            raise DivergenceError(f"at t = {ts[bad]:.4f} s {envelope.violation(states[bad], n)}", float(ts[bad]))
         if speed_loop is not None:
             speed_loop.sample_block(ts[k:k1], states[k:k1], taus[k:k1])  # the estimator's (τ applied from each on)
             for j in range(k + 1, k1):

@@ -20,6 +20,7 @@ from fliptail_sim.plant import Plant, random_initial_state, rk4_advance
 from fliptail_sim.state import speed, state_size
 from fliptail_sim.stepping import Envelope
 from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, positive
+from fliptail_sim.worlds import hand_over
 
 __all__ = ["LoopEvent", "Trajectory", "random_initial_state", "simulate"]
 
@@ -135,7 +136,7 @@ def _simulate_python(plant: Plant, law: SampledLaw | None, x: FloatArray, ts: Fl
             scheduled = pending.pop(0)[1]
             law = scheduled if tracking is None else tracking.law(scheduled, law)
         while pending_worlds and pending_worlds[0][0] <= t + 1e-12:
-            plant = pending_worlds.pop(0)[1]
+            plant = hand_over(plant, pending_worlds.pop(0)[1])
         states[k] = x
         if k == steps:
             break
@@ -150,7 +151,7 @@ def _simulate_python(plant: Plant, law: SampledLaw | None, x: FloatArray, ts: Fl
         if speed_loop is not None:
             speed_loop.sample(t, states[k], taus[k])
         if not envelope.inside(x, n):
-            raise DivergenceError(f"at t = {ts[k + 1]:.4f} s {envelope.violation(x, n)}")
+            raise DivergenceError(f"at t = {ts[k + 1]:.4f} s {envelope.violation(x, n)}", float(ts[k + 1]))
         if progress is not None and k % 1000 == 999:
             progress(float(ts[k + 1]))
     taus[steps] = taus[steps - 1]
@@ -192,5 +193,5 @@ def _simulate_continuous(
             with np.errstate(all="ignore"):
                 x = rk4_advance(field, x, zero, record_period, h)
             if not envelope.inside(x, n):
-                raise DivergenceError(f"at t = {ts[k + 1]:.4f} s {envelope.violation(x, n)}")
+                raise DivergenceError(f"at t = {ts[k + 1]:.4f} s {envelope.violation(x, n)}", float(ts[k + 1]))
     return Trajectory(ts, states, taus)

@@ -22,10 +22,11 @@ import numpy as np
 from fliptail_control.analysis.figures import FigureInfo
 from fliptail_control.analysis.steady_state import whole_cycle_mean
 from fliptail_control.offline.batch import simulate_batch
+from fliptail_control.offline.closed_loop import simulate
 from fliptail_control.theory.design import Design, design_at_stiffness
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.plant import random_initial_state
-from fliptail_sim.validation import ConfigError, FliptailError, in_range, increasing_pair, integer
+from fliptail_sim.validation import ConfigError, DivergenceError, FliptailError, in_range, increasing_pair, integer
 from fliptail_sim.worlds import MODELS, make_plant
 
 __all__ = ["ReachCell", "ReachMap", "ReachSettings", "reach_map", "write_reach"]
@@ -43,6 +44,8 @@ class ReachSettings:
     eta: float = 2.0
     model: str = "bilinear"
     seed: int = 0
+    #: A MuJoCo world's options by name (:class:`~fliptail_sim.mujoco_world.MujocoOptions`; model mujoco only).
+    options: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         increasing_pair("--kappa-range", self.kappa_range, "", ConfigError)
@@ -97,7 +100,19 @@ def reach_map(model: FliptailParameters, world: FliptailParameters, s: ReachSett
     designs = [_design(model, k, a, s.eta) for k, a in knobs]
     runnable = [i for i, d in enumerate(designs) if d is not None]
     speeds: dict[int, tuple[float, float | None]] = {}
-    if runnable:
+    if runnable and s.model == "mujoco":  # not a member of the compiled batch: one closed loop at a time
+        x0 = random_initial_state(model.n, s.seed)
+        for i in runnable:
+            d = designs[i]
+            assert d is not None
+            try:
+                tr = simulate(make_plant(world, s.model, s.options), d.law(), x0, s.duration, s.control_period,
+                              s.control_period)
+            except DivergenceError as exc:
+                speeds[i] = (math.nan, exc.t if exc.t is not None else s.duration)
+                continue
+            speeds[i] = (whole_cycle_mean(tr.t, tr.v, d.oscillation.period, 10), None)
+    elif runnable:
         plant = make_plant(world, s.model)
         x0 = random_initial_state(model.n, s.seed)
         res = simulate_batch([plant] * len(runnable), [designs[i].law() for i in runnable],  # type: ignore[union-attr]

@@ -27,6 +27,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from fliptail_sim import wire
+from fliptail_sim.mujoco_world import CHOICE_DESCRIPTIONS, FLUIDS, HEADS, OPTION_RANGES, MujocoOptions, MujocoPlant
 from fliptail_sim.plant import make_state, random_initial_state
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
@@ -34,7 +35,7 @@ from fliptail_sim.ros.markers import body_markers, clear_markers
 from fliptail_sim.state import dtheta, position, speed, theta
 from fliptail_sim.stepping import MODES, Envelope, Stepper, SteppingConfig, Verdict
 from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, choice
-from fliptail_sim.worlds import MODELS, WORLD_PARAMETERS, changed_world, make_plant
+from fliptail_sim.worlds import MODELS, WORLD_PARAMETERS, changed_world, hand_over, make_plant
 
 #: Wall seconds between lockstep watchdog checks (start-up, command timeout, re-send, hold expiry): the timeout's resolution.
 WATCHDOG_PERIOD = 0.05
@@ -68,8 +69,14 @@ def declare_parameters(node: Node) -> None:
     """Declare the simulator's own parameters (the body's are :func:`~fliptail_sim.ros.parameters.declare_body`'s)."""
     ro = True
     d = Envelope()
-    node.declare_parameter("model", "bilinear", rc.choice_descriptor(MODELS, "the simulated body: bilinear (1)-(2) or the "
-                                                                           "nonlinear fliptail of Section V.D", ro))
+    node.declare_parameter("model", "bilinear", rc.choice_descriptor(MODELS, "the simulated body: bilinear (1)-(2), the "
+                                                                           "nonlinear fliptail of Section V.D, or the "
+                                                                           "fliptail in MuJoCo", ro))
+    o = MujocoOptions()
+    node.declare_parameter("fluid", o.fluid, rc.choice_descriptor(FLUIDS, CHOICE_DESCRIPTIONS["fluid"], ro))
+    node.declare_parameter("head", o.head, rc.choice_descriptor(HEADS, CHOICE_DESCRIPTIONS["head"], ro))
+    for name, (lo, hi, unit, what) in OPTION_RANGES.items():
+        node.declare_parameter(name, getattr(o, name), rc.float_range(lo, hi, f"MuJoCo world, {what}, {unit}", ro))
     node.declare_parameter("mode", "lockstep", rc.choice_descriptor(MODES, "stepping protocol", ro))
     node.declare_parameter("control_period", 0.005, rc.float_range(1e-4, 1.0, "torque hold time, s", ro))
     node.declare_parameter("plant_step", 0.005, rc.float_range(1e-5, 0.1, "RK4 step, s", ro))
@@ -141,7 +148,8 @@ class SimulatorNode(Node):
         self.body = body
         self.n = body.n
         self.names = wire.joint_names(self.n)
-        plant = make_plant(body, self.model_kind)
+        self.mujoco_options = ({k: gp(k).value for k in MujocoOptions.NAMES} if self.model_kind == "mujoco" else None)
+        plant = make_plant(body, self.model_kind, self.mujoco_options)
         config = stepping_config(self, mode, tuple(self.names))
         self.stepper = Stepper(plant, initial_state(self, self.n), config, self._publish_state,
                                average_window=float(gp("average_window").value))
@@ -205,11 +213,11 @@ class SimulatorNode(Node):
         if world:
             try:
                 body = changed_world(self.body, world)
-                plant = make_plant(body, self.model_kind)
+                plant = make_plant(body, self.model_kind, self.mujoco_options)
             except FliptailError as exc:
                 return SetParametersResult(successful=False, reason=f"refused world change {world}: {exc}")
             was = {k: getattr(self.body, k) for k in world}
-            self.body, st.plant = body, plant  # the next step advances the new world from the state it is in
+            self.body, st.plant = body, hand_over(st.plant, plant)  # the next step advances the new world from the state it is in
             self.world_changes += 1
             self.get_logger().info(f"the world changed at sim t = {st.t:.4f} s: " + ", ".join(
                 f"{k} {was[k]:g} → {v:g}" for k, v in world.items()))
@@ -327,6 +335,10 @@ class SimulatorNode(Node):
         vals = self.stepper.status_values()
         vals.update(model=self.model_kind, world={k: getattr(self.body, k) for k in self.body.FIELDS},
                     world_changes=self.world_changes, **self.containment.counts)
+        plant = self.stepper.plant
+        if self.mujoco_options is not None and isinstance(plant, MujocoPlant):
+            x, y, yaw = plant.pose()
+            vals.update(mujoco=self.mujoco_options, head_pose=[x, y, yaw], chain_asymmetry=plant.asymmetry())
         return vals
 
     def _level(self) -> tuple[bytes, str]:

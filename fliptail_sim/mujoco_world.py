@@ -1,0 +1,393 @@
+r"""The fliptail in MuJoCo: a world simulated by a physics engine nobody here wrote (issue 19).
+
+The body
+--------
+:func:`mjcf` writes the body of Section V.A as MJCF: a head and both chains of Fig. 1, n links each of mass m_o,
+length 2 l_o and rotational inertia m_o l_o²/3 about the axis through the link's centre parallel to the joint
+axes (a slender rod's), joint stiffness k_o = 2.5e-4 κ (hinge ``stiffness``), one motor per joint. Chain ``a``
+swims on the +y side with hinge axes −z, chain ``b`` is its mirror with axes +z, so that equal joint angles and
+equal motor torques are the mirror-symmetric drive of the paper: both chains get τ. The paper's head is a massless
+point; MuJoCo refuses a moving body without mass, so the head carries :data:`HEAD_MASS_FRACTION` of a chain's
+mass (2.5e-9 of the body's: below every tolerance the cross-check asserts). A head free to turn (``planar``) needs
+a moment of inertia of its own: without one it turns against the first joints' springs at √(2k_o/I_head), a mode
+far too stiff for any step; it gets a link's, m_o l_o²/3.
+
+Head (``head``): ``slide``, the paper's constraint, the head on a slide joint along x; or ``planar``, the head
+free in x, y and yaw, so that a gait that is not exactly symmetric can turn and drift.
+
+Water (``fluid``):
+
+* ``rft``, the paper's resistive force theory (Section V.A), the forces our exact body uses: on the centre of every
+  link f = −μ_n v_n n − μ_t v_t e (v_n, v_t the centre's velocity along the link's normal n and axis e), and the
+  moment −μ_n l_o² ω/3 of the distributed normal force. They are computed in MuJoCo's passive-force callback
+  from MuJoCo's own kinematics (``cvel``, ``xipos``, ``xmat``), so at every stage of MuJoCo's RK4, and enter
+  through MuJoCo's own Jacobians (``xfrc_applied``, a force at the body's centre of mass, rewritten at every
+  stage). MuJoCo's fluid model is off (density = viscosity = 0).
+* ``ellipsoid``, MuJoCo's own fluid model on every link's ellipsoid geom (``fluidshape="ellipsoid"``, MuJoCo's
+  default ``fluidcoef``: blunt and slender quadratic drag, angular drag, Kutta and Magnus lift, a viscous term),
+  in water of ``fluid_density`` and ``fluid_viscosity``; the link is an ellipsoid of semi-axes
+  (l_o, thickness/2, width/2): ``link_thickness`` across the link in the swimming plane, ``link_width`` out of it.
+  The head is the paper's point, which no water acts on: MuJoCo gives a body without an ellipsoid geom its
+  inertia-box water (from the head's tiny mass and a planar head's inertia, a box metres wide), so the head carries
+  a point-sized ellipsoid geom whose coefficients are zero (its Stokes and added-mass terms scale with its 1e-6 l_o
+  size).
+
+The state
+---------
+:class:`MujocoPlant` is a :class:`~fliptail_sim.plant.Plant`: it reads and writes the stack's state
+x = (θ, θ', v, x_o). θ_i is link i's angle from the head's −x axis on chain ``a``, the running sum of its hinge
+angles q (Bᵀθ = q); v is the head's velocity along its own axis, x_o the head's x in the world. In MuJoCo a
+body has more state than that (chain ``b``, and with a ``planar`` head its y, yaw and their rates): the plant keeps
+it. A call of :meth:`MujocoPlant.advance` with the state this plant returned last continues from MuJoCo's full
+state; any other state starts the body afresh in that state, mirror-symmetric, the head at (x_o, 0) heading along
++x with no lateral or yaw rate. :meth:`MujocoPlant.take_over` carries the full state to the plant of a changed world.
+
+The torque is held over a call (zero-order hold) and the call is divided into equal steps no longer than ``step``
+(:func:`~fliptail_sim.plant.rk4_steps`), each one ``mj_step`` with MuJoCo's RK4 integrator. When MuJoCo finds its
+simulation unstable (a non-finite or huge acceleration) it restarts the body from rest and steps on, silently; this
+plant returns a non-finite state instead, which the envelope of the simulator and of the offline loop stops.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import weakref
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+import numpy as np
+from numba import njit
+
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.plant import rk4_steps
+from fliptail_sim.state import state_size
+from fliptail_sim.validation import ConfigError, FloatArray, choice, in_range
+
+#: The water a MuJoCo world swims in: the paper's resistive forces, or MuJoCo's ellipsoid model.
+FLUIDS: tuple[str, ...] = ("rft", "ellipsoid")
+#: The head's joints: the paper's slide along x, or free in the plane (x, y, yaw).
+HEADS: tuple[str, ...] = ("slide", "planar")
+#: The head's mass as a fraction of one chain's (MuJoCo needs a moving body to have mass; the paper's head has none).
+HEAD_MASS_FRACTION = 1e-8
+#: The range, unit and description of each numeric option (the simulator node declares the same).
+OPTION_RANGES: dict[str, tuple[float, float, str, str]] = {
+    "link_thickness": (1e-4, 1.0, "m", "ellipsoid water: a link's thickness across it in the swimming plane"),
+    "link_width": (1e-4, 1.0, "m", "ellipsoid water: a link's width out of the swimming plane"),
+    "fluid_density": (1.0, 1e4, "kg/m³", "ellipsoid water: the fluid's density"),
+    "fluid_viscosity": (0.0, 10.0, "Pa·s", "ellipsoid water: the fluid's dynamic viscosity"),
+}
+#: How many of the latest head poses a plant keeps (:attr:`MujocoPlant.poses`).
+POSE_HISTORY = 200_000
+#: What each choice option means (the simulator node's parameter descriptions).
+CHOICE_DESCRIPTIONS: dict[str, str] = {
+    "fluid": "MuJoCo world's water: rft (the paper's resistive forces, in MuJoCo's passive callback) or ellipsoid "
+             "(MuJoCo's own fluid model)",
+    "head": "MuJoCo world's head: slide (along x, the paper's) or planar (free in x, y and yaw)",
+}
+
+
+@dataclass(frozen=True)
+class MujocoOptions:
+    """What a MuJoCo world adds to the body: its water and its head (see the module's docstring)."""
+
+    fluid: str = "rft"
+    head: str = "slide"
+    link_thickness: float = 0.01
+    link_width: float = 0.04
+    fluid_density: float = 1000.0
+    fluid_viscosity: float = 8.9e-4
+
+    #: The option names, as the simulator's parameters and ``--world`` keys call them.
+    NAMES: ClassVar[tuple[str, ...]] = ("fluid", "head", "link_thickness", "link_width", "fluid_density",
+                                        "fluid_viscosity")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fluid", choice("fluid", self.fluid, FLUIDS, ConfigError))
+        object.__setattr__(self, "head", choice("head", self.head, HEADS, ConfigError))
+        for name, (lo, hi, unit, _) in OPTION_RANGES.items():
+            object.__setattr__(self, name, in_range(name, getattr(self, name), lo, hi, unit, ConfigError))
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> MujocoOptions:
+        """From a mapping holding some of :attr:`NAMES` (other keys are ignored; every value is validated)."""
+        return cls(**{f.name: values[f.name] for f in fields(cls) if f.name in values})
+
+    def as_dict(self) -> dict[str, Any]:
+        """The options by name."""
+        return {k: getattr(self, k) for k in self.NAMES}
+
+
+def _f(x: float) -> str:
+    return repr(float(x))
+
+
+def mjcf(body: FliptailParameters, options: MujocoOptions | None = None, timestep: float = 0.001) -> str:
+    """The MJCF of ``body`` in the world ``options`` (module docstring), MuJoCo's RK4 at ``timestep`` s."""
+    o = options or MujocoOptions()
+    lo, n = body.l_o, body.n
+    inertia = body.m_o * lo**2 / 3.0
+    ellipsoid = o.fluid == "ellipsoid"
+    geom_size = f"{_f(lo)} {_f(o.link_thickness / 2)} {_f(o.link_width / 2)}"
+    fluid_attr = ' fluidshape="ellipsoid"' if ellipsoid else ""
+
+    def chain(tag: str, axis: int) -> str:
+        parts = []
+        for i in range(n):
+            parts.append(
+                f'<body name="{tag}{i + 1}" pos="{_f(0.0 if i == 0 else -2 * lo)} 0 0">'
+                f'<joint name="{tag}_joint{i + 1}" type="hinge" axis="0 0 {axis}" stiffness="{_f(body.k_o)}"/>'
+                f'<inertial pos="{_f(-lo)} 0 0" mass="{_f(body.m_o)}" '
+                f'diaginertia="{_f(1e-3 * inertia)} {_f(inertia)} {_f(inertia)}"/>'
+                f'<geom name="{tag}_link{i + 1}" type="ellipsoid" pos="{_f(-lo)} 0 0" size="{geom_size}" '
+                f'contype="0" conaffinity="0" rgba="{"0.2 0.5 0.9 1" if tag == "a" else "0.9 0.5 0.2 1"}"{fluid_attr}/>')
+        return "".join(parts) + "</body>" * n
+
+    head_mass = HEAD_MASS_FRACTION * n * body.m_o
+    head_inertia = inertia if o.head == "planar" else HEAD_MASS_FRACTION * inertia
+    joints = '<joint name="x_o" type="slide" axis="1 0 0"/>'
+    if o.head == "planar":
+        joints += '<joint name="y_o" type="slide" axis="0 1 0"/><joint name="yaw" type="hinge" axis="0 0 1"/>'
+    motors = "".join(f'<motor name="{t}_motor{i + 1}" joint="{t}_joint{i + 1}"/>' for t in "ab" for i in range(n))
+    water = (f'density="{_f(o.fluid_density)}" viscosity="{_f(o.fluid_viscosity)}"' if ellipsoid
+             else 'density="0" viscosity="0"')
+    return (
+        f'<mujoco model="fliptail n={n} fluid={o.fluid} head={o.head}">'
+        f'<option timestep="{_f(timestep)}" integrator="RK4" gravity="0 0 0" {water}>'
+        '<flag contact="disable"/></option>'
+        '<visual><global offwidth="1280" offheight="720"/></visual>'
+        f'<worldbody><light pos="0 0 1" dir="0 0 -1"/>'
+        f'<body name="head">{joints}'
+        f'<inertial pos="0 0 0" mass="{_f(head_mass)}" diaginertia="{_f(head_inertia)} {_f(head_inertia)} '
+        f'{_f(head_inertia)}"/>'
+        f'<geom name="head" type="sphere" size="{_f(0.3 * lo)}" contype="0" conaffinity="0" mass="0"/>'
+        + (f'<geom name="head_no_water" type="sphere" size="{_f(1e-6 * lo)}" contype="0" conaffinity="0" mass="0" '
+           'rgba="0 0 0 0" fluidshape="ellipsoid" fluidcoef="0 0 0 0 0"/>' if ellipsoid else "") +
+        f'{chain("a", -1)}{chain("b", 1)}</body></worldbody>'
+        f'<actuator>{motors}</actuator></mujoco>'
+    )
+
+
+@njit(cache=True)
+def rft_forces(xipos: FloatArray, xmat: FloatArray, cvel: FloatArray, com: FloatArray, mu_n: float, mu_t: float,
+               rot: float, xfrc: FloatArray) -> None:  # pragma: no cover - compiled
+    """Resistive forces of Section V.A on every link (one row each), written into ``xfrc`` (MuJoCo's xfrc_applied).
+
+    A link's centre moves with p' = v_c + ω × (p − c) (cvel = (ω, v_c) at the subtree's centre c); its axis is
+    e = −(body x axis); f = −μ_n p' + (μ_n − μ_t)(p'·e)e (= −μ_n v_n n − μ_t v_t e for p' in the plane), and the
+    moment about the centre is −(μ_n l_o²/3) ω.
+    """
+    a = mu_n - mu_t
+    for i in range(xipos.shape[0]):
+        wz = cvel[i, 2]
+        px = cvel[i, 3] - wz * (xipos[i, 1] - com[1])
+        py = cvel[i, 4] + wz * (xipos[i, 0] - com[0])
+        ex = -xmat[i, 0]
+        ey = -xmat[i, 3]
+        s = a * (px * ex + py * ey)
+        xfrc[i, 0] = s * ex - mu_n * px
+        xfrc[i, 1] = s * ey - mu_n * py
+        xfrc[i, 2] = 0.0
+        xfrc[i, 3] = -rot * cvel[i, 0]
+        xfrc[i, 4] = -rot * cvel[i, 1]
+        xfrc[i, 5] = -rot * wz
+
+
+#: The plants whose water is ``rft``, by the address of their MjData: MuJoCo's passive callback is global.
+_RFT: weakref.WeakValueDictionary[int, _Water] = weakref.WeakValueDictionary()
+
+
+class _Water:
+    """The ``rft`` forces of one MjData: views of the arrays the callback reads and writes."""
+
+    def __init__(self, data: Any, first_link: int, body: FliptailParameters) -> None:
+        self.xipos = data.xipos[first_link:]
+        self.xmat = data.xmat[first_link:]
+        self.cvel = data.cvel[first_link:]
+        self.com = data.subtree_com[first_link - 1]  # the head's subtree: the whole body
+        self.xfrc = data.xfrc_applied[first_link:]
+        self.mu_n, self.mu_t = float(body.mu_n), float(body.mu_t)
+        self.rot = float(body.mu_n) * body.l_o**2 / 3.0
+
+    def __call__(self) -> None:
+        rft_forces(self.xipos, self.xmat, self.cvel, self.com, self.mu_n, self.mu_t, self.rot, self.xfrc)
+
+
+def _passive_by_address(model: int, data: int) -> None:
+    water = _RFT.get(data)
+    if water is not None:
+        water()
+
+
+#: The callback MuJoCo calls, as a C function pointer of raw (mjModel*, mjData*) (a Python callable would be handed
+#: wrapped objects, which MuJoCo cannot make for the mjData it steps while compiling a model).
+_passive = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(_passive_by_address)
+
+
+def _mujoco() -> Any:
+    try:
+        import mujoco
+    except ImportError as exc:  # pragma: no cover - mujoco is a dependency (requirements.txt, package.xml)
+        raise ConfigError(f"model mujoco needs the mujoco package (pip install mujoco): {exc}") from exc
+    current = mujoco.get_mjcb_passive()
+    if current is None:
+        mujoco.set_mjcb_passive(_passive)
+    elif current is not _passive:
+        raise ConfigError("another MuJoCo passive-force callback is installed in this process; the rft water needs its "
+                          "own (mujoco.set_mjcb_passive(None) to free it)")
+    return mujoco
+
+
+class MujocoPlant:
+    """The fliptail as a MuJoCo model (module docstring): a :class:`~fliptail_sim.plant.Plant` on the stack's state."""
+
+    def __init__(self, body: FliptailParameters, options: MujocoOptions | None = None) -> None:
+        self.mujoco = mj = _mujoco()
+        self.body = body
+        self.options = options or MujocoOptions()
+        self.n = n = body.n
+        self.xml = mjcf(body, self.options)
+        self.model = mj.MjModel.from_xml_string(self.xml)
+        self.data = mj.MjData(self.model)
+        self._scratch = mj.MjData(self.model)
+        self.head_dofs = 1 if self.options.head == "slide" else 3
+        h = self.head_dofs
+        self._a = slice(h, h + n)  # chain a's hinges in qpos, qvel, qacc
+        self._b = slice(h + n, h + 2 * n)
+        self._last: FloatArray | None = None  # the state this plant returned last
+        #: The degree of freedom MuJoCo found unstable (None: never): :meth:`advance` then returns a non-finite state,
+        #: which the envelope stops (MuJoCo itself would restart the body from rest and step on).
+        self.unstable_dof: int | None = None
+        #: The head's (x, y, yaw) after every :meth:`advance` (a planar head's drift and turn; the stack's state has
+        #: neither).
+        self.poses: deque[tuple[float, float, float]] = deque(maxlen=POSE_HISTORY)
+        self._waters = []
+        if self.options.fluid == "rft":
+            first_link = 2  # world 0, head 1, then the links
+            for d in (self.data, self._scratch):
+                w = _Water(d, first_link, body)
+                _RFT[d._address] = w
+                self._waters.append(w)  # the registry holds them weakly: they live as long as the plant
+
+    # -- the stack's state and MuJoCo's ---------------------------------------------------
+    def _write(self, d: Any, state: FloatArray) -> None:
+        n = self.n
+        x = np.asarray(state, dtype=float)
+        if x.shape != (state_size(n),):
+            raise ConfigError(f"a state of the {n}-link body has {state_size(n)} entries (θ, θ', v, x_o), got {x.shape}")
+        q = np.diff(x[:n], prepend=0.0)  # hinge angles Bᵀθ
+        qd = np.diff(x[n : 2 * n], prepend=0.0)
+        d.qpos[:] = 0.0
+        d.qvel[:] = 0.0
+        d.qpos[0] = x[2 * n + 1]
+        d.qvel[0] = x[2 * n]
+        d.qpos[self._a] = q
+        d.qpos[self._b] = q
+        d.qvel[self._a] = qd
+        d.qvel[self._b] = qd
+        d.time = 0.0
+
+    def _heading(self, d: Any) -> tuple[float, float]:
+        if self.head_dofs == 1:
+            return 1.0, 0.0
+        psi = float(d.qpos[2])
+        return math.cos(psi), math.sin(psi)
+
+    def _read(self, d: Any) -> FloatArray:
+        n = self.n
+        out = np.empty(state_size(n))
+        out[:n] = np.cumsum(d.qpos[self._a])
+        out[n : 2 * n] = np.cumsum(d.qvel[self._a])
+        c, s = self._heading(d)
+        out[2 * n] = c * d.qvel[0] + (s * d.qvel[1] if self.head_dofs == 3 else 0.0)
+        out[2 * n + 1] = d.qpos[0]
+        return out
+
+    def _set_controls(self, d: Any, tau: FloatArray) -> None:
+        t = np.asarray(tau, dtype=float)
+        if t.shape != (self.n,):
+            raise ConfigError(f"τ of the {self.n}-link body has {self.n} entries, got {t.shape}")
+        d.ctrl[: self.n] = t
+        d.ctrl[self.n :] = t
+
+    # -- the Plant protocol -----------------------------------------------------------------
+    def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
+        """The state after ``duration`` s of τ held, in equal MuJoCo RK4 steps ≤ ``step`` (module docstring)."""
+        k = rk4_steps(duration, step)
+        x = np.asarray(state, dtype=float)
+        if k == 0:
+            return x.copy()
+        d = self.data
+        if self._last is None or not np.array_equal(x, self._last):
+            self._write(d, x)
+        self._set_controls(d, tau)
+        self.model.opt.timestep = duration / k
+        bad = self.mujoco.mjtWarning.mjWARN_BADQACC
+        seen = int(d.warning[bad].number)
+        self.mujoco.mj_step(self.model, d, nstep=k)
+        if int(d.warning[bad].number) != seen:
+            # MuJoCo resets such a state to rest and steps on; the stack's envelope stops a non-finite state instead
+            self.unstable_dof = int(d.warning[bad].lastinfo)
+            self._last = None
+            return np.full(state_size(self.n), np.nan)
+        self._last = self._read(d)
+        self.poses.append(self.pose())
+        return self._last.copy()
+
+    def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
+        """x' = (θ', θ'', v', v) at ``state`` under τ (MuJoCo's forward dynamics on a scratch copy; a state this plant
+        returned last is read with its full MuJoCo state)."""
+        n = self.n
+        x = np.asarray(state, dtype=float)
+        d = self._scratch
+        if self._last is not None and np.array_equal(x, self._last):
+            d.qpos[:] = self.data.qpos
+            d.qvel[:] = self.data.qvel
+        else:
+            self._write(d, x)
+        self._set_controls(d, tau)
+        self.mujoco.mj_forward(self.model, d)
+        out = np.empty(state_size(n))
+        out[:n] = x[n : 2 * n]
+        out[n : 2 * n] = np.cumsum(d.qacc[self._a])
+        c, s = self._heading(d)
+        if self.head_dofs == 1:
+            out[2 * n] = d.qacc[0]
+        else:  # d/dt (ẋ cos ψ + ẏ sin ψ)
+            out[2 * n] = c * d.qacc[0] + s * d.qacc[1] + d.qvel[2] * (c * d.qvel[1] - s * d.qvel[0])
+        out[2 * n + 1] = d.qvel[0]
+        return out
+
+    # -- what MuJoCo knows beyond the stack's state ---------------------------------------------
+    def pose(self) -> tuple[float, float, float]:
+        """The head's (x, y, yaw) in the world (m, m, rad) after the last :meth:`advance`."""
+        if self.head_dofs == 1:
+            return float(self.data.qpos[0]), 0.0, 0.0
+        return float(self.data.qpos[0]), float(self.data.qpos[1]), float(self.data.qpos[2])
+
+    def drift(self, steps: int) -> dict[str, float]:
+        """The head's lateral drift (m, across its heading at the start) and heading change (deg) over the last
+        ``steps`` calls of :meth:`advance`; ConfigError when fewer were made."""
+        if not 0 < steps < len(self.poses):
+            raise ConfigError(f"the head's drift over {steps} steps needs more than that many steps, "
+                              f"{len(self.poses)} were kept")
+        x0, y0, yaw0 = self.poses[-1 - steps]
+        x1, y1, yaw1 = self.poses[-1]
+        lateral = -math.sin(yaw0) * (x1 - x0) + math.cos(yaw0) * (y1 - y0)
+        return {"lateral_m": lateral, "heading_change_deg": math.degrees(yaw1 - yaw0)}
+
+    def asymmetry(self) -> float:
+        """The largest |q_a − q_b| of the two chains' hinge angles (rad): 0 for the mirror-symmetric gait."""
+        return float(np.max(np.abs(self.data.qpos[self._a] - self.data.qpos[self._b])))
+
+    def take_over(self, previous: object) -> None:
+        """Continue from ``previous``'s full MuJoCo state (a world that changes during a run): its chain ``b``, its
+        head's y and yaw. Nothing is carried from a plant of another kind or layout."""
+        if (isinstance(previous, MujocoPlant) and previous.n == self.n and previous.head_dofs == self.head_dofs
+                and previous._last is not None):
+            self.data.qpos[:] = previous.data.qpos
+            self.data.qvel[:] = previous.data.qvel
+            self._last = previous._last.copy()
+            self.poses = previous.poses
