@@ -9,11 +9,13 @@
 2. Realtime mode at the default rate: p50/p99 state-to-command latency, share of late or missing commands.
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
    average speed and amplitude error against the continuous-time design at 1 kHz, 200 Hz, 100 Hz.
+5. The MuJoCo world (issue 19): lockstep `fliptail up` steps/s on ``model=mujoco`` (rft, and ellipsoid) against the
+   same run on the bilinear world, interleaved, ``--repeats`` pairs. Target ≥ 0.9 × bilinear.
 4. Flood containment (issue 10): the lockstep loop's steps/s in the 2 s before and the 2 s during 10,000 NaN
    torque commands published from another process (serialized beforehand), per round. Target: ≥ 0.8.
 
 Run: .venv/bin/python benchmarks/bench_graph.py [--lockstep-seconds 30] [--repeats 2] [--realtime-seconds 60]
-     [--flood-rounds 3] [--only flood]
+     [--flood-rounds 3] [--only flood|mujoco]
 """
 
 from __future__ import annotations
@@ -247,8 +249,12 @@ def main() -> None:
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--domain-id", type=int, default=171)
     ap.add_argument("--flood-rounds", type=int, default=3)
-    ap.add_argument("--only", choices=["flood"], help="run only this part")
+    ap.add_argument("--only", choices=["flood", "mujoco"], help="run only this part")
     a = ap.parse_args()
+    if a.only in (None, "mujoco"):
+        mujoco_table(a.lockstep_seconds, a.repeats, a.domain_id + 10)
+    if a.only == "mujoco":
+        return
     if a.only != "flood":
         others(a)
     print(f"\nflood: 10,000 NaN torque commands in 2 s from another process, {a.flood_rounds} rounds (target ≥ 0.8):")
@@ -258,6 +264,23 @@ def main() -> None:
     ratios = sorted(f / c for c, f, _ in rounds)
     print(f"  all rounds: {sum(f for _, f, _ in rounds) / sum(c for c, _, _ in rounds):.2f} × calm (flooded steps over calm "
           f"steps), median round {ratios[len(ratios) // 2]:.2f}, worst {ratios[0]:.2f}")
+
+
+def mujoco_table(seconds: float, repeats: int, domain: int) -> None:
+    """Lockstep `up` on the MuJoCo worlds beside the same run on the bilinear world, interleaved."""
+    print(f"MuJoCo world, lockstep up {seconds:g} s per run, each beside a bilinear run (target ≥ 0.9):", flush=True)
+    worlds = ("model=mujoco", "model=mujoco,fluid=ellipsoid")
+    pairs: dict[str, list[tuple[float, float]]] = {w: [] for w in worlds}
+    for _ in range(repeats):
+        for w in worlds:
+            base = float(up(domain, "--duration", str(seconds))["simulator"]["steps_per_second"])
+            rate = float(up(domain, "--duration", str(seconds), "--world", w)["simulator"]["steps_per_second"])
+            pairs[w].append((rate, base))
+            print(f"  {w}: {rate:.0f} steps/s, bilinear {base:.0f} steps/s: {rate / base:.2f} × bilinear", flush=True)
+    for w, p in pairs.items():
+        r = sorted(a / b for a, b in p)
+        print(f"  {w}: {sum(a for a, _ in p) / sum(b for _, b in p):.2f} × bilinear pooled over {len(p)} pairs "
+              f"(pairs {r[0]:.2f} to {r[-1]:.2f})")
 
 
 def others(a: argparse.Namespace) -> None:

@@ -44,13 +44,14 @@ state; any other state starts the body afresh in that state, mirror-symmetric, t
 
 The torque is held over a call (zero-order hold) and the call is divided into equal steps no longer than ``step``
 (:func:`~fliptail_sim.plant.rk4_steps`), each one ``mj_step`` with MuJoCo's RK4 integrator. When MuJoCo finds its
-simulation unstable (a non-finite or huge acceleration) it restarts the body from rest and steps on, silently; this
+simulation unstable (a non-finite or huge position, velocity or acceleration) it restarts the body from rest and steps on, silently; this
 plant returns a non-finite state instead, which the envelope of the simulator and of the offline loop stops.
 """
 
 from __future__ import annotations
 
 import ctypes
+import logging
 import math
 import weakref
 from collections import deque
@@ -226,11 +227,21 @@ def _passive_by_address(model: int, data: int) -> None:
 _passive = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(_passive_by_address)
 
 
+_LOG = logging.getLogger("fliptail_sim.mujoco")
+
+
+def _warn(message: str) -> None:
+    """MuJoCo's warnings, to Python's logging (an unstable step is also :attr:`MujocoPlant.unstable_dof`)."""
+    _LOG.warning("MuJoCo: %s", message)
+
+
 def _mujoco() -> Any:
     try:
         import mujoco
     except ImportError as exc:  # pragma: no cover - mujoco is a dependency (requirements.txt, package.xml)
         raise ConfigError(f"model mujoco needs the mujoco package (pip install mujoco): {exc}") from exc
+    if mujoco.get_mju_user_warning() is None:  # MuJoCo's default prints and writes MUJOCO_LOG.TXT into the cwd
+        mujoco.set_mju_user_warning(_warn)
     current = mujoco.get_mjcb_passive()
     if current is None:
         mujoco.set_mjcb_passive(_passive)
@@ -257,9 +268,16 @@ class MujocoPlant:
         self._a = slice(h, h + n)  # chain a's hinges in qpos, qvel, qacc
         self._b = slice(h + n, h + 2 * n)
         self._last: FloatArray | None = None  # the state this plant returned last
+        self._timestep = -1.0  # MuJoCo's timestep as last set
         #: The degree of freedom MuJoCo found unstable (None: never): :meth:`advance` then returns a non-finite state,
         #: which the envelope stops (MuJoCo itself would restart the body from rest and step on).
         self.unstable_dof: int | None = None
+        w = mj.mjtWarning
+        self._bad = (w.mjWARN_BADQPOS, w.mjWARN_BADQVEL, w.mjWARN_BADQACC)  # MuJoCo's "the simulation is unstable"
+        self._warnings = [self.data.warning[b] for b in self._bad]  # views: reading .number is then cheap
+        # views of the stepping data the hot path reads (a property access builds a new array each time)
+        self._qa, self._qva = self.data.qpos[self._a], self.data.qvel[self._a]
+        self._qpos, self._qvel = self.data.qpos, self.data.qvel
         #: The head's (x, y, yaw) after every :meth:`advance` (a planar head's drift and turn; the stack's state has
         #: neither).
         self.poses: deque[tuple[float, float, float]] = deque(maxlen=POSE_HISTORY)
@@ -320,21 +338,36 @@ class MujocoPlant:
         if k == 0:
             return x.copy()
         d = self.data
-        if self._last is None or not np.array_equal(x, self._last):
+        last = self._last
+        if last is None or x.shape != last.shape or not (x == last).all():
             self._write(d, x)
         self._set_controls(d, tau)
-        self.model.opt.timestep = duration / k
-        bad = self.mujoco.mjtWarning.mjWARN_BADQACC
-        seen = int(d.warning[bad].number)
+        h = duration / k
+        if self._timestep != h:
+            self.model.opt.timestep = self._timestep = h
+        seen = [w.number for w in self._warnings]
         self.mujoco.mj_step(self.model, d, nstep=k)
-        if int(d.warning[bad].number) != seen:
+        now = [w.number for w in self._warnings]
+        if now != seen:
             # MuJoCo resets such a state to rest and steps on; the stack's envelope stops a non-finite state instead
-            self.unstable_dof = int(d.warning[bad].lastinfo)
+            self.unstable_dof = int(self._warnings[[a != b for a, b in zip(now, seen, strict=True)].index(True)].lastinfo)
             self._last = None
             return np.full(state_size(self.n), np.nan)
-        self._last = self._read(d)
-        self.poses.append(self.pose())
-        return self._last.copy()
+        n = self.n
+        out = np.empty(state_size(n))
+        np.cumsum(self._qa, out=out[:n])
+        np.cumsum(self._qva, out=out[n : 2 * n])
+        qpos, qvel = self._qpos, self._qvel
+        if self.head_dofs == 1:
+            out[2 * n] = qvel[0]
+            self.poses.append((float(qpos[0]), 0.0, 0.0))
+        else:
+            psi = float(qpos[2])
+            out[2 * n] = math.cos(psi) * qvel[0] + math.sin(psi) * qvel[1]
+            self.poses.append((float(qpos[0]), float(qpos[1]), psi))
+        out[2 * n + 1] = qpos[0]
+        self._last = out
+        return out.copy()
 
     def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
         """x' = (θ', θ'', v', v) at ``state`` under τ (MuJoCo's forward dynamics on a scratch copy; a state this plant

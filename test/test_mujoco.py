@@ -198,3 +198,31 @@ def test_an_unstable_mujoco_step_is_a_divergence_not_a_silent_restart():
     d = design_amplitude(p, 0.3)
     with pytest.raises(DivergenceError, match=r"at t = 0\.0050 s"):
         simulate(make_plant(p, "mujoco", {"fluid": "ellipsoid"}), d.law(), x, 1.0, 0.005, 0.005)
+
+
+def test_robustness_and_reach_on_mujoco_rft_are_the_exact_bodys():
+    """The map and the reach of the exact body, cell for cell, through MuJoCo (each run its own plant, the batch
+    running them one by one): the same physics gives the same speeds, errors and energies. The worlds are near the
+    model, where every run entrains: in the slow worlds of μ_n × 0.5 the loop's search is still moving after 20 s
+    and 1e-8 differences part the two by 1e-3, a check of that transient's sensitivity, not of the plants."""
+    from fliptail_control.offline.reach import ReachSettings, reach_map
+    from fliptail_control.offline.robustness import MapSettings, make_cases, run_chunk
+
+    rows = {}
+    for model in ("nonlinear", "mujoco"):
+        s = MapSettings(grid=(1, 2), samples=0, duration=20.0, model=model, ranges={"mu_n": (0.9, 1.1),
+                                                                                     "kappa": (0.9, 1.1)})
+        rows[model] = run_chunk(make_cases(s), s)
+    assert len(rows["mujoco"]) == 4 and all(r["entrained"] for r in rows["nonlinear"])
+    for a, b in zip(rows["nonlinear"], rows["mujoco"], strict=True):
+        for key in ("average_speed", "worst_amplitude_error_pct", "mean_power_mw", "v_cmd"):
+            assert b[key] == pytest.approx(a[key], rel=1e-6, abs=1e-9), key
+    p = FliptailParameters()
+    maps = {m: reach_map(p, p, ReachSettings(grid=(2, 2), duration=15.0, model=m)) for m in ("nonlinear", "mujoco")}
+    for a, b in zip(maps["nonlinear"].cells, maps["mujoco"].cells, strict=True):
+        assert (a.diverged_at_s is None) == (b.diverged_at_s is None)
+        assert b.speed == pytest.approx(a.speed, rel=1e-6, nan_ok=True)
+    assert any(math.isfinite(c.speed) for c in maps["mujoco"].cells)
+    assert any(c.diverged_at_s is not None for c in maps["mujoco"].cells)  # the one-by-one path reports it too
+    with pytest.raises(ConfigError, match="need --model mujoco"):
+        MapSettings(model="nonlinear", mujoco={"fluid": "ellipsoid"})

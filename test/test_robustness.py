@@ -87,10 +87,23 @@ def test_batch_refusals():
 
     from fliptail_sim.plant import SecondOrderPlant
 
-    odd = SecondOrderPlant()
-    odd.n = 5
-    with pytest.raises(ConfigError, match="drives BilinearPlant and NonlinearFliptail members, not SecondOrderPlant"):
-        simulate_batch([odd], [D.law()], [random_initial_state(5, 0)], 1.0)
+    class Python(SecondOrderPlant):  # a body the kernel does not know: the bilinear model's accelerations, in Python
+        n = 5
+
+        def accelerations(self, state, tau):
+            return plant.accelerations(state, tau)
+
+    odd = Python()
+    with pytest.raises(ConfigError, match="need a plant each"):
+        simulate_batch([odd, odd], [D.law()] * 2, [random_initial_state(5, 0)] * 2, 1.0)
+    # run by the Python loop, one member after the other: each is its simulate() run, recorded every 2nd instant
+    from fliptail_control.offline.closed_loop import simulate
+
+    res = simulate_batch([odd, Python()], [D.law()] * 2, [random_initial_state(5, s) for s in (0, 1)], 1.0,
+                         record_every=2)
+    for s, tr in enumerate(res.trajectories):
+        alone = simulate(Python(), D.law(), random_initial_state(5, s), 1.0, 5e-3, 5e-3)
+        assert np.array_equal(tr.state, alone.state[::2]) and res.diverged_at[s] is None
     assert isinstance(Other(D.model), BilinearPlant)  # a subclass of a known body is that body
 
 

@@ -48,7 +48,7 @@ def robustness(out: Path, s: MapSettings, scheduler: str | None = None, workers:
         rows = run_map(s, ex, bar.update)
     summary = summarize(rows)
     nominal: dict[str, Any] | None = None
-    if floquet:
+    if floquet and s.model != "mujoco":  # the multipliers need the exact derivative of a plant we wrote
         from fliptail_control.theory.design import design_amplitude
         from fliptail_control.theory.floquet import floquet as floquet_of
         from fliptail_sim.fliptail import FliptailParameters

@@ -8,8 +8,11 @@ from pathlib import Path
 from typing import Any
 
 from fliptail_control.app import output
+from fliptail_sim.mujoco_world import MujocoOptions
 from fliptail_sim.validation import ConfigError, in_range
 from fliptail_sim.worlds import MODELS
+
+MUJOCO_KEYS = MujocoOptions.NAMES
 
 
 def cmd_study(a: argparse.Namespace) -> int:
@@ -43,12 +46,27 @@ def cmd_robustness(a: argparse.Namespace) -> int:
     ranges = {name: tuple(getattr(a, name)) for name in ("mu_n", "mu_t", "kappa", "m_o")}
     s = MapSettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
                       samples=a.samples, seed=a.seed, ranges=ranges, tolerance=a.tolerance, chunk=a.chunk, model=a.model,
-                      alpha_max=a.alpha_max, identify=a.identify)
+                      alpha_max=a.alpha_max, identify=a.identify, mujoco=_mujoco_world(a))
     doc = robustness(Path(a.out), s, a.scheduler, a.workers, floquet=not a.no_floquet)
     output.emit(doc)
     print(Path(a.out, "report.md").read_text())
     print("wrote " + ", ".join(doc["files"]))
     return 0
+
+
+def _mujoco_world(a: argparse.Namespace) -> dict[str, Any] | None:
+    """``--mujoco-world``: a MuJoCo world's options (with ``--model mujoco``), validated; None without either."""
+    from fliptail_control.app.config import mujoco_options, parse_world
+
+    spec = parse_world(a.mujoco_world) if a.mujoco_world else {}
+    extra = sorted(set(spec) - set(MUJOCO_KEYS))
+    if extra:
+        raise ConfigError(f"--mujoco-world sets {', '.join(extra)}; it sets a MuJoCo world's {', '.join(MUJOCO_KEYS)}")
+    if a.model != "mujoco":
+        if spec:
+            raise ConfigError("--mujoco-world needs --model mujoco")
+        return None
+    return mujoco_options(spec, "mujoco")
 
 
 def cmd_reach(a: argparse.Namespace) -> int:
@@ -106,8 +124,11 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                        help=f"range of the world's {name} as a factor on the model's (default {lo:g} {hi:g})")
     q.add_argument("--tolerance", type=float, default=0.005,
                    help="entrained: cycle-to-cycle change of period and amplitude below this (default 0.005)")
-    q.add_argument("--model", choices=("bilinear", "nonlinear"), default="bilinear",
-                   help="the worlds' body: the bilinear model (1)-(2) or the exact nonlinear fliptail (default bilinear)")
+    q.add_argument("--model", choices=MODELS, default="bilinear",
+                   help="the worlds' body: the bilinear model (1)-(2), the exact nonlinear fliptail or the fliptail in "
+                        "MuJoCo, one closed loop at a time (default bilinear)")
+    q.add_argument("--mujoco-world", default=None, metavar="SPEC",
+                   help="with --model mujoco: its water and head, e.g. fluid=ellipsoid,head=planar (default rft, slide)")
     q.add_argument("--alpha-max", type=float, default=3.0,
                    help="largest amplitude α (rad) the speed loop may command, as the designer's alpha_max (default 3)")
     q.add_argument("--identify", action="store_true",

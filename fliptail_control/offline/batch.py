@@ -171,6 +171,9 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     writes 0.8 GB, and on a virtual machine first touching memory costs as much as the arithmetic."""
     count = len(plants)
     loops = list(speed_loops) if speed_loops is not None else [None] * count
+    if not all(isinstance(p, (BilinearPlant, NonlinearFliptail)) for p in plants):
+        return _one_by_one(plants, laws, states0, duration, control_period, plant_step, loops, envelope, record_every,
+                           tracking)
     n, steps, every, cur = _batch_shape(plants, laws, states0, loops, duration, control_period, record_every)
     control_period = float(control_period)
     env = envelope or Envelope()
@@ -246,6 +249,36 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
                 observe(b, k)
             at[b] = k1[b]
     return _results(ts, every, records, states, taus, cur, stopped, events)
+
+
+def _one_by_one(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], states0: Sequence[FloatArray],
+                duration: float, control_period: float, plant_step: float, loops: Sequence[SpeedLoop | None],
+                envelope: Envelope | None, record_every: int, tracking: TrackingRule | None) -> BatchResult:
+    """The members on plants the kernel does not drive (a MuJoCo world), each by the Python loop of
+    :func:`~fliptail_control.offline.closed_loop.simulate`, one after the other: the trajectories every
+    ``record_every``-th instant and when a member left the envelope. Unlike the kernel's, a diverged member's
+    trajectory holds its initial state only (the Python loop raises where it leaves; every caller measures nothing of
+    a diverged run). Each member needs a plant of its own: a MuJoCo plant holds state beyond the stack's."""
+    from fliptail_control.offline.closed_loop import simulate
+
+    if len({id(p) for p in plants}) != len(plants):
+        raise ConfigError("members of a batch on plants the compiled kernel does not drive (MuJoCo) need a plant "
+                          "each: such a plant holds state beyond the stack's")
+    every = integer("record_every", record_every, 1, 10**9, ConfigError)
+    trajectories: list[Trajectory] = []
+    diverged: list[float | None] = []
+    for plant, law, x0, loop in zip(plants, laws, states0, loops, strict=True):
+        try:
+            tr = simulate(plant, law, x0, duration, control_period, plant_step, speed_loop=loop, envelope=envelope,
+                          tracking=tracking)
+        except DivergenceError as exc:
+            x = np.asarray(x0, dtype=float)[None].copy()
+            trajectories.append(Trajectory(np.zeros(1), x, np.zeros((1, plant.n))))
+            diverged.append(exc.t if exc.t is not None else duration)
+            continue
+        trajectories.append(Trajectory(tr.t[::every], tr.state[::every], tr.tau[::every], tr.loop))
+        diverged.append(None)
+    return BatchResult(trajectories, diverged)
 
 
 def _run_round(at: np.ndarray, k1: np.ndarray, blocks: np.ndarray, active: np.ndarray, arrays: tuple[Any, ...],

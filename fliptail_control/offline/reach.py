@@ -22,11 +22,10 @@ import numpy as np
 from fliptail_control.analysis.figures import FigureInfo
 from fliptail_control.analysis.steady_state import whole_cycle_mean
 from fliptail_control.offline.batch import simulate_batch
-from fliptail_control.offline.closed_loop import simulate
 from fliptail_control.theory.design import Design, design_at_stiffness
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.plant import random_initial_state
-from fliptail_sim.validation import ConfigError, DivergenceError, FliptailError, in_range, increasing_pair, integer
+from fliptail_sim.validation import ConfigError, FliptailError, in_range, increasing_pair, integer
 from fliptail_sim.worlds import MODELS, make_plant
 
 __all__ = ["ReachCell", "ReachMap", "ReachSettings", "reach_map", "write_reach"]
@@ -100,22 +99,12 @@ def reach_map(model: FliptailParameters, world: FliptailParameters, s: ReachSett
     designs = [_design(model, k, a, s.eta) for k, a in knobs]
     runnable = [i for i, d in enumerate(designs) if d is not None]
     speeds: dict[int, tuple[float, float | None]] = {}
-    if runnable and s.model == "mujoco":  # not a member of the compiled batch: one closed loop at a time
+    if runnable:
+        # a MuJoCo plant holds state beyond the stack's, so each run gets its own (the batch then runs them one by one)
+        plants = ([make_plant(world, s.model, s.options) for _ in runnable] if s.model == "mujoco"
+                  else [make_plant(world, s.model)] * len(runnable))
         x0 = random_initial_state(model.n, s.seed)
-        for i in runnable:
-            d = designs[i]
-            assert d is not None
-            try:
-                tr = simulate(make_plant(world, s.model, s.options), d.law(), x0, s.duration, s.control_period,
-                              s.control_period)
-            except DivergenceError as exc:
-                speeds[i] = (math.nan, exc.t if exc.t is not None else s.duration)
-                continue
-            speeds[i] = (whole_cycle_mean(tr.t, tr.v, d.oscillation.period, 10), None)
-    elif runnable:
-        plant = make_plant(world, s.model)
-        x0 = random_initial_state(model.n, s.seed)
-        res = simulate_batch([plant] * len(runnable), [designs[i].law() for i in runnable],  # type: ignore[union-attr]
+        res = simulate_batch(plants, [designs[i].law() for i in runnable],  # type: ignore[union-attr]
                              [x0] * len(runnable), s.duration, s.control_period, s.control_period)
         for i, tr, left in zip(runnable, res.trajectories, res.diverged_at, strict=True):
             period = designs[i].oscillation.period  # type: ignore[union-attr]

@@ -44,7 +44,7 @@ from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.plant import random_initial_state
 from fliptail_sim.validation import ConfigError, FliptailError, choice, in_range, integer
-from fliptail_sim.worlds import make_plant
+from fliptail_sim.worlds import MODELS, make_plant
 
 #: what a world may differ in, and the default ranges of the factor on the nominal value
 FACTORS = ("mu_n", "mu_t", "kappa", "m_o")
@@ -66,7 +66,8 @@ class MapSettings:
     tolerance: float = 0.005
     check_cycles: int = 5
     chunk: int = 20
-    model: str = "bilinear"  # the worlds' body: "bilinear" (1)-(2) or "nonlinear" (the exact fliptail)
+    model: str = "bilinear"  # the worlds' body: "bilinear" (1)-(2), "nonlinear" (the exact fliptail) or "mujoco"
+    mujoco: dict[str, Any] | None = None  # a MuJoCo world's options (MujocoOptions by name; model mujoco only)
     alpha_max: float = 3.0  # the largest amplitude the speed loop may command (the designer's alpha_max)
     identify: bool = False  # the loop identifies the world and designs for it (theory/world_design.py)
 
@@ -90,7 +91,9 @@ class MapSettings:
         in_range("--tolerance", self.tolerance, 0.0, 1.0, "", ConfigError, lo_open=True)
         integer("check cycles", self.check_cycles, 2, 100, ConfigError)
         integer("--chunk", self.chunk, 1, 10000, ConfigError)
-        choice("--model", self.model, ("bilinear", "nonlinear"), ConfigError)
+        choice("--model", self.model, MODELS, ConfigError)
+        if self.mujoco and self.model != "mujoco":
+            raise ConfigError("MuJoCo world options need --model mujoco")
         in_range("--alpha-max", self.alpha_max, 0.01, 10.0, "rad", ConfigError)
 
     @property
@@ -106,6 +109,19 @@ class Case:
     index: int
     factors: dict[str, float]
     seed: int
+
+
+#: How the report names the worlds' body.
+WORLD_WORDS = {"bilinear": "bilinear model (1)-(2)", "nonlinear": "exact nonlinear fliptail",
+               "mujoco": "fliptail in MuJoCo"}
+
+
+def _water(s: MapSettings) -> str:
+    """A MuJoCo map's water and head, for the report (nothing for our own bodies)."""
+    if s.model != "mujoco":
+        return ""
+    o = {"fluid": "rft", "head": "slide", **(s.mujoco or {})}
+    return f" ({o['fluid']} water, {o['head']} head)"
 
 
 def make_cases(s: MapSettings) -> list[Case]:
@@ -201,11 +217,12 @@ def run_chunk(cases: Sequence[Case], s: MapSettings) -> list[dict[str, Any]]:
         body = world_of(nominal_body, case.factors)
         bodies.append(body)
         model = body.model()
-        plant = make_plant(body, s.model)
+        shared = make_plant(body, s.model, s.mujoco)
         worlds.append(model)
         x0 = random_initial_state(nominal_body.n, case.seed)
         for loop_on in (False, True):
-            plants.append(plant)
+            # a MuJoCo plant holds state beyond the stack's: each run its own (the batch runs them one by one)
+            plants.append(make_plant(body, s.model, s.mujoco) if s.model == "mujoco" and loop_on else shared)
             laws.append(d.law())
             x0s.append(x0)
             estimator = WorldEstimator(nominal_body, horizon=IDENTIFY_HORIZON) if loop_on and s.identify else None
@@ -334,7 +351,7 @@ def write_report(path: Path, summary: dict[str, Any], s: MapSettings, floquet: d
                                                                  {**DEFAULT_RANGES, **s.ranges}.items()) + ".",
              f"Entrained: no divergence, and over the last {s.check_cycles} gait cycles the period and the amplitude "
              f"of θ_n change by less than {100 * s.tolerance:g} % from cycle to cycle. Worlds: the "
-             f"{'bilinear model (1)-(2)' if s.model == 'bilinear' else 'exact nonlinear fliptail'}; the speed loop may "
+             f"{WORLD_WORDS[s.model]}{_water(s)}; the speed loop may "
              f"command amplitudes up to α = {s.alpha_max:g} rad.", "",
              "Amplitude and phase errors are against the design in force at the end (worst joint); the last column "
              "measures the same shape (amplitude ratios to θ_n, phases) against the mode law (12) leaves in each "
