@@ -272,9 +272,9 @@ class MujocoPlant:
         #: The degree of freedom MuJoCo found unstable (None: never): :meth:`advance` then returns a non-finite state,
         #: which the envelope stops (MuJoCo itself would restart the body from rest and step on).
         self.unstable_dof: int | None = None
-        w = mj.mjtWarning
-        self._bad = (w.mjWARN_BADQPOS, w.mjWARN_BADQVEL, w.mjWARN_BADQACC)  # MuJoCo's "the simulation is unstable"
-        self._warnings = [self.data.warning[b] for b in self._bad]  # views: reading .number is then cheap
+        # MuJoCo's "the simulation is unstable" counters, as views (reading .number is then cheap)
+        bad = mj.mjtWarning
+        self._warnings = [self.data.warning[b] for b in (bad.mjWARN_BADQPOS, bad.mjWARN_BADQVEL, bad.mjWARN_BADQACC)]
         # views of the stepping data the hot path reads (a property access builds a new array each time)
         self._qa, self._qva = self.data.qpos[self._a], self.data.qvel[self._a]
         self._qpos, self._qvel = self.data.qpos, self.data.qvel
@@ -313,14 +313,24 @@ class MujocoPlant:
         psi = float(d.qpos[2])
         return math.cos(psi), math.sin(psi)
 
-    def _read(self, d: Any) -> FloatArray:
+    def _is_last(self, x: FloatArray) -> bool:
+        """Whether ``x`` is the state this plant returned last (MuJoCo's full state then continues it)."""
+        last = self._last
+        return last is not None and x.shape == last.shape and bool((x == last).all())
+
+    def _read(self) -> FloatArray:
+        """The stack's state of the stepping data (views cached in ``__init__``: this is the hot path)."""
         n = self.n
         out = np.empty(state_size(n))
-        out[:n] = np.cumsum(d.qpos[self._a])
-        out[n : 2 * n] = np.cumsum(d.qvel[self._a])
-        c, s = self._heading(d)
-        out[2 * n] = c * d.qvel[0] + (s * d.qvel[1] if self.head_dofs == 3 else 0.0)
-        out[2 * n + 1] = d.qpos[0]
+        np.cumsum(self._qa, out=out[:n])
+        np.cumsum(self._qva, out=out[n : 2 * n])
+        qvel = self._qvel
+        if self.head_dofs == 1:
+            out[2 * n] = qvel[0]
+        else:
+            c, s = self._heading(self.data)
+            out[2 * n] = c * qvel[0] + s * qvel[1]
+        out[2 * n + 1] = self._qpos[0]
         return out
 
     def _set_controls(self, d: Any, tau: FloatArray) -> None:
@@ -338,8 +348,7 @@ class MujocoPlant:
         if k == 0:
             return x.copy()
         d = self.data
-        last = self._last
-        if last is None or x.shape != last.shape or not (x == last).all():
+        if not self._is_last(x):
             self._write(d, x)
         self._set_controls(d, tau)
         h = duration / k
@@ -350,24 +359,12 @@ class MujocoPlant:
         now = [w.number for w in self._warnings]
         if now != seen:
             # MuJoCo resets such a state to rest and steps on; the stack's envelope stops a non-finite state instead
-            self.unstable_dof = int(self._warnings[[a != b for a, b in zip(now, seen, strict=True)].index(True)].lastinfo)
+            self.unstable_dof = next(int(w.lastinfo) for w, a in zip(self._warnings, seen, strict=True) if w.number != a)
             self._last = None
             return np.full(state_size(self.n), np.nan)
-        n = self.n
-        out = np.empty(state_size(n))
-        np.cumsum(self._qa, out=out[:n])
-        np.cumsum(self._qva, out=out[n : 2 * n])
-        qpos, qvel = self._qpos, self._qvel
-        if self.head_dofs == 1:
-            out[2 * n] = qvel[0]
-            self.poses.append((float(qpos[0]), 0.0, 0.0))
-        else:
-            psi = float(qpos[2])
-            out[2 * n] = math.cos(psi) * qvel[0] + math.sin(psi) * qvel[1]
-            self.poses.append((float(qpos[0]), float(qpos[1]), psi))
-        out[2 * n + 1] = qpos[0]
-        self._last = out
-        return out.copy()
+        self._last = self._read()
+        self.poses.append(self.pose())
+        return self._last.copy()
 
     def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
         """x' = (θ', θ'', v', v) at ``state`` under τ (MuJoCo's forward dynamics on a scratch copy; a state this plant
@@ -375,7 +372,7 @@ class MujocoPlant:
         n = self.n
         x = np.asarray(state, dtype=float)
         d = self._scratch
-        if self._last is not None and np.array_equal(x, self._last):
+        if self._is_last(x):
             d.qpos[:] = self.data.qpos
             d.qvel[:] = self.data.qvel
         else:
@@ -396,9 +393,10 @@ class MujocoPlant:
     # -- what MuJoCo knows beyond the stack's state ---------------------------------------------
     def pose(self) -> tuple[float, float, float]:
         """The head's (x, y, yaw) in the world (m, m, rad) after the last :meth:`advance`."""
+        q = self._qpos
         if self.head_dofs == 1:
-            return float(self.data.qpos[0]), 0.0, 0.0
-        return float(self.data.qpos[0]), float(self.data.qpos[1]), float(self.data.qpos[2])
+            return float(q[0]), 0.0, 0.0
+        return float(q[0]), float(q[1]), float(q[2])
 
     def drift(self, steps: int) -> dict[str, float]:
         """The head's lateral drift (m, across its heading at the start) and heading change (deg) over the last

@@ -171,7 +171,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     writes 0.8 GB, and on a virtual machine first touching memory costs as much as the arithmetic."""
     count = len(plants)
     loops = list(speed_loops) if speed_loops is not None else [None] * count
-    if not all(isinstance(p, (BilinearPlant, NonlinearFliptail)) for p in plants):
+    if not all(kernel_body(p) for p in plants):
         return _one_by_one(plants, laws, states0, duration, control_period, plant_step, loops, envelope, record_every,
                            tracking)
     n, steps, every, cur = _batch_shape(plants, laws, states0, loops, duration, control_period, record_every)
@@ -363,10 +363,15 @@ def _results(ts: FloatArray, every: int, records: int, states: FloatArray, taus:
     return BatchResult(trajectories, diverged)
 
 
+def kernel_body(plant: Plant) -> bool:
+    """Whether the compiled kernels drive this body (the bilinear model and the exact fliptail; not a MuJoCo world)."""
+    return isinstance(plant, (BilinearPlant, NonlinearFliptail))
+
+
 def compiled(plant: Plant, laws: Sequence[EntrainmentLaw | None]) -> bool:
     """Whether :func:`run_sampled` can run this loop: a body the kernel knows and law (12)'s gain sets throughout (run
     as law (12) or as its tracking law)."""
-    return isinstance(plant, (BilinearPlant, NonlinearFliptail)) and all(isinstance(law, EntrainmentLaw) for law in laws)
+    return kernel_body(plant) and all(isinstance(law, EntrainmentLaw) for law in laws)
 
 
 def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArray, control_period: float, plant_step: float,
