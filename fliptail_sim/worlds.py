@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.plant import BilinearPlant, Plant
 from fliptail_sim.validation import ConfigError, choice
+
+if TYPE_CHECKING:  # the plants load when one is made: the CLI names MODELS without numba's start-up
+    from fliptail_sim.plant import Plant
 
 #: The simulated bodies: the bilinear model (1)-(2), the nonlinear fliptail of Section V.D, and the fliptail in
 #: MuJoCo (:mod:`fliptail_sim.mujoco_world`, with its own water and head options).
@@ -38,12 +40,15 @@ def make_plant(body: FliptailParameters, model: str = "bilinear", options: Mappi
     if options and kind != "mujoco":
         raise ConfigError(f"{', '.join(sorted(options))} belong to a MuJoCo world (model mujoco), not to model {kind}")
     if kind == "bilinear":
+        from fliptail_sim.plant import BilinearPlant
+
         return BilinearPlant(body.model())
     if kind == "nonlinear":
         from fliptail_sim.nonlinear import NonlinearFliptail
 
         return NonlinearFliptail(body)
-    from fliptail_sim.mujoco_world import MujocoOptions, MujocoPlant
+    from fliptail_sim.mujoco_options import MujocoOptions
+    from fliptail_sim.mujoco_world import MujocoPlant
 
     return MujocoPlant(body, MujocoOptions.from_mapping(options or {}))
 

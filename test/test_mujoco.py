@@ -20,7 +20,8 @@ import pytest
 from fliptail_control.offline.closed_loop import simulate
 from fliptail_control.theory.design import design_amplitude
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.mujoco_world import MujocoOptions, MujocoPlant, mjcf
+from fliptail_sim.mujoco_options import MujocoOptions
+from fliptail_sim.mujoco_world import MujocoPlant, mjcf
 from fliptail_sim.plant import random_initial_state
 from fliptail_sim.validation import ConfigError
 from fliptail_sim.worlds import hand_over, make_plant

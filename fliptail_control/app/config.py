@@ -18,7 +18,7 @@ from typing import Any
 import yaml
 
 from fliptail_sim.fliptail import BODY_RANGES, FliptailParameters
-from fliptail_sim.mujoco_world import FLUIDS, HEADS, MujocoOptions
+from fliptail_sim.mujoco_options import FLUIDS, HEADS, MujocoOptions
 from fliptail_sim.validation import ConfigError, FliptailError, in_range, integer, positive
 from fliptail_sim.wire import COMMAND_KEY_ENV
 from fliptail_sim.worlds import MODELS, WORLD_PARAMETERS

@@ -95,7 +95,8 @@ def cmd_simulate(a: argparse.Namespace) -> int:
 def cmd_mjcf(a: argparse.Namespace) -> int:
     """``fliptail mjcf``: write the MuJoCo model of the body (and of a world's water and head) to a file."""
     from fliptail_control.app.config import mujoco_options, parse_world, world_body
-    from fliptail_sim.mujoco_world import MujocoOptions, mjcf
+    from fliptail_sim.mujoco_options import MujocoOptions
+    from fliptail_sim.mujoco_world import mjcf
 
     d = design_from_args(a)
     world = parse_world(a.world) if a.world else {}

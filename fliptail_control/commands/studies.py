@@ -8,11 +8,9 @@ from pathlib import Path
 from typing import Any
 
 from fliptail_control.app import output
-from fliptail_sim.mujoco_world import MujocoOptions
+from fliptail_sim.mujoco_options import MujocoOptions
 from fliptail_sim.validation import ConfigError, in_range
 from fliptail_sim.worlds import MODELS
-
-MUJOCO_KEYS = MujocoOptions.NAMES
 
 
 def cmd_study(a: argparse.Namespace) -> int:
@@ -59,9 +57,9 @@ def _mujoco_world(a: argparse.Namespace) -> dict[str, Any] | None:
     from fliptail_control.app.config import mujoco_options, parse_world
 
     spec = parse_world(a.mujoco_world) if a.mujoco_world else {}
-    extra = sorted(set(spec) - set(MUJOCO_KEYS))
+    extra = sorted(set(spec) - set(MujocoOptions.NAMES))
     if extra:
-        raise ConfigError(f"--mujoco-world sets {', '.join(extra)}; it sets a MuJoCo world's {', '.join(MUJOCO_KEYS)}")
+        raise ConfigError(f"--mujoco-world sets {', '.join(extra)}; it sets a MuJoCo world's {', '.join(MujocoOptions.NAMES)}")
     if a.model != "mujoco":
         if spec:
             raise ConfigError("--mujoco-world needs --model mujoco")

@@ -27,7 +27,8 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from fliptail_sim import wire
-from fliptail_sim.mujoco_world import CHOICE_DESCRIPTIONS, FLUIDS, HEADS, OPTION_RANGES, MujocoOptions, MujocoPlant
+from fliptail_sim.mujoco_options import CHOICE_DESCRIPTIONS, FLUIDS, HEADS, OPTION_RANGES, MujocoOptions
+from fliptail_sim.mujoco_world import MujocoPlant
 from fliptail_sim.plant import make_state, random_initial_state
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
