@@ -189,7 +189,28 @@ class DesignerNode(Node):
             if self.controller_instance is not None and instance != self.controller_instance:
                 self.get_logger().info("the controller restarted (a new instance on /diagnostics): pushing the design in force")
                 self.controller_seen = False  # the watch pushes the design in force to it
+            elif self.controller_instance is None and self.controller_seen and not self._controller_has_design():
+                # the first controller this designer hears of may not be the one it pushed to or took its design from:
+                # one restarted just after this designer did, before its /diagnostics came, is only told by its gains
+                self.get_logger().info("the controller's gains are not the design in force (a controller that started "
+                                       "after this designer's push): pushing the design in force")
+                self.controller_seen = False
             self.controller_instance = instance
+
+    def _controller_has_design(self) -> bool:
+        """Whether the controller's gain parameters (the last set pushed, whatever its barrier) are the design in
+        force's; a controller that does not answer within a second counts as having it (the watch pushes to one that
+        comes back through its parameter events or its next instance)."""
+        values = self.link.gains_in_force(1.0)
+        if values is None:
+            return True
+        return self._same_gains(values)
+
+    def _same_gains(self, values: dict[str, object]) -> bool:
+        """Whether gain parameters ``values`` are the design in force's (to 1e-12)."""
+        mine = self.design.gains().as_parameters()
+        return all(np.allclose(np.asarray(values[k], dtype=float), np.asarray(mine[k], dtype=float), rtol=1e-12, atol=0.0)
+                   for k in GAIN_NAMES if k != "n" and k in values)
 
     def _on_event(self, msg: ParameterEvent) -> None:
         """Follow the controller's gains; flag a gain set in force that is not this node's design."""
@@ -203,9 +224,7 @@ class DesignerNode(Node):
                 self.controller_gains[p.name] = parameter_value_to_python(p.value)
         if not all(k in self.controller_gains for k in GAIN_NAMES if k != "n"):
             return
-        mine = self.design.gains().as_parameters()
-        same = all(np.allclose(np.asarray(self.controller_gains[k], dtype=float), np.asarray(mine[k], dtype=float), rtol=1e-12,
-                               atol=0.0) for k in GAIN_NAMES if k != "n")
+        same = self._same_gains(self.controller_gains)
         foreign = None if same else {k: float(self.controller_gains[k]) for k in ("v_o", "k_c", "rho_o", "omega", "eta")}  # type: ignore[arg-type]
         if foreign != self.foreign:
             self.foreign = foreign
