@@ -21,6 +21,8 @@ __all__ = ["AssumptionViolation", "EigenData", "FloatArray", "LocomotorModel", "
 
 #: Relative tolerance used to decide that two eigenvalues (or two scores of (5)) coincide.
 TIE_TOLERANCE = 1e-9
+#: Spectra of M(v_o) a model keeps (:meth:`LocomotorModel.check_assumption`), cleared when full.
+SPECTRA_KEPT = 4096
 
 
 @dataclass(frozen=True)
@@ -132,7 +134,14 @@ class LocomotorModel:
         if not self.__dict__.get("_static_ok", False):
             self._check_static()
             object.__setattr__(self, "_static_ok", True)  # J and C do not depend on v_o: checked once per model
-        return spectrum(self.M(v_o), v_o)
+        memo: dict[float, EigenData] = self.__dict__.setdefault("_spectra", {})
+        found = memo.get(v_o)
+        if found is None:  # the matrices are read-only, so M(v_o)'s spectrum is one per v_o: the design's searches
+            found = spectrum(self.M(v_o), v_o)  # ask for the same v_o at many amplitudes
+            if len(memo) >= SPECTRA_KEPT:
+                memo.clear()
+            memo[v_o] = found
+        return found
 
     def _check_static(self) -> None:
         """Assumption 2.1 (a) and (e): J symmetric positive definite, ξ(θ) = c + θᵀCθ positive (see
@@ -186,4 +195,6 @@ def spectrum(M: FloatArray, v_o: float) -> EigenData:
             f"unique ({lam[order[0]]:.6g} and {lam[order[1]]:.6g} both give {best:.6g}); "
             "with all eigenvalues real there is no oscillation to entrain",
         )
+    for a in (lam, left, right, scores):
+        a.setflags(write=False)  # kept per v_o by the model: nobody may change it
     return EigenData(lam, right, left, scores, int(order[0]))

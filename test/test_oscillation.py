@@ -73,3 +73,20 @@ def test_profile_is_real_part(model):
     osc = natural_oscillation(model, 0.3, 1.0)
     t = 0.37
     np.testing.assert_allclose(osc.profile(t), np.abs(osc.z) * np.cos(osc.omega * t + np.angle(osc.z)))
+
+
+def test_the_spectrum_kept_per_speed_is_the_one_computed_afresh(model):
+    """check_assumption keeps M(v_o)'s spectrum per v_o: the same numbers as an independent eig of J⁻¹K(v_o), read-only,
+    and a body whose K(v) differs (another model) does not share it."""
+    from scipy.linalg import eig
+
+    first = model.check_assumption(0.3)
+    again = model.check_assumption(0.3)
+    assert again is first
+    lam = eig(np.linalg.solve(model.J, model.K_o + 0.3 * model.Lam), right=False)
+    np.testing.assert_allclose(np.sort_complex(first.eigenvalues), np.sort_complex(lam), rtol=1e-10)
+    with pytest.raises(ValueError):
+        first.right[0, 0] = 0.0
+    stiffer = model.with_stiffness_compensation(0.01)
+    assert stiffer.check_assumption(0.3) is not first
+    assert not np.allclose(stiffer.check_assumption(0.3).eigenvalues, first.eigenvalues)
