@@ -1,3 +1,5 @@
+import time
+
 import numpy as np
 import pytest
 
@@ -12,6 +14,35 @@ def procs():
     p = Procs(private_domain())
     yield p
     p.close()
+
+
+@pytest.fixture(scope="session")
+def up_runs(request, tmp_path_factory):
+    """Every ``@pytest.mark.up_run`` run of this session's selected tests, run to its end, two at a time
+    (graph_batch.py), the first time a test asks for one."""
+    from graph_batch import Batch
+
+    runs: dict = {}
+    for item in request.session.items:
+        for mark in item.iter_markers("up_run"):
+            runs[mark.args[0]] = float(mark.kwargs.get("wall", 30.0))
+    batch = Batch(tmp_path_factory.mktemp("up-runs"))
+    try:
+        start = time.monotonic()
+        batch.run(list(runs.items()))
+        report = request.config.pluginmanager.get_plugin("terminalreporter")
+        if report is not None:  # beside --durations: what each run cost, and the batch
+            report.write_line(f"\n{batch.summary()}\n  up runs, two at a time: {time.monotonic() - start:.1f} s wall")
+        yield batch
+    finally:
+        batch.close()
+
+
+@pytest.fixture
+def up_run(request, up_runs):
+    """The result (graph_batch.UpResult) of the run this test names with ``@pytest.mark.up_run(args, wall=...)``."""
+    (mark,) = request.node.iter_markers("up_run")
+    return up_runs.result(mark.args[0])
 
 
 @pytest.fixture(scope="session")

@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -30,6 +31,46 @@ def graph_env(domain: int) -> dict[str, str]:
     return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
 
 
+class Watch:
+    """The simulator's latched status read in this process, on the graph's domain with localhost discovery: a look
+    costs nothing, where ``fliptail status`` starts an interpreter and discovers the graph (1-2 s, in which a
+    lockstep run swims 5-10 s)."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from fliptail_control.ros.graph_client import Latest
+        from fliptail_sim import wire
+
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # read by rclpy.init: this process's own discovery
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("test_watch", context=self.context)
+        self.sim = Latest(self.node, wire.SIM_STATUS)
+        self.design = Latest(self.node, wire.DESIGN)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        import rclpy
+
+        self._stop.set()
+        self.thread.join(timeout=5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
 class Procs:
     """Processes started by a test; ``close`` stops all of them (SIGINT, then SIGTERM, SIGKILL)."""
 
@@ -37,6 +78,7 @@ class Procs:
         self.domain = domain
         self.env = graph_env(domain)
         self.procs: dict[str, subprocess.Popen] = {}
+        self._watch: Watch | None = None
 
     def start(self, name: str, cmd: list[str], **kw) -> subprocess.Popen:
         p = subprocess.Popen(cmd, env=self.env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -70,16 +112,45 @@ class Procs:
         p = self.cli("status", "--json", "--timeout", "10")
         return json.loads(p.stdout) if p.returncode == 0 else {}
 
+    def sim(self, fresh: bool = False, timeout: float = 30.0) -> dict:
+        """The simulator's last status values (empty before the first), read by this process's :class:`Watch`; with
+        ``fresh``, those of a status published after this call (the simulator's status_period apart)."""
+        if self._watch is None:
+            self._watch = Watch(self.domain)
+        latest = self._watch.sim
+        if fresh:
+            seen, end = latest.count, time.monotonic() + timeout
+            while latest.count <= seen + 1 and time.monotonic() < end:  # +1: one may be on its way as we look
+                time.sleep(0.02)
+            assert latest.count > seen + 1, f"no status from the simulator within {timeout} s"
+        return latest.values()
+
+    def design(self) -> dict:
+        """The designer's last latched design values (empty before the first), read by this process's :class:`Watch`."""
+        self.sim()
+        assert self._watch is not None
+        return self._watch.design.values()
+
+    def design_count(self) -> int:
+        """How many design messages the :class:`Watch` has had."""
+        self.sim()
+        assert self._watch is not None
+        return self._watch.design.count
+
     def wait_sim_time(self, t: float, timeout: float = 300) -> dict:
+        """The simulator's status once its sim_time is at least ``t``."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            s = self.status().get("simulator") or {}
+            s = self.sim()
             if float(s.get("sim_time", -1)) >= t:
                 return s
-            time.sleep(0.5)
+            time.sleep(0.05)
         raise AssertionError(f"simulation did not reach t = {t} s within {timeout} s")
 
     def close(self) -> None:
+        if self._watch is not None:
+            self._watch.close()
+            self._watch = None
         stop_processes(self.procs.values())
         for p in self.procs.values():
             for s in (p.stdout, p.stderr):

@@ -380,7 +380,7 @@ def test_a_hostile_client_changes_nothing_it_should_not(graph, capsys):
 
     def requester(seed: int) -> None:
         r = random.Random(seed)
-        for _ in range(6):
+        for _ in range(4):  # the designer answers one at a time, 1-8 s each beside the lockstep run on two cores
             v = r.choice([0.2, 0.25, 0.3, 0.8, -1.0, math.nan, 0.26, 5.0])
             res = client.call(wire.DESIGNER_NODE, SetParameters, "set_parameters", SetParameters.Request(
                 parameters=[rclpy.parameter.Parameter("target_speed", value=v).to_parameter_msg()]), timeout=30.0)

@@ -26,8 +26,13 @@ def _up(procs: Procs, *args: str, timeout: float = 600) -> dict:
     return procs.run_up(*args, timeout=timeout)[0]
 
 
-def test_lockstep_matches_offline_and_design(procs):
-    rep = _up(procs, "--duration", "30")
+def _nominal(_d: Path) -> list[str]:
+    return ["--duration", "30"]
+
+
+@pytest.mark.up_run(_nominal, wall=22)
+def test_lockstep_matches_offline_and_design(up_run):
+    rep = up_run.report
     avg, ref = rep["average_speed_last_10_periods"], rep["offline_closed_loop_speed"]
     assert abs(avg / ref - 1) < 0.005, (avg, ref)
     errs = rep["joint_errors"]
@@ -110,7 +115,7 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
 
     # lockstep runs at several times real time (faster since law (12) is compiled: at 120 s the CLI calls before the
     # set-speed once took until t = 77 s): room for them and for the new design's settling
-    duration = 240.0  # 180 s until the status check against a foreign publisher came in (issue 22, item 5)
+    duration = 180.0  # the set-speed takes effect near t = 90 s (issue 22's foreign-publisher check included)
     up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--json", "--duration", str(duration),
                             "--no-offline"])
     err: list[str] = []
@@ -146,7 +151,7 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
     assert ok.returncode == 0, ok.stderr
     design = json.loads(ok.stdout)["design"]
     assert design["target_speed"] == pytest.approx(0.2)
-    t_set = float(procs.status()["simulator"]["sim_time"])
+    t_set = float(procs.sim()["sim_time"])
     assert t_set < duration - 30 * design["period_s"], f"set-speed took effect at t = {t_set} s, too late to judge the new design"
     problems = _describe_every_parameter(procs.domain, [wire.SIMULATOR_NODE, wire.CONTROLLER_NODE, wire.DESIGNER_NODE,
                                                         wire.RECORDER_NODE])
@@ -247,16 +252,16 @@ def test_malformed_command_rejected_and_controller_restart(procs):
     # malformed commands from a foreign publisher: wrong length, NaN, wrong names
     pub = procs.start("pub", [sys.executable, "-c", _BAD_PUBLISHER])
     assert pub.wait(timeout=60) == 0, pub.stderr.read()
-    s = procs.status()["simulator"]
+    s = procs.sim(fresh=True)
     assert s["rejected"] >= 3, s
     t_before = s["sim_time"]
     time.sleep(1.0)
-    assert procs.status()["simulator"]["sim_time"] > t_before  # the run continues
+    assert procs.sim(fresh=True)["sim_time"] > t_before  # the run continues
     # kill the controller: zero torque after the timeout
     procs.procs["controller"].send_signal(signal.SIGKILL)
     procs.procs["controller"].wait(timeout=10)
     time.sleep(4.0)
-    s = procs.status()["simulator"]
+    s = procs.sim(fresh=True)
     assert s["fallback"] is True and s["timeouts"] >= 1 and s["missing"] > 0, s
     # restart: it re-entrains
     procs.node("controller2", "fliptail_control.ros.controller_node")
@@ -286,8 +291,13 @@ n.destroy_node(); rclpy.shutdown()
 """
 
 
-def test_fig8_scenario_speeds(procs):
-    rep = _up(procs, "--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", timeout=1200)
+def _fig8(_d: Path) -> list[str]:
+    return ["--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100"]
+
+
+@pytest.mark.up_run(_fig8, wall=46)
+def test_fig8_scenario_speeds(up_run):
+    rep = up_run.report
     segs = rep["segments"]
     assert [round(s["kappa_eff"], 6) for s in segs] == [3.0, 5.0, 1.0]
     for seg, fig7 in zip(segs, (0.26, 0.30, 0.16), strict=True):
@@ -350,11 +360,16 @@ def test_up_exits_nonzero_naming_a_dead_child(procs):
     assert graph_pids(procs.domain, "_node") == []
 
 
-def test_tracking_controller_in_the_graph(procs):
+def _tracking(_d: Path) -> list[str]:
+    return ["--controller", "tracking", "--speed-loop", "--world", "mu_t=0.03", "--duration", "40"]
+
+
+@pytest.mark.up_run(_tracking, wall=26)
+def test_tracking_controller_in_the_graph(up_run):
     """``up --controller tracking --speed-loop`` in a world with three times the tangential drag: the controller node
     runs the tracking baseline, the designer's redesigns reach it at their instants (the barrier) and each new command
     takes up the old one's phase, so the lockstep run is the offline tracking loop's; the gait is the command's."""
-    rep = _up(procs, "--controller", "tracking", "--speed-loop", "--world", "mu_t=0.03", "--duration", "40")
+    rep = up_run.report
     assert rep["controller"] == {"law": "tracking", "tracking_bandwidth": 4.0}
     assert rep["speed_loop"]["on_target"] and rep["speed_loop"]["updates"] > 5
     # whole gait periods of the streams beside the offline loop's (the simulator's window of x_o is computed
@@ -366,15 +381,25 @@ def test_tracking_controller_in_the_graph(procs):
     assert rep["simulator"]["rejected"] == 0 and rep["simulator"]["missing"] == 0
 
 
-def test_nonlinear_body_in_the_graph(procs):
-    rep = _up(procs, "--model", "nonlinear", "--duration", "20", "--no-offline")
+def _nonlinear(_d: Path) -> list[str]:
+    return ["--model", "nonlinear", "--duration", "20", "--no-offline"]
+
+
+@pytest.mark.up_run(_nonlinear, wall=15)
+def test_nonlinear_body_in_the_graph(up_run):
+    rep = up_run.report
     s = rep["simulator"]
     assert s["model"] == "nonlinear" and s["steps"] == 4000 and s["rejected"] == 0
     # α = 1.17 on the nonlinear body: slower than designed (the study), but swimming forward
     assert 0.15 < rep["average_speed_last_10_periods"] < 0.3
 
 
-def test_mujoco_world_in_the_graph(procs):
+def _mujoco(_d: Path) -> list[str]:
+    return ["--world", "model=mujoco,fluid=ellipsoid,head=planar", "--speed-loop", "--duration", "20"]
+
+
+@pytest.mark.up_run(_mujoco, wall=20)
+def test_mujoco_world_in_the_graph(up_run):
     """``up --world model=mujoco,fluid=ellipsoid,head=planar --speed-loop``: the simulator node steps MuJoCo's body
     in MuJoCo's own water with a head free in the plane; the lockstep run is the offline loop's, the symmetric gait
     keeps the head on its line, and the speed loop says how fast this world swims.
@@ -382,7 +407,7 @@ def test_mujoco_world_in_the_graph(procs):
     The streams' whole-cycle mean is up's best-effort monitor's: a sample it loses moves the mean by ~1e-8 (seen on
     this world, whose simulator spends ~0.7 ms a step; two runs without the speed loop gave 3e-8 and 1e-8 while
     the simulator stepped the same plant from the same single write), so 1e-6, not the bilinear runs' 1e-9."""
-    rep = _up(procs, "--world", "model=mujoco,fluid=ellipsoid,head=planar", "--speed-loop", "--duration", "20")
+    rep = up_run.report
     s = rep["simulator"]
     assert s["model"] == "mujoco" and s["mujoco"]["fluid"] == "ellipsoid" and s["mujoco"]["head"] == "planar"
     assert s["steps"] == 4000 and s["rejected"] == 0 and s["missing"] == 0

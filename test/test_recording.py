@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -94,7 +95,12 @@ def test_killed_recorder_leaves_a_readable_bag(procs, tmp_path, sig):
     pub.kill()
 
 
-def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
+def _recorded(d: Path) -> list[str]:
+    return ["--duration", "25", "--no-offline", "--record", str(d / "run"), "--identify"]
+
+
+@pytest.mark.up_run(_recorded, wall=26)
+def test_recorded_lockstep_run_agrees_with_offline(up_run):
     from fliptail_control.offline.closed_loop import simulate
     from fliptail_control.runs.run_analysis import analyze, load_run
     from fliptail_control.theory.design import design_amplitude
@@ -102,8 +108,8 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     from fliptail_sim.geometry import chain_points
     from fliptail_sim.plant import random_initial_state
 
-    bag = tmp_path / "run"
-    rep_up, _ = procs.run_up("--duration", "25", "--no-offline", "--record", str(bag), "--identify")
+    bag = up_run.directory / "run"
+    rep_up = up_run.report
     run = load_run(bag)
     # nothing lost (a re-sent initial state may be answered twice: count stamps)
     assert run.t.size == 5001 and run.tv.size == 5001 and np.unique(run.cmd_stamp).size == 5001
@@ -160,7 +166,7 @@ def test_recorded_lockstep_run_agrees_with_offline(procs, tmp_path):
     # covered 56 points of θ_5's trough on this run)
     from fliptail_control.runs import plots
 
-    assert plots.fig4_joint_angles(run, rep, tmp_path / "fig4.png")["axes"][0]["covered_points"] == 0
+    assert plots.fig4_joint_angles(run, rep, up_run.directory / "fig4.png")["axes"][0]["covered_points"] == 0
     # the live body picture: markers follow the recorded joints
     with Reader(bag) as r:
         conns = [c for c in r.connections if c.topic == wire.MARKERS]

@@ -7,10 +7,12 @@ mean within 1 %) no later than 20 periods after the loop starts; Fig. 8 with the
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import yaml
-from graph_helpers import PARAMS, ROOT, Procs
+from graph_helpers import PARAMS, ROOT
 
 from fliptail_control.analysis.steady_state import settle_time, whole_cycle_mean
 from fliptail_control.app.config import load_parameters
@@ -22,14 +24,15 @@ from fliptail_sim import FliptailParameters, wire
 pytestmark = pytest.mark.graph
 
 
-def _up(procs: Procs, *args: str, timeout: float = 900) -> tuple[dict, str]:
-    return procs.run_up(*args, timeout=timeout)
+def _mismatched(d: Path) -> list[str]:
+    return ["--world", str(ROOT / "config" / "world_mu_t_x3.yaml"), "--speed-loop", "--duration", "70", "--record",
+            str(d / "run")]
 
 
-def test_a_mismatched_world_through_the_graph_matches_the_offline_loop(procs, tmp_path):
-    bag = tmp_path / "run"
-    rep, err = _up(procs, "--world", str(ROOT / "config" / "world_mu_t_x3.yaml"), "--speed-loop", "--duration", "70",
-                   "--record", str(bag))
+@pytest.mark.up_run(_mismatched, wall=42)
+def test_a_mismatched_world_through_the_graph_matches_the_offline_loop(up_run):
+    bag = up_run.directory / "run"
+    rep, err = up_run.report, up_run.err
     # the loop holds 0.3 m/s where the open-loop design swims 0.226 (issue 12)
     assert rep["average_speed_whole_cycles"] == pytest.approx(0.3, rel=5e-3), rep
     assert rep["speed_loop"]["enabled"] and rep["speed_loop"]["on_target"]
@@ -51,16 +54,25 @@ def test_a_mismatched_world_through_the_graph_matches_the_offline_loop(procs, tm
     assert seg.average_speed == pytest.approx(0.3, rel=5e-3)
 
 
-def test_the_nonlinear_body_of_table_ii_through_the_graph(procs, tmp_path):
-    body = FliptailParameters(mu_t=0.0)
-    target = design_at_stiffness(body, 5.0, 1.6).oscillation.v_o  # the bilinear design speed at α = 1.6
+def _table_ii_target() -> float:
+    """The bilinear design speed at α = 1.6 of Table II's body (μ_t = 0)."""
+    return design_at_stiffness(FliptailParameters(mu_t=0.0), 5.0, 1.6).oscillation.v_o
+
+
+def _table_ii(d: Path) -> list[str]:
     params = yaml.safe_load(PARAMS.read_text())
-    params["/**"]["ros__parameters"].update(mu_t=0.0, strategy="stiffness", alpha=1.6, target_speed=target)
-    path = tmp_path / "table_ii.yaml"
+    params["/**"]["ros__parameters"].update(mu_t=0.0, strategy="stiffness", alpha=1.6, target_speed=_table_ii_target())
+    path = d / "table_ii.yaml"
     path.write_text(yaml.safe_dump(params))
-    bag = tmp_path / "run"
-    rep, _ = _up(procs, "--params", str(path), "--model", "nonlinear", "--speed-loop", "--duration", "60", "--record", str(bag),
-                 "--no-offline")
+    return ["--params", str(path), "--model", "nonlinear", "--speed-loop", "--duration", "60", "--record", str(d / "run"),
+            "--no-offline"]
+
+
+@pytest.mark.up_run(_table_ii, wall=36)
+def test_the_nonlinear_body_of_table_ii_through_the_graph(up_run):
+    target = _table_ii_target()
+    bag = up_run.directory / "run"
+    rep = up_run.report
     assert rep["simulator"]["model"] == "nonlinear"
     assert rep["average_speed_whole_cycles"] == pytest.approx(target, rel=5e-3), rep
     run = load_run(bag)
@@ -69,17 +81,24 @@ def test_the_nonlinear_body_of_table_ii_through_the_graph(procs, tmp_path):
     assert settle_time(run.tv, run.v, target, period) <= 20 * period  # the loop is on from t = 0
 
 
-def test_a_world_that_changes_through_the_graph(procs, tmp_path):
+T_CHANGE = 40.0  # config/world_change.yaml's change 20 s earlier, 20 s shorter: the loop is on target well before
+
+
+def _world_change(d: Path) -> list[str]:
+    scenario = yaml.safe_load((ROOT / "config" / "world_change.yaml").read_text())
+    scenario["duration"] = scenario["duration"] - 40.0
+    scenario["steps"][0]["t"] = T_CHANGE
+    path = d / "world_change.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    return ["--scenario", str(path), "--speed-loop", "--identify", "--record", str(d / "run")]
+
+
+@pytest.mark.up_run(_world_change, wall=44)
+def test_a_world_that_changes_through_the_graph(up_run):
     """The issue's changing world through the lockstep graph: μ_n × 0.6 by a scenario's world step (the simulator's
     runtime parameter), the designer identifying the world and the loop re-settling."""
-    bag = tmp_path / "run"
-    scenario = yaml.safe_load((ROOT / "config" / "world_change.yaml").read_text())
-    t_change = 40.0  # config/world_change.yaml's change 20 s earlier, 20 s shorter: the loop is on target well before
-    scenario["duration"] = scenario["duration"] - 40.0
-    scenario["steps"][0]["t"] = t_change
-    path = tmp_path / "world_change.yaml"
-    path.write_text(yaml.safe_dump(scenario))
-    rep, err = _up(procs, "--scenario", str(path), "--speed-loop", "--identify", "--record", str(bag))
+    bag, t_change = up_run.directory / "run", T_CHANGE
+    rep, err = up_run.report, up_run.err
     first, second = rep["segments"]
     assert first["world_changes"] == {} and second["world_changes"] == {"mu_n": 0.3} and second["start"] == t_change
     assert rep["world"]["mu_n"] == 0.3 and rep["simulator"]["world_changes"] == 1
@@ -98,21 +117,30 @@ def test_a_world_that_changes_through_the_graph(procs, tmp_path):
     assert back.size and back[0] - t_change <= 15 * period, back[:3]
 
 
-def test_the_slow_exact_world_through_the_graph(procs):
+def _slow_exact(_d: Path) -> list[str]:
+    return ["--model", "nonlinear", "--world", "mu_n=0.25", "--speed-loop", "--duration", "120"]
+
+
+@pytest.mark.up_run(_slow_exact, wall=45)
+def test_the_slow_exact_world_through_the_graph(up_run):
     """The exact body at μ_n = 0.25 (the loop used to leave the envelope at t = 22 s): the lockstep graph ends inside
     the envelope, out of reach, holding a gait as fast as the offline loop's to 5 % (test_world_aware_loop.py holds
     the offline loop to the world's best). Not bit for bit: in this world the graph and the offline loop part at
     t = 5.975 s, with the loop of before this issue as with this one (see the closing note)."""
-    rep, err = _up(procs, "--model", "nonlinear", "--world", "mu_n=0.25", "--speed-loop", "--duration", "120")
+    rep, err = up_run.report, up_run.err
     loop = rep["speed_loop"]
     assert rep["simulator"]["failure"] == "" and loop["mode"] == "hold" and not loop["on_target"]
     assert "out of reach: this world swims at most" in err
     assert rep["average_speed_whole_cycles"] == pytest.approx(rep["offline_whole_cycles"], rel=0.05)
 
 
-def test_fig8_with_the_speed_loop(procs):
-    rep, _ = _up(procs, "--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", "--speed-loop",
-                 timeout=1500)
+def _fig8_loop(_d: Path) -> list[str]:
+    return ["--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", "--speed-loop"]
+
+
+@pytest.mark.up_run(_fig8_loop, wall=55)
+def test_fig8_with_the_speed_loop(up_run):
+    rep = up_run.report
     segs = rep["segments"]
     assert [round(s["kappa_eff"], 6) for s in segs] == [3.0, 5.0, 1.0]  # the targets are Fig. 7's speeds at these κ
     for seg in segs:

@@ -18,7 +18,7 @@ import pytest
 import yaml
 from graph_helpers import PARAMS, Procs, graph_pids
 
-from fliptail_control.analysis.steady_state import settle_time
+from fliptail_control.analysis.steady_state import gait_period_means, settle_time
 from fliptail_control.runs.run_analysis import load_run
 
 pytestmark = pytest.mark.graph
@@ -42,26 +42,32 @@ def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     """--respawn controller,designer: kill each; zero torque within the command timeout, the design in force survives
     both restarts, and the body swims its design again within 10 periods of the controller's restart."""
     bag = tmp_path / "run"
-    up = _up(procs, "--duration", "300", "--respawn", "controller,designer", "--no-offline", "--record", str(bag), "--json")
+    duration = 180.0  # the controller is killed near t = 75 s (t = 140 s while every look at the simulator was a
+    # `fliptail status` process); its restart and re-entrainment take about 40 s of sim time
+    up = _up(procs, "--duration", str(duration), "--respawn", "controller,designer", "--no-offline", "--record", str(bag),
+             "--json")
     procs.wait_sim_time(15.0)
     ok = procs.cli("set-speed", "0.22", "--json")
     assert ok.returncode == 0, ok.stderr
     predicted = json.loads(ok.stdout)["design"]["predicted_speed"]
-    procs.wait_sim_time(float(procs.status()["simulator"]["sim_time"]) + 20.0)
+    procs.wait_sim_time(float(procs.sim()["sim_time"]) + 20.0)
     # the designer dies and comes back: it takes up the design in force (0.22), it does not push its file's 0.3
-    os.kill(_pid(procs, "fliptail_control.ros.designer_node"), signal.SIGKILL)
-    time.sleep(1.0)
+    old = _pid(procs, "fliptail_control.ros.designer_node")
+    os.kill(old, signal.SIGKILL)
     end = time.monotonic() + 60
-    while time.monotonic() < end:
-        st = procs.status()
-        if st.get("design") and st["design"]["target_speed"] == pytest.approx(0.22) and len(graph_pids(procs.domain, "designer_node")) == 1:
-            break
-        time.sleep(0.5)
-    assert st["design"]["target_speed"] == pytest.approx(0.22), st.get("design")
+    while time.monotonic() < end and graph_pids(procs.domain, "designer_node") in ([], [old]):
+        time.sleep(0.05)
+    (new,) = graph_pids(procs.domain, "designer_node")
+    seen = procs.design_count()  # what comes from now on is the new designer's (the dead one's last is long delivered)
+    while time.monotonic() < end and procs.design_count() <= seen:
+        time.sleep(0.05)
+    design = procs.design()
+    assert procs.design_count() > seen and new != old, "the respawned designer published no design"
+    assert design.get("target_speed") == pytest.approx(0.22), design
     # the controller dies and comes back: zero torque meanwhile, then the designer pushes the design in force to it
-    t_kill = float(procs.status()["simulator"]["sim_time"])
+    t_kill = float(procs.sim()["sim_time"])
     # lockstep runs at several times real time and each status call takes a second or two: room for the restarts
-    assert t_kill < 300.0 - 40.0, f"the controller was killed at t = {t_kill} s, too late to judge its restart"
+    assert t_kill < duration - 60.0, f"the controller was killed at t = {t_kill} s, too late to judge its restart"
     os.kill(_pid(procs, "fliptail_control.ros.controller_node"), signal.SIGKILL)
     out, err = up.communicate(timeout=900)
     assert up.returncode == 0, err[-3000:]
@@ -81,7 +87,7 @@ def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     period = 2 * 3.141592653589793 / rep["design"]["omega"]
     after = run.tv >= t_back
     settled = settle_time(run.tv[after], run.v[after], predicted, period)
-    assert settled <= 10 * period, (settled, period)
+    assert settled <= 10 * period, (settled, period, t_kill, t_back, gait_period_means(run.tv[after], run.v[after], period)[-8:])
     print(f"\n  respawn: zero torque {waited[-1]:.2f} s after the controller's last state; re-entrained (every gait-period "
           f"mean within 1 %) {settled:.1f} s = {settled / period:.1f} periods after it answered again")
 
