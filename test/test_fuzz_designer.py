@@ -68,7 +68,17 @@ def swim(design_in_force, design, limits: GaitLimits, seconds: float = 20.0) -> 
     return None if left is None else f"after the design in force's 20 s, {left}"
 
 
-def test_every_accepted_combination_keeps_the_body_inside(capsys):
+@pytest.fixture
+def designers_checks():
+    """The switch checks as the designer node runs them: on the compiled loop once its kernel is loaded."""
+    from fliptail_control.policy.safety import KERNEL_LOADED, load_kernel
+
+    load_kernel(design_amplitude(BODY, 0.3), GaitLimits())
+    yield
+    KERNEL_LOADED.clear()
+
+
+def test_every_accepted_combination_keeps_the_body_inside(capsys, designers_checks):
     rng = random.Random(SEED)
     limits = GaitLimits()
     in_force = design_amplitude(BODY, 0.3)

@@ -54,7 +54,7 @@ def test_a_kappa_outside_the_range_is_refused():
 # ---------------------------------------------------------------- issue 22, items 1 and 4: the policy, ROS-free
 
 from fliptail_control.policy.requests import decide  # noqa: E402
-from fliptail_control.policy.safety import GaitLimits, UnsafeDesign  # noqa: E402
+from fliptail_control.policy.safety import GaitLimits, UnsafeDesign, check_design  # noqa: E402
 from fliptail_control.theory.design import design_amplitude  # noqa: E402
 from fliptail_control.theory.errors import InfeasibleTarget  # noqa: E402
 
@@ -129,3 +129,27 @@ def test_two_requests_at_one_instant_combine_as_one():
     assert combine_requests({"target_speed": 0.2, "eta": 2.0}, {"target_kappa_eff": 5.0}) == {"eta": 2.0,
                                                                                              "target_kappa_eff": 5.0}
     assert combine_requests({"target_speed": 0.2}, {"alpha": 1.0}) == {"target_speed": 0.2, "alpha": 1.0}
+
+
+def test_switch_checks_give_the_same_verdicts_on_the_compiled_loop():
+    """The designer's switch checks move to the compiled loop once its kernel is loaded: the same refusal, word for word
+    (the largest safe η of a 14-switch bisection included), and the same acceptance, as on the Python loop."""
+    from fliptail_control.policy.safety import KERNEL_LOADED, load_kernel, switch_violation
+
+    limits = GaitLimits()
+    current = design_from_values(BODY, BASE)
+    unsafe = design_from_values(BODY, BASE | {"alpha": 3.0, "eta": 100.0})
+    slower = design_from_values(BODY, BASE | {"target_speed": 0.26})
+    assert not KERNEL_LOADED.is_set()
+    verdicts = []
+    try:
+        for loaded in (False, True):
+            if loaded:
+                load_kernel(current, limits)
+            with pytest.raises(UnsafeDesign) as refused:
+                check_design(unsafe, limits, current)
+            verdicts.append((str(refused.value), switch_violation(current, slower, limits)))
+    finally:
+        KERNEL_LOADED.clear()
+    assert verdicts[0] == verdicts[1]
+    assert "η ≤" in verdicts[0][0] and verdicts[0][1] is None, verdicts[0]

@@ -11,11 +11,17 @@ A design is refused when what it predicts leaves what the simulator allows, what
 
 The limits of α and η that a refusal names come from the same prediction (:func:`largest_safe`), not from a
 table: they are what this body can swim from where it is.
+
+The switch runs take the Python loop until :func:`load_kernel` has loaded the compiled loop's kernel in this process
+(from numba's cache in about 0.3 s, or compiled once per install in about 8 s), then the compiled loop: the same
+numbers (the compiled loop is the Python loop bit for bit), 25 times faster (a refusal that names the largest safe η
+runs 14 switches: 3.6 s on the Python loop, 0.18 s compiled). The designer loads it on a thread of its own at start.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -27,12 +33,15 @@ from fliptail_sim.plant import BilinearPlant, make_state
 from fliptail_sim.stepping import Envelope
 from fliptail_sim.validation import DivergenceError, FliptailError
 
-__all__ = ["GaitLimits", "UnsafeDesign", "check_design", "largest_safe", "steady_violation", "switch_violation"]
+__all__ = ["GaitLimits", "UnsafeDesign", "check_design", "largest_safe", "load_kernel", "steady_violation",
+           "switch_violation"]
 
 #: Phases of the gait in force at which the switch is tried (the worst one counts).
 SWITCH_PHASES = 4
 #: Periods of the new design the switch is followed for, and at least this many seconds.
 SWITCH_PERIODS, SWITCH_MIN_SECONDS = 6.0, 3.0
+#: Set once the compiled loop's kernel is loaded in this process (:func:`load_kernel`).
+KERNEL_LOADED = threading.Event()
 
 
 class UnsafeDesign(FliptailError):
@@ -84,7 +93,7 @@ def switch_violation(current: Design, design: Design, limits: GaitLimits) -> str
         x0 = make_state(w.real, (1j * old.omega * w).real, v0)
         try:
             tr = simulate(plant, law, x0, duration, limits.control_period, limits.plant_step, envelope=limits.envelope,
-                          reference=True)  # the Python loop: no batch kernel to compile in the designer
+                          reference=not KERNEL_LOADED.is_set())  # never a compilation inside a request
         except DivergenceError as exc:
             return f"the switch from the gait in force leaves the envelope: {exc}"
         peak = np.abs(tr.tau).max(axis=1)
@@ -95,6 +104,17 @@ def switch_violation(current: Design, design: Design, limits: GaitLimits) -> str
         return (f"the switch from the gait in force needs |τ_{worst[2] + 1}| = {worst[0]:.4g} N·m at {worst[1]:.3g} s after "
                 f"it, beyond the simulator's torque_limit {limits.torque_limit:g} N·m")
     return None
+
+
+def load_kernel(design: Design, limits: GaitLimits) -> None:
+    """Load (or compile) the compiled loop's kernel with a switch of ``design`` to itself, then let every switch check
+    of this process use it (:data:`KERNEL_LOADED`)."""
+    plant = BilinearPlant(design.model)
+    osc = design.oscillation
+    x0 = make_state(osc.z.real, (1j * osc.omega * osc.z).real, float(design.predicted_speed))
+    simulate(plant, design.law(), x0, 2 * limits.control_period, limits.control_period, limits.plant_step,
+             envelope=limits.envelope)
+    KERNEL_LOADED.set()
 
 
 def check_design(design: Design, limits: GaitLimits, current: Design | None = None) -> None:

@@ -25,6 +25,7 @@ Whenever the controller (re)appears, the designer pushes the design in force to 
 from __future__ import annotations
 
 import math
+import threading
 from typing import Any
 
 import numpy as np
@@ -36,7 +37,7 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
 
 from fliptail_control.policy.requests import LOOP_SETTINGS, SETTINGS, decide, design_from_values
-from fliptail_control.policy.safety import steady_violation
+from fliptail_control.policy.safety import load_kernel, steady_violation
 from fliptail_control.ros.controller_link import ControllerLink
 from fliptail_control.ros.settings import declare_body, declare_limits, declare_settings, settings_from_node
 from fliptail_control.ros.world_watch import WorldWatch
@@ -147,6 +148,15 @@ class DesignerNode(Node):
             self._start_loop(self._loop_settings({}))
         self.publish_design()
         self._log_design("initial design")
+        threading.Thread(target=self._load_kernel, name="designer_kernel", daemon=True).start()
+
+    def _load_kernel(self) -> None:
+        """The switch checks' compiled loop, loaded once the initial design is out (:func:`~.safety.load_kernel`)."""
+        try:
+            load_kernel(self.design, self.limits)
+        except Exception as exc:  # the checks stay on the Python loop: the same verdicts, slower
+            self.get_logger().warning(f"the compiled loop could not be loaded ({type(exc).__name__}: {exc}); switch checks "
+                                      "run on the Python loop")
 
     # ------------------------------------------------------------------ the design in force
     def _adopt_design_in_force(self, timeout: float) -> None:
