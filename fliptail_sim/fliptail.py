@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, ClassVar
 
 import numpy as np
@@ -76,8 +77,9 @@ class FliptailParameters:
         return cls(kappa=float(k_o) / STIFFNESS_PER_KAPPA, **kwargs)
 
     def model(self) -> LocomotorModel:
-        """The bilinear model (1)-(2) of this body (Section V.A)."""
-        return fliptail_model(self)
+        """The bilinear model (1)-(2) of this body (Section V.A): one per parameter set, shared (its matrices are
+        read-only), so that what it keeps (the spectra of M(v_o)) serves every design of this body."""
+        return _shared_model(self)
 
 
 def chain_matrices(n: int) -> tuple[FloatArray, FloatArray]:
@@ -85,6 +87,11 @@ def chain_matrices(n: int) -> tuple[FloatArray, FloatArray]:
     F = np.eye(n) + 2.0 * np.triu(np.ones((n, n)), 1)
     B = np.eye(n) - np.eye(n, k=1)
     return F, B
+
+
+@lru_cache(maxsize=256)
+def _shared_model(p: FliptailParameters) -> LocomotorModel:
+    return fliptail_model(p)
 
 
 def fliptail_model(p: FliptailParameters | None = None) -> LocomotorModel:

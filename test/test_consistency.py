@@ -72,3 +72,19 @@ def test_fbar_is_the_small_amplitude_limit(model):
 def test_f_increases_with_amplitude(model):
     fs = [average_speed(model, 0.3, a) for a in np.linspace(0.1, 2.0, 20)]
     assert np.all(np.diff(fs) > 0)
+
+
+def test_the_fastest_speed_kept_per_model_is_the_one_computed_afresh():
+    """A body's model is shared (FliptailParameters.model) and keeps its fastest consistent speed per α range: the same
+    (α, v) as the search on a model built afresh, and a different range is searched anew."""
+    from fliptail_control.theory.consistency import fastest_consistent_speed
+    from fliptail_sim import FliptailParameters
+    from fliptail_sim.fliptail import fliptail_model
+
+    p = FliptailParameters(kappa=10.0)
+    shared = p.model()
+    assert FliptailParameters(kappa=10.0).model() is shared
+    kept = fastest_consistent_speed(shared, 0.005, 3.0)
+    assert fastest_consistent_speed(shared, 0.005, 3.0) is kept
+    assert kept == fastest_consistent_speed(fliptail_model(p), 0.005, 3.0)
+    assert fastest_consistent_speed(shared, 0.005, 1.0)[1] < kept[1]

@@ -201,6 +201,15 @@ def fastest_consistent_speed(model: LocomotorModel, alpha_lo: float, alpha_hi: f
     near α = 2.55 rad at the defaults) and falls beyond it. A grid, then a bounded search around its
     best point. None when no α in the range has a consistent speed.
     """
+    key = (float(alpha_lo), float(alpha_hi), method, grid)
+    kept: dict = model.__dict__.setdefault("_fastest", {})  # a pure function of the read-only model: once per range
+    if key not in kept:
+        kept[key] = _fastest_consistent_speed(model, alpha_lo, alpha_hi, method, grid)
+    return kept[key]
+
+
+def _fastest_consistent_speed(model: LocomotorModel, alpha_lo: float, alpha_hi: float, method: str,
+                              grid: int) -> tuple[float, float] | None:
     from scipy.optimize import minimize_scalar
 
     def speed(a: float) -> float:
