@@ -31,8 +31,10 @@ def up_runs(request, tmp_path_factory):
         start = time.monotonic()
         batch.run(list(runs.items()))
         report = request.config.pluginmanager.get_plugin("terminalreporter")
-        if report is not None:  # beside --durations: what each run cost, and the batch
-            report.write_line(f"\n{batch.summary()}\n  up runs, two at a time: {time.monotonic() - start:.1f} s wall")
+        capture = request.config.pluginmanager.get_plugin("capturemanager")
+        if report is not None and capture is not None:  # beside --durations: what each run cost, and the batch
+            with capture.global_and_fixture_disabled():
+                report.write_line(f"\n{batch.summary()}\n  up runs, two at a time: {time.monotonic() - start:.1f} s wall")
         yield batch
     finally:
         batch.close()
