@@ -394,23 +394,23 @@ def test_nonlinear_body_in_the_graph(up_run):
     assert 0.15 < rep["average_speed_last_10_periods"] < 0.3
 
 
-def _mujoco(_d: Path) -> list[str]:
-    return ["--world", "model=mujoco,fluid=ellipsoid,head=planar", "--speed-loop", "--duration", "20"]
-
-
-@pytest.mark.up_run(_mujoco, wall=20)
-def test_mujoco_world_in_the_graph(up_run):
+def test_mujoco_world_in_the_graph(procs):
     """``up --world model=mujoco,fluid=ellipsoid,head=planar --speed-loop``: the simulator node steps MuJoCo's body
     in MuJoCo's own water with a head free in the plane; the lockstep run is the offline loop's, the symmetric gait
     keeps the head on its line, and the speed loop says how fast this world swims.
 
     The streams' whole-cycle mean is up's best-effort monitor's: a sample it loses moves the mean by ~1e-8 (seen on
     this world, whose simulator spends ~0.7 ms a step; two runs without the speed loop gave 3e-8 and 1e-8 while
-    the simulator stepped the same plant from the same single write), so 1e-6, not the bilinear runs' 1e-9."""
-    rep = up_run.report
+    the simulator stepped the same plant from the same single write), so 1e-6, not the bilinear runs' 1e-9.
+
+    Not in the two-at-a-time batch (graph_batch.py): there, once in about 50 batch runs (a fresh-clone CI run of
+    17 December), the controller waited at a redesign barrier for more than the simulator's 3 s command timeout, and
+    the simulator stepped 415 steps with zero torque; the cause (the designer late with a redesign beside a second
+    graph) is not established."""
+    rep, err = procs.run_up("--world", "model=mujoco,fluid=ellipsoid,head=planar", "--speed-loop", "--duration", "20")
     s = rep["simulator"]
     assert s["model"] == "mujoco" and s["mujoco"]["fluid"] == "ellipsoid" and s["mujoco"]["head"] == "planar"
-    assert s["steps"] == 4000 and s["rejected"] == 0 and s["missing"] == 0
+    assert s["steps"] == 4000 and s["rejected"] == 0 and s["missing"] == 0, err[-4000:]
     avg, ref = rep["average_speed_whole_cycles"], rep["offline_whole_cycles"]
     assert abs(avg / ref - 1) < 1e-6, (avg, ref)
     x, y, yaw = s["head_pose"]

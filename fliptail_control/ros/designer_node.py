@@ -199,22 +199,23 @@ class DesignerNode(Node):
             if self.controller_instance is not None and instance != self.controller_instance:
                 self.get_logger().info("the controller restarted (a new instance on /diagnostics): pushing the design in force")
                 self.controller_seen = False  # the watch pushes the design in force to it
-            elif self.controller_instance is None and self.controller_seen and not self._controller_has_design():
+            elif self.controller_instance is None and self.controller_seen:
                 # the first controller this designer hears of may not be the one it pushed to or took its design from:
-                # one restarted just after this designer did, before its /diagnostics came, is only told by its gains
-                self.get_logger().info("the controller's gains are not the design in force (a controller that started "
-                                       "after this designer's push): pushing the design in force")
-                self.controller_seen = False
+                # one restarted just after this designer did, before its /diagnostics came, is only told by its gains.
+                # Asked off the executor: a redesign due meanwhile must not wait for the answer
+                threading.Thread(target=self._check_first_controller, args=(self.design,), name="designer_first_controller",
+                                 daemon=True).start()
             self.controller_instance = instance
 
-    def _controller_has_design(self) -> bool:
-        """Whether the controller's gain parameters (the last set pushed, whatever its barrier) are the design in
-        force's; a controller that does not answer within a second counts as having it (the watch pushes to one that
-        comes back through its parameter events or its next instance)."""
+    def _check_first_controller(self, design: Design) -> None:
+        """Push the design in force again when the controller's gain parameters (the last set pushed, whatever its
+        barrier) are not ``design``'s, and ``design`` is still in force (a push since has set them anyway)."""
         values = self.link.gains_in_force(1.0)
-        if values is None:
-            return True
-        return self._same_gains(values)
+        if values is None or design is not self.design or self._same_gains(values) or design is not self.design:
+            return
+        self.get_logger().info("the controller's gains are not the design in force (a controller that started after "
+                               "this designer's push): pushing the design in force")
+        self.controller_seen = False  # the watch pushes the design in force to it
 
     def _same_gains(self, values: dict[str, object]) -> bool:
         """Whether gain parameters ``values`` are the design in force's (to 1e-12)."""
