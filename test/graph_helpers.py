@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -32,43 +31,22 @@ def graph_env(domain: int) -> dict[str, str]:
 
 
 class Watch:
-    """The simulator's latched status read in this process, on the graph's domain with localhost discovery: a look
-    costs nothing, where ``fliptail status`` starts an interpreter and discovers the graph (1-2 s, in which a
-    lockstep run swims 5-10 s)."""
+    """The simulator's and the designer's latched status read in this process (a :class:`ros_client.Client` off the
+    streams): a look costs nothing, where ``fliptail status`` starts an interpreter and discovers the graph (1-2 s, in
+    which a lockstep run swims 5-10 s)."""
 
     def __init__(self, domain: int) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
+        from ros_client import Client
 
         from fliptail_control.ros.graph_client import Latest
         from fliptail_sim import wire
 
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # read by rclpy.init: this process's own discovery
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("test_watch", context=self.context)
-        self.sim = Latest(self.node, wire.SIM_STATUS)
-        self.design = Latest(self.node, wire.DESIGN)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
+        self.client = Client(domain, name="test_watch", states=False)
+        self.sim = Latest(self.client.node, wire.SIM_STATUS)
+        self.design = Latest(self.client.node, wire.DESIGN)
 
     def close(self) -> None:
-        import rclpy
-
-        self._stop.set()
-        self.thread.join(timeout=5)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        self.client.close()
 
 
 class Procs:
@@ -112,12 +90,16 @@ class Procs:
         p = self.cli("status", "--json", "--timeout", "10")
         return json.loads(p.stdout) if p.returncode == 0 else {}
 
+    def watch(self) -> Watch:
+        """This test's :class:`Watch` on the graph (made at the first look)."""
+        if self._watch is None:
+            self._watch = Watch(self.domain)
+        return self._watch
+
     def sim(self, fresh: bool = False, timeout: float = 30.0) -> dict:
         """The simulator's last status values (empty before the first), read by this process's :class:`Watch`; with
         ``fresh``, those of a status published after this call (the simulator's status_period apart)."""
-        if self._watch is None:
-            self._watch = Watch(self.domain)
-        latest = self._watch.sim
+        latest = self.watch().sim
         if fresh:
             seen, end = latest.count, time.monotonic() + timeout
             while latest.count <= seen + 1 and time.monotonic() < end:  # +1: one may be on its way as we look
@@ -127,15 +109,11 @@ class Procs:
 
     def design(self) -> dict:
         """The designer's last latched design values (empty before the first), read by this process's :class:`Watch`."""
-        self.sim()
-        assert self._watch is not None
-        return self._watch.design.values()
+        return self.watch().design.values()
 
     def design_count(self) -> int:
         """How many design messages the :class:`Watch` has had."""
-        self.sim()
-        assert self._watch is not None
-        return self._watch.design.count
+        return self.watch().design.count
 
     def wait_sim_time(self, t: float, timeout: float = 300) -> dict:
         """The simulator's status once its sim_time is at least ``t``."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 
@@ -19,17 +20,21 @@ from fliptail_sim.ros import plumbing as rc
 
 
 class Client:
-    """The hostile client: a node on its own executor thread, with blocking service calls."""
+    """The hostile client: a node on its own executor thread, with blocking service calls, on the graph's domain with
+    localhost discovery. With ``states`` it reads the joint states (a reliable reader the lockstep simulator answers
+    to); without, it stays off the streams (graph_helpers.Watch)."""
 
-    def __init__(self, domain: int) -> None:
+    def __init__(self, domain: int, name: str = "fuzz", states: bool = True) -> None:
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # read by rclpy.init: this process's own discovery
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("fuzz", context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
         self.ex = SingleThreadedExecutor(context=self.context)
         self.ex.add_node(self.node)
         self.states: list[JointState] = []
         self.non_finite = 0
-        self.node.create_subscription(JointState, wire.JOINT_STATES, self._on_state, rc.STREAM_QOS)
+        if states:
+            self.node.create_subscription(JointState, wire.JOINT_STATES, self._on_state, rc.STREAM_QOS)
         self.clients: dict[tuple[str, str], object] = {}
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)

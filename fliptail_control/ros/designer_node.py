@@ -211,7 +211,7 @@ class DesignerNode(Node):
         """Push the design in force again when the controller's gain parameters (the last set pushed, whatever its
         barrier) are not ``design``'s, and ``design`` is still in force (a push since has set them anyway)."""
         values = self.link.gains_in_force(1.0)
-        if values is None or design is not self.design or self._same_gains(values) or design is not self.design:
+        if values is None or design is not self.design or self._same_gains(values):
             return
         self.get_logger().info("the controller's gains are not the design in force (a controller that started after "
                                "this designer's push): pushing the design in force")
