@@ -13,7 +13,12 @@ lockstep : publish the state at t_k, wait for the command stamped t_k, advance o
     the hold is moved on, or until ``hold_timeout`` wall seconds pass (then it goes on, with a warning).
 realtime : advance on a wall-clock tick. A tick without the answer to the previous state is counted
     ``missing`` and holds the last command; an answer arriving after its tick is counted ``late``
-    (and dropped); after ``command_timeout`` simulated seconds without a command, zero torque.
+    (and dropped); after ``command_timeout`` simulated seconds without a command, zero torque. The
+    plant keeps pace with the wall clock as a real body does: a tick that comes more than a period
+    late (a busy executor, a skipped timer period) also advances the periods it missed, with the
+    command held and their states never published (``skipped``, counted ``missing`` as well). As
+    in lockstep, t = 0 waits for the controller: the first state goes out again every 0.2 s until
+    it is answered, and the first tick after its answer takes the first step.
 
 Every command is checked before it can reach the plant (length, joint names, finite values, the
 sender), saturated at ``torque_limit``, and every new state is checked against the
@@ -84,8 +89,14 @@ class Verdict(str, Enum):
     IGNORED = "ignored"  # the run is over
 
 
-COUNTERS: tuple[str, ...] = ("steps", "commands", "rejected", "foreign", "stale", "late", "missing", "saturated", "timeouts",
-                             "hold_timeouts")
+COUNTERS: tuple[str, ...] = ("steps", "commands", "rejected", "foreign", "stale", "late", "missing", "skipped", "saturated",
+                             "timeouts", "hold_timeouts")
+#: Realtime: the share of the control rate a run must keep (steps per wall second over the run × the period).
+PACE_MIN = 0.995
+#: Realtime: wall seconds of stepping before the pace is judged (the first ticks set the grid).
+PACE_AFTER = 1.0
+#: Realtime: the most periods one tick catches up (the rest at the next ticks), so the executor stays responsive.
+CATCH_UP_MAX = 200
 
 
 class Stepper:
@@ -238,7 +249,7 @@ class Stepper:
         return tau
 
     # ------------------------------------------------------------------ stepping
-    def _advance(self, tau: FloatArray) -> None:
+    def _advance(self, tau: FloatArray, send: bool = True) -> None:
         cfg = self.config
         tau = self.saturate(tau)
         with np.errstate(all="ignore"):
@@ -265,7 +276,8 @@ class Stepper:
             self.held = True  # the state at this time is published when the hold moves on
             self.hold_start = now
             return
-        self._send()
+        if send:
+            self._send()
         self.wait_start = now
 
     def fail(self, reason: str) -> None:
@@ -324,12 +336,29 @@ class Stepper:
             self._send()  # re-send: a state may precede discovery of its reader
         return None
 
-    def tick(self) -> str | None:
-        """Realtime: one control period has passed; returns a line worth logging (a timeout began)."""
+    def tick(self, due: int | None = None) -> str | None:
+        """Realtime: a control period has passed; returns a line worth logging (a timeout began).
+
+        ``due`` is the step this tick is for: its index on the timer's grid, counted from the tick that published
+        the first state (None: the next step). A tick for a step already reached (a second callback for one timer
+        period) does nothing. A tick for a later step than the next (the executor was busy past one or more timer
+        periods) advances to it: the first period with the answer (or the command held), the rest with it held and
+        their states never published (``skipped``, and ``missing`` as well). So the plant keeps pace with the wall
+        clock as a real body does.
+        """
         if self.done:
             return None
         if not self.started:
             self.start()
+            return None
+        if self.k == 0 and self.pending_cmd is None and self.last_valid_cmd is None:
+            # the loop is not closed yet (the controller's reader may match after the first state): t = 0 waits for
+            # the first answer, the state going out again as in lockstep
+            if self.clock() - self.last_send > RESEND_AFTER:
+                self._send()
+            return None
+        steps = 1 if due is None else min(due - self.k, CATCH_UP_MAX)
+        if steps <= 0:
             return None
         line = None
         if self.pending_cmd is not None:
@@ -348,7 +377,12 @@ class Stepper:
                     line = f"no torque command for {self.config.command_timeout:g} s: applying zero torque"
                 tau = self._zero
         self.pending_cmd = None
-        self._advance(tau)
+        self.counts["missing"] += steps - 1
+        self.counts["skipped"] += steps - 1
+        for i in range(steps):
+            self._advance(tau, send=i == steps - 1)
+            if self.done:
+                break
         return line
 
     # ------------------------------------------------------------------ reporting
@@ -363,9 +397,37 @@ class Stepper:
         steps = self.counts["steps"]
         return 1e6 * (self.cpu_clock() - self.first_step_cpu) / (steps - 1) if steps > 1 else math.nan
 
+    def rate_fraction(self) -> float:
+        """Simulated time over wall time, from one period before the first step (t = 0: the first state answered) to
+        the last step (1 = on pace with the wall clock; NaN before a step)."""
+        wall = self.last_step_wall - self.first_step_wall + self.config.period
+        return self.t / wall if self.counts["steps"] and wall > 0 else math.nan
+
+    def missing_share(self) -> float:
+        """The share of steps taken without the answer to their state (``missing`` / ``steps``; 0 before any)."""
+        return self.counts["missing"] / self.counts["steps"] if self.counts["steps"] else 0.0
+
+    def realtime_shortfalls(self, missing_limit: float) -> list[str]:
+        """Realtime: what the run fell short of, as lines: behind the wall clock (below :data:`PACE_MIN` of the rate
+        after :data:`PACE_AFTER` s), or more than ``missing_limit`` of its steps without a command. Empty when it
+        kept up, and always in lockstep (which has no rate to keep)."""
+        if self.config.mode != "realtime" or self.counts["steps"] < 2:
+            return []
+        notes = []
+        frac = self.rate_fraction()
+        if self.last_step_wall - self.first_step_wall >= PACE_AFTER and frac < PACE_MIN:
+            notes.append(f"behind the wall clock: {100 * frac:.1f} % of the {1 / self.config.period:g} Hz rate "
+                         f"(at least {100 * PACE_MIN:g} % is kept)")
+        share = self.missing_share()
+        if share > missing_limit:
+            notes.append(f"{100 * share:.2f} % of the steps without a command (more than the limit "
+                         f"{100 * missing_limit:g} %; {self.counts['skipped']} of them skipped to keep pace)")
+        return notes
+
     def status_values(self) -> dict[str, object]:
         """Counters, speeds and loop statistics (SI units; latencies in ms)."""
-        lat = np.array(self.latency) * 1e3
+        lat = np.fromiter(self.latency, float, len(self.latency)) * 1e3
+        p50, p99 = (float(x) for x in np.percentile(lat, (50, 99))) if lat.size else (math.nan, math.nan)
         avg, window = self.average_speed()
         n = self.n
         vals: dict[str, object] = dict(self.counts)
@@ -374,12 +436,14 @@ class Stepper:
             average_window=window,
             mode=self.config.mode,
             steps_per_second=round(self.steps_per_second(), 2),
+            rate_fraction=round(self.rate_fraction(), 5),
+            missing_share=round(self.missing_share(), 6),
             cpu_per_step_us=round(self.cpu_per_step_us(), 1),
             sim_time=round(self.t, 9),
             speed=float(speed(self.state, n)),
             head_position=float(position(self.state, n)),
-            latency_p50_ms=float(np.percentile(lat, 50)) if lat.size else math.nan,
-            latency_p99_ms=float(np.percentile(lat, 99)) if lat.size else math.nan,
+            latency_p50_ms=p50,
+            latency_p99_ms=p99,
             fallback=self.timed_out,
             held=self.held,
             hold_at=self.hold_at,

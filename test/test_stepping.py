@@ -178,6 +178,45 @@ def test_realtime_ticks_hold_the_last_command_then_zero():
     assert st.counts["late"] == 1 and st.counts["timeouts"] == 1
 
 
+def test_realtime_waits_for_the_first_answer_then_keeps_pace_with_late_ticks():
+    """t = 0 is the first answered state; a tick for a later step than the next catches up (command held, states not
+    published, counted skipped and missing); a second tick for a step already reached does nothing."""
+    st, plant, published, clock = make(mode="realtime")
+    st.tick()  # starts: the first state
+    st.tick(1)  # no answer yet: the loop is not closed, no step and nothing missing
+    clock.now += RESEND_AFTER + 0.01
+    st.tick(1)  # still none: state 0 goes out again
+    assert st.k == 0 and published == [0, 0] and st.counts["missing"] == 0
+    st.on_command(0, [0.1, 0.2])
+    st.tick(1)
+    assert st.k == 1 and published[-1] == PERIOD_NS
+    st.on_command(PERIOD_NS, [0.3, 0.4])
+    st.tick(4)  # three timer periods late: steps 2 and 3 are taken with the command held, unpublished
+    assert st.k == 4 and published[-1] == 4 * PERIOD_NS and 2 * PERIOD_NS not in published and 3 * PERIOD_NS not in published
+    assert [list(a) for a in plant.applied[1:]] == [[0.3, 0.4]] * 3
+    assert st.counts["skipped"] == 2 and st.counts["missing"] == 2
+    st.tick(4)  # a second callback for the period just taken
+    assert st.k == 4 and len(plant.applied) == 4
+
+
+def test_realtime_shortfalls_name_the_pace_and_the_missing_share():
+    st, _, _, clock = make(mode="realtime")
+    st.tick()
+    st.on_command(0, [0.0, 0.0])
+    for k in range(1, 401):  # 2 s of ticks, each 10 % late on the wall clock: the run keeps 1/1.1 of the rate
+        clock.now += 1.1 * PERIOD_NS * 1e-9
+        st.tick(k)
+        if k % 2:
+            st.on_command(k * PERIOD_NS, [0.0, 0.0])  # every other state answered: half the steps without one
+    assert st.rate_fraction() == pytest.approx(1 / 1.1, rel=1e-3)
+    assert st.missing_share() == pytest.approx(0.5, abs=0.01)
+    notes = st.realtime_shortfalls(0.01)
+    assert len(notes) == 2 and "behind the wall clock: 90.9 %" in notes[0] and "without a command" in notes[1]
+    assert st.realtime_shortfalls(0.6)[0].startswith("behind")
+    lock, _, _, _ = make()
+    assert lock.realtime_shortfalls(0.0) == []
+
+
 def test_the_run_ends_at_its_duration():
     st, _, published, _ = make(duration=2 * PERIOD_NS * 1e-9)
     st.start()

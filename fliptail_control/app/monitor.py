@@ -22,7 +22,7 @@ from fliptail_control.app.config import ScenarioStep
 from fliptail_control.app.report import JointErrors
 from fliptail_control.app.up_plan import GraphUnreachable
 from fliptail_control.ros.graph_client import GraphClient
-from fliptail_sim import wire
+from fliptail_sim import cdr, wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.validation import FliptailError
 from fliptail_sim.wire import QosSpec
@@ -85,11 +85,17 @@ class Monitor(GraphClient):
         """Read the joint states from now on, best effort: a reliable writer waits for the acknowledgements of its
         reliable readers, and this one needs only enough samples for a fit, not every one."""
         if self.joint_sub is None:
-            self.joint_sub = rc.subscription(self.node, JointState, wire.JOINT_STATES, self._on_joints, JOINT_QOS)
-            self.speed_sub = rc.subscription(self.node, TwistStamped, wire.HEAD_VELOCITY, self._on_speed, JOINT_QOS)
+            # raw: read from the CDR (fliptail_sim.cdr), a third of the CPU of rclpy's messages, on cores the loop shares
+            self.joint_sub = rc.subscription(self.node, JointState, wire.JOINT_STATES, self._on_joints, JOINT_QOS, raw=True)
+            self.speed_sub = rc.subscription(self.node, TwistStamped, wire.HEAD_VELOCITY, self._on_speed, JOINT_QOS,
+                                             raw=True)
 
-    def _on_speed(self, msg: TwistStamped) -> None:
-        self.speeds.append((wire.seconds_from_stamp(msg.header.stamp), msg.twist.linear.x))
+    def _on_speed(self, raw: bytes) -> None:
+        try:
+            ns, v = cdr.parse_twist_stamped(raw)
+        except cdr.CdrError:
+            return  # not the simulator's: the fit uses what it can read
+        self.speeds.append((wire.seconds(ns), v))
 
     def whole_cycle_average(self, periods: int = 10) -> float:
         """The mean head speed over the last ``periods`` gait periods of whole ripple cycles (NaN if not covered)."""
@@ -99,8 +105,12 @@ class Monitor(GraphClient):
         data = np.array(sorted(set(self.speeds)))
         return whole_cycle_mean(data[:, 0], data[:, 1], p, periods)
 
-    def _on_joints(self, msg: JointState) -> None:
-        self.joints.append((wire.seconds_from_stamp(msg.header.stamp), list(msg.position), list(msg.effort)))
+    def _on_joints(self, raw: bytes) -> None:
+        try:
+            msg = cdr.parse_joint_state(raw)
+        except cdr.CdrError:
+            return
+        self.joints.append((wire.seconds(msg.stamp_ns), list(msg.position), list(msg.effort)))
 
     def energy(self, body: dict[str, Any] | None) -> dict[str, Any] | None:
         """The energy measures over the last 10 periods (:func:`~fliptail_control.analysis.energy.recorded_energy`)

@@ -172,4 +172,17 @@ def report_lines(rep: UpReport, control_period: float) -> list[str]:
         lines.append(f"  simulator: {int(s.get('steps', 0))} steps, {int(s.get('rejected', 0))} rejected commands, "
                      f"{int(s.get('missing', 0))} missing, {int(s.get('saturated', 0))} saturated, latency p50 "
                      f"{ms_text(s.get('latency_p50_ms'))} p99 {ms_text(s.get('latency_p99_ms'))}")
+        if s.get("mode") == "realtime":
+            lines.append("  " + realtime_text(s, control_period))
     return lines
+
+
+def realtime_text(s: dict[str, Any], control_period: float) -> str:
+    """How a realtime run kept its rate: the pace, the share of steps without a command against the limit, and what
+    fell short (the simulator's ``realtime_shortfalls``)."""
+    short = s.get("realtime_shortfalls") or []
+    share, limit = float(s.get("missing_share", math.nan)), float(s.get("realtime_missing_limit", math.nan))
+    head = (f"realtime at {1 / control_period:g} Hz: {100 * float(s.get('rate_fraction', math.nan)):.2f} % of the rate kept, "
+            f"{100 * share:.2f} % of the steps without a command ({int(s.get('skipped', 0))} skipped to keep pace; "
+            f"limit {100 * limit:g} %)")
+    return head + (": SHORT of its rate: " + "; ".join(short) if short else ": kept up")

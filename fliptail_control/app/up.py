@@ -272,8 +272,9 @@ class Run:
             runs.sync(mon)
 
     # ------------------------------------------------------------------ report and teardown
-    def report(self) -> None:
-        """The final report: printed, written to ``--report``, and the ``--json`` document."""
+    def report(self) -> int:
+        """The final report: printed, written to ``--report``, and the ``--json`` document. Returns the run's exit
+        status: 0, or 4 for a realtime run short of its rate under ``--strict-realtime``."""
         assert self.mon is not None
         mon, plan = self.mon, self.plan
         mon.spin_until(lambda: mon.values().get("sim_time") is not None and mon.t >= plan.duration - 1e-9, 5.0)
@@ -284,8 +285,13 @@ class Run:
         text = json.dumps(report, indent=2, allow_nan=True)
         if plan.options.report:
             plan.options.report.write_text(text + "\n")
+        short = (report.get("simulator") or {}).get("realtime_shortfalls") or []
         if plan.options.json:
-            output.emit(report)
+            output.emit({**report, "status": 4} if short and plan.options.strict_realtime else report)
+        if short and plan.options.strict_realtime:
+            print(f"fliptail up: the realtime run fell short (--strict-realtime): {'; '.join(short)}", file=sys.stderr)
+            return 4
+        return 0
 
     def teardown(self) -> None:
         """Stop every child (the clock first, the recorder last), remove the run's files, close the monitor."""
@@ -333,7 +339,7 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
         code = run.supervise()
         out.end_live()
         if code == 0:
-            run.report()
+            code = run.report()
     except KeyboardInterrupt:
         if stopping["sig"] is None:
             print("\nfliptail up: interrupted; stopping every node", file=sys.stderr)

@@ -70,6 +70,7 @@ class UpOptions:
     respawn: tuple[str, ...] = ()  # children restarted, with the same command line, when they die
     controller: str | None = None  # the controller's law: entrainment (12) or tracking (default: the file's)
     tracking_bandwidth: float | None = None  # the tracking law's ω_c / ω (default: the file's)
+    strict_realtime: bool = False  # exit 4 when a realtime run fell behind the wall clock or missed too many commands
 
 
 #: Wall seconds ``up`` waits for the designer's first design (its start and its first design take a few seconds).

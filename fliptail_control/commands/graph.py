@@ -30,7 +30,7 @@ def cmd_up(a: argparse.Namespace) -> int:
         offline=not a.no_offline, json=a.json, record=Path(a.record) if a.record else None, overwrite=a.overwrite,
         report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop, identify=a.identify,
         respawn=tuple(x.strip() for x in a.respawn.split(",") if x.strip()),
-        controller=a.controller, tracking_bandwidth=a.tracking_bandwidth,
+        controller=a.controller, tracking_bandwidth=a.tracking_bandwidth, strict_realtime=a.strict_realtime,
     ))
 
 
@@ -156,6 +156,9 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                    help="ROS_DOMAIN_ID for the graph (default $ROS_DOMAIN_ID, else ROS's default 0); discovery stays on localhost")
     q.add_argument("--mode", choices=("lockstep", "realtime"), default=None, help="simulator mode (default: the file's)")
     q.add_argument("--control-rate", type=float, default=None, help="control rate in Hz (default: the file's, 200)")
+    q.add_argument("--strict-realtime", action="store_true",
+                   help="realtime: exit 4 when the run fell behind the wall clock (below 99.5 %% of the rate) or more of "
+                        "its steps than the simulator's realtime_missing_limit (default 1 %%) went without a command")
     q.add_argument("--seed", type=int, default=None, help="seed of the initial state (default: the file's)")
     q.add_argument("--model", choices=MODELS, default=None, help="the simulated body (default: the file's)")
     q.add_argument("--world", default=None, metavar="SPEC",

@@ -47,7 +47,7 @@ from fliptail_control.theory.law import (
 )
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH, TrackingLaw, TrackingRule
 from fliptail_control.theory.world_design import IDENTIFY_RANGES, in_ranges
-from fliptail_sim import wire
+from fliptail_sim import cdr, wire
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.ros import plumbing as rc
@@ -117,9 +117,9 @@ class ControllerNode(Node):
         gains_model = self._gains_model(self.get_parameter("gains_body").value)
         self.alpha = check_gains(gains, gains_model)
         self.law: EntrainmentLaw | TrackingLaw = self._law(gains, gains_model, None)
-        self.pairing: Pairing[JointState] = Pairing(self._publish, float(self.get_parameter("gains_wait_timeout").value),
+        self.pairing: Pairing[cdr.JointStateReading] = Pairing(self._publish, float(self.get_parameter("gains_wait_timeout").value),
                                                     float(self.get_parameter("gains_due_at").value))
-        self.counts = {"answered": 0, "refused_gain_sets": 0}
+        self.counts = {"answered": 0, "refused_gain_sets": 0, "malformed_states": 0}
         self._log_refusal, self._log_gains, self._log_state = rc.Throttle(1.0), rc.Throttle(5.0), rc.Throttle(5.0)
         self.spinner = rc.declare_spinner(self)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -133,6 +133,7 @@ class ControllerNode(Node):
             "no command is published unread", read_only=True))
         self.command_readers = int(self.get_parameter("wait_for_command_readers").value)
         self.pub = rc.publisher(self, JointState, wire.TORQUE_COMMAND, rc.STREAM_QOS)
+        self.command_cdr = cdr.JointStateWriter(self.names)
         # A lockstep simulator starts when it has matched this node's state subscription, so opening it only
         # after the command's readers are matched means that the first command already reaches all of them.
         self._gate: Any = rc.wall_timer(self, 0.01, self._open_when_matched)
@@ -150,8 +151,11 @@ class ControllerNode(Node):
         self.destroy_timer(self._gate)
         self._gate = None
         guard = self.containment.guard
-        rc.subscription(self, TwistStamped, wire.HEAD_VELOCITY, guard("head velocity", self._on_velocity), rc.STREAM_QOS)
-        rc.subscription(self, JointState, wire.JOINT_STATES, guard("joint state", self._on_state), rc.STREAM_QOS)
+        # raw: both streams are read from their CDR and the command goes out as CDR (fliptail_sim.cdr), at about a
+        # third of the CPU rclpy spends converting messages
+        rc.subscription(self, TwistStamped, wire.HEAD_VELOCITY, guard("head velocity", self._on_velocity), rc.STREAM_QOS,
+                        raw=True)
+        rc.subscription(self, JointState, wire.JOINT_STATES, guard("joint state", self._on_state), rc.STREAM_QOS, raw=True)
 
     def _gain_values(self, overrides: dict[str, object] | None = None) -> dict[str, object]:
         vals = {name: self.get_parameter(name).value for name in GAIN_NAMES}
@@ -202,26 +206,36 @@ class ControllerNode(Node):
             self.pairing.set_barrier(float(next(p.value for p in params if p.name == "gains_due_at")))
         return SetParametersResult(successful=True)
 
-    def _on_velocity(self, msg: TwistStamped) -> None:
-        self.pairing.on_velocity(wire.ns_from_stamp(msg.header.stamp), msg.twist.linear.x)
+    def _malformed(self, what: str, exc: cdr.CdrError) -> None:
+        self.counts["malformed_states"] += 1
+        rc.warn_throttled(self, self._log_state, f"ignored malformed {what}: {exc}")
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_velocity(self, raw: bytes) -> None:
+        try:
+            ns, v = cdr.parse_twist_stamped(raw)
+        except cdr.CdrError as exc:
+            self._malformed("head velocity", exc)
+            return
+        self.pairing.on_velocity(ns, v)
+
+    def _on_state(self, raw: bytes) -> None:
+        try:
+            msg = cdr.parse_joint_state(raw)
+        except cdr.CdrError as exc:
+            self._malformed("joint state", exc)
+            return
         n = self.law.n
         if len(msg.position) != n or len(msg.velocity) != n:
             rc.warn_throttled(self, self._log_state, f"ignored joint state with {len(msg.position)} positions for {n} joints")
             return
-        self.pairing.on_state(wire.ns_from_stamp(msg.header.stamp), msg)
+        self.pairing.on_state(msg.stamp_ns, msg)
 
-    def _publish(self, msg: JointState, v: float) -> None:
-        stamp_ns = wire.ns_from_stamp(msg.header.stamp)
+    def _publish(self, msg: cdr.JointStateReading, v: float) -> None:
+        stamp_ns = msg.stamp_ns
         tau = self.law.torque(np.asarray(msg.position), np.asarray(msg.velocity), v, wire.seconds(stamp_ns))
-        cmd = JointState()
-        cmd.header.stamp = msg.header.stamp
-        cmd.name = self.names
-        cmd.effort = effort = tau.tolist()
-        if self.command_key is not None:
-            cmd.header.frame_id = wire.sign_command(self.command_key, stamp_ns, effort)
-        self.pub.publish(cmd)
+        effort = tau.tolist()
+        frame = wire.sign_command(self.command_key, stamp_ns, effort) if self.command_key is not None else ""
+        self.pub.publish(self.command_cdr.serialize(stamp_ns, (), (), effort, frame))
         self.counts["answered"] += 1
 
     def _barrier_watch(self) -> None:

@@ -19,7 +19,7 @@ from sensor_msgs.msg import JointState
 
 from fliptail_control.policy.pairing import Pairing
 from fliptail_control.theory.identification import WorldEstimate, WorldEstimator
-from fliptail_sim import wire
+from fliptail_sim import cdr, wire
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.ros import plumbing as rc
 
@@ -38,26 +38,38 @@ class WorldWatch:
         self.updated = 0.0  # wall time of the last estimate
         self.sink: Callable[[float, Any, Any], None] | None = None  # also fed every sample (the speed loop's)
         self.sink_gap: Callable[[], None] | None = None  # and told of every gap
-        self._last: tuple[int, JointState, float] | None = None  # the previous paired state: its torque is the next's
+        self._last: tuple[int, cdr.JointStateReading, float] | None = None  # the previous paired state: its torque is the next's
         self._step: int | None = None  # the smallest stamp step seen (ns): the control period
         self.gaps = 0  # states lost between two paired ones (the estimators' windows restarted)
-        self.pairing: Pairing[JointState] = Pairing(self._paired, wait_timeout=1.0)
+        self.pairing: Pairing[cdr.JointStateReading] = Pairing(self._paired, wait_timeout=1.0)
         guard = node.containment.guard  # type: ignore[attr-defined]
+        # raw: read from the CDR (fliptail_sim.cdr), a third of the CPU of rclpy's messages
         rc.subscription(node, JointState, wire.JOINT_STATES, guard("identification: joint state", self._on_state),
-                        rc.STREAM_QOS)
+                        rc.STREAM_QOS, raw=True)
         rc.subscription(node, TwistStamped, wire.HEAD_VELOCITY, guard("identification: head velocity", self._on_velocity),
-                        rc.STREAM_QOS)
+                        rc.STREAM_QOS, raw=True)
+        self.malformed = 0  # stream messages that were not a JointState / TwistStamped
 
-    def _on_state(self, msg: JointState) -> None:
-        self.pairing.on_state(wire.ns_from_stamp(msg.header.stamp), msg)
+    def _on_state(self, raw: bytes) -> None:
+        try:
+            msg = cdr.parse_joint_state(raw)
+        except cdr.CdrError:
+            self.malformed += 1
+            return
+        self.pairing.on_state(msg.stamp_ns, msg)
 
-    def _on_velocity(self, msg: TwistStamped) -> None:
-        self.pairing.on_velocity(wire.ns_from_stamp(msg.header.stamp), msg.twist.linear.x)
+    def _on_velocity(self, raw: bytes) -> None:
+        try:
+            ns, v = cdr.parse_twist_stamped(raw)
+        except cdr.CdrError:
+            self.malformed += 1
+            return
+        self.pairing.on_velocity(ns, v)
 
-    def _paired(self, msg: JointState, v: float) -> None:
+    def _paired(self, msg: cdr.JointStateReading, v: float) -> None:
         """A state with its head velocity: the previous one goes to the estimator with this state's effort (the torque
         applied over the period between them)."""
-        ns = wire.ns_from_stamp(msg.header.stamp)
+        ns = msg.stamp_ns
         last = self._last
         if last is not None and ns > last[0]:
             step = ns - last[0]

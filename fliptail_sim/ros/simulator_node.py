@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from dataclasses import replace
 from typing import Any
 
@@ -26,7 +27,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from fliptail_sim import wire
+from fliptail_sim import cdr, wire
 from fliptail_sim.mujoco_options import CHOICE_DESCRIPTIONS, FLUIDS, HEADS, OPTION_RANGES, MujocoOptions
 from fliptail_sim.mujoco_world import MujocoPlant
 from fliptail_sim.plant import make_state, random_initial_state
@@ -109,6 +110,10 @@ def declare_parameters(node: Node) -> None:
     node.declare_parameter("sensor_noise", [0.0, 0.0, 0.0], ParameterDescriptor(
         description="σ of the white noise on the published θ (rad), θ' (rad/s) and v (m/s): a robot's sensors (the plant "
                     "and the applied τ stay exact); 0 = none", read_only=ro))
+    node.declare_parameter("realtime_missing_limit", 0.01, rc.float_range(
+        0.0, 1.0, "realtime: the largest share of steps without a command before the run is reported short of its "
+        "rate (WARN on /diagnostics and ~/status, fliptail up --strict-realtime fails); keeping pace with the wall "
+        "clock is always asked"))
     node.declare_parameter("sensor_noise_seed", 0, rc.int_range(0, 2**31 - 1, "seed of the sensor noise", ro))
 
 
@@ -152,7 +157,12 @@ class SimulatorNode(Node):
         self.mujoco_options = ({k: gp(k).value for k in MujocoOptions.NAMES} if self.model_kind == "mujoco" else None)
         plant = make_plant(body, self.model_kind, self.mujoco_options)
         config = stepping_config(self, mode, tuple(self.names))
-        self.stepper = Stepper(plant, initial_state(self, self.n), config, self._publish_state,
+        x0 = initial_state(self, self.n)
+        # one throw-away step on a plant of its own loads the compiled kernels now (about a second), not at t = 0
+        with np.errstate(all="ignore"):
+            make_plant(body, self.model_kind, self.mujoco_options).advance(x0, np.zeros(self.n), config.period,
+                                                                          config.plant_step)
+        self.stepper = Stepper(plant, x0, config, self._publish_state,
                                average_window=float(gp("average_window").value))
         self.stepper.hold_at = float(gp("hold_at").value)
         self.noise = SensorNoise.from_parameters(list(gp("sensor_noise").value), int(gp("sensor_noise_seed").value))
@@ -161,6 +171,7 @@ class SimulatorNode(Node):
         self.marker_period_ns = round(float(gp("marker_period").value) * 1e9)
         self.markers_follow = bool(gp("markers_follow_head").value)
         self.next_marker_ns = 0
+        self.missing_limit = float(gp("realtime_missing_limit").value)
         self.wait_for_subscribers = int(gp("wait_for_subscribers").value)
         self.wait_for_velocity_readers = max(self.wait_for_subscribers, int(gp("wait_for_velocity_readers").value))
         try:
@@ -184,15 +195,17 @@ class SimulatorNode(Node):
         self.pub_clock = rc.publisher(self, Clock, wire.CLOCK, wire.TOPICS_BY_NAME[wire.CLOCK].qos.profile())
         self.pub_status = rc.publisher(self, DiagnosticStatus, "~/status", rc.LATCHED_QOS)
         self.pub_markers = rc.publisher(self, MarkerArray, "~/markers", wire.MARKER_QOS.profile())
+        self.state_cdr, self.velocity_cdr = cdr.JointStateWriter(self.names), cdr.TwistWriter(wire.WORLD_FRAME)
         guard = self.containment.guard
-        # raw: a command is read straight from its CDR (wire.parse_joint_state_command), cheaper than rclpy's
-        # deserialisation, which matters under a flood of bad commands
+        # raw: a command is read straight from its CDR (cdr.parse_joint_state_command), cheaper than rclpy's
+        # deserialisation (every period, and under a flood of bad commands); the streams go out as CDR too
         self.sub_cmd = rc.subscription(self, JointState, wire.TORQUE_COMMAND, guard("torque command", self._on_command), rc.STREAM_QOS,
                                        raw=True)
         if mode == "lockstep":
             rc.wall_timer(self, WATCHDOG_PERIOD, guard("lockstep watchdog", self._lockstep_watchdog))
         else:
-            rc.wall_timer(self, config.period, guard("realtime tick", self._realtime_tick))
+            self.tick_timer = rc.wall_timer(self, config.period, guard("realtime tick", self._realtime_tick))
+            self.grid0 = 0  # realtime: the timer's time (steady ns) of the tick that published the first state
         rc.wall_timer(self, float(gp("status_period").value), guard("status", self._publish_status))
         self.diagnostics = rc.Diagnostics(self, self._diagnose)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -228,6 +241,7 @@ class SimulatorNode(Node):
                             command_timeout=float(changes.get("command_timeout", cfg.command_timeout)))
         if "average_window" in changes:
             st.set_average_window(float(changes["average_window"]))
+        self.missing_limit = float(changes.get("realtime_missing_limit", self.missing_limit))
         if hold is not None:
             st.set_hold_at(float(hold))
         return SetParametersResult(successful=True)
@@ -235,37 +249,27 @@ class SimulatorNode(Node):
     # ---------------------------------------------------------------- messages
     def _publish_state(self, ns: int) -> None:
         st = self.stepper
-        stamp = rc.stamp_from_ns(ns)
         n = self.n
         x = st.state
         if self.marker_period_ns and ns >= self.next_marker_ns:
             if self.pub_markers.get_subscription_count() > 0:  # built only for a viewer (RViz, Foxglove, a recorder)
-                self.pub_markers.publish(body_markers(theta(x, n), float(position(x, n)), self.body.l_o, stamp,
-                                                      self.markers_follow))
+                self.pub_markers.publish(body_markers(theta(x, n), float(position(x, n)), self.body.l_o,
+                                                      rc.stamp_from_ns(ns), self.markers_follow))
             self.next_marker_ns = ns + self.marker_period_ns
         if ns >= self.next_clock_ns:
-            self.pub_clock.publish(Clock(clock=stamp))
+            self.pub_clock.publish(cdr.clock_bytes(ns))
             self.next_clock_ns = ns + self.clock_period_ns
-        vel = TwistStamped()
-        vel.header.stamp = stamp
-        vel.header.frame_id = wire.WORLD_FRAME
         th, dth, v = theta(x, n), dtheta(x, n), float(speed(x, n))
         if self.noise is not None:
             th, dth, v = self.noise.measure(th, dth, v)
-        vel.twist.linear.x = v
-        self.pub_vel.publish(vel)
-        js = JointState()
-        js.header.stamp = stamp
-        js.name = self.names
-        js.position = th.tolist()
-        js.velocity = dth.tolist()
-        js.effort = st.tau.tolist()
-        self.pub_state.publish(js)
+        # as bytes (fliptail_sim.cdr): the same CDR as the messages, a third of rclpy's CPU per publish
+        self.pub_vel.publish(self.velocity_cdr.serialize(ns, v))
+        self.pub_state.publish(self.state_cdr.serialize(ns, th, dth, st.tau))
 
     def _on_command(self, raw: bytes) -> None:
         try:
-            cmd = wire.parse_joint_state_command(raw)
-        except wire.CdrError as exc:
+            cmd = cdr.parse_joint_state_command(raw)
+        except cdr.CdrError as exc:
             self.stepper.counts["rejected"] += 1
             if (note := self.refusals()) is not None:
                 self.get_logger().warning(f"rejected torque command: {exc}; it does not reach the plant{note}")
@@ -292,8 +296,7 @@ class SimulatorNode(Node):
         elif not st.held:
             self.long_hold_logged = False
         if not st.started and not st.done:
-            if (self.sub_cmd.get_publisher_count() > 0 and self.pub_state.get_subscription_count() >= self.wait_for_subscribers
-                    and self.pub_vel.get_subscription_count() >= self.wait_for_velocity_readers):
+            if self._readers_matched():
                 st.start()
             return
         line = st.watchdog()
@@ -301,8 +304,27 @@ class SimulatorNode(Node):
             self.get_logger().warning(line)
         self._after_step()
 
+    def _readers_matched(self) -> bool:
+        """Whether the controller and every reader asked for are matched: t = 0 waits for them in both modes."""
+        return (self.sub_cmd.get_publisher_count() > 0 and self.pub_state.get_subscription_count() >= self.wait_for_subscribers
+                and self.pub_vel.get_subscription_count() >= self.wait_for_velocity_readers)
+
     def _realtime_tick(self) -> None:
-        line = self.stepper.tick()
+        if not self.stepper.started and not self._readers_matched():
+            return
+        # the tick's own time on the timer's grid: the next call's, one period back (a late callback, or a second one
+        # for one period, still names the period it is for; the stepper catches up or waits accordingly)
+        until = self.tick_timer.time_until_next_call()
+        period = self.stepper.config.period_ns
+        now = time.monotonic_ns()
+        grid = now + until - period if until is not None else None
+        due = None
+        if self.stepper.k == 0:  # until the first step: step 1 is due at the next grid time after the last one passed
+            # (a first callback may come long after its own)
+            self.grid0 = (now if grid is None else grid + (now - grid) // period * period) - period
+        elif grid is not None:
+            due = round((grid - self.grid0) / period)
+        line = self.stepper.tick(due)
         if line:
             self.get_logger().warning(line)
         self._after_step()
@@ -334,7 +356,9 @@ class SimulatorNode(Node):
     def status_values(self) -> dict[str, object]:
         """The stepper's status values, with the simulated world and what was contained."""
         vals = self.stepper.status_values()
-        vals.update(model=self.model_kind, world={k: getattr(self.body, k) for k in self.body.FIELDS},
+        vals.update(realtime_shortfalls=self.stepper.realtime_shortfalls(self.missing_limit),
+                    realtime_missing_limit=self.missing_limit,
+                    model=self.model_kind, world={k: getattr(self.body, k) for k in self.body.FIELDS},
                     world_changes=self.world_changes, **self.containment.counts)
         plant = self.stepper.plant
         if self.mujoco_options is not None and isinstance(plant, MujocoPlant):
@@ -351,8 +375,8 @@ class SimulatorNode(Node):
             return DiagnosticStatus.ERROR, f"diverged: {st.failure}"
         if st.timed_out:
             return DiagnosticStatus.WARN, "zero torque: commands timed out"
-        notes = []
-        if c["late"] + c["missing"] > 0.05 * steps:
+        notes = st.realtime_shortfalls(self.missing_limit)
+        if st.config.mode == "lockstep" and c["late"] + c["missing"] > 0.05 * steps:
             notes.append(f"{100 * (c['late'] + c['missing']) / steps:.1f} % of commands late or missing")
         if c["saturated"] > 0.01 * steps:
             notes.append(f"torque saturated in {100 * c['saturated'] / steps:.1f} % of the steps")
