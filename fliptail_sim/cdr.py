@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["CdrError", "Command", "JointStateReading", "JointStateWriter", "TwistWriter", "clock_bytes",
-           "parse_joint_state", "parse_joint_state_command", "parse_twist_stamped"]
+__all__ = ["CdrError", "JointStateReader", "JointStateReading", "JointStateWriter", "TwistWriter", "clock_bytes",
+           "parse_joint_state", "parse_twist_stamped"]
 
 #: The encapsulation header: CDR (XCDR1), little endian, no options.
 ENCAPSULATION = b"\x00\x01\x00\x00"
@@ -106,18 +106,7 @@ def clock_bytes(stamp_ns: int) -> bytes:
     return ENCAPSULATION + _STAMP.pack(sec, nanosec)
 
 
-@dataclass(frozen=True)
-class Command:
-    """The fields of a torque command (sensor_msgs/JointState) the simulator needs, read straight from its CDR."""
-
-    stamp_ns: int
-    frame_id: str
-    names: list[str]
-    effort: tuple[float, ...]
-
-
-@dataclass(frozen=True)
-class JointStateReading:
+class JointStateReading(NamedTuple):
     """A sensor_msgs/JointState read from its CDR: stamp (ns), frame, names and the three arrays."""
 
     stamp_ns: int
@@ -178,10 +167,52 @@ def parse_joint_state(raw: bytes | memoryview) -> JointStateReading:
     return JointStateReading(sec * 1_000_000_000 + nanosec, frame_id, names, *arrays)
 
 
-def parse_joint_state_command(raw: bytes | memoryview) -> Command:
-    """A torque command's stamp, frame (its signature), names and efforts (:func:`parse_joint_state`)."""
-    m = parse_joint_state(raw)
-    return Command(m.stamp_ns, m.frame_id, m.names, m.effort)
+class JointStateReader:
+    """Reads the JointStates one publisher sends: fixed joint names, a frame id of one length, arrays of fixed sizes
+    (``sizes``: position, velocity, effort; a state has n of each, a torque command only n efforts).
+
+    Such a message has one layout, so it is read with one precompiled ``struct`` at fixed offsets (about 2 µs); any
+    other message (other names, another frame length, arrays of other sizes) goes through :func:`parse_joint_state`,
+    which reads or refuses anything. Both return the same :class:`JointStateReading`.
+    """
+
+    def __init__(self, names: Sequence[str], frame_length: int = 0, sizes: tuple[int, int, int] | None = None) -> None:
+        self.names = list(names)
+        self.sizes = sizes if sizes is not None else (len(self.names),) * 3
+        writer = JointStateWriter(names)
+        p, v, e = (np.zeros(k) for k in self.sizes)
+        template = writer.serialize(0, p, v, e, "x" * frame_length)
+        self.size = len(template)
+        self._frame_end = 16 + frame_length + 1
+        self._head = template[12:16]  # the frame id's length
+        self._names_block = writer._names[(self._frame_end - 4) & 3]
+        self._arrays_at = self._frame_end + len(self._names_block)
+        fmt, at, self._slices = ["<"], self._arrays_at, []
+        index = 0
+        for k in self.sizes:
+            pad = -(at - 4) & 3
+            fmt.append(f"{pad}xI" if pad else "I")
+            at += pad + 4
+            pad = -(at - 4) & 7 if k else 0
+            fmt.append((f"{pad}x" if pad else "") + f"{k}d")
+            at += pad + 8 * k
+            self._slices.append((index, slice(index + 1, index + 1 + k)))
+            index += 1 + k
+        self._arrays = struct.Struct("".join(fmt))
+
+    def read(self, raw: bytes | memoryview) -> JointStateReading:
+        """The message (:class:`CdrError` for bytes that are not a JointState)."""
+        buf = bytes(raw)
+        fe = self._frame_end
+        if (len(buf) >= self.size and buf[:2] == ENCAPSULATION[:2] and buf[12:16] == self._head
+                and buf[fe : self._arrays_at] == self._names_block):
+            v = self._arrays.unpack_from(buf, self._arrays_at)
+            (c0, s0), (c1, s1), (c2, s2) = self._slices
+            if (v[c0], v[c1], v[c2]) == self.sizes:
+                sec, nanosec = _STAMP.unpack_from(buf, 4)
+                return JointStateReading(sec * 1_000_000_000 + nanosec, buf[16 : fe - 1].decode("utf-8", "replace"),
+                                         self.names, v[s0], v[s1], v[s2])
+        return parse_joint_state(buf)
 
 
 def parse_twist_stamped(raw: bytes | memoryview) -> tuple[int, float]:

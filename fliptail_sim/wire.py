@@ -204,6 +204,8 @@ def decode_values(values: Iterable[KeyValueLike]) -> dict[str, Any]:
 #: The environment variable that carries a run's command key (hex); ``fliptail up`` draws one per run.
 COMMAND_KEY_ENV = "FLIPTAIL_COMMAND_KEY"
 SIGNATURE_PREFIX = "hmac-sha256:"
+#: Characters of a command's signature (the prefix and 16 bytes in hex).
+SIGNATURE_LENGTH = len(SIGNATURE_PREFIX) + 32
 
 
 def command_key(environ: Mapping[str, str]) -> bytes | None:

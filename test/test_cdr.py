@@ -51,11 +51,14 @@ def test_joint_state_writer_is_read_back_by_rclpy() -> None:
 
 def test_joint_state_reader_reads_rclpy() -> None:
     for ns, frame, names, arrays in cases(400, seed=8):
+        n = len(names)
         got = cdr.parse_joint_state(serialize(joint_state(ns, frame, names, arrays)))
         assert (got.stamp_ns, got.frame_id, got.names) == (ns, frame, names)
         assert [list(got.position), list(got.velocity), list(got.effort)] == arrays
-        cmd = cdr.parse_joint_state_command(serialize(joint_state(ns, frame, names, arrays)))
-        assert (cmd.stamp_ns, cmd.frame_id, cmd.names, list(cmd.effort)) == (ns, frame, names, arrays[2])
+        sizes = (len(arrays[0]), len(arrays[1]), len(arrays[2]))
+        for reader in (cdr.JointStateReader(names, len(frame), sizes), cdr.JointStateReader(names, len(frame) + 1),
+                       cdr.JointStateReader(["other"] * n, len(frame), sizes)):  # its own layout, and two others
+            assert reader.read(serialize(joint_state(ns, frame, names, arrays))) == got
 
 
 def test_twist_and_clock_both_ways() -> None:
@@ -80,8 +83,27 @@ def test_the_nodes_stream_messages() -> None:
     raw = cdr.JointStateWriter(names).serialize(5_000_000, th, dth, tau)
     assert deserialize(raw, JointState) == joint_state(5_000_000, "", names, [th.tolist(), dth.tolist(), tau.tolist()])
     sig = wire.sign_command(b"k" * 16, 5_000_000, tau.tolist())
-    cmd = cdr.parse_joint_state_command(cdr.JointStateWriter(names).serialize(5_000_000, (), (), tau, sig))
+    assert len(sig) == wire.SIGNATURE_LENGTH
+    cmd = cdr.JointStateReader(names, wire.SIGNATURE_LENGTH, (0, 0, 5)).read(
+        cdr.JointStateWriter(names).serialize(5_000_000, (), (), tau, sig))
     assert wire.signature_ok(b"k" * 16, cmd.stamp_ns, cmd.effort, cmd.frame_id)
+
+
+def test_a_reader_takes_its_own_layout_at_fixed_offsets(monkeypatch) -> None:
+    """The messages of the layout a reader is made for never need the general parser; the rest all do."""
+    names = wire.joint_names(5)
+    state = cdr.JointStateReader(names)
+    command = cdr.JointStateReader(names, wire.SIGNATURE_LENGTH, (0, 0, 5))
+    writer = cdr.JointStateWriter(names)
+    own_state = writer.serialize(7, np.ones(5), np.ones(5), np.ones(5))
+    own_command = writer.serialize(7, (), (), np.ones(5), "s" * wire.SIGNATURE_LENGTH)
+    expected = cdr.parse_joint_state(own_state), cdr.parse_joint_state(own_command)
+    general = []
+    monkeypatch.setattr(cdr, "parse_joint_state", lambda raw: general.append(raw) or expected[0])
+    assert (state.read(own_state), command.read(own_command)) == expected and general == []
+    for other in (writer.serialize(7, np.ones(4), np.ones(5), np.ones(5)), own_command):
+        state.read(other)
+    assert len(general) == 2
 
 
 @pytest.mark.parametrize("raw, why", [

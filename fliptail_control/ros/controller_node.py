@@ -24,6 +24,8 @@ shared body and settings parameters (the same library call the designer makes).
 from __future__ import annotations
 
 import os
+import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -120,6 +122,9 @@ class ControllerNode(Node):
         self.pairing: Pairing[cdr.JointStateReading] = Pairing(self._publish, float(self.get_parameter("gains_wait_timeout").value),
                                                     float(self.get_parameter("gains_due_at").value))
         self.counts = {"answered": 0, "refused_gain_sets": 0, "malformed_states": 0}
+        # the cost of a command: CPU of the answering callback (state in, command out), and of the whole process
+        self.command_cpu_ns: deque[int] = deque(maxlen=5000)
+        self.cpu_at_first: tuple[float, int] | None = None  # (process CPU s, answered) at the first answer
         self._log_refusal, self._log_gains, self._log_state = rc.Throttle(1.0), rc.Throttle(5.0), rc.Throttle(5.0)
         self.spinner = rc.declare_spinner(self)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -134,6 +139,7 @@ class ControllerNode(Node):
         self.command_readers = int(self.get_parameter("wait_for_command_readers").value)
         self.pub = rc.publisher(self, JointState, wire.TORQUE_COMMAND, rc.STREAM_QOS)
         self.command_cdr = cdr.JointStateWriter(self.names)
+        self.state_cdr = cdr.JointStateReader(self.names)  # the simulator's states: one layout, read at fixed offsets
         # A lockstep simulator starts when it has matched this node's state subscription, so opening it only
         # after the command's readers are matched means that the first command already reaches all of them.
         self._gate: Any = rc.wall_timer(self, 0.01, self._open_when_matched)
@@ -211,6 +217,22 @@ class ControllerNode(Node):
         rc.warn_throttled(self, self._log_state, f"ignored malformed {what}: {exc}")
 
     def _on_velocity(self, raw: bytes) -> None:
+        self._timed(self._take_velocity, raw)
+
+    def _on_state(self, raw: bytes) -> None:
+        self._timed(self._take_state, raw)
+
+    def _timed(self, take: Any, raw: bytes) -> None:
+        """Take one half of a state; when it completes the pair and the command goes out, keep the callback's CPU."""
+        t0 = time.thread_time_ns()
+        answered = self.counts["answered"]
+        take(raw)
+        if self.counts["answered"] != answered:
+            self.command_cpu_ns.append(time.thread_time_ns() - t0)
+            if self.cpu_at_first is None:
+                self.cpu_at_first = (time.process_time(), self.counts["answered"])
+
+    def _take_velocity(self, raw: bytes) -> None:
         try:
             ns, v = cdr.parse_twist_stamped(raw)
         except cdr.CdrError as exc:
@@ -218,9 +240,9 @@ class ControllerNode(Node):
             return
         self.pairing.on_velocity(ns, v)
 
-    def _on_state(self, raw: bytes) -> None:
+    def _take_state(self, raw: bytes) -> None:
         try:
-            msg = cdr.parse_joint_state(raw)
+            msg = self.state_cdr.read(raw)
         except cdr.CdrError as exc:
             self._malformed("joint state", exc)
             return
@@ -237,6 +259,18 @@ class ControllerNode(Node):
         frame = wire.sign_command(self.command_key, stamp_ns, effort) if self.command_key is not None else ""
         self.pub.publish(self.command_cdr.serialize(stamp_ns, (), (), effort, frame))
         self.counts["answered"] += 1
+
+    def command_cost(self) -> dict[str, float]:
+        """µs of CPU per command: the answering callback's p50 and p99 (reading the state, law (12), writing and
+        publishing the command; the executor's taking of the two messages is not in it), and the whole process's
+        CPU over the commands answered since the first (every thread: DDS, timers, diagnostics)."""
+        cpu = np.fromiter(self.command_cpu_ns, float, len(self.command_cpu_ns)) * 1e-3
+        p50, p99 = (float(x) for x in np.percentile(cpu, (50, 99))) if cpu.size else (float("nan"), float("nan"))
+        first = self.cpu_at_first
+        n = self.counts["answered"] - first[1] if first is not None else 0
+        per = 1e6 * (time.process_time() - first[0]) / n if first is not None and n > 0 else float("nan")
+        return {"command_cpu_p50_us": round(p50, 1), "command_cpu_p99_us": round(p99, 1),
+                "process_cpu_per_command_us": round(per, 1)}
 
     def _barrier_watch(self) -> None:
         line = self.pairing.watch()
@@ -259,6 +293,7 @@ class ControllerNode(Node):
         if self.containment.counts["refused_requests"] or self.containment.counts["contained_errors"]:
             notes.append(f"{self.containment.counts['refused_requests']} requests refused, "
                          f"{self.containment.counts['contained_errors']} errors contained")
+        values.update(self.command_cost())
         what = "law (12)" if self.kind == "entrainment" else f"tracking (bandwidth {self.bandwidth:g} ω)"
         message = f"{what} at v_o {g.v_o:.4g} m/s, k_c {g.k_c:.3g} N·m/rad, α {self.alpha:.4g} rad; {self.counts['answered']} answered"
         return (DiagnosticStatus.WARN if notes else DiagnosticStatus.OK), "; ".join([message, *notes]), values

@@ -49,10 +49,11 @@ class WorldWatch:
         rc.subscription(node, TwistStamped, wire.HEAD_VELOCITY, guard("identification: head velocity", self._on_velocity),
                         rc.STREAM_QOS, raw=True)
         self.malformed = 0  # stream messages that were not a JointState / TwistStamped
+        self.reader = cdr.JointStateReader(wire.joint_names(geometry.n))
 
     def _on_state(self, raw: bytes) -> None:
         try:
-            msg = cdr.parse_joint_state(raw)
+            msg = self.reader.read(raw)
         except cdr.CdrError:
             self.malformed += 1
             return

@@ -196,8 +196,10 @@ class SimulatorNode(Node):
         self.pub_status = rc.publisher(self, DiagnosticStatus, "~/status", rc.LATCHED_QOS)
         self.pub_markers = rc.publisher(self, MarkerArray, "~/markers", wire.MARKER_QOS.profile())
         self.state_cdr, self.velocity_cdr = cdr.JointStateWriter(self.names), cdr.TwistWriter(wire.WORLD_FRAME)
+        # the controller's commands: n efforts, its signature (or no frame) in frame_id, read at fixed offsets
+        self.command_cdr = cdr.JointStateReader(self.names, wire.SIGNATURE_LENGTH if self.command_key else 0, (0, 0, self.n))
         guard = self.containment.guard
-        # raw: a command is read straight from its CDR (cdr.parse_joint_state_command), cheaper than rclpy's
+        # raw: a command is read straight from its CDR (cdr.JointStateReader), cheaper than rclpy's
         # deserialisation (every period, and under a flood of bad commands); the streams go out as CDR too
         self.sub_cmd = rc.subscription(self, JointState, wire.TORQUE_COMMAND, guard("torque command", self._on_command), rc.STREAM_QOS,
                                        raw=True)
@@ -268,7 +270,7 @@ class SimulatorNode(Node):
 
     def _on_command(self, raw: bytes) -> None:
         try:
-            cmd = cdr.parse_joint_state_command(raw)
+            cmd = self.command_cdr.read(raw)
         except cdr.CdrError as exc:
             self.stepper.counts["rejected"] += 1
             if (note := self.refusals()) is not None:
