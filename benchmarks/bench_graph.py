@@ -6,7 +6,12 @@
    and the monitor), each against the mean of a bare rclpy two-process echo of the same messages
    (JointState + TwistStamped out, JointState back, RELIABLE, spun by ``rclpy.spin_once``) measured
    just before and just after it (the machine drifts). Target for `fliptail up`: ≥ 0.9.
-2. Realtime mode at the default rate: p50/p99 state-to-command latency, share of late or missing commands.
+2. Realtime at 200 Hz (60 s), 500 Hz and 1 kHz (20 s each): `fliptail up --mode realtime` beside a bare rclpy timer
+   echo at the same rate in the same run (a timer on rclpy's SingleThreadedExecutor publishes the same JointState
+   and TwistStamped objects, a second process answers each state with a JointState, as the controller does). For
+   each: the share of steps without a command (the echo's: ticks whose state was not answered within one period),
+   p50/p99 state-to-command latency, and the rate kept. Targets: share ≤ the echo's, p99 ≤ 1.2 × the echo's, the
+   rate ≥ 99.5 %.
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
    average speed and amplitude error against the continuous-time design at 1 kHz, 200 Hz, 100 Hz.
 5. The MuJoCo world (issue 19): lockstep `fliptail up` steps/s on ``model=mujoco`` (rft, and ellipsoid) against the
@@ -15,7 +20,7 @@
    torque commands published from another process (serialized beforehand), per round. Target: ≥ 0.8.
 
 Run: .venv/bin/python benchmarks/bench_graph.py [--lockstep-seconds 30] [--repeats 2] [--realtime-seconds 60]
-     [--flood-rounds 3] [--only flood|mujoco]
+     [--flood-rounds 3] [--only lockstep|realtime|period|mujoco|flood]
 """
 
 from __future__ import annotations
@@ -28,7 +33,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +91,53 @@ else:
                 send(k)
                 sent = time.monotonic()
     print(count / (time.monotonic() - t0))
+"""
+
+
+TIMER_ECHO = r"""
+import sys, time, rclpy
+import numpy as np
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from geometry_msgs.msg import TwistStamped
+from fliptail_sim import wire
+from fliptail_sim.ros import plumbing as rc
+rate, seconds = float(sys.argv[1]), float(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node('timer_echo_a')
+ex = SingleThreadedExecutor(); ex.add_node(node)
+ps = node.create_publisher(JointState, '/bench/state', rc.STREAM_QOS)
+pv = node.create_publisher(TwistStamped, '/bench/vel', rc.STREAM_QOS)
+sent, answered, latency = {}, set(), []
+def on_cmd(m):
+    k = m.header.stamp.nanosec
+    if k in sent and k not in answered:
+        answered.add(k); latency.append(time.monotonic() - sent[k])
+node.create_subscription(JointState, '/bench/cmd', on_cmd, rc.STREAM_QOS)
+while ps.get_subscription_count() == 0 or node.count_publishers('/bench/cmd') == 0:
+    ex.spin_once(timeout_sec=0.05)
+end = time.monotonic() + 1.0
+while time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.05)
+names = wire.joint_names(5)
+st = {'k': 0, 'late': 0}
+def tick():
+    k = st['k']
+    if k > 0 and k - 1 not in answered:
+        st['late'] += 1  # the previous state was not answered within its period
+    v = TwistStamped(); v.header.stamp = rc.stamp_from_ns(k); pv.publish(v)
+    s = JointState(); s.header.stamp = v.header.stamp; s.name = names; s.position = [0.1] * 5; s.velocity = [0.2] * 5
+    s.effort = [0.0] * 5
+    ps.publish(s)
+    sent[k] = time.monotonic()
+    st['k'] = k + 1
+t0 = time.monotonic()
+node.create_timer(1.0 / rate, tick)
+while time.monotonic() - t0 < seconds:
+    ex.spin_once(timeout_sec=0.1)
+ticks = st['k']
+lat = np.array(latency) * 1e3
+print(ticks / (time.monotonic() - t0), st['late'] / max(1, ticks - 1), np.percentile(lat, 50), np.percentile(lat, 99))
 """
 
 
@@ -152,6 +203,35 @@ def echo_rate(count: int, domain: int) -> float:
         return float(out.stdout.strip().splitlines()[-1])
     finally:
         stop(b)
+
+
+def timer_echo(rate: float, seconds: float, domain: int) -> dict[str, float]:
+    """The bare rclpy timer echo at ``rate`` for ``seconds``: ticks/s, late share, latency p50/p99 (ms)."""
+    b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0"], env=env(domain), start_new_session=True)
+    try:
+        out = subprocess.run([sys.executable, "-c", TIMER_ECHO, str(rate), str(seconds)], env=env(domain),
+                             capture_output=True, text=True, timeout=600, check=True)
+    finally:
+        stop(b)
+    rate_s, late, p50, p99 = (float(x) for x in out.stdout.split())
+    return {"rate": rate_s / rate, "missing": late, "p50": p50, "p99": p99}
+
+
+def realtime_table(seconds_200: float, domain: int) -> None:
+    """Realtime `fliptail up` at 200 Hz, 500 Hz and 1 kHz, each beside the timer echo at its rate, in this run."""
+    print("\nrealtime, each beside a bare rclpy timer echo at the same rate run just before it (targets: missing ≤ the "
+          "echo's late share, p99 ≤ 1.2 × the echo's, rate ≥ 99.5 %):", flush=True)
+    print("| rate | run | s | steps without a command | p50 ms | p99 ms | rate kept | targets |\n|---|---|---|---|---|---|---|---|")
+    for rate, seconds in ((200.0, seconds_200), (500.0, 20.0), (1000.0, 20.0)):
+        echo = timer_echo(rate, seconds, domain + 1)
+        s = up(domain, "--mode", "realtime", "--control-rate", f"{rate:g}", "--duration", f"{seconds:g}")["simulator"]
+        miss, p99, kept = float(s["missing_share"]), float(s["latency_p99_ms"]), float(s["rate_fraction"])
+        met = [miss <= echo["missing"], p99 <= 1.2 * echo["p99"], kept >= 0.995]
+        print(f"| {rate:g} Hz | timer echo | {seconds:g} | {100 * echo['missing']:.2f} % (late) | {echo['p50']:.3f} | "
+              f"{echo['p99']:.3f} | {100 * echo['rate']:.2f} % | |")
+        print(f"| {rate:g} Hz | fliptail up | {seconds:g} | {100 * miss:.2f} % ({int(s['skipped'])} skipped) | "
+              f"{float(s['latency_p50_ms']):.3f} | {p99:.3f} | {100 * kept:.2f} % | "
+              f"{'/'.join('met' if m else 'NOT met' for m in met)} |", flush=True)
 
 
 def params_with_spinner(spinner: str, folder: Path) -> Path:
@@ -249,16 +329,23 @@ def main() -> None:
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--domain-id", type=int, default=171)
     ap.add_argument("--flood-rounds", type=int, default=3)
-    ap.add_argument("--only", choices=["flood", "mujoco"], help="run only this part")
+    ap.add_argument("--only", choices=["lockstep", "realtime", "period", "mujoco", "flood"], help="run only this part")
     a = ap.parse_args()
+    if a.only in (None, "lockstep"):
+        lockstep_table(a)
+    if a.only in (None, "realtime"):
+        realtime_table(a.realtime_seconds, a.domain_id + 4)
+    if a.only in (None, "period"):
+        period_table()
     if a.only in (None, "mujoco"):
         mujoco_table(a.lockstep_seconds, a.repeats, a.domain_id + 10)
-    if a.only == "mujoco":
-        return
-    if a.only != "flood":
-        others(a)
-    print(f"\nflood: 10,000 NaN torque commands in 2 s from another process, {a.flood_rounds} rounds (target ≥ 0.8):")
-    rounds = flood_rounds(a.flood_rounds, a.domain_id + 8)
+    if a.only in (None, "flood"):
+        flood_table(a.flood_rounds, a.domain_id + 8)
+
+
+def flood_table(count: int, domain: int) -> None:
+    print(f"\nflood: 10,000 NaN torque commands in 2 s from another process, {count} rounds (target ≥ 0.8):")
+    rounds = flood_rounds(count, domain)
     for calm, flooded, secs in rounds:
         print(f"  calm {calm:.0f} steps/s, flooded {flooded:.0f} steps/s over {secs:.2f} s: {flooded / calm:.2f} × calm")
     ratios = sorted(f / c for c, f, _ in rounds)
@@ -283,22 +370,19 @@ def mujoco_table(seconds: float, repeats: int, domain: int) -> None:
               f"(pairs {r[0]:.2f} to {r[-1]:.2f})")
 
 
-def others(a: argparse.Namespace) -> None:
-    print(f"spinners, lockstep {a.lockstep_seconds:g} s per run, each against the bare echo around it:", flush=True)
+def lockstep_table(a: argparse.Namespace) -> None:
+    print(f"spinners, lockstep {a.lockstep_seconds:g} s per run, each against the bare echo around it (target for "
+          "fliptail up ≥ 0.95):", flush=True)
     rows = spinner_table(a.lockstep_seconds, a.repeats, a.domain_id)
     print("\n| spinner | what | steps/s (runs) | × bare echo (runs) |\n|---|---|---|---|")
     for sp in SPINNERS:
         for what in ("simulator + controller", "fliptail up"):
             sel = [r for r in rows if r[0] == sp and r[1] == what]
             print(f"| {sp} | {what} | {', '.join(f'{r[2]:.0f}' for r in sel)} | {', '.join(f'{r[3]:.2f}' for r in sel)} |")
-    t0 = time.monotonic()
-    rt = up(a.domain_id + 4, "--mode", "realtime", "--duration", str(a.realtime_seconds))
-    s = rt["simulator"]
-    steps = max(1.0, float(s["steps"]))
-    print(f"\nrealtime at 200 Hz for {a.realtime_seconds:g} s (wall {time.monotonic() - t0:.0f} s): latency p50 "
-          f"{s['latency_p50_ms']:.2f} ms, p99 {s['latency_p99_ms']:.2f} ms; late {100 * float(s['late']) / steps:.2f} %, "
-          f"missing {100 * float(s['missing']) / steps:.2f} %")
-    print("control period against the continuous-time design (offline loop = lockstep):")
+
+
+def period_table() -> None:
+    print("\ncontrol period against the continuous-time design (offline loop = lockstep):")
     for label, v, amp, target, dfreq in control_period_effect():
         print(f"  {label:>10}: average speed {v:.4f} m/s (design {target:.4f}, {100 * (v / target - 1):+.2f} %),"
               f" frequency {dfreq:+.2f} %, worst joint amplitude error {amp:.2f} % (fitted at the measured frequency)")
