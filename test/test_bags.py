@@ -11,7 +11,7 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from fliptail_control.runs.bag_writer import BagExistsError, SplitBagWriter
-from fliptail_control.runs.run_analysis import analyze, load_run
+from fliptail_control.runs.run_analysis import analyze, format_reports, load_run
 from fliptail_sim import wire
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -52,7 +52,7 @@ VBAR, RIPPLE, T_S, LAG, TAU = 0.25, 0.01, 6.0, 0.004, np.array([0.01, -0.02, 0.0
 DT, DURATION = 0.005, 40.0
 
 
-def write_synthetic(path, storage):
+def write_synthetic(path, storage, drop_every: int = 0):
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as w:
         cj = w.add_connection(wire.JOINT_STATES, "sensor_msgs/msg/JointState", typestore=TS)
@@ -70,7 +70,8 @@ def write_synthetic(path, storage):
             ns = round(t * 1e9)
             w.write(cj, ns, TS.serialize_cdr(_joint_state(t, th, dth, TAU), "sensor_msgs/msg/JointState"))
             w.write(cv, ns, TS.serialize_cdr(_twist(t, v), "geometry_msgs/msg/TwistStamped"))
-            w.write(cc, ns + round(LAG * 1e9), TS.serialize_cdr(_joint_state(t, [], [], TAU), "sensor_msgs/msg/JointState"))
+            if not drop_every or k % drop_every:
+                w.write(cc, ns + round(LAG * 1e9), TS.serialize_cdr(_joint_state(t, [], [], TAU), "sensor_msgs/msg/JointState"))
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -96,8 +97,17 @@ def test_synthetic_bag_analyses_to_known_answers(tmp_path, storage):
     assert T_S + 0.98 * period <= r.settle_time_s <= first_exact + period + 2 * DT
     np.testing.assert_allclose(r.torque_rms, np.abs(TAU), rtol=1e-9)
     np.testing.assert_allclose(r.torque_peak, np.abs(TAU), rtol=1e-9)
-    assert r.latency_bag_p50_ms == pytest.approx(1e3 * LAG, abs=1e-6)
+    assert (r.states, r.unanswered) == (int(DURATION / DT) + 1, 0)
+    assert r.latency_wall_p50_ms is None  # no simulator status in this bag
     assert r.window_s == pytest.approx(10 * period)
+
+
+def test_states_without_their_command_are_counted(tmp_path):
+    write_synthetic(tmp_path / "bag", "mcap", drop_every=10)  # k = 0, 10, 20, ... unanswered
+    (r,) = analyze(load_run(tmp_path / "bag"))
+    states = int(DURATION / DT) + 1
+    assert (r.states, r.unanswered) == (states, len(range(0, states, 10)))
+    assert f"{r.unanswered} of the states unanswered ({states} states)" in format_reports([r])
 
 
 def test_split_writer_reads_back_and_refuses_overwrite(tmp_path):

@@ -113,9 +113,10 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
 
     from fliptail_control.runs.run_analysis import load_run
 
-    # lockstep runs at several times real time (faster since law (12) is compiled: at 120 s the CLI calls before the
-    # set-speed once took until t = 77 s): room for them and for the new design's settling
-    duration = 180.0  # the set-speed takes effect near t = 90 s (issue 22's foreign-publisher check included)
+    # lockstep runs at several times real time (about 6.8 since the streams are CDR bytes): the CLI calls before the
+    # set-speed take about 25 s of wall time, in which it swims to t = 170 s; room for them and for the new design's
+    # settling, at up to about 9.5 times real time
+    duration = 300.0
     up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--json", "--duration", str(duration),
                             "--no-offline"])
     err: list[str] = []
@@ -318,6 +319,17 @@ def test_realtime_mode_keeps_wall_clock_pace(procs):
     assert s["missing"] + s["commands"] >= s["steps"] - 1, s
     assert s["commands"] + s["late"] + s["stale"] <= s["steps"] + 1, s
     assert s["commands"] > 0, s
+    # it keeps pace with the wall clock (a late tick takes the periods it missed) and says how it kept its rate
+    assert s["rate_fraction"] >= 0.995 and s["skipped"] <= s["missing"], s
+    assert s["missing_share"] == pytest.approx(s["missing"] / s["steps"], abs=1e-6)
+    # a rate no process here can answer (10 kHz): short of it, a WARN in the report, exit 4 under --strict-realtime
+    p = procs.up("--json", "--mode", "realtime", "--control-rate", "10000", "--duration", "2", "--no-offline",
+                 "--strict-realtime")
+    out, err = p.communicate(timeout=120)
+    short = json.loads(out)
+    assert p.returncode == 4 and short["status"] == 4, err[-2000:]
+    notes = short["simulator"]["realtime_shortfalls"]
+    assert any("without a command" in x for x in notes) and "SHORT of its rate" in err and "--strict-realtime" in err
 
 
 def test_up_stops_every_child_on_sigint(procs):

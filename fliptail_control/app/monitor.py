@@ -27,6 +27,8 @@ from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.validation import FliptailError
 from fliptail_sim.wire import QosSpec
 
+#: Gait periods before the end from which the monitor reads the joints (the final 10, and a margin).
+JOINT_WINDOW_PERIODS = 13
 #: The monitor's joint-state reader: best effort, deep enough for the final window at any control rate.
 JOINT_QOS = QosSpec(depth=2000, reliable=False).profile()
 
@@ -173,7 +175,10 @@ class Holds:
         if not math.isnan(self.period) and abs(period / self.period - 1) < 0.01 and target == self.target:
             return False
         self.period, self.target = period, target
-        self.joint_time = self.duration - 11 * self.period
+        # the final 10 periods, and three before them: the whole-cycle mean needs a crossing before the window, and the
+        # simulator's writer may match this best-effort reader a little after the reader sees it (the first states
+        # after the hold then never reach it)
+        self.joint_time = self.duration - JOINT_WINDOW_PERIODS * self.period
         return True
 
     def next_hold(self, mon: Monitor) -> float:

@@ -3,8 +3,15 @@
 Per segment between target changes (the designer's latched ``natural_oscillation`` messages):
 average speed against the target, speed ripple, oscillation frequency, each joint's amplitude
 and phase against the designed natural oscillation, time to settle within 1 %, torque RMS and
-peak, and the loop latency (bag time of each command minus the stamp of the state it answers,
-plus the simulator's own wall-clock latency from its ``~/status``).
+peak, the states no command answered, and the loop latency as the simulator measures it (wall
+clock, from its ``~/status`` in the bag).
+
+The bag's own times do not measure the latency. A recorder on /clock stamps a message with the sim time of the last
+/clock it has read when its callback runs: that time moves in steps of the simulator's ``clock_period`` (20 ms), and
+the recorder drains its subscriptions in turns, so a command can be written tens of callbacks after its state. In
+lockstep, where several ms of sim time pass per ms of wall time, that showed as a command "420 ms behind its state" in
+bag time, which the loop cannot be (each state waits for its command). What the bag does tell exactly is whether every
+state was answered: a command carries its state's stamp.
 """
 
 from __future__ import annotations
@@ -48,8 +55,6 @@ class RunData:
     tv: np.ndarray  # head-velocity stamps
     v: np.ndarray  # m/s
     cmd_stamp: np.ndarray  # stamps of the commands (= the answered state's)
-    cmd_log: np.ndarray  # bag time of the commands
-    state_log: np.ndarray = field(default_factory=lambda: np.zeros(0))  # bag time of the states
     designs: list[tuple[float, dict]] = field(default_factory=list)  # (sim time it took effect, design summary)
     status: list[tuple[float, dict]] = field(default_factory=list)  # (sim time, simulator status)
     names: list[str] = field(default_factory=list)
@@ -109,7 +114,6 @@ def _load_run(bag: Path) -> RunData:
     tv: list[float] = []
     v: list[float] = []
     cs: list[float] = []
-    cl: list[float] = []
     sl: list[float] = []
     designs: list[tuple[float, dict[str, Any]]] = []
     status: list[tuple[float, dict[str, Any]]] = []
@@ -136,7 +140,6 @@ def _load_run(bag: Path) -> RunData:
                 v.append(msg.twist.linear.x)
             elif conn.topic == TORQUE_COMMAND:
                 cs.append(_stamp(msg.header))
-                cl.append(logtime * 1e-9)
             elif conn.topic == DESIGN:
                 designs.append((logtime * 1e-9, wire.decode_values(msg.values)))
             else:
@@ -159,8 +162,7 @@ def _load_run(bag: Path) -> RunData:
     vorder = np.unique(np.asarray(tv), return_index=True)[1]
     return RunData(
         t=np.asarray(t)[order], theta=np.asarray(th)[order], dtheta=np.asarray(dth)[order], tau=np.asarray(tau)[order],
-        tv=np.asarray(tv)[vorder], v=np.asarray(v)[vorder], cmd_stamp=np.asarray(cs), cmd_log=np.asarray(cl),
-        state_log=np.asarray(sl)[order],
+        tv=np.asarray(tv)[vorder], v=np.asarray(v)[vorder], cmd_stamp=np.asarray(cs),
         designs=designs, status=status, names=names,
     )
 
@@ -184,8 +186,8 @@ class SegmentReport:
     settle_time_s: float  # after the segment start, every gait-period mean within 1 % of the final
     torque_rms: list[float]
     torque_peak: list[float]
-    latency_bag_p50_ms: float
-    latency_bag_p99_ms: float
+    states: int  # joint states in the segment
+    unanswered: int  # of them, those no command in the bag carries the stamp of
     latency_wall_p50_ms: float | None
     latency_wall_p99_ms: float | None
     window_s: float
@@ -306,12 +308,9 @@ def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
         if d:
             a, p = profile_errors(fit, np.radians(d["amplitudes_deg"]), np.radians(d["phases_deg"]))
             amp_err, ph_err = a.tolist(), p.tolist()
-        # lag of each command behind the state it answers (same stamp), both in the recorder's bag time
-        cm = (run.cmd_stamp >= t0) & (run.cmd_stamp <= t1)
-        k = np.searchsorted(run.t, run.cmd_stamp[cm])
-        k = np.clip(k, 0, run.t.size - 1)
-        same = np.abs(run.t[k] - run.cmd_stamp[cm]) < 1e-9
-        lat = (run.cmd_log[cm][same] - run.state_log[k[same]]) * 1e3 if run.state_log.size else np.zeros(0)
+        # the states no command answers (a command carries its state's stamp; lockstep re-sends are one stamp)
+        stamps = np.unique(np.round(run.t[(run.t >= t0) & (run.t <= t1)] * 1e9).astype(np.int64))
+        answered = np.isin(stamps, np.round(run.cmd_stamp * 1e9).astype(np.int64))
         st = [s for ts_, s in run.status if t0 <= ts_ <= t1 + 1.0]
         last = st[-1] if st else {}
 
@@ -332,8 +331,7 @@ def analyze(run: RunData, periods: int = 10) -> list[SegmentReport]:
             amplitude_error_pct=amp_err, phase_error_deg=ph_err,
             settle_time_s=settle_time(tv, v, avg, period),
             torque_rms=np.sqrt(np.mean(tau[w] ** 2, axis=0)).tolist(), torque_peak=np.max(np.abs(tau[w]), axis=0).tolist(),
-            latency_bag_p50_ms=float(np.percentile(lat, 50)) if lat.size else math.nan,
-            latency_bag_p99_ms=float(np.percentile(lat, 99)) if lat.size else math.nan,
+            states=int(stamps.size), unanswered=int(stamps.size - np.count_nonzero(answered)),
             latency_wall_p50_ms=wall("latency_p50_ms"), latency_wall_p99_ms=wall("latency_p99_ms"),
             window_s=float(window),
             v_cmd=_number(d, "v_cmd", "v_o"), kappa_eff=_number(d, "kappa_eff"), alpha=_number(d, "alpha"),
@@ -364,10 +362,10 @@ def format_reports(reports: list[SegmentReport]) -> str:
             lines.append("  phase err " + " ".join(f"{x:+8.2f}" for x in r.phase_error_deg))
         lines.append("  τ rms mN·m" + " ".join(f"{1e3 * x:8.3f}" for x in r.torque_rms))
         lines.append("  τ peak    " + " ".join(f"{1e3 * x:8.3f}" for x in r.torque_peak))
-        wall = ("" if r.latency_wall_p50_ms is None
-                else f"; wall clock (simulator) p50 {r.latency_wall_p50_ms:.3f} p99 {r.latency_wall_p99_ms:.3f} ms")
-        lines.append(f"  latency   command behind its state, bag time p50 {r.latency_bag_p50_ms:.3f}"
-                     f" p99 {r.latency_bag_p99_ms:.3f} ms{wall}")
+        wall = ("not in the bag (no simulator status)" if r.latency_wall_p50_ms is None
+                else f"p50 {r.latency_wall_p50_ms:.3f} ms, p99 {r.latency_wall_p99_ms:.3f} ms (the simulator's, wall clock)")
+        answered = ("every state answered" if r.unanswered == 0 else f"{r.unanswered} of the states unanswered")
+        lines.append(f"  commands  {answered} ({r.states} states); latency {wall}")
         if r.energy is not None:
             from fliptail_control.analysis.energy import energy_lines
 
