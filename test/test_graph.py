@@ -322,14 +322,21 @@ def test_realtime_mode_keeps_wall_clock_pace(procs):
     # it keeps pace with the wall clock (a late tick takes the periods it missed) and says how it kept its rate
     assert s["rate_fraction"] >= 0.995 and s["skipped"] <= s["missing"], s
     assert s["missing_share"] == pytest.approx(s["missing"] / s["steps"], abs=1e-6)
-    # a rate no process here can answer (10 kHz): short of it, a WARN in the report, exit 4 under --strict-realtime
-    p = procs.up("--json", "--mode", "realtime", "--control-rate", "10000", "--duration", "2", "--no-offline",
-                 "--strict-realtime")
-    out, err = p.communicate(timeout=120)
-    short = json.loads(out)
-    assert p.returncode == 4 and short["status"] == 4, err[-2000:]
+
+
+def _short_of_its_rate(_d: Path) -> list[str]:
+    return ["--mode", "realtime", "--control-rate", "10000", "--duration", "2", "--no-offline", "--strict-realtime"]
+
+
+@pytest.mark.up_run(_short_of_its_rate, wall=12)
+def test_a_realtime_run_short_of_its_rate_exits_4_under_strict_realtime(up_run):
+    """A rate no process here can answer (10 kHz; in the batch, beside another graph, it is only further from it):
+    short of it, said in the report and on stderr, exit 4 under --strict-realtime."""
+    short = json.loads(up_run.out)
+    assert up_run.returncode == 4 and short["status"] == 4, up_run.err[-2000:]
     notes = short["simulator"]["realtime_shortfalls"]
-    assert any("without a command" in x for x in notes) and "SHORT of its rate" in err and "--strict-realtime" in err
+    assert any("without a command" in x for x in notes), notes
+    assert "SHORT of its rate" in up_run.err and "--strict-realtime" in up_run.err
 
 
 def test_up_stops_every_child_on_sigint(procs):
