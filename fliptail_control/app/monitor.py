@@ -29,8 +29,11 @@ from fliptail_sim.wire import QosSpec
 
 #: Gait periods before the end from which the monitor reads the joints (the final 10, and a margin).
 JOINT_WINDOW_PERIODS = 13
-#: The monitor's joint-state reader: best effort, deep enough for the final window at any control rate.
-JOINT_QOS = QosSpec(depth=2000, reliable=False).profile()
+#: The monitor's joint-state reader: reliable, as the recorder's, and deep enough for the final window at any control
+#: rate. The energy over the final window needs every state of it: a best-effort reader lost some when two graphs
+#: shared the two cores (a CI run's recorded graph test), and the window's energy was then refused. A reliable writer
+#: with KEEP_LAST history does not block on a slow reader; it re-sends what the reader reports missing.
+JOINT_QOS = QosSpec(depth=2000).profile()
 
 
 class Monitor(GraphClient):
@@ -84,8 +87,7 @@ class Monitor(GraphClient):
         return float(p) if isinstance(p, (int, float)) else math.nan
 
     def watch_joints(self) -> None:
-        """Read the joint states from now on, best effort: a reliable writer waits for the acknowledgements of its
-        reliable readers, and this one needs only enough samples for a fit, not every one."""
+        """Read the joint states and head speeds from now on (reliably: the final window's energy needs every state)."""
         if self.joint_sub is None:
             # raw: read from the CDR (fliptail_sim.cdr), a third of the CPU of rclpy's messages, on cores the loop shares
             self.joint_sub = rc.subscription(self.node, JointState, wire.JOINT_STATES, self._on_joints, JOINT_QOS, raw=True)
@@ -117,7 +119,7 @@ class Monitor(GraphClient):
     def energy(self, body: dict[str, Any] | None) -> dict[str, Any] | None:
         """The energy measures over the last 10 periods (:func:`~fliptail_control.analysis.energy.recorded_energy`)
         of the joint states and head speeds received, for ``body`` (the world's parameters). None when they do not
-        support them (a state lost by this best-effort reader, no body, no design)."""
+        support them (a state this reader lost, no body, no design)."""
         from fliptail_control.analysis.energy import recorded_energy
         from fliptail_sim.fliptail import FliptailParameters
 
@@ -176,7 +178,7 @@ class Holds:
             return False
         self.period, self.target = period, target
         # the final 10 periods, and three before them: the whole-cycle mean needs a crossing before the window, and the
-        # simulator's writer may match this best-effort reader a little after the reader sees it (the first states
+        # simulator's writer may match this reader a little after the reader sees it (the first states
         # after the hold then never reach it)
         self.joint_time = self.duration - JOINT_WINDOW_PERIODS * self.period
         return True
