@@ -3,7 +3,8 @@ written to and read from their serialized form (XCDR1, little endian), as ``rclp
 
 Why: on this machine rclpy spends about 60-100 µs of CPU publishing a JointState *object* (the conversion into a C
 message and the typed write) and 35 µs publishing the same message already serialized; a raw subscription takes a
-message in about 40 µs where a typed one takes 100-140 µs (``benchmarks/bench_graph.py --only wire`` measures both).
+message in about 40 µs where a typed one takes 100-140 µs (two-process micro-benchmarks, in the README's "The graph at
+a robot's rates"; ``benchmarks/bench_controller.py`` sets the controller's path beside rclpy's message path).
 The state, velocity and command streams cross the graph once per control period, so the simulator, the controller
 and the monitor publish and read these bytes with ``publish(bytes)`` and ``create_subscription(..., raw=True)``. What
 goes on the wire, and into a bag, is the same CDR either way; the tests compare every writer and reader here with

@@ -91,7 +91,7 @@ class Verdict(str, Enum):
 
 COUNTERS: tuple[str, ...] = ("steps", "commands", "rejected", "foreign", "stale", "late", "missing", "skipped", "saturated",
                              "timeouts", "hold_timeouts")
-#: Realtime: the share of the control rate a run must keep (steps per wall second over the run × the period).
+#: Realtime: the share of the control rate a run must keep (sim time over wall time from t = 0, :meth:`Stepper.rate_fraction`).
 PACE_MIN = 0.995
 #: Realtime: wall seconds of stepping before the pace is judged (the first ticks set the grid).
 PACE_AFTER = 1.0

@@ -204,8 +204,10 @@ def decode_values(values: Iterable[KeyValueLike]) -> dict[str, Any]:
 #: The environment variable that carries a run's command key (hex); ``fliptail up`` draws one per run.
 COMMAND_KEY_ENV = "FLIPTAIL_COMMAND_KEY"
 SIGNATURE_PREFIX = "hmac-sha256:"
-#: Characters of a command's signature (the prefix and 16 bytes in hex).
-SIGNATURE_LENGTH = len(SIGNATURE_PREFIX) + 32
+#: Hex digits of the HMAC a command's signature keeps (16 bytes).
+SIGNATURE_DIGITS = 32
+#: Characters of a command's signature (the prefix and its hex digits).
+SIGNATURE_LENGTH = len(SIGNATURE_PREFIX) + SIGNATURE_DIGITS
 
 
 def command_key(environ: Mapping[str, str]) -> bytes | None:
@@ -231,7 +233,7 @@ def sign_command(key: bytes, stamp_ns: int, effort: Iterable[float]) -> str:
     """
     values = list(effort)
     payload = struct.pack(f"<q{len(values)}d", stamp_ns, *values)
-    return SIGNATURE_PREFIX + hmac.new(key, payload, hashlib.sha256).hexdigest()[:32]
+    return SIGNATURE_PREFIX + hmac.new(key, payload, hashlib.sha256).hexdigest()[:SIGNATURE_DIGITS]
 
 
 def signature_ok(key: bytes, stamp_ns: int, effort: Iterable[float], frame_id: str) -> bool:
@@ -255,7 +257,7 @@ def sign_status(key: bytes, name: str, message: str, pairs: Iterable[tuple[str, 
     h = hmac.new(key, digestmod=hashlib.sha256)
     for part in (name, message, *(f"{k}\x1f{v}" for k, v in pairs)):
         h.update(part.encode("utf-8", "surrogatepass") + b"\x1e")
-    return SIGNATURE_PREFIX + h.hexdigest()[:32]
+    return SIGNATURE_PREFIX + h.hexdigest()[:SIGNATURE_DIGITS]
 
 
 def signed_pairs(key: bytes | None, name: str, message: str, pairs: list[tuple[str, str]]) -> list[tuple[str, str]]:

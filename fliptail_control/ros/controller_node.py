@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -222,7 +223,7 @@ class ControllerNode(Node):
     def _on_state(self, raw: bytes) -> None:
         self._timed(self._take_state, raw)
 
-    def _timed(self, take: Any, raw: bytes) -> None:
+    def _timed(self, take: Callable[[bytes], None], raw: bytes) -> None:
         """Take one half of a state; when it completes the pair and the command goes out, keep the callback's CPU."""
         t0 = time.thread_time_ns()
         answered = self.counts["answered"]

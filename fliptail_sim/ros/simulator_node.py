@@ -207,7 +207,7 @@ class SimulatorNode(Node):
             rc.wall_timer(self, WATCHDOG_PERIOD, guard("lockstep watchdog", self._lockstep_watchdog))
         else:
             self.tick_timer = rc.wall_timer(self, config.period, guard("realtime tick", self._realtime_tick))
-            self.grid0 = 0  # realtime: the timer's time (steady ns) of the tick that published the first state
+            self.grid0 = 0  # realtime: steady ns of step 0 on the timer's grid (one period before step 1 is due)
         rc.wall_timer(self, float(gp("status_period").value), guard("status", self._publish_status))
         self.diagnostics = rc.Diagnostics(self, self._diagnose)
         self.add_on_set_parameters_callback(self._on_set_parameters)
