@@ -51,6 +51,36 @@ def test_the_compass_search_climbs_to_a_known_optimum(nominal):
     assert search.best.speed >= 0.98 * 0.23 and probes <= 40
 
 
+def test_a_bound_amplitude_is_never_probed(nominal):
+    """After a gait broke down at α_b, no probe reaches α_b, whatever the speeds say: on a landscape that rises with α
+    without end, every probe stays under the bound, and the search still climbs in κ_eff."""
+    search = CompassSearch(MODEL, nominal, (0.5, 10.0), (0.1, 3.0))
+    bound = 1.5
+    search.bound_amplitude(bound)
+    alphas = []
+    while (probe := search.next_probe()) is not None:
+        alphas.append(probe.alpha)
+        search.measured(0.1 + 0.1 * probe.alpha + 0.001 * probe.kappa_eff)
+    assert alphas and max(alphas) < bound, alphas
+    assert search.best.design.kappa_eff > nominal.kappa_eff
+
+
+@pytest.mark.parametrize("factors, seed", [
+    ({"mu_n": 0.915, "mu_t": 2.489, "kappa": 0.706, "m_o": 0.919}, 62),
+    ({"mu_n": 1.313, "mu_t": 2.738, "kappa": 1.064, "m_o": 1.138}, 26),
+    ({"mu_n": 0.75, "mu_t": 1.0, "kappa": 1.0, "m_o": 1.0}, 7),
+])
+def test_exact_draggy_worlds_where_the_gait_broke_down_stay_in_the_envelope(nominal, factors, seed):
+    """Worlds of the exact-body robustness map where the loop used to leave the envelope (its speed fell as the
+    amplitude rose, and the gait coiled within a few periods): 60 s with the loop on stay inside it, and the loop
+    ends out of reach or on target."""
+    loop = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
+    simulate(make_plant(world_of(MODEL, factors), "nonlinear"), nominal.law(), random_initial_state(5, seed), 60.0,
+             0.005, 0.005, speed_loop=loop)  # a DivergenceError here fails the test
+    st = loop.state()
+    assert st["on_target"] or st["saturated"] == "high", st
+
+
 @pytest.mark.parametrize("factors", [{"mu_n": 1.5, "mu_t": 3.0, "kappa": 0.7, "m_o": 1.3},
                                      {"mu_n": 1.3, "kappa": 0.7}, {"mu_t": 0.0, "m_o": 0.7}])
 def test_in_a_bilinear_world_the_loop_designs_for_the_world_and_the_shape_is_the_designs(nominal, factors):

@@ -46,6 +46,8 @@ SETTLE, MEASURE, STEADY = 1, 6, 0.005
 #: While holding the fastest gait found, two MEASURE-period means in a row this far (relative) from its speed mean
 #: that the world has changed: the loop tracks again.
 HOLD_CHANGE = 0.08
+#: A bound on the amplitudes (a gait broke down at α_b, the best is at α) lies this fraction of α_b − α below α_b.
+BOUND_MARGIN = 0.5
 #: The four directions (dκ, dα), in the order they are tried from a fresh best: more amplitude, less stiffness, more
 #: stiffness, less amplitude (on a slow exact world the path ends stiff and large, the peak lies softer and larger).
 DIRECTIONS: tuple[tuple[int, int], ...] = ((0, 1), (-1, 0), (1, 0), (0, -1))
@@ -112,6 +114,12 @@ class CompassSearch:
             self._fail()
         self.pending = None
         return None
+
+    def bound_amplitude(self, alpha: float) -> None:
+        """No probe at ``alpha`` or above from now on (a gait broke down there); the α step shrinks to fit below it."""
+        lo, hi = self.alpha_range
+        hi = max(lo, min(hi, alpha - BOUND_MARGIN * (alpha - self.best.design.alpha)))
+        self.alpha_range = (lo, hi)
 
     def _fail(self) -> None:
         self._failed += 1
@@ -197,12 +205,18 @@ class BestFinder:
         return self._next(t)
 
     def abort(self, t: float, speed: float) -> tuple[str, Design | None]:
-        """The gait in force breaks down (its speed fell to ``speed``): a probe is abandoned, a held gait retracked."""
+        """The gait in force breaks down (its speed fell to ``speed``): a probe is abandoned, a held gait retracked.
+        A probe that broke down at a larger amplitude than the best's bounds the amplitudes the search tries from
+        then on (:meth:`CompassSearch.bound_amplitude`): on the exact body a gait breaks down above an amplitude, and
+        a second probe there finds the body already coiling."""
         self.measured = speed
         if self.mode == "hold":
             return "retrack", None
-        if self.search.pending is not None:
+        pending = self.search.pending
+        if pending is not None:
             self.search.measured(speed)
+            if pending.alpha > self.search.best.design.alpha:
+                self.search.bound_amplitude(pending.alpha)
         return self._next(t)
 
     def _next(self, t: float) -> tuple[str, Design | None]:

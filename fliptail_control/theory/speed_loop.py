@@ -18,8 +18,10 @@ The design path (:class:`~fliptail_control.theory.design_path.DesignPath`) turns
 designer's two knobs. When the world's speed peaks along the path short of the target (the measured speed falls
 as v_cmd rises, as on the exact body in slow water), the loop searches the two knobs for the world's fastest gait
 and holds it (:mod:`~fliptail_control.theory.best_search`); while it searches, a watch abandons at once a probe whose
-gait breaks down. Where the speed still rises at the path's fast end (the bilinear worlds), that end is the world's
-best along the path and the loop holds it, as the clamp says.
+gait breaks down. On the amplitude knob a fall of the speed is taken for a gait breaking down (BREAKDOWN_FALL): it is
+measured at once, the search starts below the fastest design, and never tries the amplitude that fell. Where the
+speed still rises at the path's fast end (the bilinear worlds), that end is the world's best along the path and the
+loop holds it, as the clamp says.
 
 The same object runs in the designer node and in the offline closed loop
 (:func:`fliptail_control.offline.closed_loop.simulate`), fed the same samples, so a lockstep run
@@ -70,6 +72,10 @@ PEAK_DROP = 0.03
 #: down (on the exact body a stiff, large gait can coil and leave the envelope within three periods of its redesign),
 #: and the search abandons the probe at once (a held gait is tracked again).
 WATCH, BREAKDOWN = 0.5, 0.7
+#: While tracking, a fall of the measured speed by more than this (relative to the update before) is a breakdown
+#: under way, not the gentle fall past a peak: on the exact body the fastest design measured is then often where the
+#: breakdown began (it grows over several periods), and the search starts from the design measured before it.
+BREAKDOWN_FALL = 0.04
 
 
 class SpeedLoopState(TypedDict):
@@ -132,6 +138,7 @@ class SpeedLoop:
         self.mode = "track"  # "track" (integral action on the path), "search" (the world's best), "hold" (found it)
         self.finder: BestFinder | None = None
         self.best_seen: tuple[Design, float] | None = None  # the fastest design measured while tracking
+        self.before_best: Design | None = None  # the fastest design measured before best_seen (a slower, safer one)
         self.last_measure: tuple[float, float] = (math.nan, math.nan)  # (v_cmd, measured) of the update before
         self._due = math.nan  # the next update proper (next_update may be a watch before it)
 
@@ -243,6 +250,7 @@ class SpeedLoop:
         self.v_cmd = float(design.oscillation.v_o)
         self.saturated = ""  # the path reaches the target (checked above)
         self.last_error, self.gain_now, self.last_measure, self.best_seen = math.nan, self.gain, (math.nan, math.nan), None
+        self.before_best = None
         self.updates += 1
         self._schedule(t, True)
         return design
@@ -258,7 +266,9 @@ class SpeedLoop:
         tc = ripple_crossings(tt, vv, T)
         if tc.size >= 5:  # two gait periods (four ripple cycles) against each other: is the gait periodic yet?
             last, before = period_mean(tt, vv, tc[-3], tc[-1]), period_mean(tt, vv, tc[-5], tc[-3])
-            if abs(last - before) > STEADY_TOLERANCE * abs(last) and self.postponed < MAX_POSTPONE:
+            # a fall below the last measurement on the amplitude knob is a breakdown under way: measure it now
+            falling = self._raised_amplitude() and last < self.last_measure[1] * (1.0 - BREAKDOWN_FALL)
+            if abs(last - before) > STEADY_TOLERANCE * abs(last) and self.postponed < MAX_POSTPONE and not falling:
                 self.postponed += 1  # not yet: measure one more period
                 self._at(t, t + T)
                 return None
@@ -270,13 +280,15 @@ class SpeedLoop:
                          else period_mean(tt, vv, t - T, t))
         self.updates += 1
         if self.best_seen is None or self.measured > self.best_seen[1]:
+            self.before_best = self.best_seen[0] if self.best_seen is not None else None
             self.best_seen = (self.design, self.measured)
         prev, self.last_measure = self.last_measure, (self.v_cmd, self.measured)
         short = self.measured < self.target * (1.0 - ON_TARGET)
-        past_peak = (self.v_cmd > prev[0] * (1.0 + ON_TARGET) and self.measured < prev[1] * (1.0 - PEAK_DROP)
-                     and self.measured < self.target * (1.0 - PEAK_DROP))
+        rise = self.v_cmd / prev[0] - 1.0
+        fell = self.measured < prev[1] * (1.0 - PEAK_DROP)
+        past_peak = rise > ON_TARGET and fell and self.measured < self.target * (1.0 - PEAK_DROP)
         if short and past_peak:  # the world's speed falls where the model's rises: search for the world's best
-            return self._start_search(t)
+            return self._start_search(t, prev[1])
         error = self.target - self.measured
         if abs(error) > LARGE_ERROR * self.target:  # a changed world (or target), not an overshoot: the gain set
             self.gain_now = self.gain
@@ -299,15 +311,25 @@ class SpeedLoop:
         self._schedule(t, moved is not None)
         return moved
 
-    def _start_search(self, t: float) -> Design | None:
+    def _raised_amplitude(self) -> bool:
+        """Whether the design in force has a larger amplitude than the path's base α: where on the exact body a gait
+        breaks down (the joints' swing grows over a few periods, then the body coils), and a fall of the speed is not
+        the slow settling of a redesign on the stiffness knob."""
+        return self.design.alpha > self.path.alpha0 * (1.0 + 1e-9)
+
+    def _start_search(self, t: float, before: float) -> Design | None:
         """The target is beyond the world's speed along the path: search for the world's best from the fastest
         design measured (:class:`~fliptail_control.theory.best_search.BestFinder`)."""
         assert self.best_seen is not None
         start = self.best_seen[0]
+        if self._raised_amplitude() and self.measured < before * (1.0 - BREAKDOWN_FALL) and self.before_best is not None:
+            start = self.before_best  # the gait broke down: the fastest design may be where it began; start below it
         self.mode, self.saturated = "search", "high"
         # amplitudes beyond the model's fastest design (at κ_max) swim slower on the model too, and settle slowest
         alphas = (self.path.alpha_range[0], max(self.path.alpha0, self.path.high.alpha))
         self.finder = BestFinder(self.path.body, start, self.path.kappa_range, alphas, t)
+        if self.design.alpha > start.alpha:  # the design whose speed fell: the amplitudes from it on are not tried
+            self.finder.search.bound_amplitude(self.design.alpha)
         return self._put(start, t)
 
     def _put(self, design: Design, t: float) -> Design | None:
@@ -343,6 +365,7 @@ class SpeedLoop:
         self.mode, self.finder, self.saturated = "track", None, ""
         self.v_cmd = self.path.clamp(float(d.oscillation.v_o))[0]
         self.best_seen = (d, self.measured) if not math.isnan(self.measured) else None
+        self.before_best = None
         self.last_measure = (self.v_cmd, self.measured)
         self.last_error, self.gain_now = math.nan, self.gain
         self._schedule(t, False)
