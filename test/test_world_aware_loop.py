@@ -21,7 +21,6 @@ from fliptail_control.theory.identification import PARAMETERS, WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_control.theory.world_design import IDENTIFY_HORIZON, in_ranges
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.validation import DivergenceError
 from fliptail_sim.worlds import changed_world, make_plant
 
 MODEL = FliptailParameters()
@@ -66,27 +65,8 @@ def test_a_bound_amplitude_is_never_probed(nominal):
     assert search.best.design.kappa_eff > nominal.kappa_eff
 
 
-def test_the_integral_action_raises_the_amplitude_by_at_most_one_step_per_update(nominal):
-    """A world far slower than the target (the head swims a constant 0.1 m/s): the integral action climbs the path's
-    amplitude knob, by no more than MAX_ALPHA_STEP per update, up to the path's fast end."""
-    from fliptail_control.theory.speed_loop import MAX_ALPHA_STEP
-
-    loop = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
-    alphas = [nominal.alpha]
-    for k in range(int(120.0 / 0.005)):
-        design = loop.observe(k * 0.005, 0.1)
-        if design is not None:
-            alphas.append(design.alpha)
-    steps = np.diff(alphas)
-    assert steps.max() <= MAX_ALPHA_STEP + 1e-9, steps
-    assert alphas[-1] >= nominal.alpha + 5 * MAX_ALPHA_STEP, alphas  # the knob was climbed, in many steps
-    assert loop.saturated == "high" or alphas[-1] == pytest.approx(loop.path.high.alpha), alphas
-
-
 @pytest.mark.parametrize("factors, seed", [
-    pytest.param({"mu_n": 0.915, "mu_t": 2.489, "kappa": 0.706, "m_o": 0.919}, 62, marks=pytest.mark.xfail(
-        strict=True, raises=DivergenceError, reason="one of the exact-body worlds the loop still takes out of the "
-        "envelope (issue 18): during the search, at t = 29.3 s")),
+    ({"mu_n": 0.915, "mu_t": 2.489, "kappa": 0.706, "m_o": 0.919}, 62),
     ({"mu_n": 1.313, "mu_t": 2.738, "kappa": 1.064, "m_o": 1.138}, 26),
     ({"mu_n": 0.75, "mu_t": 1.0, "kappa": 1.0, "m_o": 1.0}, 7),
 ])

@@ -18,10 +18,9 @@ The design path (:class:`~fliptail_control.theory.design_path.DesignPath`) turns
 designer's two knobs. When the world's speed peaks along the path short of the target (the measured speed falls
 as v_cmd rises, as on the exact body in slow water), the loop searches the two knobs for the world's fastest gait
 and holds it (:mod:`~fliptail_control.theory.best_search`); while it searches, a watch abandons at once a probe whose
-gait breaks down. On the amplitude knob α rises by at most MAX_ALPHA_STEP per update, a fall of 1 % is the peak
-(AMPLITUDE_PEAK_DROP), and a larger fall is a gait breaking down (BREAKDOWN_FALL): it is measured at once, the search
-starts below the fastest design, and never tries the amplitude that fell. Where the speed still rises at the path's
-fast end (the bilinear worlds), that end is the world's best along the path and the
+gait breaks down. On the amplitude knob a fall of the speed is taken for a gait breaking down (BREAKDOWN_FALL): it is
+measured at once, the search starts below the fastest design, and never tries the amplitude that fell. Where the
+speed still rises at the path's fast end (the bilinear worlds), that end is the world's best along the path and the
 loop holds it, as the clamp says.
 
 The same object runs in the designer node and in the offline closed loop
@@ -56,13 +55,6 @@ STEADY_TOLERANCE = 0.02
 MAX_POSTPONE = 3
 #: The largest move of v_cmd in one update, relative to v_cmd (a rate limit against a transient misread).
 MAX_STEP = 0.1
-#: On the amplitude knob the peak is a smaller fall than PEAK_DROP: in steps of MAX_ALPHA_STEP the speed falls by
-#: 1-3 % a step past the exact body's peak, and the next step may break the gait down.
-AMPLITUDE_PEAK_DROP = 0.01
-#: The largest rise of the amplitude α in one update of the integral action (rad): on the exact body a gait breaks
-#: down above an amplitude, over a few periods (the README's exact-body map); a step past it by several tenths of a
-#: radian leaves the envelope within a second, before any measurement can see the speed fall.
-MAX_ALPHA_STEP = 0.1
 #: Gain adaptation: after an overshoot (the error changed sign) the gain in effect halves, down to gain/16;
 #: while the error keeps its sign it grows back by a quarter per update, up to the gain set.
 GAIN_DOWN, GAIN_UP, GAIN_FLOOR = 0.5, 1.25, 1.0 / 16.0
@@ -293,7 +285,7 @@ class SpeedLoop:
         prev, self.last_measure = self.last_measure, (self.v_cmd, self.measured)
         short = self.measured < self.target * (1.0 - ON_TARGET)
         rise = self.v_cmd / prev[0] - 1.0
-        fell = self.measured < prev[1] * (1.0 - (AMPLITUDE_PEAK_DROP if self._raised_amplitude() else PEAK_DROP))
+        fell = self.measured < prev[1] * (1.0 - PEAK_DROP)
         past_peak = rise > ON_TARGET and fell and self.measured < self.target * (1.0 - PEAK_DROP)
         if short and past_peak:  # the world's speed falls where the model's rises: search for the world's best
             return self._start_search(t, prev[1])
@@ -307,21 +299,7 @@ class SpeedLoop:
         self.last_error = error
         step = self.gain_now * error
         limit = MAX_STEP * self.v_cmd
-        return self._move(self._amplitude_limited(self.v_cmd + min(max(step, -limit), limit)), t)
-
-    def _amplitude_limited(self, v_new: float) -> float:
-        """``v_new``, or less where its design's amplitude would exceed the design in force's by more than
-        MAX_ALPHA_STEP: the design speed of the fast segment at that larger amplitude."""
-        v = self.path.clamp(v_new)[0]
-        if v <= self.v_cmd or v <= self.path.high_knee.speed:
-            return v_new
-        alpha = self.design.alpha + MAX_ALPHA_STEP
-        if self.path.design(v).alpha <= alpha:
-            return v_new
-        try:
-            return max(self.v_cmd, min(v, self.path.high_speed_at(alpha)))
-        except ConfigError:
-            return v_new
+        return self._move(self.v_cmd + min(max(step, -limit), limit), t)
 
     def _move(self, v_new: float, t: float) -> Design | None:
         v_new, self.saturated = self.path.clamp(v_new)
