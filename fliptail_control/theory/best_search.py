@@ -116,7 +116,10 @@ class CompassSearch:
         return None
 
     def bound_amplitude(self, alpha: float) -> None:
-        """No probe at ``alpha`` or above from now on (a gait broke down there); the α step shrinks to fit below it."""
+        """No probe at ``alpha`` or above from now on (a gait broke down there); the α step shrinks to fit below it.
+        An ``alpha`` not above the best's bounds nothing (the best's own amplitude stays in the range)."""
+        if alpha <= self.best.design.alpha:
+            return
         lo, hi = self.alpha_range
         hi = max(lo, min(hi, alpha - BOUND_MARGIN * (alpha - self.best.design.alpha)))
         self.alpha_range = (lo, hi)
@@ -215,8 +218,7 @@ class BestFinder:
         pending = self.search.pending
         if pending is not None:
             self.search.measured(speed)
-            if pending.alpha > self.search.best.design.alpha:
-                self.search.bound_amplitude(pending.alpha)
+            self.search.bound_amplitude(pending.alpha)
         return self._next(t)
 
     def _next(self, t: float) -> tuple[str, Design | None]:

@@ -266,8 +266,7 @@ class SpeedLoop:
         tc = ripple_crossings(tt, vv, T)
         if tc.size >= 5:  # two gait periods (four ripple cycles) against each other: is the gait periodic yet?
             last, before = period_mean(tt, vv, tc[-3], tc[-1]), period_mean(tt, vv, tc[-5], tc[-3])
-            # a fall below the last measurement on the amplitude knob is a breakdown under way: measure it now
-            falling = self._raised_amplitude() and last < self.last_measure[1] * (1.0 - BREAKDOWN_FALL)
+            falling = self._breaking_down(last, self.last_measure[1])  # not a transient: measure it now
             if abs(last - before) > STEADY_TOLERANCE * abs(last) and self.postponed < MAX_POSTPONE and not falling:
                 self.postponed += 1  # not yet: measure one more period
                 self._at(t, t + T)
@@ -311,25 +310,25 @@ class SpeedLoop:
         self._schedule(t, moved is not None)
         return moved
 
-    def _raised_amplitude(self) -> bool:
-        """Whether the design in force has a larger amplitude than the path's base α: where on the exact body a gait
-        breaks down (the joints' swing grows over a few periods, then the body coils), and a fall of the speed is not
-        the slow settling of a redesign on the stiffness knob."""
-        return self.design.alpha > self.path.alpha0 * (1.0 + 1e-9)
+    def _breaking_down(self, speed: float, before: float) -> bool:
+        """Whether ``speed`` is a gait breaking down: more than BREAKDOWN_FALL under ``before`` (the last measurement),
+        with the design in force above the path's base amplitude. That is where on the exact body a gait breaks down
+        (the joints' swing grows over a few periods, then the body coils); on the stiffness knob a fall of the speed
+        is the slow settling of a redesign."""
+        return self.design.alpha > self.path.alpha0 * (1.0 + 1e-9) and speed < before * (1.0 - BREAKDOWN_FALL)
 
     def _start_search(self, t: float, before: float) -> Design | None:
         """The target is beyond the world's speed along the path: search for the world's best from the fastest
         design measured (:class:`~fliptail_control.theory.best_search.BestFinder`)."""
         assert self.best_seen is not None
         start = self.best_seen[0]
-        if self._raised_amplitude() and self.measured < before * (1.0 - BREAKDOWN_FALL) and self.before_best is not None:
+        if self._breaking_down(self.measured, before) and self.before_best is not None:
             start = self.before_best  # the gait broke down: the fastest design may be where it began; start below it
         self.mode, self.saturated = "search", "high"
         # amplitudes beyond the model's fastest design (at κ_max) swim slower on the model too, and settle slowest
         alphas = (self.path.alpha_range[0], max(self.path.alpha0, self.path.high.alpha))
         self.finder = BestFinder(self.path.body, start, self.path.kappa_range, alphas, t)
-        if self.design.alpha > start.alpha:  # the design whose speed fell: the amplitudes from it on are not tried
-            self.finder.search.bound_amplitude(self.design.alpha)
+        self.finder.search.bound_amplitude(self.design.alpha)  # the design whose speed fell: not tried again
         return self._put(start, t)
 
     def _put(self, design: Design, t: float) -> Design | None:
