@@ -5,20 +5,6 @@ import pytest
 
 from fliptail_sim import FliptailParameters
 
-#: The xdist group of every ``up_run`` test: one worker runs the whole batch (graph_batch.py), the other worker the
-#: graph tests that start their own graph meanwhile (``-n 2 --dist loadgroup``, the README's test command).
-UP_RUNS_GROUP = "up-runs"
-
-
-def pytest_collection_modifyitems(config, items):
-    """The batch's tests go to one worker; a ``wallclock`` test must be a ``graph`` test (the unit phase runs ``not
-    graph``, the machine is shared there)."""
-    for item in items:
-        if item.get_closest_marker("up_run") is not None:
-            item.add_marker(pytest.mark.xdist_group(UP_RUNS_GROUP))
-        if item.get_closest_marker("wallclock") is not None and item.get_closest_marker("graph") is None:
-            raise pytest.UsageError(f"{item.nodeid} is marked wallclock but not graph")
-
 
 @pytest.fixture
 def procs():

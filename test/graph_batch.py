@@ -4,14 +4,12 @@ two at a time before those checks.
 A lockstep run's numbers do not depend on the wall clock (the simulator waits for every answer), so two graphs on
 two private ROS domains can share the machine's two cores without changing what is checked: each one alone uses
 about 1.1 cores, mostly one process waiting for the other. Tests that time something against the wall clock (the
-watchdog, realtime pace, a signal at a moment) do not belong here: they are marked ``wallclock`` and run last, one at a
-time (the README's test command). Under ``-n 2 --dist loadgroup`` every ``up_run`` test is in one xdist group
-(conftest.py), so one worker runs the batch while the other runs the graph tests that start their own graph.
+watchdog, realtime pace, a kill mid-run) do not belong here and start their own graph.
 
 A test names its run with ``@pytest.mark.up_run(args, wall=...)``: ``args(directory)`` gives ``fliptail up``'s
 arguments (the directory is the run's own, for its bag and files), ``wall`` the seconds it took alone (so the
 longest go first). The ``up_run`` fixture hands the test its :class:`UpResult`; the session's first such test
-starts every run the session selected (conftest.py).
+starts every run the session selected (conftest.py), so that no run competes with a test timing the wall clock.
 """
 
 from __future__ import annotations

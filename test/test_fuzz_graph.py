@@ -323,7 +323,6 @@ def graph():
     p.close()
 
 
-@pytest.mark.wallclock
 def test_a_hostile_client_changes_nothing_it_should_not(graph, capsys):
     procs, client = graph
     rng = random.Random(SEED)

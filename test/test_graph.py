@@ -244,7 +244,6 @@ def _offered(domain: int, topic: str) -> list[tuple[str, str]]:
         client.close()
 
 
-@pytest.mark.wallclock
 def test_malformed_command_rejected_and_controller_restart(procs):
     procs.node("designer", "fliptail_control.ros.designer_node")
     procs.node("controller", "fliptail_control.ros.controller_node")
@@ -307,7 +306,6 @@ def test_fig8_scenario_speeds(up_run):
         assert not math.isnan(seg["average_speed_last_10_periods"])
 
 
-@pytest.mark.wallclock
 def test_realtime_mode_keeps_wall_clock_pace(procs):
     t0 = time.monotonic()
     rep = _up(procs, "--mode", "realtime", "--duration", "12", "--no-offline")

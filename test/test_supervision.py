@@ -38,7 +38,6 @@ def _pid(procs: Procs, module: str) -> int:
     raise AssertionError(f"no single {module} process")
 
 
-@pytest.mark.wallclock
 def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     """--respawn controller,designer: kill each; zero torque within the command timeout, the design in force survives
     both restarts, and the body swims its design again within 10 periods of the controller's restart."""
@@ -110,7 +109,6 @@ def test_a_diverging_run_and_an_early_end_exit_nonzero(procs, tmp_path):
     assert up.returncode == 1 and "before the requested 1000 s" in err, err[-2000:]
 
 
-@pytest.mark.wallclock
 def test_ctrl_c_at_any_moment_is_clean(procs):
     """SIGINT to fliptail up at random moments (starting, running, in a scenario step): exit 130, no traceback anywhere."""
     rng = random.Random(7)
