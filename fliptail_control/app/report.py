@@ -52,6 +52,7 @@ class UpReport(TypedDict, total=False):
     joint_errors: JointErrors | None
     offline_closed_loop_speed: float
     offline_whole_cycles: float
+    offline_failure: str  # the offline closed loop left the envelope (where the graph's run may not have): why
     segments: list[Segment]
     domain_id: int
     model: dict[str, Any] | None  # the body the designer and the controller assume
@@ -163,6 +164,9 @@ def report_lines(rep: UpReport, control_period: float) -> list[str]:
         lines.append(f"  offline closed loop, same control period {control_period * 1e3:g} ms and seed: {ref_cycles:.4f} m/s"
                      f" (difference {100 * (cycles / ref_cycles - 1):+.3f} %; over the design window {ref:.4f}, "
                      f"{100 * (avg / ref - 1):+.3f} %)")
+    if "offline_failure" in rep:
+        lines.append(f"  offline closed loop, same control period {control_period * 1e3:g} ms and seed: failed "
+                     f"({rep['offline_failure']}): no reference for this run")
     for seg in rep.get("segments", []):
         lines.append(f"  segment {seg['start']:7.2f}..{seg['end']:7.2f} s: κ_eff {seg['kappa_eff']:.3g}, target "
                      f"{seg['target_speed']:.4f} m/s, average over its last 10 periods {seg['average_speed_last_10_periods']:.4f} m/s"

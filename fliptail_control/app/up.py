@@ -45,7 +45,7 @@ from fliptail_control.app.up_plan import (
 )
 from fliptail_control.policy.requests import combine_requests
 from fliptail_sim import wire
-from fliptail_sim.validation import ConfigError
+from fliptail_sim.validation import ConfigError, DivergenceError
 
 if TYPE_CHECKING:
     from rclpy.context import Context
@@ -373,8 +373,11 @@ def final_report(mon: Monitor, plan: Plan, applied: list[tuple[float, ScenarioSt
     sim, settings = plan.sim, plan.settings
     if not plan.scenario.steps and plan.options.offline:
         world: dict[str, Any] = {k: sim[k] for k in ("m_o", "l_o", "mu_n", "mu_t", "kappa", "n") if k in sim}
-        report["offline_closed_loop_speed"], report["offline_whole_cycles"] = offline_reference(
-            settings, sim, plan.duration, world, plan.options.speed_loop, plan.options.identify, plan.controller)
+        try:
+            report["offline_closed_loop_speed"], report["offline_whole_cycles"] = offline_reference(
+                settings, sim, plan.duration, world, plan.options.speed_loop, plan.options.identify, plan.controller)
+        except DivergenceError as exc:  # the graph's run stands: the reference to compare it with has none to give
+            report["offline_failure"] = str(exc)
     if applied:
         report["segments"] = segments_of(settings, applied, [*seg_averages, avg], mon.t)
     return report
