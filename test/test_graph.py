@@ -416,7 +416,7 @@ def test_nonlinear_body_in_the_graph(up_run):
 def test_mujoco_world_in_the_graph(procs):
     """``up --world model=mujoco,fluid=ellipsoid,head=planar --speed-loop``: the simulator node steps MuJoCo's body
     in MuJoCo's own water with a head free in the plane; the lockstep run is the offline loop's, the symmetric gait
-    keeps the head on its line, and the speed loop says how fast this world swims.
+    keeps the head on its line, and the speed loop climbs the amplitude knob, saying how far short of the target it is.
 
     The streams' whole-cycle mean is up's best-effort monitor's: a sample it loses moves the mean by ~1e-8 (seen on
     this world, whose simulator spends ~0.7 ms a step; two runs without the speed loop gave 3e-8 and 1e-8 while
@@ -435,5 +435,8 @@ def test_mujoco_world_in_the_graph(procs):
     x, y, yaw = s["head_pose"]
     assert x > 1.0 and abs(y) < 1e-4 and abs(yaw) < 1e-4 and s["chain_asymmetry"] < 1e-4
     loop = rep["speed_loop"]
-    # MuJoCo's water drags ~15 × harder along a link than the paper's: 0.3 m/s is out of reach, and said so
-    assert not loop["on_target"] and loop["reachable_speed"] < 0.3 and "out of reach" in loop["message"]
+    # MuJoCo's water drags ~15 × harder along a link than the paper's: far short of 0.3 m/s, the loop climbs the
+    # amplitude knob (at most MAX_ALPHA_STEP an update: in 20 s not yet to its path's end, where test_mujoco.py's
+    # 40 s offline run says "out of reach") and says how far short it is
+    assert not loop["on_target"] and loop["measured_speed"] < 0.2 and loop["knob"] == "amplitude"
+    assert loop["alpha"] > 1.6 and "converging" in loop["message"], loop  # from the design's α 1.17 rad

@@ -227,3 +227,25 @@ def test_robustness_and_reach_on_mujoco_rft_are_the_exact_bodys():
     assert any(c.diverged_at_s is not None for c in maps["mujoco"].cells)  # the one-by-one path reports it too
     with pytest.raises(ConfigError, match="need --model mujoco"):
         MapSettings(model="nonlinear", mujoco={"fluid": "ellipsoid"})
+
+
+def test_the_speed_loop_in_mujocos_water_says_how_fast_it_swims():
+    """Law (12) with the speed loop in MuJoCo's ellipsoid water (slide head, 40 s, 200 Hz): the water drags far harder
+    along a link than the paper's μ_t, so 0.3 m/s is out of reach. The loop climbs the amplitude knob, by at most
+    MAX_ALPHA_STEP an update, to its path's fast end, and says so; the speed it reports is what the body swims there
+    (the last 10 periods' mean of the run, to 2 %). The graph test runs the planar head's first 20 s of the climb."""
+    from fliptail_control.analysis.steady_state import whole_cycle_mean
+    from fliptail_control.theory.speed_loop import MAX_ALPHA_STEP, SpeedLoop
+
+    p = FliptailParameters()
+    d = design_amplitude(p, 0.3)
+    loop = SpeedLoop.from_design(d, 0.3, alpha_max=3.0)
+    tr = simulate(make_plant(p, "mujoco", {"fluid": "ellipsoid"}), d.law(), random_initial_state(p.n, 0), 40.0,
+                  0.005, 0.005, speed_loop=loop)
+    st = loop.state()
+    assert st["saturated"] == "high" and not st["on_target"] and "out of reach" in st["message"], st
+    assert loop.design.alpha == pytest.approx(loop.path.high.alpha)
+    alphas = np.array([d.alpha] + [e.alpha for e in tr.loop])
+    assert alphas.size > 10 and np.diff(alphas).max() <= MAX_ALPHA_STEP + 1e-9, alphas
+    swum = whole_cycle_mean(tr.t, tr.v, loop.period, 10)
+    assert st["reachable_speed"] == pytest.approx(swum, rel=0.02) and swum < 0.2

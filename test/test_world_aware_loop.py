@@ -65,10 +65,74 @@ def test_a_bound_amplitude_is_never_probed(nominal):
     assert search.best.design.kappa_eff > nominal.kappa_eff
 
 
+def test_the_integral_action_raises_the_amplitude_by_at_most_one_step_per_update(nominal):
+    """A world far slower than the target (the head swims a constant 0.1 m/s): the integral action climbs the path's
+    amplitude knob, by no more than MAX_ALPHA_STEP per update, up to the path's fast end."""
+    from fliptail_control.theory.speed_loop import MAX_ALPHA_STEP
+
+    loop = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
+    alphas = [nominal.alpha]
+    for k in range(int(120.0 / 0.005)):
+        design = loop.observe(k * 0.005, 0.1)
+        if design is not None:
+            alphas.append(design.alpha)
+    steps = np.diff(alphas)
+    assert steps.max() <= MAX_ALPHA_STEP + 1e-9, steps
+    assert alphas[-1] >= nominal.alpha + 5 * MAX_ALPHA_STEP, alphas  # the knob was climbed, in many steps
+    assert loop.saturated == "high" or alphas[-1] == pytest.approx(loop.path.high.alpha), alphas
+
+
+def test_a_fall_on_the_amplitude_knob_retreats_to_the_fastest_design_at_the_base_amplitude(nominal):
+    """A world short of the target whose gait breaks down above an amplitude. At the path's base amplitude α_0 (the
+    stiffness knob) the head swims 0.2 − 0.0005 (κ_eff − 8)² m/s, so the fastest design measured there is not the base
+    design at κ_max; above α_0 it swims 0.2 + 0.05 (α − α_0) until the loop commands α above α_0 + 0.25 rad, then
+    its speed falls by 10 % a period. At the next update the loop searches from the fastest design it measured at α_0
+    (not from the fastest measured, where the breakdown began, nor from κ_max), and never tries the amplitude that
+    fell."""
+    loop = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
+    a0, dt = loop.path.alpha0, 0.005
+
+    def at_base(d):
+        return d.alpha <= a0 * (1 + 1e-9)
+
+    def speed(d, t, broke_at):
+        if at_base(d):
+            return 0.2 - 0.0005 * (d.kappa_eff - 8.0) ** 2
+        if broke_at is None:
+            return 0.2 + 0.05 * (d.alpha - a0)
+        return 0.2 * max(0.1, 1.0 - 0.1 * (t - broke_at) / loop.period)
+
+    base_designs = [nominal]
+    broke_at, fallen, after = None, None, None
+    for k in range(int(60.0 / dt)):
+        t = k * dt
+        design = loop.observe(t, speed(loop.design, t, broke_at))
+        if design is None:
+            continue
+        if broke_at is not None:
+            after = design
+            break
+        if at_base(design):
+            base_designs.append(design)
+        elif design.alpha > a0 + 0.25:
+            broke_at, fallen = t, design.alpha
+    assert fallen is not None and after is not None and loop.mode == "search"
+    fastest = max(base_designs, key=lambda d: speed(d, 0.0, None))
+    assert len(base_designs) >= 2 and fastest.kappa_eff < loop.path.high_knee.kappa_eff - 0.5  # the case at hand
+    assert after is fastest
+    assert loop.finder is not None and loop.finder.search.alpha_range[1] < fallen
+
+
 @pytest.mark.parametrize("factors, seed", [
     ({"mu_n": 0.915, "mu_t": 2.489, "kappa": 0.706, "m_o": 0.919}, 62),
     ({"mu_n": 1.313, "mu_t": 2.738, "kappa": 1.064, "m_o": 1.138}, 26),
     ({"mu_n": 0.75, "mu_t": 1.0, "kappa": 1.0, "m_o": 1.0}, 7),
+    ({"mu_n": 1.358, "mu_t": 1.371, "kappa": 0.776, "m_o": 1.211}, 348),  # left it at 12.5 s before (α 1.37 -> 1.78 in one update)
+    ({"mu_n": 1.415, "mu_t": 2.255, "kappa": 0.864, "m_o": 1.263}, 238),  # left it at 13.2 s before
+    # leaves it (29.3 s) when a rise of v_cmd under ON_TARGET on the amplitude knob cannot be a step past the peak
+    ({"mu_n": 1.398, "mu_t": 2.882, "kappa": 1.062, "m_o": 1.009}, 208),
+    # leaves it (16.8 s) when the breakdown is judged on the last whole ripple cycle, not the period up to now
+    ({"mu_n": 1.397, "mu_t": 1.75, "kappa": 0.724, "m_o": 1.127}, 156),
 ])
 def test_exact_draggy_worlds_where_the_gait_broke_down_stay_in_the_envelope(nominal, factors, seed):
     """Worlds of the exact-body robustness map where the loop used to leave the envelope (its speed fell as the

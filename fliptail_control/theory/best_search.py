@@ -48,6 +48,8 @@ SETTLE, MEASURE, STEADY = 1, 6, 0.005
 HOLD_CHANGE = 0.08
 #: A bound on the amplitudes (a gait broke down at α_b, the best is at α) lies this fraction of α_b − α below α_b.
 BOUND_MARGIN = 0.5
+#: ... and at least this far below it (rad): a breakdown shows a few hundredths of a radian above where it begins.
+BOUND_MIN = 0.1
 #: The four directions (dκ, dα), in the order they are tried from a fresh best: more amplitude, less stiffness, more
 #: stiffness, less amplitude (on a slow exact world the path ends stiff and large, the peak lies softer and larger).
 DIRECTIONS: tuple[tuple[int, int], ...] = ((0, 1), (-1, 0), (1, 0), (0, -1))
@@ -121,7 +123,7 @@ class CompassSearch:
         if alpha <= self.best.design.alpha:
             return
         lo, hi = self.alpha_range
-        hi = max(lo, min(hi, alpha - BOUND_MARGIN * (alpha - self.best.design.alpha)))
+        hi = max(lo, min(hi, alpha - max(BOUND_MARGIN * (alpha - self.best.design.alpha), BOUND_MIN)))
         self.alpha_range = (lo, hi)
 
     def _fail(self) -> None:

@@ -138,6 +138,11 @@ class DesignPath:
                               f"{exc}") from exc
         return PathPoint(kappa_eff, alpha, v)
 
+    def high_speed_at(self, alpha: float) -> float:
+        """The design speed of the fast segment's point at amplitude ``alpha`` (κ_eff at the high knee's): its
+        consistent speed. Raises ConfigError where there is none."""
+        return self._point(self.high_knee.kappa_eff, float(alpha)).speed
+
     @property
     def bounds(self) -> tuple[float, float]:
         """The slowest and the fastest design speed on the path (m/s)."""

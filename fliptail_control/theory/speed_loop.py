@@ -18,10 +18,11 @@ The design path (:class:`~fliptail_control.theory.design_path.DesignPath`) turns
 designer's two knobs. When the world's speed peaks along the path short of the target (the measured speed falls
 as v_cmd rises, as on the exact body in slow water), the loop searches the two knobs for the world's fastest gait
 and holds it (:mod:`~fliptail_control.theory.best_search`); while it searches, a watch abandons at once a probe whose
-gait breaks down. On the amplitude knob a fall of the speed is taken for a gait breaking down (BREAKDOWN_FALL): it is
-measured at once, the search starts below the fastest design, and never tries the amplitude that fell. Where the
-speed still rises at the path's fast end (the bilinear worlds), that end is the world's best along the path and the
-loop holds it, as the clamp says.
+gait breaks down. On the amplitude knob α rises by at most MAX_ALPHA_STEP per update, a fall of 1 % is the peak
+(AMPLITUDE_PEAK_DROP), and a larger fall is a gait breaking down (BREAKDOWN_FALL): it is measured at once, the search
+starts from the fastest design measured at the path's base amplitude α_0, and never tries the amplitude that fell.
+Where the speed still rises at the path's fast end (the bilinear worlds), that end is the world's best along the path and
+the loop holds it, as the clamp says.
 
 The same object runs in the designer node and in the offline closed loop
 (:func:`fliptail_control.offline.closed_loop.simulate`), fed the same samples, so a lockstep run
@@ -55,6 +56,13 @@ STEADY_TOLERANCE = 0.02
 MAX_POSTPONE = 3
 #: The largest move of v_cmd in one update, relative to v_cmd (a rate limit against a transient misread).
 MAX_STEP = 0.1
+#: On the amplitude knob the peak is a smaller fall than PEAK_DROP: in steps of MAX_ALPHA_STEP the speed falls by
+#: 1-3 % a step past the exact body's peak, and the next step may break the gait down.
+AMPLITUDE_PEAK_DROP = 0.01
+#: The largest rise of the amplitude α in one update of the integral action (rad): on the exact body a gait breaks
+#: down above an amplitude, over a few periods (the README's exact-body map); a step past it by several tenths of a
+#: radian leaves the envelope within a second, before any measurement can see the speed fall.
+MAX_ALPHA_STEP = 0.1
 #: Gain adaptation: after an overshoot (the error changed sign) the gain in effect halves, down to gain/16;
 #: while the error keeps its sign it grows back by a quarter per update, up to the gain set.
 GAIN_DOWN, GAIN_UP, GAIN_FLOOR = 0.5, 1.25, 1.0 / 16.0
@@ -64,17 +72,17 @@ LARGE_ERROR = 0.05
 #: Relative error under which the loop reports itself on target.
 ON_TARGET = 0.01
 #: The world's speed has peaked along the path when a rise of v_cmd brings a fall of the measured speed by more
-#: than this (relative), v_cmd having risen by more than ON_TARGET and the speed being short of the target by more
-#: than this too; then the loop searches (:mod:`~fliptail_control.theory.best_search`).
+#: than this (relative), v_cmd having risen by more than ON_TARGET (on the amplitude knob: at all) and the speed being
+#: short of the target by more than this too; then the loop searches (:mod:`~fliptail_control.theory.best_search`).
 PEAK_DROP = 0.03
 #: The watch: while searching or holding, every WATCH periods between updates the loop looks at the mean speed of the
 #: last WATCH periods; under BREAKDOWN times the best speed measured (the held one, when holding) the gait is breaking
 #: down (on the exact body a stiff, large gait can coil and leave the envelope within three periods of its redesign),
 #: and the search abandons the probe at once (a held gait is tracked again).
 WATCH, BREAKDOWN = 0.5, 0.7
-#: While tracking, a fall of the measured speed by more than this (relative to the update before) is a breakdown
-#: under way, not the gentle fall past a peak: on the exact body the fastest design measured is then often where the
-#: breakdown began (it grows over several periods), and the search starts from the design measured before it.
+#: While tracking on the amplitude knob, a fall of the speed over the last period by more than this (relative to the
+#: update before) is a breakdown under way, not a transient: it is measured at once, not postponed (on the exact body
+#: it grows over several periods, and a retreat within about 4 s brings the gait back).
 BREAKDOWN_FALL = 0.04
 
 
@@ -138,7 +146,7 @@ class SpeedLoop:
         self.mode = "track"  # "track" (integral action on the path), "search" (the world's best), "hold" (found it)
         self.finder: BestFinder | None = None
         self.best_seen: tuple[Design, float] | None = None  # the fastest design measured while tracking
-        self.before_best: Design | None = None  # the fastest design measured before best_seen (a slower, safer one)
+        self.best_at_base: tuple[Design, float] | None = None  # the fastest measured at the path's base amplitude α_0
         self.last_measure: tuple[float, float] = (math.nan, math.nan)  # (v_cmd, measured) of the update before
         self._due = math.nan  # the next update proper (next_update may be a watch before it)
 
@@ -250,7 +258,7 @@ class SpeedLoop:
         self.v_cmd = float(design.oscillation.v_o)
         self.saturated = ""  # the path reaches the target (checked above)
         self.last_error, self.gain_now, self.last_measure, self.best_seen = math.nan, self.gain, (math.nan, math.nan), None
-        self.before_best = None
+        self.best_at_base = None
         self.updates += 1
         self._schedule(t, True)
         return design
@@ -266,7 +274,10 @@ class SpeedLoop:
         tc = ripple_crossings(tt, vv, T)
         if tc.size >= 5:  # two gait periods (four ripple cycles) against each other: is the gait periodic yet?
             last, before = period_mean(tt, vv, tc[-3], tc[-1]), period_mean(tt, vv, tc[-5], tc[-3])
-            falling = self._breaking_down(last, self.last_measure[1])  # not a transient: measure it now
+            # a breakdown is judged on the period up to now (a whole period's mean holds no ripple): the last whole
+            # ripple cycle can end most of a period ago, and a fall seen a period late is a retreat too late
+            now = period_mean(tt, vv, t - T, t) if tt[0] <= t - T + 1e-9 else last
+            falling = self._breaking_down(now, self.last_measure[1])  # not a transient: measure it now
             if abs(last - before) > STEADY_TOLERANCE * abs(last) and self.postponed < MAX_POSTPONE and not falling:
                 self.postponed += 1  # not yet: measure one more period
                 self._at(t, t + T)
@@ -278,16 +289,20 @@ class SpeedLoop:
         self.measured = (period_mean(tt, vv, float(since[0]), float(since[-1])) if since.size >= 2
                          else period_mean(tt, vv, t - T, t))
         self.updates += 1
+        raised = self._raised_amplitude()
         if self.best_seen is None or self.measured > self.best_seen[1]:
-            self.before_best = self.best_seen[0] if self.best_seen is not None else None
             self.best_seen = (self.design, self.measured)
+        if not raised and (self.best_at_base is None or self.measured > self.best_at_base[1]):
+            self.best_at_base = (self.design, self.measured)
         prev, self.last_measure = self.last_measure, (self.v_cmd, self.measured)
         short = self.measured < self.target * (1.0 - ON_TARGET)
         rise = self.v_cmd / prev[0] - 1.0
-        fell = self.measured < prev[1] * (1.0 - PEAK_DROP)
-        past_peak = rise > ON_TARGET and fell and self.measured < self.target * (1.0 - PEAK_DROP)
+        fell = self.measured < prev[1] * (1.0 - (AMPLITUDE_PEAK_DROP if raised else PEAK_DROP))
+        # on the amplitude knob any rise of v_cmd counts (a gain halved by overshoots moves α by a few hundredths of a
+        # radian, and a rise under ON_TARGET that brought a fall is still a step past the peak)
+        past_peak = (rise > 0.0 if raised else rise > ON_TARGET) and fell and self.measured < self.target * (1.0 - PEAK_DROP)
         if short and past_peak:  # the world's speed falls where the model's rises: search for the world's best
-            return self._start_search(t, prev[1])
+            return self._start_search(t)
         error = self.target - self.measured
         if abs(error) > LARGE_ERROR * self.target:  # a changed world (or target), not an overshoot: the gain set
             self.gain_now = self.gain
@@ -298,7 +313,21 @@ class SpeedLoop:
         self.last_error = error
         step = self.gain_now * error
         limit = MAX_STEP * self.v_cmd
-        return self._move(self.v_cmd + min(max(step, -limit), limit), t)
+        return self._move(self._amplitude_limited(self.v_cmd + min(max(step, -limit), limit)), t)
+
+    def _amplitude_limited(self, v_new: float) -> float:
+        """``v_new``, or less where its design's amplitude would exceed the design in force's by more than
+        MAX_ALPHA_STEP: the design speed of the fast segment at that larger amplitude."""
+        v = self.path.clamp(v_new)[0]
+        if v <= self.v_cmd or v <= self.path.high_knee.speed:
+            return v_new
+        alpha = self.design.alpha + MAX_ALPHA_STEP
+        if self.path.design(v).alpha <= alpha:
+            return v_new
+        try:
+            return max(self.v_cmd, min(v, self.path.high_speed_at(alpha)))
+        except ConfigError:
+            return v_new
 
     def _move(self, v_new: float, t: float) -> Design | None:
         v_new, self.saturated = self.path.clamp(v_new)
@@ -315,15 +344,23 @@ class SpeedLoop:
         with the design in force above the path's base amplitude. That is where on the exact body a gait breaks down
         (the joints' swing grows over a few periods, then the body coils); on the stiffness knob a fall of the speed
         is the slow settling of a redesign."""
-        return self.design.alpha > self.path.alpha0 * (1.0 + 1e-9) and speed < before * (1.0 - BREAKDOWN_FALL)
+        return self._raised_amplitude() and speed < before * (1.0 - BREAKDOWN_FALL)
 
-    def _start_search(self, t: float, before: float) -> Design | None:
+    def _raised_amplitude(self) -> bool:
+        """Whether the design in force is on the amplitude knob: its α above the path's base α0."""
+        return self.design.alpha > self.path.alpha0 * (1.0 + 1e-9)
+
+    def _start_search(self, t: float) -> Design | None:
         """The target is beyond the world's speed along the path: search for the world's best from the fastest
-        design measured (:class:`~fliptail_control.theory.best_search.BestFinder`)."""
+        design measured (:class:`~fliptail_control.theory.best_search.BestFinder`), or, on the amplitude knob, from
+        the fastest design measured at the path's base amplitude α_0 (on the stiffness knob; the base design at κ_max
+        when none was). There the speed that fell may be a gait breaking down, and the fastest design measured is often
+        where it began, the one measured before it too (it grows over several periods: a retreat of one step is still
+        inside it)."""
         assert self.best_seen is not None
         start = self.best_seen[0]
-        if self._breaking_down(self.measured, before) and self.before_best is not None:
-            start = self.before_best  # the gait broke down: the fastest design may be where it began; start below it
+        if self._raised_amplitude():
+            start = self.best_at_base[0] if self.best_at_base is not None else self.path.design(self.path.high_knee.speed)
         self.mode, self.saturated = "search", "high"
         # amplitudes beyond the model's fastest design (at κ_max) swim slower on the model too, and settle slowest
         alphas = (self.path.alpha_range[0], max(self.path.alpha0, self.path.high.alpha))
@@ -363,8 +400,7 @@ class SpeedLoop:
         self.path = design_path(p.body, d.alpha, d.eta, d.method, p.kappa_range, alphas)
         self.mode, self.finder, self.saturated = "track", None, ""
         self.v_cmd = self.path.clamp(float(d.oscillation.v_o))[0]
-        self.best_seen = (d, self.measured) if not math.isnan(self.measured) else None
-        self.before_best = None
+        self.best_seen = self.best_at_base = (d, self.measured) if not math.isnan(self.measured) else None  # d's α: α_0
         self.last_measure = (self.v_cmd, self.measured)
         self.last_error, self.gain_now = math.nan, self.gain
         self._schedule(t, False)
