@@ -159,14 +159,13 @@ def report_lines(rep: UpReport, control_period: float) -> list[str]:
         from fliptail_control.analysis.energy import energy_lines
 
         lines.extend("  " + line for line in energy_lines(energy))
+    offline = f"  offline closed loop, same control period {control_period * 1e3:g} ms and seed:"
     if "offline_closed_loop_speed" in rep:
         ref, ref_cycles = rep["offline_closed_loop_speed"], rep.get("offline_whole_cycles", float("nan"))
-        lines.append(f"  offline closed loop, same control period {control_period * 1e3:g} ms and seed: {ref_cycles:.4f} m/s"
-                     f" (difference {100 * (cycles / ref_cycles - 1):+.3f} %; over the design window {ref:.4f}, "
-                     f"{100 * (avg / ref - 1):+.3f} %)")
+        lines.append(f"{offline} {ref_cycles:.4f} m/s (difference {100 * (cycles / ref_cycles - 1):+.3f} %; over the "
+                     f"design window {ref:.4f}, {100 * (avg / ref - 1):+.3f} %)")
     if "offline_failure" in rep:
-        lines.append(f"  offline closed loop, same control period {control_period * 1e3:g} ms and seed: failed "
-                     f"({rep['offline_failure']}): no reference for this run")
+        lines.append(f"{offline} failed ({rep['offline_failure']}): no reference for this run")
     for seg in rep.get("segments", []):
         lines.append(f"  segment {seg['start']:7.2f}..{seg['end']:7.2f} s: κ_eff {seg['kappa_eff']:.3g}, target "
                      f"{seg['target_speed']:.4f} m/s, average over its last 10 periods {seg['average_speed_last_10_periods']:.4f} m/s"

@@ -317,17 +317,18 @@ class SpeedLoop:
 
     def _amplitude_limited(self, v_new: float) -> float:
         """``v_new``, or less where its design's amplitude would exceed the design in force's by more than
-        MAX_ALPHA_STEP: the design speed of the fast segment at that larger amplitude."""
+        MAX_ALPHA_STEP: the design speed of the fast segment at that larger amplitude. The design speed grows with α
+        along the fast segment (α_0 to the fastest design's), so the speed at the larger amplitude is the bound, and
+        the design at ``v_new`` is made once, by :meth:`_move`."""
         v = self.path.clamp(v_new)[0]
-        if v <= self.v_cmd or v <= self.path.high_knee.speed:
-            return v_new
         alpha = self.design.alpha + MAX_ALPHA_STEP
-        if self.path.design(v).alpha <= alpha:
+        if v <= self.v_cmd or v <= self.path.high_knee.speed or alpha >= self.path.high.alpha:
             return v_new
         try:
-            return max(self.v_cmd, min(v, self.path.high_speed_at(alpha)))
+            cap = self.path.high_speed_at(alpha)
         except ConfigError:
             return v_new
+        return v_new if v <= cap else max(self.v_cmd, cap)
 
     def _move(self, v_new: float, t: float) -> Design | None:
         v_new, self.saturated = self.path.clamp(v_new)
