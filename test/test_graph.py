@@ -180,9 +180,11 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
                 qos[ch.topic] = yaml.safe_load(ch.metadata.get("offered_qos_profiles", "")) or []
     start = min(starts) * 1e-9
     # log times are the recorder's clock when a message came (after its stamp); what arrived before the recorder's
-    # first /clock is written at that first instant: the bag starts with its first state, not at t = 0
-    # (a loaded 2-core CI box has shown the recorder's clock 2.0 s behind the first state it wrote: issue 21, item 6)
-    assert first_state - 0.06 <= start <= first_state + 3.0, (start, first_state)
+    # first /clock is written at that first instant: the bag starts with its first state, not at t = 0 (nor at the
+    # run's end). How long after its first state a joining recorder's clock learns the time is discovery, not our
+    # code: a loaded 2-core CI box has shown 2.0 s and 3.2 s of simulated time (0.2-0.5 s of wall time at lockstep's
+    # 7-9 times real time); the bound allows 10 s, about a second of wall time
+    assert first_state - 0.06 <= start <= first_state + 10.0, (start, first_state)
     policies = {t: {(q["reliability"], q["durability"]) for q in qs} for t, qs in qos.items()}
     for topic in (wire.DESIGN, wire.SIM_STATUS):
         assert policies[topic] == {("reliable", "transient_local")}, (topic, qos[topic])
