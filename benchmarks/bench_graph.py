@@ -30,6 +30,7 @@ import json
 import os
 import re
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -358,16 +359,21 @@ def mujoco_table(seconds: float, repeats: int, domain: int) -> None:
     print(f"MuJoCo world, lockstep up {seconds:g} s per run, each beside a bilinear run (target ≥ 0.9):", flush=True)
     worlds = ("model=mujoco", "model=mujoco,fluid=ellipsoid")
     pairs: dict[str, list[tuple[float, float]]] = {w: [] for w in worlds}
-    for _ in range(repeats):
+    def rate(*world: str) -> float:
+        return float(up(domain, "--duration", str(seconds), *world)["simulator"]["steps_per_second"])
+
+    for k in range(repeats):
         for w in worlds:
-            base = float(up(domain, "--duration", str(seconds))["simulator"]["steps_per_second"])
-            rate = float(up(domain, "--duration", str(seconds), "--world", w)["simulator"]["steps_per_second"])
-            pairs[w].append((rate, base))
-            print(f"  {w}: {rate:.0f} steps/s, bilinear {base:.0f} steps/s: {rate / base:.2f} × bilinear", flush=True)
+            if k % 2 == 0:  # alternate which run of a pair goes first: the machine's drift cancels over two pairs
+                base, mj = rate(), rate("--world", w)
+            else:
+                mj, base = rate("--world", w), rate()
+            pairs[w].append((mj, base))
+            print(f"  {w}: {mj:.0f} steps/s, bilinear {base:.0f} steps/s: {mj / base:.2f} × bilinear", flush=True)
     for w, p in pairs.items():
         r = sorted(a / b for a, b in p)
         print(f"  {w}: {sum(a for a, _ in p) / sum(b for _, b in p):.2f} × bilinear pooled over {len(p)} pairs "
-              f"(pairs {r[0]:.2f} to {r[-1]:.2f})")
+              f"(median pair {statistics.median(r):.2f}, pairs {r[0]:.2f} to {r[-1]:.2f})")
 
 
 def lockstep_table(a: argparse.Namespace) -> None:

@@ -23,7 +23,7 @@ OPTION_RANGES: dict[str, tuple[float, float, str, str]] = {
 }
 #: What each choice option means (the simulator node's parameter descriptions).
 CHOICE_DESCRIPTIONS: dict[str, str] = {
-    "fluid": "MuJoCo world's water: rft (the paper's resistive forces, in MuJoCo's passive callback) or ellipsoid "
+    "fluid": "MuJoCo world's water: rft (the paper's resistive forces, as dampers on every link's centre in the MJCF) or ellipsoid "
              "(MuJoCo's own fluid model)",
     "head": "MuJoCo world's head: slide (along x, the paper's) or planar (free in x, y and yaw)",
 }

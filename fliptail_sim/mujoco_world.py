@@ -19,10 +19,14 @@ Water (``fluid``):
 
 * ``rft``, the paper's resistive force theory (Section V.A), the forces our exact body uses: on the centre of every
   link f = −μ_n v_n n − μ_t v_t e (v_n, v_t the centre's velocity along the link's normal n and axis e), and the
-  moment −μ_n l_o² ω/3 of the distributed normal force. They are computed in MuJoCo's passive-force callback
-  from MuJoCo's own kinematics (``cvel``, ``xipos``, ``xmat``), so at every stage of MuJoCo's RK4, and enter
-  through MuJoCo's own Jacobians (``xfrc_applied``, a force at the body's centre of mass, rewritten at every
-  stage). MuJoCo's fluid model is off (density = viscosity = 0).
+  moment −μ_n l_o² ω/3 of the distributed normal force. Each is a linear damper in MuJoCo's own terms, written into
+  the MJCF: a ``general`` actuator on a site at the link's centre (site transmission, ``gear`` the link's axis, its
+  normal or the joint axis), without gain and with the affine bias −μ × the actuator's velocity, which for a site
+  transmission is the site's velocity along that direction (its angular velocity, for the moment). MuJoCo evaluates
+  actuators at every stage of its RK4 and applies them through its own Jacobians, in C: no callback, and the MJCF
+  that ``fliptail mjcf`` writes carries the water, so MuJoCo's viewer shows the body the stack swims. MuJoCo's
+  fluid model is off (density = viscosity = 0). The first 2n actuators are the motors; the water's are in actuator
+  group 3 (MuJoCo's viewer shows no slider for them; disabling the group turns the water off).
 * ``ellipsoid``, MuJoCo's own fluid model on every link's ellipsoid geom (``fluidshape="ellipsoid"``, MuJoCo's
   default ``fluidcoef``: blunt and slender quadratic drag, angular drag, Kutta and Magnus lift, a viscous term),
   in water of ``fluid_density`` and ``fluid_viscosity``; the link is an ellipsoid of semi-axes
@@ -50,10 +54,8 @@ plant returns a non-finite state instead, which the envelope of the simulator an
 
 from __future__ import annotations
 
-import ctypes
 import logging
 import math
-import weakref
 from collections import deque
 from typing import Any
 
@@ -70,6 +72,25 @@ from fliptail_sim.validation import ConfigError, FloatArray
 HEAD_MASS_FRACTION = 1e-8
 #: How many of the latest head poses a plant keeps (:attr:`MujocoPlant.poses`).
 POSE_HISTORY = 200_000
+
+
+@njit(cache=True)
+def _stack_state(qpos: FloatArray, qvel: FloatArray, n: int, head_dofs: int, out: FloatArray) -> None:  # pragma: no cover
+    """The stack's x = (θ, θ', v, x_o) of MuJoCo's state (module docstring), into ``out``: θ the running sum of chain
+    a's hinge angles (Bᵀθ = q), v the head's velocity along its own axis."""
+    h = head_dofs
+    a = 0.0
+    b = 0.0
+    for i in range(n):
+        a += qpos[h + i]
+        b += qvel[h + i]
+        out[i] = a
+        out[n + i] = b
+    if h == 1:
+        out[2 * n] = qvel[0]
+    else:
+        out[2 * n] = math.cos(qpos[2]) * qvel[0] + math.sin(qpos[2]) * qvel[1]
+    out[2 * n + 1] = qpos[0]
 
 
 def _f(x: float) -> str:
@@ -94,7 +115,8 @@ def mjcf(body: FliptailParameters, options: MujocoOptions | None = None, timeste
                 f'<inertial pos="{_f(-lo)} 0 0" mass="{_f(body.m_o)}" '
                 f'diaginertia="{_f(1e-3 * inertia)} {_f(inertia)} {_f(inertia)}"/>'
                 f'<geom name="{tag}_link{i + 1}" type="ellipsoid" pos="{_f(-lo)} 0 0" size="{geom_size}" '
-                f'contype="0" conaffinity="0" rgba="{"0.2 0.5 0.9 1" if tag == "a" else "0.9 0.5 0.2 1"}"{fluid_attr}/>')
+                f'contype="0" conaffinity="0" rgba="{"0.2 0.5 0.9 1" if tag == "a" else "0.9 0.5 0.2 1"}"{fluid_attr}/>'
+                + ("" if ellipsoid else f'<site name="{tag}_centre{i + 1}" pos="{_f(-lo)} 0 0"/>'))
         return "".join(parts) + "</body>" * n
 
     head_mass = HEAD_MASS_FRACTION * n * body.m_o
@@ -103,6 +125,8 @@ def mjcf(body: FliptailParameters, options: MujocoOptions | None = None, timeste
     if o.head == "planar":
         joints += '<joint name="y_o" type="slide" axis="0 1 0"/><joint name="yaw" type="hinge" axis="0 0 1"/>'
     motors = "".join(f'<motor name="{t}_motor{i + 1}" joint="{t}_joint{i + 1}"/>' for t in "ab" for i in range(n))
+    if not ellipsoid:
+        motors += "".join(rft_dampers(body, f"{t}_centre{i + 1}") for t in "ab" for i in range(n))
     water = (f'density="{_f(o.fluid_density)}" viscosity="{_f(o.fluid_viscosity)}"' if ellipsoid
              else 'density="0" viscosity="0"')
     return (
@@ -122,60 +146,18 @@ def mjcf(body: FliptailParameters, options: MujocoOptions | None = None, timeste
     )
 
 
-@njit(cache=True)
-def rft_forces(xipos: FloatArray, xmat: FloatArray, cvel: FloatArray, com: FloatArray, mu_n: float, mu_t: float,
-               rot: float, xfrc: FloatArray) -> None:  # pragma: no cover - compiled
-    """Resistive forces of Section V.A on every link (one row each), written into ``xfrc`` (MuJoCo's xfrc_applied).
+def rft_dampers(body: FliptailParameters, site: str) -> str:
+    """The ``rft`` water on one link (module docstring) as MJCF: three dampers on the ``site`` at its centre.
 
-    A link's centre moves with p' = v_c + ω × (p − c) (cvel = (ω, v_c) at the subtree's centre c); its axis is
-    e = −(body x axis); f = −μ_n p' + (μ_n − μ_t)(p'·e)e (= −μ_n v_n n − μ_t v_t e for p' in the plane), and the
-    moment about the centre is −(μ_n l_o²/3) ω.
+    The link's axis e is the site's −x, its normal n the site's y; a ``general`` actuator with zero gain and the
+    affine bias ``biasprm = (0, 0, −c)`` exerts −c × its velocity, and a site transmission's velocity is the site's
+    velocity along ``gear`` (angular, for a rotational ``gear``): f_t = −μ_t v_t along e, f_n = −μ_n v_n along n, and
+    the moment −(μ_n l_o²/3) ω about the joint axis.
     """
-    a = mu_n - mu_t
-    for i in range(xipos.shape[0]):
-        wz = cvel[i, 2]
-        px = cvel[i, 3] - wz * (xipos[i, 1] - com[1])
-        py = cvel[i, 4] + wz * (xipos[i, 0] - com[0])
-        ex = -xmat[i, 0]
-        ey = -xmat[i, 3]
-        s = a * (px * ex + py * ey)
-        xfrc[i, 0] = s * ex - mu_n * px
-        xfrc[i, 1] = s * ey - mu_n * py
-        xfrc[i, 2] = 0.0
-        xfrc[i, 3] = -rot * cvel[i, 0]
-        xfrc[i, 4] = -rot * cvel[i, 1]
-        xfrc[i, 5] = -rot * wz
-
-
-#: The plants whose water is ``rft``, by the address of their MjData: MuJoCo's passive callback is global.
-_RFT: weakref.WeakValueDictionary[int, _Water] = weakref.WeakValueDictionary()
-
-
-class _Water:
-    """The ``rft`` forces of one MjData: views of the arrays the callback reads and writes."""
-
-    def __init__(self, data: Any, first_link: int, body: FliptailParameters) -> None:
-        self.xipos = data.xipos[first_link:]
-        self.xmat = data.xmat[first_link:]
-        self.cvel = data.cvel[first_link:]
-        self.com = data.subtree_com[first_link - 1]  # the head's subtree: the whole body
-        self.xfrc = data.xfrc_applied[first_link:]
-        self.mu_n, self.mu_t = float(body.mu_n), float(body.mu_t)
-        self.rot = float(body.mu_n) * body.l_o**2 / 3.0
-
-    def __call__(self) -> None:
-        rft_forces(self.xipos, self.xmat, self.cvel, self.com, self.mu_n, self.mu_t, self.rot, self.xfrc)
-
-
-def _passive_by_address(model: int, data: int) -> None:
-    water = _RFT.get(data)
-    if water is not None:
-        water()
-
-
-#: The callback MuJoCo calls, as a C function pointer of raw (mjModel*, mjData*) (a Python callable would be handed
-#: wrapped objects, which MuJoCo cannot make for the mjData it steps while compiling a model).
-_passive = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(_passive_by_address)
+    dampers = (("t", "1 0 0 0 0 0", body.mu_t), ("n", "0 1 0 0 0 0", body.mu_n),
+               ("r", "0 0 0 0 0 1", body.mu_n * body.l_o**2 / 3.0))
+    return "".join(f'<general name="{site}_{k}" site="{site}" group="3" gear="{gear}" gainprm="0" biastype="affine" '
+                   f'biasprm="0 0 {_f(-c)}"/>' for k, gear, c in dampers)
 
 
 _LOG = logging.getLogger("fliptail_sim.mujoco")
@@ -193,12 +175,6 @@ def _mujoco() -> Any:
         raise ConfigError(f"model mujoco needs the mujoco package (pip install mujoco): {exc}") from exc
     if mujoco.get_mju_user_warning() is None:  # MuJoCo's default prints and writes MUJOCO_LOG.TXT into the cwd
         mujoco.set_mju_user_warning(_warn)
-    current = mujoco.get_mjcb_passive()
-    if current is None:
-        mujoco.set_mjcb_passive(_passive)
-    elif current is not _passive:
-        raise ConfigError("another MuJoCo passive-force callback is installed in this process; the rft water needs its "
-                          "own (mujoco.set_mjcb_passive(None) to free it)")
     return mujoco
 
 
@@ -219,6 +195,7 @@ class MujocoPlant:
         self._a = slice(h, h + n)  # chain a's hinges in qpos, qvel, qacc
         self._b = slice(h + n, h + 2 * n)
         self._last: FloatArray | None = None  # the state this plant returned last
+        self._last_bytes = b""  # its bytes: comparing them is ten times cheaper than comparing the arrays
         self._timestep = -1.0  # MuJoCo's timestep as last set
         #: The degree of freedom MuJoCo found unstable (None: never): :meth:`advance` then returns a non-finite state,
         #: which the envelope stops (MuJoCo itself would restart the body from rest and step on).
@@ -226,19 +203,15 @@ class MujocoPlant:
         # MuJoCo's "the simulation is unstable" counters, as views (reading .number is then cheap)
         bad = mj.mjtWarning
         self._warnings = [self.data.warning[b] for b in (bad.mjWARN_BADQPOS, bad.mjWARN_BADQVEL, bad.mjWARN_BADQACC)]
+        self._warning_numbers = self.data.warning.number  # a view of every warning's counter
         # views of the stepping data the hot path reads (a property access builds a new array each time)
         self._qa, self._qva = self.data.qpos[self._a], self.data.qvel[self._a]
         self._qpos, self._qvel = self.data.qpos, self.data.qvel
+        self._ctrl_a, self._ctrl_b = self.data.ctrl[:n], self.data.ctrl[n : 2 * n]  # the motors of each chain
+        self._steps = (-1.0, -1.0, 0)  # (duration, step, RK4 steps) of the last call
         #: The head's (x, y, yaw) after every :meth:`advance` (a planar head's drift and turn; the stack's state has
         #: neither).
         self.poses: deque[tuple[float, float, float]] = deque(maxlen=POSE_HISTORY)
-        self._waters = []
-        if self.options.fluid == "rft":
-            first_link = 2  # world 0, head 1, then the links
-            for d in (self.data, self._scratch):
-                w = _Water(d, first_link, body)
-                _RFT[d._address] = w
-                self._waters.append(w)  # the registry holds them weakly: they live as long as the plant
 
     # -- the stack's state and MuJoCo's ---------------------------------------------------
     def _write(self, d: Any, state: FloatArray) -> None:
@@ -266,35 +239,34 @@ class MujocoPlant:
 
     def _is_last(self, x: FloatArray) -> bool:
         """Whether ``x`` is the state this plant returned last (MuJoCo's full state then continues it)."""
-        last = self._last
-        return last is not None and x.shape == last.shape and bool((x == last).all())
+        return self._last is not None and x.tobytes() == self._last_bytes
 
     def _read(self) -> FloatArray:
         """The stack's state of the stepping data (views cached in ``__init__``: this is the hot path)."""
         n = self.n
         out = np.empty(state_size(n))
-        np.cumsum(self._qa, out=out[:n])
-        np.cumsum(self._qva, out=out[n : 2 * n])
-        qvel = self._qvel
-        if self.head_dofs == 1:
-            out[2 * n] = qvel[0]
-        else:
-            c, s = self._heading(self.data)
-            out[2 * n] = c * qvel[0] + s * qvel[1]
-        out[2 * n + 1] = self._qpos[0]
+        _stack_state(self._qpos, self._qvel, n, self.head_dofs, out)
         return out
 
     def _set_controls(self, d: Any, tau: FloatArray) -> None:
         t = np.asarray(tau, dtype=float)
         if t.shape != (self.n,):
             raise ConfigError(f"τ of the {self.n}-link body has {self.n} entries, got {t.shape}")
-        d.ctrl[: self.n] = t
-        d.ctrl[self.n :] = t
+        if d is self.data:  # the hot path: cached views
+            self._ctrl_a[:] = t
+            self._ctrl_b[:] = t
+        else:
+            d.ctrl[: self.n] = t  # the motors of chain a, then of chain b (the water's dampers follow: no gain)
+            d.ctrl[self.n : 2 * self.n] = t
 
     # -- the Plant protocol -----------------------------------------------------------------
     def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
         """The state after ``duration`` s of τ held, in equal MuJoCo RK4 steps ≤ ``step`` (module docstring)."""
-        k = rk4_steps(duration, step)
+        if self._steps[:2] == (duration, step):
+            k = self._steps[2]
+        else:
+            k = rk4_steps(duration, step)
+            self._steps = (duration, step, k)
         x = np.asarray(state, dtype=float)
         if k == 0:
             return x.copy()
@@ -305,17 +277,19 @@ class MujocoPlant:
         h = duration / k
         if self._timestep != h:
             self.model.opt.timestep = self._timestep = h
+        counters = self._warning_numbers.tobytes()
         seen = [w.number for w in self._warnings]
         self.mujoco.mj_step(self.model, d, nstep=k)
-        now = [w.number for w in self._warnings]
-        if now != seen:
+        if self._warning_numbers.tobytes() != counters and [w.number for w in self._warnings] != seen:
             # MuJoCo resets such a state to rest and steps on; the stack's envelope stops a non-finite state instead
             self.unstable_dof = next(int(w.lastinfo) for w, a in zip(self._warnings, seen, strict=True) if w.number != a)
             self._last = None
             return np.full(state_size(self.n), np.nan)
-        self._last = self._read()
-        self.poses.append(self.pose())
-        return self._last.copy()
+        self._last = last = self._read()
+        self._last_bytes = last.tobytes()
+        q = self._qpos
+        self.poses.append((q[0], 0.0, 0.0) if self.head_dofs == 1 else (q[0], q[1], q[2]))
+        return last.copy()
 
     def derivative(self, state: FloatArray, tau: FloatArray) -> FloatArray:
         """x' = (θ', θ'', v', v) at ``state`` under τ (MuJoCo's forward dynamics on a scratch copy; a state this plant
@@ -372,4 +346,5 @@ class MujocoPlant:
             self.data.qpos[:] = previous.data.qpos
             self.data.qvel[:] = previous.data.qvel
             self._last = previous._last.copy()
+            self._last_bytes = previous._last_bytes
             self.poses = previous.poses

@@ -34,7 +34,10 @@ IDS = ["n3", "n5", "n5-mu_t0"]
 def test_the_mjcf_is_the_body_of_section_v_a():
     p = FliptailParameters(n=4, m_o=0.03, l_o=0.06, kappa=3.0)
     m = mujoco.MjModel.from_xml_string(mjcf(p))
-    assert m.nu == 2 * p.n and m.nv == 1 + 2 * p.n and m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    # a motor per joint, then the rft water: three dampers on every link's centre (tangent, normal, rotation)
+    assert m.nu == 2 * p.n + 3 * 2 * p.n and m.nv == 1 + 2 * p.n and m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    motors = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{c}_motor{i + 1}") for c in "ab" for i in range(p.n)]
+    assert motors == list(range(2 * p.n))
     links = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{c}{i + 1}") for c in "ab" for i in range(p.n)]
     assert np.allclose(m.body_mass[links], p.m_o, rtol=0, atol=1e-15)
     assert np.allclose(m.body_inertia[links, 2], p.m_o * p.l_o**2 / 3, rtol=1e-12)  # about the centre, joint axis
@@ -109,7 +112,7 @@ def test_an_asymmetric_planar_body_turns():
     assert isinstance(plant, MujocoPlant)
     x = random_initial_state(p.n, 0)
     x = plant.advance(x, np.zeros(p.n), 0.005, 0.005)
-    plant.data.ctrl[p.n :] = 0.0
+    plant.data.ctrl[p.n : 2 * p.n] = 0.0
     plant.data.ctrl[: p.n] = 0.02
     plant.mujoco.mj_step(plant.model, plant.data, nstep=200)
     assert abs(plant.data.qpos[2]) > 1e-3  # yaw
@@ -183,6 +186,24 @@ def test_world_spec_and_mjcf_command(tmp_path, capsys):
     assert "mujoco.viewer" in capsys.readouterr().out
     assert main(["mjcf", "--out", str(out)]) == 2  # exists: refused, not overwritten
     assert math.isclose(mujoco.MjModel.from_xml_path(str(out)).opt.density, 1000.0)
+    # the rft water is in the file, not in this process: MuJoCo alone, from the file, gives the paper's drag.
+    # Straight body, head at v along x: every link's centre moves along its axis, f_t = −μ_t v on each of 2n links;
+    # turning chain a's first hinge at rate w, the straight chain a turns rigidly about it: link k's centre moves across
+    # the link at (2k − 1) l_o w (normal drag, arm (2k − 1) l_o) and the link turns at w (the moment μ_n l_o² w/3), so
+    # the hinge feels −μ_n l_o² w Σ_k [(2k − 1)² + 1/3]
+    rft = tmp_path / "rft.xml"
+    p = FliptailParameters()
+    assert main(["mjcf", "--out", str(rft)]) == 0
+    m = mujoco.MjModel.from_xml_path(str(rft))
+    d = mujoco.MjData(m)
+    d.qvel[0] = 0.16
+    mujoco.mj_forward(m, d)
+    assert d.qfrc_actuator[0] == pytest.approx(-2 * p.n * p.mu_t * 0.16, rel=1e-12)
+    d.qvel[:] = 0.0
+    d.qvel[1] = w = 0.7
+    mujoco.mj_forward(m, d)
+    expected = -p.mu_n * p.l_o**2 * w * sum((2 * k - 1) ** 2 + 1 / 3 for k in range(1, p.n + 1))
+    assert d.qfrc_actuator[1] == pytest.approx(expected, rel=1e-12)
 
 
 def test_an_unstable_mujoco_step_is_a_divergence_not_a_silent_restart():
