@@ -10,7 +10,11 @@ import numpy as np
 from fliptail_sim.state import dtheta, position, speed, state_name, theta
 from fliptail_sim.validation import FloatArray
 
-__all__ = ["Envelope", "state_name"]
+__all__ = ["TORQUE_LIMIT", "Envelope", "state_name"]
+
+#: The simulator's |τ_i| limit by default, N·m: a command beyond it is saturated (the simulator's ``torque_limit``),
+#: in the graph and in the offline loops that stand for it.
+TORQUE_LIMIT = 0.5
 
 
 @dataclass(frozen=True)
@@ -27,9 +31,11 @@ class Envelope:
         return bool(theta(a, n).max() <= self.theta_max and dtheta(a, n).max() <= self.dtheta_max
                     and speed(a, n) <= self.speed_max and position(a, n) < math.inf)
 
-    def as_array(self) -> FloatArray:
-        """(θ_max, θ'_max, v_max), as the compiled check :func:`fliptail_sim.kernels.inside_envelope` takes it."""
-        return np.array([self.theta_max, self.dtheta_max, self.speed_max])
+    def as_array(self, torque_limit: float = math.inf) -> FloatArray:
+        """(θ_max, θ'_max, v_max, τ_max), as the compiled loops take the simulator's limits: the check
+        :func:`fliptail_sim.kernels.inside_envelope` reads the first three, the saturation
+        (:func:`fliptail_sim.kernels.saturate`) the last."""
+        return np.array([self.theta_max, self.dtheta_max, self.speed_max, torque_limit])
 
     def violation(self, state: FloatArray, n: int) -> str | None:
         """None when ``state`` = (θ, θ', v, x_o) is inside; else what left it."""

@@ -270,8 +270,19 @@ def rk4_held(kind: int, x: FloatArray, tau: FloatArray, h: float, steps: int, JB
 
 
 @njit(cache=True)
+def saturate(tau: FloatArray, limit: float) -> None:
+    """The simulator's saturation (:meth:`fliptail_sim.stepping.Stepper.saturate`) compiled: τ clipped to ±limit in
+    place, the values np.clip gives."""
+    for i in range(tau.shape[0]):
+        if tau[i] > limit:
+            tau[i] = limit
+        elif tau[i] < -limit:
+            tau[i] = -limit
+
+
+@njit(cache=True)
 def inside_envelope(x: FloatArray, n: int, env: FloatArray) -> bool:
-    """Envelope.inside (:mod:`fliptail_sim.stepping`) compiled, env = (θ_max, θ'_max, v_max): |θ_i| ≤ env[0],
+    """Envelope.inside (:mod:`fliptail_sim.stepping`) compiled, env = (θ_max, θ'_max, v_max, ...): |θ_i| ≤ env[0],
     |θ'_i| ≤ env[1], |v| ≤ env[2], x_o finite (NaN fails every test)."""
     ok = True
     for i in range(n):

@@ -38,18 +38,26 @@ from typing import Literal
 
 import numpy as np
 
-from fliptail_sim.envelope import Envelope
+from fliptail_sim.envelope import TORQUE_LIMIT, Envelope
 from fliptail_sim.plant import Plant
 from fliptail_sim.state import position, speed
 from fliptail_sim.validation import FloatArray
 
-__all__ = ["MODES", "Envelope", "Mode", "Stepper", "SteppingConfig", "Verdict"]
+__all__ = ["MODES", "TORQUE_LIMIT", "Envelope", "Mode", "Stepper", "SteppingConfig", "Verdict", "saturated"]
 
 Mode = Literal["lockstep", "realtime"]
 MODES: tuple[Mode, ...] = ("lockstep", "realtime")
 
 #: Wall seconds a lockstep state waits unanswered before it is published again.
 RESEND_AFTER = 0.2
+
+
+def saturated(tau: FloatArray, limit: float) -> FloatArray:
+    """τ clipped to ±``limit`` (the simulator's ``torque_limit``), or ``tau`` itself when no entry exceeds it: what the
+    simulator applies, and the offline loops that stand for it (compiled: :func:`fliptail_sim.kernels.saturate`)."""
+    if max(map(abs, tau)) > limit:
+        return np.clip(tau, -limit, limit)
+    return tau
 
 
 @dataclass(frozen=True)
@@ -62,7 +70,7 @@ class SteppingConfig:
     names: tuple[str, ...]
     duration: float = 0.0  # simulated s; 0 = until stopped
     command_timeout: float = 0.5  # lockstep: wall s; realtime: sim s
-    torque_limit: float = 0.5  # N·m per joint
+    torque_limit: float = TORQUE_LIMIT  # N·m per joint
     hold_timeout: float = 60.0  # wall s a hold may last
     envelope: Envelope = field(default_factory=Envelope)
 
@@ -241,12 +249,11 @@ class Stepper:
         return Verdict.QUEUED, ""
 
     def saturate(self, tau: FloatArray) -> FloatArray:
-        """τ clipped to ±torque_limit (counted when it was)."""
-        lim = self.config.torque_limit
-        if max(map(abs, tau)) > lim:
+        """τ clipped to ±torque_limit (counted when it was): :func:`saturated`."""
+        out = saturated(tau, self.config.torque_limit)
+        if out is not tau:
             self.counts["saturated"] += 1
-            return np.clip(tau, -lim, lim)
-        return tau
+        return out
 
     # ------------------------------------------------------------------ stepping
     def _advance(self, tau: FloatArray, send: bool = True) -> None:

@@ -159,3 +159,45 @@ def test_the_continuous_loop_keeps_the_callers_envelope():
     with pytest.raises(DivergenceError, match=r"left the envelope ±0\.05 rad"):
         simulate(plant, d.law(), x0, 10.0, control_period=None, plant_step=2e-3, record_period=0.01, envelope=narrow)
     simulate(plant, d.law(), x0, 10.0, control_period=None, plant_step=2e-3, record_period=0.01)  # the default holds
+
+
+def test_the_offline_loops_saturate_as_the_simulator_does(design):
+    """The simulator saturates every command at its ``torque_limit`` (the Stepper); the offline loops that stand for it
+    must too, or a run whose law asks for more leaves the graph's trajectory (seen on MuJoCo's planar head: the
+    graph saturated 3,040 of 12,000 commands and stayed inside the envelope, the unsaturated offline loop left it at
+    43.0 s). With a limit the default gait exceeds, the Stepper driven by law (12), the Python loop, the compiled
+    loop and the batch (SIMD lanes and one by one) give the same states and applied torques to the last bit."""
+    from fliptail_control.offline.batch import simulate_batch
+    from fliptail_control.offline.lanes import LANES
+    from fliptail_sim.nonlinear import NonlinearFliptail
+    from fliptail_sim.stepping import Stepper, SteppingConfig
+
+    limit, period, steps = 0.02, 5e-3, 800
+    law = design.law()
+    plant = BilinearPlant(design.model)
+    x0 = random_initial_state(5, 1)
+    names = tuple(f"joint_{i + 1}" for i in range(5))
+    config = SteppingConfig(mode="lockstep", period_ns=5_000_000, plant_step=period, names=names, torque_limit=limit)
+    st = Stepper(plant, x0, config, lambda _k: None, clock=lambda: 0.0, cpu_clock=lambda: 0.0, average_window=0.1)
+    st.start()
+    states, applied = [st.state.copy()], []
+    for k in range(steps):
+        st.on_command(k * 5_000_000, law.torque_at(st.state), names)
+        states.append(st.state.copy())
+        applied.append(st.tau.copy())
+    assert st.counts["saturated"] > steps // 4 and np.abs(applied).max() == limit
+    duration = steps * period
+    ref = simulate(plant, law, x0, duration, period, period, reference=True, torque_limit=limit)
+    fast = simulate(plant, law, x0, duration, period, period, torque_limit=limit)
+    for tr in (ref, fast):
+        np.testing.assert_array_equal(tr.state, np.array(states))
+        np.testing.assert_array_equal(tr.tau[:-1], np.array(applied))
+    plants = [BilinearPlant(design.model) for _ in range(LANES)] + [NonlinearFliptail(design.body)]
+    res = simulate_batch(plants, [law] * len(plants), [x0] * len(plants), duration, period, period, torque_limit=limit)
+    for tr in res.trajectories[:LANES]:
+        np.testing.assert_array_equal(tr.state, np.array(states))
+    alone = simulate(plants[-1], law, x0, duration, period, period, reference=True, torque_limit=limit)
+    np.testing.assert_array_equal(res.trajectories[-1].state, alone.state)
+    assert np.abs(alone.tau).max() == limit
+    # unsaturated (the safety check's view), the law asks for more than the limit
+    assert np.abs(simulate(plant, law, x0, duration, period, period, torque_limit=np.inf).tau).max() > 2 * limit

@@ -18,7 +18,7 @@ from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_control.theory.tracking import TrackingRule
 from fliptail_sim.plant import Plant, random_initial_state, rk4_advance
 from fliptail_sim.state import speed, state_size
-from fliptail_sim.stepping import Envelope
+from fliptail_sim.stepping import TORQUE_LIMIT, Envelope
 from fliptail_sim.validation import ConfigError, DivergenceError, FloatArray, in_range, positive
 from fliptail_sim.worlds import hand_over
 
@@ -45,6 +45,7 @@ def simulate(
     reference: bool = False,
     worlds: list[tuple[float, Plant]] | None = None,
     tracking: TrackingRule | None = None,
+    torque_limit: float = TORQUE_LIMIT,
 ) -> Trajectory:
     """Run the closed loop for ``duration`` seconds.
 
@@ -62,6 +63,10 @@ def simulate(
     A state that leaves ``envelope`` (default: the simulator's, :class:`~fliptail_sim.stepping.Envelope`) or
     becomes non-finite raises :class:`~fliptail_sim.validation.DivergenceError` naming what diverged and when,
     as the simulator node stops its run.
+
+    ``torque_limit`` (sampled loops): every τ is saturated at ±torque_limit N·m before it is applied and recorded, as
+    the simulator node saturates its commands (its ``torque_limit``, the same default); ``math.inf`` for the law's own
+    torques (a safety check that wants to see what would be cut). The continuous-time loop is never saturated.
 
     ``progress`` (sampled loops) hears the simulated time about every 1,000 control periods and at the end.
 
@@ -111,10 +116,10 @@ def simulate(
     if not reference and all(compiled(p, [law, *(g for _, g in pending)]) for p in (plant, *(q for _, q in pending_worlds))):
         assert law is not None
         return run_sampled(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
-                           progress, pending_worlds, tracking)
+                           progress, pending_worlds, tracking, torque_limit)
     first = law if tracking is None or law is None else tracking.law(law)
     return _simulate_python(plant, first, x, ts, control_period, plant_step, envelope, speed_loop, pending,
-                            pending_targets, progress, pending_worlds, tracking)
+                            pending_targets, progress, pending_worlds, tracking, torque_limit)
 
 
 def _simulate_python(plant: Plant, law: SampledLaw | None, x: FloatArray, ts: FloatArray, control_period: float,
@@ -122,7 +127,7 @@ def _simulate_python(plant: Plant, law: SampledLaw | None, x: FloatArray, ts: Fl
                      pending: list[tuple[float, EntrainmentLaw]], pending_targets: list[tuple[float, float]],
                      progress: Callable[[float], None] | None,
                      pending_worlds: list[tuple[float, Plant]] | None = None,
-                     tracking: TrackingRule | None = None) -> Trajectory:
+                     tracking: TrackingRule | None = None, torque_limit: float = TORQUE_LIMIT) -> Trajectory:
     """The sampled loop one control period at a time in Python (:func:`~fliptail_control.theory.law.sampled_step`):
     the reference the compiled loop is held to, and the loop of plants and laws the kernel does not know."""
     n = plant.n
@@ -147,7 +152,7 @@ def _simulate_python(plant: Plant, law: SampledLaw | None, x: FloatArray, ts: Fl
             changed = loop_sample(speed_loop, t, float(speed(x, n)), due, events)
             if changed is not None:
                 law = law_of_design(changed, law, tracking)
-        taus[k], x = sampled_step(plant, law, x, control_period, plant_step, t)
+        taus[k], x = sampled_step(plant, law, x, control_period, plant_step, t, torque_limit)
         if speed_loop is not None:
             speed_loop.sample(t, states[k], taus[k])
         if not envelope.inside(x, n):

@@ -30,7 +30,7 @@ import numpy as np
 from fliptail_control.offline.closed_loop import simulate
 from fliptail_control.theory.design import Design
 from fliptail_sim.plant import BilinearPlant, make_state
-from fliptail_sim.stepping import Envelope
+from fliptail_sim.stepping import TORQUE_LIMIT, Envelope
 from fliptail_sim.validation import DivergenceError, FliptailError
 
 __all__ = ["GaitLimits", "UnsafeDesign", "check_design", "largest_safe", "load_kernel", "steady_violation",
@@ -53,7 +53,7 @@ class GaitLimits:
     """What the simulator allows (its parameters of the same names) and how it samples the law."""
 
     envelope: Envelope = field(default_factory=Envelope)
-    torque_limit: float = 0.5
+    torque_limit: float = TORQUE_LIMIT
     control_period: float = 0.005
     plant_step: float = 0.005
 
@@ -93,7 +93,8 @@ def switch_violation(current: Design, design: Design, limits: GaitLimits) -> str
         x0 = make_state(w.real, (1j * old.omega * w).real, v0)
         try:
             tr = simulate(plant, law, x0, duration, limits.control_period, limits.plant_step, envelope=limits.envelope,
-                          reference=not KERNEL_LOADED.is_set())  # never a compilation inside a request
+                          reference=not KERNEL_LOADED.is_set(),  # never a compilation inside a request
+                          torque_limit=math.inf)
         except DivergenceError as exc:
             return f"the switch from the gait in force leaves the envelope: {exc}"
         peak = np.abs(tr.tau).max(axis=1)
@@ -113,7 +114,7 @@ def load_kernel(design: Design, limits: GaitLimits) -> None:
     osc = design.oscillation
     x0 = make_state(osc.z.real, (1j * osc.omega * osc.z).real, float(design.predicted_speed))
     simulate(plant, design.law(), x0, 2 * limits.control_period, limits.control_period, limits.plant_step,
-             envelope=limits.envelope)
+             envelope=limits.envelope, torque_limit=math.inf)
     KERNEL_LOADED.set()
 
 

@@ -29,6 +29,7 @@ from fliptail_sim.kernels import LANES
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.plant import Plant
 from fliptail_sim.state import state_size
+from fliptail_sim.stepping import saturated
 from fliptail_sim.validation import FliptailError, FloatArray, in_range, matrix
 
 __all__ = [
@@ -307,10 +308,11 @@ class SampledLaw(Protocol):
 
 
 def sampled_step(plant: Plant, law: SampledLaw | None, x: FloatArray, control_period: float, step: float,
-                 t: float = 0.0) -> tuple[FloatArray, FloatArray]:
+                 t: float = 0.0, torque_limit: float = math.inf) -> tuple[FloatArray, FloatArray]:
     """One control period of the sampled closed loop, as the graph runs it: τ of the law at (x, t) (zero without a
-    law), held while the body is integrated by RK4 steps of at most ``step``. Returns (τ, the next state)."""
-    tau = np.zeros(plant.n) if law is None else law.torque_at(x, t)
+    law), saturated at ±``torque_limit`` as the simulator does (:func:`~fliptail_sim.stepping.saturated`), held while
+    the body is integrated by RK4 steps of at most ``step``. Returns (the τ applied, the next state)."""
+    tau = np.zeros(plant.n) if law is None else saturated(law.torque_at(x, t), torque_limit)
     with np.errstate(all="ignore"):
         return tau, plant.advance(x, tau, control_period, step)
 

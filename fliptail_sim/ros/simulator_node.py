@@ -35,7 +35,7 @@ from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
 from fliptail_sim.ros.markers import body_markers, clear_markers
 from fliptail_sim.state import dtheta, position, speed, theta
-from fliptail_sim.stepping import MODES, Envelope, Stepper, SteppingConfig, Verdict
+from fliptail_sim.stepping import MODES, TORQUE_LIMIT, Envelope, Stepper, SteppingConfig, Verdict
 from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, choice
 from fliptail_sim.worlds import MODELS, WORLD_PARAMETERS, changed_world, hand_over, make_plant
 
@@ -85,7 +85,7 @@ def declare_parameters(node: Node) -> None:
     node.declare_parameter("seed", 0, rc.int_range(0, 2**31 - 1, "seed of the random initial state", ro))
     node.declare_parameter("initial_state", [0.0], ParameterDescriptor(
         description="θ (n), θ' (n), v: overrides the seed when it has 2n+1 entries", read_only=ro))
-    node.declare_parameter("torque_limit", 0.5, rc.float_range(1e-3, 10.0, "|τ_i| limit, N·m (saturation)"))
+    node.declare_parameter("torque_limit", TORQUE_LIMIT, rc.float_range(1e-3, 10.0, "|τ_i| limit, N·m (saturation)"))
     node.declare_parameter("command_timeout", 0.5, rc.float_range(
         1e-3, 60.0, f"s before zero torque (lockstep: wall s, checked every {WATCHDOG_PERIOD:g} s; realtime: sim s)"))
     node.declare_parameter("clock_period", 0.02, rc.float_range(0.0, 1.0, "sim s between /clock messages (0 = every step)", ro))
