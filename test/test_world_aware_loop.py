@@ -123,6 +123,30 @@ def test_a_fall_on_the_amplitude_knob_retreats_to_the_fastest_design_at_the_base
     assert loop.finder is not None and loop.finder.search.alpha_range[1] < fallen
 
 
+def test_a_gait_that_breaks_at_the_paths_end_is_not_reported_as_the_worlds_best(nominal):
+    """A slow world whose speed rises with the loop's v_cmd to the path's end (0.1 + 0.05 (α − α_0) m/s above α_0,
+    never falling while the loop climbs), where, held, the gait breaks 10 s after the loop got there and swims
+    backwards (MuJoCo's planar head: 0.1267, 0.1241, then −0.018 m/s, until the loop reported "at most −0.1039 m/s").
+    The loop holds the end; its report names the fastest speed it measured and the speed now, not the broken gait's
+    speed as what the world swims at most."""
+    loop = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
+    a0, end, dt = loop.path.alpha0, loop.path.high, 0.005
+    reached = None
+    for k in range(int(90.0 / dt)):
+        t = k * dt
+        d = loop.design
+        if d.alpha >= end.alpha * (1 - 1e-9) and reached is None:
+            reached = t
+        broken = reached is not None and t > reached + 10.0
+        loop.observe(t, -0.1 if broken else 0.1 + 0.05 * max(0.0, d.alpha - a0))
+    assert reached is not None and loop.mode == "track" and loop.saturated == "high"
+    best = 0.1 + 0.05 * (end.alpha - a0)
+    state = loop.state()
+    assert state["measured_speed"] == pytest.approx(-0.1)
+    assert state["reachable_speed"] == pytest.approx(best, rel=1e-3)
+    assert f"swam at most {best:.4g} m/s" in state["message"] and "it swims -0.1 m/s now" in state["message"]
+
+
 @pytest.mark.parametrize("factors, seed", [
     ({"mu_n": 0.915, "mu_t": 2.489, "kappa": 0.706, "m_o": 0.919}, 62),
     ({"mu_n": 1.313, "mu_t": 2.738, "kappa": 1.064, "m_o": 1.138}, 26),

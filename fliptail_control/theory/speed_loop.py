@@ -347,6 +347,11 @@ class SpeedLoop:
         is the slow settling of a redesign."""
         return self._raised_amplitude() and speed < before * (1.0 - BREAKDOWN_FALL)
 
+    def _fell_from_best(self) -> bool:
+        """Whether the speed measured last is more than PEAK_DROP under the fastest measured while tracking (at the
+        path's end, a gait that broke down there: its speed is not what the world swims at best)."""
+        return self.best_seen is not None and self.measured < self.best_seen[1] * (1.0 - PEAK_DROP)
+
     def _raised_amplitude(self) -> bool:
         """Whether the design in force is on the amplitude knob: its α above the path's base α0."""
         return self.design.alpha > self.path.alpha0 * (1.0 + 1e-9)
@@ -435,6 +440,11 @@ class SpeedLoop:
             msg = (f"out of reach: this world swims at most {held:.4g} m/s; holding the fastest gait found "
                    f"(κ_eff {best.design.kappa_eff:.3g}, α {best.design.alpha:.3g} rad, after {len(search.probes)} "
                    f"probes)")
+        elif self.saturated == "high" and not on and self._fell_from_best() and self.best_seen is not None:
+            b = self.best_seen[0]
+            msg = (f"out of reach: this world swam at most {self.best_seen[1]:.4g} m/s along the design path (κ_eff "
+                   f"{b.kappa_eff:.3g}, α {b.alpha:.3g} rad); at its fastest design (κ_eff {self.path.high.kappa_eff:.3g}, "
+                   f"α {self.path.high.alpha:.3g} rad), which it holds, it swims {self.measured:.4g} m/s now")
         elif self.saturated == "high" and not on:
             msg = (f"out of reach: this world swims at most {self.measured:.4g} m/s along the design path; holding its "
                    f"fastest design (κ_eff {self.path.high.kappa_eff:.3g}, α {self.path.high.alpha:.3g} rad)")
@@ -453,6 +463,8 @@ class SpeedLoop:
         if self.saturated and not on:
             reachable = self.finder.held_speed if self.mode == "hold" and self.finder is not None else (
                 best.speed if best is not None else self.measured)
+            if self.mode == "track" and self._fell_from_best() and self.best_seen is not None:
+                reachable = self.best_seen[1]  # the design held at the path's end swims slower than one measured before
         return {
             "enabled": enabled, "target_speed": self.target, "v_cmd": self.v_cmd, "measured_speed": self.measured,
             "error_pct": err, "updates": self.updates, "on_target": on, "saturated": self.saturated,
