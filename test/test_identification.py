@@ -130,3 +130,38 @@ def test_a_lost_state_restarts_the_window_instead_of_corrupting_it():
     spoiled, clean = fed(False), fed(True)
     assert clean["residual"] < 1e-3 and all(abs(clean[k]) < 1e-3 for k in ("m_o", "mu_n", "kappa")), clean
     assert spoiled["residual"] > 10 * clean["residual"], (spoiled, clean)
+
+
+def test_an_estimate_is_designed_for_only_when_every_check_passes_and_the_refusal_says_which():
+    """theory/world_design.py: the one test the speed loop applies (designable_body) and the reason a report prints
+    (not_designable). Estimates built by hand against the thresholds' definitions: each fails exactly one check."""
+    from fliptail_control.theory.identification import WorldEstimate
+    from fliptail_control.theory.world_design import IDENTIFY_RESIDUAL, IDENTIFY_STD, designable_body, not_designable
+    from fliptail_sim.fliptail import FliptailParameters
+
+    model = FliptailParameters()
+    values = {"m_o": 0.04, "mu_n": 0.75, "mu_t": 0.01, "kappa": 5.0}  # μ_n 1.5 × the model's
+
+    def est(residual=0.001, uncertain="", **change):
+        v = {**values, **change}
+        std = {k: (2.0 if k == uncertain else 0.1) * IDENTIFY_STD * (v["mu_n"] if k == "mu_t" else abs(x))
+               for k, x in v.items()}
+        return WorldEstimate(v, std, residual, 0.1, 50)
+
+    good = est()
+    assert not_designable(good, model, model) is None
+    assert designable_body(good, model, model) == good.body(model)
+    assert "no estimate" in not_designable(None, model, model) and designable_body(None, model, model) is None
+    cases = {
+        "fits this world to 13 %": est(residual=0.13),
+        "kappa is uncertain": est(uncertain="kappa"),
+        "mu_t is uncertain": est(uncertain="mu_t"),
+        "not a body": est(kappa=-0.3),  # MuJoCo's ellipsoid water: κ −0.30 ± 0.88 (but there the residual says it first)
+        "outside the identification range": est(m_o=0.5),
+    }
+    assert IDENTIFY_RESIDUAL < 0.13
+    for words, e in cases.items():
+        why = not_designable(e, model, model)
+        assert why is not None and words in why, (words, why)
+        assert designable_body(e, model, model) is None
+    assert "the body designed for" in not_designable(good, model, good.body(model))

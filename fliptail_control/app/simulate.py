@@ -22,7 +22,7 @@ from fliptail_control.theory.design import Design
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH, TrackingRule
-from fliptail_control.theory.world_design import IDENTIFY_HORIZON
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON, not_designable
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.mujoco_world import MujocoPlant
 from fliptail_sim.validation import ConfigError, choice, in_range
@@ -41,6 +41,17 @@ class SimulateRun:
     world: FliptailParameters
     periods: int
     loop: SpeedLoop | None
+
+
+def _estimate_at_end(loop: SpeedLoop | None) -> dict[str, Any] | None:
+    """The loop's identification at the end of a run (``--identify``): the estimate (or None), and, when the loop
+    did not design for the world, why not (:func:`~fliptail_control.theory.world_design.not_designable`)."""
+    if loop is None or loop.estimator is None:
+        return None
+    est = loop.estimator.estimate()
+    used = loop.identified is not None
+    return {"estimate": est.summary() if est is not None else None, "designed_for": used,
+            "why_not": None if used else not_designable(est, loop.model, loop.path.body)}
 
 
 def simulate_design(d: Design, world_spec: str | None, model: str, duration: float, control_rate: float,
@@ -112,6 +123,7 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
         "phase_error_deg": prof.phase_error_deg.tolist(),
         "speed_loop": loop.state() if loop is not None else {"enabled": False},
         "world_identified": (loop.identified.summary() if loop is not None and loop.identified is not None else None),
+        "world_estimate": _estimate_at_end(loop),
         "energy": body_energy(changed, tr.t, tr.theta, tr.tau, tr.x, osc.period, periods).as_dict(),
     }
     if isinstance(plant, MujocoPlant) and period is not None:

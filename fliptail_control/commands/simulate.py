@@ -78,6 +78,9 @@ def cmd_simulate(a: argparse.Namespace) -> int:
         print("  " + loop_text(run.loop.state()))
         if res["world_identified"] is not None:
             print("  designed for the " + world_text(res["world_identified"]))
+        elif (est := res.get("world_estimate")) is not None:
+            seen = world_text(est["estimate"]) if est["estimate"] is not None else "world not identified"
+            print(f"  {seen}; not designed for: {est['why_not']}")
     print(f"  joint amplitude error {np.array2string(np.array(res['amplitude_error_pct']), precision=2)} %   phase error "
           f"{np.array2string(np.array(res['phase_error_deg']), precision=2)} deg   frequency "
           f"{res['frequency_shift_pct']:+.2f} %")

@@ -21,9 +21,10 @@ from __future__ import annotations
 
 from fliptail_control.theory.identification import PARAMETERS, WorldEstimate
 from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.validation import FliptailError
 
 __all__ = ["IDENTIFY_HORIZON", "IDENTIFY_RANGES", "IDENTIFY_RESIDUAL", "IDENTIFY_STD", "REDESIGN_CHANGE", "body_change", "designable_body",
-           "in_ranges"]
+           "in_ranges", "not_designable"]
 
 IDENTIFY_STD = 0.01
 #: The estimator's sliding window in the loop (s): short enough to follow a world that changes (the estimate is the
@@ -63,17 +64,34 @@ def in_ranges(body: FliptailParameters, model: FliptailParameters,
     return None
 
 
-def designable_body(estimate: WorldEstimate | None, model: FliptailParameters,
-                    in_use: FliptailParameters) -> FliptailParameters | None:
-    """The identified body to design for, or None: see the module docstring for when."""
-    if estimate is None or estimate.residual > IDENTIFY_RESIDUAL:
-        return None
+def not_designable(estimate: WorldEstimate | None, model: FliptailParameters, in_use: FliptailParameters) -> str | None:
+    """Why the estimate may not be designed for (module docstring), or None when it may: the one test
+    :func:`designable_body` applies, worded for a report."""
+    if estimate is None:
+        return "no estimate yet (the data do not support one)"
+    if estimate.residual > IDENTIFY_RESIDUAL:
+        return (f"the bilinear model fits this world to {100 * estimate.residual:.3g} %, more than "
+                f"{100 * IDENTIFY_RESIDUAL:g} %")
     v, s = estimate.values, estimate.std
     for name in PARAMETERS:
         scale = v["mu_n"] if name == "mu_t" else abs(v[name])
         if not s[name] <= IDENTIFY_STD * scale:
-            return None
-    body = estimate.body(model)
-    if in_ranges(body, model) is not None or body_change(in_use, body) <= REDESIGN_CHANGE:
+            return (f"{name} is uncertain: {v[name]:.4g} ± {s[name]:.2g}, more than {100 * IDENTIFY_STD:g} % of "
+                    f"{'μ_n' if name == 'mu_t' else 'its value'}")
+    try:
+        body = estimate.body(model)
+    except FliptailError as exc:
+        return f"the estimate is not a body: {exc}"
+    if (why := in_ranges(body, model)) is not None:
+        return why
+    if body_change(in_use, body) <= REDESIGN_CHANGE:
+        return f"it is the body designed for, to {100 * REDESIGN_CHANGE:g} %"
+    return None
+
+
+def designable_body(estimate: WorldEstimate | None, model: FliptailParameters,
+                    in_use: FliptailParameters) -> FliptailParameters | None:
+    """The identified body to design for, or None (:func:`not_designable` says why)."""
+    if estimate is None or not_designable(estimate, model, in_use) is not None:
         return None
-    return body
+    return estimate.body(model)
