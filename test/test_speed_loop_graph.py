@@ -124,14 +124,15 @@ def _slow_exact(_d: Path) -> list[str]:
 @pytest.mark.up_run(_slow_exact, wall=45)
 def test_the_slow_exact_world_through_the_graph(up_run):
     """The exact body at μ_n = 0.25 (the loop used to leave the envelope at t = 22 s): the lockstep graph ends inside
-    the envelope, out of reach, holding a gait as fast as the offline loop's to 5 % (test_world_aware_loop.py holds
-    the offline loop to the world's best). Not bit for bit: in this world the graph and the offline loop part at
-    t = 5.975 s, with the loop of before this issue as with this one (see the closing note)."""
+    the envelope, out of reach, holding the offline loop's gait to the last digit (test_world_aware_loop.py holds the
+    offline loop to the world's best). Law (12) asks here for more than the simulator's torque_limit (0.93 N·m at
+    5.97 s): until the offline loop saturated as the simulator does, the two parted at t = 5.975 s."""
     rep, err = up_run.report, up_run.err
     loop = rep["speed_loop"]
     assert rep["simulator"]["failure"] == "" and loop["mode"] == "hold" and not loop["on_target"]
+    assert rep["simulator"]["saturated"] > 0  # the case at hand: the simulator cut some commands
     assert "out of reach: this world swims at most" in err
-    assert rep["average_speed_whole_cycles"] == pytest.approx(rep["offline_whole_cycles"], rel=0.05)
+    assert rep["average_speed_whole_cycles"] == rep["offline_whole_cycles"]
 
 
 def _fig8_loop(_d: Path) -> list[str]:

@@ -21,6 +21,7 @@ from fliptail_control.app.config import (
     parse_world,
     world_body,
 )
+from fliptail_control.policy.pairing import GAINS_WAIT_TIMEOUT
 from fliptail_control.policy.requests import DEFAULTS
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH
 from fliptail_sim import wire
@@ -43,8 +44,10 @@ MAX_RESPAWNS = 5
 STOP_ORDER = ("simulator", "controller", "designer", "recorder")
 
 
-#: Lockstep with the speed loop: the simulator's command timeout, wall s (at least).
-IDENTIFIED_REDESIGN_WAIT = 3.0
+#: Lockstep with the speed loop: the simulator waits for a command this much longer than the controller waits at the
+#: redesign barrier (wall s), so that a slow redesign ends at the controller's timeout with the gains in force, not
+#: at the simulator's with zero torque.
+BARRIER_MARGIN = 1.0
 
 @dataclass(frozen=True)
 class UpOptions:
@@ -159,10 +162,12 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
         designer_over.update(speed_loop=True, redesign_barrier=lockstep)
         if lockstep:
             # a redesign that makes a design path (a newly identified world, the search handing back to integral
-            # action: 0.1-0.8 s of CPU) keeps the controller at the barrier: a lockstep simulator waits that long too
-            # instead of stepping on with zero torque
+            # action: 0.1-0.8 s of CPU) keeps the controller at the barrier, up to its gains_wait_timeout: a lockstep
+            # simulator waits longer than that instead of stepping on with zero torque
+            barrier = float(load_parameters(params_file, wire.CONTROLLER_NODE).get("gains_wait_timeout",
+                                                                                   GAINS_WAIT_TIMEOUT))
             sim_over["command_timeout"] = sim["command_timeout"] = max(float(sim.get("command_timeout", 0.5)),
-                                                                       IDENTIFIED_REDESIGN_WAIT)
+                                                                       barrier + BARRIER_MARGIN)
     return Plan(options, params_file, settings, sim, sim_over, designer_over, controller_settings(params_file, options),
                 scenario, float(duration), graph, lockstep, list(graph.warnings))
 

@@ -20,11 +20,14 @@ from typing import Generic, TypeVar
 
 from fliptail_sim import wire
 
-__all__ = ["DEPTH", "Pairing"]
+__all__ = ["DEPTH", "GAINS_WAIT_TIMEOUT", "Pairing"]
 
 S = TypeVar("S")
 #: Unpaired halves kept of either stream.
 DEPTH = 100
+#: Wall seconds a state waits at the redesign barrier before the gains in force answer it (the controller's
+#: ``gains_wait_timeout`` by default). A lockstep simulator must wait longer for a command (``up`` sees to it).
+GAINS_WAIT_TIMEOUT = 5.0
 
 
 class Pairing(Generic[S]):

@@ -36,7 +36,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from fliptail_control.policy.pairing import Pairing
+from fliptail_control.policy.pairing import GAINS_WAIT_TIMEOUT, Pairing
 from fliptail_control.ros.settings import declare_body, declare_settings, design_from_values, settings_from_node
 from fliptail_control.theory.identification import PARAMETERS
 from fliptail_control.theory.law import (
@@ -94,7 +94,7 @@ class ControllerNode(Node):
             self.declare_parameter(name, initial[name], desc)
         self.declare_parameter("gains_due_at", 0.0, rc.float_range(0.0, 1e7, "redesign barrier: the state stamped at or after "
                                                                         "this sim time waits for the next gain set (0 = none)"))
-        self.declare_parameter("gains_wait_timeout", 5.0, rc.float_range(0.1, 600.0, "wall s a state waits at the redesign "
+        self.declare_parameter("gains_wait_timeout", GAINS_WAIT_TIMEOUT, rc.float_range(0.1, 600.0, "wall s a state waits at the redesign "
                                                                                "barrier before the gains in force answer it "
                                                                                "(read-only: no client can lengthen it)", read_only=True))
         self.body = body
