@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -24,6 +26,14 @@ class Envelope:
     theta_max: float = 2 * math.pi
     dtheta_max: float = 200.0
     speed_max: float = 10.0
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> Envelope:
+        """The envelope of a simulator's parameters (``theta_max``, ``dtheta_max``, ``speed_max``; the default's where
+        one is not given)."""
+        d = cls()
+        return cls(float(values.get("theta_max", d.theta_max)), float(values.get("dtheta_max", d.dtheta_max)),
+                   float(values.get("speed_max", d.speed_max)))
 
     def inside(self, state: FloatArray, n: int) -> bool:
         """Whether ``state`` = (θ, θ', v, x_o) is finite and inside (a NaN fails every comparison)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -23,8 +24,9 @@ class _Monitor:
 
 
 def test_an_offline_reference_that_leaves_the_envelope_does_not_lose_the_graphs_report(monkeypatch):
-    """Past a chaotic break (MuJoCo's planar head on the speed loop's designs) the offline loop can leave the envelope
-    where the graph's run did not: the report keeps the run, says why there is no reference, and prints it."""
+    """An offline reference that leaves the envelope (seen before the offline loops saturated as the simulator does:
+    MuJoCo's planar head on the speed loop's designs, where the graph's run did not) is no reason to lose the graph's
+    run: the report keeps it, says why there is no reference, and prints it."""
     def diverging(*_args, **_kwargs):
         raise DivergenceError("at t = 42.9550 s θ'_1 = -839.022 rad/s left the envelope ±200 rad/s", 42.955)
 
@@ -37,3 +39,22 @@ def test_an_offline_reference_that_leaves_the_envelope_does_not_lose_the_graphs_
     assert "offline_closed_loop_speed" not in rep and "42.9550 s" in rep["offline_failure"]
     lines = report_lines(rep, 0.005)
     assert any("offline closed loop" in line and "no reference" in line and "42.9550" in line for line in lines), lines
+
+
+def test_the_offline_reference_has_the_simulators_limits():
+    """``up``'s offline reference runs with the simulator's parameters as the graph does: its torque_limit saturates
+    the law and its envelope stops the run (a parameter file that narrows either must not leave the reference on the
+    defaults)."""
+    from fliptail_control.app.config import load_parameters
+    from fliptail_control.app.report import offline_run
+    from fliptail_sim import wire
+
+    params = Path(__file__).resolve().parents[1] / "config" / "fliptail.yaml"
+    settings = load_parameters(params, wire.DESIGNER_NODE)
+    sim = load_parameters(params, wire.SIMULATOR_NODE)
+    tr, _ = offline_run(settings, sim, 2.0)
+    assert 0.02 < abs(tr.tau).max() < sim["torque_limit"]  # the default gait: never saturated
+    tr, _ = offline_run(settings, {**sim, "torque_limit": 0.02}, 2.0)
+    assert abs(tr.tau).max() == 0.02
+    with pytest.raises(DivergenceError, match=r"left the envelope ±0\.3 rad"):
+        offline_run(settings, {**sim, "theta_max": 0.3}, 2.0)

@@ -19,6 +19,7 @@ from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop
 from fliptail_control.theory.tracking import TrackingRule
 from fliptail_control.theory.world_design import IDENTIFY_HORIZON
+from fliptail_sim.envelope import TORQUE_LIMIT, Envelope
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.plant import random_initial_state
 from fliptail_sim.worlds import make_plant
@@ -65,7 +66,8 @@ class UpReport(TypedDict, total=False):
 def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, world: dict[str, Any] | None = None,
                 speed_loop: bool = False, identify: bool = False, controller: dict[str, Any] | None = None
                 ) -> tuple[Trajectory, Design]:
-    """The offline closed loop of a ``fliptail up`` run: same model, world, design, seed, control period and speed loop
+    """The offline closed loop of a ``fliptail up`` run: same model, world, design, seed, control period, envelope,
+    torque limit and speed loop
     (``identify``: the loop identifies the world, as the designer's with ``identify``) and the same controller
     (``controller``: the plan's ``law`` and ``tracking_bandwidth``; default law (12)).
 
@@ -85,8 +87,10 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
     x0 = random_initial_state(body.n, int(sim.get("seed", 0)))
     tracking = (TrackingRule(d.model, float(controller["tracking_bandwidth"]))
                 if controller is not None and controller.get("law") == "tracking" else None)
+    # the simulator's limits: its envelope stops the run, its torque_limit saturates the law (lockstep = offline)
     tr = simulate(plant, d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]), speed_loop=loop,
-                  tracking=tracking)
+                  tracking=tracking, envelope=Envelope.from_mapping(sim),
+                  torque_limit=float(sim.get("torque_limit", TORQUE_LIMIT)))
     return tr, (loop.design if loop is not None else d)
 
 

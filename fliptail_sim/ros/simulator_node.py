@@ -134,7 +134,7 @@ def stepping_config(node: Node, mode: str, names: tuple[str, ...]) -> SteppingCo
         mode=mode, period_ns=round(gp("control_period").value * 1e9), plant_step=float(gp("plant_step").value),  # type: ignore[arg-type]
         names=names, duration=float(gp("duration").value), command_timeout=float(gp("command_timeout").value),
         torque_limit=float(gp("torque_limit").value), hold_timeout=float(gp("hold_timeout").value),
-        envelope=Envelope(float(gp("theta_max").value), float(gp("dtheta_max").value), float(gp("speed_max").value)),
+        envelope=Envelope.from_mapping({k: gp(k).value for k in ("theta_max", "dtheta_max", "speed_max")}),
     )
 
 
