@@ -40,7 +40,8 @@ def _pid(procs: Procs, module: str) -> int:
 
 def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     """--respawn controller,designer: kill each; zero torque within the command timeout, the design in force survives
-    both restarts, and the body swims its design again within 10 periods of the controller's restart."""
+    both restarts, and once the restarted controller answers with it the body re-entrains as law (12) does offline
+    from the same recorded state (within a period)."""
     bag = tmp_path / "run"
     duration = 180.0  # the controller is killed near t = 75 s (t = 140 s while every look at the simulator was a
     # `fliptail status` process); its restart and re-entrainment take about 40 s of sim time
@@ -86,10 +87,47 @@ def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     run = load_run(bag)
     period = 2 * 3.141592653589793 / rep["design"]["omega"]
     after = run.tv >= t_back
+    # from the first command of the design in force (the restarted controller answers with its file's gains until the
+    # designer's push reaches it, a wall-time delay: 7-10 s of sim time on a loaded box), the graph re-entrains as
+    # law (12) does offline from the recorded state there: the same gains from the same state (lockstep = offline)
+    t_in, offline = _reentrain_offline(run, t_back, duration, predicted)
+    after = run.tv >= t_in
     settled = settle_time(run.tv[after], run.v[after], predicted, period)
-    assert settled <= 10 * period, (settled, period, t_kill, t_back, gait_period_means(run.tv[after], run.v[after], period)[-8:])
-    print(f"\n  respawn: zero torque {waited[-1]:.2f} s after the controller's last state; re-entrained (every gait-period "
-          f"mean within 1 %) {settled:.1f} s = {settled / period:.1f} periods after it answered again")
+    assert settled <= offline + period, (settled, offline, period, t_kill, t_back, t_in,
+                                         gait_period_means(run.tv[after], run.v[after], period)[-8:])
+    print(f"\n  respawn: zero torque {waited[-1]:.2f} s after the controller's last state; the design in force answered "
+          f"{t_in - t_back:.2f} s after the commands came back; re-entrained (every gait-period mean within 1 %) "
+          f"{settled:.1f} s = {settled / period:.1f} periods after that (law (12) offline from that state: "
+          f"{offline / period:.1f} periods)")
+
+
+def _reentrain_offline(run, t_back: float, duration: float, predicted: float) -> tuple[float, float]:
+    """The first recorded instant from ``t_back`` on whose command is law (12) of the design in force (target 0.22,
+    the designer's library call on the parameter file's settings) at the recorded state, and the seconds that law
+    takes offline to re-entrain (settle_time) from that state."""
+    import numpy as np
+
+    from fliptail_control.app.config import load_parameters
+    from fliptail_control.offline.closed_loop import simulate
+    from fliptail_control.policy.requests import DEFAULTS, SETTINGS, design_from_values
+    from fliptail_sim import BilinearPlant, FliptailParameters, wire
+
+    settings = load_parameters(PARAMS, wire.DESIGNER_NODE)
+    body = FliptailParameters.from_mapping(settings)
+    d = design_from_values(body, {k: {**DEFAULTS, **settings, "target_speed": 0.22}[k] for k in SETTINGS})
+    assert d.predicted_speed == pytest.approx(predicted, rel=1e-9)  # the design the designer put in force
+    law = d.law()
+
+    def state(k: int) -> np.ndarray:
+        j = int(np.argmin(np.abs(run.tv - run.t[k])))
+        return np.concatenate([run.theta[k], run.dtheta[k], [run.v[j], 0.0]])
+
+    # a state's effort is the torque applied up to it: the command answering state k is the effort of state k + 1
+    k = next((k for k in range(int(np.searchsorted(run.t, t_back)), run.t.size - 1)
+              if np.allclose(run.tau[k + 1], law.torque_at(state(k)), rtol=1e-9, atol=1e-12)), None)
+    assert k is not None, "no command of the design in force after the controller's restart"
+    tr = simulate(BilinearPlant(d.model), law, state(k), duration - float(run.t[k]), 5e-3, 5e-3)
+    return float(run.t[k]), settle_time(tr.t, tr.v, predicted, d.oscillation.period)
 
 
 def test_a_diverging_run_and_an_early_end_exit_nonzero(procs, tmp_path):
