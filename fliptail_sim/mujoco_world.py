@@ -124,9 +124,9 @@ def mjcf(body: FliptailParameters, options: MujocoOptions | None = None, timeste
     joints = '<joint name="x_o" type="slide" axis="1 0 0"/>'
     if o.head == "planar":
         joints += '<joint name="y_o" type="slide" axis="0 1 0"/><joint name="yaw" type="hinge" axis="0 0 1"/>'
-    motors = "".join(f'<motor name="{t}_motor{i + 1}" joint="{t}_joint{i + 1}"/>' for t in "ab" for i in range(n))
-    if not ellipsoid:
-        motors += "".join(rft_dampers(body, f"{t}_centre{i + 1}") for t in "ab" for i in range(n))
+    actuators = "".join(f'<motor name="{t}_motor{i + 1}" joint="{t}_joint{i + 1}"/>' for t in "ab" for i in range(n))
+    if not ellipsoid:  # the water's dampers after the motors
+        actuators += "".join(rft_dampers(body, f"{t}_centre{i + 1}") for t in "ab" for i in range(n))
     water = (f'density="{_f(o.fluid_density)}" viscosity="{_f(o.fluid_viscosity)}"' if ellipsoid
              else 'density="0" viscosity="0"')
     return (
@@ -142,7 +142,7 @@ def mjcf(body: FliptailParameters, options: MujocoOptions | None = None, timeste
         + (f'<geom name="head_no_water" type="sphere" size="{_f(1e-6 * lo)}" contype="0" conaffinity="0" mass="0" '
            'rgba="0 0 0 0" fluidshape="ellipsoid" fluidcoef="0 0 0 0 0"/>' if ellipsoid else "") +
         f'{chain("a", -1)}{chain("b", 1)}</body></worldbody>'
-        f'<actuator>{motors}</actuator></mujoco>'
+        f'<actuator>{actuators}</actuator></mujoco>'
     )
 
 
@@ -205,7 +205,6 @@ class MujocoPlant:
         self._warnings = [self.data.warning[b] for b in (bad.mjWARN_BADQPOS, bad.mjWARN_BADQVEL, bad.mjWARN_BADQACC)]
         self._warning_numbers = self.data.warning.number  # a view of every warning's counter
         # views of the stepping data the hot path reads (a property access builds a new array each time)
-        self._qa, self._qva = self.data.qpos[self._a], self.data.qvel[self._a]
         self._qpos, self._qvel = self.data.qpos, self.data.qvel
         self._ctrl_a, self._ctrl_b = self.data.ctrl[:n], self.data.ctrl[n : 2 * n]  # the motors of each chain
         self._steps = (-1.0, -1.0, 0)  # (duration, step, RK4 steps) of the last call

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
+from graph_helpers import PARAMS
 
 from fliptail_control.app import up
 from fliptail_control.app.report import report_lines
@@ -49,9 +49,8 @@ def test_the_offline_reference_has_the_simulators_limits():
     from fliptail_control.app.report import offline_run
     from fliptail_sim import wire
 
-    params = Path(__file__).resolve().parents[1] / "config" / "fliptail.yaml"
-    settings = load_parameters(params, wire.DESIGNER_NODE)
-    sim = load_parameters(params, wire.SIMULATOR_NODE)
+    settings = load_parameters(PARAMS, wire.DESIGNER_NODE)
+    sim = load_parameters(PARAMS, wire.SIMULATOR_NODE)
     tr, _ = offline_run(settings, sim, 2.0)
     assert 0.02 < abs(tr.tau).max() < sim["torque_limit"]  # the default gait: never saturated
     tr, _ = offline_run(settings, {**sim, "torque_limit": 0.02}, 2.0)

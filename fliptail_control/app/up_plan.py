@@ -128,6 +128,7 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
     for key, value in DEFAULTS.items():
         settings.setdefault(key, value)
     sim = load_parameters(params_file, wire.SIMULATOR_NODE)
+    controller_file = load_parameters(params_file, wire.CONTROLLER_NODE)
     scenario = load_scenario(options.scenario) if options.scenario else Scenario()
     duration = in_range("--duration", options.duration if options.duration is not None else (scenario.duration or 60.0),
                         0.0, 1e7, "simulated s", ConfigError, lo_open=True)
@@ -164,18 +165,17 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
             # a redesign that makes a design path (a newly identified world, the search handing back to integral
             # action: 0.1-0.8 s of CPU) keeps the controller at the barrier, up to its gains_wait_timeout: a lockstep
             # simulator waits longer than that instead of stepping on with zero torque
-            barrier = float(load_parameters(params_file, wire.CONTROLLER_NODE).get("gains_wait_timeout",
-                                                                                   GAINS_WAIT_TIMEOUT))
+            barrier = float(controller_file.get("gains_wait_timeout", GAINS_WAIT_TIMEOUT))
             sim_over["command_timeout"] = sim["command_timeout"] = max(float(sim.get("command_timeout", 0.5)),
                                                                        barrier + BARRIER_MARGIN)
-    return Plan(options, params_file, settings, sim, sim_over, designer_over, controller_settings(params_file, options),
+    return Plan(options, params_file, settings, sim, sim_over, designer_over, controller_settings(controller_file, options),
                 scenario, float(duration), graph, lockstep, list(graph.warnings))
 
 
-def controller_settings(params_file: Path, options: UpOptions) -> dict[str, Any]:
-    """The controller's ``law`` and ``tracking_bandwidth``: the parameter file's, then the options'; refused
-    (ConfigError) outside :data:`~fliptail_control.theory.tracking.CONTROLLERS` and the bandwidth range."""
-    found = load_parameters(params_file, wire.CONTROLLER_NODE)
+def controller_settings(found: Mapping[str, Any], options: UpOptions) -> dict[str, Any]:
+    """The controller's ``law`` and ``tracking_bandwidth``: the parameter file's (``found``, its controller
+    parameters), then the options'; refused (ConfigError) outside :data:`~fliptail_control.theory.tracking.CONTROLLERS`
+    and the bandwidth range."""
     law = str(options.controller or found.get("law", CONTROLLERS[0]))
     bandwidth = options.tracking_bandwidth if options.tracking_bandwidth is not None else found.get(
         "tracking_bandwidth", DEFAULT_BANDWIDTH)

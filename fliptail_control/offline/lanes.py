@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from fliptail_control.theory.law import forced_torque_lanes, law_torque_lanes
-from fliptail_sim.kernels import LANES, bilinear_derivative_lanes, inside_envelope
+from fliptail_sim.kernels import LANES, bilinear_derivative_lanes, inside_envelope, saturate
 from fliptail_sim.validation import FloatArray
 
 
@@ -45,13 +45,7 @@ def _block(k0: int, k1: int, members: np.ndarray, cur: FloatArray, states: Float
     for k in range(k0, k1):
         law_torque_lanes(X, PJ, PL, kBt, Rd, sc, T, w)
         forced_torque_lanes((k * period_ns) * 1e-9, F, sc, T)
-        lim = env[3]  # the simulator's saturation (kernels.saturate, lane by lane)
-        for i in range(n):
-            for ln in range(L):
-                if T[i, ln] > lim:
-                    T[i, ln] = lim
-                elif T[i, ln] < -lim:
-                    T[i, ln] = -lim
+        saturate(T.reshape(-1), env[3])  # the simulator's saturation, every lane's τ (a view of T)
         if k % every == 0:
             for ln in range(L):
                 b = members[ln]

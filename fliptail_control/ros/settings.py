@@ -64,7 +64,7 @@ def declare_limits(node: Node) -> GaitLimits:
         "speed_max": (e.speed_max, rc.float_range(0.01, 1e3, "the simulator's envelope: largest |v|, m/s", True)),
     }
     values = {name: float(node.declare_parameter(name, default, desc).value) for name, (default, desc) in table.items()}
-    return GaitLimits(Envelope(values["theta_max"], values["dtheta_max"], values["speed_max"]), values["torque_limit"],
+    return GaitLimits(Envelope.from_mapping(values), values["torque_limit"],
                       values["control_period"], values["plant_step"])
 
 

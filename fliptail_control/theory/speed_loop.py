@@ -302,7 +302,7 @@ class SpeedLoop:
         # radian, and a rise under ON_TARGET that brought a fall is still a step past the peak)
         past_peak = (rise > 0.0 if raised else rise > ON_TARGET) and fell and self.measured < self.target * (1.0 - PEAK_DROP)
         if short and past_peak:  # the world's speed falls where the model's rises: search for the world's best
-            return self._start_search(t)
+            return self._start_search(t, raised)
         error = self.target - self.measured
         if abs(error) > LARGE_ERROR * self.target:  # a changed world (or target), not an overshoot: the gain set
             self.gain_now = self.gain
@@ -347,16 +347,18 @@ class SpeedLoop:
         is the slow settling of a redesign."""
         return self._raised_amplitude() and speed < before * (1.0 - BREAKDOWN_FALL)
 
-    def _fell_from_best(self) -> bool:
-        """Whether the speed measured last is more than PEAK_DROP under the fastest measured while tracking (at the
-        path's end, a gait that broke down there: its speed is not what the world swims at best)."""
-        return self.best_seen is not None and self.measured < self.best_seen[1] * (1.0 - PEAK_DROP)
+    def _fallen_from(self) -> tuple[Design, float] | None:
+        """The fastest design measured while tracking and its speed, when the speed measured last is more than
+        PEAK_DROP under it (at the path's end, a gait that broke down there: its speed is not what the world swims at
+        best); else None."""
+        best = self.best_seen
+        return best if best is not None and self.measured < best[1] * (1.0 - PEAK_DROP) else None
 
     def _raised_amplitude(self) -> bool:
         """Whether the design in force is on the amplitude knob: its α above the path's base α0."""
         return self.design.alpha > self.path.alpha0 * (1.0 + 1e-9)
 
-    def _start_search(self, t: float) -> Design | None:
+    def _start_search(self, t: float, raised: bool) -> Design | None:
         """The target is beyond the world's speed along the path: search for the world's best from the fastest
         design measured (:class:`~fliptail_control.theory.best_search.BestFinder`), or, on the amplitude knob, from
         the fastest design measured at the path's base amplitude α_0 (on the stiffness knob; the base design at κ_max
@@ -365,7 +367,7 @@ class SpeedLoop:
         inside it)."""
         assert self.best_seen is not None
         start = self.best_seen[0]
-        if self._raised_amplitude():
+        if raised:
             start = self.best_at_base[0] if self.best_at_base is not None else self.path.design(self.path.high_knee.speed)
         self.mode, self.saturated = "search", "high"
         # amplitudes beyond the model's fastest design (at κ_max) swim slower on the model too, and settle slowest
@@ -430,6 +432,7 @@ class SpeedLoop:
         err = 100 * (self.measured / self.target - 1) if not math.isnan(self.measured) else math.nan
         on = (not math.isnan(err)) and abs(err) < 100 * ON_TARGET
         search = self.finder.search if self.finder is not None else None
+        fallen = self._fallen_from()
         best = search.best if search is not None and search.best.speed is not None else None
         if self.mode == "search" and best is not None and search is not None:
             msg = (f"the target {self.target:.4g} m/s is out of reach along the design path: searching for this world's "
@@ -440,9 +443,9 @@ class SpeedLoop:
             msg = (f"out of reach: this world swims at most {held:.4g} m/s; holding the fastest gait found "
                    f"(κ_eff {best.design.kappa_eff:.3g}, α {best.design.alpha:.3g} rad, after {len(search.probes)} "
                    f"probes)")
-        elif self.saturated == "high" and not on and self._fell_from_best() and self.best_seen is not None:
-            b = self.best_seen[0]
-            msg = (f"out of reach: this world swam at most {self.best_seen[1]:.4g} m/s along the design path (κ_eff "
+        elif self.saturated == "high" and not on and fallen is not None:
+            b = fallen[0]
+            msg = (f"out of reach: this world swam at most {fallen[1]:.4g} m/s along the design path (κ_eff "
                    f"{b.kappa_eff:.3g}, α {b.alpha:.3g} rad); at its fastest design (κ_eff {self.path.high.kappa_eff:.3g}, "
                    f"α {self.path.high.alpha:.3g} rad), which it holds, it swims {self.measured:.4g} m/s now")
         elif self.saturated == "high" and not on:
@@ -463,8 +466,8 @@ class SpeedLoop:
         if self.saturated and not on:
             reachable = self.finder.held_speed if self.mode == "hold" and self.finder is not None else (
                 best.speed if best is not None else self.measured)
-            if self.mode == "track" and self._fell_from_best() and self.best_seen is not None:
-                reachable = self.best_seen[1]  # the design held at the path's end swims slower than one measured before
+            if self.mode == "track" and fallen is not None:
+                reachable = fallen[1]  # the design held at the path's end swims slower than one measured before
         return {
             "enabled": enabled, "target_speed": self.target, "v_cmd": self.v_cmd, "measured_speed": self.measured,
             "error_pct": err, "updates": self.updates, "on_target": on, "saturated": self.saturated,

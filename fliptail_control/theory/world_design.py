@@ -67,31 +67,35 @@ def in_ranges(body: FliptailParameters, model: FliptailParameters,
 def not_designable(estimate: WorldEstimate | None, model: FliptailParameters, in_use: FliptailParameters) -> str | None:
     """Why the estimate may not be designed for (module docstring), or None when it may: the one test
     :func:`designable_body` applies, worded for a report."""
-    if estimate is None:
-        return "no estimate yet (the data do not support one)"
-    if estimate.residual > IDENTIFY_RESIDUAL:
-        return (f"the bilinear model fits this world to {100 * estimate.residual:.3g} %, more than "
-                f"{100 * IDENTIFY_RESIDUAL:g} %")
-    v, s = estimate.values, estimate.std
-    for name in PARAMETERS:
-        scale = v["mu_n"] if name == "mu_t" else abs(v[name])
-        if not s[name] <= IDENTIFY_STD * scale:
-            return (f"{name} is uncertain: {v[name]:.4g} ± {s[name]:.2g}, more than {100 * IDENTIFY_STD:g} % of "
-                    f"{'μ_n' if name == 'mu_t' else 'its value'}")
-    try:
-        body = estimate.body(model)
-    except FliptailError as exc:
-        return f"the estimate is not a body: {exc}"
-    if (why := in_ranges(body, model)) is not None:
-        return why
-    if body_change(in_use, body) <= REDESIGN_CHANGE:
-        return f"it is the body designed for, to {100 * REDESIGN_CHANGE:g} %"
-    return None
+    return _verdict(estimate, model, in_use)[1]
 
 
 def designable_body(estimate: WorldEstimate | None, model: FliptailParameters,
                     in_use: FliptailParameters) -> FliptailParameters | None:
     """The identified body to design for, or None (:func:`not_designable` says why)."""
-    if estimate is None or not_designable(estimate, model, in_use) is not None:
-        return None
-    return estimate.body(model)
+    return _verdict(estimate, model, in_use)[0]
+
+
+def _verdict(estimate: WorldEstimate | None, model: FliptailParameters,
+             in_use: FliptailParameters) -> tuple[FliptailParameters | None, str | None]:
+    """(the identified body, None) when the estimate may be designed for, else (None, why not)."""
+    if estimate is None:
+        return None, "no estimate yet (the data do not support one)"
+    if estimate.residual > IDENTIFY_RESIDUAL:
+        return None, (f"the bilinear model fits this world to {100 * estimate.residual:.3g} %, more than "
+                      f"{100 * IDENTIFY_RESIDUAL:g} %")
+    v, s = estimate.values, estimate.std
+    for name in PARAMETERS:
+        scale = v["mu_n"] if name == "mu_t" else abs(v[name])
+        if not s[name] <= IDENTIFY_STD * scale:
+            return None, (f"{name} is uncertain: {v[name]:.4g} ± {s[name]:.2g}, more than {100 * IDENTIFY_STD:g} % "
+                          f"of {'μ_n' if name == 'mu_t' else 'its value'}")
+    try:
+        body = estimate.body(model)
+    except FliptailError as exc:
+        return None, f"the estimate is not a body: {exc}"
+    if (why := in_ranges(body, model)) is not None:
+        return None, why
+    if body_change(in_use, body) <= REDESIGN_CHANGE:
+        return None, f"it is the body designed for, to {100 * REDESIGN_CHANGE:g} %"
+    return body, None
