@@ -35,7 +35,8 @@
     mode: lockstep
     clock_period: 0.02    # /clock every 20 ms of sim time
     seed: 0
-    command_timeout: 0.5
+    command_timeout: 0.5           # realtime: sim s the last command is held, then zero torque
+    lockstep_command_timeout: 2.0  # lockstep: wall s without an answer, then zero torque (a dead controller)
 
 /fliptail/designer:
   ros__parameters:

@@ -8,8 +8,9 @@ Protocol
 lockstep : publish the state at t_k, wait for the command stamped t_k, advance one control period
     with it (zero-order hold). Deterministic for a given initial state. A state unanswered for
     0.2 s is published again (it may have preceded its reader's discovery). If no answer comes
-    within ``command_timeout`` wall seconds, the plant runs on with zero torque at real-time pace
-    until answers return. At ``hold_at`` (sim time) it pauses before publishing that state until
+    within ``lockstep_command_timeout`` wall seconds (a dead controller: a live one on a loaded machine can stall
+    for most of a second, and a step taken without its answer would part the run from the offline loop), the plant
+    runs on with zero torque at real-time pace until answers return. At ``hold_at`` (sim time) it pauses before publishing that state until
     the hold is moved on, or until ``hold_timeout`` wall seconds pass (then it goes on, with a warning).
 realtime : advance on a wall-clock tick. A tick without the answer to the previous state is counted
     ``missing`` and holds the last command; an answer arriving after its tick is counted ``late``
@@ -50,6 +51,10 @@ MODES: tuple[Mode, ...] = ("lockstep", "realtime")
 
 #: Wall seconds a lockstep state waits unanswered before it is published again.
 RESEND_AFTER = 0.2
+#: Lockstep: wall seconds without an answer before the plant runs on with zero torque (the simulator's
+#: ``lockstep_command_timeout``). A fresh-clone CI run with two graphs on two cores saw a live controller answer
+#: more than 0.5 s late, and the one step taken with zero torque parted the recorded run from the offline loop.
+LOCKSTEP_COMMAND_TIMEOUT = 2.0
 
 
 def saturated(tau: FloatArray, limit: float) -> FloatArray:
@@ -69,7 +74,8 @@ class SteppingConfig:
     plant_step: float
     names: tuple[str, ...]
     duration: float = 0.0  # simulated s; 0 = until stopped
-    command_timeout: float = 0.5  # lockstep: wall s; realtime: sim s
+    command_timeout: float = 0.5  # realtime: sim s the last command is held before zero torque
+    lockstep_command_timeout: float = LOCKSTEP_COMMAND_TIMEOUT  # lockstep: wall s without an answer before zero torque
     torque_limit: float = TORQUE_LIMIT  # N·m per joint
     hold_timeout: float = 60.0  # wall s a hold may last
     envelope: Envelope = field(default_factory=Envelope)
@@ -323,7 +329,8 @@ class Stepper:
             return None
         waited = now - self.wait_start
         # Before the first answer the plant has not started: wait (re-sending) without a timeout.
-        if self.last_valid_cmd is not None and waited > self.config.command_timeout:
+        timeout = self.config.lockstep_command_timeout
+        if self.last_valid_cmd is not None and waited > timeout:
             line = None
             if not self.timed_out:
                 self.timed_out = True
@@ -337,7 +344,7 @@ class Stepper:
                 self._advance(self._zero)
                 if self.done or self.held:
                     break
-            self.wait_start = now - self.config.command_timeout - 1e-3  # stay in fall-back until an answer arrives
+            self.wait_start = now - timeout - 1e-3  # stay in fall-back until an answer arrives
             return line
         if now - self.last_send > RESEND_AFTER:
             self._send()  # re-send: a state may precede discovery of its reader

@@ -314,7 +314,7 @@ def graph():
     p.env[wire.COMMAND_KEY_ENV] = secrets.token_hex(16)
     p.node("designer", "fliptail_control.ros.designer_node")
     p.node("controller", "fliptail_control.ros.controller_node", "gains_wait_timeout:=0.5")
-    p.node("simulator", "fliptail_sim.ros.simulator_node", "duration:=0.0", "command_timeout:=0.3", "hold_timeout:=2.0",
+    p.node("simulator", "fliptail_sim.ros.simulator_node", "duration:=0.0", "lockstep_command_timeout:=0.3", "hold_timeout:=2.0",
            "status_period:=0.2")
     p.wait_sim_time(5.0)
     client = Client(p.domain)

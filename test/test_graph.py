@@ -249,7 +249,7 @@ def _offered(domain: int, topic: str) -> list[tuple[str, str]]:
 def test_malformed_command_rejected_and_controller_restart(procs):
     procs.node("designer", "fliptail_control.ros.designer_node")
     procs.node("controller", "fliptail_control.ros.controller_node")
-    procs.node("simulator", "fliptail_sim.ros.simulator_node", "duration:=0.0", "command_timeout:=0.3")
+    procs.node("simulator", "fliptail_sim.ros.simulator_node", "duration:=0.0", "lockstep_command_timeout:=0.3")
     s = procs.wait_sim_time(15.0)
     assert s["fallback"] is False
     # malformed commands from a foreign publisher: wrong length, NaN, wrong names

@@ -113,6 +113,8 @@ def test_recorded_lockstep_run_agrees_with_offline(up_run):
     run = load_run(bag)
     # nothing lost (a re-sent initial state may be answered twice: count stamps)
     assert run.t.size == 5001 and run.tv.size == 5001 and np.unique(run.cmd_stamp).size == 5001
+    # no step without its answer (the zero-torque fallback would part the run from the offline loop)
+    assert rep_up["simulator"]["missing"] == 0 and rep_up["simulator"]["timeouts"] == 0, rep_up["simulator"]
     (rep,) = analyze(run)
     d = design_amplitude(FliptailParameters(), 0.3)
     tr = simulate(BilinearPlant(d.model), d.law(), random_initial_state(5, 0), 25.0, 5e-3, 5e-3)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from fliptail_sim.stepping import RESEND_AFTER, Envelope, Stepper, SteppingConfig, Verdict
+from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT, RESEND_AFTER, Envelope, Stepper, SteppingConfig, Verdict
 
 N = 2
 NAMES = ("joint_1", "joint_2")
@@ -137,7 +137,7 @@ def test_a_hold_expires_after_hold_timeout():
 
 
 def test_lockstep_timeout_runs_on_with_zero_torque_until_commands_return():
-    st, plant, _, clock = make(command_timeout=0.5)
+    st, plant, _, clock = make(lockstep_command_timeout=0.5)
     st.start()
     st.on_command(0, [0.1, 0.1])
     clock.now += 0.4
@@ -150,6 +150,18 @@ def test_lockstep_timeout_runs_on_with_zero_torque_until_commands_return():
     assert st.on_command(st.stamp_ns, [0.2, 0.2])[0] is Verdict.APPLIED
     assert not st.timed_out
     np.testing.assert_array_equal(plant.applied[-1], [0.2, 0.2])
+
+
+def test_lockstep_waits_its_own_timeout_not_the_realtime_hold():
+    # command_timeout is realtime's (sim s a command is held); a lockstep plant waits lockstep_command_timeout wall s
+    st, _, _, clock = make(command_timeout=0.01)
+    st.start()
+    st.on_command(0, [0.1, 0.1])
+    clock.now += 0.6  # a live controller late on a loaded machine: still waited for
+    assert st.watchdog() is None and not st.timed_out and st.counts["missing"] == 0
+    assert st.config.lockstep_command_timeout == LOCKSTEP_COMMAND_TIMEOUT
+    clock.now += LOCKSTEP_COMMAND_TIMEOUT
+    assert "zero torque" in (st.watchdog() or "") and st.timed_out
 
 
 def test_lockstep_resends_an_unanswered_state():

@@ -20,6 +20,7 @@ from graph_helpers import PARAMS, Procs, graph_pids
 
 from fliptail_control.analysis.steady_state import gait_period_means, settle_time
 from fliptail_control.runs.run_analysis import load_run
+from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT
 
 pytestmark = pytest.mark.graph
 
@@ -75,10 +76,10 @@ def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     rep = json.loads(out)
     assert rep["target_speed"] == pytest.approx(0.22)
     waited = [float(x) for x in re.findall(r"no torque command for ([0-9.]+) s: applying zero torque", err)]
-    # command_timeout 0.5 s, checked every 50 ms: on a quiet machine 0.50 s; the bound only catches a broken watchdog
-    # (a loaded 2-core machine has shown 0.61 s, and 1.01 s in a fresh-clone CI run while the respawned controller's
-    # interpreter started beside five busy processes; the stepping unit tests check the rule itself without a clock)
-    assert waited and waited[-1] <= 2.0, waited
+    # lockstep_command_timeout (2 s), checked every 50 ms: on a quiet machine 2.0 s; the bound only catches a broken
+    # watchdog (with the old 0.5 s a loaded 2-core machine showed 0.61 s, and 1.01 s in a fresh-clone CI run while the
+    # respawned controller's interpreter started beside five busy processes; the stepping unit tests check the rule)
+    assert waited and LOCKSTEP_COMMAND_TIMEOUT <= waited[-1] <= LOCKSTEP_COMMAND_TIMEOUT + 1.5, waited
     back = re.findall(r"torque commands are back at t = ([0-9.]+) s after ([0-9.]+) s of zero torque", err)
     assert back, err[-3000:]
     t_back = float(back[-1][0])

@@ -25,6 +25,7 @@ from fliptail_control.policy.pairing import GAINS_WAIT_TIMEOUT
 from fliptail_control.policy.requests import DEFAULTS
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH
 from fliptail_sim import wire
+from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT
 from fliptail_sim.validation import ConfigError, FliptailError, choice, in_range, integer
 
 #: The nodes of the graph: name -> module run with ``python -m``.
@@ -166,8 +167,8 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
             # action: 0.1-0.8 s of CPU) keeps the controller at the barrier, up to its gains_wait_timeout: a lockstep
             # simulator waits longer than that instead of stepping on with zero torque
             barrier = float(controller_file.get("gains_wait_timeout", GAINS_WAIT_TIMEOUT))
-            sim_over["command_timeout"] = sim["command_timeout"] = max(float(sim.get("command_timeout", 0.5)),
-                                                                       barrier + BARRIER_MARGIN)
+            wait = max(float(sim.get("lockstep_command_timeout", LOCKSTEP_COMMAND_TIMEOUT)), barrier + BARRIER_MARGIN)
+            sim_over["lockstep_command_timeout"] = sim["lockstep_command_timeout"] = wait
     return Plan(options, params_file, settings, sim, sim_over, designer_over, controller_settings(controller_file, options),
                 scenario, float(duration), graph, lockstep, list(graph.warnings))
 

@@ -35,7 +35,7 @@ from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
 from fliptail_sim.ros.markers import body_markers, clear_markers
 from fliptail_sim.state import dtheta, position, speed, theta
-from fliptail_sim.stepping import MODES, TORQUE_LIMIT, Envelope, Stepper, SteppingConfig, Verdict
+from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT, MODES, TORQUE_LIMIT, Envelope, Stepper, SteppingConfig, Verdict
 from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, choice
 from fliptail_sim.worlds import MODELS, WORLD_PARAMETERS, changed_world, hand_over, make_plant
 
@@ -87,7 +87,10 @@ def declare_parameters(node: Node) -> None:
         description="θ (n), θ' (n), v: overrides the seed when it has 2n+1 entries", read_only=ro))
     node.declare_parameter("torque_limit", TORQUE_LIMIT, rc.float_range(1e-3, 10.0, "|τ_i| limit, N·m (saturation)"))
     node.declare_parameter("command_timeout", 0.5, rc.float_range(
-        1e-3, 60.0, f"s before zero torque (lockstep: wall s, checked every {WATCHDOG_PERIOD:g} s; realtime: sim s)"))
+        1e-3, 60.0, "realtime: sim s the last command is held when answers are missing, then zero torque"))
+    node.declare_parameter("lockstep_command_timeout", LOCKSTEP_COMMAND_TIMEOUT, rc.float_range(
+        1e-3, 600.0, f"lockstep: wall s without an answer before the plant runs on with zero torque at real-time pace "
+        f"(checked every {WATCHDOG_PERIOD:g} s)"))
     node.declare_parameter("clock_period", 0.02, rc.float_range(0.0, 1.0, "sim s between /clock messages (0 = every step)", ro))
     node.declare_parameter("marker_period", 0.05, rc.float_range(0.0, 10.0, "sim s between ~/markers (0 = off)", ro))
     node.declare_parameter("markers_follow_head", True, ParameterDescriptor(
@@ -133,6 +136,7 @@ def stepping_config(node: Node, mode: str, names: tuple[str, ...]) -> SteppingCo
     return SteppingConfig(
         mode=mode, period_ns=round(gp("control_period").value * 1e9), plant_step=float(gp("plant_step").value),  # type: ignore[arg-type]
         names=names, duration=float(gp("duration").value), command_timeout=float(gp("command_timeout").value),
+        lockstep_command_timeout=float(gp("lockstep_command_timeout").value),
         torque_limit=float(gp("torque_limit").value), hold_timeout=float(gp("hold_timeout").value),
         envelope=Envelope.from_mapping({k: gp(k).value for k in ("theta_max", "dtheta_max", "speed_max")}),
     )
@@ -240,7 +244,9 @@ class SimulatorNode(Node):
             self._publish_status()  # the bag has the change at its sim time, not at the next status tick
         cfg = st.config
         st.config = replace(cfg, torque_limit=float(changes.get("torque_limit", cfg.torque_limit)),
-                            command_timeout=float(changes.get("command_timeout", cfg.command_timeout)))
+                            command_timeout=float(changes.get("command_timeout", cfg.command_timeout)),
+                            lockstep_command_timeout=float(changes.get("lockstep_command_timeout",
+                                                                       cfg.lockstep_command_timeout)))
         if "average_window" in changes:
             st.set_average_window(float(changes["average_window"]))
         self.missing_limit = float(changes.get("realtime_missing_limit", self.missing_limit))
