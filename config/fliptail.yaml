@@ -50,3 +50,4 @@
     # periodic command tracked by computed-torque PD feedback (theory/tracking.py); fliptail up --controller tracking
     law: entrainment
     tracking_bandwidth: 4.0   # tracking: error bandwidth ω_c = 4 × the gait frequency, critically damped on the model
+    command_limit: 0.5        # the motors' |τ_i| limit, N·m: a larger torque of the law is scaled down whole

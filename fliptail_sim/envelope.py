@@ -41,11 +41,12 @@ class Envelope:
         return bool(theta(a, n).max() <= self.theta_max and dtheta(a, n).max() <= self.dtheta_max
                     and speed(a, n) <= self.speed_max and position(a, n) < math.inf)
 
-    def as_array(self, torque_limit: float = math.inf) -> FloatArray:
-        """(θ_max, θ'_max, v_max, τ_max), as the compiled loops take the simulator's limits: the check
-        :func:`fliptail_sim.kernels.inside_envelope` reads the first three, the saturation
-        (:func:`fliptail_sim.kernels.saturate`) the last."""
-        return np.array([self.theta_max, self.dtheta_max, self.speed_max, torque_limit])
+    def as_array(self, torque_limit: float = math.inf, command_limit: float = math.inf) -> FloatArray:
+        """(θ_max, θ'_max, v_max, τ_max, τ_cmd), as the compiled loops take the limits: the check
+        :func:`fliptail_sim.kernels.inside_envelope` reads the first three, the simulator's saturation
+        (:func:`fliptail_sim.kernels.saturate`) the fourth, the controller's command limit
+        (:func:`fliptail_sim.kernels.limit_command`) the last."""
+        return np.array([self.theta_max, self.dtheta_max, self.speed_max, torque_limit, command_limit])
 
     def violation(self, state: FloatArray, n: int) -> str | None:
         """None when ``state`` = (θ, θ', v, x_o) is inside; else what left it."""

@@ -281,6 +281,23 @@ def saturate(tau: FloatArray, limit: float) -> None:
 
 
 @njit(cache=True)
+def limit_command(tau: FloatArray, limit: float) -> None:
+    """The controller's command limit, in place: a τ whose largest |τ_i| exceeds ``limit`` is scaled down whole,
+    τ ← τ · (limit / max_i |τ_i|), so that it keeps the direction law (12) (or tracking) asked for; a τ within it is
+    left as it is. The simulator's per-joint clip (:func:`saturate`) then has nothing to cut: clipping each joint on
+    its own turns the torque vector, and on the exact body in thin water that turn let a stiff, large gait coil."""
+    m = 0.0
+    for i in range(tau.shape[0]):
+        a = abs(tau[i])
+        if a > m:
+            m = a
+    if m > limit:
+        s = limit / m
+        for i in range(tau.shape[0]):
+            tau[i] = tau[i] * s
+
+
+@njit(cache=True)
 def inside_envelope(x: FloatArray, n: int, env: FloatArray) -> bool:
     """Envelope.inside (:mod:`fliptail_sim.stepping`) compiled, env = (θ_max, θ'_max, v_max, ...): |θ_i| ≤ env[0],
     |θ'_i| ≤ env[1], |v| ≤ env[2], x_o finite (NaN fails every test)."""

@@ -161,6 +161,58 @@ def test_the_continuous_loop_keeps_the_callers_envelope():
     simulate(plant, d.law(), x0, 10.0, control_period=None, plant_step=2e-3, record_period=0.01)  # the default holds
 
 
+def test_limited_scales_a_command_down_whole_and_leaves_one_within_alone():
+    from fliptail_control.theory.law import limited
+
+    tau = np.array([0.1, -0.3, 0.2])
+    assert limited(tau, 0.3) is tau and limited(tau, 1.0) is tau
+    out = limited(tau, 0.15)
+    np.testing.assert_allclose(out, [0.05, -0.15, 0.1], rtol=1e-15)  # by hand: × 0.15 / 0.3
+    assert np.abs(out).max() == 0.15 and tau[1] == -0.3  # the input is not changed
+    assert limited(np.zeros(3), 0.1).tolist() == [0.0, 0.0, 0.0]
+
+
+def test_the_offline_loops_limit_the_command_as_the_controller_does(design):
+    """The controller scales a torque of the law whose largest entry exceeds its ``command_limit`` down whole
+    (direction kept); the offline loops must do the same, or lockstep ≠ offline. With a limit the default gait
+    exceeds (0.02 N·m, the simulator's 0.5 never reached): the Stepper fed the law's torque scaled by numpy, the
+    Python loop, the compiled loop and the batch (SIMD lanes and one by one) give the same states to the last bit,
+    and the simulator saturates nothing."""
+    from fliptail_control.offline.batch import simulate_batch
+    from fliptail_control.offline.lanes import LANES
+    from fliptail_sim.nonlinear import NonlinearFliptail
+    from fliptail_sim.stepping import Stepper, SteppingConfig
+
+    limit, period, steps = 0.02, 5e-3, 800
+    law = design.law()
+    plant = BilinearPlant(design.model)
+    x0 = random_initial_state(5, 1)
+    names = tuple(f"joint_{i + 1}" for i in range(5))
+    config = SteppingConfig(mode="lockstep", period_ns=5_000_000, plant_step=period, names=names)
+    st = Stepper(plant, x0, config, lambda _k: None, clock=lambda: 0.0, cpu_clock=lambda: 0.0, average_window=0.1)
+    st.start()
+    states, scaled = [st.state.copy()], 0
+    for k in range(steps):
+        raw = law.torque_at(st.state)
+        m = np.abs(raw).max()
+        cmd = raw * (limit / m) if m > limit else raw  # the command limit, written here with numpy
+        scaled += m > limit
+        st.on_command(k * 5_000_000, cmd, names)
+        states.append(st.state.copy())
+    assert scaled > steps // 4 and st.counts["saturated"] == 0
+    duration = steps * period
+    for tr in (simulate(plant, law, x0, duration, period, period, reference=True, command_limit=limit),
+               simulate(plant, law, x0, duration, period, period, command_limit=limit)):
+        np.testing.assert_array_equal(tr.state, np.array(states))
+        assert np.abs(tr.tau).max() == pytest.approx(limit, rel=1e-15)
+    plants = [BilinearPlant(design.model) for _ in range(LANES)] + [NonlinearFliptail(design.body)]
+    res = simulate_batch(plants, [law] * len(plants), [x0] * len(plants), duration, period, period, command_limit=limit)
+    for tr in res.trajectories[:LANES]:
+        np.testing.assert_array_equal(tr.state, np.array(states))
+    alone = simulate(plants[-1], law, x0, duration, period, period, reference=True, command_limit=limit)
+    np.testing.assert_array_equal(res.trajectories[-1].state, alone.state)
+
+
 def test_the_offline_loops_saturate_as_the_simulator_does(design):
     """The simulator saturates every command at its ``torque_limit`` (the Stepper); the offline loops that stand for it
     must too, or a run whose law asks for more leaves the graph's trajectory (seen on MuJoCo's planar head: the

@@ -51,6 +51,27 @@ def test_the_compass_search_climbs_to_a_known_optimum(nominal):
     assert search.best.speed >= 0.98 * 0.23 and probes <= 40
 
 
+def test_a_start_measured_high_once_is_swum_again_before_the_search_narrows(nominal):
+    """Speeds that rise with α (true speed 0.1 + 0.05 α), and the start's first measurement 15 % high (a wandering
+    gait measured once): every neighbour of the start then looks slower. The search swims the start again, takes the
+    mean of its two measurements, and the neighbour at a larger α, now faster, becomes the best: the search climbs."""
+    a0 = nominal.alpha
+    measured_start = []
+
+    def speed(d):
+        true = 0.1 + 0.05 * d.alpha
+        if d is nominal:
+            measured_start.append(true)
+            return true * (1.15 if len(measured_start) == 1 else 1.0)
+        return true
+
+    search = CompassSearch(MODEL, nominal, (0.5, 10.0), (0.1, 3.0))
+    while (probe := search.next_probe()) is not None:
+        search.measured(speed(probe))
+    assert len(measured_start) == 2  # the start, swum twice
+    assert search.best.design.alpha > a0 + 0.5, search.best.design.alpha
+
+
 def test_a_bound_amplitude_is_never_probed(nominal):
     """After a gait broke down at α_b, no probe reaches α_b, whatever the speeds say: on a landscape that rises with α
     without end, every probe stays under the bound, and the search still climbs in κ_eff."""
@@ -169,6 +190,30 @@ def test_exact_draggy_worlds_where_the_gait_broke_down_stay_in_the_envelope(nomi
     assert st["on_target"] or st["saturated"] == "high", st
 
 
+@pytest.mark.parametrize("factors, seed", [
+    ({"mu_n": 0.618, "mu_t": 0.668, "kappa": 1.245, "m_o": 1.169}, 492),
+    ({"mu_n": 0.535, "mu_t": 2.229, "kappa": 1.174, "m_o": 1.279}, 423),
+])
+def test_thin_exact_worlds_stay_in_the_envelope_when_the_command_is_limited_whole(nominal, factors, seed):
+    """Thin-water worlds of the exact-body map (μ_n 0.5-0.65 ×) where law (12) asks for more than the motors give
+    while the loop moves: clipped joint by joint (the simulator's saturation alone) the torque turns and the gait
+    coils out of the envelope; scaled down whole to the same limit (the controller's command_limit) the loop stays
+    inside for 60 s and ends on target or out of reach."""
+    from fliptail_sim.validation import DivergenceError
+
+    plant = make_plant(world_of(MODEL, factors), "nonlinear")
+    x0 = random_initial_state(5, seed)
+    clipped = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
+    with pytest.raises(DivergenceError):
+        simulate(plant, nominal.law(), x0, 60.0, 0.005, 0.005, speed_loop=clipped, command_limit=math.inf)
+    loop = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
+    tr = simulate(plant, nominal.law(), x0, 60.0, 0.005, 0.005, speed_loop=loop)  # a DivergenceError fails the test
+    peak = np.abs(tr.tau).max(axis=1)
+    assert peak.max() == pytest.approx(0.5, rel=1e-12)  # the limit was reached, never passed
+    st = loop.state()
+    assert st["on_target"] or st["saturated"] == "high", st
+
+
 @pytest.mark.parametrize("factors", [{"mu_n": 1.5, "mu_t": 3.0, "kappa": 0.7, "m_o": 1.3},
                                      {"mu_n": 1.3, "kappa": 0.7}, {"mu_t": 0.0, "m_o": 0.7}])
 def test_in_a_bilinear_world_the_loop_designs_for_the_world_and_the_shape_is_the_designs(nominal, factors):
@@ -207,11 +252,13 @@ def slow_exact_world(slow_exact_reach):
 
 def test_in_the_slow_exact_world_the_loop_finds_the_worlds_best_and_says_so(nominal, slow_exact_world):
     """The loop that used to leave the envelope at t = 22 s (integral action past the speed's peak) ends inside it,
-    out of reach, within 5 % of the world's fastest fixed design."""
+    out of reach, holding a gait within 5 % of the world's fastest fixed design. 180 s: the search swims its start
+    again before it narrows (a start measured high once ended it at 91 % of the best), and holds by about 150 s."""
     world, best = slow_exact_world
     loop = SpeedLoop.from_design(nominal, 0.3)
-    tr = simulate(make_plant(world, "nonlinear"), nominal.law(), random_initial_state(5, 0), 120.0, 0.005, 0.005,
+    tr = simulate(make_plant(world, "nonlinear"), nominal.law(), random_initial_state(5, 0), 180.0, 0.005, 0.005,
                   speed_loop=loop)  # a DivergenceError here fails the test
+    assert np.abs(tr.tau).max() == pytest.approx(0.5, rel=1e-12)  # law (12) asked for more: the command was limited
     st = loop.state()
     assert st["mode"] == "hold" and st["saturated"] == "high" and not st["on_target"]
     assert "out of reach: this world swims at most" in st["message"]

@@ -87,10 +87,12 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
     x0 = random_initial_state(body.n, int(sim.get("seed", 0)))
     tracking = (TrackingRule(d.model, float(controller["tracking_bandwidth"]))
                 if controller is not None and controller.get("law") == "tracking" else None)
-    # the simulator's limits: its envelope stops the run, its torque_limit saturates the law (lockstep = offline)
+    # the simulator's limits: its envelope stops the run, its torque_limit saturates the law; the controller's
+    # command_limit scales the law's torque down first (lockstep = offline)
     tr = simulate(plant, d.law(), x0, duration, float(sim["control_period"]), float(sim["plant_step"]), speed_loop=loop,
                   tracking=tracking, envelope=Envelope.from_mapping(sim),
-                  torque_limit=float(sim.get("torque_limit", TORQUE_LIMIT)))
+                  torque_limit=float(sim.get("torque_limit", TORQUE_LIMIT)),
+                  command_limit=float((controller or {}).get("command_limit", TORQUE_LIMIT)))
     return tr, (loop.design if loop is not None else d)
 
 

@@ -25,6 +25,7 @@ from fliptail_control.policy.pairing import GAINS_WAIT_TIMEOUT
 from fliptail_control.policy.requests import DEFAULTS
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH
 from fliptail_sim import wire
+from fliptail_sim.envelope import TORQUE_LIMIT
 from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT
 from fliptail_sim.validation import ConfigError, FliptailError, choice, in_range, integer
 
@@ -174,7 +175,7 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
 
 
 def controller_settings(found: Mapping[str, Any], options: UpOptions) -> dict[str, Any]:
-    """The controller's ``law`` and ``tracking_bandwidth``: the parameter file's (``found``, its controller
+    """The controller's ``law``, ``tracking_bandwidth`` and ``command_limit``: the parameter file's (``found``, its controller
     parameters), then the options'; refused (ConfigError) outside :data:`~fliptail_control.theory.tracking.CONTROLLERS`
     and the bandwidth range."""
     law = str(options.controller or found.get("law", CONTROLLERS[0]))
@@ -182,4 +183,6 @@ def controller_settings(found: Mapping[str, Any], options: UpOptions) -> dict[st
         "tracking_bandwidth", DEFAULT_BANDWIDTH)
     return {"law": choice("the controller's law", law, CONTROLLERS, ConfigError),
             "tracking_bandwidth": in_range("the tracking bandwidth", bandwidth, *BANDWIDTH_RANGE, "× the gait frequency",
-                                           ConfigError)}
+                                           ConfigError),
+            "command_limit": in_range("the controller's command_limit", found.get("command_limit", TORQUE_LIMIT),
+                                      1e-3, 10.0, "N·m", ConfigError)}

@@ -31,7 +31,7 @@ from fliptail_control.theory.design import Design
 from fliptail_control.theory.law import KERNEL_SCALARS, EntrainmentLaw, SampledLaw, forced_torque, law_torque
 from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_control.theory.tracking import TrackingRule
-from fliptail_sim.kernels import inside_envelope, rk4_held, saturate
+from fliptail_sim.kernels import inside_envelope, limit_command, rk4_held, saturate
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.plant import BilinearPlant, Plant, rk4_steps
 from fliptail_sim.state import speed, state_size
@@ -51,7 +51,8 @@ def _member(k0: int, k1: int, cur: FloatArray, states: FloatArray, taus: FloatAr
             nl: FloatArray, env: FloatArray) -> int:
     """Control instants k0 ≤ k < k1 of one member from its state ``cur`` at k0 (left holding the state at k1, or the
     first state outside the envelope): τ_k of the law (12)'s kernel, plus its clock-driven term at t_k when scal[6] ≠ 0
-    (the tracking law; t_k = k ``period_ns`` ns, the stamp), saturated at ±env[3] (the simulator's torque_limit;
+    (the tracking law; t_k = k ``period_ns`` ns, the stamp), scaled within env[4] (the controller's command_limit) and
+    saturated at ±env[3] (the simulator's torque_limit;
     ``env``: :meth:`~fliptail_sim.envelope.Envelope.as_array`), then RK4 with τ_k held. Instants k that are multiples of
     ``every`` go to states[k // every] and taus[k // every]; v at every instant to ``vs`` when it is not empty (the
     speed loop's samples). Returns the index of the first state outside the envelope, or -1."""
@@ -69,6 +70,7 @@ def _member(k0: int, k1: int, cur: FloatArray, states: FloatArray, taus: FloatAr
         law_torque(x, PJ, PL, kBt, Rd, scal[0], scal[1], scal[2], scal[3], tau)
         if scal[6] != 0.0:
             forced_torque((k * period_ns) * 1e-9, F, scal[4], scal[5], tau)
+        limit_command(tau, env[4])
         saturate(tau, env[3])
         if k % every == 0:
             for i in range(m):
@@ -163,7 +165,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
                    duration: float, control_period: float = 5e-3, plant_step: float = 5e-3,
                    speed_loops: Sequence[SpeedLoop | None] | None = None, envelope: Envelope | None = None,
                    record_every: int = 1, tracking: TrackingRule | None = None,
-                   torque_limit: float = TORQUE_LIMIT) -> BatchResult:
+                   torque_limit: float = TORQUE_LIMIT, command_limit: float = TORQUE_LIMIT) -> BatchResult:
     """N closed loops at once (bilinear or nonlinear bodies, law (12) sampled every ``control_period``); see the module.
 
     ``tracking``: every member runs the tracking law of its gain sets instead (theory/tracking.py), as
@@ -173,12 +175,13 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     still samples, every instant). A map over a thousand 60 s loops at 1 kHz would otherwise write 8 GB; at 10 ms it
     writes 0.8 GB, and on a virtual machine first touching memory costs as much as the arithmetic.
 
-    ``torque_limit``: every member's τ is saturated there, as the simulator's and simulate's."""
+    ``torque_limit``: every member's τ is saturated there, as the simulator's and simulate's; ``command_limit``: before
+    that, scaled down whole to it as the controller does (:func:`~fliptail_sim.kernels.limit_command`)."""
     count = len(plants)
     loops = list(speed_loops) if speed_loops is not None else [None] * count
     if not all(kernel_body(p) for p in plants):
         return _one_by_one(plants, laws, states0, duration, control_period, plant_step, loops, envelope, record_every,
-                           tracking, torque_limit)
+                           tracking, torque_limit, command_limit)
     n, steps, every, cur = _batch_shape(plants, laws, states0, loops, duration, control_period, record_every)
     control_period = float(control_period)
     env = envelope or Envelope()
@@ -204,7 +207,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
     period_ns = round(control_period * 1e9)
     body = _plant_arrays(plants, n)
     kind = body[0]
-    env_arr = env.as_array(torque_limit)
+    env_arr = env.as_array(torque_limit, command_limit)
     events: list[list[LoopEvent]] = [[] for _ in range(count)]
     at = np.zeros(count, dtype=np.int64)  # the next control instant of each member
     stopped: list[int | None] = [None] * count
@@ -259,7 +262,7 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
 def _one_by_one(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], states0: Sequence[FloatArray],
                 duration: float, control_period: float, plant_step: float, loops: Sequence[SpeedLoop | None],
                 envelope: Envelope | None, record_every: int, tracking: TrackingRule | None,
-                torque_limit: float) -> BatchResult:
+                torque_limit: float, command_limit: float) -> BatchResult:
     """The members on plants the kernel does not drive (a MuJoCo world), each by the Python loop of
     :func:`~fliptail_control.offline.closed_loop.simulate`, one after the other: the trajectories every
     ``record_every``-th instant and when a member left the envelope. Unlike the kernel's, a diverged member's
@@ -276,7 +279,7 @@ def _one_by_one(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], states0
     for plant, law, x0, loop in zip(plants, laws, states0, loops, strict=True):
         try:
             tr = simulate(plant, law, x0, duration, control_period, plant_step, speed_loop=loop, envelope=envelope,
-                          tracking=tracking, torque_limit=torque_limit)
+                          tracking=tracking, torque_limit=torque_limit, command_limit=command_limit)
         except DivergenceError as exc:
             x = np.asarray(x0, dtype=float)[None].copy()
             trajectories.append(Trajectory(np.zeros(1), x, np.zeros((1, plant.n))))
@@ -384,7 +387,8 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
                 envelope: Envelope, speed_loop: SpeedLoop | None = None,
                 schedule: Sequence[tuple[float, EntrainmentLaw]] = (), targets: Sequence[tuple[float, float]] = (),
                 progress: Any = None, worlds: Sequence[tuple[float, Plant]] = (),
-                tracking: TrackingRule | None = None, torque_limit: float = TORQUE_LIMIT) -> Trajectory:
+                tracking: TrackingRule | None = None, torque_limit: float = TORQUE_LIMIT,
+                command_limit: float = TORQUE_LIMIT) -> Trajectory:
     """The sampled loop of :func:`~fliptail_control.offline.closed_loop.simulate` on the compiled kernel (the caller
     has validated the arguments; ``schedule`` and ``targets`` sorted by time, ``ts`` the control instants).
 
@@ -401,7 +405,7 @@ def run_sampled(plant: Plant, law: EntrainmentLaw, x0: FloatArray, ts: FloatArra
     taus = np.empty((steps + 1, n))
     body = tuple(a[0] for a in _plant_arrays([plant], n))
     sub = rk4_steps(control_period, plant_step)
-    env_arr = envelope.as_array(torque_limit)
+    env_arr = envelope.as_array(torque_limit, command_limit)
     in_force: SampledLaw = law if tracking is None else tracking.law(law)
     gains = list(in_force.kernel_arrays(0.0))
     period_ns = round(control_period * 1e9)

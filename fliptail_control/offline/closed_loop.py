@@ -46,6 +46,7 @@ def simulate(
     worlds: list[tuple[float, Plant]] | None = None,
     tracking: TrackingRule | None = None,
     torque_limit: float = TORQUE_LIMIT,
+    command_limit: float = TORQUE_LIMIT,
 ) -> Trajectory:
     """Run the closed loop for ``duration`` seconds.
 
@@ -116,10 +117,10 @@ def simulate(
     if not reference and all(compiled(p, [law, *(g for _, g in pending)]) for p in (plant, *(q for _, q in pending_worlds))):
         assert law is not None
         return run_sampled(plant, law, x, ts, control_period, plant_step, envelope, speed_loop, pending, pending_targets,
-                           progress, pending_worlds, tracking, torque_limit)
+                           progress, pending_worlds, tracking, torque_limit, command_limit)
     first = law if tracking is None or law is None else tracking.law(law)
     return _simulate_python(plant, first, x, ts, control_period, plant_step, envelope, speed_loop, pending,
-                            pending_targets, progress, pending_worlds, tracking, torque_limit)
+                            pending_targets, progress, pending_worlds, tracking, torque_limit, command_limit)
 
 
 def _simulate_python(plant: Plant, law: SampledLaw | None, x: FloatArray, ts: FloatArray, control_period: float,
@@ -127,7 +128,8 @@ def _simulate_python(plant: Plant, law: SampledLaw | None, x: FloatArray, ts: Fl
                      pending: list[tuple[float, EntrainmentLaw]], pending_targets: list[tuple[float, float]],
                      progress: Callable[[float], None] | None,
                      pending_worlds: list[tuple[float, Plant]] | None = None,
-                     tracking: TrackingRule | None = None, torque_limit: float = TORQUE_LIMIT) -> Trajectory:
+                     tracking: TrackingRule | None = None, torque_limit: float = TORQUE_LIMIT,
+                     command_limit: float = TORQUE_LIMIT) -> Trajectory:
     """The sampled loop one control period at a time in Python (:func:`~fliptail_control.theory.law.sampled_step`):
     the reference the compiled loop is held to, and the loop of plants and laws the kernel does not know."""
     n = plant.n
@@ -152,7 +154,7 @@ def _simulate_python(plant: Plant, law: SampledLaw | None, x: FloatArray, ts: Fl
             changed = loop_sample(speed_loop, t, float(speed(x, n)), due, events)
             if changed is not None:
                 law = law_of_design(changed, law, tracking)
-        taus[k], x = sampled_step(plant, law, x, control_period, plant_step, t, torque_limit)
+        taus[k], x = sampled_step(plant, law, x, control_period, plant_step, t, torque_limit, command_limit)
         if speed_loop is not None:
             speed_loop.sample(t, states[k], taus[k])
         if not envelope.inside(x, n):

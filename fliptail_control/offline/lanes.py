@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from fliptail_control.theory.law import forced_torque_lanes, law_torque_lanes
-from fliptail_sim.kernels import LANES, bilinear_derivative_lanes, inside_envelope, saturate
+from fliptail_sim.kernels import LANES, bilinear_derivative_lanes, inside_envelope, limit_command, saturate
 from fliptail_sim.validation import FloatArray
 
 
@@ -45,6 +45,8 @@ def _block(k0: int, k1: int, members: np.ndarray, cur: FloatArray, states: Float
     for k in range(k0, k1):
         law_torque_lanes(X, PJ, PL, kBt, Rd, sc, T, w)
         forced_torque_lanes((k * period_ns) * 1e-9, F, sc, T)
+        for ln in range(L):
+            limit_command(T[:, ln], env[4])  # the controller's command limit, lane by lane (a view of T's column)
         saturate(T.reshape(-1), env[3])  # the simulator's saturation, every lane's τ (a view of T)
         if k % every == 0:
             for ln in range(L):

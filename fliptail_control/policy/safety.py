@@ -94,7 +94,7 @@ def switch_violation(current: Design, design: Design, limits: GaitLimits) -> str
         try:
             tr = simulate(plant, law, x0, duration, limits.control_period, limits.plant_step, envelope=limits.envelope,
                           reference=not KERNEL_LOADED.is_set(),  # never a compilation inside a request
-                          torque_limit=math.inf)
+                          torque_limit=math.inf, command_limit=math.inf)
         except DivergenceError as exc:
             return f"the switch from the gait in force leaves the envelope: {exc}"
         peak = np.abs(tr.tau).max(axis=1)
@@ -114,7 +114,7 @@ def load_kernel(design: Design, limits: GaitLimits) -> None:
     osc = design.oscillation
     x0 = make_state(osc.z.real, (1j * osc.omega * osc.z).real, float(design.predicted_speed))
     simulate(plant, design.law(), x0, 2 * limits.control_period, limits.control_period, limits.plant_step,
-             envelope=limits.envelope, torque_limit=math.inf)
+             envelope=limits.envelope, torque_limit=math.inf, command_limit=math.inf)
     KERNEL_LOADED.set()
 
 

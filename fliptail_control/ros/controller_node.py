@@ -47,10 +47,12 @@ from fliptail_control.theory.law import (
     EntrainmentLaw,
     GainError,
     check_gains,
+    limited,
 )
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH, TrackingLaw, TrackingRule
 from fliptail_control.theory.world_design import IDENTIFY_RANGES, in_ranges
 from fliptail_sim import cdr, wire
+from fliptail_sim.envelope import TORQUE_LIMIT
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.ros import plumbing as rc
@@ -112,6 +114,10 @@ class ControllerNode(Node):
         self.declare_parameter("tracking_bandwidth", DEFAULT_BANDWIDTH, rc.float_range(
             *BANDWIDTH_RANGE, "tracking law: error bandwidth ω_c as a multiple of the gait frequency ω (critically "
             "damped on the model)", read_only=True))
+        self.declare_parameter("command_limit", TORQUE_LIMIT, rc.float_range(
+            1e-3, 10.0, "the motors' limit |τ_i|, N·m (the simulator's torque_limit by default): a torque of the law with a "
+            "larger entry is scaled down whole, its direction kept, before it is sent"))
+        self.command_limit = float(self.get_parameter("command_limit").value)
         self.kind = str(self.get_parameter("law").value)
         if self.kind not in CONTROLLERS:
             raise ConfigError(f"law must be one of {', '.join(CONTROLLERS)}, got {self.kind!r}")
@@ -122,7 +128,7 @@ class ControllerNode(Node):
         self.law: EntrainmentLaw | TrackingLaw = self._law(gains, gains_model, None)
         self.pairing: Pairing[cdr.JointStateReading] = Pairing(self._publish, float(self.get_parameter("gains_wait_timeout").value),
                                                     float(self.get_parameter("gains_due_at").value))
-        self.counts = {"answered": 0, "refused_gain_sets": 0, "malformed_states": 0}
+        self.counts = {"answered": 0, "limited": 0, "refused_gain_sets": 0, "malformed_states": 0}
         # the cost of a command: CPU of the answering callback (state in, command out), and of the whole process
         self.command_cpu_ns: deque[int] = deque(maxlen=5000)
         self.cpu_at_first: tuple[float, int] | None = None  # (process CPU s, answered) at the first answer
@@ -209,6 +215,8 @@ class ControllerNode(Node):
             self.law, self.alpha = law, alpha  # one assignment: the next state sees the whole new set
             rc.warn_throttled(self, self._log_gains, f"new gains: v_o = {gains.v_o:.4g} m/s, k_c = {gains.k_c:.4g} N·m/rad, "
                                                      f"ω = {gains.omega:.4g} rad/s, α = {alpha:.4g} rad", "info")
+        if "command_limit" in names:
+            self.command_limit = float(next(p.value for p in params if p.name == "command_limit"))
         if "gains_due_at" in names:  # the redesign for the parked instant has come (with the time of the next one)
             self.pairing.set_barrier(float(next(p.value for p in params if p.name == "gains_due_at")))
         return SetParametersResult(successful=True)
@@ -255,7 +263,10 @@ class ControllerNode(Node):
 
     def _publish(self, msg: cdr.JointStateReading, v: float) -> None:
         stamp_ns = msg.stamp_ns
-        tau = self.law.torque(np.asarray(msg.position), np.asarray(msg.velocity), v, wire.seconds(stamp_ns))
+        raw = self.law.torque(np.asarray(msg.position), np.asarray(msg.velocity), v, wire.seconds(stamp_ns))
+        tau = limited(raw, self.command_limit)  # within the motors' limit, the law's direction kept
+        if tau is not raw:
+            self.counts["limited"] += 1
         effort = tau.tolist()
         frame = wire.sign_command(self.command_key, stamp_ns, effort) if self.command_key is not None else ""
         self.pub.publish(self.command_cdr.serialize(stamp_ns, (), (), effort, frame))
@@ -281,7 +292,8 @@ class ControllerNode(Node):
     def _diagnose(self) -> tuple[bytes, str, dict[str, object]]:
         """Gains in force and what was refused or timed out: WARN when a gain set was refused or a barrier timed out."""
         g = self.law.gains
-        values: dict[str, object] = {"law": self.kind, "v_o": g.v_o, "k_c": g.k_c, "rho_o": g.rho_o, "omega": g.omega, "eta": g.eta,
+        values: dict[str, object] = {"law": self.kind, "command_limit": self.command_limit,
+                                     "v_o": g.v_o, "k_c": g.k_c, "rho_o": g.rho_o, "omega": g.omega, "eta": g.eta,
                                      "alpha": self.alpha, "gains_due_at": self.pairing.gains_due_at,
                                      "parked": self.pairing.parked is not None, "signed": self.command_key is not None,
                                      "barrier_timeouts": self.pairing.barrier_timeouts, **self.counts,
@@ -291,6 +303,9 @@ class ControllerNode(Node):
             notes.append(f"{self.counts['refused_gain_sets']} gain sets refused")
         if self.pairing.barrier_timeouts:
             notes.append(f"{self.pairing.barrier_timeouts} redesign barriers timed out")
+        if self.counts["limited"] > 0.01 * max(1, self.counts["answered"]):  # as the simulator warns of its saturation
+            notes.append(f"{100 * self.counts['limited'] / self.counts['answered']:.1f} % of the commands scaled down to "
+                         f"command_limit {self.command_limit:g} N·m")
         if self.containment.counts["refused_requests"] or self.containment.counts["contained_errors"]:
             notes.append(f"{self.containment.counts['refused_requests']} requests refused, "
                          f"{self.containment.counts['contained_errors']} errors contained")

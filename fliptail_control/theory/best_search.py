@@ -10,8 +10,9 @@ is the natural oscillation of the design body at (κ_eff, α) with its consisten
 :func:`~fliptail_control.theory.design.design_at_stiffness`), swum for the loop's settle-and-measure periods. From
 the best design measured so far it tries the four neighbours κ_eff ± Δκ, α ± Δα, one at a time, in turn. A probe
 that beats the best by more than ``IMPROVEMENT`` becomes the best and its direction is tried again first (the
-pattern); when all four fail, both steps halve; when both are below their floors, the search ends at the best,
-which the loop then holds. Probes outside κ_eff's range or α's, or with no consistent design on the model, are
+pattern); when all four fail, the best is swum again (its speed becomes the mean of both measurements, and a
+neighbour that now beats it becomes the best), then both steps halve; when both are below their floors, the search
+ends at the best, which the loop then holds. Probes outside κ_eff's range or α's, or with no consistent design on the model, are
 skipped without swimming them.
 
 Why a search on measurements and not a rule that only halts: the fastest fixed design of a slow exact world is
@@ -83,6 +84,9 @@ class CompassSearch:
         self.pending: Design | None = start
         self._direction = 0  # index into DIRECTIONS of the next neighbour to try
         self._failed = 0  # neighbours tried (or skipped) since the best last changed or the steps last halved
+        self._round: list[Probe] = []  # the neighbours measured in that time
+        self._remeasured = False  # whether the best was swum again in that time (see :meth:`next_probe`)
+        self._remeasuring = False  # the pending probe is the best, swum again
         self.done = False
 
     def _neighbour(self, direction: tuple[int, int]) -> Design | None:
@@ -103,9 +107,18 @@ class CompassSearch:
         if self.pending is not None:
             return self.pending
         while not self.done:
+            if self._failed >= len(DIRECTIONS) and not self._remeasured and self._round and self.best.speed is not None:
+                # every neighbour swam slower: before the steps halve, the best is swum again. On the exact body in
+                # slow water one measurement of a gait wanders by a few per cent, and a best measured high once
+                # would otherwise end the search next to it (the slow exact world with the command limit: 0.2217
+                # m/s measured at the start, 0.21 held, every neighbour "slower")
+                self._remeasured = self._remeasuring = True
+                self.pending = self.best.design
+                return self.pending
             if self._failed >= len(DIRECTIONS):
                 self.step = [s / 2.0 for s in self.step]
                 self._failed = 0
+                self._round = []
                 if self.step[0] < self.floor[0] and self.step[1] < self.floor[1]:
                     self.done = True
                     break
@@ -137,10 +150,22 @@ class CompassSearch:
         probe = Probe(self.pending, float(speed))
         self.probes.append(probe)
         self.pending = None
+        if self._remeasuring:  # the best swum again: its speed is the mean of both, and a neighbour may now beat it
+            self._remeasuring = False
+            assert self.best.speed is not None
+            mean = 0.5 * (self.best.speed + float(speed))
+            self.best = Probe(self.best.design, mean)
+            rival = max(self._round, key=lambda q: q.speed or -math.inf)
+            if rival.speed is not None and rival.speed > mean * (1.0 + IMPROVEMENT):
+                self.best = rival
+                self._failed, self._round = 0, []
+                return True
+            return False
         if self.best.speed is None or speed > self.best.speed * (1.0 + IMPROVEMENT):
             self.best = probe
-            self._failed = 0  # the same direction is tried again first
+            self._failed, self._round = 0, []  # the same direction is tried again first
             return True
+        self._round.append(probe)
         self._fail()
         return False
 

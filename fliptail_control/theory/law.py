@@ -25,7 +25,7 @@ from numba import njit
 
 from fliptail_control.theory.errors import GainError
 from fliptail_control.theory.oscillation import NaturalOscillation
-from fliptail_sim.kernels import LANES
+from fliptail_sim.kernels import LANES, limit_command
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.plant import Plant
 from fliptail_sim.state import state_size
@@ -48,6 +48,7 @@ __all__ = [
     "joint_state",
     "law_torque",
     "law_torque_lanes",
+    "limited",
     "sampled_step",
 ]
 
@@ -307,12 +308,25 @@ class SampledLaw(Protocol):
         ...
 
 
+def limited(tau: FloatArray, limit: float) -> FloatArray:
+    """The controller's command limit: ``tau`` itself when every |τ_i| ≤ ``limit``, else τ · (limit / max_i |τ_i|), the
+    torque law (12) (or tracking) asked for, scaled down whole so that its direction is kept
+    (:func:`~fliptail_sim.kernels.limit_command`, the compiled loops' form, computes it here too: the same numbers)."""
+    if not max(map(abs, tau), default=0.0) > limit:
+        return tau
+    out = np.array(tau, dtype=float)
+    limit_command(out, float(limit))
+    return out
+
+
 def sampled_step(plant: Plant, law: SampledLaw | None, x: FloatArray, control_period: float, step: float,
-                 t: float = 0.0, torque_limit: float = math.inf) -> tuple[FloatArray, FloatArray]:
+                 t: float = 0.0, torque_limit: float = math.inf, command_limit: float = math.inf
+                 ) -> tuple[FloatArray, FloatArray]:
     """One control period of the sampled closed loop, as the graph runs it: τ of the law at (x, t) (zero without a
-    law), saturated at ±``torque_limit`` as the simulator does (:func:`~fliptail_sim.stepping.saturated`), held while
+    law), scaled down whole to ``command_limit`` as the controller does (:func:`~fliptail_sim.kernels.limit_command`),
+    saturated at ±``torque_limit`` as the simulator does (:func:`~fliptail_sim.stepping.saturated`), held while
     the body is integrated by RK4 steps of at most ``step``. Returns (the τ applied, the next state)."""
-    tau = np.zeros(plant.n) if law is None else saturated(law.torque_at(x, t), torque_limit)
+    tau = np.zeros(plant.n) if law is None else saturated(limited(law.torque_at(x, t), command_limit), torque_limit)
     with np.errstate(all="ignore"):
         return tau, plant.advance(x, tau, control_period, step)
 
