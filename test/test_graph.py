@@ -391,7 +391,7 @@ def test_tracking_controller_in_the_graph(up_run):
     runs the tracking baseline, the designer's redesigns reach it at their instants (the barrier) and each new command
     takes up the old one's phase, so the lockstep run is the offline tracking loop's; the gait is the command's."""
     rep = up_run.report
-    assert rep["controller"] == {"law": "tracking", "tracking_bandwidth": 4.0}
+    assert rep["controller"] == {"law": "tracking", "tracking_bandwidth": 4.0, "command_limit": 0.5}
     assert rep["speed_loop"]["on_target"] and rep["speed_loop"]["updates"] > 5
     # whole gait periods of the streams beside the offline loop's (the simulator's window of x_o is computed
     # otherwise: 2e-5 apart for law (12) too)
