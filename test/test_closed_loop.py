@@ -161,6 +161,28 @@ def test_the_continuous_loop_keeps_the_callers_envelope():
     simulate(plant, d.law(), x0, 10.0, control_period=None, plant_step=2e-3, record_period=0.01)  # the default holds
 
 
+def _offline_loops_give(states, design, x0, duration, period, **limits):
+    """The Python loop, the compiled loop and the batch (SIMD lanes, and a nonlinear member one by one against its own
+    Python loop) under the same ``limits`` (torque_limit, command_limit): the lanes and both loops give ``states`` to
+    the last bit. Returns (the two bilinear loops' trajectories, the nonlinear member's Python loop)."""
+    from fliptail_control.offline.batch import simulate_batch
+    from fliptail_control.offline.lanes import LANES
+    from fliptail_sim.nonlinear import NonlinearFliptail
+
+    law, plant = design.law(), BilinearPlant(design.model)
+    loops = (simulate(plant, law, x0, duration, period, period, reference=True, **limits),
+             simulate(plant, law, x0, duration, period, period, **limits))
+    for tr in loops:
+        np.testing.assert_array_equal(tr.state, np.array(states))
+    plants = [BilinearPlant(design.model) for _ in range(LANES)] + [NonlinearFliptail(design.body)]
+    res = simulate_batch(plants, [law] * len(plants), [x0] * len(plants), duration, period, period, **limits)
+    for tr in res.trajectories[:LANES]:
+        np.testing.assert_array_equal(tr.state, np.array(states))
+    alone = simulate(plants[-1], law, x0, duration, period, period, reference=True, **limits)
+    np.testing.assert_array_equal(res.trajectories[-1].state, alone.state)
+    return loops, alone
+
+
 def test_limited_scales_a_command_down_whole_and_leaves_one_within_alone():
     from fliptail_control.theory.law import limited
 
@@ -178,9 +200,6 @@ def test_the_offline_loops_limit_the_command_as_the_controller_does(design):
     exceeds (0.02 N·m, the simulator's 0.5 never reached): the Stepper fed the law's torque scaled by numpy, the
     Python loop, the compiled loop and the batch (SIMD lanes and one by one) give the same states to the last bit,
     and the simulator saturates nothing."""
-    from fliptail_control.offline.batch import simulate_batch
-    from fliptail_control.offline.lanes import LANES
-    from fliptail_sim.nonlinear import NonlinearFliptail
     from fliptail_sim.stepping import Stepper, SteppingConfig
 
     limit, period, steps = 0.02, 5e-3, 800
@@ -200,17 +219,9 @@ def test_the_offline_loops_limit_the_command_as_the_controller_does(design):
         st.on_command(k * 5_000_000, cmd, names)
         states.append(st.state.copy())
     assert scaled > steps // 4 and st.counts["saturated"] == 0
-    duration = steps * period
-    for tr in (simulate(plant, law, x0, duration, period, period, reference=True, command_limit=limit),
-               simulate(plant, law, x0, duration, period, period, command_limit=limit)):
-        np.testing.assert_array_equal(tr.state, np.array(states))
+    loops, _ = _offline_loops_give(states, design, x0, steps * period, period, command_limit=limit)
+    for tr in loops:
         assert np.abs(tr.tau).max() == pytest.approx(limit, rel=1e-15)
-    plants = [BilinearPlant(design.model) for _ in range(LANES)] + [NonlinearFliptail(design.body)]
-    res = simulate_batch(plants, [law] * len(plants), [x0] * len(plants), duration, period, period, command_limit=limit)
-    for tr in res.trajectories[:LANES]:
-        np.testing.assert_array_equal(tr.state, np.array(states))
-    alone = simulate(plants[-1], law, x0, duration, period, period, reference=True, command_limit=limit)
-    np.testing.assert_array_equal(res.trajectories[-1].state, alone.state)
 
 
 def test_the_offline_loops_saturate_as_the_simulator_does(design):
@@ -219,9 +230,6 @@ def test_the_offline_loops_saturate_as_the_simulator_does(design):
     graph saturated 3,040 of 12,000 commands and stayed inside the envelope, the unsaturated offline loop left it at
     43.0 s). With a limit the default gait exceeds, the Stepper driven by law (12), the Python loop, the compiled
     loop and the batch (SIMD lanes and one by one) give the same states and applied torques to the last bit."""
-    from fliptail_control.offline.batch import simulate_batch
-    from fliptail_control.offline.lanes import LANES
-    from fliptail_sim.nonlinear import NonlinearFliptail
     from fliptail_sim.stepping import Stepper, SteppingConfig
 
     limit, period, steps = 0.02, 5e-3, 800
@@ -239,17 +247,9 @@ def test_the_offline_loops_saturate_as_the_simulator_does(design):
         applied.append(st.tau.copy())
     assert st.counts["saturated"] > steps // 4 and np.abs(applied).max() == limit
     duration = steps * period
-    ref = simulate(plant, law, x0, duration, period, period, reference=True, torque_limit=limit)
-    fast = simulate(plant, law, x0, duration, period, period, torque_limit=limit)
-    for tr in (ref, fast):
-        np.testing.assert_array_equal(tr.state, np.array(states))
+    loops, alone = _offline_loops_give(states, design, x0, duration, period, torque_limit=limit)
+    for tr in loops:
         np.testing.assert_array_equal(tr.tau[:-1], np.array(applied))
-    plants = [BilinearPlant(design.model) for _ in range(LANES)] + [NonlinearFliptail(design.body)]
-    res = simulate_batch(plants, [law] * len(plants), [x0] * len(plants), duration, period, period, torque_limit=limit)
-    for tr in res.trajectories[:LANES]:
-        np.testing.assert_array_equal(tr.state, np.array(states))
-    alone = simulate(plants[-1], law, x0, duration, period, period, reference=True, torque_limit=limit)
-    np.testing.assert_array_equal(res.trajectories[-1].state, alone.state)
     assert np.abs(alone.tau).max() == limit
     # unsaturated (the safety check's view), the law asks for more than the limit
     assert np.abs(simulate(plant, law, x0, duration, period, period, torque_limit=np.inf).tau).max() > 2 * limit
