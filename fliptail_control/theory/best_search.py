@@ -10,8 +10,8 @@ is the natural oscillation of the design body at (κ_eff, α) with its consisten
 :func:`~fliptail_control.theory.design.design_at_stiffness`), swum for the loop's settle-and-measure periods. From
 the best design measured so far it tries the four neighbours κ_eff ± Δκ, α ± Δα, one at a time, in turn. A probe
 that beats the best by more than ``IMPROVEMENT`` becomes the best and its direction is tried again first (the
-pattern); when all four fail, the best is swum again (its speed becomes the mean of both measurements, and a
-neighbour that now beats it becomes the best), then both steps halve; when both are below their floors, the search
+pattern); the first time all four fail, the best is swum again (its speed becomes the mean of both measurements,
+and a neighbour that now beats it becomes the best); when all four fail, both steps halve; when both are below their floors, the search
 ends at the best, which the loop then holds. Probes outside κ_eff's range or α's, or with no consistent design on the model, are
 skipped without swimming them.
 
@@ -85,7 +85,7 @@ class CompassSearch:
         self._direction = 0  # index into DIRECTIONS of the next neighbour to try
         self._failed = 0  # neighbours tried (or skipped) since the best last changed or the steps last halved
         self._round: list[Probe] = []  # the neighbours measured in that time
-        self._remeasured = False  # whether the best was swum again in that time (see :meth:`next_probe`)
+        self._remeasured = False  # whether a best was swum again (once per search, see :meth:`next_probe`)
         self._remeasuring = False  # the pending probe is the best, swum again
         self.done = False
 
