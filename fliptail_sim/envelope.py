@@ -12,11 +12,13 @@ import numpy as np
 from fliptail_sim.state import dtheta, position, speed, state_name, theta
 from fliptail_sim.validation import FloatArray
 
-__all__ = ["TORQUE_LIMIT", "Envelope", "state_name"]
+__all__ = ["TORQUE_LIMIT", "TORQUE_LIMIT_RANGE", "Envelope", "state_name"]
 
 #: The simulator's |τ_i| limit by default, N·m: a command beyond it is saturated (the simulator's ``torque_limit``),
 #: in the graph and in the offline loops that stand for it.
 TORQUE_LIMIT = 0.5
+#: The values a torque limit may take, N·m: the simulator's ``torque_limit`` and the controller's ``command_limit``.
+TORQUE_LIMIT_RANGE = (1e-3, 10.0)
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,8 @@ lockstep : publish the state at t_k, wait for the command stamped t_k, advance o
     0.2 s is published again (it may have preceded its reader's discovery). If no answer comes
     within ``lockstep_command_timeout`` wall seconds (a dead controller: a live one on a loaded machine can stall
     for most of a second, and a step taken without its answer would part the run from the offline loop), the plant
-    runs on with zero torque at real-time pace until answers return. At ``hold_at`` (sim time) it pauses before publishing that state until
+    runs on with zero torque at real-time pace until answers return. At ``hold_at`` (sim time) it pauses before
+    publishing that state until
     the hold is moved on, or until ``hold_timeout`` wall seconds pass (then it goes on, with a warning).
 realtime : advance on a wall-clock tick. A tick without the answer to the previous state is counted
     ``missing`` and holds the last command; an answer arriving after its tick is counted ``late``

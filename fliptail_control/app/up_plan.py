@@ -25,7 +25,7 @@ from fliptail_control.policy.pairing import GAINS_WAIT_TIMEOUT
 from fliptail_control.policy.requests import DEFAULTS
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH
 from fliptail_sim import wire
-from fliptail_sim.envelope import TORQUE_LIMIT
+from fliptail_sim.envelope import TORQUE_LIMIT, TORQUE_LIMIT_RANGE
 from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT
 from fliptail_sim.validation import ConfigError, FliptailError, choice, in_range, integer
 
@@ -185,4 +185,4 @@ def controller_settings(found: Mapping[str, Any], options: UpOptions) -> dict[st
             "tracking_bandwidth": in_range("the tracking bandwidth", bandwidth, *BANDWIDTH_RANGE, "× the gait frequency",
                                            ConfigError),
             "command_limit": in_range("the controller's command_limit", found.get("command_limit", TORQUE_LIMIT),
-                                      1e-3, 10.0, "N·m", ConfigError)}
+                                      *TORQUE_LIMIT_RANGE, "N·m", ConfigError)}

@@ -52,7 +52,7 @@ from fliptail_control.theory.law import (
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH, TrackingLaw, TrackingRule
 from fliptail_control.theory.world_design import IDENTIFY_RANGES, in_ranges
 from fliptail_sim import cdr, wire
-from fliptail_sim.envelope import TORQUE_LIMIT
+from fliptail_sim.envelope import TORQUE_LIMIT, TORQUE_LIMIT_RANGE
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.ros import plumbing as rc
@@ -115,7 +115,7 @@ class ControllerNode(Node):
             *BANDWIDTH_RANGE, "tracking law: error bandwidth ω_c as a multiple of the gait frequency ω (critically "
             "damped on the model)", read_only=True))
         self.declare_parameter("command_limit", TORQUE_LIMIT, rc.float_range(
-            1e-3, 10.0, "the motors' limit |τ_i|, N·m (the simulator's torque_limit by default): a torque of the law with a "
+            *TORQUE_LIMIT_RANGE, "the motors' limit |τ_i|, N·m (the simulator's torque_limit by default): a torque of the law with a "
             "larger entry is scaled down whole, its direction kept, before it is sent"))
         self.command_limit = float(self.get_parameter("command_limit").value)
         self.kind = str(self.get_parameter("law").value)

@@ -11,9 +11,9 @@ is the natural oscillation of the design body at (κ_eff, α) with its consisten
 the best design measured so far it tries the four neighbours κ_eff ± Δκ, α ± Δα, one at a time, in turn. A probe
 that beats the best by more than ``IMPROVEMENT`` becomes the best and its direction is tried again first (the
 pattern); the first time all four fail, the best is swum again (its speed becomes the mean of both measurements,
-and a neighbour that now beats it becomes the best); when all four fail, both steps halve; when both are below their floors, the search
-ends at the best, which the loop then holds. Probes outside κ_eff's range or α's, or with no consistent design on the model, are
-skipped without swimming them.
+and a neighbour that now beats it becomes the best); when all four fail, both steps halve; when both are below
+their floors, the search ends at the best, which the loop then holds. Probes outside κ_eff's range or α's, or with
+no consistent design on the model, are skipped without swimming them.
 
 Why a search on measurements and not a rule that only halts: the fastest fixed design of a slow exact world is
 often off the path (``fliptail reach --model nonlinear --world mu_n=0.25``: the best cell is κ_eff 4, α 1.8 rad,
@@ -86,7 +86,6 @@ class CompassSearch:
         self._failed = 0  # neighbours tried (or skipped) since the best last changed or the steps last halved
         self._round: list[Probe] = []  # the neighbours measured in that time
         self._remeasured = False  # whether a best was swum again (once per search, see :meth:`next_probe`)
-        self._remeasuring = False  # the pending probe is the best, swum again
         self.done = False
 
     def _neighbour(self, direction: tuple[int, int]) -> Design | None:
@@ -112,7 +111,7 @@ class CompassSearch:
                 # slow water one measurement of a gait wanders by a few per cent, and a best measured high once
                 # would otherwise end the search next to it (the slow exact world with the command limit: 0.2217
                 # m/s measured at the start, 0.21 held, every neighbour "slower")
-                self._remeasured = self._remeasuring = True
+                self._remeasured = True
                 self.pending = self.best.design
                 return self.pending
             if self._failed >= len(DIRECTIONS):
@@ -147,11 +146,11 @@ class CompassSearch:
         """The pending probe swam at ``speed``: it becomes the best if it beats it. Returns whether it did."""
         if self.pending is None:
             raise RuntimeError("no probe is pending")
+        again = self.pending is self.best.design and self.best.speed is not None  # the best, swum again
         probe = Probe(self.pending, float(speed))
         self.probes.append(probe)
         self.pending = None
-        if self._remeasuring:  # the best swum again: its speed is the mean of both, and a neighbour may now beat it
-            self._remeasuring = False
+        if again:  # its speed is the mean of both measurements, and a neighbour may now beat it
             assert self.best.speed is not None
             mean = 0.5 * (self.best.speed + float(speed))
             self.best = Probe(self.best.design, mean)

@@ -28,6 +28,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from fliptail_sim import cdr, wire
+from fliptail_sim.envelope import TORQUE_LIMIT_RANGE
 from fliptail_sim.mujoco_options import CHOICE_DESCRIPTIONS, FLUIDS, HEADS, OPTION_RANGES, MujocoOptions
 from fliptail_sim.mujoco_world import MujocoPlant
 from fliptail_sim.plant import make_state, random_initial_state
@@ -85,7 +86,7 @@ def declare_parameters(node: Node) -> None:
     node.declare_parameter("seed", 0, rc.int_range(0, 2**31 - 1, "seed of the random initial state", ro))
     node.declare_parameter("initial_state", [0.0], ParameterDescriptor(
         description="θ (n), θ' (n), v: overrides the seed when it has 2n+1 entries", read_only=ro))
-    node.declare_parameter("torque_limit", TORQUE_LIMIT, rc.float_range(1e-3, 10.0, "|τ_i| limit, N·m (saturation)"))
+    node.declare_parameter("torque_limit", TORQUE_LIMIT, rc.float_range(*TORQUE_LIMIT_RANGE, "|τ_i| limit, N·m (saturation)"))
     node.declare_parameter("command_timeout", 0.5, rc.float_range(
         1e-3, 60.0, "realtime: sim s the last command is held when answers are missing, then zero torque"))
     node.declare_parameter("lockstep_command_timeout", LOCKSTEP_COMMAND_TIMEOUT, rc.float_range(
