@@ -143,10 +143,13 @@ def graph_pids(domain: int, module: str = "fliptail") -> list[int]:
         if not d.name.isdigit():
             continue
         try:
-            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            argv = (d / "cmdline").read_bytes().decode(errors="replace").split("\0")
             env = (d / "environ").read_bytes().split(b"\0")
         except OSError:
             continue
-        if module in cmd and f"ROS_DOMAIN_ID={domain}".encode() in env and "pytest" not in cmd:
+        # pytest itself (and its xdist workers) runs with the same environment: leave it out by its program name,
+        # not by "pytest" anywhere on the line (a node's --params-file under pytest's tmp_path has it too)
+        runner = any(Path(a).name.startswith(("pytest", "py.test")) for a in argv[:3])
+        if module in " ".join(argv) and f"ROS_DOMAIN_ID={domain}".encode() in env and not runner:
             out.append(int(d.name))
     return out

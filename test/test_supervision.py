@@ -24,6 +24,10 @@ from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT
 
 pytestmark = pytest.mark.graph
 
+#: The respawn test's lockstep wait (wall s), well below the file's LOCKSTEP_COMMAND_TIMEOUT.
+WAIT = 0.5
+assert WAIT < LOCKSTEP_COMMAND_TIMEOUT
+
 
 def _up(procs: Procs, *args: str):
     return procs.up(*args)
@@ -46,8 +50,13 @@ def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     bag = tmp_path / "run"
     duration = 180.0  # the controller is killed near t = 75 s (t = 140 s while every look at the simulator was a
     # `fliptail status` process); its restart and re-entrainment take about 40 s of sim time
+    # a lockstep wait shorter than a respawn (an interpreter's start, 1-3 s here), so that the zero-torque interval
+    # this test judges always happens: with the file's 2 s a quick restart answered in time and left none
+    params = yaml.safe_load(PARAMS.read_text())
+    params["/fliptail/simulator"]["ros__parameters"]["lockstep_command_timeout"] = WAIT
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     up = _up(procs, "--duration", str(duration), "--respawn", "controller,designer", "--no-offline", "--record", str(bag),
-             "--json")
+             "--json", "--params", str(tmp_path / "params.yaml"))
     procs.wait_sim_time(15.0)
     ok = procs.cli("set-speed", "0.22", "--json")
     assert ok.returncode == 0, ok.stderr
@@ -76,10 +85,10 @@ def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     rep = json.loads(out)
     assert rep["target_speed"] == pytest.approx(0.22)
     waited = [float(x) for x in re.findall(r"no torque command for ([0-9.]+) s: applying zero torque", err)]
-    # lockstep_command_timeout (2 s), checked every 50 ms: on a quiet machine 2.0 s; the bound only catches a broken
-    # watchdog (with the old 0.5 s a loaded 2-core machine showed 0.61 s, and 1.01 s in a fresh-clone CI run while the
+    # lockstep_command_timeout (WAIT), checked every 50 ms: on a quiet machine WAIT; the bound only catches a broken
+    # watchdog (a loaded 2-core machine showed 0.61 s for 0.5, and 1.01 s in a fresh-clone CI run while the
     # respawned controller's interpreter started beside five busy processes; the stepping unit tests check the rule)
-    assert waited and LOCKSTEP_COMMAND_TIMEOUT <= waited[-1] <= LOCKSTEP_COMMAND_TIMEOUT + 1.5, waited
+    assert waited and WAIT <= waited[-1] <= WAIT + 1.5, waited
     back = re.findall(r"torque commands are back at t = ([0-9.]+) s after ([0-9.]+) s of zero torque", err)
     assert back, err[-3000:]
     t_back = float(back[-1][0])
