@@ -36,6 +36,15 @@ Water (``fluid``):
   a point-sized ellipsoid geom whose coefficients are zero (its Stokes and added-mass terms scale with its 1e-6 l_o
   size).
 
+Mirrored
+--------
+A ``slide`` head holds the body on its line: the mirror-symmetric drive then moves chain ``b`` as chain ``a``'s
+mirror image, their y forces cancel in the slide and their x forces are equal. So the plant of a slide head
+simulates chain ``a`` alone on half the head (half its mass, and half its water-free geom's size, whose Stokes
+term is linear in it): the same motion as both chains, to rounding (test_mujoco, 2e-14 over 5 s for either water),
+in half of MuJoCo's work per step. ``fliptail mjcf`` writes both chains, the body a viewer should show;
+``MujocoPlant(..., mirrored=False)`` swims them. A ``planar`` head always has both: its chains may part.
+
 The state
 ---------
 :class:`MujocoPlant` is a :class:`~fliptail_sim.plant.Plant`: it reads and writes the stack's state
@@ -97,9 +106,16 @@ def _f(x: float) -> str:
     return repr(float(x))
 
 
-def mjcf(body: FliptailParameters, options: MujocoOptions | None = None, timestep: float = 0.001) -> str:
-    """The MJCF of ``body`` in the world ``options`` (module docstring), MuJoCo's RK4 at ``timestep`` s."""
+def mjcf(body: FliptailParameters, options: MujocoOptions | None = None, timestep: float = 0.001,
+         mirrored: bool = False) -> str:
+    """The MJCF of ``body`` in the world ``options`` (module docstring), MuJoCo's RK4 at ``timestep`` s.
+
+    ``mirrored``: chain ``a`` alone on half the head, which a ``slide`` head allows (module docstring, "Mirrored").
+    """
     o = options or MujocoOptions()
+    if mirrored and o.head != "slide":
+        raise ConfigError(f"only a slide head makes chain b chain a's mirror, not head {o.head!r}")
+    chains = "a" if mirrored else "ab"
     lo, n = body.l_o, body.n
     inertia = body.m_o * lo**2 / 3.0
     ellipsoid = o.fluid == "ellipsoid"
@@ -119,18 +135,19 @@ def mjcf(body: FliptailParameters, options: MujocoOptions | None = None, timeste
                 + ("" if ellipsoid else f'<site name="{tag}_centre{i + 1}" pos="{_f(-lo)} 0 0"/>'))
         return "".join(parts) + "</body>" * n
 
-    head_mass = HEAD_MASS_FRACTION * n * body.m_o
-    head_inertia = inertia if o.head == "planar" else HEAD_MASS_FRACTION * inertia
+    share = len(chains) / 2  # a mirrored chain pushes half the head
+    head_mass = share * HEAD_MASS_FRACTION * n * body.m_o
+    head_inertia = inertia if o.head == "planar" else share * HEAD_MASS_FRACTION * inertia
     joints = '<joint name="x_o" type="slide" axis="1 0 0"/>'
     if o.head == "planar":
         joints += '<joint name="y_o" type="slide" axis="0 1 0"/><joint name="yaw" type="hinge" axis="0 0 1"/>'
-    actuators = "".join(f'<motor name="{t}_motor{i + 1}" joint="{t}_joint{i + 1}"/>' for t in "ab" for i in range(n))
+    actuators = "".join(f'<motor name="{t}_motor{i + 1}" joint="{t}_joint{i + 1}"/>' for t in chains for i in range(n))
     if not ellipsoid:  # the water's dampers after the motors
-        actuators += "".join(rft_dampers(body, f"{t}_centre{i + 1}") for t in "ab" for i in range(n))
+        actuators += "".join(rft_dampers(body, f"{t}_centre{i + 1}") for t in chains for i in range(n))
     water = (f'density="{_f(o.fluid_density)}" viscosity="{_f(o.fluid_viscosity)}"' if ellipsoid
              else 'density="0" viscosity="0"')
     return (
-        f'<mujoco model="fliptail n={n} fluid={o.fluid} head={o.head}">'
+        f'<mujoco model="fliptail n={n} fluid={o.fluid} head={o.head}{" mirrored" if mirrored else ""}">'
         f'<option timestep="{_f(timestep)}" integrator="RK4" gravity="0 0 0" {water}>'
         '<flag contact="disable"/></option>'
         '<visual><global offwidth="1280" offheight="720"/></visual>'
@@ -139,9 +156,9 @@ def mjcf(body: FliptailParameters, options: MujocoOptions | None = None, timeste
         f'<inertial pos="0 0 0" mass="{_f(head_mass)}" diaginertia="{_f(head_inertia)} {_f(head_inertia)} '
         f'{_f(head_inertia)}"/>'
         f'<geom name="head" type="sphere" size="{_f(0.3 * lo)}" contype="0" conaffinity="0" mass="0"/>'
-        + (f'<geom name="head_no_water" type="sphere" size="{_f(1e-6 * lo)}" contype="0" conaffinity="0" mass="0" '
+        + (f'<geom name="head_no_water" type="sphere" size="{_f(share * 1e-6 * lo)}" contype="0" conaffinity="0" mass="0" '
            'rgba="0 0 0 0" fluidshape="ellipsoid" fluidcoef="0 0 0 0 0"/>' if ellipsoid else "") +
-        f'{chain("a", -1)}{chain("b", 1)}</body></worldbody>'
+        f'{chain("a", -1)}{"" if mirrored else chain("b", 1)}</body></worldbody>'
         f'<actuator>{actuators}</actuator></mujoco>'
     )
 
@@ -181,19 +198,23 @@ def _mujoco() -> Any:
 class MujocoPlant:
     """The fliptail as a MuJoCo model (module docstring): a :class:`~fliptail_sim.plant.Plant` on the stack's state."""
 
-    def __init__(self, body: FliptailParameters, options: MujocoOptions | None = None) -> None:
+    def __init__(self, body: FliptailParameters, options: MujocoOptions | None = None,
+                 mirrored: bool | None = None) -> None:
         self.mujoco = mj = _mujoco()
         self.body = body
         self.options = options or MujocoOptions()
         self.n = n = body.n
-        self.xml = mjcf(body, self.options)
+        #: A slide head simulates chain a alone, chain b being its mirror (module docstring, "Mirrored"), unless
+        #: ``mirrored`` is False (both chains, as ``fliptail mjcf`` writes them: the same motion, twice the cost).
+        self.mirrored = self.options.head == "slide" if mirrored is None else mirrored
+        self.xml = mjcf(body, self.options, mirrored=self.mirrored)
         self.model = mj.MjModel.from_xml_string(self.xml)
         self.data = mj.MjData(self.model)
         self._scratch = mj.MjData(self.model)
         self.head_dofs = 1 if self.options.head == "slide" else 3
         h = self.head_dofs
         self._a = slice(h, h + n)  # chain a's hinges in qpos, qvel, qacc
-        self._b = slice(h + n, h + 2 * n)
+        self._b = slice(h + n, h + n) if self.mirrored else slice(h + n, h + 2 * n)  # empty when mirrored
         self._last: FloatArray | None = None  # the state this plant returned last
         self._last_bytes = b""  # its bytes: comparing them is ten times cheaper than comparing the arrays
         self._timestep = -1.0  # MuJoCo's timestep as last set
@@ -202,11 +223,13 @@ class MujocoPlant:
         self.unstable_dof: int | None = None
         # MuJoCo's "the simulation is unstable" counters, as views (reading .number is then cheap)
         bad = mj.mjtWarning
-        self._warnings = [self.data.warning[b] for b in (bad.mjWARN_BADQPOS, bad.mjWARN_BADQVEL, bad.mjWARN_BADQACC)]
+        self._unstable = tuple(int(b) for b in (bad.mjWARN_BADQPOS, bad.mjWARN_BADQVEL, bad.mjWARN_BADQACC))
         self._warning_numbers = self.data.warning.number  # a view of every warning's counter
         # views of the stepping data the hot path reads (a property access builds a new array each time)
         self._qpos, self._qvel = self.data.qpos, self.data.qvel
-        self._ctrl_a, self._ctrl_b = self.data.ctrl[:n], self.data.ctrl[n : 2 * n]  # the motors of each chain
+        # the motors of each chain (chain b has none when mirrored)
+        self._ctrl_a = self.data.ctrl[:n]
+        self._ctrl_b = None if self.mirrored else self.data.ctrl[n : 2 * n]
         self._steps = (-1.0, -1.0, 0)  # (duration, step, RK4 steps) of the last call
         #: The head's (x, y, yaw) after every :meth:`advance` (a planar head's drift and turn; the stack's state has
         #: neither).
@@ -225,9 +248,10 @@ class MujocoPlant:
         d.qpos[0] = x[2 * n + 1]
         d.qvel[0] = x[2 * n]
         d.qpos[self._a] = q
-        d.qpos[self._b] = q
         d.qvel[self._a] = qd
-        d.qvel[self._b] = qd
+        if not self.mirrored:
+            d.qpos[self._b] = q
+            d.qvel[self._b] = qd
         d.time = 0.0
 
     def _heading(self, d: Any) -> tuple[float, float]:
@@ -253,10 +277,12 @@ class MujocoPlant:
             raise ConfigError(f"τ of the {self.n}-link body has {self.n} entries, got {t.shape}")
         if d is self.data:  # the hot path: cached views
             self._ctrl_a[:] = t
-            self._ctrl_b[:] = t
+            if self._ctrl_b is not None:
+                self._ctrl_b[:] = t
         else:
             d.ctrl[: self.n] = t  # the motors of chain a, then of chain b (the water's dampers follow: no gain)
-            d.ctrl[self.n : 2 * self.n] = t
+            if not self.mirrored:
+                d.ctrl[self.n : 2 * self.n] = t
 
     # -- the Plant protocol -----------------------------------------------------------------
     def advance(self, state: FloatArray, tau: FloatArray, duration: float, step: float) -> FloatArray:
@@ -277,13 +303,15 @@ class MujocoPlant:
         if self._timestep != h:
             self.model.opt.timestep = self._timestep = h
         counters = self._warning_numbers.tobytes()
-        seen = [w.number for w in self._warnings]
         self.mujoco.mj_step(self.model, d, nstep=k)
-        if self._warning_numbers.tobytes() != counters and [w.number for w in self._warnings] != seen:
-            # MuJoCo resets such a state to rest and steps on; the stack's envelope stops a non-finite state instead
-            self.unstable_dof = next(int(w.lastinfo) for w, a in zip(self._warnings, seen, strict=True) if w.number != a)
-            self._last = None
-            return np.full(state_size(self.n), np.nan)
+        if self._warning_numbers.tobytes() != counters:  # rare: only then look at which warning it was
+            was = np.frombuffer(counters, dtype=self._warning_numbers.dtype)
+            unstable = [i for i in self._unstable if self._warning_numbers[i] != was[i]]
+            if unstable:
+                # MuJoCo resets such a state to rest and steps on; the stack's envelope stops a non-finite state
+                self.unstable_dof = int(d.warning[unstable[0]].lastinfo)
+                self._last = None
+                return np.full(state_size(self.n), np.nan)
         self._last = last = self._read()
         self._last_bytes = last.tobytes()
         q = self._qpos
@@ -334,14 +362,17 @@ class MujocoPlant:
         return {"lateral_m": lateral, "heading_change_deg": math.degrees(yaw1 - yaw0)}
 
     def asymmetry(self) -> float:
-        """The largest |q_a − q_b| of the two chains' hinge angles (rad): 0 for the mirror-symmetric gait."""
+        """The largest |q_a − q_b| of the two chains' hinge angles (rad): 0 for the mirror-symmetric gait, and 0 by
+        construction for a mirrored plant (a slide head), whose chain b is chain a's mirror."""
+        if self.mirrored:
+            return 0.0
         return float(np.max(np.abs(self.data.qpos[self._a] - self.data.qpos[self._b])))
 
     def take_over(self, previous: object) -> None:
         """Continue from ``previous``'s full MuJoCo state (a world that changes during a run): its chain ``b``, its
         head's y and yaw. Nothing is carried from a plant of another kind or layout."""
         if (isinstance(previous, MujocoPlant) and previous.n == self.n and previous.head_dofs == self.head_dofs
-                and previous._last is not None):
+                and previous.mirrored == self.mirrored and previous._last is not None):
             self.data.qpos[:] = previous.data.qpos
             self.data.qvel[:] = previous.data.qvel
             self._last = previous._last.copy()

@@ -86,6 +86,27 @@ def test_law_12_closed_loop_agrees_with_the_exact_body_over_10_s(p):
     assert np.abs(on_ex.theta[-2000:]).max() > 0.3  # the gait under way, not a body at rest
 
 
+@pytest.mark.parametrize("fluid", ["rft", "ellipsoid"])
+def test_a_slide_head_simulates_one_chain_and_swims_as_both(fluid):
+    """A slide head's plant is chain a alone on half the head; both chains, as ``fliptail mjcf`` writes them, swim
+    the same closed loop to rounding (MuJoCo integrates both models: the check is its own arithmetic)."""
+    p = FliptailParameters()
+    d = design_amplitude(p, 0.3)
+    x0 = random_initial_state(p.n, 0)
+    o = MujocoOptions.from_mapping({"fluid": fluid})
+    half, both = MujocoPlant(p, o), MujocoPlant(p, o, mirrored=False)
+    assert half.mirrored and not both.mirrored
+    assert half.model.nv == 1 + p.n and both.model.nv == 1 + 2 * p.n
+    assert half.model.body_mass.sum() == pytest.approx(both.model.body_mass.sum() / 2, rel=1e-15)
+    a = simulate(half, d.law(), x0, 5.0, 0.005, 0.005)
+    b = simulate(both, d.law(), x0, 5.0, 0.005, 0.005)
+    assert np.abs(b.theta[-400:]).max() > 0.3  # the gait under way
+    assert np.abs(a.state - b.state).max() < 1e-12, np.abs(a.state - b.state).max()
+    assert both.asymmetry() < 1e-12 and half.asymmetry() == 0.0
+    with pytest.raises(ConfigError, match="only a slide head"):
+        mjcf(p, MujocoOptions.from_mapping({"head": "planar"}), mirrored=True)
+
+
 def test_planar_head_swims_the_slide_heads_gait_while_the_gait_is_symmetric():
     """Free in x, y and yaw, a mirror-symmetric drive keeps the head on its line: the y forces and the moments of the
     two chains cancel, so the planar body swims the slide body's gait (up to the head's yaw inertia, which the
