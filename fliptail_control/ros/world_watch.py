@@ -19,6 +19,7 @@ from sensor_msgs.msg import JointState
 
 from fliptail_control.policy.pairing import Pairing
 from fliptail_control.theory.identification import WorldEstimate, WorldEstimator
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON
 from fliptail_sim import cdr, wire
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.ros import plumbing as rc
@@ -32,7 +33,7 @@ ESTIMATE_PERIOD = 1.0
 class WorldWatch:
     """Subscribes the node to the state streams and keeps the world's latest estimate (``estimate``)."""
 
-    def __init__(self, node: Node, geometry: FliptailParameters, horizon: float = 20.0) -> None:
+    def __init__(self, node: Node, geometry: FliptailParameters, horizon: float = IDENTIFY_HORIZON) -> None:
         self.estimator = WorldEstimator(geometry, horizon=horizon)
         self.estimate: WorldEstimate | None = None
         self.updated = 0.0  # wall time of the last estimate
