@@ -100,6 +100,10 @@ class GraphClient:
         self.node = Node(name, namespace=namespace, context=context)
         self.executor = make_executor("events", self.node.context)
         self.executor.add_node(self.node)
+        # parameter clients by (node, atomically), kept for the client's life: a client made per call has to be
+        # discovered by the node again each time, and a node that answers before it has matched the new client's reply
+        # reader loses the answer (rmw_fastrtps "failed to send response (timeout)"; seen under load in lockstep up)
+        self._parameter_clients: dict[tuple[str, bool], Any] = {}
 
     def spin_once(self, timeout: float = 0.05) -> None:
         """Take what is ready, waiting at most ``timeout`` s."""
@@ -134,28 +138,26 @@ class GraphClient:
         through ``set_parameters_atomically``. Returns (accepted, reason); ``label`` names the node in reasons."""
         label = label or target
         params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-        cli: Any
-        if len(params) == 1:
-            cli = self.node.create_client(SetParameters, f"{target}/set_parameters")
-            req: Any = SetParameters.Request(parameters=params)
-        else:
-            cli = self.node.create_client(SetParametersAtomically, f"{target}/set_parameters_atomically")
-            req = SetParametersAtomically.Request(parameters=params)
-        try:
-            if not cli.wait_for_service(timeout_sec=min(timeout, 10.0)):
-                return False, f"{label} is not running in this ROS domain"
-            fut = cli.call_async(req)
-            self.executor.spin_until_future_complete(fut, timeout_sec=timeout)
-            if not fut.done():
-                return False, f"{label} did not answer within {timeout:g} s"
-            res = fut.result()
-            results = res.results if hasattr(res, "results") else [res.result]
-            for r in results:
-                if not r.successful:
-                    return False, r.reason
-            return True, ""
-        finally:
-            self.node.destroy_client(cli)
+        atomically = len(params) > 1
+        cli = self._parameter_clients.get((target, atomically))
+        if cli is None:
+            kind: Any = SetParametersAtomically if atomically else SetParameters
+            service = "set_parameters_atomically" if atomically else "set_parameters"
+            cli = self._parameter_clients[target, atomically] = self.node.create_client(kind, f"{target}/{service}")
+        req: Any = (SetParametersAtomically if atomically else SetParameters).Request(parameters=params)
+        if not cli.wait_for_service(timeout_sec=min(timeout, 10.0)):
+            return False, f"{label} is not running in this ROS domain"
+        fut = cli.call_async(req)
+        self.executor.spin_until_future_complete(fut, timeout_sec=timeout)
+        if not fut.done():
+            cli.remove_pending_request(fut)
+            return False, f"{label} did not answer within {timeout:g} s"
+        res = fut.result()
+        results = res.results if hasattr(res, "results") else [res.result]
+        for r in results:
+            if not r.successful:
+                return False, r.reason
+        return True, ""
 
     def set_designer(self, values: Mapping[str, object], timeout: float = 30.0) -> tuple[bool, str]:
         """Set designer parameters (see :meth:`set_parameters`)."""
@@ -163,6 +165,9 @@ class GraphClient:
 
     def close(self) -> None:
         """Destroy the client's executor and node."""
+        for cli in self._parameter_clients.values():
+            self.node.destroy_client(cli)
+        self._parameter_clients.clear()
         self.executor.shutdown()
         self.node.destroy_node()
 
