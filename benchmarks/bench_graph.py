@@ -14,8 +14,9 @@
    rate ≥ 99.5 %.
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
    average speed and amplitude error against the continuous-time design at 1 kHz, 200 Hz, 100 Hz.
-5. The MuJoCo world (issue 19): lockstep `fliptail up` steps/s on ``model=mujoco`` (rft, and ellipsoid) against the
-   same run on the bilinear world, interleaved, ``--repeats`` pairs. Target ≥ 0.9 × bilinear.
+5. The MuJoCo world (issue 19): lockstep `fliptail up` steps/s on ``model=mujoco`` (rft, ellipsoid, and ellipsoid with
+   the planar head, which simulates both chains) against the same run on the bilinear world, interleaved,
+   ``--repeats`` pairs. Target ≥ 0.9 × bilinear.
 4. Flood containment (issue 10): the lockstep loop's steps/s in the 2 s before and the 2 s during 10,000 NaN
    torque commands published from another process (serialized beforehand), per round. Target: ≥ 0.8.
 
@@ -357,7 +358,7 @@ def flood_table(count: int, domain: int) -> None:
 def mujoco_table(seconds: float, repeats: int, domain: int) -> None:
     """Lockstep `up` on the MuJoCo worlds beside the same run on the bilinear world, interleaved."""
     print(f"MuJoCo world, lockstep up {seconds:g} s per run, each beside a bilinear run (target ≥ 0.9):", flush=True)
-    worlds = ("model=mujoco", "model=mujoco,fluid=ellipsoid")
+    worlds = ("model=mujoco", "model=mujoco,fluid=ellipsoid", "model=mujoco,fluid=ellipsoid,head=planar")
     pairs: dict[str, list[tuple[float, float]]] = {w: [] for w in worlds}
     def rate(*world: str) -> float:
         return float(up(domain, "--duration", str(seconds), *world)["simulator"]["steps_per_second"])
