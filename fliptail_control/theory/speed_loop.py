@@ -313,28 +313,36 @@ class SpeedLoop:
         self.last_error = error
         step = self.gain_now * error
         limit = MAX_STEP * self.v_cmd
-        return self._move(self._amplitude_limited(self.v_cmd + min(max(step, -limit), limit)), t)
+        return self._move(*self._amplitude_limited(self.v_cmd + min(max(step, -limit), limit)), t=t)
 
-    def _amplitude_limited(self, v_new: float) -> float:
+    def _amplitude_limited(self, v_new: float) -> tuple[float, tuple[float, Design] | None]:
         """``v_new``, or less where its design's amplitude would exceed the design in force's by more than
-        MAX_ALPHA_STEP: the design speed of the fast segment at that larger amplitude. The design speed grows with α
-        along the fast segment (α_0 to the fastest design's), so the speed at the larger amplitude is the bound, and
-        the design at ``v_new`` is made once, by :meth:`_move`."""
+        MAX_ALPHA_STEP: the design speed of the fast segment at that larger amplitude; with (the clamped speed, its
+        design) when the design was made on the way, for :meth:`_move` to put in force. The design speed grows with α
+        along the fast segment (α_0 to the fastest design's), so the design at ``v_new`` is within the step exactly
+        when ``v_new`` is at most the speed at the larger amplitude: the design is made first (it is needed anyway),
+        and that speed is solved for only when the step is exceeded (a solve as costly as a design, which every update
+        on the amplitude knob made before)."""
         v = self.path.clamp(v_new)[0]
         alpha = self.design.alpha + MAX_ALPHA_STEP
         if v <= self.v_cmd or v <= self.path.high_knee.speed or alpha >= self.path.high.alpha:
-            return v_new
+            return v_new, None
+        design = self.path.design(v)
+        if design.alpha <= alpha:
+            return v_new, (v, design)
         try:
             cap = self.path.high_speed_at(alpha)
         except ConfigError:
-            return v_new
-        return v_new if v <= cap else max(self.v_cmd, cap)
+            return v_new, (v, design)
+        return (v_new, (v, design)) if v <= cap else (max(self.v_cmd, cap), None)
 
-    def _move(self, v_new: float, t: float) -> Design | None:
+    def _move(self, v_new: float, made: tuple[float, Design] | None = None, *, t: float) -> Design | None:
+        """Put the path's design at ``v_new`` (clamped) in force, when it differs from v_cmd; ``made``: (a speed, its
+        design) already made, used when the speed is the clamped ``v_new``."""
         v_new, self.saturated = self.path.clamp(v_new)
         moved = None
         if v_new != self.v_cmd:
-            self.design = self.path.design(v_new)
+            self.design = made[1] if made is not None and made[0] == v_new else self.path.design(v_new)
             self.v_cmd = v_new
             moved = self.design
         self._schedule(t, moved is not None)
@@ -425,7 +433,7 @@ class SpeedLoop:
         self.last_measure = (math.nan, math.nan)  # nor is the speed's fall toward a lower one a breakdown
         self.gain_now = self.gain
         t = self.last_t if not math.isnan(self.last_t) else 0.0
-        return self._move(self.v_cmd + shift, t)
+        return self._move(self.v_cmd + shift, t=t)
 
     def state(self, enabled: bool = True) -> SpeedLoopState:
         """What the loop says of itself (the designer's latched message carries it)."""
