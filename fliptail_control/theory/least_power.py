@@ -172,6 +172,8 @@ def power_floor(model: LocomotorModel, speed: float, omega_range: tuple[float, f
     if not math.isfinite(ps[i]):
         raise InfeasibleTarget(f"no harmonic gait with ω in [{lo:g}, {hi:g}] rad/s swims at {speed:g} m/s", speed, None)
     a, b = ws[max(i - 1, 0)], ws[min(i + 1, grid - 1)]
-    res = minimize_scalar(power, bounds=(a, b), method="bounded", options={"xatol": 1e-5})
+    with np.errstate(invalid="ignore"):  # an infeasible ω inside the bracket is +inf: Brent's parabola through it is
+        # NaN and falls back to golden section (numpy warned "invalid value in scalar subtract" on every such world)
+        res = minimize_scalar(power, bounds=(a, b), method="bounded", options={"xatol": 1e-5})
     w = float(res.x) if res.fun < ps[i] else float(ws[i])
     return least_power_gait(model, speed, w)
