@@ -8,6 +8,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(include=["fliptail_sim", "fliptail_sim.*", "fliptail_control", "fliptail_control.*"]),
+    package_data={"fliptail_sim.ros": ["fastdds_profile.xml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
