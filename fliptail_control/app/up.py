@@ -307,8 +307,8 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     import threading
 
     import rclpy
-    import rclpy.signals
 
+    from fliptail_control.ros.graph_client import ros_init_for_client
     from fliptail_sim.ros.spinning import shutdown
 
     plan = make_plan(options, environ)
@@ -320,8 +320,8 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
             out.say(line)
     # Python's own Ctrl-C handling (KeyboardInterrupt), so the children are stopped in order
     context = rclpy.context.Context()
-    rclpy.init(args=[], context=context, domain_id=plan.graph.domain, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", plan.graph.discovery)  # this process's own, like its children's
+    ros_init_for_client(context, plan.graph.domain)
     stopping: dict[str, int | None] = {"sig": None}
 
     def on_term(signum: int, _frame: object) -> None:

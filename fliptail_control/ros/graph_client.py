@@ -177,4 +177,7 @@ def ros_init_for_client(context: Context, domain: int) -> None:
     import rclpy
     import rclpy.signals
 
+    from fliptail_sim.ros.running import use_fastdds_profile
+
+    use_fastdds_profile()
     rclpy.init(args=[], context=context, domain_id=domain, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)

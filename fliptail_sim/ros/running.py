@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import os
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -13,6 +14,17 @@ from rclpy.node import Node
 
 from fliptail_sim.validation import FliptailError
 
+#: Fast DDS's timing for every fliptail process (a participant's announcements, a writer's heartbeat; see the file).
+#: Other RMWs ignore it.
+FASTDDS_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fastdds_profile.xml")
+
+
+def use_fastdds_profile() -> None:
+    """Before ``rclpy.init``: Fast DDS reads :data:`FASTDDS_PROFILE`, unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` names a
+    profile already (the user's stays in force)."""
+    if os.path.exists(FASTDDS_PROFILE):
+        os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILE)
+
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spin: Callable[[Any], None] | None = None) -> int:
     """The ros2/examples main(): init, spin, clean shutdown on Ctrl-C / SIGTERM / external shutdown.
@@ -22,6 +34,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spi
     """
     from fliptail_sim.ros.spinning import interrupted, shutdown
 
+    use_fastdds_profile()
     rclpy.init(args=None if args is None else list(args))
     context = rclpy.get_default_context()
     node = None

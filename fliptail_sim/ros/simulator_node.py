@@ -428,16 +428,8 @@ def _spin(node: SimulatorNode) -> None:
             pub.wait_for_all_acked(Duration(seconds=2.0))
 
 
-#: The Fast DDS profile of the simulator's writers (a 50 ms heartbeat: the end of a run's acknowledgements come within
-#: ~20 ms, not at Fast DDS's 3 s heartbeat; see the file). Other RMWs ignore it.
-FASTDDS_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fastdds_profile.xml")
-
-
 def main(args: list[str] | None = None) -> int:
-    """Run the simulator node (``ros2 run fliptail simulator``); with Fast DDS, its writers' profile
-    :data:`FASTDDS_PROFILE` unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` names one already."""
-    if os.path.exists(FASTDDS_PROFILE):
-        os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILE)
+    """Run the simulator node (``ros2 run fliptail simulator``)."""
     return rc.run_node(SimulatorNode, args, _spin)
 
 
