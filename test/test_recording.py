@@ -177,9 +177,9 @@ def test_recorded_lockstep_run_agrees_with_offline(up_run):
     assert [mk.action for mk in markers[-1].markers] == [3]  # visualization_msgs/Marker DELETEALL
     markers = markers[:-1]
     # one frame per 0.05 sim s; a reader that falls behind skips frames (wire.MARKER_QOS keeps the last 10, the
-    # viewer's policy: a loaded machine running two graphs at once measured 481, 444 and 418 of 500 in fresh-clone CI
-    # runs), never the streams (their counts are exact, above)
-    assert 0.8 * 25.0 / 0.05 <= len(markers) <= 25.0 / 0.05 + 2
+    # viewer's policy: a loaded machine running two graphs at once measured 481, 444, 418 and 360 of 500 in fresh-clone
+    # CI runs), never the streams (their counts are exact, above); 60 % still rules out a period of 0.1 s (250 at most)
+    assert 0.6 * 25.0 / 0.05 <= len(markers) <= 25.0 / 0.05 + 2
     m = markers[-1]
     t = m.markers[0].header.stamp.sec + m.markers[0].header.stamp.nanosec * 1e-9
     k = int(np.argmin(np.abs(tr.t - t)))

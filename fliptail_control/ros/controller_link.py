@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any
 
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
@@ -16,6 +17,8 @@ from fliptail_control.theory.law import GAIN_NAMES
 from fliptail_sim import wire
 
 CONTROLLER_SET = f"{wire.CONTROLLER_NODE}/set_parameters_atomically"
+#: Wall seconds after which an unanswered read of the gains in force is sent again (a read may be repeated; a set is not).
+GET_RESEND = 0.5
 
 
 class ControllerLink:
@@ -59,16 +62,25 @@ class ControllerLink:
         return None if res.successful else f"the controller refused the gains: {res.reason}"
 
     def gains_in_force(self, timeout: float) -> dict[str, object] | None:
-        """The controller's gain parameters (None when it does not answer within ``timeout``)."""
+        """The controller's gain parameters (None when it does not answer within ``timeout``). An unanswered read is
+        sent again every GET_RESEND s: a controller that answers the first request of a new client before it has
+        matched the client's reply reader loses the answer (rmw_fastrtps "failed to send response"; a respawned designer
+        then took its file's design for the one in force)."""
+        end = time.monotonic() + timeout
         if not self.getter.wait_for_service(timeout_sec=timeout):
             return None
         names = [k for k in GAIN_NAMES if k != "n"]
-        done = threading.Event()
-        fut = self.getter.call_async(GetParameters.Request(names=names))
-        fut.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout) or fut.result() is None or len(fut.result().values) != len(names):
-            return None
-        return {k: parameter_value_to_python(v) for k, v in zip(names, fut.result().values, strict=True)}
+        while (left := end - time.monotonic()) > 0.0:
+            done = threading.Event()
+            fut = self.getter.call_async(GetParameters.Request(names=names))
+            fut.add_done_callback(lambda _f, done=done: done.set())
+            if done.wait(min(left, GET_RESEND)):
+                res = fut.result()
+                if res is None or len(res.values) != len(names):
+                    return None
+                return {k: parameter_value_to_python(v) for k, v in zip(names, res.values, strict=True)}
+            self.getter.remove_pending_request(fut)
+        return None
 
     def close(self) -> None:
         """Stop the thread and destroy the link's node."""
