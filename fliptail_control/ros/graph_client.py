@@ -139,12 +139,12 @@ class GraphClient:
         label = label or target
         params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
         atomically = len(params) > 1
+        kind: Any = SetParametersAtomically if atomically else SetParameters
         cli = self._parameter_clients.get((target, atomically))
         if cli is None:
-            kind: Any = SetParametersAtomically if atomically else SetParameters
             service = "set_parameters_atomically" if atomically else "set_parameters"
             cli = self._parameter_clients[target, atomically] = self.node.create_client(kind, f"{target}/{service}")
-        req: Any = (SetParametersAtomically if atomically else SetParameters).Request(parameters=params)
+        req = kind.Request(parameters=params)
         if not cli.wait_for_service(timeout_sec=min(timeout, 10.0)):
             return False, f"{label} is not running in this ROS domain"
         fut = cli.call_async(req)
