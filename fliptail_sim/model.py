@@ -10,6 +10,7 @@ The model is a plain value object; it imports nothing from ROS.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -17,12 +18,22 @@ from numpy.typing import NDArray
 
 from fliptail_sim.validation import AssumptionViolation, FloatArray, ModelError, finite, square_matrix
 
-__all__ = ["AssumptionViolation", "EigenData", "FloatArray", "LocomotorModel", "ModelError", "spectrum"]
+__all__ = ["AssumptionViolation", "EigenData", "FloatArray", "LocomotorModel", "ModelError", "motor_gains", "spectrum"]
 
 #: Relative tolerance used to decide that two eigenvalues (or two scores of (5)) coincide.
 TIE_TOLERANCE = 1e-9
 #: Spectra of M(v_o) a model keeps (:meth:`LocomotorModel.check_assumption`), cleared when full.
 SPECTRA_KEPT = 4096
+
+
+def motor_gains(k_c_motor: Sequence[float] | FloatArray, n: int) -> FloatArray:
+    """``k_c_motor`` as n finite per-motor gains (N·m/rad); empty means none (n zeros). ModelError otherwise."""
+    k = np.asarray(k_c_motor, dtype=float).ravel()
+    if k.size == 0:
+        return np.zeros(n)
+    if k.shape != (n,) or not np.all(np.isfinite(k)):
+        raise ModelError(f"k_c_motor must be {n} finite gains in N·m/rad, one per motor (or none), got {k.tolist()!r}")
+    return k
 
 
 @dataclass(frozen=True)
@@ -105,10 +116,17 @@ class LocomotorModel:
         with np.errstate(over="ignore", invalid="ignore"):
             return self._J_inv @ self.K(v)
 
-    def with_stiffness_compensation(self, k_c: float) -> LocomotorModel:
-        """The closed-loop body under the extra term −k_c B Bᵀ θ in u: K_o → K_o + k_c B Bᵀ."""
+    def with_stiffness_compensation(self, k_c: float, k_c_motor: Sequence[float] | FloatArray = ()) -> LocomotorModel:
+        """The closed-loop body under the extra term −B diag(k_c + k_c,i) Bᵀ θ in u: K_o → K_o + B diag(k_c + k_c,i) Bᵀ
+        (the design card's k_c, the same on every motor, plus ``k_c_motor``, one gain per motor, none when empty;
+        PAPER-NOTES item 4, motor by motor)."""
         k_c = finite("k_c", k_c, "N·m/rad", ModelError)
-        return replace(self, K_o=self.K_o + k_c * (self.B @ self.B.T))
+        k = motor_gains(k_c_motor, self.B.shape[1])
+        if not k.any():
+            if k_c == 0.0:
+                return self  # no compensation: this model itself, with what it keeps (its spectra of M(v_o))
+            return replace(self, K_o=self.K_o + k_c * (self.B @ self.B.T))
+        return replace(self, K_o=self.K_o + (self.B * (k_c + k)) @ self.B.T)
 
     def xi(self, theta: FloatArray) -> float:
         """ξ(θ) = c + θᵀ C θ (9)."""

@@ -58,3 +58,80 @@ def test_floor_command_prints_the_three_and_refuses_bad_input():
     bad = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "floor", "--speed", "0.9"], capture_output=True,
                          text=True, timeout=300)
     assert bad.returncode == 2 and "not reachable" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.fixture(scope="module")
+def efficient_design():
+    from fliptail_control.theory.design import design_from_settings
+
+    return design_from_settings(BODY, 0.2, "efficient", 1.25, 2.0)
+
+
+def test_the_efficient_strategy_is_the_search_as_law_12_gains(efficient_design, slow):
+    """The designer's strategy ``efficient`` carries the search's per-motor gains into law (12)'s gain set; the gain
+    check takes it, as it takes any set that is law (12)'s for the body, and refuses it with one gain changed."""
+    from dataclasses import replace
+
+    from fliptail_control.theory.design import design_from_gains
+    from fliptail_control.theory.law import GainError, check_gains
+
+    d = efficient_design
+    assert d.strategy == "efficient" and d.k_c == 0.0
+    np.testing.assert_allclose(d.k_c_motor, slow.k_c, rtol=1e-12)
+    g = d.gains()
+    assert check_gains(g, BODY.model()) == pytest.approx(slow.oscillation.alpha, rel=1e-9)
+    params = g.as_parameters()
+    assert params["k_c_motor"] == pytest.approx(list(slow.k_c), rel=1e-12)
+    back = design_from_gains(BODY, type(g).from_parameters(params))
+    assert back.strategy == "efficient" and back.k_c_motor == pytest.approx(d.k_c_motor, rel=1e-12)
+    bent = g.k_c_motor.copy()
+    bent[2] *= 1.05
+    with pytest.raises(GainError, match=r"rho_o .* is not the critical damping"):
+        check_gains(replace(g, k_c_motor=bent), BODY.model())
+    with pytest.raises(GainError, match="k_c_motor must be empty or 5 finite gains"):
+        type(g).from_parameters({**params, "k_c_motor": [0.0, 0.0]})
+    with pytest.raises(GainError, match="k_c_motor must be empty or 5 finite gains"):
+        type(g).from_parameters({**params, "k_c_motor": [0.0, 0.0, 11.0, 0.0, 0.0]})
+    # a gain set without per-motor gains reads as before (none)
+    plain = {k: v for k, v in params.items() if k != "k_c_motor"}
+    assert not type(g).from_parameters(plain).k_c_motor.any()
+
+
+def test_law_12_with_per_motor_gains_is_the_papers_law_written_out(efficient_design):
+    """τ = B⁻¹(ε J θ' + (v − v_o) Λ θ − B diag(k_c + k_c,i) Bᵀ θ), ε = ρ_o + η(ω − ‖R†θ'‖), written out here with numpy
+    at random states, against the compiled law."""
+    g = efficient_design.gains()
+    law = efficient_design.law()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        theta, dtheta, v = rng.normal(0, 0.5, 5), rng.normal(0, 2.0, 5), rng.uniform(0.0, 0.5)
+        eps = g.rho_o + g.eta * (g.omega - np.linalg.norm(g.R_dagger @ dtheta))
+        u = eps * g.J @ dtheta + (v - g.v_o) * g.Lam @ theta - g.B @ np.diag(g.k_c + g.k_c_motor) @ g.B.T @ theta
+        np.testing.assert_allclose(law.torque(theta, dtheta, v), np.linalg.solve(g.B, u), rtol=1e-12, atol=1e-15)
+
+
+def test_the_efficient_design_swims_its_speed_on_the_physical_body(efficient_design, slow):
+    """Law (12) of the efficient design on the uncompensated bilinear body (the motors emulate the springs) swims the
+    target and spends the power (P) the frequency-domain search predicted."""
+    d = efficient_design
+    tr = simulate(BilinearPlant(BODY.model()), d.law(), random_initial_state(5, 1), 80.0, None, 2e-3, record_period=2e-3)
+    period = d.oscillation.period
+    assert whole_cycle_mean(tr.t, tr.v, period, 10) == pytest.approx(0.2, rel=2e-3)
+    e = energy_report(BODY.model().B, tr.t, tr.theta, tr.tau, tr.x, period, BODY.n * BODY.m_o)
+    assert e.mean_power_w == pytest.approx(slow.power, rel=0.02)
+
+
+def test_the_speed_loop_keeps_the_per_motor_gains_and_moves_the_uniform_one(efficient_design):
+    """The speed loop's design path through the efficient design: every design on it has the same k_c,i, its own
+    uniform k_c, and is law (12)'s for the body (the gain check takes it)."""
+    from fliptail_control.theory.law import check_gains
+    from fliptail_control.theory.speed_loop import SpeedLoop
+
+    d = efficient_design
+    loop = SpeedLoop.from_design(d, 0.2)
+    for v in (0.17, 0.2, 0.23):
+        p = loop.path.design(v)
+        assert p.k_c_motor == pytest.approx(d.k_c_motor, rel=1e-12)
+        check_gains(p.gains(), BODY.model())
+        assert p.predicted_speed == pytest.approx(v, rel=1e-6)
+    assert loop.path.design(0.2).k_c == pytest.approx(0.0, abs=1e-9)  # the path goes through the design itself

@@ -40,6 +40,30 @@ def test_lockstep_matches_offline_and_design(up_run):
     assert rep["simulator"]["rejected"] == 0 and rep["simulator"]["missing"] == 0
 
 
+def _efficient(_d: Path) -> list[str]:
+    return ["--duration", "30", "--strategy", "efficient", "--speed-loop", "--world", "mu_n=0.4"]
+
+
+@pytest.mark.up_run(_efficient, wall=24)
+def test_the_efficient_strategy_runs_in_the_graph_with_the_speed_loop(up_run):
+    """Issue 20, item 4: the designer's efficient strategy (one k_c,i per motor) through the graph, the speed loop on
+    in a world with less drag: the controller took the per-motor gains (its diagnostics), the loop moved the uniform
+    k_c and kept them, and the run is the offline loop's."""
+    from fliptail_control.theory.design import design_efficient
+    from fliptail_sim import FliptailParameters
+
+    assert up_run.returncode == 0, up_run.err[-3000:]
+    rep = up_run.report
+    want = design_efficient(FliptailParameters(), 0.3).k_c_motor  # computed here, beside the graph
+    design = rep["design"]
+    assert design["k_c_motor"] == pytest.approx(list(want), rel=1e-9, abs=1e-15)
+    assert design["speed_loop"]["on_target"], design["speed_loop"]
+    avg, ref = rep["average_speed_last_10_periods"], rep["offline_closed_loop_speed"]
+    assert abs(avg / ref - 1) < 0.005 and abs(avg / 0.3 - 1) < 0.01, (avg, ref)
+    assert rep["simulator"]["rejected"] == 0 and rep["simulator"]["missing"] == 0
+    assert "k_c_motor = [-0.00125, -0.00125" in up_run.err  # the controller's log of the gain set it took
+
+
 def _drain(stream, lines: list[str]) -> threading.Thread:
     t = threading.Thread(target=lambda: lines.extend(iter(stream.readline, "")), daemon=True)
     t.start()

@@ -23,6 +23,7 @@ from fliptail_control.app.config import (
 )
 from fliptail_control.policy.pairing import GAINS_WAIT_TIMEOUT
 from fliptail_control.policy.requests import DEFAULTS
+from fliptail_control.theory.strategies import STRATEGIES
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH
 from fliptail_sim import wire
 from fliptail_sim.envelope import TORQUE_LIMIT, TORQUE_LIMIT_RANGE
@@ -76,6 +77,7 @@ class UpOptions:
     controller: str | None = None  # the controller's law: entrainment (12) or tracking (default: the file's)
     tracking_bandwidth: float | None = None  # the tracking law's ω_c / ω (default: the file's)
     strict_realtime: bool = False  # exit 4 when a realtime run fell behind the wall clock or missed too many commands
+    strategy: str | None = None  # the designer's strategy (default: the file's); the controller starts on it too
 
 
 #: Wall seconds ``up`` waits for the designer's first design (its start and its first design take a few seconds).
@@ -161,6 +163,8 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
     designer_over: dict[str, Any] = {k: sim_over[k] for k in ("control_period",) if k in sim_over}  # it designs within
     if options.identify:
         designer_over["identify"] = True
+    if options.strategy is not None:
+        designer_over["strategy"] = settings["strategy"] = choice("--strategy", options.strategy, STRATEGIES, ConfigError)
     if options.speed_loop:  # on from t = 0; the barrier keeps lockstep redesigns at their instants (realtime has none)
         designer_over.update(speed_loop=True, redesign_barrier=lockstep)
         if lockstep:
@@ -181,7 +185,8 @@ def controller_settings(found: Mapping[str, Any], options: UpOptions) -> dict[st
     law = str(options.controller or found.get("law", CONTROLLERS[0]))
     bandwidth = options.tracking_bandwidth if options.tracking_bandwidth is not None else found.get(
         "tracking_bandwidth", DEFAULT_BANDWIDTH)
-    return {"law": choice("the controller's law", law, CONTROLLERS, ConfigError),
+    design = {"strategy": options.strategy} if options.strategy is not None else {}  # its first gains: the designer's
+    return {**design, "law": choice("the controller's law", law, CONTROLLERS, ConfigError),
             "tracking_bandwidth": in_range("the tracking bandwidth", bandwidth, *BANDWIDTH_RANGE, "× the gait frequency",
                                            ConfigError),
             "command_limit": in_range("the controller's command_limit", found.get("command_limit", TORQUE_LIMIT),

@@ -9,6 +9,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, NoReturn
 
+from fliptail_control.theory.strategies import STRATEGIES
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import ConfigError, in_range
 
@@ -58,8 +59,9 @@ def add_design_arguments(q: argparse.ArgumentParser) -> None:
     q.add_argument("--speed", type=float, default=0.3, help="target average speed v_o in m/s (default 0.3)")
     q.add_argument("--alpha", type=float, default=None, help="amplitude α = ‖z‖ in rad (default: solved from consistency)")
     q.add_argument("--eta", type=float, default=2.0, help="slope η of ε(x) (15) (default 2)")
-    q.add_argument("--strategy", choices=("amplitude", "stiffness"), default="amplitude",
-                   help="amplitude: solve α at the body's κ; stiffness: fixed --alpha, solve k_c")
+    q.add_argument("--strategy", choices=STRATEGIES, default="amplitude",
+                   help="amplitude: solve α at the body's κ; stiffness: fixed --alpha, solve k_c; efficient: one k_c,i "
+                        "per motor, the natural oscillation of least power at --speed (a few seconds)")
     q.add_argument("--method", choices=("exact", "fbar"), default="exact",
                    help="consistency from the exact average (7) or from f̄ (10) (default exact)")
     add_body_arguments(q)
@@ -81,8 +83,9 @@ def body_from_args(a: argparse.Namespace) -> FliptailParameters:
 
 
 def design_from_args(a: argparse.Namespace) -> Any:
-    """The design the design options ask for: the amplitude strategy (α solved, or ``--alpha``) or the stiffness one."""
-    from fliptail_control.theory.design import design_amplitude, design_stiffness
+    """The design the design options ask for: the amplitude strategy (α solved, or ``--alpha``), the stiffness one or
+    the efficient one."""
+    from fliptail_control.theory.design import design_amplitude, design_efficient, design_stiffness
 
     body = body_from_args(a)
     if a.alpha is not None:
@@ -91,6 +94,10 @@ def design_from_args(a: argparse.Namespace) -> Any:
         if a.alpha is None:
             raise ConfigError("--strategy stiffness needs --alpha (the fixed amplitude, rad)")
         return design_stiffness(body, a.speed, a.alpha, a.eta, a.method)
+    if a.strategy == "efficient":
+        if a.alpha is not None:
+            raise ConfigError("--strategy efficient solves its own α (the consistent one): leave --alpha out")
+        return design_efficient(body, a.speed, a.eta, a.method)
     return design_amplitude(body, a.speed, a.eta, a.method, alpha=a.alpha)
 
 
@@ -103,6 +110,8 @@ def format_design(s: Mapping[str, Any]) -> str:
     lines = [
         f"natural oscillation at v_o = {s['v_o']:.4g} m/s, κ_body = {s['kappa_body']:g}, κ_eff = {s['kappa_eff']:.4g}"
         f" (k_c = {s['k_c']:.4g} N·m/rad), strategy {s['strategy']}",
+        *([f"  k_c,i       {'  '.join(f'{k:.4g}' for k in s['k_c_motor'])}  N·m/rad per motor, head to tail"]
+          if any(s.get('k_c_motor') or ()) else []),
         f"  period      {s['period_s']:.4f} s   ω = {s['omega']:.4f} rad/s   ρ_o = {s['rho_o']:.4f} 1/s"
         f"   λ_o = {s['lambda_o'][0]:.4f}{s['lambda_o'][1]:+.4f}j",
         f"  phases      {ph}  deg (φ_1..φ_n)",

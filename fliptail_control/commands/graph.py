@@ -16,6 +16,7 @@ from fliptail_control.commands.common import (
     format_design,
 )
 from fliptail_control.theory.describe import loop_text, world_text
+from fliptail_control.theory.strategies import STRATEGIES
 from fliptail_sim.validation import ConfigError, positive
 from fliptail_sim.worlds import MODELS
 
@@ -31,6 +32,7 @@ def cmd_up(a: argparse.Namespace) -> int:
         report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop, identify=a.identify,
         respawn=tuple(x.strip() for x in a.respawn.split(",") if x.strip()),
         controller=a.controller, tracking_bandwidth=a.tracking_bandwidth, strict_realtime=a.strict_realtime,
+        strategy=a.strategy,
     ))
 
 
@@ -165,6 +167,9 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                    help="a simulated world apart from the model: key=value pairs (mu_n=0.75,mu_t=0.03) or a YAML file "
                         "(config/world_*.yaml); keys m_o, l_o, mu_n, mu_t, kappa, model")
     q.add_argument("--speed-loop", action="store_true", help="close the outer speed loop from t = 0 (the designer moves v_cmd)")
+    q.add_argument("--strategy", choices=STRATEGIES, default=None,
+                   help="the designer's strategy (default: the file's): amplitude solves α at the body's κ, stiffness "
+                        "k_c at the fixed alpha, efficient one k_c,i per motor for the natural oscillation of least power")
     add_controller_options(q)
     q.add_argument("--identify", action="store_true",
                    help="the designer identifies the world online (m_o, μ_n, μ_t, κ), shown in status and the report")
@@ -185,8 +190,9 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
             q.add_argument("--kappa-eff", type=float, default=None, metavar="K",
                            help="instead of a speed: the closed-loop stiffness κ_eff at the fixed --alpha (the "
                                 "designer's target_kappa_eff; the speed is Fig. 7's intersection)")
-            q.add_argument("--strategy", choices=("amplitude", "stiffness"), default=None,
-                           help="amplitude: solve α at the body's κ; stiffness: solve k_c at the fixed --alpha")
+            q.add_argument("--strategy", choices=STRATEGIES, default=None,
+                           help="amplitude: solve α at the body's κ; stiffness: solve k_c at the fixed --alpha; "
+                                "efficient: one k_c,i per motor, the natural oscillation of least power")
             q.add_argument("--alpha", type=float, default=None, help="fixed amplitude for the stiffness strategy, rad")
             loop = q.add_mutually_exclusive_group()
             loop.add_argument("--speed-loop", dest="speed_loop", action="store_const", const=True, default=None,

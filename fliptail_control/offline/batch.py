@@ -253,7 +253,10 @@ def simulate_batch(plants: Sequence[Plant], laws: Sequence[EntrainmentLaw], stat
             loop = loops[b]
             if loop is not None:  # the estimator's samples at..k1 − 1 (τ applied from each on), before the update at k1
                 loop.sample_block(ts[at[b]:k1[b]], states[b, at[b]:k1[b]], taus[b, at[b]:k1[b]])
-            for k in range(int(at[b]) + 1, int(k1[b]) + (1 if k1[b] < steps else 0)):  # the samples run through
+            lo, hi = int(at[b]) + 1, int(k1[b]) + (1 if k1[b] < steps else 0)  # the samples run through
+            if loop is not None and hi - lo > 1:  # those before the update only accumulate: at once
+                lo += loop.accumulate(ts[lo:hi - 1], vs[vrow[b], lo:hi - 1])
+            for k in range(lo, hi):
                 observe(b, k)
             at[b] = k1[b]
     return _results(ts, every, records, states, taus, cur, stopped, events)

@@ -195,7 +195,7 @@ def measure(tr: Trajectory, diverged: float | None, final: Design, nominal: Desi
                cost_of_transport_j_per_m=e.cost_of_transport_j_per_m, torque_rms_max_mnm=1e3 * max(e.torque_rms),
                torque_peak_max_mnm=1e3 * max(e.torque_peak))
     try:
-        mode = world_mode(world, final.model, osc.v_o, final.k_c, v, osc.omega, osc.rho_o)
+        mode = world_mode(world, final.model, osc.v_o, final.k_c, v, osc.omega, osc.rho_o, k_c_motor=final.k_c_motor)
     except FliptailError:
         return row
     fit = prof.fit

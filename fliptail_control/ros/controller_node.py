@@ -3,10 +3,10 @@
 Subscribes ``/fliptail/joint_states`` and ``/fliptail/head_velocity`` (paired by stamp, exact
 time), publishes ``/fliptail/torque_command`` (JointState, effort = τ = B⁻¹u). Its parameters
 are the complete gain set of (12) (``inertia`` J, ``stiffness_skew`` Λ, ``actuation`` B, ``v_o``,
-``k_c``, ``rho_o``, ``omega``, ``eta``, ``r_dagger`` R†); a change is accepted only if the whole
+``k_c``, the per-motor ``k_c_motor``, ``rho_o``, ``omega``, ``eta``, ``r_dagger`` R†); a change is accepted only if the whole
 resulting set is law (12)'s for the body ``gains_body`` names (this node's body, or a world the designer identified
 inside the read-only ``identify_ranges`` around it, :mod:`~fliptail_control.theory.world_design`): J, Λ, B that
-body's, ρ_o, ω and R† those of the natural oscillation of K(v_o) + k_c B Bᵀ
+body's, ρ_o, ω and R† those of the natural oscillation of K(v_o) + B diag(k_c + k_c,i) Bᵀ
 (:func:`~fliptail_control.theory.law.check_gains`), and the
 law object is swapped in one assignment, so no state is ever answered with a half-updated set. The
 designer uses ``set_parameters_atomically``.
@@ -65,8 +65,10 @@ GAIN_DESCRIPTIONS: dict[str, str] = {
     "stiffness_skew": "Λ of K(v) = K_o + vΛ, n x n row-major (must be the body's)",
     "actuation": "B of u = Bτ, n x n row-major (must be the body's)",
     "v_o": "v_o, the speed the oscillation equation is frozen at in (12), m/s",
-    "k_c": "k_c, stiffness compensation −k_c BBᵀθ in (12), N·m/rad",
-    "rho_o": "ρ_o, critical damping (5) of K(v_o) + k_c BBᵀ, 1/s",
+    "k_c": "k_c, stiffness compensation −k_c BBᵀθ in (12), the same on every motor, N·m/rad",
+    "k_c_motor": "k_c,i, per-motor stiffness compensation on top of k_c: −B diag(k_c + k_c,i) Bᵀθ in (12), n gains "
+                 "in [-10, 10] N·m/rad, head to tail (all 0: none; the efficient strategy's)",
+    "rho_o": "ρ_o, critical damping (5) of K(v_o) + B diag(k_c + k_c,i) Bᵀ, 1/s",
     "omega": "ω = √Re λ_o, natural frequency, rad/s",
     "eta": "η, slope of ε(x) = ρ_o + η(ω − x) (15), s",
     "r_dagger": "R† = 2 [Im ℓ, Re ℓ]ᵀ of (12), 2 x n row-major (ℓ* z = 1, ‖z‖ = α)",
@@ -155,7 +157,7 @@ class ControllerNode(Node):
         self.diagnostics = rc.Diagnostics(self, self._diagnose)
         g = self.law.gains
         what = "law (12)" if self.kind == "entrainment" else "tracking law"
-        self.get_logger().info(f"{what} armed: v_o = {g.v_o:.4g} m/s, k_c = {g.k_c:.4g} N·m/rad, ρ_o = {g.rho_o:.4g}, "
+        self.get_logger().info(f"{what} armed: v_o = {g.v_o:.4g} m/s, {g.compensation_text()}, ρ_o = {g.rho_o:.4g}, "
                                f"ω = {g.omega:.4g} rad/s, η = {g.eta:g}")
 
     def _open_when_matched(self) -> None:
@@ -213,7 +215,7 @@ class ControllerNode(Node):
                 rc.warn_throttled(self, self._log_refusal, f"refused gain set: {exc}")
                 return SetParametersResult(successful=False, reason=f"refused gain set: {exc}")
             self.law, self.alpha = law, alpha  # one assignment: the next state sees the whole new set
-            rc.warn_throttled(self, self._log_gains, f"new gains: v_o = {gains.v_o:.4g} m/s, k_c = {gains.k_c:.4g} N·m/rad, "
+            rc.warn_throttled(self, self._log_gains, f"new gains: v_o = {gains.v_o:.4g} m/s, {gains.compensation_text()}, "
                                                      f"ω = {gains.omega:.4g} rad/s, α = {alpha:.4g} rad", "info")
         if "command_limit" in names:
             self.command_limit = float(next(p.value for p in params if p.name == "command_limit"))
@@ -293,7 +295,8 @@ class ControllerNode(Node):
         """Gains in force and what was refused or timed out: WARN when a gain set was refused or a barrier timed out."""
         g = self.law.gains
         values: dict[str, object] = {"law": self.kind, "command_limit": self.command_limit,
-                                     "v_o": g.v_o, "k_c": g.k_c, "rho_o": g.rho_o, "omega": g.omega, "eta": g.eta,
+                                     "v_o": g.v_o, "k_c": g.k_c, "k_c_motor": g.k_c_motor.tolist(), "rho_o": g.rho_o,
+                                     "omega": g.omega, "eta": g.eta,
                                      "alpha": self.alpha, "gains_due_at": self.pairing.gains_due_at,
                                      "parked": self.pairing.parked is not None, "signed": self.command_key is not None,
                                      "barrier_timeouts": self.pairing.barrier_timeouts, **self.counts,
@@ -311,7 +314,7 @@ class ControllerNode(Node):
                          f"{self.containment.counts['contained_errors']} errors contained")
         values.update(self.command_cost())
         what = "law (12)" if self.kind == "entrainment" else f"tracking (bandwidth {self.bandwidth:g} ω)"
-        message = f"{what} at v_o {g.v_o:.4g} m/s, k_c {g.k_c:.3g} N·m/rad, α {self.alpha:.4g} rad; {self.counts['answered']} answered"
+        message = f"{what} at v_o {g.v_o:.4g} m/s, {g.compensation_text()}, α {self.alpha:.4g} rad; {self.counts['answered']} answered"
         return (DiagnosticStatus.WARN if notes else DiagnosticStatus.OK), "; ".join([message, *notes]), values
 
 

@@ -14,7 +14,8 @@ from rclpy.node import Node
 from fliptail_control.policy.requests import DEFAULTS, SETTINGS, design_from_values, merge_request
 from fliptail_control.policy.safety import GaitLimits
 from fliptail_control.theory.consistency import METHODS
-from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, DEFAULT_KAPPA_RANGE, STRATEGIES
+from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, DEFAULT_KAPPA_RANGE
+from fliptail_control.theory.strategies import STRATEGIES, STRATEGY_TEXT
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros.plumbing import body_from_node, declare_body
 from fliptail_sim.stepping import Envelope
@@ -32,8 +33,7 @@ def declare_settings(node: Node, read_only: bool, skip: tuple[str, ...] = ()) ->
                                                           "the fixed alpha (stiffness strategy); v_o is then Fig. 7's "
                                                           "intersection f(v_o, α) = v_o. 0: the target is target_speed",
                                                           read_only)),
-        "strategy": ("amplitude", rc.choice_descriptor(STRATEGIES, "amplitude solves α at the body's κ, stiffness solves k_c "
-                                                                   "at fixed alpha", read_only)),
+        "strategy": ("amplitude", rc.choice_descriptor(STRATEGIES, STRATEGY_TEXT, read_only)),
         "alpha": (1.25, rc.float_range(1e-3, 10.0, "fixed amplitude α = ‖z‖ of the stiffness strategy, rad", read_only)),
         "eta": (2.0, rc.float_range(0.0, 100.0, "slope η of ε(x) = ρ_o + η(ω − x) (15), s", read_only)),
         "method": ("exact", rc.choice_descriptor(METHODS, "consistency from the exact average (7) or from f̄ (10)", read_only)),

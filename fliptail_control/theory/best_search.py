@@ -97,7 +97,7 @@ class CompassSearch:
         if not (k_lo - 1e-12 <= kappa <= k_hi + 1e-12 and a_lo - 1e-12 <= alpha <= a_hi + 1e-12):
             return None
         try:
-            return design_at_stiffness(self.body, kappa, alpha, b.eta, b.method)
+            return design_at_stiffness(self.body, kappa, alpha, b.eta, b.method, b.k_c_motor, b.oscillation.v_o)
         except FliptailError:
             return None
 

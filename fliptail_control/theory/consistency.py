@@ -16,6 +16,7 @@ machine precision: an exact evaluation of (7) over one period, with no transient
 
 from __future__ import annotations
 
+import cmath
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -79,7 +80,10 @@ def gait_harmonics(model: LocomotorModel, z: np.ndarray, omega: float) -> Rectif
 
 
 def periodic_solution_coefficients(h: RectifierHarmonics, N: int) -> np.ndarray:
-    """V_{−N..N} of ℘(t) = Σ V_k e^{j2kωt}, truncated at |k| ≤ N (tridiagonal solve)."""
+    """V_{−N..N} of ℘(t) = Σ V_k e^{j2kωt}, truncated at |k| ≤ N (tridiagonal solve). The harmonics are checked
+    finite here (ValueError, as solve_banded's own check would), once instead of on every array it builds."""
+    if not all(map(cmath.isfinite, (h.xi0, h.xi1, h.phi0, h.phi1, h.omega))):
+        raise ValueError(f"the rectifier's harmonics must be finite, got {h}")
     k = np.arange(-N, N + 1)
     ab = np.zeros((3, 2 * N + 1), dtype=complex)
     ab[0, 1:] = np.conj(h.xi1)  # coefficient of V_{k+1} in row k
@@ -89,7 +93,7 @@ def periodic_solution_coefficients(h: RectifierHarmonics, N: int) -> np.ndarray:
     rhs[N] = -h.phi0
     rhs[N + 1] = -h.phi1
     rhs[N - 1] = -np.conj(h.phi1)
-    return solve_banded((1, 1), ab, rhs)
+    return solve_banded((1, 1), ab, rhs, check_finite=False)
 
 
 def periodic_mean(h: RectifierHarmonics, rtol: float = 1e-14) -> float:
@@ -239,16 +243,29 @@ def consistent_speed(
     v_min: float = 1e-3,
     v_max: float = 2.0,
     grid: int = 200,
+    near: float | None = None,
 ) -> float:
     """The speed v_o > 0 with v_o = f(v_o, α) at fixed α: the intersection of Fig. 7.
 
     The first intersection in [v_min, v_max] where f(x, α) − x falls through zero (the curve
     crosses the diagonal from above, as in Fig. 7) is returned. Speeds where Assumption
     2.1 fails (at low v the eigenvalues of M(v) are real and no oscillation exists) are skipped.
+    ``near``: a speed close to the answer (a design one step away on the loop's path or in its search): when the
+    curve falls through the diagonal within NEAR_SPEED of it, that crossing is refined (two evaluations and a
+    short bracket, where the grid takes up to 150 below 0.3 m/s); otherwise the grid as without it.
     """
     f = speed_function(method)
     g = lambda v: f(model, v, alpha) - v
-    bracket = _first_crossing(g, np.geomspace(v_min, v_max, grid), rising=False)
+    bracket = None
+    if near is not None and math.isfinite(near) and near > 0.0:
+        a, b = max(v_min, near / NEAR_SPEED), min(v_max, near * NEAR_SPEED)
+        try:
+            if a < b and g(a) > 0.0 >= g(b):
+                bracket = (a, b)
+        except AssumptionViolation:
+            pass
+    if bracket is None:
+        bracket = _first_crossing(g, np.geomspace(v_min, v_max, grid), rising=False)
     if bracket is None:
         raise InfeasibleTarget(
             f"no speed in [{v_min:g}, {v_max:g}] m/s is consistent with α = {alpha:g} rad on this body",
@@ -256,6 +273,23 @@ def consistent_speed(
             None,
         )
     return float(brentq(g, *bracket, xtol=1e-13, rtol=1e-12))
+
+
+#: The bracket a ``near`` speed opens for :func:`consistent_speed`: [near / NEAR_SPEED, near × NEAR_SPEED].
+NEAR_SPEED = 1.15
+
+
+def _near_crossing(g: Callable[[float], float], near: float, lo: float, hi: float, half: float
+                   ) -> tuple[float, float] | None:
+    """[a, b] within ``half`` of ``near`` (inside [lo, hi]) where g crosses upwards, or None."""
+    a, b = max(lo, near - half), min(hi, near + half)
+    if not (math.isfinite(a) and math.isfinite(b) and a < b):
+        return None
+    try:
+        ga, gb = g(a), g(b)
+    except AssumptionViolation:
+        return None
+    return (a, b) if ga < 0.0 < gb else None
 
 
 def stiffness_for_speed(
@@ -266,9 +300,15 @@ def stiffness_for_speed(
     k_c_max: float,
     method: str = "exact",
     grid: int = 24,
+    near: float | None = None,
 ) -> float:
     """The stiffness compensation k_c in [k_c_min, k_c_max] whose closed-loop body
-    K_o + k_c B Bᵀ reaches v_o at amplitude α (Section V.C, Figs. 7-8).
+    K_o + k_c B Bᵀ reaches v_o at amplitude α (Section V.C, Figs. 7-8): the first upward crossing of
+    f(v_o, α) − v_o over a grid of the range, refined by Brent's method.
+
+    ``near``: a k_c close to the answer (the speed loop's design in force, whose design speed differs from v_o by
+    one update). When f(v_o, α) − v_o crosses upwards within an eighth of a grid step of it, that crossing is refined
+    instead (two evaluations and a short bracket, against the grid's up to 24); otherwise the grid as without it.
 
     Raises
     ------
@@ -282,7 +322,9 @@ def stiffness_for_speed(
         return f(model.with_stiffness_compensation(k_c), v_o, alpha) - v_o
 
     ks = np.linspace(k_c_min, k_c_max, grid)
-    bracket = _first_crossing(g, ks, rising=True)
+    bracket = None if near is None else _near_crossing(g, float(near), k_c_min, k_c_max, (k_c_max - k_c_min) / (grid - 1) / 8)
+    if bracket is None:
+        bracket = _first_crossing(g, ks, rising=True)
     if bracket is None:
         for end in (ks[0], ks[-1]):  # a speed at an end of the range, to rounding (the design a κ_eff request made there)
             try:

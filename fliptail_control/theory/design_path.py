@@ -7,7 +7,8 @@ down to α_min at κ_min), and back in the reverse order when the speed must fal
 curve through (κ_eff, α) on which the design speed grows. Every point on it is a natural
 oscillation consistent with its own v_o (Theorem 3.1); the loop only picks which. Where the body has no
 consistent speed at an end of the κ_eff range at α_0 (a low-drag body at κ_eff = 10), the knee is the feasible
-κ_eff nearest to that end.
+κ_eff nearest to that end. A design with per-motor compensation (the efficient strategy) keeps its k_c,i
+(``k_c_motor``) all along the path: the knob moves the uniform k_c on top of them.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ class DesignPath:
     method: str = "exact"
     kappa_range: tuple[float, float] = (0.5, 10.0)
     alpha_range: tuple[float, float] = (DEFAULT_ALPHA_MIN, DEFAULT_ALPHA_MAX)
+    k_c_motor: tuple[float, ...] = ()
     low_knee: PathPoint = field(init=False)
     high_knee: PathPoint = field(init=False)
 
@@ -122,45 +124,50 @@ class DesignPath:
     def _fastest(self, kappa_eff: float, a_lo: float, a_hi: float) -> PathPoint:
         """The fastest design at κ_eff over α in [a_lo, a_hi]: the amplitude knob stops where a larger amplitude
         no longer swims faster (:func:`~fliptail_control.theory.consistency.fastest_consistent_speed`)."""
-        model = self.body.model().with_stiffness_compensation(self.k_c(kappa_eff))
+        model = self.body.model().with_stiffness_compensation(self.k_c(kappa_eff), self.k_c_motor)
         best = fastest_consistent_speed(model, a_lo, a_hi, self.method)
         if best is None:
             raise ConfigError(f"the speed loop's design path has no consistent speed at κ_eff = {kappa_eff:g} for α in "
                               f"[{a_lo:g}, {a_hi:g}] rad")
         return PathPoint(kappa_eff, best[0], best[1])
 
-    def _point(self, kappa_eff: float, alpha: float) -> PathPoint:
-        model = self.body.model().with_stiffness_compensation(self.k_c(kappa_eff))
+    def _point(self, kappa_eff: float, alpha: float, near: float | None = None) -> PathPoint:
+        model = self.body.model().with_stiffness_compensation(self.k_c(kappa_eff), self.k_c_motor)
         try:
-            v = consistent_speed(model, alpha, self.method)
+            v = consistent_speed(model, alpha, self.method, near=near)
         except FliptailError as exc:
             raise ConfigError(f"the speed loop's design path has no consistent speed at κ_eff = {kappa_eff:g}, α = {alpha:g} rad: "
                               f"{exc}") from exc
         return PathPoint(kappa_eff, alpha, v)
 
-    def high_speed_at(self, alpha: float) -> float:
+    def high_speed_at(self, alpha: float, near: float | None = None) -> float:
         """The design speed of the fast segment's point at amplitude ``alpha`` (κ_eff at the high knee's): its
-        consistent speed. Raises ConfigError where there is none."""
-        return self._point(self.high_knee.kappa_eff, float(alpha)).speed
+        consistent speed (``near``: a speed close to it). Raises ConfigError where there is none."""
+        return self._point(self.high_knee.kappa_eff, float(alpha), near).speed
 
     @property
     def bounds(self) -> tuple[float, float]:
         """The slowest and the fastest design speed on the path (m/s)."""
         return self.low.speed, self.high.speed
 
-    def design(self, v_cmd: float) -> Design:
-        """The design on the path whose design speed is ``v_cmd`` (clamped to :attr:`bounds`)."""
+    def design(self, v_cmd: float, near: Design | None = None) -> Design:
+        """The design on the path whose design speed is ``v_cmd`` (clamped to :attr:`bounds`). ``near``: the design in
+        force; when it is on this path's stiffness segment, the solve for k_c starts at its k_c (the loop's designs
+        follow one another by one update)."""
         v = self.clamp(float(v_cmd))[0]
         if self.low_knee.speed <= v <= self.high_knee.speed:  # the stiffness knob at α_0
             lo, hi = self.low_knee.kappa_eff, self.high_knee.kappa_eff
             pad = 1e-9 * (hi - lo)  # the knees themselves are inside the bracket
-            return design_stiffness(self.body, v, self.alpha0, self.eta, self.method, (lo - pad, hi + pad))
+            on_segment = (near is not None and near.body == self.body and abs(near.alpha - self.alpha0) <= 1e-9 * self.alpha0
+                          and tuple(near.k_c_motor) == tuple(self.k_c_motor))
+            return design_stiffness(self.body, v, self.alpha0, self.eta, self.method, (lo - pad, hi + pad), self.k_c_motor,
+                                    near_k_c=near.k_c if on_segment and near is not None else None)
         if v > self.high_knee.speed:  # κ at κ_max, α from α_0 up to the fastest design's
             kappa, a_lo, a_hi = self.high_knee.kappa_eff, self.alpha0, self.high.alpha
         else:  # κ at κ_min, α from the slow end's up to α_0
             kappa, a_lo, a_hi = self.low_knee.kappa_eff, self.low.alpha, self.alpha0
         k_c = self.k_c(kappa)
-        model = self.body.model().with_stiffness_compensation(k_c)
+        model = self.body.model().with_stiffness_compensation(k_c, self.k_c_motor)
         f = speed_function(self.method)
         osc = natural_oscillation(model, v, 1.0)
         # v = f(v, α) on the segment: f(v, ·) − v changes sign between its ends (the design speed grows along it);
@@ -174,12 +181,14 @@ class DesignPath:
             alpha = a_hi if abs(g_hi) <= abs(g_lo) else a_lo
         else:
             alpha = brentq(g, a_lo, a_hi, xtol=1e-13, rtol=1e-12)
-        return design_amplitude(self.body, v, self.eta, self.method, alpha=alpha, k_c=k_c, both_alphas=False)
+        return design_amplitude(self.body, v, self.eta, self.method, alpha=alpha, k_c=k_c, both_alphas=False,
+                                k_c_motor=self.k_c_motor)
 
 
 @lru_cache(maxsize=64)
 def design_path(body: FliptailParameters, alpha0: float, eta: float = 2.0, method: str = "exact",
                 kappa_range: tuple[float, float] = (0.5, 10.0),
-                alpha_range: tuple[float, float] = (DEFAULT_ALPHA_MIN, DEFAULT_ALPHA_MAX)) -> DesignPath:
+                alpha_range: tuple[float, float] = (DEFAULT_ALPHA_MIN, DEFAULT_ALPHA_MAX),
+                k_c_motor: tuple[float, ...] = ()) -> DesignPath:
     """A :class:`DesignPath`, computed once per set of arguments (its ends take about a second)."""
-    return DesignPath(body, alpha0, eta, method, kappa_range, alpha_range)
+    return DesignPath(body, alpha0, eta, method, kappa_range, alpha_range, k_c_motor)

@@ -8,14 +8,17 @@ autonomous limit cycle, not a tracked trajectory. The compensation is a spring, 
 period: the actuators' average power is that of the gait on the uncompensated body,
 :func:`~fliptail_control.theory.least_power.average_power` (P). This module minimises (P) over the joints'
 closed-loop stiffnesses k_o x_i (x_i ≥ 0: a joint spring cancelled at most, never made negative, which Assumption
-2.1 refuses) by Nelder-Mead from the uncompensated body (x = 1) and from the uniform κ_eff of the same speed, and
-reports the result beside the floor of :func:`~fliptail_control.theory.least_power.power_floor`.
+2.1 refuses) by Nelder-Mead from the uncompensated body (x = 1), restarted once from where it stopped (a simplex
+that collapsed early starts afresh there), and reports the result beside the floor of
+:func:`~fliptail_control.theory.least_power.power_floor`. Starts at x = 0.8 and 1.2 (Nelder-Mead from each) found
+the same optimum at 0.2 and 0.3 m/s to 1e-9 in three times the evaluations. The designer's ``efficient`` strategy
+(:func:`~fliptail_control.theory.design.design_efficient`) is this search, about 400-500 evaluations.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
@@ -33,17 +36,17 @@ __all__ = ["EfficientOscillation", "compensated", "efficient_oscillation", "osci
 def compensated(model: LocomotorModel, k_c: FloatArray) -> LocomotorModel:
     """The closed-loop body K_o + B diag(k_c) Bᵀ (one compensation gain per motor, N·m/rad)."""
     k = np.asarray(k_c, dtype=float)
-    if k.shape != (model.B.shape[1],) or not np.all(np.isfinite(k)):
+    if k.shape != (model.B.shape[1],):
         raise FliptailError(f"k_c must be {model.B.shape[1]} finite gains, one per motor, got {k!r}")
-    return replace(model, K_o=model.K_o + model.B @ np.diag(k) @ model.B.T)
+    return model.with_stiffness_compensation(0.0, k)
 
 
-def oscillation_power(model: LocomotorModel, k_c: FloatArray, speed: float, alpha_max: float = 3.0
-                      ) -> tuple[NaturalOscillation, float]:
+def oscillation_power(model: LocomotorModel, k_c: FloatArray, speed: float, alpha_max: float = 3.0,
+                      method: str = "exact") -> tuple[NaturalOscillation, float]:
     """The consistent natural oscillation of the compensated body at ``speed`` and the average power (W) the
     actuators spend on it (P)."""
     body = compensated(model, k_c)
-    alpha = consistency_amplitude(body, speed, alpha_max=alpha_max)
+    alpha = consistency_amplitude(body, speed, method, alpha_max=alpha_max)
     osc = natural_oscillation(body, speed, alpha)
     return osc, average_power(model, osc.z, osc.omega)
 
@@ -77,7 +80,7 @@ class EfficientOscillation:
 
 
 def efficient_oscillation(body: FliptailParameters, speed: float, alpha_max: float = 3.0,
-                          max_evaluations: int = 1500) -> EfficientOscillation:
+                          max_evaluations: int = 1500, method: str = "exact") -> EfficientOscillation:
     """The per-motor compensation whose consistent natural oscillation at ``speed`` needs the least power (module
     docstring). Raises :class:`~fliptail_control.theory.errors.InfeasibleTarget` when the body's own natural
     oscillation cannot reach ``speed`` (the search starts there)."""
@@ -85,27 +88,29 @@ def efficient_oscillation(body: FliptailParameters, speed: float, alpha_max: flo
     model = body.model()
     k_o = STIFFNESS_PER_KAPPA * body.kappa
     n = body.n
-    _, p_own = oscillation_power(model, np.zeros(n), speed, alpha_max)
+    _, p_own = oscillation_power(model, np.zeros(n), speed, alpha_max, method)
 
     def gains(s: FloatArray) -> FloatArray:
         return k_o * (np.asarray(s) ** 2 - 1.0)  # x_i = s_i² ≥ 0: a joint spring cancelled at most
 
     def power(s: FloatArray) -> float:
         try:
-            return oscillation_power(model, gains(s), speed, alpha_max)[1]
+            return oscillation_power(model, gains(s), speed, alpha_max, method)[1]
         except FliptailError:
             return math.inf
 
     best = None
     evaluations = 0
-    for start in (np.ones(n), np.full(n, 0.8), np.full(n, 1.2)):
+    start = np.ones(n)  # the body's own oscillation, which swims
+    for _ in range(2):  # from x = 1, then restarted where it stopped
         res = minimize(power, start, method="Nelder-Mead",
-                       options={"maxfev": max_evaluations // 3, "xatol": 1e-4, "fatol": 1e-9 * p_own})
+                       options={"maxfev": max_evaluations // 2, "xatol": 1e-4, "fatol": 1e-9 * p_own})
         evaluations += int(res.nfev)
         if math.isfinite(res.fun) and (best is None or res.fun < best.fun):
             best = res
-    assert best is not None  # the first start is the body's own oscillation, which swims
+        start = np.asarray(res.x) if best is None else np.asarray(best.x)
+    assert best is not None  # the start swims, so Nelder-Mead keeps a finite best
     k_c = gains(best.x)
-    osc, p = oscillation_power(model, k_c, speed, alpha_max)
+    osc, p = oscillation_power(model, k_c, speed, alpha_max, method)
     return EfficientOscillation(speed, k_c, np.asarray(best.x) ** 2, osc, p, p_own, power_floor(model, speed),
                                 evaluations)

@@ -1,11 +1,13 @@
 """The entrainment law (12) with the stiffness compensation term and ε of (15).
 
-    u = ε(‖R† θ'‖) J θ' + K(v) θ − K(v_o) θ − k_c B Bᵀ θ,      τ = B⁻¹ u        (12)
+    u = ε(‖R† θ'‖) J θ' + K(v) θ − K(v_o) θ − K_c θ,      τ = B⁻¹ u              (12)
+    K_c = B diag(k_c + k_c,1 … k_c + k_c,n) Bᵀ
     ε(x) = ρ_o + η (ω − x)                                                    (15)
 
 (The OCR prints K(v) θ'; feedback linearisation needs K(v) θ, PAPER-NOTES.md item 3. The
 k_c term moves the closed-loop stiffness from K_o to K_o + k_c B Bᵀ, item 4; ρ_o, ω and R†
-then belong to the compensated body.)
+then belong to the compensated body. The design card's k_c is the same on every motor; ``k_c_motor`` adds one gain
+per motor, K_c = B diag(k_c + k_c,i) Bᵀ, the efficient design's knob, :mod:`~fliptail_control.theory.efficient`.)
 
 Since K(v) − K(v_o) = (v − v_o) Λ, one evaluation is three small matrix-vector products on
 matrices prepared once: no eigen-decomposition, no allocation beyond the result. The evaluation is
@@ -17,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -54,7 +56,8 @@ __all__ = [
 
 #: The ROS parameter (snake_case) of each gain of :class:`EntrainmentGains` (the paper's symbols).
 PARAMETER_OF: dict[str, str] = {"J": "inertia", "Lam": "stiffness_skew", "B": "actuation", "v_o": "v_o", "k_c": "k_c",
-                                "rho_o": "rho_o", "omega": "omega", "eta": "eta", "R_dagger": "r_dagger"}
+                                "k_c_motor": "k_c_motor", "rho_o": "rho_o", "omega": "omega", "eta": "eta",
+                                "R_dagger": "r_dagger"}
 #: Names of the gain parameters, in the order of :meth:`EntrainmentGains.as_parameters` (n: the joints).
 GAIN_NAMES: tuple[str, ...] = ("n", *PARAMETER_OF.values())
 #: Declared ranges of the scalar gains (their units in :data:`GAIN_UNITS`); a gain set must also be law (12)'s
@@ -62,7 +65,7 @@ GAIN_NAMES: tuple[str, ...] = ("n", *PARAMETER_OF.values())
 GAIN_RANGES: dict[str, tuple[float, float]] = {"v_o": (1e-3, 10.0), "k_c": (-10.0, 10.0), "rho_o": (-1e4, 1e4),
                                                "omega": (1e-3, 1e4), "eta": (0.0, 100.0)}
 GAIN_UNITS: dict[str, str] = {"v_o": "m/s", "k_c": "N·m/rad", "rho_o": "1/s", "omega": "rad/s", "eta": "s"}
-#: The compiled loops' form of a law: (P_J, P_Λ, k_c Bᵀ, R†, sc, F), sc = (ρ_o, ω, η, v_o, ω_r, φ_0, clock-driven),
+#: The compiled loops' form of a law: (P_J, P_Λ, diag(k_c + k_c,i) Bᵀ, R†, sc, F), sc = (ρ_o, ω, η, v_o, ω_r, φ_0, clock-driven),
 #: τ = law_torque(...) then, when sc[6] ≠ 0, + F[0] cos(ω_r t + φ_0) + F[1] sin(ω_r t + φ_0) (:func:`forced_torque`).
 KernelArrays = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 KERNEL_SCALARS = 7
@@ -76,7 +79,7 @@ def _matrix(name: str, values: Sequence[float] | FloatArray, rows: int, cols: in
 
 @dataclass(frozen=True)
 class EntrainmentGains:
-    """The complete gain set of (12): J, Λ, B, v_o, k_c, ρ_o, ω, η and R† (2 x n)."""
+    """The complete gain set of (12): J, Λ, B, v_o, k_c, the per-motor k_c,i (n), ρ_o, ω, η and R† (2 x n)."""
 
     J: FloatArray
     Lam: FloatArray
@@ -87,26 +90,47 @@ class EntrainmentGains:
     omega: float
     eta: float
     R_dagger: FloatArray
+    k_c_motor: FloatArray = field(default_factory=lambda: np.zeros(0))  # none: n zeros, filled in
+
+    def __post_init__(self) -> None:
+        if np.asarray(self.k_c_motor).size == 0:
+            object.__setattr__(self, "k_c_motor", np.zeros(self.J.shape[0]))
 
     @property
     def n(self) -> int:
         """Joints per chain."""
         return int(self.J.shape[0])
 
+    @property
+    def compensation(self) -> FloatArray:
+        """k_c + k_c,i: the stiffness compensation of each motor, N·m/rad (K_c = B diag(·) Bᵀ)."""
+        return self.k_c + self.k_c_motor
+
+    def compensated(self, body: LocomotorModel) -> LocomotorModel:
+        """The closed-loop body K_o + K_c these gains make of ``body`` (their natural oscillation's)."""
+        return body.with_stiffness_compensation(self.k_c, self.k_c_motor)
+
+    def compensation_text(self) -> str:
+        """k_c in words, with the per-motor gains when there are any (for messages)."""
+        text = f"k_c = {self.k_c:g} N·m/rad"
+        return text + (f", k_c_motor = [{', '.join(f'{k:.4g}' for k in self.k_c_motor)}]" if self.k_c_motor.any() else "")
+
     @classmethod
-    def from_design(cls, body: LocomotorModel, osc: NaturalOscillation, eta: float, k_c: float = 0.0) -> EntrainmentGains:
+    def from_design(cls, body: LocomotorModel, osc: NaturalOscillation, eta: float, k_c: float = 0.0,
+                    k_c_motor: Sequence[float] | FloatArray = ()) -> EntrainmentGains:
         """Gains for the body ``body`` (uncompensated), the oscillation ``osc`` of the compensated
-        body K_o + k_c B Bᵀ at v_o, and the slope η of ε (15)."""
+        body K_o + B diag(k_c + k_c,i) Bᵀ at v_o, and the slope η of ε (15)."""
         if osc.n != body.n:
             raise GainError(f"oscillation has {osc.n} joints, body has {body.n}")
         return cls.validated(
-            J=body.J, Lam=body.Lam, B=body.B, v_o=osc.v_o, k_c=k_c, rho_o=osc.rho_o,
+            J=body.J, Lam=body.Lam, B=body.B, v_o=osc.v_o, k_c=k_c, k_c_motor=k_c_motor, rho_o=osc.rho_o,
             omega=osc.omega, eta=eta, R_dagger=osc.R_dagger,
         )
 
     @classmethod
     def validated(cls, **g: Any) -> EntrainmentGains:
-        """Check every gain (shapes against n = size of J, finiteness, η ≥ 0, ω > 0, B invertible)."""
+        """Check every gain (shapes against n = size of J, finiteness, η ≥ 0, ω > 0, B invertible); ``k_c_motor`` may be
+        left out or empty (no per-motor compensation), otherwise it has n entries, each in k_c's range."""
         J = np.asarray(g["J"], dtype=float)
         n = round(math.sqrt(J.size)) if J.ndim < 2 else J.shape[0]
         if n < 2 or n * n != J.size:
@@ -121,12 +145,12 @@ class EntrainmentGains:
         if scalars["omega"] <= 0:
             raise GainError(f"omega must be > 0 rad/s, got {scalars['omega']}")
         return cls(J=J, Lam=_matrix("stiffness_skew Λ", g["Lam"], n, n), B=B, R_dagger=_matrix("r_dagger R†", g["R_dagger"], 2, n),
-                   **scalars)
+                   k_c_motor=_motor_gains(g.get("k_c_motor", ()), n), **scalars)
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, object]) -> EntrainmentGains:
         """From a flat mapping of the gain parameters (:data:`GAIN_NAMES`, matrices row-major), as :meth:`as_parameters` gives."""
-        missing = [k for k in GAIN_NAMES if k not in params]
+        missing = [k for k in GAIN_NAMES if k not in params and k != "k_c_motor"]  # k_c_motor: none when left out
         if missing:
             raise GainError(f"missing gains: {', '.join(missing)}")
         n = params["n"]
@@ -137,7 +161,7 @@ class EntrainmentGains:
             got = np.asarray(params[name]).size
             if got != size:
                 raise GainError(f"{name} ({field_name}) must have {size} entries for n = {n}, got {got}")
-        return cls.validated(**{f: params[p] for f, p in PARAMETER_OF.items()})
+        return cls.validated(**{f: params[p] for f, p in PARAMETER_OF.items() if p in params})
 
     def as_parameters(self) -> dict[str, object]:
         """Flat ROS-parameter form (:data:`GAIN_NAMES`): floats and row-major float lists."""
@@ -148,11 +172,23 @@ class EntrainmentGains:
         return out
 
 
+def _motor_gains(values: object, n: int) -> FloatArray:
+    """The per-motor compensation gains: none (n zeros) when empty, else n finite gains in k_c's range."""
+    k = np.asarray(values, dtype=float).ravel() if not isinstance(values, (str, bytes)) else np.array([math.nan])
+    if k.size == 0:
+        return np.zeros(n)
+    lo, hi = GAIN_RANGES["k_c"]
+    if k.shape != (n,) or not np.all(np.isfinite(k)) or np.any(k < lo) or np.any(k > hi):
+        raise GainError(f"k_c_motor must be empty or {n} finite gains in [{lo:g}, {hi:g}] {GAIN_UNITS['k_c']}, one per "
+                        f"motor, got {k.tolist()!r}")
+    return k
+
+
 def check_gains(gains: EntrainmentGains, body: LocomotorModel, alpha_max: float = 10.0) -> float:
     """Refuse (GainError naming the gain) a set that is not law (12)'s for ``body``; returns its amplitude α.
 
     J, Λ, B must be the body's (to rounding); the natural oscillation of the compensated body
-    K(v_o) + k_c B Bᵀ at v_o (Lemma 3.1, recomputed) must satisfy Assumption 2.1, and ρ_o, ω and R†
+    K(v_o) + B diag(k_c + k_c,i) Bᵀ at v_o (Lemma 3.1, recomputed) must satisfy Assumption 2.1, and ρ_o, ω and R†
     must be its critical damping (5), frequency √Re λ_o and 2 [Im ℓ, Re ℓ]ᵀ for an amplitude
     α in (0, alpha_max] (Theorem 4.1). A set that passes entrains the body it is checked against.
     """
@@ -167,14 +203,14 @@ def check_gains(gains: EntrainmentGains, body: LocomotorModel, alpha_max: float 
             raise GainError(f"{PARAMETER_OF[field_name]} ({field_name}) is not the body's (largest difference {worst:.3g}, "
                             f"entries up to {scale:.3g})")
     try:
-        osc = natural_oscillation(body.with_stiffness_compensation(gains.k_c), gains.v_o, 1.0)
+        osc = natural_oscillation(gains.compensated(body), gains.v_o, 1.0)
     except FliptailError as exc:
-        raise GainError(f"v_o = {gains.v_o:g} m/s with k_c = {gains.k_c:g} N·m/rad has no natural oscillation: {exc}") from exc
+        raise GainError(f"v_o = {gains.v_o:g} m/s with {gains.compensation_text()} has no natural oscillation: {exc}") from exc
     for name, value, expected in (("rho_o", gains.rho_o, osc.rho_o), ("omega", gains.omega, osc.omega)):
         if not math.isclose(value, expected, rel_tol=CONSISTENCY_RTOL):
             what = "critical damping ρ_o (5)" if name == "rho_o" else "frequency ω = √Re λ_o"
-            raise GainError(f"{name} = {value:.9g} is not the {what} of K(v_o) + k_c B Bᵀ at v_o = {gains.v_o:g} m/s, "
-                            f"k_c = {gains.k_c:g}: {expected:.9g}")
+            raise GainError(f"{name} = {value:.9g} is not the {what} of K(v_o) + K_c at v_o = {gains.v_o:g} m/s, "
+                            f"{gains.compensation_text()}: {expected:.9g}")
     unit = osc.R_dagger  # α = 1: R† = unit / α
     size, unit_size = float(np.linalg.norm(gains.R_dagger)), float(np.linalg.norm(unit))
     if not (math.isfinite(size) and size > 0.0):
@@ -183,7 +219,7 @@ def check_gains(gains: EntrainmentGains, body: LocomotorModel, alpha_max: float 
     cosine = float(np.vdot(direction, unit_direction))
     if cosine <= 0.0 or float(np.linalg.norm(direction - cosine * unit_direction)) > CONSISTENCY_RTOL:
         raise GainError(f"r_dagger (R†) is not 2 [Im ℓ, Re ℓ]ᵀ of the natural oscillation at v_o = {gains.v_o:g} m/s, "
-                        f"k_c = {gains.k_c:g} for any amplitude")
+                        f"{gains.compensation_text()} for any amplitude")
     alpha = unit_size / size
     if alpha > alpha_max:
         raise GainError(f"r_dagger (R†) is for an amplitude α = {alpha:.4g} rad, more than {alpha_max:g} rad")
@@ -193,7 +229,7 @@ def check_gains(gains: EntrainmentGains, body: LocomotorModel, alpha_max: float 
 @njit(cache=True)
 def law_torque(x: FloatArray, PJ: FloatArray, PL: FloatArray, kBt: FloatArray, Rd: FloatArray, rho_o: float, omega: float,
                eta: float, v_o: float, out: FloatArray) -> None:
-    """τ = ε(‖R†θ'‖) P_J θ' + (v − v_o) P_Λ θ − k_c Bᵀ θ of (12) at x = (θ, θ', v, ...) into ``out``, ε of (15),
+    """τ = ε(‖R†θ'‖) P_J θ' + (v − v_o) P_Λ θ − diag(k_c + k_c,i) Bᵀ θ of (12) at x = (θ, θ', v, ...) into ``out``, ε of (15),
     element by element."""
     n = out.shape[0]
     r0 = 0.0
@@ -334,8 +370,8 @@ def sampled_step(plant: Plant, law: SampledLaw | None, x: FloatArray, control_pe
 class EntrainmentLaw:
     """Law (12) as an object: ``torque(θ, θ', v)`` returns τ = B⁻¹u.
 
-    Prepared once: P_J = B⁻¹J, P_Λ = B⁻¹Λ and B⁻¹ B Bᵀ = Bᵀ, so that
-    τ = ε(‖R†θ'‖) P_J θ' + (v − v_o) P_Λ θ − k_c Bᵀ θ.
+    Prepared once: P_J = B⁻¹J, P_Λ = B⁻¹Λ and B⁻¹ B diag(k) Bᵀ = diag(k) Bᵀ, so that
+    τ = ε(‖R†θ'‖) P_J θ' + (v − v_o) P_Λ θ − diag(k_c + k_c,i) Bᵀ θ.
     """
 
     def __init__(self, gains: EntrainmentGains) -> None:
@@ -343,7 +379,7 @@ class EntrainmentLaw:
         B_inv = np.linalg.inv(gains.B)
         self._PJ = np.ascontiguousarray(B_inv @ gains.J)
         self._PL = np.ascontiguousarray(B_inv @ gains.Lam)
-        self._kBt = np.ascontiguousarray(gains.k_c * gains.B.T)
+        self._kBt = np.ascontiguousarray(gains.compensation[:, None] * gains.B.T)
         self._Rd = np.ascontiguousarray(gains.R_dagger, dtype=float)
         self._rho_o = float(gains.rho_o)
         self._omega = float(gains.omega)
@@ -352,7 +388,7 @@ class EntrainmentLaw:
         self.n = gains.n
 
     def prepared(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """(P_J, P_Λ, k_c Bᵀ, R†): the matrices :meth:`torque` uses, for compiled forms of the same law."""
+        """(P_J, P_Λ, diag(k_c + k_c,i) Bᵀ, R†): the matrices :meth:`torque` uses, for compiled forms of the same law."""
         return self._PJ, self._PL, self._kBt, self._Rd
 
     def epsilon(self, x: float) -> float:

@@ -3,7 +3,7 @@
 Law (12) is built on the model's J_m, Λ_m (and k_c, v_o). In a world with J_w, D_w = μ_w J_w, K_w(v) = K_o,w + v Λ_w
 the closed loop (1) reads
 
-    J_w θ'' = (ε J_m − μ_w J_w) θ' − K_eff θ,   K_eff = K_o,w + v Λ_w − (v − v_o) Λ_m + k_c B Bᵀ.
+    J_w θ'' = (ε J_m − μ_w J_w) θ' − K_eff θ,   K_eff = K_o,w + v Λ_w − (v − v_o) Λ_m + K_c,  K_c = B diag(k_c + k_c,i) Bᵀ.
 
 The model's skew Λ_m is cancelled, the world's is not. Over a steady gait, take v at its mean v̄ and ε at a
 constant (‖R†θ'‖ is constant when the gait lies in the plane R† projects on; it ripples at 2ω as far as the
@@ -63,7 +63,7 @@ def _companion(J_w: np.ndarray, J_m: np.ndarray, mu_w: float, K_eff: np.ndarray,
 
 
 def world_mode(world: LocomotorModel, model: LocomotorModel, v_o: float, k_c: float, v_mean: float, omega_o: float,
-               rho_o: float, stages: int = 20) -> WorldMode:
+               rho_o: float, stages: int = 20, k_c_motor: tuple[float, ...] = ()) -> WorldMode:
     """The module's mode, continued from the design's. With the world equal to the model and v̄ = v_o the loop's
     pole pair ±jω_o is neutral at ε = ρ_o (the natural oscillation, Lemma 3.1). The world's J, μ, K_o, Λ and v̄ are
     moved there from the model's in ``stages`` equal steps; at each the pair is followed to the imaginary axis in
@@ -76,7 +76,7 @@ def world_mode(world: LocomotorModel, model: LocomotorModel, v_o: float, k_c: fl
         if not math.isfinite(value):
             raise FliptailError(f"the mismatched loop's mode needs a finite {name}, got {value}")
     omega, eps = float(omega_o), float(rho_o)
-    BBt = k_c * (model.B @ model.B.T)
+    BBt = model.with_stiffness_compensation(k_c, k_c_motor).K_o - model.K_o  # K_c = B diag(k_c + k_c,i) Bᵀ
     vec = np.zeros(2 * world.n, dtype=complex)
     for k in range(1, stages + 1):
         f = k / stages

@@ -162,7 +162,7 @@ class SpeedLoop:
         world as identified once the estimate allows it (:func:`~fliptail_control.theory.world_design.designable_body`)."""
         d = design
         path = design_path(d.body, d.alpha, d.eta, d.method, (float(kappa_range[0]), float(kappa_range[1])),
-                           (min(DEFAULT_ALPHA_MIN, d.alpha), max(float(alpha_max), d.alpha)))
+                           (min(DEFAULT_ALPHA_MIN, d.alpha), max(float(alpha_max), d.alpha)), d.k_c_motor)
         path.high, path.low  # noqa: B018  (the ends are found now, not during a run: a redesign stays in ms)
         return cls(path, d, target, gain, update_periods, estimator)
 
@@ -204,6 +204,25 @@ class SpeedLoop:
             return self._watch(t)
         return self._update(t)
 
+    def accumulate(self, ts: FloatArray, vs: FloatArray) -> int:
+        """The leading samples of ``ts``, ``vs`` (in time order) that fall before the next update, taken at once as
+        :meth:`observe` takes them one by one (they only accumulate: a repeat is skipped, the history trimmed to the
+        same horizon, which only grows between updates). Returns how many were taken; the rest go through
+        :meth:`observe`. The offline loops' way: a sample at a time costs a Python call per control instant."""
+        if math.isnan(self.next_update) or len(ts) == 0:
+            return 0
+        m = int(np.searchsorted(ts, self.next_update - 1e-12, side="left"))  # ts[:m] < the update: observe's test
+        start = int(np.searchsorted(ts[:m], self._t[-1], side="right")) if self._t else 0  # repeats
+        if m > start:
+            self._t.extend(ts[start:m].tolist())
+            self._v.extend(vs[start:m].tolist())
+            t = self.last_t = float(ts[m - 1])
+            horizon = min(t - 3.0 * self.period, self.measure_from if not math.isnan(self.measure_from) else t)
+            while len(self._t) > 2 and self._t[1] < horizon:
+                self._t.popleft()
+                self._v.popleft()
+        return m
+
     def _watch(self, t: float) -> Design | None:
         """While searching or holding: retreat at once when the gait breaks down (see BREAKDOWN)."""
         assert self.finder is not None
@@ -244,7 +263,7 @@ class SpeedLoop:
             return None
         p, d = self.path, self.design
         try:
-            path = design_path(body, p.alpha0, d.eta, d.method, p.kappa_range, p.alpha_range)
+            path = design_path(body, p.alpha0, d.eta, d.method, p.kappa_range, p.alpha_range, p.k_c_motor)
             if path.clamp(self.target)[1]:
                 raise FliptailError(f"the target {self.target:g} m/s is beyond the identified body's design path")
             design = path.design(self.target)
@@ -327,11 +346,11 @@ class SpeedLoop:
         alpha = self.design.alpha + MAX_ALPHA_STEP
         if v <= self.v_cmd or v <= self.path.high_knee.speed or alpha >= self.path.high.alpha:
             return v_new, None
-        design = self.path.design(v)
+        design = self.path.design(v, self.design)
         if design.alpha <= alpha:
             return v_new, (v, design)
         try:
-            cap = self.path.high_speed_at(alpha)
+            cap = self.path.high_speed_at(alpha, near=v)
         except ConfigError:
             return v_new, (v, design)
         return (v_new, (v, design)) if v <= cap else (max(self.v_cmd, cap), None)
@@ -342,7 +361,7 @@ class SpeedLoop:
         v_new, self.saturated = self.path.clamp(v_new)
         moved = None
         if v_new != self.v_cmd:
-            self.design = made[1] if made is not None and made[0] == v_new else self.path.design(v_new)
+            self.design = made[1] if made is not None and made[0] == v_new else self.path.design(v_new, self.design)
             self.v_cmd = v_new
             moved = self.design
         self._schedule(t, moved is not None)
@@ -413,7 +432,7 @@ class SpeedLoop:
         """Back to integral action, on the design path through the design in force (its α is the new base)."""
         d, p = self.design, self.path
         alphas = (min(p.alpha_range[0], d.alpha), max(p.alpha_range[1], d.alpha))
-        self.path = design_path(p.body, d.alpha, d.eta, d.method, p.kappa_range, alphas)
+        self.path = design_path(p.body, d.alpha, d.eta, d.method, p.kappa_range, alphas, p.k_c_motor)
         self.mode, self.finder, self.saturated = "track", None, ""
         self.v_cmd = self.path.clamp(float(d.oscillation.v_o))[0]
         self.best_seen = self.best_at_base = (d, self.measured) if not math.isnan(self.measured) else None  # d's α: α_0

@@ -88,7 +88,7 @@ class TrackingLaw:
         self.gains = gains
         self.bandwidth = in_range("tracking bandwidth", bandwidth, *BANDWIDTH_RANGE, "× the gait frequency", GainError)
         self.alpha = check_gains(gains, model)
-        osc = natural_oscillation(model.with_stiffness_compensation(gains.k_c), gains.v_o, self.alpha)
+        osc = natural_oscillation(gains.compensated(model), gains.v_o, self.alpha)
         self.n = gains.n
         self.omega = osc.omega
         self.z: ComplexArray = osc.z
