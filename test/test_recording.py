@@ -72,6 +72,60 @@ def test_recorded_messages_read_back_intact(procs, tmp_path, storage):
         np.testing.assert_array_equal(m.position, rng.normal(size=2))
 
 
+BURST = """
+import sys, time, rclpy
+from sensor_msgs.msg import JointState
+from fliptail_sim.ros import plumbing as rc
+from fliptail_sim.ros.running import use_fastdds_profile
+count = int(sys.argv[1])
+use_fastdds_profile()  # the stack's writers' heartbeat: a reader that missed samples asks for them within 50 ms
+rclpy.init()
+n = rclpy.create_node('test_burst')
+pub = n.create_publisher(JointState, '/test/js', rc.STREAM_QOS)
+while pub.get_subscription_count() == 0:
+    rclpy.spin_once(n, timeout_sec=0.05)
+time.sleep(1.0)
+print('ready', flush=True)
+sys.stdin.readline()
+for k in range(count):
+    m = JointState()
+    m.header.frame_id = str(k)
+    m.name = ['a']
+    m.position = [float(k)]
+    pub.publish(m)
+print('sent', flush=True)
+pub.wait_for_all_acked()
+time.sleep(30.0)
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_stopped_recorder_first_writes_what_had_arrived(procs, tmp_path, sig):
+    """What the recorder's subscription holds but its Python side has not written yet is in the bag after Ctrl-C or
+    SIGTERM (a CI run on a loaded machine lost the last 0.94 s of a 25 s lockstep run so: the simulator's states were
+    acknowledged, the recorder was stopped before it wrote them). A backlog made on purpose: the recorder is frozen
+    (SIGSTOP) while a burst is sent, and the stop comes the moment it resumes."""
+    import subprocess
+
+    bag = tmp_path / "bag"
+    rec = _record(procs, bag)
+    count = 1500
+    pub = procs.start("pub", [sys.executable, "-c", BURST, str(count)], stdin=subprocess.PIPE)
+    assert pub.stdout.readline().strip() == "ready", pub.stderr.read()
+    rec.send_signal(signal.SIGSTOP)
+    try:
+        pub.stdin.write("go\n")
+        pub.stdin.flush()
+        assert pub.stdout.readline().strip() == "sent", pub.stderr.read()
+    finally:
+        rec.send_signal(signal.SIGCONT)
+    rec.send_signal(sig)
+    assert rec.wait(timeout=30) == 0, rec.stderr.read()
+    pub.kill()
+    seq = [int(m.header.frame_id) for m in _read(bag)]
+    assert seq == list(range(count))
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_killed_recorder_leaves_a_readable_bag(procs, tmp_path, sig):
     bag = tmp_path / "bag"

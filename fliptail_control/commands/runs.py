@@ -69,7 +69,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
 
 
 def cmd_record(a: argparse.Namespace) -> int:
-    """Run the recorder node in this process: Ctrl-C and SIGTERM close the bag (rclpy's handlers)."""
+    """Run the recorder node in this process: Ctrl-C and SIGTERM write what had arrived, then close the bag."""
     from fliptail_control.ros import recorder_node
 
     dom = client_domain(a)

@@ -4,13 +4,16 @@ Timestamps are the node's clock: simulated time when the graph runs on /clock (u
 Messages that arrive before the first /clock (the latched design, say) are held and written at the
 first simulated instant, so the bag starts at its first data, not at t = 0. Each topic carries the
 QoS its publishers offer (``offered_qos_profiles``, as ``ros2 bag record`` writes them).
-It closes the bag on Ctrl-C and SIGTERM; after SIGKILL everything up to the last closed split
-(one second of wall time by default) reads back (see :mod:`fliptail_control.runs.bag_writer`).
+On Ctrl-C or SIGTERM it first writes what has already arrived (the backlog its subscriptions hold: a run that ends
+leaves the last second of a fast stream there on a loaded machine), until nothing new came for DRAIN_QUIET or
+DRAIN_MAX has passed (a second signal ends it at once), then closes the bag; after SIGKILL everything up to the last
+closed split (one second of wall time by default) reads back (see :mod:`fliptail_control.runs.bag_writer`).
 """
 
 from __future__ import annotations
 
 import sys
+import time
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
@@ -31,6 +34,12 @@ def get_message(msgtype: str) -> type:
 
     pkg, kind, name = msgtype.split("/")
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+#: After a stop request: the recorder stops once nothing new arrived for this long (wall s) ...
+DRAIN_QUIET = 0.25
+#: ... or this long after the request at the latest (within the 5 s fliptail up allows before it escalates).
+DRAIN_MAX = 3.0
 
 
 #: rosbag2's spelling of an infinite duration (rmw's RMW_DURATION_INFINITE as sec/nsec)
@@ -81,6 +90,7 @@ class RecorderNode(Node):
         self.early: list[tuple[str, bytes]] = []  # arrived before the clock knew the time
         self.qos_known: set[str] = set()
         self.count = 0
+        self._drain: tuple[int, float] | None = None  # (count, when it last changed) once a stop was requested
         rc.wall_timer(self, 0.2, self._tick)
         self._tick()
         self.get_logger().info(f"recording {len(wanted)} topics into {bag} ({self.writer.storage})")
@@ -138,6 +148,17 @@ class RecorderNode(Node):
             self._flush_early(now)
         self.writer.maybe_rotate()
 
+    def drained(self) -> bool:
+        """Whether a stop was requested and what had arrived is written (see the module docstring)."""
+        stop = spinning.stop_requested()
+        if stop is None:
+            return False
+        first, how_many = stop
+        now = time.monotonic()
+        if self._drain is None or self._drain[0] != self.count:
+            self._drain = (self.count, now)
+        return how_many > 1 or now - self._drain[1] >= DRAIN_QUIET or now - first >= DRAIN_MAX
+
     def destroy_node(self) -> None:
         """Close the bag (it stays readable however the run ended), then the node."""
         self._flush_early(max(1, self.get_clock().now().nanoseconds))  # never a clock: at its first instant
@@ -147,12 +168,12 @@ class RecorderNode(Node):
 
 
 def _spin(node: RecorderNode) -> None:
-    spinning.spin_node(node, node.spinner)
+    spinning.spin_node(node, node.spinner, done=node.drained)
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the recorder node (``ros2 run fliptail recorder``)."""
-    return rc.run_node(RecorderNode, args, _spin)
+    """Run the recorder node (``ros2 run fliptail recorder``): a stop writes what had arrived, then closes the bag."""
+    return rc.run_node(RecorderNode, args, _spin, drain_on_stop=True)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -26,16 +27,28 @@ def use_fastdds_profile() -> None:
         os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILE)
 
 
-def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spin: Callable[[Any], None] | None = None) -> int:
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spin: Callable[[Any], None] | None = None,
+             drain_on_stop: bool = False) -> int:
     """The ros2/examples main(): init, spin, clean shutdown on Ctrl-C / SIGTERM / external shutdown.
 
     A refused configuration (a :class:`~fliptail_sim.validation.FliptailError` while the node is built)
     is one line on stderr and exit status 2; any other exception keeps its traceback.
+
+    ``drain_on_stop`` (the recorder): Ctrl-C and SIGTERM only note the request
+    (:func:`~fliptail_sim.ros.spinning.note_stop`, rclpy's own handlers not installed, so the context stays up) and
+    ``spin`` returns when the node has finished what had arrived; the node is then destroyed as after any spin.
     """
-    from fliptail_sim.ros.spinning import interrupted, shutdown
+    from fliptail_sim.ros.spinning import interrupted, note_stop, shutdown
 
     use_fastdds_profile()
-    rclpy.init(args=None if args is None else list(args))
+    if drain_on_stop:
+        from rclpy.signals import SignalHandlerOptions
+
+        rclpy.init(args=None if args is None else list(args), signal_handler_options=SignalHandlerOptions.NO)
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, note_stop)
+    else:
+        rclpy.init(args=None if args is None else list(args))
     context = rclpy.get_default_context()
     node = None
     code = 0

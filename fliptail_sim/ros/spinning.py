@@ -24,6 +24,21 @@ SPINNERS: tuple[str, ...] = ("events", "single_threaded")
 _INTERRUPTED = threading.Event()
 
 
+#: Monotonic times of the SIGINT/SIGTERM a node that drains on a stop has taken (:func:`note_stop`).
+_STOPS: list[float] = []
+
+
+def note_stop(_signum: int = 0, _frame: object = None) -> None:
+    """A signal handler for a node that finishes its work before it stops (``run_node(..., drain_on_stop=True)``):
+    note the request; the node's spin decides when it is done (:func:`stop_requested`)."""
+    _STOPS.append(time.monotonic())
+
+
+def stop_requested() -> tuple[float, int] | None:
+    """(the monotonic time of the first stop request, how many came), or None while none came."""
+    return (_STOPS[0], len(_STOPS)) if _STOPS else None
+
+
 def note_interrupt() -> None:
     """A contained callback took a KeyboardInterrupt: end the spin (:func:`spin_node`) at its next turn."""
     _INTERRUPTED.set()
