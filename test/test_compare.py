@@ -25,7 +25,9 @@ def rows():
 
 
 def test_every_world_by_both_controllers_at_equal_speed(rows):
-    assert len(rows) == 2 * 10 and {r["controller"] for r in rows} == {"entrainment", "tracking"}
+    """Every world by law (12) and by tracking, the grid's also by law (12) of the efficient design."""
+    assert len(rows) == 2 * 10 + 9 and {r["controller"] for r in rows} == {"entrainment", "tracking", "efficient"}
+    assert {r["kind"] for r in rows if r["controller"] == "efficient"} == {"grid"}
     both = [p for p in pairs(rows).values() if p["entrainment"]["at_speed"] and p["tracking"]["at_speed"]]
     assert len(both) == 10  # the bilinear worlds of this range all swim the target under both, the loop on
     for p in both:
@@ -48,6 +50,12 @@ def test_the_floor_is_below_every_run_and_tracking_costs_its_gait(rows):
     assert tracked["power_ratio_to_floor"] == pytest.approx(43.9 / 13.3, rel=0.03)
     # the gait of law (12) in its own model sits at the body's natural frequency (the conjecture's resonance)
     assert nominal["entrainment"]["world_natural_frequency_ratio"] == pytest.approx(1.0, abs=0.02)
+    # the efficient design's column: at the target, at the power the frequency-domain search predicts for it
+    # (22.11 mW at 0.3 m/s, 1.66 × the floor: theory/efficient.py's (P), an independent computation)
+    eff = nominal["efficient"]
+    assert eff["at_speed"] and eff["kappa_eff"] == pytest.approx(5.0, rel=0.02)
+    assert eff["mean_power_mw"] == pytest.approx(22.11, rel=0.03)
+    assert eff["power_ratio_to_floor"] == pytest.approx(22.11 / 13.298, rel=0.03)
 
 
 def test_compare_command_writes_its_files_and_refuses_bad_input(tmp_path):
@@ -58,10 +66,11 @@ def test_compare_command_writes_its_files_and_refuses_bad_input(tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     doc = json.loads(p.stdout)
     assert sorted(x.name for x in out.iterdir()) == ["compare.csv", "compare.png", "report.md", "summary.json"]
-    assert {c["controller"] for c in doc["world_change"]} == {"entrainment", "tracking"}
-    assert "| bilinear | law (12) |" in (out / "report.md").read_text()
+    assert {c["controller"] for c in doc["world_change"]} == {"entrainment", "tracking", "efficient"}
+    report = (out / "report.md").read_text()
+    assert "| bilinear | law (12) |" in report and "| bilinear | law (12), efficient design |" in report
     rows = np.genfromtxt(out / "compare.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
-    assert rows.size == 8
+    assert rows.size == 8 + 4
     for args, words in ((("--models", "mujoco"), "--models must be one of"),
                         (("--tracking-bandwidth", "0"), "--tracking-bandwidth must be"),
                         (("--grid", "0", "3"), "--grid")):

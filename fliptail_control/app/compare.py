@@ -16,9 +16,8 @@ from fliptail_control.analysis.figures import FigureInfo
 from fliptail_control.analysis.steady_state import gait_period_means, settle_time
 from fliptail_control.app import output
 from fliptail_control.app.robustness import executor_for
-from fliptail_control.offline.compare import CompareSettings, pairs, run_compare, summarize_compare
+from fliptail_control.offline.compare import COLUMNS, CompareSettings, column_design, pairs, run_compare, summarize_compare
 from fliptail_control.offline.robustness import DEFAULT_RANGES, write_csv
-from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.least_power import power_floor
 from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_control.theory.tracking import CONTROLLERS, TrackingRule
@@ -31,15 +30,16 @@ from fliptail_sim.worlds import changed_world, make_plant
 CHANGE_AT, CHANGE = 60.0, {"mu_n": 0.3}
 #: The transient whose mean power is reported: the first 30 s after the change.
 TRANSIENT = 30.0
-LABEL = {"entrainment": "law (12)", "tracking": "tracking"}
+LABEL = {"entrainment": "law (12)", "tracking": "tracking", "efficient": "law (12), efficient design"}
 
 
 def world_change_run(c: CompareSettings, model: str, controller: str) -> dict[str, Any]:
-    """One run of ``controller`` through the change (speed loop on, 120 s): the speed error and the power before the
-    change and over its transient, and when the speed is back within 1 % of the target for good."""
+    """One run of ``controller`` (a column of :data:`~fliptail_control.offline.compare.COLUMNS`) through the change
+    (speed loop on, 120 s): the speed error and the power before the change and over its transient, and when the speed
+    is back within 1 % of the target for good."""
     s = c.map
     nominal = FliptailParameters()
-    d = design_amplitude(nominal, s.target_speed)
+    d = column_design(controller, s.target_speed)
     loop = SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max)
     after = changed_world(nominal, CHANGE)
     tracking = TrackingRule(d.model, c.bandwidth) if controller == "tracking" else None
@@ -137,8 +137,11 @@ def write_report(path: Path, summary: dict[str, Any], changes: list[dict[str, An
              f"worlds, seed {s.seed}) swum for {s.duration:g} s at {1 / s.control_period:g} Hz from the same state by law "
              f"(12) of the nominal design and by the tracking baseline (the same design's natural oscillation as a fixed "
              f"command, computed-torque PD, bandwidth {c.bandwidth:g} × ω), the speed loop on for both (target "
-             f"{s.target_speed:g} m/s). Energy over the last 10 gait periods; the floor is the least-power harmonic gait "
-             "at the speed the run swam, in the bilinear model of its world (theory/least_power.py). Cells: median "
+             f"{s.target_speed:g} m/s); the grid's worlds also by law (12) of the efficient design (one stiffness "
+             "compensation gain per motor, the natural oscillation of least power at the target, theory/efficient.py; "
+             "the speed loop moves its uniform k_c and α, its per-motor gains stay). Energy over the last 10 gait "
+             "periods; the floor is the least-power harmonic gait at the speed the run swam, in the bilinear model of "
+             "its world (theory/least_power.py). Cells: median "
              "(5th…95th percentile) over the runs at the target speed (entrained, within 1 %).", "",
              f"The floor in the nominal world at {s.target_speed:g} m/s: {1e3 * floor['power']:.2f} mW at ω "
              f"{floor['omega']:.3f} rad/s (cost of transport {floor['cost_of_transport']:.4f}).", "",
@@ -146,7 +149,7 @@ def write_report(path: Path, summary: dict[str, Any], changes: list[dict[str, An
              "| worst torque rms mN·m | peak mN·m | gait ω / the world's natural ω |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for model, per in summary.items():
-        for k in CONTROLLERS:
+        for k in COLUMNS:
             m = per[k]
             lines.append(f"| {model} | {LABEL[k]} | {m['runs']} | {m['entrained']} | {m['diverged']} | {m['at_speed']} | "
                          f"{_cell(m['mean_power_mw'])} | {_cell(m['cost_of_transport'], '.4f')} | "
@@ -159,6 +162,14 @@ def write_report(path: Path, summary: dict[str, Any], changes: list[dict[str, An
         q = t["power_ratio"]
         lines.append(f"| {model} | {t['worlds']} | {_cell(q, '.3f')} | {q['min']:.3f}…{q['max']:.3f} | "
                      f"{t['entrainment_cheaper']} of {t['worlds']} |")
+    lines += ["", "Pairwise, over the grid's worlds where both swam at the target speed: the efficient design's power over "
+              "the default design's (both law (12)).", "", "| body | worlds | median (5th…95th) | min…max | "
+              "efficient cheaper in |", "|---|---|---|---|---|"]
+    for model, per in summary.items():
+        t = per["efficient_over_entrainment"]
+        q = t["power_ratio"]
+        lines.append(f"| {model} | {t['worlds']} | {_cell(q, '.3f')} | "
+                     + (f"{q['min']:.3f}…{q['max']:.3f}" if q["count"] else "–") + f" | {t['efficient_cheaper']} of {t['worlds']} |")
     lines += ["", "The nominal world (the model itself):", "", "| body | controller | speed m/s | power mW | × the floor | "
               "cost of transport |", "|---|---|---|---|---|---|"]
     for model, per in summary.items():
@@ -177,8 +188,7 @@ def write_report(path: Path, summary: dict[str, Any], changes: list[dict[str, An
         lines.append(f"| {ch['model']} | {LABEL[ch['controller']]} | {settled} | {ch['worst_speed_error_pct']:.1f} % | "
                      f"{ch['power_before_mw']:.2f} | {ch['power_transient_mw']:.2f} | {ch['power_end_mw']:.2f} | "
                      f"{ch['floor_end_mw']:.2f} |")
-    lines += ["", "Not here yet: the efficient design (issue 20, item 4) as a third column.", "",
-              "Files: compare.csv (every run), compare.png (cost of transport over μ_n × κ and the ratio), summary.json."]
+    lines += ["", "Files: compare.csv (every run), compare.png (cost of transport over μ_n × κ and the ratio), summary.json."]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -189,7 +199,7 @@ def compare(out: Path, c: CompareSettings, scheduler: str | None = None, workers
     out.mkdir(parents=True, exist_ok=True)
     with executor_for(scheduler, workers) as ex, output.progress(total=c.loops, desc="compare", unit="loop") as bar:
         rows = run_compare(c, ex, bar.update)
-        changes = [ex.submit(world_change_run, c, m, k) for m in c.models for k in CONTROLLERS]
+        changes = [ex.submit(world_change_run, c, m, k) for m in c.models for k in COLUMNS]
         change_rows = [f.result() for f in changes]
     summary = summarize_compare(rows)
     nominal = FliptailParameters()

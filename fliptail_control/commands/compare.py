@@ -56,7 +56,8 @@ def cmd_floor(a: argparse.Namespace) -> int:
     print(f"the efficient natural oscillation (per-motor compensation, joint stiffness × {degrees(e.stiffness_factors)}): "
           f"{1e3 * e.power:.3f} mW, {e.over_floor:.2f} × the floor, α {o.alpha:.3f} rad, ω {o.omega:.3f} rad/s\n"
           f"  amplitudes {degrees(np.degrees(o.amplitudes))} deg\n  phases     {degrees(np.degrees(o.phases))} deg\n"
-          "  (law (12) in the graph takes one k_c for every joint: the per-motor gains are not a designer strategy yet)")
+          f"  per-motor k_c,i {' '.join(f'{k:.4g}' for k in e.k_c)} N·m/rad: the designer's strategy efficient "
+          f"(fliptail up --strategy efficient, fliptail set-speed {speed:g} --strategy efficient)")
     return 0
 
 

@@ -10,6 +10,11 @@ cost of transport, torque, the gait frequency against the world's mode) and the 
 harmonic gait at the speed the run swam, in the bilinear model of that world (:func:`power_floor`; for an exact
 world the floor of its bilinear model), so that ``power_ratio_to_floor`` is the run's cost of transport over the
 floor's at equal speed.
+
+A third column, ``efficient``: law (12) of the efficient design (one k_c,i per motor, the natural oscillation of
+least power at the target, :func:`~fliptail_control.theory.design.design_efficient`), the same speed loop on it (the
+uniform k_c and α move, its k_c,i stay), over the map's grid worlds (μ_n × κ, the nominal one among them), not its
+Monte Carlo draw: the draw would add half again to the run, past the 10 minutes the defaults must keep to.
 """
 
 from __future__ import annotations
@@ -18,13 +23,14 @@ import math
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.robustness import FACTORS, Case, MapSettings, make_cases, measure, world_of
-from fliptail_control.theory.design import design_amplitude
+from fliptail_control.theory.design import Design, design_amplitude, design_efficient
 from fliptail_control.theory.least_power import power_floor
 from fliptail_control.theory.oscillation import natural_oscillation
 from fliptail_control.theory.speed_loop import SpeedLoop
@@ -34,7 +40,7 @@ from fliptail_sim.plant import random_initial_state
 from fliptail_sim.validation import ConfigError, FliptailError, choice, in_range
 from fliptail_sim.worlds import make_plant
 
-__all__ = ["CompareSettings", "pairs", "run_compare", "summarize_compare"]
+__all__ = ["COLUMNS", "CompareSettings", "pairs", "run_compare", "summarize_compare"]
 
 #: The worlds' bodies a comparison may run: the bilinear model and the exact fliptail.
 MODELS = ("bilinear", "nonlinear")
@@ -43,6 +49,8 @@ MODELS = ("bilinear", "nonlinear")
 FLOOR_GRID = 20
 #: A run counts as at the target speed within this relative error (the speed loop's own "on target").
 AT_SPEED = 0.01
+#: The comparison's columns: law (12) of the default design, tracking it, law (12) of the efficient design (grid only).
+COLUMNS = (*CONTROLLERS, "efficient")
 
 
 @dataclass(frozen=True)
@@ -65,7 +73,8 @@ class CompareSettings:
     def loops(self) -> int:
         """Closed loops run: every world, for each body, by each controller."""
         s = self.map
-        return len(self.models) * len(CONTROLLERS) * (s.grid[0] * s.grid[1] + s.samples)
+        grid = s.grid[0] * s.grid[1]
+        return len(self.models) * (len(CONTROLLERS) * (grid + s.samples) + grid)
 
 
 def _floor(body: FliptailParameters, speed: float) -> float:
@@ -91,24 +100,39 @@ def _natural_ratio(body: FliptailParameters, row: dict[str, Any], omega_design: 
     return omega_design * (1.0 + row["frequency_shift_pct"] / 100.0) / natural
 
 
+@lru_cache(maxsize=8)
+def efficient_design(speed: float) -> Design:
+    """The nominal body's efficient design at ``speed`` (a few seconds: made once per worker process)."""
+    return design_efficient(FliptailParameters(), speed)
+
+
+def column_design(column: str, speed: float) -> Design:
+    """The design a column starts from: the efficient one for ``efficient``, the default (amplitude) one otherwise."""
+    return efficient_design(speed) if column == "efficient" else design_amplitude(FliptailParameters(), speed)
+
+
 def run_chunk(cases: Sequence[Case], s: MapSettings, bandwidth: float) -> list[dict[str, Any]]:
-    """Every case of the chunk by both controllers, the speed loop on, one batch each; picklable, for any executor."""
+    """Every case of the chunk in every column (:data:`COLUMNS`; ``efficient`` on the grid worlds only), the speed
+    loop on, one batch each; picklable, for any executor."""
     nominal = FliptailParameters()
-    d = design_amplitude(nominal, s.target_speed)
     bodies = [world_of(nominal, case.factors) for case in cases]
     plants = [make_plant(b, s.model) for b in bodies]
     x0s = [random_initial_state(nominal.n, case.seed) for case in cases]
     rows: list[dict[str, Any]] = []
-    for controller in CONTROLLERS:
-        loops = [SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max) for _ in cases]
+    for controller in COLUMNS:
+        which = [k for k, case in enumerate(cases) if controller != "efficient" or case.kind == "grid"]
+        if not which:
+            continue
+        d = column_design(controller, s.target_speed)
+        loops = [SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max) for _ in which]
         tracking = TrackingRule(d.model, bandwidth) if controller == "tracking" else None
-        res = simulate_batch(plants, [d.law()] * len(cases), x0s, s.duration, s.control_period, s.control_period,
-                             list(loops), tracking=tracking)
-        for k, case in enumerate(cases):
-            loop = loops[k]
+        res = simulate_batch([plants[k] for k in which], [d.law()] * len(which), [x0s[k] for k in which], s.duration,
+                             s.control_period, s.control_period, list(loops), tracking=tracking)
+        for j, k in enumerate(which):
+            case, loop = cases[k], loops[j]
             row: dict[str, Any] = {"model": s.model, "controller": controller, "kind": case.kind, "index": case.index,
                                    "seed": case.seed, **{f"{name}_factor": case.factors[name] for name in FACTORS}}
-            row.update(measure(res.trajectories[k], res.diverged_at[k], loop.design, d, bodies[k].model(), s, bodies[k]))
+            row.update(measure(res.trajectories[j], res.diverged_at[j], loop.design, d, bodies[k].model(), s, bodies[k]))
             row["world_natural_frequency_ratio"] = _natural_ratio(bodies[k], row, d.oscillation.omega)
             floor = _floor(bodies[k], row["average_speed"])
             row["floor_power_mw"] = 1e3 * floor
@@ -131,7 +155,7 @@ def run_compare(c: CompareSettings, executor: Executor, progress: Callable[[int]
         i = futures[fut]
         done[i] = fut.result()
         if progress is not None:
-            progress(len(CONTROLLERS) * len(jobs[i][1]))
+            progress(len(CONTROLLERS) * len(jobs[i][1]) + sum(1 for case in jobs[i][1] if case.kind == "grid"))
     return [row for i in range(len(jobs)) for row in done[i]]
 
 
@@ -158,7 +182,7 @@ def summarize_compare(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     for model in sorted({r["model"] for r in rows}):
         mine = [r for r in rows if r["model"] == model]
         per: dict[str, Any] = {}
-        for controller in CONTROLLERS:
+        for controller in COLUMNS:
             sel = [r for r in mine if r["controller"] == controller]
             ok = [r for r in sel if r["at_speed"]]
             per[controller] = {
@@ -174,6 +198,10 @@ def summarize_compare(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
                    and all(abs(p[c][f"{f}_factor"] - 1.0) < 1e-12 for c in p for f in FACTORS)]
         per["tracking_over_entrainment"] = {"worlds": len(both), "power_ratio": _quantiles(ratios),
                                             "entrainment_cheaper": sum(1 for x in ratios if x > 1.0)}
+        both = [p for p in pairs(mine).values() if all(c in p and p[c]["at_speed"] for c in ("entrainment", "efficient"))]
+        ratios = [p["efficient"]["mean_power_mw"] / p["entrainment"]["mean_power_mw"] for p in both]
+        per["efficient_over_entrainment"] = {"worlds": len(both), "power_ratio": _quantiles(ratios),
+                                             "efficient_cheaper": sum(1 for x in ratios if x < 1.0)}
         per["nominal"] = nominal[0] if nominal else None
         out[model] = per
     return out
