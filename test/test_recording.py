@@ -17,17 +17,25 @@ from fliptail_sim import wire
 pytestmark = pytest.mark.graph
 TS = get_typestore(Stores.ROS2_JAZZY)
 
-PUBLISHER = """
+#: A test publisher's start: a node publishing /test/js, a second after its first reader matched (``profile``: with
+#: the stack's Fast DDS timing).
+MATCHED = """
 import sys, time, rclpy, numpy as np
 from sensor_msgs.msg import JointState
 from fliptail_sim.ros import plumbing as rc
-count, rate = int(sys.argv[1]), float(sys.argv[2])
+from fliptail_sim.ros.running import use_fastdds_profile
+if 'profile' in sys.argv:
+    use_fastdds_profile()
 rclpy.init()
 n = rclpy.create_node('test_publisher')
 pub = n.create_publisher(JointState, '/test/js', rc.STREAM_QOS)
 while pub.get_subscription_count() == 0:
     rclpy.spin_once(n, timeout_sec=0.05)
 time.sleep(1.0)
+"""
+
+PUBLISHER = MATCHED + """
+count, rate = int(sys.argv[1]), float(sys.argv[2])
 print('publishing', flush=True)
 rng = np.random.default_rng(11)
 for k in range(count):
@@ -72,19 +80,9 @@ def test_recorded_messages_read_back_intact(procs, tmp_path, storage):
         np.testing.assert_array_equal(m.position, rng.normal(size=2))
 
 
-BURST = """
-import sys, time, rclpy
-from sensor_msgs.msg import JointState
-from fliptail_sim.ros import plumbing as rc
-from fliptail_sim.ros.running import use_fastdds_profile
+# with the stack's writers' heartbeat ("profile"): a reader that missed samples asks for them within 50 ms
+BURST = MATCHED + """
 count = int(sys.argv[1])
-use_fastdds_profile()  # the stack's writers' heartbeat: a reader that missed samples asks for them within 50 ms
-rclpy.init()
-n = rclpy.create_node('test_burst')
-pub = n.create_publisher(JointState, '/test/js', rc.STREAM_QOS)
-while pub.get_subscription_count() == 0:
-    rclpy.spin_once(n, timeout_sec=0.05)
-time.sleep(1.0)
 print('ready', flush=True)
 sys.stdin.readline()
 for k in range(count):
@@ -110,7 +108,7 @@ def test_a_stopped_recorder_first_writes_what_had_arrived(procs, tmp_path, sig):
     bag = tmp_path / "bag"
     rec = _record(procs, bag)
     count = 1500
-    pub = procs.start("pub", [sys.executable, "-c", BURST, str(count)], stdin=subprocess.PIPE)
+    pub = procs.start("pub", [sys.executable, "-c", BURST, str(count), "profile"], stdin=subprocess.PIPE)
     assert pub.stdout.readline().strip() == "ready", pub.stderr.read()
     rec.send_signal(signal.SIGSTOP)
     try:
