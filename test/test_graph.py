@@ -62,6 +62,7 @@ def test_the_efficient_strategy_runs_in_the_graph_with_the_speed_loop(up_run):
     assert abs(avg / ref - 1) < 0.005 and abs(avg / 0.3 - 1) < 0.01, (avg, ref)
     assert rep["simulator"]["rejected"] == 0 and rep["simulator"]["missing"] == 0
     assert "k_c_motor = [-0.00125, -0.00125" in up_run.err  # the controller's log of the gain set it took
+    assert "k_c,i -0.00125 -0.00125" in up_run.err  # the designer's words for its design (status, /diagnostics)
 
 
 def _drain(stream, lines: list[str]) -> threading.Thread:

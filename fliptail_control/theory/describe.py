@@ -9,10 +9,13 @@ __all__ = ["design_text", "loop_text", "world_text"]
 
 
 def design_text(summary: Mapping[str, Any], target: float) -> str:
-    """The design in force in one line: the target, v_cmd (its design speed), period, α, κ_eff and the strategy."""
+    """The design in force in one line: the target, v_cmd (its design speed), period, α, κ_eff, the per-motor k_c,i
+    when there are any, and the strategy."""
     s = summary
+    per_motor = [float(k) for k in s.get("k_c_motor") or ()]
+    motors = f", k_c,i {' '.join(f'{k:.3g}' for k in per_motor)} N·m/rad" if any(per_motor) else ""
     return (f"target {target:.4g} m/s, v_cmd {s['v_o']:.4g} m/s, period {s['period_s']:.4g} s, α {s['alpha']:.4g} rad, "
-            f"κ_eff {s['kappa_eff']:.4g} ({s['strategy']})")
+            f"κ_eff {s['kappa_eff']:.4g}{motors} ({s['strategy']})")
 
 
 def loop_text(state: Mapping[str, Any]) -> str:
