@@ -7,12 +7,14 @@ stiffness from K_o to K_o + K_c (PAPER-NOTES item 4, joint by joint). Each K_c h
 autonomous limit cycle, not a tracked trajectory. The compensation is a spring, so it does no net work over a
 period: the actuators' average power is that of the gait on the uncompensated body,
 :func:`~fliptail_control.theory.least_power.average_power` (P). This module minimises (P) over the joints'
-closed-loop stiffnesses k_o x_i (x_i ≥ 0: a joint spring cancelled at most, never made negative, which Assumption
-2.1 refuses) by Nelder-Mead from the uncompensated body (x = 1), restarted once from where it stopped (a simplex
-that collapsed early starts afresh there), and reports the result beside the floor of
-:func:`~fliptail_control.theory.least_power.power_floor`. Starts at x = 0.8 and 1.2 (Nelder-Mead from each) found
-the same optimum at 0.2 and 0.3 m/s to 1e-9 in three times the evaluations. The designer's ``efficient`` strategy
-(:func:`~fliptail_control.theory.design.design_efficient`) is this search, about 400-500 evaluations.
+closed-loop stiffnesses k_o x_i (x_i ≥ 0: a joint spring cancelled at most, never made negative: Assumption 2.1
+allows some negative ones, and they reach 1.46 × the floor at 0.3 m/s on the model, but with the head spring at
+−4.5 k_o the exact body's first joint runs away within 5 s, README) by Nelder-Mead from the uncompensated body
+(x = 1), restarted once from where it stopped (a simplex that collapsed early starts afresh there), and reports the
+result beside the floor of :func:`~fliptail_control.theory.least_power.power_floor`. Starts at x = 0.8 and 1.2
+(Nelder-Mead from each) found the same optimum at 0.2 and 0.3 m/s to 1e-9 in 2.4-2.5 times the evaluations. The
+designer's ``efficient`` strategy (:func:`~fliptail_control.theory.design.design_efficient`) is this search, about
+400-500 evaluations.
 """
 
 from __future__ import annotations
