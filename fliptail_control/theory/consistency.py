@@ -258,12 +258,7 @@ def consistent_speed(
     g = lambda v: f(model, v, alpha) - v
     bracket = None
     if near is not None and math.isfinite(near) and near > 0.0:
-        a, b = max(v_min, near / NEAR_SPEED), min(v_max, near * NEAR_SPEED)
-        try:
-            if a < b and g(a) > 0.0 >= g(b):
-                bracket = (a, b)
-        except AssumptionViolation:
-            pass
+        bracket = _near_crossing(g, max(v_min, near / NEAR_SPEED), min(v_max, near * NEAR_SPEED), rising=False)
     if bracket is None:
         bracket = _first_crossing(g, np.geomspace(v_min, v_max, grid), rising=False)
     if bracket is None:
@@ -279,17 +274,17 @@ def consistent_speed(
 NEAR_SPEED = 1.15
 
 
-def _near_crossing(g: Callable[[float], float], near: float, lo: float, hi: float, half: float
-                   ) -> tuple[float, float] | None:
-    """[a, b] within ``half`` of ``near`` (inside [lo, hi]) where g crosses upwards, or None."""
-    a, b = max(lo, near - half), min(hi, near + half)
+def _near_crossing(g: Callable[[float], float], a: float, b: float, rising: bool) -> tuple[float, float] | None:
+    """[a, b] when g crosses zero in it upwards (``rising``: g(a) < 0 < g(b)) or downwards (g(a) > 0 ≥ g(b)); None
+    otherwise, and when [a, b] is empty or not finite or Assumption 2.1 fails at an end (the callers' warm start,
+    which then falls back to their grid)."""
     if not (math.isfinite(a) and math.isfinite(b) and a < b):
         return None
     try:
         ga, gb = g(a), g(b)
     except AssumptionViolation:
         return None
-    return (a, b) if ga < 0.0 < gb else None
+    return (a, b) if ((ga < 0.0 < gb) if rising else (ga > 0.0 >= gb)) else None
 
 
 def stiffness_for_speed(
@@ -322,7 +317,8 @@ def stiffness_for_speed(
         return f(model.with_stiffness_compensation(k_c), v_o, alpha) - v_o
 
     ks = np.linspace(k_c_min, k_c_max, grid)
-    bracket = None if near is None else _near_crossing(g, float(near), k_c_min, k_c_max, (k_c_max - k_c_min) / (grid - 1) / 8)
+    half = (k_c_max - k_c_min) / (grid - 1) / 8
+    bracket = None if near is None else _near_crossing(g, max(k_c_min, near - half), min(k_c_max, near + half), rising=True)
     if bracket is None:
         bracket = _first_crossing(g, ks, rising=True)
     if bracket is None:

@@ -159,9 +159,9 @@ class DesignPath:
             lo, hi = self.low_knee.kappa_eff, self.high_knee.kappa_eff
             pad = 1e-9 * (hi - lo)  # the knees themselves are inside the bracket
             on_segment = (near is not None and near.body == self.body and abs(near.alpha - self.alpha0) <= 1e-9 * self.alpha0
-                          and tuple(near.k_c_motor) == tuple(self.k_c_motor))
+                          and near.k_c_motor == self.k_c_motor)
             return design_stiffness(self.body, v, self.alpha0, self.eta, self.method, (lo - pad, hi + pad), self.k_c_motor,
-                                    near_k_c=near.k_c if on_segment and near is not None else None)
+                                    near_k_c=near.k_c if near is not None and on_segment else None)
         if v > self.high_knee.speed:  # κ at κ_max, α from α_0 up to the fastest design's
             kappa, a_lo, a_hi = self.high_knee.kappa_eff, self.alpha0, self.high.alpha
         else:  # κ at κ_min, α from the slow end's up to α_0

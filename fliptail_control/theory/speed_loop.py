@@ -191,10 +191,7 @@ class SpeedLoop:
         self._t.append(t)
         self._v.append(v)
         self.last_t = t
-        horizon = min(t - 3.0 * self.period, self.measure_from if not math.isnan(self.measure_from) else t)
-        while len(self._t) > 2 and self._t[1] < horizon:
-            self._t.popleft()
-            self._v.popleft()
+        self._trim(t)
         if math.isnan(self.next_update):
             self._schedule(t, False)
             return None
@@ -216,12 +213,16 @@ class SpeedLoop:
         if m > start:
             self._t.extend(ts[start:m].tolist())
             self._v.extend(vs[start:m].tolist())
-            t = self.last_t = float(ts[m - 1])
-            horizon = min(t - 3.0 * self.period, self.measure_from if not math.isnan(self.measure_from) else t)
-            while len(self._t) > 2 and self._t[1] < horizon:
-                self._t.popleft()
-                self._v.popleft()
+            self.last_t = float(ts[m - 1])
+            self._trim(self.last_t)
         return m
+
+    def _trim(self, t: float) -> None:
+        """Drop the samples the loop no longer reads at time t: before three periods back and before measure_from."""
+        horizon = min(t - 3.0 * self.period, self.measure_from if not math.isnan(self.measure_from) else t)
+        while len(self._t) > 2 and self._t[1] < horizon:
+            self._t.popleft()
+            self._v.popleft()
 
     def _watch(self, t: float) -> Design | None:
         """While searching or holding: retreat at once when the gait breaks down (see BREAKDOWN)."""
