@@ -122,11 +122,16 @@ class LocomotorModel:
         PAPER-NOTES item 4, motor by motor)."""
         k_c = finite("k_c", k_c, "N·m/rad", ModelError)
         k = motor_gains(k_c_motor, self.B.shape[1])
+        if k_c == 0.0 and not k.any():
+            return self  # no compensation: this model itself, with what it keeps (its spectra of M(v_o))
+        return replace(self, K_o=self.K_o + self.compensation_matrix(k_c, k))
+
+    def compensation_matrix(self, k_c: float, k_c_motor: Sequence[float] | FloatArray = ()) -> FloatArray:
+        """K_c = B diag(k_c + k_c,i) Bᵀ (k_c B Bᵀ without per-motor gains), the stiffness the compensation adds."""
+        k = motor_gains(k_c_motor, self.B.shape[1])
         if not k.any():
-            if k_c == 0.0:
-                return self  # no compensation: this model itself, with what it keeps (its spectra of M(v_o))
-            return replace(self, K_o=self.K_o + k_c * (self.B @ self.B.T))
-        return replace(self, K_o=self.K_o + (self.B * (k_c + k)) @ self.B.T)
+            return float(k_c) * (self.B @ self.B.T)
+        return (self.B * (float(k_c) + k)) @ self.B.T
 
     def xi(self, theta: FloatArray) -> float:
         """ξ(θ) = c + θᵀ C θ (9)."""

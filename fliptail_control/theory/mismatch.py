@@ -76,7 +76,7 @@ def world_mode(world: LocomotorModel, model: LocomotorModel, v_o: float, k_c: fl
         if not math.isfinite(value):
             raise FliptailError(f"the mismatched loop's mode needs a finite {name}, got {value}")
     omega, eps = float(omega_o), float(rho_o)
-    BBt = model.with_stiffness_compensation(k_c, k_c_motor).K_o - model.K_o  # K_c = B diag(k_c + k_c,i) Bᵀ
+    BBt = model.compensation_matrix(k_c, k_c_motor)  # K_c = B diag(k_c + k_c,i) Bᵀ
     vec = np.zeros(2 * world.n, dtype=complex)
     for k in range(1, stages + 1):
         f = k / stages
