@@ -15,7 +15,7 @@ import pytest
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
 from fliptail_control.offline.robustness import world_of
-from fliptail_control.theory.best_search import CompassSearch
+from fliptail_control.theory.best_search import CompassSearch, scouts
 from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.identification import PARAMETERS, WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
@@ -37,7 +37,9 @@ def _identifying_loop(d, target=0.3):
 
 def test_the_compass_search_climbs_to_a_known_optimum(nominal):
     """On speeds given by a function with its maximum at κ_eff = 4, α = 1.8 rad, the search ends within its last
-    steps of the maximum (the designs are real natural oscillations; only their speeds are synthetic)."""
+    steps of the maximum (the designs are real natural oscillations; only their speeds are synthetic). In κ_eff the
+    landscape is flat (0.002 m/s per unit²): a last step of 0.95 there moves the speed by less than IMPROVEMENT
+    (0.5 %), so κ_eff is held to one unit and the speed to 1.5 %."""
     def speed(d):
         return 0.23 - 0.002 * (d.kappa_eff - 4.0) ** 2 - 0.05 * (d.alpha - 1.8) ** 2
 
@@ -47,8 +49,8 @@ def test_the_compass_search_climbs_to_a_known_optimum(nominal):
         search.measured(speed(probe))
         probes += 1
     best = search.best.design
-    assert abs(best.kappa_eff - 4.0) <= 0.95 and abs(best.alpha - 1.8) <= 0.18, (best.kappa_eff, best.alpha)
-    assert search.best.speed >= 0.98 * 0.23 and probes <= 40
+    assert abs(best.kappa_eff - 4.0) <= 1.0 and abs(best.alpha - 1.8) <= 0.18, (best.kappa_eff, best.alpha)
+    assert search.best.speed >= 0.985 * 0.23 and probes <= 40
 
 
 def test_a_start_measured_high_once_is_swum_again_before_the_search_narrows(nominal):
@@ -84,6 +86,42 @@ def test_a_bound_amplitude_is_never_probed(nominal):
         search.measured(0.1 + 0.1 * probe.alpha + 0.001 * probe.kappa_eff)
     assert alphas and max(alphas) < bound, alphas
     assert search.best.design.kappa_eff > nominal.kappa_eff
+
+
+def test_an_amplitude_bound_holds_at_its_stiffness_and_stiffer_only(nominal):
+    """A gait fell at (κ_b, α_b) = (the start's κ_eff, 1.5 rad): on a landscape that rises with α and as the body
+    softens, no probe at κ_eff ≥ κ_b reaches α_b, and the search climbs past α_b on softer bodies."""
+    search = CompassSearch(MODEL, nominal, (0.5, 10.0), (0.1, 3.0))
+    k_b, bound = nominal.kappa_eff, 1.5
+    search.bound_amplitude(bound, k_b)
+    probes = []
+    while (probe := search.next_probe()) is not None:
+        probes.append((probe.kappa_eff, probe.alpha))
+        search.measured(0.1 + 0.1 * probe.alpha - 0.005 * probe.kappa_eff)
+    assert all(a < bound for k, a in probes if k >= k_b - 1e-9), probes
+    assert search.best.design.alpha > bound and search.best.design.kappa_eff < k_b, probes
+
+
+def test_the_scouts_find_a_peak_a_compass_around_the_start_does_not(nominal):
+    """Speeds with a local peak at the start (every step from it is slower) and a higher one at κ_eff 4.3, α 1.76 rad
+    (soft and large, where the exact body's slow worlds swim fastest): the compass alone ends at the start; with the
+    scouts it ends at the higher peak."""
+    k0, a0 = nominal.kappa_eff, nominal.alpha
+
+    def speed(d):
+        near = 0.20 - 0.02 * ((d.kappa_eff - k0) / 1.9) ** 2 - 0.02 * ((d.alpha - a0) / 0.35) ** 2
+        far = 0.24 - 0.05 * ((d.kappa_eff - 4.3) ** 2 + ((d.alpha - 1.76) / 0.2) ** 2)
+        return max(near, far)
+
+    ends = []
+    for scouted in ((), scouts((0.5, 10.0), a0)):
+        search = CompassSearch(MODEL, nominal, (0.5, 10.0), (0.1, 3.0), scouted)
+        while (probe := search.next_probe()) is not None:
+            search.measured(speed(probe))
+        ends.append(search.best)
+    assert ends[0].design.kappa_eff == pytest.approx(k0) and ends[0].design.alpha == pytest.approx(a0)
+    assert ends[1].speed == pytest.approx(0.24, abs=0.002)
+    assert abs(ends[1].design.kappa_eff - 4.3) < 1.0 and abs(ends[1].design.alpha - 1.76) < 0.2, ends[1].design
 
 
 def test_the_integral_action_raises_the_amplitude_by_at_most_one_step_per_update(nominal):
@@ -124,7 +162,7 @@ def test_a_fall_on_the_amplitude_knob_retreats_to_the_fastest_design_at_the_base
         return 0.2 * max(0.1, 1.0 - 0.1 * (t - broke_at) / loop.period)
 
     base_designs = [nominal]
-    broke_at, fallen, after = None, None, None
+    broke_at, fallen, fallen_kappa, after = None, None, math.nan, None
     for k in range(int(60.0 / dt)):
         t = k * dt
         design = loop.observe(t, speed(loop.design, t, broke_at))
@@ -136,12 +174,16 @@ def test_a_fall_on_the_amplitude_knob_retreats_to_the_fastest_design_at_the_base
         if at_base(design):
             base_designs.append(design)
         elif design.alpha > a0 + 0.25:
-            broke_at, fallen = t, design.alpha
+            broke_at, fallen, fallen_kappa = t, design.alpha, design.kappa_eff
     assert fallen is not None and after is not None and loop.mode == "search"
     fastest = max(base_designs, key=lambda d: speed(d, 0.0, None))
     assert len(base_designs) >= 2 and fastest.kappa_eff < loop.path.high_knee.kappa_eff - 0.5  # the case at hand
     assert after is fastest
-    assert loop.finder is not None and loop.finder.search.alpha_range[1] < fallen
+    # the amplitude whose speed fell is not tried again at its stiffness, nor stiffer
+    assert loop.finder is not None
+    search = loop.finder.search
+    assert [k for k, _ in search.bounds] == [fallen_kappa] and search.bounds[0][1] < fallen
+    assert not search.allowed(fallen_kappa, fallen) and not search.allowed(min(10.0, fallen_kappa + 1.0), fallen)
 
 
 def test_a_gait_that_breaks_at_the_paths_end_is_not_reported_as_the_worlds_best(nominal):

@@ -5,26 +5,30 @@ When the target is beyond what the world swims, the speed loop's integral action
 water the measured speed rises with v_cmd, peaks, and falls, and the path's end leaves the envelope. The model
 cannot say where the world's peak is (its speed grows along the whole path), so the search measures it.
 
-It is a compass (pattern) search on the measured one-period mean speed v̄(κ_eff, α) of fixed designs: each probe
-is the natural oscillation of the design body at (κ_eff, α) with its consistent speed (Fig. 7's intersection,
-:func:`~fliptail_control.theory.design.design_at_stiffness`), swum for the loop's settle-and-measure periods. From
-the best design measured so far it tries the four neighbours κ_eff ± Δκ, α ± Δα, one at a time, in turn. A probe
-that beats the best by more than ``IMPROVEMENT`` becomes the best and its direction is tried again first (the
-pattern); the first time all four fail, the best is swum again (its speed becomes the mean of both measurements,
-and a neighbour that now beats it becomes the best); when all four fail, both steps halve; when both are below
-their floors, the search ends at the best, which the loop then holds. Probes outside κ_eff's range or α's, or with
-no consistent design on the model, are skipped without swimming them.
+It is a compass (pattern) search on the measured one-period mean speed v̄(κ_eff, α) of fixed designs: each probe is
+the natural oscillation of the design body at (κ_eff, α) with its consistent speed (Fig. 7's intersection,
+:func:`~fliptail_control.theory.design.design_at_stiffness`), swum for the loop's settle-and-measure periods. After
+its start it swims a few scouts once each (soft to stiff designs at a larger amplitude, :func:`scouts`: the world's
+best is often several steps away, past slower gaits). From the best design measured so far it tries the four
+neighbours κ_eff ± Δκ, α ± Δα, one at a time, in turn. A probe that beats the best by more than ``IMPROVEMENT``
+becomes the best and its direction is tried again first (the pattern); the first time all four fail, the best is
+swum again (its speed becomes the mean of both measurements, and a neighbour that now beats it becomes the best);
+when all four fail, both steps halve; when both are below their floors, the search ends at the best, which the loop
+then holds. Probes outside κ_eff's range or α's, or with no consistent design on the model, are skipped without
+swimming them.
 
-Why a search on measurements and not a rule that only halts: the fastest fixed design of a slow exact world is
-often off the path (``fliptail reach --model nonlinear --world mu_n=0.25``: the best cell is κ_eff 4, α 1.8 rad,
-0.229 m/s, where the path peaks at 0.208 m/s), so stopping at the path's peak leaves 10 % of the world's speed
-unused. A probe never moves far from a design that swam well (one step of each knob), and a probe that swims
-slower is abandoned after one measurement, so the search stays near gaits the world has shown it can swim.
+Why a search on measurements and not a rule that only halts: the fastest fixed design of a slow exact world is often
+off the path (``fliptail reach --model nonlinear --world mu_n=0.25``: the best cell is κ_eff 4, α 1.8 rad, 0.229
+m/s, where the path peaks at 0.208 m/s), so stopping at the path's peak leaves 10 % of the world's speed unused.
+Apart from the scouts, a probe never moves far from a design that swam well (one step of each knob), and a probe
+that swims slower is abandoned after one measurement, so the search stays near gaits the world has shown it can
+swim.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from fliptail_control.analysis.steady_state import period_mean
@@ -32,14 +36,24 @@ from fliptail_control.theory.design import Design, design_at_stiffness
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import FliptailError, FloatArray
 
-__all__ = ["IMPROVEMENT", "BestFinder", "CompassSearch", "Probe"]
+__all__ = ["IMPROVEMENT", "BestFinder", "CompassSearch", "Probe", "scouts"]
 
 #: A probe is better when it swims faster than the best by more than this (relative): above the scatter of a
 #: 4-period mean on the exact body in slow water (whose gait is not periodic: its one-period means wander by ±2.5 %).
 IMPROVEMENT = 0.005
-#: The first steps of κ_eff and α, as fractions of their ranges, and the floors where the search ends (two rounds).
+#: The first steps of κ_eff and α, as fractions of their ranges, and the floors where the search ends: one round at the
+#: first steps (the steps halve under the floors at once). With floors (0.08, 0.05) a second round at half the steps
+#: followed; with the scouts (measured before the watch after settling), 3 of the first 20 out-of-reach worlds of
+#: bench_world_loop's small exact map were then still searching at 150 s, ending slower than the best they had found
+#: (16 of 20 within 5 % of the world's best, against 17 with one round).
 FIRST_STEP = (0.2, 0.12)
-LAST_STEP = (0.08, 0.05)
+LAST_STEP = (0.15, 0.1)
+#: The scouts: after the start, designs across κ_eff's range (these fractions of it) at SCOUT_AMPLITUDE × the path's
+#: base amplitude are swum once each, and the compass starts from the fastest design measured. On the exact body in
+#: slow water the fastest fixed design is often soft and large (κ_eff 4-8, α 1.8 rad), several steps from where the
+#: path's speed fell, past valleys a local search does not cross (see :func:`scouts`).
+SCOUT_KAPPA = (0.4, 0.6, 0.8)
+SCOUT_AMPLITUDE = 1.5
 #: A probe swims SETTLE periods before it is measured; its measurement ends when two one-period means in a row agree
 #: to STEADY, or after MEASURE periods (a probe whose gait breaks down is abandoned at once: the speed loop's watch,
 #: :data:`~fliptail_control.theory.speed_loop.BREAKDOWN`). A held gait is measured every MEASURE periods.
@@ -56,6 +70,20 @@ BOUND_MIN = 0.1
 DIRECTIONS: tuple[tuple[int, int], ...] = ((0, 1), (-1, 0), (1, 0), (0, -1))
 
 
+def scouts(kappa_range: tuple[float, float], alpha0: float) -> list[tuple[float, float]]:
+    """The scouts' (κ_eff, α): SCOUT_KAPPA of κ_eff's range at SCOUT_AMPLITUDE × the base amplitude ``alpha0``.
+
+    Why: against ``fliptail reach`` in each out-of-reach world of ``benchmarks/bench_world_loop.py``'s small exact map
+    (125 worlds, 150 s), the compass search alone ended within 5 % of the world's best in 30 of 50 (worst 0.786 ×,
+    median 0.970 ×; out of sample, ``--seed 1``, 36 of 54). Where it missed, the best lay at α 1.8 rad and softer than
+    the start, and every probe around the start swam slower. With the scouts (the amplitude bounds held at the
+    stiffness where a gait fell, and the speed loop's watch from the end of a probe's settling) 45 of 51 (worst
+    0.715 ×, median 1.010 ×; out of sample 46 of 53, worst 0.888 ×), none leaving the envelope.
+    """
+    lo, hi = kappa_range
+    return [(lo + f * (hi - lo), SCOUT_AMPLITUDE * alpha0) for f in SCOUT_KAPPA]
+
+
 @dataclass(frozen=True)
 class Probe:
     """A design the search has swum (or is swimming), and its measured speed (None while pending)."""
@@ -68,11 +96,12 @@ class CompassSearch:
     """The compass search of the module docstring, one probe at a time.
 
     ``next_probe()`` gives the design to swim next (None: the search has ended, :attr:`best` is the answer);
-    ``measured(v)`` reports the pending probe's speed.
+    ``measured(v)`` reports the pending probe's speed. ``scouts`` ((κ_eff, α) pairs, :func:`scouts`) are swum once
+    each after the start, before the compass; a scout off the ranges or the bounds, or with no design, is skipped.
     """
 
-    def __init__(self, body: FliptailParameters, start: Design,
-                 kappa_range: tuple[float, float], alpha_range: tuple[float, float]) -> None:
+    def __init__(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
+                 alpha_range: tuple[float, float], scouts: Sequence[tuple[float, float]] = ()) -> None:
         self.body = body
         self.kappa_range = (float(kappa_range[0]), float(kappa_range[1]))
         self.alpha_range = (float(alpha_range[0]), float(alpha_range[1]))
@@ -86,16 +115,29 @@ class CompassSearch:
         self._failed = 0  # neighbours tried (or skipped) since the best last changed or the steps last halved
         self._round: list[Probe] = []  # the neighbours measured in that time
         self._remeasured = False  # whether a best was swum again (once per search, see :meth:`next_probe`)
+        self._scouts = [(float(k), float(a)) for k, a in scouts]  # the scouts not yet swum
+        self._scouting = False  # whether the pending probe is a scout
+        #: (κ_b, α_hi): no probe at κ_eff ≥ κ_b above α_hi (a gait fell or broke down there; :meth:`bound_amplitude`)
+        self.bounds: list[tuple[float, float]] = []
         self.done = False
 
-    def _neighbour(self, direction: tuple[int, int]) -> Design | None:
-        """The probe one step from the best in ``direction``, or None when it is off the ranges or has no design."""
-        b = self.best.design
-        kappa = b.kappa_eff + direction[0] * self.step[0]
-        alpha = b.alpha + direction[1] * self.step[1]
+    def allowed(self, kappa: float, alpha: float) -> bool:
+        """Whether (κ_eff, α) is inside the ranges and under every amplitude bound at its stiffness."""
         (k_lo, k_hi), (a_lo, a_hi) = self.kappa_range, self.alpha_range
         if not (k_lo - 1e-12 <= kappa <= k_hi + 1e-12 and a_lo - 1e-12 <= alpha <= a_hi + 1e-12):
+            return False
+        return not any(kappa >= k_b - 1e-12 and alpha > a_hi_b + 1e-12 for k_b, a_hi_b in self.bounds)
+
+    def _neighbour(self, direction: tuple[int, int]) -> Design | None:
+        """The probe one step from the best in ``direction``, or None when it is not allowed or has no design."""
+        b = self.best.design
+        return self._design(b.kappa_eff + direction[0] * self.step[0], b.alpha + direction[1] * self.step[1])
+
+    def _design(self, kappa: float, alpha: float) -> Design | None:
+        """The natural oscillation at (κ_eff, α) with the best's η, method and k_c,i, or None (not allowed, or none)."""
+        if not self.allowed(kappa, alpha):
             return None
+        b = self.best.design
         try:
             return design_at_stiffness(self.body, kappa, alpha, b.eta, b.method, b.k_c_motor, b.oscillation.v_o)
         except FliptailError:
@@ -105,6 +147,11 @@ class CompassSearch:
         """The next design to swim, or None when the search has ended (both steps under their floors)."""
         if self.pending is not None:
             return self.pending
+        while self._scouts and self.best.speed is not None:  # the start is measured: the scouts, once each
+            probe = self._design(*self._scouts.pop(0))
+            if probe is not None:
+                self.pending, self._scouting = probe, True
+                return probe
         while not self.done:
             if self._failed >= len(DIRECTIONS) and not self._remeasured and self._round and self.best.speed is not None:
                 # every neighbour swam slower: before the steps halve, the best is swum again. On the exact body in
@@ -129,14 +176,20 @@ class CompassSearch:
         self.pending = None
         return None
 
-    def bound_amplitude(self, alpha: float) -> None:
-        """No probe at ``alpha`` or above from now on (a gait broke down there); the α step shrinks to fit below it.
-        An ``alpha`` not above the best's bounds nothing (the best's own amplitude stays in the range)."""
+    def bound_amplitude(self, alpha: float, kappa: float = -math.inf) -> None:
+        """No probe at ``alpha`` or above from now on at κ_eff ≥ ``kappa`` (a gait broke down or fell at (κ_eff, α)):
+        the bound lies BOUND_MARGIN of the way down to the best's amplitude, at least BOUND_MIN under ``alpha``. An
+        ``alpha`` not above the best's bounds nothing (the best's own amplitude stays allowed).
+
+        Why only at that stiffness and stiffer: on the exact body in slow water the amplitude where the speed falls
+        rises as the body softens (``fliptail reach --model nonlinear --world mu_n=0.25 --alpha-range 0.6 3 --grid 10 9``:
+        κ_eff 10 falls from 0.18 to 0.12 m/s past α 1.2 rad, κ_eff 5 swims 0.21-0.23 m/s from α 1.2 to 3 rad), and the
+        world's fastest gait is often soft and large."""
         if alpha <= self.best.design.alpha:
             return
         lo, hi = self.alpha_range
-        hi = max(lo, min(hi, alpha - max(BOUND_MARGIN * (alpha - self.best.design.alpha), BOUND_MIN)))
-        self.alpha_range = (lo, hi)
+        self.bounds.append((float(kappa),
+                            max(lo, min(hi, alpha - max(BOUND_MARGIN * (alpha - self.best.design.alpha), BOUND_MIN)))))
 
     def _fail(self) -> None:
         self._failed += 1
@@ -150,6 +203,12 @@ class CompassSearch:
         probe = Probe(self.pending, float(speed))
         self.probes.append(probe)
         self.pending = None
+        if self._scouting:  # a scout: the best if it beats it; the compass has not begun
+            self._scouting = False
+            if self.best.speed is not None and speed > self.best.speed * (1.0 + IMPROVEMENT):
+                self.best = probe
+                return True
+            return False
         if again:  # its speed is the mean of both measurements, and a neighbour may now beat it
             assert self.best.speed is not None
             mean = 0.5 * (self.best.speed + float(speed))
@@ -179,8 +238,8 @@ class BestFinder:
     """
 
     def __init__(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
-                 alpha_range: tuple[float, float], t: float) -> None:
-        self.search = CompassSearch(body, start, kappa_range, alpha_range)
+                 alpha_range: tuple[float, float], t: float, scouts: Sequence[tuple[float, float]] = ()) -> None:
+        self.search = CompassSearch(body, start, kappa_range, alpha_range, scouts)
         self.mode = "search"
         self.current = start
         self.window_from = t + SETTLE * start.oscillation.period  # where the current measurement starts
@@ -236,15 +295,15 @@ class BestFinder:
     def abort(self, t: float, speed: float) -> tuple[str, Design | None]:
         """The gait in force breaks down (its speed fell to ``speed``): a probe is abandoned, a held gait retracked.
         A probe that broke down at a larger amplitude than the best's bounds the amplitudes the search tries from
-        then on (:meth:`CompassSearch.bound_amplitude`): on the exact body a gait breaks down above an amplitude, and
-        a second probe there finds the body already coiling."""
+        then on at its stiffness and stiffer (:meth:`CompassSearch.bound_amplitude`): on the exact body a gait breaks
+        down above an amplitude, and a second probe there finds the body already coiling."""
         self.measured = speed
         if self.mode == "hold":
             return "retrack", None
         pending = self.search.pending
         if pending is not None:
             self.search.measured(speed)
-            self.search.bound_amplitude(pending.alpha)
+            self.search.bound_amplitude(pending.alpha, pending.kappa_eff)
         return self._next(t)
 
     def _next(self, t: float) -> tuple[str, Design | None]:

@@ -38,7 +38,7 @@ from typing import TypedDict
 import numpy as np
 
 from fliptail_control.analysis.steady_state import period_mean, ripple_crossings
-from fliptail_control.theory.best_search import BestFinder
+from fliptail_control.theory.best_search import BestFinder, scouts
 from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, DEFAULT_KAPPA_RANGE, Design
 from fliptail_control.theory.design_path import DEFAULT_ALPHA_MIN, DesignPath, design_path
 from fliptail_control.theory.identification import WorldEstimate, WorldEstimator
@@ -78,7 +78,10 @@ PEAK_DROP = 0.03
 #: The watch: while searching or holding, every WATCH periods between updates the loop looks at the mean speed of the
 #: last WATCH periods; under BREAKDOWN times the best speed measured (the held one, when holding) the gait is breaking
 #: down (on the exact body a stiff, large gait can coil and leave the envelope within three periods of its redesign),
-#: and the search abandons the probe at once (a held gait is tracked again).
+#: and the search abandons the probe at once (a held gait is tracked again). A probe is watched from the end of its
+#: settling period on: a window that reaches into it sees the switch's transient, or the body still recovering from
+#: the probe before, and abandoned five probes in a row within 6 s in one slow exact world (the retrack that followed
+#: climbed to the path's end and left the envelope; bench_world_loop's small map: 1 of 125 runs left it, 0 now).
 WATCH, BREAKDOWN = 0.5, 0.7
 #: While tracking on the amplitude knob, a fall of the speed over the last period by more than this (relative to the
 #: update before) is a breakdown under way, not a transient: it is measured at once, not postponed (on the exact body
@@ -230,7 +233,8 @@ class SpeedLoop:
         T = self.period
         tt, vv = np.fromiter(self._t, float), np.fromiter(self._v, float)
         ref = self.finder.reference
-        if ref is None or math.isnan(ref) or tt[0] > t - WATCH * T + 1e-9:
+        settling = self.finder.mode == "search" and t - WATCH * T < self.finder.window_from - 1e-9
+        if ref is None or math.isnan(ref) or tt[0] > t - WATCH * T + 1e-9 or settling:
             self._at(t, self._due)
             return None
         speed = period_mean(tt, vv, t - WATCH * T, t)
@@ -392,7 +396,8 @@ class SpeedLoop:
         the fastest design measured at the path's base amplitude α_0 (on the stiffness knob; the base design at κ_max
         when none was). There the speed that fell may be a gait breaking down, and the fastest design measured is often
         where it began, the one measured before it too (it grows over several periods: a retreat of one step is still
-        inside it)."""
+        inside it). The search swims its scouts (:func:`~fliptail_control.theory.best_search.scouts`: soft to stiff
+        designs at 1.5 α_0) after the start, before its compass."""
         assert self.best_seen is not None
         start = self.best_seen[0]
         if raised:
@@ -400,8 +405,10 @@ class SpeedLoop:
         self.mode, self.saturated = "search", "high"
         # amplitudes beyond the model's fastest design (at κ_max) swim slower on the model too, and settle slowest
         alphas = (self.path.alpha_range[0], max(self.path.alpha0, self.path.high.alpha))
-        self.finder = BestFinder(self.path.body, start, self.path.kappa_range, alphas, t)
-        self.finder.search.bound_amplitude(self.design.alpha)  # the design whose speed fell: not tried again
+        self.finder = BestFinder(self.path.body, start, self.path.kappa_range, alphas, t,
+                                 scouts(self.path.kappa_range, self.path.alpha0))
+        # the design whose speed fell: not tried again, nor anything as stiff at its amplitude or above
+        self.finder.search.bound_amplitude(self.design.alpha, self.design.kappa_eff)
         return self._put(start, t)
 
     def _put(self, design: Design, t: float) -> Design | None:
