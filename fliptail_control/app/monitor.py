@@ -9,6 +9,7 @@ averaging window :class:`Holds` keeps at 10 periods of the current design. Only 
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from typing import Any
 
@@ -34,6 +35,9 @@ JOINT_WINDOW_PERIODS = 13
 #: shared the two cores (a CI run's recorded graph test), and the window's energy was then refused. A reliable writer
 #: with KEEP_LAST history does not block on a slow reader; it re-sends what the reader reports missing.
 JOINT_QOS = QosSpec(depth=2000).profile()
+#: The end of a run: the monitor takes what arrived until nothing has for DRAIN_QUIET s, at most DRAIN_LONGEST s (a
+#: fixed 0.5 s wait before, 0.4 s of every run's exit).
+DRAIN_QUIET, DRAIN_LONGEST = 0.1, 0.5
 
 
 class Monitor(GraphClient):
@@ -47,6 +51,7 @@ class Monitor(GraphClient):
         self.speeds: deque[tuple[float, float]] = deque(maxlen=400_000)
         self.joint_sub: Any = None
         self.speed_sub: Any = None
+        self.received = 0  # joint states and head speeds taken (the deques are bounded: their length stops growing)
 
     def values(self) -> dict[str, Any]:
         """The simulator's last status values."""
@@ -100,6 +105,7 @@ class Monitor(GraphClient):
         except cdr.CdrError:
             return  # not the simulator's: the fit uses what it can read
         self.speeds.append((wire.seconds(ns), v))
+        self.received += 1
 
     def whole_cycle_average(self, periods: int = 10) -> float:
         """The mean head speed over the last ``periods`` gait periods of whole ripple cycles (NaN if not covered)."""
@@ -115,6 +121,21 @@ class Monitor(GraphClient):
         except cdr.CdrError:
             return
         self.joints.append((wire.seconds(msg.stamp_ns), list(msg.position), list(msg.effort)))
+        self.received += 1
+
+    def drain(self, quiet: float = DRAIN_QUIET, longest: float = DRAIN_LONGEST) -> None:
+        """Spin until nothing has arrived for ``quiet`` s, or ``longest`` s have passed: at the end of a run, what the
+        simulator published before it exited (its reliable writers waited for this reader's acknowledgements) is in
+        this reader's queue, and is taken here."""
+        end = time.monotonic() + longest
+        seen, since = None, time.monotonic()
+        while (now := time.monotonic()) < end:
+            mark = (self.received, self.status.count, self.design.count)
+            if mark != seen:
+                seen, since = mark, now
+            elif now - since >= quiet:
+                return
+            self.spin_once(min(0.02, max(0.0, end - now)))
 
     def energy(self, body: dict[str, Any] | None) -> dict[str, Any] | None:
         """The energy measures over the last 10 periods (:func:`~fliptail_control.analysis.energy.recorded_energy`)

@@ -278,7 +278,7 @@ class Run:
         assert self.mon is not None
         mon, plan = self.mon, self.plan
         mon.spin_until(lambda: mon.values().get("sim_time") is not None and mon.t >= plan.duration - 1e-9, 5.0)
-        mon.spin_for(0.5)
+        mon.drain()
         report = final_report(mon, plan, self.applied, self.seg_averages)
         for line in report_lines(report, float(plan.sim["control_period"])):
             self.out.say(line)
