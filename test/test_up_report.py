@@ -57,3 +57,35 @@ def test_the_offline_reference_has_the_simulators_limits():
     assert abs(tr.tau).max() == 0.02
     with pytest.raises(DivergenceError, match=r"left the envelope ±0\.3 rad"):
         offline_run(settings, {**sim, "theta_max": 0.3}, 2.0)
+
+
+
+def test_the_monitor_drains_what_arrives_and_stops_when_it_is_quiet(monkeypatch):
+    """The end of a run: the monitor keeps taking messages while they come (here one per spin for 0.2 s, then none)
+    and returns DRAIN_QUIET after the last one, long before DRAIN_LONGEST; a queue that never falls quiet ends at
+    DRAIN_LONGEST. On a virtual clock that each spin advances by its timeout."""
+    from fliptail_control.app import monitor as monitor_module
+    from fliptail_control.app.monitor import DRAIN_LONGEST, DRAIN_QUIET, Monitor
+
+    clock = SimpleNamespace(now=0.0)
+    monkeypatch.setattr(monitor_module, "time", SimpleNamespace(monotonic=lambda: clock.now))
+
+    def drained(arrivals_for: float) -> tuple[int, float]:
+        m = Monitor.__new__(Monitor)  # the drain's logic only: no ROS node
+        m.received, m.status, m.design = 0, SimpleNamespace(count=0), SimpleNamespace(count=0)
+        start = clock.now
+
+        def spin_once(timeout: float = 0.05) -> None:
+            clock.now += timeout
+            if clock.now - start < arrivals_for:
+                m.received += 1
+
+        m.spin_once = spin_once  # type: ignore[method-assign]
+        m.drain()
+        return m.received, clock.now - start
+
+    taken, took = drained(0.2)
+    assert taken in (9, 10)  # one per 0.02 s spin while they came (the clock sums 0.02 s steps: 0.2 may fall short)
+    assert took == pytest.approx(0.2 + DRAIN_QUIET, abs=0.03) and took < DRAIN_LONGEST
+    _, took = drained(10.0)
+    assert took == pytest.approx(DRAIN_LONGEST, abs=1e-9)
