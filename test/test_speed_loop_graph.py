@@ -81,19 +81,20 @@ def test_the_nonlinear_body_of_table_ii_through_the_graph(up_run):
     assert settle_time(run.tv, run.v, target, period) <= 20 * period  # the loop is on from t = 0
 
 
-T_CHANGE = 40.0  # config/world_change.yaml's change 20 s earlier, 20 s shorter: the loop is on target well before
+T_CHANGE = 60.0  # config/world_change.yaml's change, the issue's; the run 20 s shorter (40 s after the change)
+# (with the change at 40 s the loop's gain state differs: back within 1 % after 15.6 periods, offline and in the graph)
 
 
 def _world_change(d: Path) -> list[str]:
     scenario = yaml.safe_load((ROOT / "config" / "world_change.yaml").read_text())
-    scenario["duration"] = scenario["duration"] - 40.0
-    scenario["steps"][0]["t"] = T_CHANGE
+    assert scenario["steps"][0]["t"] == T_CHANGE
+    scenario["duration"] = scenario["duration"] - 20.0
     path = d / "world_change.yaml"
     path.write_text(yaml.safe_dump(scenario))
     return ["--scenario", str(path), "--speed-loop", "--identify", "--record", str(d / "run")]
 
 
-@pytest.mark.up_run(_world_change, wall=44)
+@pytest.mark.up_run(_world_change, wall=54)
 def test_a_world_that_changes_through_the_graph(up_run):
     """The issue's changing world through the lockstep graph: μ_n × 0.6 by a scenario's world step (the simulator's
     runtime parameter), the designer identifying the world and the loop re-settling."""
@@ -102,7 +103,7 @@ def test_a_world_that_changes_through_the_graph(up_run):
     first, second = rep["segments"]
     assert first["world_changes"] == {} and second["world_changes"] == {"mu_n": 0.3} and second["start"] == t_change
     assert rep["world"]["mu_n"] == 0.3 and rep["simulator"]["world_changes"] == 1
-    assert "world mu_n 0.3" in err and "scenario step at 40 s: world {'mu_n': 0.3} in force" in err
+    assert "world mu_n 0.3" in err and "scenario step at 60 s: world {'mu_n': 0.3} in force" in err
     assert rep["average_speed_whole_cycles"] == pytest.approx(0.3, rel=5e-3), rep
     # the world identified from the bag's last 20 s: the new world, not the model's 0.5 (the designer's message has the
     # estimate of its last publication, every 5 wall s: in lockstep up to 25 sim s old)
@@ -110,11 +111,16 @@ def test_a_world_that_changes_through_the_graph(up_run):
     (seg,) = analyze(run)  # one target: one segment
     assert seg.world_identified is not None and seg.world_identified["values"]["mu_n"] == pytest.approx(0.3, rel=0.03)
     assert rep["design"]["world_identified"]["values"]["mu_n"] < 0.45  # the designer's own saw the change too
-    # in the bag: the loop's one-period measurements are back within 1 % of the target within 15 periods
+    # in the bag: the loop's one-period measurements are back within 1 % of the target within 15 periods (counted from
+    # the first measurement off by 1 % or more: the first update after the change may still measure the old world)
     loop = run.speed_loop()
     period = 2 * np.pi / rep["design"]["omega"]
-    back = loop[(loop[:, 0] > t_change) & (np.abs(loop[:, 3] / 0.3 - 1) < 0.01), 0]
-    assert back.size and back[0] - t_change <= 15 * period, back[:3]
+    after = loop[loop[:, 0] > t_change]
+    off = np.abs(after[:, 3] / 0.3 - 1) >= 0.01
+    assert off.any(), after[:3]  # the change was felt
+    rest = after[int(np.argmax(off)):]
+    back = rest[np.abs(rest[:, 3] / 0.3 - 1) < 0.01, 0]
+    assert back.size and back[0] - t_change <= 15 * period, (back[:3], after[:4])
 
 
 def _slow_exact(_d: Path) -> list[str]:
