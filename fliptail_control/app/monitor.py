@@ -25,6 +25,7 @@ from fliptail_control.app.up_plan import GraphUnreachable
 from fliptail_control.ros.graph_client import GraphClient
 from fliptail_sim import cdr, wire
 from fliptail_sim.ros import plumbing as rc
+from fliptail_sim.ros.spinning import QuietWatch
 from fliptail_sim.validation import FliptailError
 from fliptail_sim.wire import QosSpec
 
@@ -127,15 +128,9 @@ class Monitor(GraphClient):
         """Spin until nothing has arrived for ``quiet`` s, or ``longest`` s have passed: at the end of a run, what the
         simulator published before it exited (its reliable writers waited for this reader's acknowledgements) is in
         this reader's queue, and is taken here."""
-        end = time.monotonic() + longest
-        seen, since = None, time.monotonic()
-        while (now := time.monotonic()) < end:
-            mark = (self.received, self.status.count, self.design.count)
-            if mark != seen:
-                seen, since = mark, now
-            elif now - since >= quiet:
-                return
-            self.spin_once(min(0.02, max(0.0, end - now)))
+        watch = QuietWatch(time.monotonic(), quiet, longest)
+        while not watch.done((self.received, self.status.count, self.design.count), now := time.monotonic()):
+            self.spin_once(min(0.02, max(0.0, watch.started + longest - now)))
 
     def energy(self, body: dict[str, Any] | None) -> dict[str, Any] | None:
         """The energy measures over the last 10 periods (:func:`~fliptail_control.analysis.energy.recorded_energy`)

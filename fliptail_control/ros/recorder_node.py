@@ -90,7 +90,7 @@ class RecorderNode(Node):
         self.early: list[tuple[str, bytes]] = []  # arrived before the clock knew the time
         self.qos_known: set[str] = set()
         self.count = 0
-        self._drain: tuple[int, float] | None = None  # (count, when it last changed) once a stop was requested
+        self._drain: spinning.QuietWatch | None = None  # once a stop was requested
         rc.wall_timer(self, 0.2, self._tick)
         self._tick()
         self.get_logger().info(f"recording {len(wanted)} topics into {bag} ({self.writer.storage})")
@@ -154,10 +154,9 @@ class RecorderNode(Node):
         if stop is None:
             return False
         first, how_many = stop
-        now = time.monotonic()
-        if self._drain is None or self._drain[0] != self.count:
-            self._drain = (self.count, now)
-        return how_many > 1 or now - self._drain[1] >= DRAIN_QUIET or now - first >= DRAIN_MAX
+        if self._drain is None:
+            self._drain = spinning.QuietWatch(first, DRAIN_QUIET, DRAIN_MAX)
+        return self._drain.done(self.count, time.monotonic()) or how_many > 1
 
     def destroy_node(self) -> None:
         """Close the bag (it stays readable however the run ended), then the node."""

@@ -39,6 +39,23 @@ def stop_requested() -> tuple[float, int] | None:
     return (_STOPS[0], len(_STOPS)) if _STOPS else None
 
 
+class QuietWatch:
+    """The end of a drain: whether a node has taken nothing new (its ``mark``, a count of what arrived, unchanged) for
+    ``quiet`` s since it last changed, or ``longest`` s have passed since ``started`` (monotonic seconds). The recorder
+    drains its backlog this way on a stop request, ``fliptail up``'s monitor its queue at the end of a run."""
+
+    def __init__(self, started: float, quiet: float, longest: float) -> None:
+        self.started, self.quiet, self.longest = started, quiet, longest
+        self._mark: object = None
+        self._since = started
+
+    def done(self, mark: object, now: float) -> bool:
+        """Whether the drain is over at ``now``, the node's count being ``mark``."""
+        if mark != self._mark:
+            self._mark, self._since = mark, now
+        return now - self._since >= self.quiet or now - self.started >= self.longest
+
+
 def note_interrupt() -> None:
     """A contained callback took a KeyboardInterrupt: end the spin (:func:`spin_node`) at its next turn."""
     _INTERRUPTED.set()
