@@ -15,7 +15,7 @@ import pytest
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
 from fliptail_control.offline.robustness import world_of
-from fliptail_control.theory.best_search import CompassSearch, scouts
+from fliptail_control.theory.best_search import MEASURE, RACE, BestFinder, CompassSearch, scouts
 from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.identification import PARAMETERS, WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
@@ -72,6 +72,35 @@ def test_a_start_measured_high_once_is_swum_again_before_the_search_narrows(nomi
         search.measured(speed(probe))
     assert len(measured_start) == 2  # the start, swum twice
     assert search.best.design.alpha > a0 + 0.5, search.best.design.alpha
+
+
+def _periods_to_measure(finder, level):
+    """Tick ``finder`` at its due times with a head speed constant over each period of the probe in force (``level(k)``
+    in its k-th measured period, the settling period at level(0)) until the probe's measurement is complete; returns
+    how many periods it took."""
+    probes, k = len(finder.search.probes), 0
+    while len(finder.search.probes) == probes:
+        t, T, w = finder.due, finder.current.oscillation.period, finder.window_from
+        tt = np.linspace(w - T, t, 400 * (k + 2) + 1)
+        vv = np.array([level(max(0, min(k, int((x - w) // T)))) for x in tt])
+        finder.tick(t, tt, vv, 1.0)
+        k += 1
+    return k
+
+
+def test_a_probe_far_behind_the_best_is_left_after_two_periods(nominal):
+    """A probe that wanders (its one-period means differ by 2-5 %, more than STEADY) is measured to MEASURE periods
+    when it swims near the best, and after two when both are more than RACE under it: it cannot become the best."""
+    kr = (0.5, 10.0)
+    finder = BestFinder(MODEL, nominal, kr, (0.1, 3.0), 0.0, scouts(kr, nominal.alpha))
+    best = 0.25
+    assert _periods_to_measure(finder, lambda k: best) == 2  # the start, steady
+    far = (1.0 - RACE) * best
+    assert _periods_to_measure(finder, lambda k: far * (0.95 if k % 2 else 0.99)) == 2
+    assert finder.search.probes[-1].speed < far
+    near = (1.0 - 0.5 * RACE) * best
+    assert _periods_to_measure(finder, lambda k: near * (1.0 if k % 2 else 1.02)) == MEASURE
+    assert finder.search.best.speed == best and finder.mode == "search"
 
 
 def test_a_bound_amplitude_is_never_probed(nominal):

@@ -58,6 +58,11 @@ SCOUT_AMPLITUDE = 1.5
 #: to STEADY, or after MEASURE periods (a probe whose gait breaks down is abandoned at once: the speed loop's watch,
 #: :data:`~fliptail_control.theory.speed_loop.BREAKDOWN`). A held gait is measured every MEASURE periods.
 SETTLE, MEASURE, STEADY = 1, 6, 0.005
+#: A probe whose first two measured periods both swim more than RACE under the best is measured by their mean and
+#: left at once (it cannot become the best): on the default exact map (500 worlds, 180 s) a search swam a median of 9
+#: probes for 62 s, half of them to MEASURE periods; of 569 probes this rule would have cut 125 (332 periods) and
+#: one of them would have become the best (0 at 8 %, 1 at 3 %, 10 when cut after one period at 5 %).
+RACE = 0.05
 #: While holding the fastest gait found, two MEASURE-period means in a row this far (relative) from its speed mean
 #: that the world has changed: the loop tracks again.
 HOLD_CHANGE = 0.08
@@ -261,9 +266,9 @@ class BestFinder:
 
     def tick(self, t: float, tt: FloatArray, vv: FloatArray, reached: float) -> tuple[str, Design | None]:
         """A period of the measurement has ended (``reached``: the speed that counts as on target). A probe's
-        measurement is complete when its last two one-period means agree to STEADY (their mean), or after MEASURE
-        periods (the mean of all but the first two: a gait that does not settle, as on the exact body in slow water,
-        is measured by its average)."""
+        measurement is complete when its last two one-period means agree to STEADY, or both are more than RACE under
+        the best's speed (their mean, either way), or after MEASURE periods (the mean of all but the first two: a gait
+        that does not settle, as on the exact body in slow water, is measured by its average)."""
         T = self.current.oscillation.period
         self._periods += 1
         if self.mode == "hold":
@@ -279,7 +284,10 @@ class BestFinder:
             self.window_from, self._periods = t, 0
             return "wait", None
         last = period_mean(tt, vv, t - T, t)
-        if self._periods >= 2 and abs(last - self._last) <= STEADY * abs(last):
+        best = self.search.best
+        behind = (best.speed is not None and self.current is not best.design
+                  and max(last, self._last) < (1.0 - RACE) * best.speed)
+        if self._periods >= 2 and (behind or abs(last - self._last) <= STEADY * abs(last)):
             v = 0.5 * (last + self._last)
         elif self._periods >= MEASURE:
             v = period_mean(tt, vv, self.window_from + 2 * T, t)
