@@ -15,7 +15,7 @@ import pytest
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
 from fliptail_control.offline.robustness import world_of
-from fliptail_control.theory.best_search import MEASURE, RACE, BestFinder, CompassSearch, scouts
+from fliptail_control.theory.best_search import BOUND_MIN, MEASURE, RACE, BestFinder, CompassSearch, scouts
 from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.identification import PARAMETERS, WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
@@ -213,6 +213,48 @@ def test_a_fall_on_the_amplitude_knob_retreats_to_the_fastest_design_at_the_base
     search = loop.finder.search
     assert [k for k, _ in search.bounds] == [fallen_kappa] and search.bounds[0][1] < fallen
     assert not search.allowed(fallen_kappa, fallen) and not search.allowed(min(10.0, fallen_kappa + 1.0), fallen)
+
+
+def test_a_held_gait_that_breaks_down_returns_to_the_home_path_and_the_next_search_remembers(nominal):
+    """The world of the test above (the speed falls 10 % a period once α passes α_0 + 0.25 rad; any probe up there
+    breaks down), with a search landscape below it, 0.2 − 0.0005 (κ_eff − 8)² + 0.04 (α − α_0), and a held gait that
+    breaks down 10 s into its hold. The loop leaves the broken gait for the design its search started from, on the
+    path it began on (not a path through the broken gait's amplitude), and its next search starts with every bound
+    the first learnt, and one at the broken gait's stiffness under its amplitude."""
+    loop = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
+    home, a0, dt = loop.path, loop.path.alpha0, 0.005
+    cliff = a0 + 0.25
+
+    def level(d):
+        return 0.2 - 0.0005 * (d.kappa_eff - 8.0) ** 2 + 0.04 * min(d.alpha - a0, 0.25)
+
+    since, held_at, broken, first, after, second = 0.0, None, None, None, None, None
+    for k in range(int(400.0 / dt)):
+        t = k * dt
+        d = loop.design
+        falling = d.alpha > cliff or (broken is None and held_at is not None and t > held_at + 10.0)
+        v = level(d) * max(0.1, 1.0 - 0.1 * (t - since) / loop.period) if falling else level(d)
+        new = loop.observe(t, v)
+        if new is not None:
+            since = t
+        if loop.mode == "search" and first is None:
+            first = loop.finder
+        if loop.mode == "hold" and held_at is None:
+            held_at = t
+        if held_at is not None and broken is None and loop.mode == "track":
+            broken, after = t, new
+            held = first.search.best.design
+            learned = list(first.search.bounds)
+        if broken is not None and loop.mode == "search":
+            second = loop.finder
+            break
+    assert first is not None and held_at is not None and broken is not None and after is not None, (held_at, broken)
+    assert loop.path is home and after.alpha == pytest.approx(a0)  # the home path's stiffness knob, not α of the gait
+    assert after is not held and after.kappa_eff == pytest.approx(first.search.probes[0].design.kappa_eff)
+    assert second is not None
+    assert learned[-1] == (held.kappa_eff, pytest.approx(held.alpha - BOUND_MIN))
+    assert second.search.bounds[: len(learned)] == learned
+    assert not second.search.allowed(held.kappa_eff, held.alpha)
 
 
 def test_a_gait_that_breaks_at_the_paths_end_is_not_reported_as_the_worlds_best(nominal):

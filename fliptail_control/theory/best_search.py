@@ -103,10 +103,12 @@ class CompassSearch:
     ``next_probe()`` gives the design to swim next (None: the search has ended, :attr:`best` is the answer);
     ``measured(v)`` reports the pending probe's speed. ``scouts`` ((κ_eff, α) pairs, :func:`scouts`) are swum once
     each after the start, before the compass; a scout off the ranges or the bounds, or with no design, is skipped.
+    ``bounds``: amplitude bounds (κ_b, α_hi) known before the search (a search before it in the same world).
     """
 
     def __init__(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
-                 alpha_range: tuple[float, float], scouts: Sequence[tuple[float, float]] = ()) -> None:
+                 alpha_range: tuple[float, float], scouts: Sequence[tuple[float, float]] = (),
+                 bounds: Sequence[tuple[float, float]] = ()) -> None:
         self.body = body
         self.kappa_range = (float(kappa_range[0]), float(kappa_range[1]))
         self.alpha_range = (float(alpha_range[0]), float(alpha_range[1]))
@@ -123,7 +125,7 @@ class CompassSearch:
         self._scouts = [(float(k), float(a)) for k, a in scouts]  # the scouts not yet swum
         self._scouting = False  # whether the pending probe is a scout
         #: (κ_b, α_hi): no probe at κ_eff ≥ κ_b above α_hi (a gait fell or broke down there; :meth:`bound_amplitude`)
-        self.bounds: list[tuple[float, float]] = []
+        self.bounds: list[tuple[float, float]] = [(float(k), float(a)) for k, a in bounds]
         self.done = False
 
     def allowed(self, kappa: float, alpha: float) -> bool:
@@ -196,6 +198,11 @@ class CompassSearch:
         self.bounds.append((float(kappa),
                             max(lo, min(hi, alpha - max(BOUND_MARGIN * (alpha - self.best.design.alpha), BOUND_MIN)))))
 
+    def bound_at(self, design: Design) -> None:
+        """``design`` (the best, held) broke down: no probe at its amplitude or above at its stiffness and stiffer from
+        now on (BOUND_MIN under it); :meth:`bound_amplitude` keeps the best's own amplitude allowed."""
+        self.bounds.append((design.kappa_eff, max(self.alpha_range[0], design.alpha - BOUND_MIN)))
+
     def _fail(self) -> None:
         self._failed += 1
         self._direction = (self._direction + 1) % len(DIRECTIONS)
@@ -243,8 +250,9 @@ class BestFinder:
     """
 
     def __init__(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
-                 alpha_range: tuple[float, float], t: float, scouts: Sequence[tuple[float, float]] = ()) -> None:
-        self.search = CompassSearch(body, start, kappa_range, alpha_range, scouts)
+                 alpha_range: tuple[float, float], t: float, scouts: Sequence[tuple[float, float]] = (),
+                 bounds: Sequence[tuple[float, float]] = ()) -> None:
+        self.search = CompassSearch(body, start, kappa_range, alpha_range, scouts, bounds)
         self.mode = "search"
         self.current = start
         self.window_from = t + SETTLE * start.oscillation.period  # where the current measurement starts
@@ -253,6 +261,9 @@ class BestFinder:
         self._off = False  # the last hold window was off the held speed
         self._periods = 0  # whole periods measured of the design in force
         self._last = math.nan  # the last one-period mean
+        #: why the finder answered "retrack": "reached" (a probe or the held gait swam at the target), "changed" (the
+        #: held gait's speed moved by HOLD_CHANGE twice: the world changed), "breakdown" (the held gait broke down)
+        self.why = ""
 
     @property
     def due(self) -> float:
@@ -277,6 +288,7 @@ class BestFinder:
             self.measured = v = period_mean(tt, vv, self.window_from, t)
             off = abs(v - self.held_speed) > HOLD_CHANGE * self.held_speed
             if v >= reached or (off and self._off):
+                self.why = "reached" if v >= reached else "changed"
                 return "retrack", None
             self._off = off
             if not off:  # the held speed follows the gait's slow wander
@@ -297,6 +309,7 @@ class BestFinder:
         self.measured = v
         self.search.measured(v)
         if v >= reached:
+            self.why = "reached"
             return "retrack", None
         return self._next(t)
 
@@ -307,6 +320,8 @@ class BestFinder:
         down above an amplitude, and a second probe there finds the body already coiling."""
         self.measured = speed
         if self.mode == "hold":
+            self.search.bound_at(self.current)
+            self.why = "breakdown"
             return "retrack", None
         pending = self.search.pending
         if pending is not None:

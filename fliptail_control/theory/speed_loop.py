@@ -18,7 +18,9 @@ The design path (:class:`~fliptail_control.theory.design_path.DesignPath`) turns
 designer's two knobs. When the world's speed peaks along the path short of the target (the measured speed falls
 as v_cmd rises, as on the exact body in slow water), the loop searches the two knobs for the world's fastest gait
 and holds it (:mod:`~fliptail_control.theory.best_search`); while it searches, a watch abandons at once a probe whose
-gait breaks down. On the amplitude knob α rises by at most MAX_ALPHA_STEP per update, a fall of 1 % is the peak
+gait breaks down. A held gait that breaks down sends the loop back to the path it began on, from the design its
+search started at; the amplitude bounds a search learnt (where gaits broke down) go to the next search, until the
+world changes. On the amplitude knob α rises by at most MAX_ALPHA_STEP per update, a fall of 1 % is the peak
 (AMPLITUDE_PEAK_DROP), and a larger fall is a gait breaking down (BREAKDOWN_FALL): it is measured at once, the search
 starts from the fastest design measured at the path's base amplitude α_0, and never tries the amplitude that fell.
 Where the speed still rises at the path's fast end (the bilinear worlds), that end is the world's best along the path and
@@ -126,6 +128,7 @@ class SpeedLoop:
     def __init__(self, path: DesignPath, design: Design, target: float, gain: float = DEFAULT_GAIN,
                  update_periods: int = DEFAULT_UPDATE_PERIODS, estimator: WorldEstimator | None = None) -> None:
         self.path = path
+        self.home = path  # the path the loop began on (or made for the world as identified): a breakdown returns here
         self.model = path.body  # the body the loop was told about
         self.estimator = estimator  # when set, the loop designs for the world as identified (theory/world_design.py)
         self.identified: WorldEstimate | None = None  # the estimate the design in force is for
@@ -152,6 +155,10 @@ class SpeedLoop:
         self.best_at_base: tuple[Design, float] | None = None  # the fastest measured at the path's base amplitude α_0
         self.last_measure: tuple[float, float] = (math.nan, math.nan)  # (v_cmd, measured) of the update before
         self._due = math.nan  # the next update proper (next_update may be a watch before it)
+        #: what the searches learnt of this world: amplitude bounds (κ_b, α_hi) where gaits broke down or fell, handed
+        #: to the next search; forgotten when the world changes (a held speed moved, a new identified world)
+        self.learned: list[tuple[float, float]] = []
+        self.home_start: Design | None = None  # where a search on the home path started
 
     @classmethod
     def from_design(cls, design: Design, target: float, kappa_range: tuple[float, float] = DEFAULT_KAPPA_RANGE,
@@ -279,6 +286,7 @@ class SpeedLoop:
             self._unusable = body
             return None
         self.path, self.identified, self.design = path, estimate, design
+        self.home, self.learned, self.home_start = path, [], None
         self.v_cmd = float(design.oscillation.v_o)
         self.saturated = ""  # the path reaches the target (checked above)
         self.last_error, self.gain_now, self.last_measure, self.best_seen = math.nan, self.gain, (math.nan, math.nan), None
@@ -406,7 +414,9 @@ class SpeedLoop:
         # amplitudes beyond the model's fastest design (at κ_max) swim slower on the model too, and settle slowest
         alphas = (self.path.alpha_range[0], max(self.path.alpha0, self.path.high.alpha))
         self.finder = BestFinder(self.path.body, start, self.path.kappa_range, alphas, t,
-                                 scouts(self.path.kappa_range, self.path.alpha0))
+                                 scouts(self.path.kappa_range, self.path.alpha0), self.learned)
+        if self.path is self.home:
+            self.home_start = start
         # the design whose speed fell: not tried again, nor anything as stiff at its amplitude or above
         self.finder.search.bound_amplitude(self.design.alpha, self.design.kappa_eff)
         return self._put(start, t)
@@ -428,7 +438,7 @@ class SpeedLoop:
         if not math.isnan(self.finder.measured):
             self.measured = self.finder.measured
         if action == "retrack":
-            return self._retrack(t)
+            return self._retrack(t, self.finder.why)
         if action == "move":
             assert design is not None
             return self._put(design, t)
@@ -436,16 +446,33 @@ class SpeedLoop:
         self._at(t, self.finder.due)
         return None
 
-    def _retrack(self, t: float) -> Design | None:
-        """Back to integral action, on the design path through the design in force (its α is the new base)."""
+    def _retrack(self, t: float, why: str = "target") -> Design | None:
+        """Back to integral action (``why``: the finder's reason, or "target" for a new target). The search's amplitude
+        bounds are kept for the next search, unless the world changed. A probe at the target, a new target, a changed
+        world: on the design path through the design in force (its α the new base). A held gait that broke down: on the
+        home path (:attr:`home`) from where its search started (the design in force is the one that broke down, and a
+        path through it made the next search start there: in one thin exact world, μ_n 0.5 ×, the next search went
+        softer at that α, 2.35 rad, and left the envelope at κ_eff 0.5)."""
+        if self.finder is not None:
+            self.learned = [] if why == "changed" else list(self.finder.search.bounds)
+        self.mode, self.finder, self.saturated = "track", None, ""
+        self.last_error, self.gain_now = math.nan, self.gain
+        if why == "breakdown":
+            self.path = self.home
+            v = self.path.clamp(float(self.home_start.oscillation.v_o) if self.home_start is not None
+                                else self.path.high_knee.speed)[0]
+            self.best_seen = self.best_at_base = None
+            self.last_measure = (math.nan, math.nan)  # the speed that fell was the broken gait's
+            self.design, self.v_cmd = self.path.design(v, self.home_start), v
+            self.updates += 1
+            self._schedule(t, True)
+            return self.design
         d, p = self.design, self.path
         alphas = (min(p.alpha_range[0], d.alpha), max(p.alpha_range[1], d.alpha))
         self.path = design_path(p.body, d.alpha, d.eta, d.method, p.kappa_range, alphas, p.k_c_motor)
-        self.mode, self.finder, self.saturated = "track", None, ""
         self.v_cmd = self.path.clamp(float(d.oscillation.v_o))[0]
         self.best_seen = self.best_at_base = (d, self.measured) if not math.isnan(self.measured) else None  # d's α: α_0
         self.last_measure = (self.v_cmd, self.measured)
-        self.last_error, self.gain_now = math.nan, self.gain
         self._schedule(t, False)
         return None
 
