@@ -79,14 +79,14 @@ class Children:
                 return name, code
         return None
 
-    def stop(self, grace: float = 5.0, order: Sequence[str] = ()) -> None:
-        """Stop every live child; those named in ``order`` first, one at a time (SIGINT, then the escalation)."""
-        for name in order:
-            p = self.procs.get(name)
-            if p is not None and p.poll() is None:
+    def stop(self, grace: float = 5.0, order: Sequence[Sequence[str]] = ()) -> None:
+        """Stop every live child; the groups named in ``order`` first, one group at a time (SIGINT to each of the group
+        at once, up to ``grace`` seconds for all of them), then the escalation for any left."""
+        for group in order:
+            alive = [p for name in group if (p := self.procs.get(name)) is not None and p.poll() is None]
+            for p in alive:
                 signal_group(p, signal.SIGINT)
-                try:
-                    p.wait(timeout=grace)
-                except subprocess.TimeoutExpired:
-                    pass
+            end = time.monotonic() + grace
+            while time.monotonic() < end and any(p.poll() is None for p in alive):
+                time.sleep(0.01)
         stop_processes(self.procs.values(), grace)

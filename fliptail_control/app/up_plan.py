@@ -43,8 +43,9 @@ EARLY_JOINT_PERIODS = 12.0
 #: Children ``--respawn`` may name, and how often each may be restarted in one run.
 RESPAWNABLE = ("controller", "designer")
 MAX_RESPAWNS = 5
-#: The order in which ``up`` stops its children: the clock first, the recorder (closing the bag) last.
-STOP_ORDER = ("simulator", "controller", "designer", "recorder")
+#: The order in which ``up`` stops its children, group by group: the clock first, the recorder (closing the bag) last;
+#: the controller and the designer together (neither needs the other to stop; one at a time took 0.66 s of a 1 s run).
+STOP_ORDER = (("simulator",), ("controller", "designer"), ("recorder",))
 
 
 #: Lockstep with the speed loop: the simulator waits for a command this much longer than the controller waits at the
