@@ -331,6 +331,12 @@ def test_a_hostile_client_changes_nothing_it_should_not(graph, capsys):
     fuzz_gain_sets(client, rng, gains, count=60)
     identified_gain_sets(client, gains)
     world_changes_are_checked(client, params)
+    # the reader counts t = 0 waits for are writable until t = 0 only (fliptail up sets them with the start's release)
+    before = client.get(wire.SIMULATOR_NODE, ["wait_for_subscribers"])
+    res = client.call(wire.SIMULATOR_NODE, SetParameters, "set_parameters", SetParameters.Request(
+        parameters=[rclpy.parameter.Parameter("wait_for_subscribers", value=3).to_parameter_msg()]))
+    assert not res.results[0].successful and "only before t = 0" in res.results[0].reason, res.results[0].reason
+    assert client.get(wire.SIMULATOR_NODE, ["wait_for_subscribers"]) == before
     # commands: foreign copies of every state, malformed ones; then a flood
     pub = client.node.create_publisher(JointState, wire.TORQUE_COMMAND, rc.STREAM_QOS)
     end = time.monotonic() + 10

@@ -18,6 +18,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import time
 from collections.abc import Mapping
 from functools import partial
 from pathlib import Path
@@ -107,8 +108,9 @@ class Run:
 
     # ------------------------------------------------------------------ launch
     def launch(self) -> None:
-        """Start the designer, the controller (and the recorder), wait for the first design, apply the steps at t = 0,
-        then start the simulator: lockstep begins once every reader of its states is matched."""
+        """Start the designer, the controller (the recorder) and the simulator, its t = 0 held; apply the steps at
+        t = 0, wait for the first design, then release the simulator with the design's averaging window and first
+        hold: the run begins once every reader of its states is matched."""
         from fliptail_control.app.monitor import Holds, Monitor
 
         plan, children = self.plan, self.children
@@ -137,6 +139,11 @@ class Run:
         sim_over = plan.sim_over
         sim_over["wait_for_subscribers"] = readers  # lockstep starts when every reader is matched: nothing is lost
         sim_over["wait_for_velocity_readers"] = readers + (1 if plan.options.speed_loop else 0)  # the designer's loop
+        # the simulator imports and builds (about a second) while the designer makes its first design; it holds t = 0
+        # until its hold_at is set below, when the design and the steps at t = 0 are in
+        sim_over.update(status_period=0.2, start_held=True)
+        children.start("simulator", node_command(NODE_MODULES["simulator"], [
+            *common, "--params-file", self._override_file("overrides.yaml", wire.SIMULATOR_NODE, sim_over)]))
         for step in pop_due(self.pending, 0.0):  # scenario steps at t = 0 go in before the first step of the simulation
             ok, why = mon.set_designer(step.values, timeout=60.0)
             if not ok:
@@ -151,18 +158,34 @@ class Run:
                                    "is above)")
         self.runs = runs = Holds(plan.duration, plan.lockstep, self.pending)
         runs.design_changed(mon)
+        release: dict[str, Any] = runs.sim_parameters(mon)
         if runs.joint_time <= 0.0:
             mon.watch_joints()  # a run shorter than the final window: read the joints throughout
             runs.joints_ready = True
             # a reader before t = 0 counts among the matched ones the simulator starts on: count it, so that it
             # does not stand in for the recorder's
-            sim_over["wait_for_subscribers"] = int(sim_over["wait_for_subscribers"]) + 1
-            sim_over["wait_for_velocity_readers"] = int(sim_over["wait_for_velocity_readers"]) + 1
+            release["wait_for_subscribers"] = int(sim_over["wait_for_subscribers"]) + 1
+            release["wait_for_velocity_readers"] = int(sim_over["wait_for_velocity_readers"]) + 1
+        self._release_simulator(release)
         runs.sent = runs.sim_parameters(mon)
-        sim_over.update(status_period=0.2, **runs.sent)
-        children.start("simulator", node_command(NODE_MODULES["simulator"], [
-            *common, "--params-file", self._override_file("overrides.yaml", wire.SIMULATOR_NODE, sim_over)]))
         self.seen_design = mon.design.count
+
+    def _release_simulator(self, values: dict[str, Any]) -> None:
+        """Set the simulator's first averaging window and hold (and reader counts): this releases its t = 0. It is
+        waited for as long as the first design (it imports while the designer designs), unless it exits."""
+        assert self.mon is not None
+        mon, children = self.mon, self.children
+        end = time.monotonic() + DESIGN_WAIT
+        while True:
+            ok, why = mon.set_parameters(wire.SIMULATOR_NODE, values, timeout=max(1.0, min(10.0, end - time.monotonic())),
+                                         label=f"the simulator ({wire.SIMULATOR_NODE})")
+            if ok:
+                return
+            if (dead := children.dead()) is not None:
+                raise GraphUnreachable(f"the {dead[0]} exited with status {dead[1]} before the graph started (its own "
+                                       "error is above)")
+            if time.monotonic() >= end or "not running" not in why:
+                raise GraphUnreachable(f"could not start the simulation ({values}): {why}")
 
     # ------------------------------------------------------------------ supervise
     def follow_design(self) -> None:

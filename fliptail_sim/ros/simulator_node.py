@@ -97,10 +97,14 @@ def declare_parameters(node: Node) -> None:
     node.declare_parameter("markers_follow_head", True, ParameterDescriptor(
         description="draw ~/markers in frame fliptail_follow that moves with the head, over a grid fixed in the water "
                     "(false: in frame world)", read_only=ro))
-    node.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "readers of both state topics to match before t = 0", ro))
+    node.declare_parameter("wait_for_subscribers", 1, rc.int_range(1, 100, "readers of both state topics to match before t = 0 "
+                                                                         "(writable until t = 0)"))
     node.declare_parameter("wait_for_velocity_readers", 0, rc.int_range(
         0, 100, "readers of head_velocity to match before t = 0 (the designer's speed loop reads it alone); 0 = as "
-        "wait_for_subscribers", ro))
+        "wait_for_subscribers (writable until t = 0)"))
+    node.declare_parameter("start_held", False, ParameterDescriptor(
+        description="hold t = 0, the readers matched or not, until hold_at is set (fliptail up starts the simulator "
+                    "beside the other nodes and sets it once the first design is in)", read_only=ro))
     node.declare_parameter("average_window", 10.0, rc.float_range(0.01, 1e4, "s of sim time behind ~/status average_speed"))
     node.declare_parameter("hold_at", 0.0, rc.float_range(0.0, 1e7, "lockstep: pause at this sim time, before publishing its "
                                                             "state, until the value is moved on (0 = never)"))
@@ -179,6 +183,7 @@ class SimulatorNode(Node):
         self.missing_limit = float(gp("realtime_missing_limit").value)
         self.wait_for_subscribers = int(gp("wait_for_subscribers").value)
         self.wait_for_velocity_readers = max(self.wait_for_subscribers, int(gp("wait_for_velocity_readers").value))
+        self.released = not bool(gp("start_held").value)  # start_held: t = 0 waits for hold_at to be set
         try:
             self.command_key = wire.command_key(os.environ)
         except ValueError as exc:
@@ -230,6 +235,10 @@ class SimulatorNode(Node):
         if hold is not None and 0.0 < hold < st.config.period:
             return SetParametersResult(successful=False, reason=f"hold_at must be 0 (no hold) or at least one control period "
                                                                 f"({st.config.period:g} s), got {hold!r}")
+        waits = {k: int(v) for k, v in changes.items() if k in ("wait_for_subscribers", "wait_for_velocity_readers")}
+        if waits and st.started:
+            return SetParametersResult(successful=False, reason=f"{', '.join(waits)} can change only before t = 0; the "
+                                                                f"run has started (t = {st.t:g} s)")
         world = {k: float(v) for k, v in changes.items() if k in WORLD_PARAMETERS}
         if world:
             try:
@@ -251,8 +260,14 @@ class SimulatorNode(Node):
         if "average_window" in changes:
             st.set_average_window(float(changes["average_window"]))
         self.missing_limit = float(changes.get("realtime_missing_limit", self.missing_limit))
+        if waits:
+            gp = self.get_parameter
+            self.wait_for_subscribers = waits.get("wait_for_subscribers", int(gp("wait_for_subscribers").value))
+            self.wait_for_velocity_readers = max(self.wait_for_subscribers, waits.get(
+                "wait_for_velocity_readers", int(gp("wait_for_velocity_readers").value)))
         if hold is not None:
             st.set_hold_at(float(hold))
+            self.released = True  # a start held (start_held) goes on once the readers are matched
         return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- messages
@@ -314,8 +329,10 @@ class SimulatorNode(Node):
         self._after_step()
 
     def _readers_matched(self) -> bool:
-        """Whether the controller and every reader asked for are matched: t = 0 waits for them in both modes."""
-        return (self.sub_cmd.get_publisher_count() > 0 and self.pub_state.get_subscription_count() >= self.wait_for_subscribers
+        """Whether t = 0 may come: the start released (``start_held``) and the controller and every reader asked for
+        matched; in both modes."""
+        return (self.released and self.sub_cmd.get_publisher_count() > 0
+                and self.pub_state.get_subscription_count() >= self.wait_for_subscribers
                 and self.pub_vel.get_subscription_count() >= self.wait_for_velocity_readers)
 
     def _realtime_tick(self) -> None:
