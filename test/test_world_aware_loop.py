@@ -303,6 +303,18 @@ def test_exact_draggy_worlds_where_the_gait_broke_down_stay_in_the_envelope(nomi
     assert st["on_target"] or st["saturated"] == "high", st
 
 
+def test_a_thin_exact_world_whose_held_gait_breaks_down_stays_in_the_envelope(nominal):
+    """The thin world of the exact map's grid (μ_n 0.5 ×, the rest nominal, seed 4): the held gait (κ_eff 4.3, α 2.35
+    rad) breaks down at 85 s. Tracking again on a path through that amplitude, the next search went softer at α 2.35
+    and left the envelope at 110.4 s (κ_eff 0.5); back on the home path with the first search's bounds it stays in
+    for 120 s (0 of the map's 500 worlds leave it at 180 s)."""
+    loop = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
+    simulate(make_plant(world_of(MODEL, {"mu_n": 0.5, "mu_t": 1.0, "kappa": 1.0, "m_o": 1.0}), "nonlinear"),
+             nominal.law(), random_initial_state(5, 4), 120.0, 0.005, 0.005, speed_loop=loop)  # DivergenceError fails it
+    assert loop.state()["saturated"] == "high"
+    assert loop.learned and any(k == pytest.approx(4.3, abs=0.01) for k, _ in loop.finder.search.bounds)
+
+
 @pytest.mark.parametrize("factors, seed", [
     ({"mu_n": 0.618, "mu_t": 0.668, "kappa": 1.245, "m_o": 1.169}, 492),
     ({"mu_n": 0.535, "mu_t": 2.229, "kappa": 1.174, "m_o": 1.279}, 423),
