@@ -246,7 +246,7 @@ class BestFinder:
     The loop calls :meth:`tick` when :attr:`due` (a measurement of the design in force is complete) and
     :meth:`abort` when its watch sees the gait break down; each answers ``("wait", None)``, ``("move", design)``
     (put it in force: a probe, or the best found) or ``("retrack", None)`` (back to integral action: a probe reached
-    the target, or the world the held gait swims in has changed).
+    the target, the world the held gait swims in has changed, or the held gait broke down; :attr:`why` says which).
     """
 
     def __init__(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
