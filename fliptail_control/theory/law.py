@@ -28,11 +28,11 @@ from numba import njit
 from fliptail_control.theory.errors import GainError
 from fliptail_control.theory.oscillation import NaturalOscillation
 from fliptail_sim.kernels import LANES, limit_command
-from fliptail_sim.model import LocomotorModel
+from fliptail_sim.model import LocomotorModel, motor_gains
 from fliptail_sim.plant import Plant
 from fliptail_sim.state import state_size
 from fliptail_sim.stepping import saturated
-from fliptail_sim.validation import FliptailError, FloatArray, in_range, matrix
+from fliptail_sim.validation import FliptailError, FloatArray, ModelError, in_range, matrix
 
 __all__ = [
     "GAIN_NAMES",
@@ -173,14 +173,18 @@ class EntrainmentGains:
 
 
 def _motor_gains(values: object, n: int) -> FloatArray:
-    """The per-motor compensation gains: none (n zeros) when empty, else n finite gains in k_c's range."""
-    k = np.asarray(values, dtype=float).ravel() if not isinstance(values, (str, bytes)) else np.array([math.nan])
-    if k.size == 0:
-        return np.zeros(n)
+    """The per-motor compensation gains: none (n zeros) when empty, else n finite gains (:func:`fliptail_sim.model.
+    motor_gains`, the one shape rule) in k_c's range."""
     lo, hi = GAIN_RANGES["k_c"]
-    if k.shape != (n,) or not np.all(np.isfinite(k)) or np.any(k < lo) or np.any(k > hi):
-        raise GainError(f"k_c_motor must be empty or {n} finite gains in [{lo:g}, {hi:g}] {GAIN_UNITS['k_c']}, one per "
-                        f"motor, got {k.tolist()!r}")
+    allowed = f"k_c_motor must be empty or {n} finite gains in [{lo:g}, {hi:g}] {GAIN_UNITS['k_c']}, one per motor"
+    try:
+        if isinstance(values, (str, bytes)):
+            raise ModelError("a string")
+        k = motor_gains(values, n)  # type: ignore[arg-type]  # anything a client sent: refused below
+    except (ModelError, ValueError, TypeError) as exc:
+        raise GainError(f"{allowed}, got {values!r}") from exc
+    if np.any(k < lo) or np.any(k > hi):
+        raise GainError(f"{allowed}, got {k.tolist()!r}")
     return k
 
 
