@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,12 @@ from fliptail_control.theory.describe import loop_text, world_text
 from fliptail_control.theory.strategies import STRATEGIES
 from fliptail_sim.validation import ConfigError, positive
 from fliptail_sim.worlds import MODELS
+
+#: ``fliptail status`` names the publishers of the latched topics no sooner than this after it joined (wall s): the
+#: graph's own latched messages can arrive before discovery has listed a foreign publisher (a fresh participant
+#: hears of the others within a few of Fast DDS's 200 ms announcements; a fresh-clone CI run on two loaded cores
+#: missed a foreign publisher in four status calls in a row that returned as soon as the graph's messages were in).
+DISCOVERY_SETTLE = 0.6
 
 
 def cmd_up(a: argparse.Namespace) -> int:
@@ -97,6 +104,7 @@ def cmd_status(a: argparse.Namespace) -> int:
     timeout = positive("--timeout", a.timeout, "s", ConfigError)
     key = wire.read_run_key(client_domain(a))
     with Client(a, "fliptail_status") as client:
+        joined = time.monotonic()
         design, status = client.latest(wire.DESIGN, key), client.latest(wire.SIM_STATUS, key)
         diag = client.diagnostics(key)
         names = {f"fliptail: {n}" for n in (wire.SIMULATOR, wire.CONTROLLER, wire.DESIGNER)}
@@ -108,6 +116,8 @@ def cmd_status(a: argparse.Namespace) -> int:
             print(text, file=sys.stderr)
             output.error(text, 1)
             return 1
+        if (left := DISCOVERY_SETTLE - (time.monotonic() - joined)) > 0.0:
+            client.spin_for(left)  # a foreign publisher discovery has not listed yet
         d = design.values() or None
         st = status.values() or None
         ignored = ignored_publishers(((design, wire.DESIGNER_NODE), (status, wire.SIMULATOR_NODE)))
