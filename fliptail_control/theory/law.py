@@ -177,10 +177,10 @@ def _motor_gains(values: object, n: int) -> FloatArray:
     motor_gains`, the one shape rule) in k_c's range."""
     lo, hi = GAIN_RANGES["k_c"]
     allowed = f"k_c_motor must be empty or {n} finite gains in [{lo:g}, {hi:g}] {GAIN_UNITS['k_c']}, one per motor"
+    if isinstance(values, (str, bytes)):
+        raise GainError(f"{allowed}, got {values!r}")
     try:
-        if isinstance(values, (str, bytes)):
-            raise ModelError("a string")
-        k = motor_gains(values, n)  # type: ignore[arg-type]  # anything a client sent: refused below
+        k = motor_gains(values, n)  # type: ignore[arg-type]  # anything a client sent: refused here
     except (ModelError, ValueError, TypeError) as exc:
         raise GainError(f"{allowed}, got {values!r}") from exc
     if np.any(k < lo) or np.any(k > hi):

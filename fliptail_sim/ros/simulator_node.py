@@ -181,8 +181,7 @@ class SimulatorNode(Node):
         self.markers_follow = bool(gp("markers_follow_head").value)
         self.next_marker_ns = 0
         self.missing_limit = float(gp("realtime_missing_limit").value)
-        self.wait_for_subscribers = int(gp("wait_for_subscribers").value)
-        self.wait_for_velocity_readers = max(self.wait_for_subscribers, int(gp("wait_for_velocity_readers").value))
+        self._reader_counts(int(gp("wait_for_subscribers").value), int(gp("wait_for_velocity_readers").value))
         self.released = not bool(gp("start_held").value)  # start_held: t = 0 waits for hold_at to be set
         try:
             self.command_key = wire.command_key(os.environ)
@@ -261,10 +260,8 @@ class SimulatorNode(Node):
             st.set_average_window(float(changes["average_window"]))
         self.missing_limit = float(changes.get("realtime_missing_limit", self.missing_limit))
         if waits:
-            gp = self.get_parameter
-            self.wait_for_subscribers = waits.get("wait_for_subscribers", int(gp("wait_for_subscribers").value))
-            self.wait_for_velocity_readers = max(self.wait_for_subscribers, waits.get(
-                "wait_for_velocity_readers", int(gp("wait_for_velocity_readers").value)))
+            self._reader_counts(*(waits.get(k, int(self.get_parameter(k).value))
+                                  for k in ("wait_for_subscribers", "wait_for_velocity_readers")))
         if hold is not None:
             st.set_hold_at(float(hold))
             self.released = True  # a start held (start_held) goes on once the readers are matched
@@ -327,6 +324,11 @@ class SimulatorNode(Node):
         if line:
             self.get_logger().warning(line)
         self._after_step()
+
+    def _reader_counts(self, subscribers: int, velocity: int) -> None:
+        """The readers t = 0 waits for: ``subscribers`` of both state topics, at least as many of head_velocity."""
+        self.wait_for_subscribers = subscribers
+        self.wait_for_velocity_readers = max(subscribers, velocity)
 
     def _readers_matched(self) -> bool:
         """Whether t = 0 may come: the start released (``start_held``) and the controller and every reader asked for
