@@ -96,9 +96,9 @@ class LeastPowerGait:
 
     @property
     def phases_deg(self) -> np.ndarray:
-        """∠z_i in degrees, in [0, 360) (the reference joint's −0 reads 0, not 360)."""
+        """∠z_i in degrees, in [0, 360) (the reference joint's ±1e-16 of rounding reads 0, not 360 or 5e-16)."""
         p = np.degrees(np.angle(self.z)) % 360.0
-        p[p >= 360.0 - 1e-9] = 0.0
+        p[(p >= 360.0 - 1e-9) | (p < 1e-9)] = 0.0
         return p
 
     @property
