@@ -1,11 +1,12 @@
 """The world-aware speed loop's targets (issue 18), measured in one run and printed beside what they are held to.
 
 1. The robustness maps (``fliptail robustness``'s worlds and settings): bilinear worlds with the loop off, on, and on
-   with identification (``--identify``); exact-body worlds with the loop off and on. Per map: entrained, diverged,
+   with identification (``--identify``); exact-body worlds with the loop off, on without the twin (``--no-twin``: the
+   measured search alone) and on (the twin's guess first). Per map: entrained, diverged,
    speed error median / p95 / max, runs reported out of reach, the worst joint's shape error p95 against the design
    in force (over all runs, and over the runs designed for the identified world). The exact-body map's runs last
    ``--exact-duration`` s.
-2. The world's best, checked on ``--worlds`` of the exact-body map's out-of-reach runs: the loop's final speed
+2. The world's best, checked on ``--worlds`` of each exact-body map's out-of-reach runs: the loop's final speed
    against the fastest fixed design ``fliptail reach`` finds in the same world (no loop; target: within 5 %).
 3. The changing world (μ_n × 0.6 at t = 60 s, bilinear, loop and identification on): periods until the one-period
    average is back within 1 % of the target (target ≤ 15), seconds until the estimate is within 3 % of the new μ_n
@@ -65,10 +66,10 @@ def print_map(name: str, rows: list[dict], seconds: float, loop_on: bool) -> Non
           f"{se['max_abs']:.3f} | {within} | {out} | {shape} | {shape_id} | {seconds:.0f} s |")
 
 
-def worlds_best(rows: list[dict], count: int, s: MapSettings) -> None:
+def worlds_best(rows: list[dict], count: int, s: MapSettings, which: str) -> None:
     """The exact-body map's out-of-reach runs against ``fliptail reach`` in the same worlds."""
     picked = [r for r in rows if r["speed_loop"] and r.get("out_of_reach") and r["diverged_at_s"] is None][:count]
-    print(f"\n{len(picked)} out-of-reach runs of the exact-body map against the world's best fixed design (fliptail reach, "
+    print(f"\n{which}: {len(picked)} out-of-reach runs of the exact-body map against the world's best fixed design (fliptail reach, "
           "no loop; target: the run ends within 5 % of it)\n")
     print("| μ_n | μ_t | κ | m_o | loop ends at m/s | world's best m/s | ratio |")
     print("|---|---|---|---|---|---|---|")
@@ -128,9 +129,9 @@ def main() -> int:
           "| shape p95 (all) | shape p95 (designed for the identified world) | wall |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     maps = {}
-    for name, model, identify in (("bilinear", "bilinear", False), ("bilinear, identify", "bilinear", True),
-                                  ("exact", "nonlinear", False)):
-        s = MapSettings(grid=tuple(a.grid), samples=a.samples, model=model, identify=identify,
+    for name, model, identify, twin in (("bilinear", "bilinear", False, True), ("bilinear, identify", "bilinear", True, True),
+                                        ("exact, no twin", "nonlinear", False, False), ("exact", "nonlinear", False, True)):
+        s = MapSettings(grid=tuple(a.grid), samples=a.samples, model=model, identify=identify, twin=twin,
                         duration=a.exact_duration if model == "nonlinear" else 60.0)
         rows, seconds = map_rows(s, a.workers)
         maps[name] = (rows, s)
@@ -138,10 +139,11 @@ def main() -> int:
             w = csv.DictWriter(fh, fieldnames=list(rows[0].keys()))
             w.writeheader()
             w.writerows(rows)
-        if not identify:
+        if not identify and twin:
             print_map(f"{name}, off", rows, seconds, False)
         print_map(f"{name}, on", rows, seconds, True)
-    worlds_best(maps["exact"][0], a.worlds, maps["exact"][1])
+    worlds_best(maps["exact, no twin"][0], a.worlds, maps["exact, no twin"][1], "the loop without the twin")
+    worlds_best(maps["exact"][0], a.worlds, maps["exact"][1], "the loop with the twin")
     changing_world()
     print(f"\nrows: {out}")
     return 0

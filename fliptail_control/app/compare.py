@@ -16,7 +16,15 @@ from fliptail_control.analysis.figures import FigureInfo
 from fliptail_control.analysis.steady_state import gait_period_means, settle_time
 from fliptail_control.app import output
 from fliptail_control.app.robustness import executor_for
-from fliptail_control.offline.compare import COLUMNS, CompareSettings, column_design, pairs, run_compare, summarize_compare
+from fliptail_control.offline.compare import (
+    COLUMNS,
+    CompareSettings,
+    column_design,
+    pairs,
+    run_compare,
+    summarize_compare,
+    twin_for,
+)
 from fliptail_control.offline.robustness import DEFAULT_RANGES, write_csv
 from fliptail_control.theory.least_power import power_floor
 from fliptail_control.theory.speed_loop import SpeedLoop
@@ -40,7 +48,7 @@ def world_change_run(c: CompareSettings, model: str, controller: str) -> dict[st
     s = c.map
     nominal = FliptailParameters()
     d = column_design(controller, s.target_speed)
-    loop = SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max)
+    loop = SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max, guide=twin_for(controller, nominal, s))
     after = changed_world(nominal, CHANGE)
     tracking = TrackingRule(d.model, c.bandwidth) if controller == "tracking" else None
     from fliptail_control.offline.closed_loop import simulate

@@ -18,6 +18,7 @@ from fliptail_control.analysis.energy import body_energy
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.app.config import mujoco_options, parse_world, world_body
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
+from fliptail_control.offline.twin import Twin
 from fliptail_control.theory.design import Design
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
@@ -56,12 +57,13 @@ def _estimate_at_end(loop: SpeedLoop | None) -> dict[str, Any] | None:
 
 def simulate_design(d: Design, world_spec: str | None, model: str, duration: float, control_rate: float,
                     plant_step: float, seed: int, speed_loop: bool,
-                    progress: Callable[[float], None] | None = None, identify: bool = False,
+                    progress: Callable[[float], None] | None = None, identify: bool = False, twin: bool = True,
                     world_changes: list[tuple[float, dict[str, float]]] | None = None, controller: str = "entrainment",
                     tracking_bandwidth: float | None = None) -> SimulateRun:
     """Run law (12) of ``d`` (``controller="tracking"``: the tracking baseline of theory/tracking.py, bandwidth
     ``tracking_bandwidth``) on the world from a random state (``seed``) and measure the last ≤ 10 whole periods;
-    ``identify``: the speed loop identifies the world and designs for it (theory/world_design.py);
+    ``identify``: the speed loop identifies the world and designs for it (theory/world_design.py); ``twin``: its search
+    for the world's fastest gait swims the twin's guess first (offline/twin.py; law (12) only);
     ``world_changes``: (sim time, world parameters) pairs, the world changing during the run as a scenario's
     ``world:`` steps change the simulator's."""
     duration = in_range("--duration", duration, 0.0, 1e4, "s", ConfigError, lo_open=True)
@@ -79,7 +81,8 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
         if period is None:
             raise ConfigError("--speed-loop needs a sampled loop: give --control-rate > 0")
         estimator = WorldEstimator(d.body, horizon=IDENTIFY_HORIZON) if identify else None
-        loop = SpeedLoop.from_design(d, d.target_speed, estimator=estimator)
+        guide = Twin(d.body, period) if twin and controller == "entrainment" else None  # the twin simulates law (12)
+        loop = SpeedLoop.from_design(d, d.target_speed, estimator=estimator, guide=guide)
     elif identify:
         raise ConfigError("--identify is the speed loop's: give --speed-loop too")
     worlds, changed = [], simulated

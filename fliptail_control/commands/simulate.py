@@ -47,7 +47,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     d = design_from_args(a)
     with output.progress(total=float(a.duration), desc="simulate", unit="sim s") as bar:
         run = simulate_design(d, a.world, a.model, a.duration, a.control_rate, a.plant_step, a.seed, a.speed_loop,
-                              progress=lambda t: bar.update(t - bar.n), identify=a.identify,
+                              progress=lambda t: bar.update(t - bar.n), identify=a.identify, twin=not a.no_twin,
                               world_changes=[parse_world_change(x) for x in a.world_at],
                               controller=a.controller or "entrainment", tracking_bandwidth=a.tracking_bandwidth)
     res = run.result
@@ -136,6 +136,9 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                         "does, e.g. 60:mu_n=0.3 (a scenario's world: step, offline)")
     q.add_argument("--identify", action="store_true",
                    help="the speed loop identifies the world online and designs for it once the estimate allows")
+    q.add_argument("--no-twin", action="store_true",
+                   help="the speed loop's search for a world's fastest gait measures without the twin's guess (the exact "
+                        "body identified online and simulated, offline/twin.py)")
     q.set_defaults(func=cmd_simulate)
     q = sub.add_parser("mjcf", parents=parents, help="write the body as a MuJoCo model (MJCF) for MuJoCo's viewer")
     add_design_arguments(q)

@@ -44,7 +44,7 @@ def cmd_robustness(a: argparse.Namespace) -> int:
     ranges = {name: tuple(getattr(a, name)) for name in ("mu_n", "mu_t", "kappa", "m_o")}
     s = MapSettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
                       samples=a.samples, seed=a.seed, ranges=ranges, tolerance=a.tolerance, chunk=a.chunk, model=a.model,
-                      alpha_max=a.alpha_max, identify=a.identify, mujoco=_mujoco_world(a))
+                      alpha_max=a.alpha_max, identify=a.identify, twin=not a.no_twin, mujoco=_mujoco_world(a))
     doc = robustness(Path(a.out), s, a.scheduler, a.workers, floquet=not a.no_floquet)
     output.emit(doc)
     print(Path(a.out, "report.md").read_text())
@@ -131,6 +131,9 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                    help="largest amplitude α (rad) the speed loop may command, as the designer's alpha_max (default 3)")
     q.add_argument("--identify", action="store_true",
                    help="the speed loop identifies each world online and designs for it once the estimate allows")
+    q.add_argument("--no-twin", action="store_true",
+                   help="the speed loop's search for a world's fastest gait measures without the identified world's "
+                        "twin (offline/twin.py) guessing first")
     q.add_argument("--chunk", type=int, default=20, help="cases per task handed to the executor (default 20)")
     q.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
     q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",

@@ -30,6 +30,7 @@ import numpy as np
 
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.robustness import FACTORS, Case, MapSettings, make_cases, measure, world_of
+from fliptail_control.offline.twin import Twin
 from fliptail_control.theory.design import Design, design_amplitude, design_efficient
 from fliptail_control.theory.least_power import power_floor
 from fliptail_control.theory.oscillation import natural_oscillation
@@ -111,6 +112,11 @@ def column_design(column: str, speed: float) -> Design:
     return efficient_design(speed) if column == "efficient" else design_amplitude(FliptailParameters(), speed)
 
 
+def twin_for(controller: str, nominal: FliptailParameters, s: MapSettings) -> Twin | None:
+    """The speed loop's twin for a column: law (12)'s columns have it (unless ``s.twin`` is off), tracking's not."""
+    return Twin(nominal, s.control_period) if s.twin and controller != "tracking" else None
+
+
 def run_chunk(cases: Sequence[Case], s: MapSettings, bandwidth: float) -> list[dict[str, Any]]:
     """Every case of the chunk in every column (:data:`COLUMNS`; ``efficient`` on the grid worlds only), the speed
     loop on, one batch each; picklable, for any executor."""
@@ -124,7 +130,9 @@ def run_chunk(cases: Sequence[Case], s: MapSettings, bandwidth: float) -> list[d
         if not which:
             continue
         d = column_design(controller, s.target_speed)
-        loops = [SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max) for _ in which]
+        # law (12)'s loops search with the twin (it simulates law (12)); the tracking controller's without
+        loops = [SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max, guide=twin_for(controller, nominal, s))
+                 for _ in which]
         tracking = TrackingRule(d.model, bandwidth) if controller == "tracking" else None
         res = simulate_batch([plants[k] for k in which], [d.law()] * len(which), [x0s[k] for k in which], s.duration,
                              s.control_period, s.control_period, list(loops), tracking=tracking)

@@ -35,6 +35,7 @@ from fliptail_control.analysis.figures import FigureInfo
 from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.closed_loop import Trajectory
+from fliptail_control.offline.twin import Twin
 from fliptail_control.theory.design import Design, design_amplitude
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.mismatch import world_mode
@@ -70,6 +71,7 @@ class MapSettings:
     mujoco: dict[str, Any] | None = None  # a MuJoCo world's options (MujocoOptions by name; model mujoco only)
     alpha_max: float = 3.0  # the largest amplitude the speed loop may command (the designer's alpha_max)
     identify: bool = False  # the loop identifies the world and designs for it (theory/world_design.py)
+    twin: bool = True  # a search for the world's fastest gait swims the identified world's twin's guess first
 
     def __post_init__(self) -> None:
         in_range("target speed", self.target_speed, 0.0, 10.0, "m/s", ConfigError, lo_open=True)
@@ -226,7 +228,8 @@ def run_chunk(cases: Sequence[Case], s: MapSettings) -> list[dict[str, Any]]:
             laws.append(d.law())
             x0s.append(x0)
             estimator = WorldEstimator(nominal_body, horizon=IDENTIFY_HORIZON) if loop_on and s.identify else None
-            loops.append(SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max, estimator=estimator)
+            guide = Twin(nominal_body, s.control_period) if loop_on and s.twin else None
+            loops.append(SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max, estimator=estimator, guide=guide)
                          if loop_on else None)
     res = simulate_batch(plants, laws, x0s, s.duration, s.control_period, s.control_period, loops)
     rows = []

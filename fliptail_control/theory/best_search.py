@@ -17,6 +17,12 @@ when all four fail, both steps halve; when both are below their floors, the sear
 then holds. Probes outside κ_eff's range or α's, or with no consistent design on the model, are skipped without
 swimming them.
 
+A guide (:class:`Guide`: the world's twin, :mod:`fliptail_control.offline.twin`, which identifies the exact body and
+simulates the grid's fixed designs in it) may name a first probe (:meth:`CompassSearch.first`): the guess is swum
+before the start, measured from when the guide says it settles, and when it swims within GUESS_TRUST of the speed the
+guide predicted, the search ends there. Otherwise the start is measured next and the compass goes on from the faster
+of the two, without scouts. The world has the last word; the guide only says what to measure first.
+
 Why a search on measurements and not a rule that only halts: the fastest fixed design of a slow exact world is often
 off the path (``fliptail reach --model nonlinear --world mu_n=0.25``: the best cell is κ_eff 4, α 1.8 rad, 0.229
 m/s, where the path peaks at 0.208 m/s), so stopping at the path's peak leaves 10 % of the world's speed unused.
@@ -28,15 +34,16 @@ swim.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 from fliptail_control.analysis.steady_state import period_mean
 from fliptail_control.theory.design import Design, design_at_stiffness
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import FliptailError, FloatArray
 
-__all__ = ["IMPROVEMENT", "BestFinder", "CompassSearch", "Probe", "scouts"]
+__all__ = ["GUESS_TRUST", "IMPROVEMENT", "Allowed", "BestFinder", "CompassSearch", "Guess", "Guide", "Probe", "scouts"]
 
 #: A probe is better when it swims faster than the best by more than this (relative): above the scatter of a
 #: 4-period mean on the exact body in slow water (whose gait is not periodic: its one-period means wander by ±2.5 %).
@@ -73,6 +80,55 @@ BOUND_MIN = 0.1
 #: The four directions (dκ, dα), in the order they are tried from a fresh best: more amplitude, less stiffness, more
 #: stiffness, less amplitude (on a slow exact world the path ends stiff and large, the peak lies softer and larger).
 DIRECTIONS: tuple[tuple[int, int], ...] = ((0, 1), (-1, 0), (1, 0), (0, -1))
+#: A guess (a design a model of the world says is the fastest) is held at once when it swims no more than this fraction
+#: under the speed the model gave it (a guide may allow more for a gait whose periods spread); else the search goes on
+#: from the faster of the guess and its start.
+GUESS_TRUST = 0.03
+
+#: Whether the search may swim (κ_eff, α): inside its ranges and under its amplitude bounds.
+Allowed = Callable[[float, float], bool]
+
+
+class Guess(Protocol):
+    """A guide's answer: the design it says swims fastest and the speed it says it swims at."""
+
+    @property
+    def design(self) -> Design: ...
+
+    @property
+    def speed(self) -> float: ...
+
+    @property
+    def settle(self) -> float:
+        """Seconds after the switch until the guess swims steadily (its measurement starts no sooner)."""
+        ...
+
+    @property
+    def tolerance(self) -> float:
+        """How far under its speed a measurement in the world still confirms the guess (relative, ≥ GUESS_TRUST)."""
+        ...
+
+
+class Guide(Protocol):
+    """What may guide a search (the identified world's twin, :mod:`fliptail_control.offline.twin`): it takes the
+    loop's samples, and when a search starts it may answer a :class:`Guess` of the world's fastest design of ``body``
+    among those ``allowed`` (κ_eff in ``kappa_range``, α in ``alpha_range``), or None."""
+
+    def sample_block(self, t: FloatArray, x: FloatArray, tau: FloatArray) -> None: ...
+
+    def break_window(self) -> None: ...
+
+    def guess(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
+              alpha_range: tuple[float, float], allowed: Allowed) -> Guess | None: ...
+
+    def said(self) -> str:
+        """Its last guess, or why it had none, for the loop's state."""
+        ...
+
+    def prepare(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
+                alpha_range: tuple[float, float]) -> object:
+        """Make now what a guess over these ranges needs that does not depend on the world (the loop's start)."""
+        ...
 
 
 def scouts(kappa_range: tuple[float, float], alpha0: float) -> list[tuple[float, float]]:
@@ -124,9 +180,22 @@ class CompassSearch:
         self._remeasured = False  # whether a best was swum again (once per search, see :meth:`next_probe`)
         self._scouts = [(float(k), float(a)) for k, a in scouts]  # the scouts not yet swum
         self._scouting = False  # whether the pending probe is a scout
+        self.guess: tuple[Design, float] | None = None  # a guide's guess and the speed it predicted (:meth:`first`)
+        self._tolerance = GUESS_TRUST  # how far under that speed the guess is still confirmed
+        self._guessing = False  # whether the pending probe is the guess
+        self._guessed: Probe | None = None  # the guess, measured slower than predicted: it competes with the start
         #: (κ_b, α_hi): no probe at κ_eff ≥ κ_b above α_hi (a gait fell or broke down there; :meth:`bound_amplitude`)
         self.bounds: list[tuple[float, float]] = [(float(k), float(a)) for k, a in bounds]
         self.done = False
+
+    def first(self, design: Design, predicted: float, tolerance: float = GUESS_TRUST) -> None:
+        """Swim ``design`` (a guide's guess, predicted to swim at ``predicted``) before the start: when it swims at
+        least (1 − ``tolerance``) × that, the search ends there; else the start is measured next, and the compass starts from the
+        faster of the two (no scouts: the guide has looked across both knobs)."""
+        self.guess = (design, float(predicted))
+        self._tolerance = max(GUESS_TRUST, float(tolerance))
+        self.pending, self._guessing = design, True
+        self._scouts = []  # the guide has looked across the knobs: the compass starts from the better of both
 
     def allowed(self, kappa: float, alpha: float) -> bool:
         """Whether (κ_eff, α) is inside the ranges and under every amplitude bound at its stiffness."""
@@ -154,6 +223,8 @@ class CompassSearch:
         """The next design to swim, or None when the search has ended (both steps under their floors)."""
         if self.pending is not None:
             return self.pending
+        if self.done:
+            return None
         while self._scouts and self.best.speed is not None:  # the start is measured: the scouts, once each
             probe = self._design(*self._scouts.pop(0))
             if probe is not None:
@@ -215,6 +286,20 @@ class CompassSearch:
         probe = Probe(self.pending, float(speed))
         self.probes.append(probe)
         self.pending = None
+        if self._guessing:  # the guess: held when it swims as predicted, else the start next
+            assert self.guess is not None
+            self._guessing = False
+            if speed >= (1.0 - self._tolerance) * self.guess[1]:
+                self.best, self.done = probe, True
+                return True
+            self._guessed = probe
+            self.pending = self.best.design
+            return False
+        if self._guessed is not None and self.best.speed is None:  # the start, after a guess that swam slower
+            guessed, self._guessed = self._guessed, None
+            assert guessed.speed is not None
+            self.best = guessed if guessed.speed > float(speed) * (1.0 + IMPROVEMENT) else probe
+            return self.best is guessed
         if self._scouting:  # a scout: the best if it beats it; the compass has not begun
             self._scouting = False
             if self.best.speed is not None and speed > self.best.speed * (1.0 + IMPROVEMENT):
@@ -257,6 +342,7 @@ class BestFinder:
         self.current = start
         self.window_from = t + SETTLE * start.oscillation.period  # where the current measurement starts
         self.held_speed = math.nan
+        self.ceiling = -math.inf  # a confirmed guess predicted under this is held at the target (:meth:`first`)
         self.measured = math.nan  # the last whole measurement (MEASURE periods)
         self._off = False  # the last hold window was off the held speed
         self._periods = 0  # whole periods measured of the design in force
@@ -264,6 +350,14 @@ class BestFinder:
         #: why the finder answered "retrack": "reached" (a probe or the held gait swam at the target), "changed" (the
         #: held gait's speed moved by HOLD_CHANGE twice: the world changed), "breakdown" (the held gait broke down)
         self.why = ""
+
+    def first(self, guess: Guess, t: float, ceiling: float = -math.inf) -> None:
+        """Swim a guide's ``guess`` first (:meth:`CompassSearch.first`), from ``t``; a confirmed guess predicted under
+        ``ceiling`` is held even when it swims at the target (:meth:`_at_peak`)."""
+        self.ceiling = float(ceiling)
+        self.search.first(guess.design, guess.speed, guess.tolerance)
+        self.current = guess.design
+        self.window_from, self._periods = t + max(SETTLE * guess.design.oscillation.period, guess.settle), 0
 
     @property
     def due(self) -> float:
@@ -287,8 +381,9 @@ class BestFinder:
                 return "wait", None
             self.measured = v = period_mean(tt, vv, self.window_from, t)
             off = abs(v - self.held_speed) > HOLD_CHANGE * self.held_speed
-            if v >= reached or (off and self._off):
-                self.why = "reached" if v >= reached else "changed"
+            reached_it = v >= reached and not self._at_peak()
+            if reached_it or (off and self._off):
+                self.why = "reached" if reached_it else "changed"
                 return "retrack", None
             self._off = off
             if not off:  # the held speed follows the gait's slow wander
@@ -308,10 +403,19 @@ class BestFinder:
             return "wait", None
         self.measured = v
         self.search.measured(v)
-        if v >= reached:
+        if v >= reached and not self._at_peak():
             self.why = "reached"
             return "retrack", None
         return self._next(t)
+
+    def _at_peak(self) -> bool:
+        """Whether the search ended at a guess the world confirmed whose predicted speed is under :attr:`ceiling`: the
+        world's fastest gait swims at the target, no faster, so tracking could only swim slower (on the design path
+        through it the speed falls as v_cmd rises, and integral action walks down it to the next search: one thin exact
+        world went round that cycle twice in 60 s). It is held, on target."""
+        g = self.search.guess
+        return (g is not None and self.search.done and self.search.best.design is g[0]
+                and g[1] < self.ceiling)
 
     def abort(self, t: float, speed: float) -> tuple[str, Design | None]:
         """The gait in force breaks down (its speed fell to ``speed``): a probe is abandoned, a held gait retracked.

@@ -40,7 +40,7 @@ from typing import TypedDict
 import numpy as np
 
 from fliptail_control.analysis.steady_state import period_mean, ripple_crossings
-from fliptail_control.theory.best_search import BestFinder, scouts
+from fliptail_control.theory.best_search import BestFinder, Guide, scouts
 from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, DEFAULT_KAPPA_RANGE, Design
 from fliptail_control.theory.design_path import DEFAULT_ALPHA_MIN, DesignPath, design_path
 from fliptail_control.theory.identification import WorldEstimate, WorldEstimator
@@ -111,6 +111,7 @@ class SpeedLoopState(TypedDict):
     alpha: float
     mode: str  # "track" (integral action), "search" (for the world's fastest gait), "hold" (holding it)
     designed_for: str  # "model" (the body the loop was told about) or "identified" (the world as identified)
+    guide: str  # what the search's guide (the twin) last said: its guess, or why it had none ("" without a guide)
 
 
 class SpeedLoop:
@@ -126,11 +127,13 @@ class SpeedLoop:
     """
 
     def __init__(self, path: DesignPath, design: Design, target: float, gain: float = DEFAULT_GAIN,
-                 update_periods: int = DEFAULT_UPDATE_PERIODS, estimator: WorldEstimator | None = None) -> None:
+                 update_periods: int = DEFAULT_UPDATE_PERIODS, estimator: WorldEstimator | None = None,
+                 guide: Guide | None = None) -> None:
         self.path = path
         self.home = path  # the path the loop began on (or made for the world as identified): a breakdown returns here
         self.model = path.body  # the body the loop was told about
         self.estimator = estimator  # when set, the loop designs for the world as identified (theory/world_design.py)
+        self.guide = guide  # when set, a search swims its guess of the world's fastest design first (the twin)
         self.identified: WorldEstimate | None = None  # the estimate the design in force is for
         self._unusable: FliptailParameters | None = None  # an identified body with no design path
         self.design = design
@@ -159,22 +162,26 @@ class SpeedLoop:
         #: to the next search; forgotten when the world changes (a held speed moved, a new identified world)
         self.learned: list[tuple[float, float]] = []
         self.home_start: Design | None = None  # where a search on the home path started
+        if guide is not None:  # the guide's world-free work now, not in a redesign
+            guide.prepare(self.home.body, design, *self._guide_ranges())
 
     @classmethod
     def from_design(cls, design: Design, target: float, kappa_range: tuple[float, float] = DEFAULT_KAPPA_RANGE,
                     alpha_max: float = DEFAULT_ALPHA_MAX, gain: float = DEFAULT_GAIN,
                     update_periods: int = DEFAULT_UPDATE_PERIODS,
-                    estimator: WorldEstimator | None = None) -> SpeedLoop:
+                    estimator: WorldEstimator | None = None, guide: Guide | None = None) -> SpeedLoop:
         """The loop from the design in force, on the design path through it: κ_eff in ``kappa_range`` at the design's
         α, then α from DEFAULT_ALPHA_MIN up to ``alpha_max`` (widened to hold the design's own α). The one way every
         caller (designer node, offline runs, studies, benchmarks) builds it. With an ``estimator``
         (:class:`~fliptail_control.theory.identification.WorldEstimator`, fed by :meth:`sample`) it designs for the
-        world as identified once the estimate allows it (:func:`~fliptail_control.theory.world_design.designable_body`)."""
+        world as identified once the estimate allows it (:func:`~fliptail_control.theory.world_design.designable_body`);
+        with a ``guide`` (:class:`~fliptail_control.offline.twin.Twin`, fed by :meth:`sample` too) a search for the
+        world's fastest gait swims the guide's guess first."""
         d = design
         path = design_path(d.body, d.alpha, d.eta, d.method, (float(kappa_range[0]), float(kappa_range[1])),
                            (min(DEFAULT_ALPHA_MIN, d.alpha), max(float(alpha_max), d.alpha)), d.k_c_motor)
         path.high, path.low  # noqa: B018  (the ends are found now, not during a run: a redesign stays in ms)
-        return cls(path, d, target, gain, update_periods, estimator)
+        return cls(path, d, target, gain, update_periods, estimator, guide)
 
     @property
     def period(self) -> float:
@@ -256,12 +263,24 @@ class SpeedLoop:
         if self.estimator is not None:
             n = self.path.body.n
             self.estimator.observe(t, x[:n], x[n:2 * n], float(x[2 * n]), tau)
+        if self.guide is not None:
+            self.guide.sample_block(np.array([t], dtype=float), np.asarray(x, dtype=float)[None],
+                                    np.asarray(tau, dtype=float)[None])
 
     def sample_block(self, t: FloatArray, x: FloatArray, tau: FloatArray) -> None:
         """K samples of :meth:`sample` at once (t (K,), x (K, 2n + 2), tau (K, n)): the offline loops' way."""
         if self.estimator is not None and len(t):
             n = self.path.body.n
             self.estimator.observe_block(t, x[:, :n], x[:, n:2 * n], x[:, 2 * n], tau)
+        if self.guide is not None and len(t):
+            self.guide.sample_block(t, x, tau)
+
+    def break_window(self) -> None:
+        """The samples stop being consecutive (a state was lost): the estimator and the guide start a new window."""
+        if self.estimator is not None:
+            self.estimator.break_window()
+        if self.guide is not None:
+            self.guide.break_window()
 
     def _for_world(self, t: float) -> Design | None:
         """Design for the world as identified, when the estimate allows it and the identified body's path reaches the
@@ -419,7 +438,17 @@ class SpeedLoop:
             self.home_start = start
         # the design whose speed fell: not tried again, nor anything as stiff at its amplitude or above
         self.finder.search.bound_amplitude(self.design.alpha, self.design.kappa_eff)
-        return self._put(start, t)
+        if self.guide is not None:
+            guess = self.guide.guess(self.home.body, start, *self._guide_ranges(), self.finder.search.allowed)
+            if guess is not None:  # a world whose fastest gait swims at the target holds it there
+                self.finder.first(guess, t, self.target * (1.0 + ON_TARGET))
+        return self._put(self.finder.current, t)
+
+    def _guide_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The knobs' ranges a guide looks over: the home path's κ_eff range, α up to the amplitude of its fastest design
+        (the search's limit; the same for every search, and for every loop started with the same settings)."""
+        h = self.home
+        return h.kappa_range, (h.alpha_range[0], max(h.alpha0, h.high.alpha))
 
     def _put(self, design: Design, t: float) -> Design | None:
         """Put a design of the search in force (its design speed becomes v_cmd) until the finder's next measurement."""
@@ -500,6 +529,9 @@ class SpeedLoop:
             msg = (f"the target {self.target:.4g} m/s is out of reach along the design path: searching for this world's "
                    f"fastest gait (best so far {best.speed:.4g} m/s at κ_eff {best.design.kappa_eff:.3g}, "
                    f"α {best.design.alpha:.3g} rad; {len(search.probes)} probes)")
+        elif self.mode == "hold" and best is not None and on:
+            msg = (f"on target at this world's fastest gait (κ_eff {best.design.kappa_eff:.3g}, α {best.design.alpha:.3g} "
+                   f"rad, the twin's guess): measured {self.measured:.4g} m/s ({err:+.2f} %)")
         elif self.mode == "hold" and best is not None and search is not None:
             held = self.finder.held_speed if self.finder is not None else best.speed
             msg = (f"out of reach: this world swims at most {held:.4g} m/s; holding the fastest gait found "
@@ -535,5 +567,6 @@ class SpeedLoop:
             "error_pct": err, "updates": self.updates, "on_target": on, "saturated": self.saturated,
             "reachable_speed": reachable, "message": msg, "mode": self.mode,
             "designed_for": "model" if self.identified is None else "identified",
+            "guide": self.guide.said() if self.guide is not None else "",
             "next_update": self.next_update, "gain": self.gain_now, "knob": knob, "kappa_eff": d.kappa_eff, "alpha": d.alpha,
         }

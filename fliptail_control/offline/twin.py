@@ -1,0 +1,255 @@
+"""The world's twin: the exact body identified online, simulated, says where the world's fastest gait is.
+
+The speed loop's search for the world's fastest gait (:mod:`~fliptail_control.theory.best_search`) measures probes
+in the world, a few periods each: a median of 9 probes and 56 s on the default exact map, so at 60 s most runs whose
+target is out of reach are still searching. The exact body's equations are linear in the world's parameters, and
+:class:`~fliptail_control.theory.exact_identification.ExactWorldEstimator` identifies them from the streams the loop
+already samples; when the estimate fits (residual under TWIN_RESIDUAL, every parameter known to TWIN_STD), the
+twin simulates that world under the fixed designs of a grid over the search's two knobs, from the world's state now,
+as ``fliptail reach`` does (:func:`~fliptail_control.offline.reach.reach_map`), and the search swims the fastest of
+them first (:class:`~fliptail_control.theory.best_search.CompassSearch`'s ``guess``). The world has the last word:
+the guess is held only when it swims as the twin said.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import NamedTuple
+
+import numpy as np
+
+from fliptail_control.analysis.steady_state import period_mean, whole_cycle_mean
+from fliptail_control.offline.batch import simulate_batch
+from fliptail_control.theory.best_search import GUESS_TRUST, Allowed
+from fliptail_control.theory.design import Design, design_at_stiffness
+from fliptail_control.theory.exact_identification import ExactWorldEstimator
+from fliptail_control.theory.identification import PARAMETERS, WorldEstimate
+from fliptail_sim.fliptail import FliptailParameters
+from fliptail_sim.nonlinear import NonlinearFliptail
+from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, in_range
+
+__all__ = ["TWIN_GRID", "Twin", "TwinGuess"]
+
+#: Seconds of samples the twin identifies from (the estimator's sliding window).
+TWIN_HORIZON = 10.0
+#: The exact body must fit the world to this (relative residual) and every parameter be known to TWIN_STD of its value
+#: (μ_t's of μ_n) for the twin to be simulated; on exact worlds the residual is ~1e-4, on MuJoCo's percent.
+TWIN_RESIDUAL, TWIN_STD = 0.01, 0.01
+#: The grid of fixed designs (κ_eff points over the loop's range, α points from TWIN_ALPHA_MIN to the model path's
+#: fastest amplitude; those under a bound of the search left out), each swum TWIN_DURATION s from the world's state and
+#: measured over its last TWIN_PERIODS periods.
+TWIN_GRID = (10, 10)
+TWIN_ALPHA_MIN = 0.6
+#: Then the eight designs half a grid step around the grid's answer are swum too, and the answer is the best of all.
+TWIN_REFINE = True
+#: A guess is confirmed when the world swims it within its own spread under the twin's speed (at least GUESS_TRUST,
+#: at most this).
+TWIN_TOLERANCE_MAX = 0.1
+TWIN_DURATION, TWIN_PERIODS = 20.0, 8.0
+#: A gait is periodic in the twin when its last TWIN_PERIODS one-period means stay within TWIN_WANDER (relative) of
+#: their mean; the twin answers the fastest periodic gait when it swims within TWIN_PERIODIC_PRICE of the fastest of
+#: all (a wandering gait's speed depends on the state it starts from: the world need not swim it as the twin did).
+TWIN_WANDER, TWIN_PERIODIC_PRICE = 0.02, 0.03
+#: ... and when it settles within TWIN_SETTLE s of the switch (its measurement in the world waits that long).
+TWIN_SETTLE = 8.0
+
+
+class Steady(NamedTuple):
+    """What a twin's run swims: its speed, when it settles, whether it is periodic, how far its periods spread."""
+
+    speed: float  # m/s: the mean over whole ripple cycles of the last TWIN_PERIODS periods
+    settle: float  # s from which every one-period mean stays within TWIN_WANDER of the speed
+    periodic: bool  # the last TWIN_PERIODS one-period means all within TWIN_WANDER of it
+    spread: float  # (max − min) / speed of those one-period means
+
+
+def _steady(t: FloatArray, v: FloatArray, period: float) -> Steady | None:
+    """The :class:`Steady` of a twin's run (None: too short for whole cycles)."""
+    speed = whole_cycle_mean(t, v, period, TWIN_PERIODS)
+    if not math.isfinite(speed):
+        return None
+    count = int((t[-1] - t[0]) / period)
+    means = np.array([period_mean(t, v, t[0] + k * period, t[0] + (k + 1) * period) for k in range(count)])
+    off = np.abs(means - speed) > TWIN_WANDER * abs(speed)
+    late = np.nonzero(off)[0]
+    tail = means[-int(TWIN_PERIODS):]
+    return Steady(speed, float((late[-1] + 1) * period) if late.size else 0.0, not bool(off[-int(TWIN_PERIODS):].any()),
+                  float((tail.max() - tail.min()) / abs(speed)))
+
+
+@dataclass(frozen=True)
+class TwinGuess:
+    """The twin's answer: the fastest fixed design it simulated, its speed there, and the world it identified."""
+
+    design: Design
+    speed: float
+    world: WorldEstimate
+    simulated: int  # designs simulated
+    settle: float  # s after the switch until the twin's one-period means stay within TWIN_WANDER of its speed
+    tolerance: float  # the shortfall under its speed a measurement in the world still confirms it (relative)
+
+
+@lru_cache(maxsize=4096)
+def _design(body: FliptailParameters, kappa: float, alpha: float, eta: float, method: str,
+            k_c_motor: tuple[float, ...]) -> Design | None:
+    """The natural oscillation at (κ_eff, α) (:func:`design_at_stiffness`), kept: every loop of a map on the same
+    model asks for the same grid."""
+    try:
+        return design_at_stiffness(body, kappa, alpha, eta, method, k_c_motor)
+    except FliptailError:
+        return None
+
+
+class Twin:
+    """Samples in (as the speed loop's estimator takes them), a :class:`TwinGuess` out when asked (module docstring).
+
+    ``control_period``: the loop's, at which the twin samples and holds law (12) as the world does."""
+
+    def __init__(self, model: FliptailParameters, control_period: float) -> None:
+        self.model = model
+        self.control_period = in_range("twin control period", control_period, 1e-4, 0.1, "s", ConfigError)
+        self._blocks: deque[tuple[FloatArray, FloatArray, FloatArray]] = deque()
+        self.last: TwinGuess | None = None
+        self.why = "no guess asked for yet"
+        self.seconds = math.nan  # wall time the last guess took
+
+    def sample(self, t: float, x: FloatArray, tau: FloatArray) -> None:
+        """One state x = (θ, θ', v, x_o) at a control instant and the torque applied from it on."""
+        self.sample_block(np.array([t], dtype=float), np.asarray(x, dtype=float)[None], np.asarray(tau, dtype=float)[None])
+
+    def sample_block(self, t: FloatArray, x: FloatArray, tau: FloatArray) -> None:
+        """K samples at once (t (K,), x (K, 2n + 1) or (K, 2n + 2): θ, θ', v and perhaps x_o; tau (K, n)); older than
+        TWIN_HORIZON s are forgotten."""
+        if not len(t):
+            return
+        self._blocks.append((np.array(t, dtype=float), np.array(x, dtype=float), np.array(tau, dtype=float)))
+        end = float(t[-1])
+        while len(self._blocks) > 1 and self._blocks[1][0][0] <= end - TWIN_HORIZON:
+            self._blocks.popleft()
+
+    def break_window(self) -> None:
+        """The samples stop being consecutive: those before are forgotten."""
+        self._blocks.clear()
+
+    def said(self) -> str:
+        """The last guess (the design, its speed in the twin, the world identified) or why there was none."""
+        g = self.last
+        if g is None or self.why:
+            return f"no guess: {self.why}"
+        v = g.world.values
+        return (f"the twin's fastest design: κ_eff {g.design.kappa_eff:.3g}, α {g.design.alpha:.3g} rad, "
+                f"{g.speed:.4g} m/s of {g.simulated} simulated, in the world identified as m_o {v['m_o']:.4g} kg, "
+                f"μ_n {v['mu_n']:.4g}, μ_t {v['mu_t']:.3g}, κ {v['kappa']:.4g} (fit {100 * g.world.residual:.2g} %; {self.seconds:.2g} s)")
+
+    def world(self) -> WorldEstimate | None:
+        """The exact body identified from the samples kept, when it fits and is known well enough (else None, and
+        :attr:`why` says why)."""
+        if not self._blocks:
+            self.why = "no samples"
+            return None
+        n = self.model.n
+        t, x, tau = (np.concatenate([b[i] for b in self._blocks]) for i in range(3))
+        est = ExactWorldEstimator(self.model, horizon=TWIN_HORIZON)
+        est.observe_block(t, x[:, :n], x[:, n:2 * n], x[:, 2 * n], tau)
+        e = est.estimate()
+        if e is None:
+            self.why = "the samples do not support an estimate yet"
+            return None
+        if e.residual > TWIN_RESIDUAL:
+            self.why = f"the exact body fits this world to {100 * e.residual:.3g} %, more than {100 * TWIN_RESIDUAL:g} %"
+            return None
+        for name in PARAMETERS:
+            scale = e.values["mu_n"] if name == "mu_t" else abs(e.values[name])
+            if not e.std[name] <= TWIN_STD * scale:
+                self.why = f"{name} is uncertain: {e.values[name]:.4g} ± {e.std[name]:.2g}"
+                return None
+        return e
+
+    def prepare(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
+                alpha_range: tuple[float, float]) -> list[Design]:
+        """The grid's designs of ``body`` (with ``start``'s η, method and k_c,i; those with no consistent design left
+        out), made once: the speed loop asks for them when it starts, so a guess during a run only simulates (a
+        lockstep redesign waits at the controller's barrier for it)."""
+        grid = [(float(k), float(a)) for k in np.linspace(*kappa_range, TWIN_GRID[0])
+                for a in np.linspace(*_alpha_grid(alpha_range), TWIN_GRID[1])]
+        made = (_design(body, k, a, start.eta, start.method, tuple(start.k_c_motor)) for k, a in grid)
+        return [d for d in made if d is not None]
+
+    def guess(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
+              alpha_range: tuple[float, float], allowed: Allowed) -> TwinGuess | None:
+        """The fastest of the grid's designs of ``body`` (the loop's, with ``start``'s η, method and k_c,i) that
+        ``allowed`` lets the search swim, in the world as identified, from its state now, then of the eight half a
+        grid step around it (TWIN_REFINE); None when the world is not identified well enough or no design swims
+        (:attr:`why`)."""
+        started = time.perf_counter()
+        estimate = self.world()
+        if estimate is None:
+            return None
+        try:
+            world = estimate.body(self.model)
+        except FliptailError as exc:
+            self.why = f"the estimate is not a body: {exc}"
+            return None
+        designs = [d for d in self.prepare(body, start, kappa_range, alpha_range) if allowed(d.kappa_eff, d.alpha)]
+        if not designs:
+            self.why = "no design of the grid is allowed"
+            return None
+        plant = NonlinearFliptail(world)
+        # the loop puts the guess in force one control period after its last sample: the state there, in the twin (x_o,
+        # which the designer's samples leave out and nothing depends on, at 0)
+        n = self.model.n
+        last = np.concatenate((self._blocks[-1][1][-1][:2 * n + 1], [0.0]))
+        x0 = plant.advance(last, self._blocks[-1][2][-1], self.control_period, self.control_period)
+        runs = self._swim(plant, x0, designs)
+        if (best := _pick(runs)) is not None and TWIN_REFINE:
+            dk = (kappa_range[1] - kappa_range[0]) / (TWIN_GRID[0] - 1) / 2.0
+            da = (_alpha_grid(alpha_range)[1] - _alpha_grid(alpha_range)[0]) / (TWIN_GRID[1] - 1) / 2.0
+            b = best[0]
+            near = [(b.kappa_eff + i * dk, b.alpha + j * da) for i in (-1, 0, 1) for j in (-1, 0, 1) if i or j]
+            made = (_design(body, k, a, start.eta, start.method, tuple(start.k_c_motor)) for k, a in near
+                    if kappa_range[0] <= k <= kappa_range[1] and allowed(k, a))
+            runs += self._swim(plant, x0, [d for d in made if d is not None])
+            best = _pick(runs)
+        if best is None:
+            self.why = "no design of the grid swims in the identified world"
+            return None
+        design, st = best
+        # a gait whose periods spread (not periodic: the exact body in slow water) is confirmed within its own spread
+        tolerance = min(max(GUESS_TRUST, st.spread), TWIN_TOLERANCE_MAX)
+        self.last = TwinGuess(design, st.speed, estimate, len(runs), st.settle, tolerance)
+        self.seconds = time.perf_counter() - started
+        self.why = ""
+        return self.last
+
+    def _swim(self, plant: NonlinearFliptail, x0: FloatArray,
+              designs: list[Design]) -> list[tuple[Design, Steady | None]]:
+        """Each design's law (12) in the twin from ``x0`` for TWIN_DURATION s: (design, :func:`_steady` or None)."""
+        if not designs:
+            return []
+        res = simulate_batch([plant] * len(designs), [d.law() for d in designs], [x0] * len(designs), TWIN_DURATION,
+                             self.control_period, self.control_period)
+        return [(d, _steady(tr.t, tr.v, d.oscillation.period) if left is None else None)
+                for d, tr, left in zip(designs, res.trajectories, res.diverged_at, strict=True)]
+
+
+def _pick(runs: list[tuple[Design, Steady | None]]) -> tuple[Design, Steady] | None:
+    """The twin's answer among its runs: the fastest periodic gait that settles within TWIN_SETTLE, when it swims
+    within TWIN_PERIODIC_PRICE of the fastest of all; else the fastest (None: none swims)."""
+    swim = [(d, r) for d, r in runs if r is not None]
+    if not swim:
+        return None
+    fastest = max(r.speed for _, r in swim)
+    reliable = [(d, r) for d, r in swim
+                if r.periodic and r.settle <= TWIN_SETTLE and r.speed >= (1.0 - TWIN_PERIODIC_PRICE) * fastest]
+    return max(reliable or swim, key=lambda dr: dr[1].speed)
+
+
+def _alpha_grid(alpha_range: tuple[float, float]) -> tuple[float, float]:
+    """The grid's α ends: from TWIN_ALPHA_MIN (or the range's low end) to 0.01 rad under the range's high end (the
+    path's fastest amplitude, solved to ~1e-5 rad: one grid per settings, made once)."""
+    lo = max(alpha_range[0], TWIN_ALPHA_MIN)
+    return lo, max(lo, math.floor(alpha_range[1] * 100.0 + 1e-9) / 100.0)

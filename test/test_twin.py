@@ -1,0 +1,169 @@
+"""The world's twin (issue 18, item 3): the exact body identified online (theory/exact_identification.py), simulated
+under the grid's fixed designs (offline/twin.py), guides the speed loop's search for the world's fastest gait.
+
+Expected numbers come from the worlds themselves (their parameters; ``fliptail reach``'s fastest fixed design, which
+runs no loop and no twin), or from synthetic speeds whose optimum is given.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fliptail_control.analysis.steady_state import whole_cycle_mean
+from fliptail_control.offline.closed_loop import random_initial_state, simulate
+from fliptail_control.offline.twin import TWIN_RESIDUAL, Twin
+from fliptail_control.theory.best_search import GUESS_TRUST, CompassSearch, scouts
+from fliptail_control.theory.design import design_amplitude, design_at_stiffness
+from fliptail_control.theory.exact_identification import ExactWorldEstimator
+from fliptail_control.theory.identification import PARAMETERS
+from fliptail_control.theory.speed_loop import SpeedLoop
+from fliptail_sim import BilinearPlant, FliptailParameters
+from fliptail_sim.nonlinear import NonlinearFliptail
+
+MODEL = FliptailParameters()
+DESIGN = design_amplitude(MODEL, 0.3)
+FACTORS = [{"mu_n": 0.5}, {"mu_n": 1.5}, {"mu_t": 0.0}, {"mu_t": 3.0}, {"kappa": 0.7}, {"kappa": 1.3}, {"m_o": 0.7},
+           {"m_o": 1.3}, {"mu_n": 0.5, "m_o": 0.7}, {"mu_t": 3.0, "kappa": 1.3}]
+
+
+def world(factors: dict[str, float]) -> FliptailParameters:
+    return FliptailParameters(**{k: getattr(MODEL, k) * factors.get(k, 1.0) for k in PARAMETERS})
+
+
+def swim(plant, duration: float = 30.0):
+    """The nominal design's law (12) on the plant at 200 Hz from the seed-0 state."""
+    return simulate(plant, DESIGN.law(), random_initial_state(MODEL.n, 0), duration, 0.005, 0.005)
+
+
+def identify(tr, since: float = 20.0, noise: bool = False):
+    th, dth, v = tr.theta.copy(), tr.dtheta.copy(), tr.v.copy()
+    if noise:  # σ = 0.5° on the angles, 2 % of their RMS on the rates and the head velocity, seeded
+        rng = np.random.default_rng(7)
+        th += rng.normal(0.0, np.radians(0.5), th.shape)
+        dth += rng.normal(0.0, 1.0, dth.shape) * 0.02 * np.sqrt(np.mean(tr.dtheta**2, axis=0))
+        v += rng.normal(0.0, 1.0, v.shape) * 0.02 * np.sqrt(np.mean(tr.v**2))
+    sel = tr.t >= since - 1e-9
+    est = ExactWorldEstimator(MODEL, horizon=tr.t[-1] - since + 1.0)
+    est.observe_block(tr.t[sel], th[sel], dth[sel], v[sel], tr.tau[sel])
+    return est.estimate()
+
+
+@pytest.mark.parametrize("factors", FACTORS, ids=lambda f: ",".join(f"{k}x{v:g}" for k, v in f.items()))
+def test_the_exact_body_is_identified_to_its_own_parameters_in_10_s(factors):
+    """On the exact body Lagrange's equations are the world's: 10 s of entrained swimming give each parameter to
+    0.1 % (μ_t, which may be 0, to 0.1 % of μ_n), the fit to the trapezoid rule's error. The bilinear estimator
+    fits the same data to 10-24 % with effective parameters (test_identification.py)."""
+    truth = world(factors)
+    e = identify(swim(NonlinearFliptail(truth)))
+    assert e is not None and e.residual < 1e-3, e
+    for k in PARAMETERS:
+        want, got = getattr(truth, k), e.values[k]
+        assert abs(got - want) <= 1e-3 * (truth.mu_n if k == "mu_t" else want), (k, got, want)
+
+
+def test_with_noisy_sensors_the_estimate_is_within_10_percent_and_the_twin_stays_silent():
+    """σ = 0.5° on the angles and 2 % on the rates: every parameter within 10 % (the issue's noise target), but the
+    noise leaves a residual of about 10 %, over TWIN_RESIDUAL, so the twin does not simulate a world it knows this
+    loosely; the loop's search then measures as without it."""
+    truth = world({"mu_n": 0.5})
+    tr = swim(NonlinearFliptail(truth), 40.0)
+    e = identify(tr, 20.0, noise=True)
+    assert e is not None and e.residual > TWIN_RESIDUAL
+    for k in PARAMETERS:
+        assert e.values[k] == pytest.approx(getattr(truth, k), rel=0.10), k
+
+
+def test_on_a_bilinear_world_the_exact_body_does_not_fit_and_the_twin_has_no_guess():
+    tr = swim(BilinearPlant(MODEL.model()))
+    twin = Twin(MODEL, 0.005)
+    twin.sample_block(tr.t, np.column_stack((tr.theta, tr.dtheta, tr.v)), tr.tau)
+    assert twin.guess(MODEL, DESIGN, (0.5, 10.0), (1.0, 2.5), lambda k, a: True) is None
+    assert "the exact body fits this world to" in twin.why and "more than 1 %" in twin.why
+    assert twin.said().startswith("no guess:")
+
+
+def _synthetic(nominal, speed, guess, predicted):
+    search = CompassSearch(MODEL, nominal, (0.5, 10.0), (0.1, 3.0), scouts((0.5, 10.0), nominal.alpha))
+    search.first(guess, predicted)
+    swum = []
+    while (probe := search.next_probe()) is not None:
+        swum.append(probe)
+        search.measured(speed(probe))
+    return search, swum
+
+
+def test_a_guess_that_swims_as_predicted_ends_the_search_at_once():
+    guess = design_at_stiffness(MODEL, 4.5, 1.9)
+
+    def speed(d):  # the guess is the optimum of these speeds
+        return 0.23 - 0.002 * (d.kappa_eff - 4.5) ** 2 - 0.05 * (d.alpha - 1.9) ** 2
+
+    search, swum = _synthetic(DESIGN, speed, guess, 0.23 * (1 + 0.5 * GUESS_TRUST))
+    assert swum == [guess] and search.done and search.best.design is guess and search.best.speed == 0.23
+
+
+def test_a_guess_that_swims_slower_than_predicted_is_one_more_start_without_scouts():
+    """The guess swims 10 % under its prediction: the start is measured next, the compass goes on from the faster of
+    the two (here the guess, near the optimum at κ_eff 4, α 1.8 rad) and ends at the optimum; no scout is swum."""
+    guess = design_at_stiffness(MODEL, 4.5, 1.9)
+
+    def speed(d):
+        return 0.23 - 0.002 * (d.kappa_eff - 4.0) ** 2 - 0.05 * (d.alpha - 1.8) ** 2
+
+    search, swum = _synthetic(DESIGN, speed, guess, speed(guess) / 0.9)
+    assert swum[0] is guess and swum[1] is DESIGN
+    assert not any(d.alpha == pytest.approx(1.5 * DESIGN.alpha) for d in swum[2:])  # the scouts' amplitude
+    assert search.best.speed >= 0.985 * 0.23 and abs(search.best.design.kappa_eff - 4.0) <= 1.0
+
+
+def test_in_the_slow_exact_world_the_twin_guided_loop_holds_the_worlds_best_after_one_probe(slow_exact_reach):
+    """The issue's slow exact world (μ_n 0.25): the loop finds the speed's peak along its path, the twin identifies
+    the world from the last 10 s and simulates the grid, and its guess swims as predicted: held from about 10 s on,
+    after one probe, within 5 % of ``fliptail reach``'s fastest fixed design (the measured search alone holds by
+    about 150 s, test_world_aware_loop.py)."""
+    best = slow_exact_reach.best
+    assert best is not None
+    twin = Twin(MODEL, 0.005)
+    loop = SpeedLoop.from_design(DESIGN, 0.3, guide=twin)
+    tr = simulate(NonlinearFliptail(slow_exact_reach.world), DESIGN.law(), random_initial_state(MODEL.n, 0), 60.0,
+                  0.005, 0.005, speed_loop=loop)  # a DivergenceError here fails the test
+    st = loop.state()
+    assert st["mode"] == "hold" and "out of reach: this world swims at most" in st["message"], st["message"]
+    assert loop.finder is not None and len(loop.finder.search.probes) == 1
+    assert twin.last is not None and st["guide"].startswith("the twin's fastest design")
+    for k in PARAMETERS:  # the twin's world is the world
+        assert twin.last.world.values[k] == pytest.approx(getattr(slow_exact_reach.world, k), rel=1e-3, abs=1e-4)
+    final = whole_cycle_mean(tr.t, tr.v, loop.period, 10)
+    assert final >= 0.95 * best.speed, (final, best.speed)
+    assert final >= (1 - twin.last.tolerance) * twin.last.speed
+    held_from = next(e.t for e in tr.loop if e.kappa_eff == loop.design.kappa_eff and e.alpha == loop.design.alpha)
+    assert held_from < 20.0, held_from
+
+
+def test_a_confirmed_guess_at_the_target_is_held_there(nominal_design=DESIGN):
+    """A world whose fastest gait swims at the target (the twin predicts 0.298 m/s for a 0.3 m/s target, and the
+    world swims it at 0.3003): the search ends at the guess, and the loop holds it on target instead of tracking again
+    on a path whose speed falls as v_cmd rises (one thin exact world went round that cycle twice in 60 s)."""
+    from fliptail_control.theory.best_search import BestFinder
+
+    guess = design_at_stiffness(MODEL, 7.4, 2.4)
+
+    class Said:
+        design, speed, settle, tolerance = guess, 0.298, 0.0, GUESS_TRUST
+
+    def finder(ceiling: float) -> tuple[BestFinder, str]:
+        f = BestFinder(MODEL, nominal_design, (0.5, 10.0), (0.1, 3.0), 0.0)
+        f.first(Said(), 0.0, ceiling)
+        T = guess.oscillation.period
+        tt = np.linspace(0.0, 30 * T, 3001)
+        vv = np.full_like(tt, 0.3003)
+        action = "wait"
+        while action == "wait":
+            action, _ = f.tick(f.due, tt, vv, 0.3 * 0.99)
+        return f, action
+
+    held, action = finder(0.3 * 1.01)
+    assert action == "move" and held.mode == "hold" and held.search.best.design is guess
+    tracked, action = finder(-np.inf)  # without the ceiling, a probe at the target hands back to integral action
+    assert action == "retrack" and tracked.why == "reached"
