@@ -124,23 +124,24 @@ def test_a_world_that_changes_through_the_graph(up_run):
 
 
 def _slow_exact(_d: Path) -> list[str]:
-    return ["--model", "nonlinear", "--world", "mu_n=0.25", "--speed-loop", "--duration", "120"]
+    return ["--model", "nonlinear", "--world", "mu_n=0.25", "--speed-loop", "--duration", "60"]
 
 
-@pytest.mark.up_run(_slow_exact, wall=45)
+@pytest.mark.up_run(_slow_exact, wall=40)
 def test_the_slow_exact_world_through_the_graph(up_run):
     """The exact body at μ_n = 0.25 (the loop used to leave the envelope at t = 22 s): the lockstep graph ends inside
-    the envelope, out of reach, holding the offline loop's gait to the last digit (test_world_aware_loop.py holds the
-    offline loop to the world's best). Law (12) asks here for more than the motors' 0.5 N·m (0.93 N·m at 5.97 s):
-    until the offline loop saturated as the simulator does, the two parted at t = 5.975 s. Now the controller scales
-    such a torque down whole to its command_limit (test_world_aware_loop.py sees the offline loop do it), so the
-    simulator, whose torque_limit is the same, has nothing to cut."""
+    the envelope, out of reach, holding the twin's guess (the designer reads the joint states for it while the loop
+    runs: the world identified and simulated, offline/twin.py), and matches the offline loop with the same twin to
+    the last digit (test_twin.py holds the offline loop to the world's best). Law (12) asks here for more than the
+    motors' 0.5 N·m (0.93 N·m at 5.97 s): until the offline loop saturated as the simulator does, the two parted at
+    t = 5.975 s. Now the controller scales such a torque down whole to its command_limit, so the simulator, whose
+    torque_limit is the same, has nothing to cut."""
     rep, err = up_run.report, up_run.err
     loop = rep["speed_loop"]
-    # 120 s: the search may still be probing (the offline loop holds its best by about 150 s, test_world_aware_loop.py)
-    assert rep["simulator"]["failure"] == "" and loop["mode"] in ("search", "hold") and not loop["on_target"]
+    assert rep["simulator"]["failure"] == "" and loop["mode"] == "hold" and not loop["on_target"], loop
+    assert loop["guide"].startswith("the twin's fastest design") and "μ_n 0.25," in loop["guide"], loop["guide"]
     assert rep["simulator"]["saturated"] == 0  # every command within the limit: the controller limited them
-    assert "out of reach" in err
+    assert "out of reach: this world swims at most" in err
     assert rep["average_speed_whole_cycles"] == rep["offline_whole_cycles"]
 
 

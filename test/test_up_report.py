@@ -33,7 +33,7 @@ def test_an_offline_reference_that_leaves_the_envelope_does_not_lose_the_graphs_
     monkeypatch.setattr(up, "offline_reference", diverging)
     plan = SimpleNamespace(duration=60.0, graph=SimpleNamespace(domain=57), controller={"law": "entrainment"},
                            sim={"mu_n": 0.5}, settings={}, scenario=SimpleNamespace(steps=[]),
-                           options=SimpleNamespace(offline=True, speed_loop=True, identify=False))
+                           options=SimpleNamespace(offline=True, speed_loop=True, identify=False, twin=True))
     rep = up.final_report(_Monitor(), plan, [], [])  # type: ignore[arg-type]
     assert rep["average_speed_whole_cycles"] == pytest.approx(0.1) and rep["simulator"]["steps"] == 12000
     assert "offline_closed_loop_speed" not in rep and "42.9550 s" in rep["offline_failure"]

@@ -12,6 +12,7 @@ from typing import Any, TypedDict
 from fliptail_control.analysis.steady_state import whole_cycle_mean, window_mean
 from fliptail_control.app.config import ScenarioStep, mujoco_options, world_body
 from fliptail_control.offline.closed_loop import Trajectory, simulate
+from fliptail_control.offline.twin import Twin
 from fliptail_control.policy.requests import DEFAULTS, SETTINGS, design_from_values, merge_request
 from fliptail_control.theory.describe import loop_text, world_text
 from fliptail_control.theory.design import Design
@@ -64,11 +65,12 @@ class UpReport(TypedDict, total=False):
 
 
 def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, world: dict[str, Any] | None = None,
-                speed_loop: bool = False, identify: bool = False, controller: dict[str, Any] | None = None
-                ) -> tuple[Trajectory, Design]:
+                speed_loop: bool = False, identify: bool = False, controller: dict[str, Any] | None = None,
+                twin: bool = False) -> tuple[Trajectory, Design]:
     """The offline closed loop of a ``fliptail up`` run: same model, world, design, seed, control period, envelope,
     torque limit and speed loop
-    (``identify``: the loop identifies the world, as the designer's with ``identify``) and the same controller
+    (``identify``: the loop identifies the world, as the designer's with ``identify``; ``twin``: its search is guided
+    by the world's twin, as the designer's with ``speed_loop_twin``) and the same controller
     (``controller``: the plan's ``law`` and ``tracking_bandwidth``; default law (12)).
 
     Returns the trajectory and the design in force at its end.
@@ -83,7 +85,8 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
         loop = SpeedLoop.from_design(d, d.target_speed, (float(settings["kappa_min"]), float(settings["kappa_max"])),
                                      float(settings["alpha_max"]), float(settings.get("speed_loop_gain", DEFAULT_GAIN)),
                                      int(settings.get("speed_loop_periods", DEFAULT_UPDATE_PERIODS)),
-                                     WorldEstimator(body, horizon=IDENTIFY_HORIZON) if identify else None)
+                                     WorldEstimator(body, horizon=IDENTIFY_HORIZON) if identify else None,
+                                     Twin(body, float(sim["control_period"])) if twin else None)
     x0 = random_initial_state(body.n, int(sim.get("seed", 0)))
     tracking = (TrackingRule(d.model, float(controller["tracking_bandwidth"]))
                 if controller is not None and controller.get("law") == "tracking" else None)
@@ -97,11 +100,11 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
 
 
 def offline_reference(settings: dict[str, Any], sim: dict[str, Any], duration: float, world: dict[str, Any] | None = None,
-                      speed_loop: bool = False, identify: bool = False, controller: dict[str, Any] | None = None
-                      ) -> tuple[float, float]:
+                      speed_loop: bool = False, identify: bool = False, controller: dict[str, Any] | None = None,
+                      twin: bool = False) -> tuple[float, float]:
     """The offline closed loop's average speed over the last 10 periods of the design in force at the end: over the
     window of 10 design periods (as the simulator's status), and over whole ripple cycles of 10 gait periods."""
-    tr, d = offline_run(settings, sim, duration, world, speed_loop, identify, controller)
+    tr, d = offline_run(settings, sim, duration, world, speed_loop, identify, controller, twin)
     period = d.oscillation.period
     return window_mean(tr.t, tr.v, float(tr.t[-1]), 10 * period), whole_cycle_mean(tr.t, tr.v, period, 10)
 

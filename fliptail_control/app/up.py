@@ -43,6 +43,8 @@ from fliptail_control.app.up_plan import (
     make_plan,
     no_design_reason,
     second_terminal,
+    streams_read,
+    twin_on,
 )
 from fliptail_control.policy.requests import combine_requests
 from fliptail_sim import wire
@@ -130,15 +132,17 @@ class Run:
         law_file = self._override_file("controller.yaml", wire.CONTROLLER_NODE, plan.controller)
         children.start("controller", node_command(NODE_MODULES["controller"], [
             *common, "--params-file", law_file, "-p", f"wait_for_command_readers:={2 if record else 1}"]))
-        readers = 1 + (1 if plan.options.identify else 0)  # the controller, the designer's identification (this monitor
-        # reads the joints only for the final window)
+        streams = streams_read(plan.options, plan.controller)
+        readers = 1 + (1 if streams else 0)  # the controller, the designer's paired streams (identification, the loop's
+        # twin; this monitor reads the joints only for the final window)
         if record:
             children.start("recorder", node_command(NODE_MODULES["recorder"], [
                 "-p", f"bag:={record}", "-p", "use_sim_time:=true", "-p", f"overwrite:={str(plan.options.overwrite).lower()}"]))
             readers += 1
         sim_over = plan.sim_over
         sim_over["wait_for_subscribers"] = readers  # lockstep starts when every reader is matched: nothing is lost
-        sim_over["wait_for_velocity_readers"] = readers + (1 if plan.options.speed_loop else 0)  # the designer's loop
+        # the designer's loop reads the head velocity itself when it is not fed from the paired streams
+        sim_over["wait_for_velocity_readers"] = readers + (1 if plan.options.speed_loop and not streams else 0)
         # the simulator imports and builds (about a second) while the designer makes its first design; it holds t = 0
         # until its hold_at is set below, when the design and the steps at t = 0 are in
         sim_over.update(status_period=0.2, start_held=True)
@@ -398,7 +402,8 @@ def final_report(mon: Monitor, plan: Plan, applied: list[tuple[float, ScenarioSt
         world: dict[str, Any] = {k: sim[k] for k in ("m_o", "l_o", "mu_n", "mu_t", "kappa", "n") if k in sim}
         try:
             report["offline_closed_loop_speed"], report["offline_whole_cycles"] = offline_reference(
-                settings, sim, plan.duration, world, plan.options.speed_loop, plan.options.identify, plan.controller)
+                settings, sim, plan.duration, world, plan.options.speed_loop, plan.options.identify, plan.controller,
+                twin_on(plan.options, plan.controller))
         except DivergenceError as exc:  # the graph's run stands: the reference to compare it with has none to give
             report["offline_failure"] = str(exc)
     if applied:

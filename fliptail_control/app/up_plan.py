@@ -74,6 +74,7 @@ class UpOptions:
     world: str | None = None  # key=value pairs or a YAML file: the simulated body, where it differs from the model
     speed_loop: bool = False
     identify: bool = False  # the designer identifies the world online
+    twin: bool = True  # the speed loop's search swims the identified world's twin's guess first (law (12) only)
     respawn: tuple[str, ...] = ()  # children restarted, with the same command line, when they die
     controller: str | None = None  # the controller's law: entrainment (12) or tracking (default: the file's)
     tracking_bandwidth: float | None = None  # the tracking law's ω_c / ω (default: the file's)
@@ -164,6 +165,9 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
     designer_over: dict[str, Any] = {k: sim_over[k] for k in ("control_period",) if k in sim_over}  # it designs within
     if options.identify:
         designer_over["identify"] = True
+    controller = controller_settings(controller_file, options)
+    if not twin_on(options, controller):  # the twin simulates law (12): not the tracking controller's world
+        designer_over["speed_loop_twin"] = False
     if options.strategy is not None:
         designer_over["strategy"] = settings["strategy"] = choice("--strategy", options.strategy, STRATEGIES, ConfigError)
     if options.speed_loop:  # on from t = 0; the barrier keeps lockstep redesigns at their instants (realtime has none)
@@ -175,8 +179,19 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
             barrier = float(controller_file.get("gains_wait_timeout", GAINS_WAIT_TIMEOUT))
             wait = max(float(sim.get("lockstep_command_timeout", LOCKSTEP_COMMAND_TIMEOUT)), barrier + BARRIER_MARGIN)
             sim_over["lockstep_command_timeout"] = sim["lockstep_command_timeout"] = wait
-    return Plan(options, params_file, settings, sim, sim_over, designer_over, controller_settings(controller_file, options),
+    return Plan(options, params_file, settings, sim, sim_over, designer_over, controller,
                 scenario, float(duration), graph, lockstep, list(graph.warnings))
+
+
+def twin_on(options: UpOptions, controller: Mapping[str, Any]) -> bool:
+    """Whether the designer's speed loop has its twin (:mod:`fliptail_control.offline.twin`): unless ``--no-twin``, and
+    only under law (12), the law the twin simulates."""
+    return options.twin and controller.get("law", "entrainment") == "entrainment"
+
+
+def streams_read(options: UpOptions, controller: Mapping[str, Any]) -> bool:
+    """Whether the designer reads the joint states from t = 0: to identify the world, or for its loop's twin."""
+    return options.identify or (options.speed_loop and twin_on(options, controller))
 
 
 def controller_settings(found: Mapping[str, Any], options: UpOptions) -> dict[str, Any]:

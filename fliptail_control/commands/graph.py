@@ -36,7 +36,7 @@ def cmd_up(a: argparse.Namespace) -> int:
         params=Path(a.params) if a.params else None, duration=a.duration, scenario=Path(a.scenario) if a.scenario else None,
         domain_id=a.domain_id, mode=a.mode, control_rate=a.control_rate, seed=a.seed, model=a.model, quiet=a.quiet,
         offline=not a.no_offline, json=a.json, record=Path(a.record) if a.record else None, overwrite=a.overwrite,
-        report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop, identify=a.identify,
+        report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop, identify=a.identify, twin=not a.no_twin,
         respawn=tuple(x.strip() for x in a.respawn.split(",") if x.strip()),
         controller=a.controller, tracking_bandwidth=a.tracking_bandwidth, strict_realtime=a.strict_realtime,
         strategy=a.strategy,
@@ -183,6 +183,9 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     add_controller_options(q)
     q.add_argument("--identify", action="store_true",
                    help="the designer identifies the world online (m_o, μ_n, μ_t, κ), shown in status and the report")
+    q.add_argument("--no-twin", action="store_true",
+                   help="the speed loop's search for a world's fastest gait measures without the twin's guess (the exact "
+                        "body identified online and simulated, offline/twin.py)")
     q.add_argument("--respawn", default="", metavar="NODES",
                    help="restart these children, with the same command line, when they die (comma-separated: controller, "
                         "designer); without it a dead child stops the rest")

@@ -17,7 +17,11 @@ reads ``/fliptail/head_velocity`` and moves the design speed v_cmd so that the m
 reaches ``target_speed``; every update goes to the controller as one gain set. With
 ``redesign_barrier`` (lockstep) each push also names the sim time of the next update
 (``gains_due_at``), and the controller answers that state only with the new gains, so a lockstep
-run matches the offline loop. Disabling the loop keeps the design in force.
+run matches the offline loop. Disabling the loop keeps the design in force. With ``speed_loop_twin`` (read-only, on
+by default) the loop's search for the world's fastest gait swims the twin's guess first
+(:mod:`fliptail_control.offline.twin`): the designer then reads ``/fliptail/joint_states`` too while the loop runs,
+pairs each state with its head velocity, and feeds the loop in the offline loop's order (the state before, with the
+torque applied from it, then the new head speed), so a lockstep run still matches the offline loop with its twin.
 
 Whenever the controller (re)appears, the designer pushes the design in force to it.
 """
@@ -36,6 +40,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
 
+from fliptail_control.offline.twin import Twin
 from fliptail_control.policy.requests import LOOP_SETTINGS, SETTINGS, decide, design_from_values
 from fliptail_control.policy.safety import load_kernel, steady_violation
 from fliptail_control.ros.controller_link import ControllerLink
@@ -113,6 +118,11 @@ class DesignerNode(Node):
             description="identify the world online (m_o, μ_n, μ_t, κ of the bilinear model) from the joint states, head "
                         "velocity and applied torques; the estimate goes out on ~/natural_oscillation and /diagnostics",
             read_only=True))
+        self.declare_parameter("speed_loop_twin", True, ParameterDescriptor(
+            description="speed loop: when the target is out of reach, the search for the world's fastest gait swims "
+                        "first the fastest design of the world's twin (the exact body identified from the streams and "
+                        "simulated, offline/twin.py); the designer then reads the joint states while the loop runs",
+            read_only=True))
         self.key = rc.run_key()
         self.model = self.body.model()
         self.design = design_from_values(self.body, settings_from_node(self))
@@ -127,7 +137,11 @@ class DesignerNode(Node):
         self.link = ControllerLink(self.context)
         self._adopting = False
         self._adopt_design_in_force(float(self.get_parameter("push_timeout").value))
-        self.world = WorldWatch(self, self.body) if bool(self.get_parameter("identify").value) else None
+        self.identify = bool(self.get_parameter("identify").value)
+        self.twin = bool(self.get_parameter("speed_loop_twin").value)
+        self.world = WorldWatch(self, self.body) if self.identify else None
+        #: the paired state streams the loop is fed from: the identification's, or the twin's own while the loop runs
+        self.streams: WorldWatch | None = self.world
         self.world_published = 0.0
         self.pub = self.create_publisher(DiagnosticStatus, "~/natural_oscillation", rc.LATCHED_QOS)
         self._follow: dict[str, Any] = {}
@@ -300,31 +314,49 @@ class DesignerNode(Node):
 
     def _start_loop(self, vals: dict[str, Any]) -> None:
         settings = settings_from_node(self)
-        # with identify on, the loop designs for the world as identified (its own estimator, the offline loop's horizon)
-        estimator = WorldEstimator(self.body, horizon=IDENTIFY_HORIZON) if self.world is not None else None
+        # with identify on, the loop designs for the world as identified (its own estimator, the offline loop's horizon);
+        # with the twin, its search swims the twin's guess first (the same twin as the offline loop's)
+        estimator = WorldEstimator(self.body, horizon=IDENTIFY_HORIZON) if self.identify else None
+        guide = Twin(self.body, self.limits.control_period) if self.twin else None
         self.loop = SpeedLoop.from_design(self.design, self.target, (float(settings["kappa_min"]), float(settings["kappa_max"])),
                                           float(settings["alpha_max"]), float(vals["speed_loop_gain"]),
-                                          int(vals["speed_loop_periods"]), estimator)
-        if self.world is not None and estimator is not None:
-            self.world.sink, self.world.sink_gap = self.loop.sample, estimator.break_window
-        if self.loop_sub is None:
-            self.loop_sub = rc.subscription(self, TwistStamped, wire.HEAD_VELOCITY,
-                                            self.containment.guard("speed loop", self._on_velocity), rc.STREAM_QOS)
+                                          int(vals["speed_loop_periods"]), estimator, guide)
+        self._wire_loop()
 
     def _stop_loop(self) -> None:
         self.loop = None
-        if self.world is not None:
-            self.world.sink = self.world.sink_gap = None
-        if self.loop_sub is not None:
+        self._wire_loop()
+
+    def _wire_loop(self) -> None:
+        """Feed the loop in force (or nothing): from the paired state streams when it has a twin or an estimator (the
+        offline loop's order), else from its own head-velocity subscription; the twin's streams close with the loop."""
+        loop = self.loop
+        paired = loop is not None and (loop.guide is not None or loop.estimator is not None)
+        if paired and self.streams is None:
+            self.streams = WorldWatch(self, self.body, identify=False)
+        if self.streams is not None:
+            feeds = (loop.sample, loop.break_window, self._observe) if paired and loop is not None else (None, None, None)
+            self.streams.sink, self.streams.sink_gap, self.streams.sink_velocity = feeds
+            if not paired and self.streams is not self.world:
+                self.streams.close()
+                self.streams = None
+        if (loop is None or paired) and self.loop_sub is not None:
             self.destroy_subscription(self.loop_sub)
             self.loop_sub = None
+        elif loop is not None and not paired and self.loop_sub is None:
+            self.loop_sub = rc.subscription(self, TwistStamped, wire.HEAD_VELOCITY,
+                                            self.containment.guard("speed loop", self._on_velocity), rc.STREAM_QOS)
 
     def _on_velocity(self, msg: TwistStamped) -> None:
+        self._observe(wire.seconds_from_stamp(msg.header.stamp), msg.twist.linear.x)
+
+    def _observe(self, t: float, v: float) -> None:
+        """A head-speed sample for the loop (its own subscription's, or a paired state's: :attr:`streams`)."""
         loop = self.loop
         if loop is None:
             return
         scheduled, updates = loop.next_update, loop.updates
-        new = loop.observe(wire.seconds_from_stamp(msg.header.stamp), msg.twist.linear.x)
+        new = loop.observe(t, v)
         if new is None and loop.updates == updates and loop.next_update == scheduled:
             return
         # an update (moved or not), a postponement or the first schedule: the controller learns the next instant
@@ -371,12 +403,12 @@ class DesignerNode(Node):
                 self._start_loop(vals)  # a new design path from this design (or new loop settings)
         except FliptailError as exc:
             self.design, self.target, self.loop = old
+            self._wire_loop()
             return self._refuse(changes, str(exc))
         err = self.push(design)
         if err is not None:
             self.design, self.target, self.loop = old
-            if old[2] is None:
-                self._stop_loop()
+            self._wire_loop()  # the old loop fed as before (or none)
             return self._refuse(changes, err)
         # the settings that follow from the request (a κ_eff request's speed and strategy, a speed request clearing a
         # κ_eff request) are set once the request itself is (post-set callback)

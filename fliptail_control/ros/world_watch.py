@@ -1,5 +1,7 @@
 """The designer's view of the world it swims in: the joint states and head velocity, paired by stamp, fed to the
-online identification (:class:`~fliptail_control.theory.identification.WorldEstimator`).
+online identification (:class:`~fliptail_control.theory.identification.WorldEstimator`) and to the speed loop (its
+estimator, its twin, and its head-speed samples, in the offline loop's order: the state before, with the torque
+applied from it, then the head speed of the state just paired).
 
 The designer runs it (not a fourth node): it is the node that will design for the world as identified, the estimate
 goes out with its design, and the estimator costs a few tens of µs a state, which a process of its own would spend
@@ -33,22 +35,28 @@ ESTIMATE_PERIOD = 1.0
 class WorldWatch:
     """Subscribes the node to the state streams and keeps the world's latest estimate (``estimate``)."""
 
-    def __init__(self, node: Node, geometry: FliptailParameters, horizon: float = IDENTIFY_HORIZON) -> None:
-        self.estimator = WorldEstimator(geometry, horizon=horizon)
+    def __init__(self, node: Node, geometry: FliptailParameters, horizon: float = IDENTIFY_HORIZON,
+                 identify: bool = True) -> None:
+        #: the designer's own estimate (``identify``); without it the watch only feeds the sinks (the loop's twin)
+        self.estimator = WorldEstimator(geometry, horizon=horizon) if identify else None
         self.estimate: WorldEstimate | None = None
         self.updated = 0.0  # wall time of the last estimate
         self.sink: Callable[[float, Any, Any], None] | None = None  # also fed every sample (the speed loop's)
         self.sink_gap: Callable[[], None] | None = None  # and told of every gap
+        self.sink_velocity: Callable[[float, float], None] | None = None  # and every paired state's head speed, after
+        self._node = node
+        self._subs: list[Any] = []
         self._last: tuple[int, cdr.JointStateReading, float] | None = None  # the previous paired state: its torque is the next's
         self._step: int | None = None  # the smallest stamp step seen (ns): the control period
         self.gaps = 0  # states lost between two paired ones (the estimators' windows restarted)
         self.pairing: Pairing[cdr.JointStateReading] = Pairing(self._paired, wait_timeout=1.0)
         guard = node.containment.guard  # type: ignore[attr-defined]
         # raw: read from the CDR (fliptail_sim.cdr), a third of the CPU of rclpy's messages
-        rc.subscription(node, JointState, wire.JOINT_STATES, guard("identification: joint state", self._on_state),
-                        rc.STREAM_QOS, raw=True)
-        rc.subscription(node, TwistStamped, wire.HEAD_VELOCITY, guard("identification: head velocity", self._on_velocity),
-                        rc.STREAM_QOS, raw=True)
+        self._subs = [
+            rc.subscription(node, JointState, wire.JOINT_STATES, guard("identification: joint state", self._on_state),
+                            rc.STREAM_QOS, raw=True),
+            rc.subscription(node, TwistStamped, wire.HEAD_VELOCITY, guard("identification: head velocity",
+                                                                          self._on_velocity), rc.STREAM_QOS, raw=True)]
         self.malformed = 0  # stream messages that were not a JointState / TwistStamped
         self.reader = cdr.JointStateReader(wire.joint_names(geometry.n))
 
@@ -77,7 +85,8 @@ class WorldWatch:
             step = ns - last[0]
             self._step = step if self._step is None else min(self._step, step)
             if step > 1.5 * self._step:  # a state was lost between them: msg's effort is not last's torque
-                self.estimator.break_window()
+                if self.estimator is not None:
+                    self.estimator.break_window()
                 if self.sink_gap is not None:
                     self.sink_gap()
                 self.gaps += 1
@@ -85,16 +94,27 @@ class WorldWatch:
         if last is not None and ns > last[0] and len(msg.effort) == len(last[1].position):
             prev = last[1]
             t, theta, dtheta, tau = wire.seconds(last[0]), np.asarray(prev.position), np.asarray(prev.velocity), np.asarray(msg.effort)
-            self.estimator.observe(t, theta, dtheta, last[2], tau)
+            if self.estimator is not None:
+                self.estimator.observe(t, theta, dtheta, last[2], tau)
             if self.sink is not None:  # the speed loop's own estimator
                 self.sink(t, np.concatenate((theta, dtheta, [last[2]])), tau)
         if last is None or ns > last[0]:
             self._last = (ns, msg, v)
+        if self.sink_velocity is not None:
+            self.sink_velocity(wire.seconds(ns), v)
         now = time.monotonic()
-        if now - self.updated >= ESTIMATE_PERIOD:
+        if self.estimator is not None and now - self.updated >= ESTIMATE_PERIOD:
             self.updated = now
             self.estimate = self.estimator.estimate()
 
+    def close(self) -> None:
+        """Unsubscribe (the loop that needed the streams stopped)."""
+        for sub in self._subs:
+            self._node.destroy_subscription(sub)
+        self._subs = []
+
     def summary(self) -> dict[str, Any] | str:
         """The estimate for the designer's message and diagnostics, or why there is none yet."""
+        if self.estimator is None:
+            return "off"
         return self.estimate.summary() if self.estimate is not None else "not yet: too few or too little excited data"
