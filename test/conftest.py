@@ -69,3 +69,13 @@ def slow_exact_reach():
 def wrap_deg(x):
     """Angle difference in degrees wrapped to (-180, 180]."""
     return np.degrees(np.angle(np.exp(1j * np.radians(x))))
+
+
+def noisy_streams(tr, seed: int = 7):
+    """θ, θ', v of a trajectory with the issue's sensor noise: σ = 0.5° on the angles, 2 % of their RMS on the rates
+    and the head velocity, seeded."""
+    rng = np.random.default_rng(seed)
+    th = tr.theta + rng.normal(0.0, np.radians(0.5), tr.theta.shape)
+    dth = tr.dtheta + rng.normal(0.0, 1.0, tr.dtheta.shape) * 0.02 * np.sqrt(np.mean(tr.dtheta**2, axis=0))
+    v = tr.v + rng.normal(0.0, 1.0, tr.v.shape) * 0.02 * np.sqrt(np.mean(tr.v**2))
+    return th, dth, v

@@ -7,6 +7,7 @@ from itertools import pairwise
 
 import numpy as np
 import pytest
+from conftest import noisy_streams
 
 from fliptail_control.offline.closed_loop import simulate
 from fliptail_control.theory.design import design_amplitude
@@ -28,12 +29,7 @@ def world(factors: dict[str, float]) -> FliptailParameters:
 def identify(plant, noise: bool = False, swim: float = 20.0, settle: float = 20.0):
     """The nominal design's law on the world at 200 Hz; the estimator sees the last ``swim`` s (entrained)."""
     tr = simulate(plant, DESIGN.law(), random_initial_state(MODEL.n, 0), settle + swim, 0.005, 0.005)
-    th, dth, v = tr.theta.copy(), tr.dtheta.copy(), tr.v.copy()
-    if noise:  # σ = 0.5° on the angles, 2 % of their RMS on the rates and the head velocity, seeded
-        rng = np.random.default_rng(7)
-        th += rng.normal(0.0, np.radians(0.5), th.shape)
-        dth += rng.normal(0.0, 1.0, dth.shape) * 0.02 * np.sqrt(np.mean(tr.dtheta**2, axis=0))
-        v += rng.normal(0.0, 1.0, v.shape) * 0.02 * np.sqrt(np.mean(tr.v**2))
+    th, dth, v = noisy_streams(tr) if noise else (tr.theta, tr.dtheta, tr.v)
     est = WorldEstimator(MODEL)
     for k in np.nonzero(tr.t >= settle - 1e-9)[0]:
         est.observe(tr.t[k], th[k], dth[k], v[k], tr.tau[k])

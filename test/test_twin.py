@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import noisy_streams
 
 from fliptail_control.analysis.steady_state import whole_cycle_mean
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
@@ -37,12 +38,7 @@ def swim(plant, duration: float = 30.0):
 
 
 def identify(tr, since: float = 20.0, noise: bool = False):
-    th, dth, v = tr.theta.copy(), tr.dtheta.copy(), tr.v.copy()
-    if noise:  # σ = 0.5° on the angles, 2 % of their RMS on the rates and the head velocity, seeded
-        rng = np.random.default_rng(7)
-        th += rng.normal(0.0, np.radians(0.5), th.shape)
-        dth += rng.normal(0.0, 1.0, dth.shape) * 0.02 * np.sqrt(np.mean(tr.dtheta**2, axis=0))
-        v += rng.normal(0.0, 1.0, v.shape) * 0.02 * np.sqrt(np.mean(tr.v**2))
+    th, dth, v = noisy_streams(tr) if noise else (tr.theta, tr.dtheta, tr.v)
     sel = tr.t >= since - 1e-9
     est = ExactWorldEstimator(MODEL, horizon=tr.t[-1] - since + 1.0)
     est.observe_block(tr.t[sel], th[sel], dth[sel], v[sel], tr.tau[sel])
