@@ -99,9 +99,10 @@ def test_a_guess_that_swims_as_predicted_ends_the_search_at_once():
     assert swum == [guess] and search.done and search.best.design is guess and search.best.speed == 0.23
 
 
-def test_a_guess_that_swims_slower_than_predicted_is_one_more_start_without_scouts():
-    """The guess swims 10 % under its prediction: the start is measured next, the compass goes on from the faster of
-    the two (here the guess, near the optimum at κ_eff 4, α 1.8 rad) and ends at the optimum; no scout is swum."""
+def test_a_guess_that_swims_slower_than_predicted_is_one_more_design_measured():
+    """The guess swims 10 % under its prediction: the start is measured next, then the scouts (the world did not swim as
+    the guide said), and the compass goes on from the fastest (here the guess, near the optimum at κ_eff 4, α 1.8 rad)
+    to the optimum."""
     guess = design_at_stiffness(MODEL, 4.5, 1.9)
 
     def speed(d):
@@ -109,7 +110,8 @@ def test_a_guess_that_swims_slower_than_predicted_is_one_more_start_without_scou
 
     search, swum = _synthetic(DESIGN, speed, guess, speed(guess) / 0.9)
     assert swum[0] is guess and swum[1] is DESIGN
-    assert not any(d.alpha == pytest.approx(1.5 * DESIGN.alpha) for d in swum[2:])  # the scouts' amplitude
+    scouted = np.array([(d.kappa_eff, d.alpha) for d in swum[2:5]])
+    assert np.allclose(scouted, scouts((0.5, 10.0), DESIGN.alpha))
     assert search.best.speed >= 0.985 * 0.23 and abs(search.best.design.kappa_eff - 4.0) <= 1.0
 
 

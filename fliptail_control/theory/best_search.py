@@ -20,8 +20,8 @@ swimming them.
 A guide (:class:`Guide`: the world's twin, :mod:`fliptail_control.offline.twin`, which identifies the exact body and
 simulates the grid's fixed designs in it) may name a first probe (:meth:`CompassSearch.first`): the guess is swum
 before the start, measured from when the guide says it settles, and when it swims within GUESS_TRUST of the speed the
-guide predicted, the search ends there. Otherwise the start is measured next and the compass goes on from the faster
-of the two, without scouts. The world has the last word; the guide only says what to measure first.
+guide predicted, the search ends there. Otherwise the search goes on as without it (the start, the scouts, the
+compass), the guess one more design measured. The world has the last word; the guide only says what to measure first.
 
 Why a search on measurements and not a rule that only halts: the fastest fixed design of a slow exact world is often
 off the path (``fliptail reach --model nonlinear --world mu_n=0.25``: the best cell is κ_eff 4, α 1.8 rad, 0.229
@@ -190,12 +190,12 @@ class CompassSearch:
 
     def first(self, design: Design, predicted: float, tolerance: float = GUESS_TRUST) -> None:
         """Swim ``design`` (a guide's guess, predicted to swim at ``predicted``) before the start: when it swims at
-        least (1 − ``tolerance``) × that, the search ends there; else the start is measured next, and the compass starts from the
-        faster of the two (no scouts: the guide has looked across both knobs)."""
+        least (1 − ``tolerance``) × that, the search ends there; else the start is measured next, then the scouts,
+        and the compass goes on from the fastest (the world did not swim as the guide said: its other answers are not
+        trusted either)."""
         self.guess = (design, float(predicted))
         self._tolerance = max(GUESS_TRUST, float(tolerance))
         self.pending, self._guessing = design, True
-        self._scouts = []  # the guide has looked across the knobs: the compass starts from the better of both
 
     def allowed(self, kappa: float, alpha: float) -> bool:
         """Whether (κ_eff, α) is inside the ranges and under every amplitude bound at its stiffness."""
