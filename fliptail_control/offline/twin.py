@@ -27,7 +27,7 @@ from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.theory.best_search import GUESS_TRUST, Allowed
 from fliptail_control.theory.design import Design, design_at_stiffness
 from fliptail_control.theory.exact_identification import ExactWorldEstimator
-from fliptail_control.theory.identification import PARAMETERS, WorldEstimate
+from fliptail_control.theory.identification import WorldEstimate
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.nonlinear import NonlinearFliptail
 from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, in_range
@@ -104,6 +104,13 @@ def _design(body: FliptailParameters, kappa: float, alpha: float, eta: float, me
         return None
 
 
+def _designs(body: FliptailParameters, start: Design, knobs: list[tuple[float, float]]) -> list[Design]:
+    """The designs of ``body`` at the (κ_eff, α) ``knobs`` with ``start``'s η, method and k_c,i (none where there is no
+    consistent design)."""
+    made = (_design(body, k, a, start.eta, start.method, tuple(start.k_c_motor)) for k, a in knobs)
+    return [d for d in made if d is not None]
+
+
 class Twin:
     """Samples in (as the speed loop's estimator takes them), a :class:`TwinGuess` out when asked (module docstring).
 
@@ -116,10 +123,6 @@ class Twin:
         self.last: TwinGuess | None = None
         self.why = "no guess asked for yet"
         self.seconds = math.nan  # wall time the last guess took
-
-    def sample(self, t: float, x: FloatArray, tau: FloatArray) -> None:
-        """One state x = (θ, θ', v, x_o) at a control instant and the torque applied from it on."""
-        self.sample_block(np.array([t], dtype=float), np.asarray(x, dtype=float)[None], np.asarray(tau, dtype=float)[None])
 
     def sample_block(self, t: FloatArray, x: FloatArray, tau: FloatArray) -> None:
         """K samples at once (t (K,), x (K, 2n + 1) or (K, 2n + 2): θ, θ', v and perhaps x_o; tau (K, n)); older than
@@ -162,11 +165,9 @@ class Twin:
         if e.residual > TWIN_RESIDUAL:
             self.why = f"the exact body fits this world to {100 * e.residual:.3g} %, more than {100 * TWIN_RESIDUAL:g} %"
             return None
-        for name in PARAMETERS:
-            scale = e.values["mu_n"] if name == "mu_t" else abs(e.values[name])
-            if not e.std[name] <= TWIN_STD * scale:
-                self.why = f"{name} is uncertain: {e.values[name]:.4g} ± {e.std[name]:.2g}"
-                return None
+        if (why := e.uncertain(TWIN_STD)) is not None:
+            self.why = why
+            return None
         return e
 
     def prepare(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
@@ -176,8 +177,7 @@ class Twin:
         lockstep redesign waits at the controller's barrier for it)."""
         grid = [(float(k), float(a)) for k in np.linspace(*kappa_range, TWIN_GRID[0])
                 for a in np.linspace(*_alpha_grid(alpha_range), TWIN_GRID[1])]
-        made = (_design(body, k, a, start.eta, start.method, tuple(start.k_c_motor)) for k, a in grid)
-        return [d for d in made if d is not None]
+        return _designs(body, start, grid)
 
     def guess(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
               alpha_range: tuple[float, float], allowed: Allowed) -> TwinGuess | None:
@@ -206,13 +206,13 @@ class Twin:
         x0 = plant.advance(last, self._blocks[-1][2][-1], self.control_period, self.control_period)
         runs = self._swim(plant, x0, designs)
         if (best := _pick(runs)) is not None and TWIN_REFINE:
+            a_lo, a_hi = _alpha_grid(alpha_range)
             dk = (kappa_range[1] - kappa_range[0]) / (TWIN_GRID[0] - 1) / 2.0
-            da = (_alpha_grid(alpha_range)[1] - _alpha_grid(alpha_range)[0]) / (TWIN_GRID[1] - 1) / 2.0
+            da = (a_hi - a_lo) / (TWIN_GRID[1] - 1) / 2.0
             b = best[0]
             near = [(b.kappa_eff + i * dk, b.alpha + j * da) for i in (-1, 0, 1) for j in (-1, 0, 1) if i or j]
-            made = (_design(body, k, a, start.eta, start.method, tuple(start.k_c_motor)) for k, a in near
-                    if kappa_range[0] <= k <= kappa_range[1] and allowed(k, a))
-            runs += self._swim(plant, x0, [d for d in made if d is not None])
+            runs += self._swim(plant, x0, _designs(body, start, [(k, a) for k, a in near
+                                                                 if kappa_range[0] <= k <= kappa_range[1] and allowed(k, a)]))
             best = _pick(runs)
         if best is None:
             self.why = "no design of the grid swims in the identified world"

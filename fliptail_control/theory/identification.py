@@ -57,6 +57,17 @@ class WorldEstimate:
         v = self.values
         return FliptailParameters(model.n, v["m_o"], model.l_o, v["mu_n"], max(0.0, v["mu_t"]), v["kappa"])
 
+    def uncertain(self, rel: float) -> str | None:
+        """Why the estimate is not known to ``rel`` (the first parameter whose standard error exceeds ``rel`` of its
+        value, μ_t's of μ_n, since it may be 0), or None when every one is."""
+        v, s = self.values, self.std
+        for name in PARAMETERS:
+            scale = v["mu_n"] if name == "mu_t" else abs(v[name])
+            if not s[name] <= rel * scale:
+                return (f"{name} is uncertain: {v[name]:.4g} ± {s[name]:.2g}, more than {100 * rel:g} % "
+                        f"of {'μ_n' if name == 'mu_t' else 'its value'}")
+        return None
+
     def summary(self) -> dict[str, object]:
         """JSON-ready: values, standard errors, residual, excitation, windows."""
         return {"values": dict(self.values), "std": dict(self.std), "residual": self.residual,

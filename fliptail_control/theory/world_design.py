@@ -84,12 +84,8 @@ def _verdict(estimate: WorldEstimate | None, model: FliptailParameters,
     if estimate.residual > IDENTIFY_RESIDUAL:
         return None, (f"the bilinear model fits this world to {100 * estimate.residual:.3g} %, more than "
                       f"{100 * IDENTIFY_RESIDUAL:g} %")
-    v, s = estimate.values, estimate.std
-    for name in PARAMETERS:
-        scale = v["mu_n"] if name == "mu_t" else abs(v[name])
-        if not s[name] <= IDENTIFY_STD * scale:
-            return None, (f"{name} is uncertain: {v[name]:.4g} ± {s[name]:.2g}, more than {100 * IDENTIFY_STD:g} % "
-                          f"of {'μ_n' if name == 'mu_t' else 'its value'}")
+    if (why := estimate.uncertain(IDENTIFY_STD)) is not None:
+        return None, why
     try:
         body = estimate.body(model)
     except FliptailError as exc:
