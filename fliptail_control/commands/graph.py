@@ -26,6 +26,8 @@ from fliptail_sim.worlds import MODELS
 #: hears of the others within a few of Fast DDS's 200 ms announcements; a fresh-clone CI run on two loaded cores
 #: missed a foreign publisher in four status calls in a row that returned as soon as the graph's messages were in).
 DISCOVERY_SETTLE = 0.6
+#: Wall seconds status waits past DISCOVERY_SETTLE for discovery to name the sender of an unsigned message it ignored.
+NAMING_WAIT = 3.0
 
 
 def cmd_up(a: argparse.Namespace) -> int:
@@ -118,9 +120,14 @@ def cmd_status(a: argparse.Namespace) -> int:
             return 1
         if (left := DISCOVERY_SETTLE - (time.monotonic() - joined)) > 0.0:
             client.spin_for(left)  # a foreign publisher discovery has not listed yet
+        # an unsigned message came in from a publisher discovery has not named yet: wait (at most NAMING_WAIT) to name it
+        # (a fresh-clone CI run under load named none in four status calls 0.6 s after joining)
+        readers = ((design, wire.DESIGNER_NODE), (status, wire.SIMULATOR_NODE))
+        client.spin_until(lambda: not any(r.ignored and r.key is not None and not r.foreign_publishers(own)
+                                           for r, own in readers), min(timeout, NAMING_WAIT))
         d = design.values() or None
         st = status.values() or None
-        ignored = ignored_publishers(((design, wire.DESIGNER_NODE), (status, wire.SIMULATOR_NODE)))
+        ignored = ignored_publishers(readers)
         for line in ignored:
             print(f"fliptail status: warning: {line}", file=sys.stderr)
         if key is None:
