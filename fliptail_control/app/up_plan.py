@@ -82,6 +82,10 @@ class UpOptions:
     strategy: str | None = None  # the designer's strategy (default: the file's); the controller starts on it too
 
 
+#: The controller's gains_wait_timeout (wall s) in a lockstep speed-loop run with the twin: a guess simulates ~110 designs
+#: in the designer while the controller holds the state at the barrier (0.7 s on an idle machine; a fresh-clone CI run
+#: with two graphs on two loaded cores passed the default 5 s, and the graph parted from its offline loop).
+TWIN_GAINS_WAIT = 30.0
 #: Wall seconds ``up`` waits for the designer's first design (its start and its first design take a few seconds).
 DESIGN_WAIT = 30.0
 
@@ -177,6 +181,8 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
             # action: 0.1-0.8 s of CPU) keeps the controller at the barrier, up to its gains_wait_timeout: a lockstep
             # simulator waits longer than that instead of stepping on with zero torque
             barrier = float(controller_file.get("gains_wait_timeout", GAINS_WAIT_TIMEOUT))
+            if twin_on(options, controller):  # a twin's guess (~110 simulated designs) waits there too
+                barrier = controller["gains_wait_timeout"] = max(barrier, TWIN_GAINS_WAIT)
             wait = max(float(sim.get("lockstep_command_timeout", LOCKSTEP_COMMAND_TIMEOUT)), barrier + BARRIER_MARGIN)
             sim_over["lockstep_command_timeout"] = sim["lockstep_command_timeout"] = wait
     return Plan(options, params_file, settings, sim, sim_over, designer_over, controller,
