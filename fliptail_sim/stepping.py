@@ -242,6 +242,11 @@ class Stepper:
             # an answer to an earlier state: a repeat (lockstep re-send) or too late (realtime)
             late = self.config.mode == "realtime" and stamp_ns == self.stamp_ns - self.config.period_ns
             self.counts["late" if late else "stale"] += 1
+            if self.timed_out and self.config.mode == "lockstep" and not self.held:
+                # a controller is back, but its answer came after the fall-back had run on: wait for its answer to the
+                # state now out (one timeout) instead of running on, or a controller slower than the watchdog's period
+                # would chase the zero-torque run for ever
+                self.wait_start = self.clock()
             return (Verdict.LATE, "came after its tick") if late else (Verdict.STALE, "answers an earlier state")
         tau = np.asarray(effort, dtype=float)
         self.counts["commands"] += 1

@@ -295,7 +295,7 @@ def test_malformed_command_rejected_and_controller_restart(procs):
     procs.node("controller2", "fliptail_control.ros.controller_node")
     t0 = procs.wait_sim_time(0.0)["sim_time"]
     s = procs.wait_sim_time(t0 + 35.0, timeout=600)
-    assert s["fallback"] is False
+    assert s["fallback"] is False, s
     assert s["average_speed"] == pytest.approx(0.3, abs=0.01), s
 
 

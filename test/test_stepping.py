@@ -152,6 +152,30 @@ def test_lockstep_timeout_runs_on_with_zero_torque_until_commands_return():
     np.testing.assert_array_equal(plant.applied[-1], [0.2, 0.2])
 
 
+def test_a_controller_slower_than_the_watchdog_takes_back_a_zero_torque_run():
+    # a restarted controller on a loaded machine answers each state 60 ms after it went out, the watchdog runs every
+    # 50 ms: before, every answer found the fall-back one watchdog further on (stale) and the run stayed at zero torque
+    st, plant, published, clock = make(lockstep_command_timeout=0.3)
+    st.start()
+    st.on_command(0, [0.1, 0.1])
+    clock.now += 0.35
+    assert "zero torque" in (st.watchdog() or "") and st.timed_out
+    for _ in range(10):
+        asked = published[-1]
+        clock.now += 0.05
+        st.watchdog()
+        clock.now += 0.01
+        verdict, _ = st.on_command(asked, [0.2, 0.2])
+        if verdict is Verdict.APPLIED:
+            break
+        assert verdict is Verdict.STALE
+    assert not st.timed_out and verdict is Verdict.APPLIED
+    np.testing.assert_array_equal(plant.applied[-1], [0.2, 0.2])
+    # a controller that answered once and then died again: the fall-back runs on after one more timeout
+    clock.now += 0.31
+    assert "zero torque" in (st.watchdog() or "") and st.timed_out
+
+
 def test_lockstep_waits_its_own_timeout_not_the_realtime_hold():
     # command_timeout is realtime's (sim s a command is held); a lockstep plant waits lockstep_command_timeout wall s
     st, _, _, clock = make(command_timeout=0.01)
