@@ -39,6 +39,31 @@ def test_unpaired_halves_are_bounded():
     p.on_velocity(0, 0.1)  # the oldest was dropped
     p.on_velocity((DEPTH + 49) * MS, 0.2)
     assert answered == [(DEPTH + 49, 0.2)]
+    assert p.dropped == 50
+
+
+def test_a_reader_one_stream_ahead_by_less_than_its_depth_loses_nothing_and_says_what_it_lost():
+    # the designer's watch: the velocity stream 1,166 halves ahead of the joint states (DDS delivery under load, the
+    # lockstep plant not waiting for this reader) was past the default depth, and its loop's measurement went without
+    # them; a pairing as deep as the streams' history pairs every one
+    answered: list[tuple[int, float]] = []
+    deep = Pairing(lambda s, v: answered.append((s, v)), 1.0, depth=2000)
+    for k in range(1500):
+        deep.on_velocity(k * MS, 0.3)
+    for k in range(1500):
+        deep.on_state(k * MS, k)
+    assert len(answered) == 1500 and deep.dropped == 0
+    shallow, _, _ = make()
+    for k in range(DEPTH + 7):
+        shallow.on_velocity(k * MS, 0.3)
+    assert shallow.dropped == 7
+    # velocities kept after their states were answered are not losses when they go
+    for k in range(DEPTH + 7):
+        shallow.on_state(k * MS, k)
+    for k in range(DEPTH + 7, 3 * DEPTH):
+        shallow.on_velocity(k * MS, 0.3)
+        shallow.on_state(k * MS, k)
+    assert shallow.dropped == 7  # (the 7 states left without their velocity wait among the unpaired)
 
 
 def test_the_barrier_parks_the_state_at_the_redesign_until_the_gains_come():

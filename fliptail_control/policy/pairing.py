@@ -2,7 +2,8 @@
 
 A state is (θ, θ') on ``joint_states`` and v on ``head_velocity``, published separately with one stamp. The
 controller answers a state only when both halves are in, exactly paired by stamp (as message_filters'
-TimeSynchronizer pairs), keeping at most :data:`DEPTH` unpaired halves of either kind.
+TimeSynchronizer pairs), keeping at most ``depth`` (:data:`DEPTH` by default) unpaired halves of either kind; the
+halves dropped past it are counted (``dropped``).
 
 The redesign barrier (the speed loop in lockstep): the designer names the sim time of its next redesign
 (``gains_due_at``); the state stamped at or after it is parked until a gain set arrives with the time of the
@@ -35,8 +36,11 @@ class Pairing(Generic[S]):
     redesign barrier holds it."""
 
     def __init__(self, answer: Callable[[S, float], None], wait_timeout: float, gains_due_at: float = 0.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, depth: int = DEPTH) -> None:
         self.answer = answer
+        self.depth = int(depth)
+        self.dropped = 0  # halves dropped past the depth unpaired (their states never answered)
+        self._newest = -1  # the newest stamp paired: a velocity kept after its state was answered is not a loss
         self.wait_timeout = float(wait_timeout)
         self.gains_due_at = float(gains_due_at)
         self.clock = clock
@@ -48,8 +52,9 @@ class Pairing(Generic[S]):
     def on_velocity(self, ns: int, v: float) -> None:
         """The head velocity stamped ``ns``: answers its state if that came first."""
         self._vel[ns] = v
-        while len(self._vel) > DEPTH:
-            self._vel.popitem(last=False)
+        while len(self._vel) > self.depth:
+            if self._vel.popitem(last=False)[0] > self._newest:
+                self.dropped += 1
         state = self._pending.pop(ns, None)
         if state is not None:
             self._paired(ns, state, v)
@@ -59,8 +64,9 @@ class Pairing(Generic[S]):
         v = self._vel.get(ns)
         if v is None:
             self._pending[ns] = state
-            while len(self._pending) > DEPTH:
+            while len(self._pending) > self.depth:
                 self._pending.popitem(last=False)
+                self.dropped += 1
             return
         self._paired(ns, state, v)
 
@@ -69,6 +75,7 @@ class Pairing(Generic[S]):
         return self.gains_due_at > 0.0 and wire.seconds(ns) >= self.gains_due_at - 1e-12
 
     def _paired(self, ns: int, state: S, v: float) -> None:
+        self._newest = max(self._newest, ns)
         if self.holds(ns):
             if self.parked is None or self.parked[0] != ns:  # a re-sent state keeps its first wait
                 self.parked = (ns, state, v, self.clock())

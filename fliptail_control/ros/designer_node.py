@@ -440,6 +440,11 @@ class DesignerNode(Node):
                                      "world_identified": self.world.summary() if self.world is not None else "off",
                                      **self.containment.counts}
         notes = []
+        if self.streams is not None:
+            values["streams_lost"] = lost = self.streams.losses()
+            if lost["gaps"] or lost["dropped"]:
+                notes.append(f"the state streams lost states ({lost['gaps']} gaps, {lost['dropped']} halves unpaired): "
+                             "the identification and the loop's measurement went without them")
         if self.foreign is not None:
             notes.append("the controller runs gains that are not this design")
         if loop is not None and loop["saturated"] and not loop["on_target"]:

@@ -49,7 +49,8 @@ class WorldWatch:
         self._last: tuple[int, cdr.JointStateReading, float] | None = None  # the previous paired state: its torque is the next's
         self._step: int | None = None  # the smallest stamp step seen (ns): the control period
         self.gaps = 0  # states lost between two paired ones (the estimators' windows restarted)
-        self.pairing: Pairing[cdr.JointStateReading] = Pairing(self._paired, wait_timeout=1.0)
+        # as deep as the streams' history: a designer behind one stream by up to what DDS keeps for it loses nothing
+        self.pairing: Pairing[cdr.JointStateReading] = Pairing(self._paired, wait_timeout=1.0, depth=wire.STREAM_QOS.depth)
         guard = node.containment.guard  # type: ignore[attr-defined]
         # raw: read from the CDR (fliptail_sim.cdr), a third of the CPU of rclpy's messages
         self._subs = [
@@ -106,6 +107,12 @@ class WorldWatch:
         if self.estimator is not None and now - self.updated >= ESTIMATE_PERIOD:
             self.updated = now
             self.estimate = self.estimator.estimate()
+
+    def losses(self) -> dict[str, int]:
+        """What the estimator and the loop did not get: ``gaps`` (times a state went missing between two paired ones:
+        their windows restarted) and ``dropped`` (halves dropped unpaired, the other stream more than the pairing's
+        depth ahead)."""
+        return {"gaps": self.gaps, "dropped": self.pairing.dropped}
 
     def close(self) -> None:
         """Unsubscribe (the loop that needed the streams stopped)."""
