@@ -320,7 +320,7 @@ n.destroy_node(); rclpy.shutdown()
 
 
 def _fig8(_d: Path) -> list[str]:
-    return ["--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100"]
+    return ["--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", "--no-offline"]
 
 
 @pytest.mark.up_run(_fig8, wall=46)

@@ -11,6 +11,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -235,7 +236,16 @@ def test_robustness_command_local_and_on_a_dask_cluster(tmp_path):
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         _, dask_rows = _robustness(tmp_path / "dask", "--scheduler", cluster.scheduler_address, size=small)
     assert len(dask_rows) == 8 and dask_rows == local_rows
+    # nobody at the address: refused after --scheduler-timeout (2 s here; 20 by default), and a timeout that is not
+    # one is refused before anything is tried
+    t0 = time.monotonic()
     p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "robustness", "--out", str(tmp_path / "x"),
-                        "--scheduler", "tcp://127.0.0.1:9", "--samples", "1", "--grid", "1", "1"],
+                        "--scheduler", "tcp://127.0.0.1:9", "--scheduler-timeout", "2", "--samples", "1", "--grid", "1", "1"],
                        capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2 and "no Dask scheduler answers at tcp://127.0.0.1:9" in p.stderr
+    assert p.returncode == 2 and "no Dask scheduler answers at tcp://127.0.0.1:9" in p.stderr, p.stderr[-2000:]
+    assert time.monotonic() - t0 < 15.0  # the default 20 s would not fit
+    p = subprocess.run([sys.executable, "-m", "fliptail_control.cli", "robustness", "--out", str(tmp_path / "y"),
+                        "--scheduler", "tcp://127.0.0.1:9", "--scheduler-timeout", "nan"], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2 and "--scheduler-timeout must be a finite number in [0.1, 3600] s" in p.stderr, p.stderr[-2000:]
+    assert not (tmp_path / "y" / "cases.csv").exists()

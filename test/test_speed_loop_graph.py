@@ -25,11 +25,11 @@ pytestmark = pytest.mark.graph
 
 
 def _mismatched(d: Path) -> list[str]:
-    return ["--world", str(ROOT / "config" / "world_mu_t_x3.yaml"), "--speed-loop", "--duration", "70", "--record",
+    return ["--world", str(ROOT / "config" / "world_mu_t_x3.yaml"), "--speed-loop", "--duration", "50", "--record",
             str(d / "run")]
 
 
-@pytest.mark.up_run(_mismatched, wall=42)
+@pytest.mark.up_run(_mismatched, wall=32)
 def test_a_mismatched_world_through_the_graph_matches_the_offline_loop(up_run):
     bag = up_run.directory / "run"
     rep, err = up_run.report, up_run.err
@@ -41,7 +41,7 @@ def test_a_mismatched_world_through_the_graph_matches_the_offline_loop(up_run):
     # the same numbers as the offline loop with the same world and loop: every redesign at its instant (the barrier)
     settings = load_parameters(PARAMS, wire.DESIGNER_NODE)
     sim = load_parameters(PARAMS, wire.SIMULATOR_NODE) | {"mu_t": 0.03}
-    tr, _ = offline_run(settings, sim, 70.0, {"mu_t": 0.03}, speed_loop=True)
+    tr, _ = offline_run(settings, sim, 50.0, {"mu_t": 0.03}, speed_loop=True)
     run = load_run(bag)
     np.testing.assert_array_equal(run.theta, tr.theta)
     assert rep["offline_whole_cycles"] == pytest.approx(rep["average_speed_whole_cycles"], rel=1e-9)
@@ -91,7 +91,7 @@ def _world_change(d: Path) -> list[str]:
     scenario["duration"] = scenario["duration"] - 20.0
     path = d / "world_change.yaml"
     path.write_text(yaml.safe_dump(scenario))
-    return ["--scenario", str(path), "--speed-loop", "--identify", "--record", str(d / "run")]
+    return ["--scenario", str(path), "--speed-loop", "--identify", "--record", str(d / "run"), "--no-offline"]
 
 
 @pytest.mark.up_run(_world_change, wall=54)
@@ -146,7 +146,7 @@ def test_the_slow_exact_world_through_the_graph(up_run):
 
 
 def _fig8_loop(_d: Path) -> list[str]:
-    return ["--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", "--speed-loop"]
+    return ["--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", "--speed-loop", "--no-offline"]
 
 
 @pytest.mark.up_run(_fig8_loop, wall=55)

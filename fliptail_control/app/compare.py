@@ -15,7 +15,7 @@ from fliptail_control.analysis.energy import body_energy
 from fliptail_control.analysis.figures import FigureInfo
 from fliptail_control.analysis.steady_state import gait_period_means, settle_time
 from fliptail_control.app import output
-from fliptail_control.app.robustness import executor_for
+from fliptail_control.app.robustness import SCHEDULER_TIMEOUT, executor_for
 from fliptail_control.offline.compare import (
     COLUMNS,
     CompareSettings,
@@ -200,12 +200,13 @@ def write_report(path: Path, summary: dict[str, Any], changes: list[dict[str, An
     path.write_text("\n".join(lines) + "\n")
 
 
-def compare(out: Path, c: CompareSettings, scheduler: str | None = None, workers: int | None = None) -> dict[str, Any]:
+def compare(out: Path, c: CompareSettings, scheduler: str | None = None, workers: int | None = None,
+            scheduler_timeout: float = SCHEDULER_TIMEOUT) -> dict[str, Any]:
     """Run the comparison and write its files into ``out``."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; give a directory")
     out.mkdir(parents=True, exist_ok=True)
-    with executor_for(scheduler, workers) as ex, output.progress(total=c.loops, desc="compare", unit="loop") as bar:
+    with executor_for(scheduler, workers, scheduler_timeout) as ex, output.progress(total=c.loops, desc="compare", unit="loop") as bar:
         rows = run_compare(c, ex, bar.update)
         changes = [ex.submit(world_change_run, c, m, k) for m in c.models for k in COLUMNS]
         change_rows = [f.result() for f in changes]

@@ -13,19 +13,25 @@ from typing import Any
 
 from fliptail_control.app import output
 from fliptail_control.offline.robustness import MapSettings, heatmap, run_map, settings_dict, summarize, write_csv, write_report
-from fliptail_sim.validation import ConfigError, integer
+from fliptail_sim.validation import ConfigError, in_range, integer
+
+#: Wall seconds a Dask client tries to reach its scheduler before the command is refused (--scheduler-timeout).
+SCHEDULER_TIMEOUT = 20.0
 
 
 @contextmanager
-def executor_for(scheduler: str | None, workers: int | None) -> Iterator[Executor]:
-    """Local processes by default; with ``scheduler`` (``tcp://HOST:PORT``) a Dask distributed client's executor."""
+def executor_for(scheduler: str | None, workers: int | None,
+                 scheduler_timeout: float = SCHEDULER_TIMEOUT) -> Iterator[Executor]:
+    """Local processes by default; with ``scheduler`` (``tcp://HOST:PORT``) a Dask distributed client's executor,
+    refused if the scheduler does not answer within ``scheduler_timeout`` wall seconds."""
     if scheduler:
+        wait = in_range("--scheduler-timeout", scheduler_timeout, 0.1, 3600.0, "s", ConfigError)
         try:
             from distributed import Client
         except ImportError:
             raise ConfigError("--scheduler needs Dask distributed: pip install 'distributed'") from None
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(scheduler, timeout=f"{wait}s")
         except (OSError, TimeoutError) as exc:
             raise ConfigError(f"no Dask scheduler answers at {scheduler}: {exc}") from None
         try:
@@ -39,12 +45,13 @@ def executor_for(scheduler: str | None, workers: int | None) -> Iterator[Executo
 
 
 def robustness(out: Path, s: MapSettings, scheduler: str | None = None, workers: int | None = None,
-               floquet: bool = True) -> dict[str, Any]:
+               floquet: bool = True, scheduler_timeout: float = SCHEDULER_TIMEOUT) -> dict[str, Any]:
     """Run the robustness map for ``settings`` and write its CSV, heatmaps and report into ``out``."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; give a directory")
     out.mkdir(parents=True, exist_ok=True)
-    with executor_for(scheduler, workers) as ex, output.progress(total=s.loops, desc="robustness", unit="loop") as bar:
+    with executor_for(scheduler, workers, scheduler_timeout) as ex, \
+            output.progress(total=s.loops, desc="robustness", unit="loop") as bar:
         rows = run_map(s, ex, bar.update)
     summary = summarize(rows)
     nominal: dict[str, Any] | None = None

@@ -20,7 +20,8 @@ def cmd_compare(a: argparse.Namespace) -> int:
     rate = in_range("--control-rate", a.control_rate, 10.0, 1e4, "Hz", ConfigError)
     s = MapSettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
                     samples=a.samples, seed=a.seed, chunk=a.chunk, alpha_max=a.alpha_max)
-    doc = compare(Path(a.out), CompareSettings(s, tuple(a.models), a.tracking_bandwidth), a.scheduler, a.workers)
+    doc = compare(Path(a.out), CompareSettings(s, tuple(a.models), a.tracking_bandwidth), a.scheduler, a.workers,
+                  a.scheduler_timeout)
     output.emit(doc)
     print(Path(a.out, "report.md").read_text())
     print("wrote " + ", ".join(doc["files"]))
@@ -82,6 +83,8 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
     q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="run the chunks on this Dask distributed scheduler instead (pip install distributed)")
+    q.add_argument("--scheduler-timeout", type=float, default=20.0, metavar="S",
+                   help="wall seconds to reach the --scheduler before giving up (default 20)")
     q.set_defaults(func=cmd_compare)
 
     from fliptail_control.commands.common import add_body_arguments

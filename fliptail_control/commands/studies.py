@@ -45,7 +45,8 @@ def cmd_robustness(a: argparse.Namespace) -> int:
     s = MapSettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
                       samples=a.samples, seed=a.seed, ranges=ranges, tolerance=a.tolerance, chunk=a.chunk, model=a.model,
                       alpha_max=a.alpha_max, identify=a.identify, twin=not a.no_twin, mujoco=_mujoco_world(a))
-    doc = robustness(Path(a.out), s, a.scheduler, a.workers, floquet=not a.no_floquet)
+    doc = robustness(Path(a.out), s, a.scheduler, a.workers, floquet=not a.no_floquet,
+                     scheduler_timeout=a.scheduler_timeout)
     output.emit(doc)
     print(Path(a.out, "report.md").read_text())
     print("wrote " + ", ".join(doc["files"]))
@@ -138,6 +139,8 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
     q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="run the chunks on this Dask distributed scheduler instead (pip install distributed)")
+    q.add_argument("--scheduler-timeout", type=float, default=20.0, metavar="S",
+                   help="wall seconds to reach the --scheduler before giving up (default 20)")
     q.add_argument("--no-floquet", action="store_true", help="skip the nominal case's Floquet multipliers")
     q.set_defaults(func=cmd_robustness)
 
