@@ -11,7 +11,7 @@ from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import parameter_value_to_python
+from rclpy.parameter import Parameter, parameter_value_to_python
 
 from fliptail_control.theory.law import GAIN_NAMES
 from fliptail_sim import wire
@@ -26,7 +26,11 @@ class ControllerLink:
     on a thread, so that the designer can wait for the answer inside one of its own callbacks."""
 
     def __init__(self, context: Context) -> None:
-        self.node = Node("designer_link", namespace=wire.NS, context=context)
+        # on the wall clock whatever the parameter file says (``/**`` sets use_sim_time): a node with sim time
+        # subscribes /clock, and in lockstep /clock comes several hundred times a wall second; the link only calls
+        # services, and waking its executor for every tick cost the designer 16 % of a core
+        self.node = Node("designer_link", namespace=wire.NS, context=context,
+                         parameter_overrides=[Parameter("use_sim_time", value=False)])
         self.client = self.node.create_client(SetParametersAtomically, CONTROLLER_SET)
         self.getter = self.node.create_client(GetParameters, f"{wire.CONTROLLER_NODE}/get_parameters")
         self.executor = SingleThreadedExecutor(context=context)
