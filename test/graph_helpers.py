@@ -19,6 +19,27 @@ _WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
 _SLICE = 130 // max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
 
 
+#: The graph tests run Fig. 8's three set points for this many seconds each instead of the paper's 100 (the
+#: user's config/fig8.yaml keeps 100): each segment's last 10 periods are as close to its target at 60 s
+#: (lockstep, 100 Hz, measured: law (12) alone -1.0 %, -1.2 %, +0.04 % of the designs' speeds, all within
+#: 0.01 m/s of Fig. 7's; with the speed loop -0.06 %, +0.006 %, +0.05 %), and the batch runs 40 % fewer steps.
+FIG8_SEGMENT = 60.0
+
+
+def fig8_scenario(directory: Path) -> Path:
+    """config/fig8.yaml with its set points :data:`FIG8_SEGMENT` s apart, written into ``directory``."""
+    import yaml
+
+    scenario = yaml.safe_load((ROOT / "config" / "fig8.yaml").read_text())
+    old = scenario["duration"] / len(scenario["steps"])
+    for step in scenario["steps"]:
+        step["t"] = step["t"] / old * FIG8_SEGMENT
+    scenario["duration"] = FIG8_SEGMENT * len(scenario["steps"])
+    path = directory / "fig8.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    return path
+
+
 def private_domain() -> int:
     """A ROS_DOMAIN_ID used by no other test of this run (and unlikely by another run): each pytest-xdist worker
     draws from its own slice of 100..229."""

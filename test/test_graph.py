@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from graph_helpers import ROOT, Procs
+from graph_helpers import Procs, fig8_scenario
 
 from fliptail_sim import wire
 
@@ -319,11 +319,11 @@ n.destroy_node(); rclpy.shutdown()
 """
 
 
-def _fig8(_d: Path) -> list[str]:
-    return ["--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", "--no-offline"]
+def _fig8(d: Path) -> list[str]:
+    return ["--scenario", str(fig8_scenario(d)), "--control-rate", "100", "--no-offline"]
 
 
-@pytest.mark.up_run(_fig8, wall=46)
+@pytest.mark.up_run(_fig8, wall=28)
 def test_fig8_scenario_speeds(up_run):
     rep = up_run.report
     segs = rep["segments"]

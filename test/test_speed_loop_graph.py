@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from graph_helpers import PARAMS, ROOT
+from graph_helpers import PARAMS, ROOT, fig8_scenario
 
 from fliptail_control.analysis.steady_state import settle_time, whole_cycle_mean
 from fliptail_control.app.config import load_parameters
@@ -145,11 +145,11 @@ def test_the_slow_exact_world_through_the_graph(up_run):
     assert rep["average_speed_whole_cycles"] == rep["offline_whole_cycles"]
 
 
-def _fig8_loop(_d: Path) -> list[str]:
-    return ["--scenario", str(ROOT / "config" / "fig8.yaml"), "--control-rate", "100", "--speed-loop", "--no-offline"]
+def _fig8_loop(d: Path) -> list[str]:
+    return ["--scenario", str(fig8_scenario(d)), "--control-rate", "100", "--speed-loop", "--no-offline"]
 
 
-@pytest.mark.up_run(_fig8_loop, wall=55)
+@pytest.mark.up_run(_fig8_loop, wall=35)
 def test_fig8_with_the_speed_loop(up_run):
     rep = up_run.report
     segs = rep["segments"]
