@@ -182,3 +182,22 @@ def test_fig8_with_the_loop_offline():
         sel = (tr.t >= 100.0 * k) & (tr.t <= 100.0 * (k + 1))
         T = design_at_stiffness(BASE, (3.0, 5.0, 1.0)[k], 1.25).oscillation.period
         assert whole_cycle_mean(tr.t[sel], tr.v[sel], T, 10) == pytest.approx(target, rel=5e-3), (k, target)
+
+
+def test_a_world_steeper_than_the_model_is_not_driven_round_a_limit_cycle(nominal):
+    """The exact body with μ_n × 1.5 and κ × 0.775 (the default exact map's grid cell 73, seed 73): its speed rises
+    with v_cmd about 2.7 times as steeply as the model's, so the loop's full gain overshoots by about 10 % each way.
+    Each of those errors is over LARGE_ERROR, which used to restore the full gain every update: v_cmd swung between
+    0.31 and 0.33 m/s and the speed between 0.26 and 0.35 for all of 90 s (-2.2 % at 60 s in the map, -12.9 % at
+    90 s). Three large errors of alternating sign are the loop's own swing, and halve the gain as any overshoot."""
+    from fliptail_control.offline.robustness import world_of
+    from fliptail_control.offline.twin import Twin
+
+    d, _ = nominal
+    body = world_of(BASE, {"mu_n": 1.5, "mu_t": 1.0, "kappa": 0.775, "m_o": 1.0})
+    loop = SpeedLoop.from_design(d, 0.3, guide=Twin(BASE, 0.005))
+    tr = simulate(NonlinearFliptail(body), d.law(), random_initial_state(BASE.n, 73), 45.0, 0.005, 0.005, speed_loop=loop)
+    late = [e for e in tr.loop if e.t > 30.0]
+    assert len(late) >= 5 and all(abs(e.measured / 0.3 - 1.0) < 0.01 for e in late), [(e.t, e.measured) for e in late]
+    assert whole_cycle_mean(tr.t, tr.v, loop.design.oscillation.period, 10) == pytest.approx(0.3, rel=0.01)
+    assert loop.state()["on_target"] and loop.mode == "track"

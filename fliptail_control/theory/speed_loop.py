@@ -70,6 +70,10 @@ MAX_ALPHA_STEP = 0.1
 GAIN_DOWN, GAIN_UP, GAIN_FLOOR = 0.5, 1.25, 1.0 / 16.0
 #: An error larger than this (relative to the target) restores the gain set at once: the world (or the target) has
 #: changed, and a gain halved by the overshoots of the last convergence would take a dozen updates to grow back.
+#: Unless the two errors before it were as large and the three alternate in sign: that is the loop swinging past the
+#: target and back by itself (a world whose speed rises with v_cmd several times as steeply as the model's), and it
+#: halves the gain as any overshoot. (One large error of the other sign after a large one is not yet a swing: the
+#: first measurement of a start-up transient is large too.)
 LARGE_ERROR = 0.05
 #: Relative error under which the loop reports itself on target.
 ON_TARGET = 0.01
@@ -150,6 +154,7 @@ class SpeedLoop:
         self.postponed = 0
         self.gain_now = self.gain  # the gain in effect (see GAIN_DOWN)
         self.last_error = math.nan
+        self.error_before = math.nan  # the error of the update before the last (a swing is three of them)
         self._t: deque[float] = deque()
         self._v: deque[float] = deque()
         self.mode = "track"  # "track" (integral action on the path), "search" (the world's best), "hold" (found it)
@@ -355,13 +360,17 @@ class SpeedLoop:
         if short and past_peak:  # the world's speed falls where the model's rises: search for the world's best
             return self._start_search(t, raised)
         error = self.target - self.measured
-        if abs(error) > LARGE_ERROR * self.target:  # a changed world (or target), not an overshoot: the gain set
-            self.gain_now = self.gain
-        elif not math.isnan(self.last_error) and error * self.last_error < 0.0:
+        last, before, large = self.last_error, self.error_before, LARGE_ERROR * self.target
+        flipped = not math.isnan(last) and error * last < 0.0
+        # three large errors of alternating sign: the loop swinging past the target and back by itself
+        swinging = flipped and before * last < 0.0 and min(abs(error), abs(last), abs(before)) > large
+        if abs(error) > large and not swinging:
+            self.gain_now = self.gain  # a changed world (or target), not an overshoot: the gain set
+        elif flipped:
             self.gain_now = max(self.gain_now * GAIN_DOWN, self.gain * GAIN_FLOOR)
         elif not math.isnan(self.last_error):
             self.gain_now = min(self.gain_now * GAIN_UP, self.gain)
-        self.last_error = error
+        self.error_before, self.last_error = last, error
         step = self.gain_now * error
         limit = MAX_STEP * self.v_cmd
         return self._move(*self._amplitude_limited(self.v_cmd + min(max(step, -limit), limit)), t=t)
