@@ -184,20 +184,24 @@ def test_fig8_with_the_loop_offline():
         assert whole_cycle_mean(tr.t[sel], tr.v[sel], T, 10) == pytest.approx(target, rel=5e-3), (k, target)
 
 
-def test_a_world_steeper_than_the_model_is_not_driven_round_a_limit_cycle(nominal):
-    """The exact body with μ_n × 1.5 and κ × 0.775 (the default exact map's grid cell 73, seed 73): its speed rises
-    with v_cmd about 2.7 times as steeply as the model's, so the loop's full gain overshoots by about 10 % each way.
-    Each of those errors is over LARGE_ERROR, which used to restore the full gain every update: v_cmd swung between
-    0.31 and 0.33 m/s and the speed between 0.26 and 0.35 for all of 90 s (-2.2 % at 60 s in the map, -12.9 % at
-    90 s). Three large errors of alternating sign are the loop's own swing, and halve the gain as any overshoot."""
+@pytest.mark.parametrize(("factors", "seed"), [({"mu_n": 1.5, "kappa": 0.775}, 73), ({"mu_n": 1.25, "kappa": 0.7}, 54)],
+                         ids=["grid73", "grid54"])
+def test_a_world_steeper_than_the_model_is_not_driven_round_a_limit_cycle(nominal, factors, seed):
+    """Two exact worlds of the default exact map's grid (cells 73 and 54, their seeds) whose speed rises with v_cmd
+    several times as steeply as the model's, so the loop's full gain overshoots by about 10 % each way. Each of those
+    errors is over LARGE_ERROR, which used to restore the full gain every update: in cell 73 (errors + - + -) v_cmd
+    swung between 0.31 and 0.33 m/s and the speed between 0.26 and 0.35 for all of 90 s (-2.2 % at 60 s in the map);
+    in cell 54 (+ - - + - -) the speed swung between 0.25 and 0.33 for 180 s (+2.9 % at the end of the 180 s map).
+    Three large errors in a row that are not all of one sign are the loop's own swing, and halve the gain."""
     from fliptail_control.offline.robustness import world_of
     from fliptail_control.offline.twin import Twin
 
     d, _ = nominal
-    body = world_of(BASE, {"mu_n": 1.5, "mu_t": 1.0, "kappa": 0.775, "m_o": 1.0})
+    body = world_of(BASE, {"mu_n": 1.0, "mu_t": 1.0, "kappa": 1.0, "m_o": 1.0} | factors)
     loop = SpeedLoop.from_design(d, 0.3, guide=Twin(BASE, 0.005))
-    tr = simulate(NonlinearFliptail(body), d.law(), random_initial_state(BASE.n, 73), 45.0, 0.005, 0.005, speed_loop=loop)
-    late = [e for e in tr.loop if e.t > 30.0]
+    tr = simulate(NonlinearFliptail(body), d.law(), random_initial_state(BASE.n, seed), 50.0, 0.005, 0.005,
+                  speed_loop=loop)
+    late = [e for e in tr.loop if e.t > 35.0]
     assert len(late) >= 5 and all(abs(e.measured / 0.3 - 1.0) < 0.01 for e in late), [(e.t, e.measured) for e in late]
     assert whole_cycle_mean(tr.t, tr.v, loop.design.oscillation.period, 10) == pytest.approx(0.3, rel=0.01)
     assert loop.state()["on_target"] and loop.mode == "track"

@@ -70,10 +70,10 @@ MAX_ALPHA_STEP = 0.1
 GAIN_DOWN, GAIN_UP, GAIN_FLOOR = 0.5, 1.25, 1.0 / 16.0
 #: An error larger than this (relative to the target) restores the gain set at once: the world (or the target) has
 #: changed, and a gain halved by the overshoots of the last convergence would take a dozen updates to grow back.
-#: Unless the two errors before it were as large and the three alternate in sign: that is the loop swinging past the
-#: target and back by itself (a world whose speed rises with v_cmd several times as steeply as the model's), and it
-#: halves the gain as any overshoot. (One large error of the other sign after a large one is not yet a swing: the
-#: first measurement of a start-up transient is large too.)
+#: Unless the two errors before it were as large and the three are not all of one sign: that is the loop swinging
+#: past the target and back by itself (a world whose speed rises with v_cmd several times as steeply as the model's:
+#: + - + - or + - - + - -), and it halves the gain as any overshoot. (One large error of the other sign after a large
+#: one is not yet a swing: the first measurement of a start-up transient is large too.)
 LARGE_ERROR = 0.05
 #: Relative error under which the loop reports itself on target.
 ON_TARGET = 0.01
@@ -362,12 +362,12 @@ class SpeedLoop:
         error = self.target - self.measured
         last, before, large = self.last_error, self.error_before, LARGE_ERROR * self.target
         flipped = not math.isnan(last) and error * last < 0.0
-        # three large errors of alternating sign: the loop swinging past the target and back by itself
-        swinging = flipped and before * last < 0.0 and min(abs(error), abs(last), abs(before)) > large
-        if abs(error) > large and not swinging:
-            self.gain_now = self.gain  # a changed world (or target), not an overshoot: the gain set
-        elif flipped:
+        # three large errors in a row, not all of one sign: the loop swinging past the target and back by itself
+        swinging = all(abs(e) > large for e in (error, last, before)) and (flipped or last * before < 0.0)
+        if swinging or (flipped and abs(error) <= large):
             self.gain_now = max(self.gain_now * GAIN_DOWN, self.gain * GAIN_FLOOR)
+        elif abs(error) > large:
+            self.gain_now = self.gain  # a changed world (or target), not an overshoot: the gain set
         elif not math.isnan(self.last_error):
             self.gain_now = min(self.gain_now * GAIN_UP, self.gain)
         self.error_before, self.last_error = last, error
