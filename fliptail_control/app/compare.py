@@ -15,7 +15,7 @@ from fliptail_control.analysis.energy import body_energy
 from fliptail_control.analysis.figures import FigureInfo
 from fliptail_control.analysis.steady_state import gait_period_means, settle_time
 from fliptail_control.app import output
-from fliptail_control.app.robustness import SCHEDULER_TIMEOUT, executor_for
+from fliptail_control.app.executors import SCHEDULER_TIMEOUT, executor_for
 from fliptail_control.offline.compare import (
     COLUMNS,
     CompareSettings,

@@ -42,6 +42,19 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, text + "\n")
 
 
+def add_executor_arguments(q: argparse.ArgumentParser, unit: str) -> None:
+    """A study's executor options (``--chunk``, ``--workers``, ``--scheduler``, ``--scheduler-timeout``); ``unit`` names
+    what a chunk holds (cases, worlds)."""
+    from fliptail_control.app.executors import SCHEDULER_TIMEOUT
+
+    q.add_argument("--chunk", type=int, default=20, help=f"{unit} per task handed to the executor (default 20)")
+    q.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
+    q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the chunks on this Dask distributed scheduler instead (pip install distributed)")
+    q.add_argument("--scheduler-timeout", type=float, default=SCHEDULER_TIMEOUT, metavar="S",
+                   help=f"wall seconds to reach the --scheduler before giving up (default {SCHEDULER_TIMEOUT:g})")
+
+
 def add_body_arguments(p: argparse.ArgumentParser) -> None:
     """Builder parameters of Section V.A (defaults reproduce Table I)."""
     d = FliptailParameters()

@@ -79,15 +79,10 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--tracking-bandwidth", type=float, default=4.0, metavar="B",
                    help="the tracking law's error bandwidth ω_c = B × the gait frequency (default 4)")
     q.add_argument("--alpha-max", type=float, default=3.0, help="largest amplitude α (rad) the speed loop may command")
-    q.add_argument("--chunk", type=int, default=20, help="worlds per task handed to the executor (default 20)")
-    q.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
-    q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                   help="run the chunks on this Dask distributed scheduler instead (pip install distributed)")
-    q.add_argument("--scheduler-timeout", type=float, default=20.0, metavar="S",
-                   help="wall seconds to reach the --scheduler before giving up (default 20)")
-    q.set_defaults(func=cmd_compare)
+    from fliptail_control.commands.common import add_body_arguments, add_executor_arguments
 
-    from fliptail_control.commands.common import add_body_arguments
+    add_executor_arguments(q, "worlds")
+    q.set_defaults(func=cmd_compare)
 
     q = sub.add_parser("floor", parents=parents,
                        help="the least-power gait for a speed, beside the body's natural oscillation and the efficient one")

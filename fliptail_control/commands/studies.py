@@ -135,12 +135,9 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--no-twin", action="store_true",
                    help="the speed loop's search for a world's fastest gait measures without the identified world's "
                         "twin (offline/twin.py) guessing first")
-    q.add_argument("--chunk", type=int, default=20, help="cases per task handed to the executor (default 20)")
-    q.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
-    q.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                   help="run the chunks on this Dask distributed scheduler instead (pip install distributed)")
-    q.add_argument("--scheduler-timeout", type=float, default=20.0, metavar="S",
-                   help="wall seconds to reach the --scheduler before giving up (default 20)")
+    from fliptail_control.commands.common import add_executor_arguments
+
+    add_executor_arguments(q, "cases")
     q.add_argument("--no-floquet", action="store_true", help="skip the nominal case's Floquet multipliers")
     q.set_defaults(func=cmd_robustness)
 
