@@ -24,6 +24,11 @@ __all__ = ["AssumptionViolation", "EigenData", "FloatArray", "LocomotorModel", "
 TIE_TOLERANCE = 1e-9
 #: Spectra of M(v_o) a model keeps (:meth:`LocomotorModel.check_assumption`), cleared when full.
 SPECTRA_KEPT = 4096
+#: Closed-loop models (:meth:`LocomotorModel.with_stiffness_compensation`) a model keeps, one per gain set, each with its
+#: own spectra: the last COMPENSATED_KEPT gain sets asked for.
+COMPENSATED_KEPT = 64
+#: What a model keeps beside its matrices (left out of its pickles).
+_KEPT = frozenset({"_spectra", "_compensated", "_static_ok"})
 
 
 def motor_gains(k_c_motor: Sequence[float] | FloatArray, n: int) -> FloatArray:
@@ -111,6 +116,11 @@ class LocomotorModel:
         """Stiffness K(v) = K_o + v Λ."""
         return self.K_o + float(v) * self.Lam
 
+    def __getstate__(self) -> dict[str, object]:
+        """What a pickle carries: the matrices, not what this model keeps for its designs (its spectra of M(v_o), its
+        closed-loop models), which a worker process builds again as it needs them."""
+        return {k: v for k, v in self.__dict__.items() if k not in _KEPT}
+
     def M(self, v: float) -> FloatArray:
         """M(v) = J⁻¹ K(v) (Assumption 2.1(c)); an overflow gives a non-finite M, which its users refuse in words."""
         with np.errstate(over="ignore", invalid="ignore"):
@@ -124,7 +134,17 @@ class LocomotorModel:
         k = motor_gains(k_c_motor, self.B.shape[1])
         if k_c == 0.0 and not k.any():
             return self  # no compensation: this model itself, with what it keeps (its spectra of M(v_o))
-        return replace(self, K_o=self.K_o + self.compensation_matrix(k_c, k))
+        # one closed-loop model per gain set, kept with this one (its matrices are read-only like this model's): the
+        # designs at one κ_eff and several α (the twin's grid, a design path's amplitude knob) then share its spectra
+        kept: dict[tuple[float, tuple[float, ...]], LocomotorModel] = self.__dict__.setdefault("_compensated", {})
+        key = (k_c, tuple(k.tolist()))
+        found = kept.get(key)
+        if found is None:
+            found = replace(self, K_o=self.K_o + self.compensation_matrix(k_c, k))
+            if len(kept) >= COMPENSATED_KEPT:
+                kept.clear()
+            kept[key] = found
+        return found
 
     def compensation_matrix(self, k_c: float, k_c_motor: Sequence[float] | FloatArray = ()) -> FloatArray:
         """K_c = B diag(k_c + k_c,i) Bᵀ (k_c B Bᵀ without per-motor gains), the stiffness the compensation adds."""
@@ -157,13 +177,18 @@ class LocomotorModel:
         if not self.__dict__.get("_static_ok", False):
             self._check_static()
             object.__setattr__(self, "_static_ok", True)  # J and C do not depend on v_o: checked once per model
-        memo: dict[float, EigenData] = self.__dict__.setdefault("_spectra", {})
+        memo: dict[float, EigenData | tuple[str, str]] = self.__dict__.setdefault("_spectra", {})
         found = memo.get(v_o)
         if found is None:  # the matrices are read-only, so M(v_o)'s spectrum is one per v_o: the design's searches
-            found = spectrum(self.M(v_o), v_o)  # ask for the same v_o at many amplitudes
+            try:  # ask for the same v_o at many amplitudes
+                found = spectrum(self.M(v_o), v_o)
+            except AssumptionViolation as exc:  # and where it fails (at low v_o, on every grid of speeds) it fails again
+                found = (exc.item, exc.reason)
             if len(memo) >= SPECTRA_KEPT:
                 memo.clear()
             memo[v_o] = found
+        if isinstance(found, tuple):
+            raise AssumptionViolation(*found)
         return found
 
     def _check_static(self) -> None:

@@ -88,3 +88,24 @@ def test_the_fastest_speed_kept_per_model_is_the_one_computed_afresh():
     assert fastest_consistent_speed(shared, 0.005, 3.0) is kept
     assert kept == fastest_consistent_speed(fliptail_model(p), 0.005, 3.0)
     assert fastest_consistent_speed(shared, 0.005, 1.0)[1] < kept[1]
+
+
+def test_the_periodic_solution_is_the_banded_solve_of_7(model):
+    """periodic_solution_coefficients calls LAPACK's tridiagonal solver itself: the same numbers as
+    scipy.linalg.solve_banded on the banded system of (7) written out here, and a solution of it."""
+    from scipy.linalg import solve_banded
+
+    from fliptail_control.theory.consistency import periodic_solution_coefficients
+
+    for v_o, alpha in ((0.3, 1.25), (0.1, 0.45), (0.5, 2.0)):
+        h = rectifier_harmonics(model, natural_oscillation(model, v_o, alpha))
+        for N in (8, 32):
+            k = np.arange(-N, N + 1)
+            ab = np.zeros((3, 2 * N + 1), dtype=complex)
+            ab[0, 1:], ab[1], ab[2, :-1] = np.conj(h.xi1), 2j * h.omega * k + h.xi0, h.xi1
+            rhs = np.zeros(2 * N + 1, dtype=complex)
+            rhs[N], rhs[N + 1], rhs[N - 1] = -h.phi0, -h.phi1, -np.conj(h.phi1)
+            V = periodic_solution_coefficients(h, N)
+            np.testing.assert_array_equal(V, solve_banded((1, 1), ab, rhs))
+            full = np.diag(ab[1]) + np.diag(ab[0, 1:], 1) + np.diag(ab[2, :-1], -1)
+            np.testing.assert_allclose(full @ V, rhs, atol=1e-12 * np.abs(rhs).max())

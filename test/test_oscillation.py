@@ -90,3 +90,30 @@ def test_the_spectrum_kept_per_speed_is_the_one_computed_afresh(model):
     stiffer = model.with_stiffness_compensation(0.01)
     assert stiffer.check_assumption(0.3) is not first
     assert not np.allclose(stiffer.check_assumption(0.3).eigenvalues, first.eigenvalues)
+
+
+def test_a_closed_loop_model_is_kept_per_gain_set_and_a_failure_is_the_same_failure_again(model):
+    """with_stiffness_compensation gives one closed-loop model per gain set (its K_o the compensated one, computed here
+    afresh as K_o + k_c B Bᵀ), so the designs at one κ_eff share its spectra; a speed where Assumption 2.1 fails fails
+    again with the same reason; a pickle carries the matrices only."""
+    import pickle
+
+    from fliptail_sim.validation import AssumptionViolation
+
+    a = model.with_stiffness_compensation(0.01)
+    assert model.with_stiffness_compensation(0.01) is a
+    assert model.with_stiffness_compensation(0.02) is not a
+    np.testing.assert_array_equal(a.K_o, model.K_o + 0.01 * (model.B @ model.B.T))
+    per_motor = model.with_stiffness_compensation(0.01, (0.0, 0.0, 0.0, 0.0, 0.001))
+    assert per_motor is not a and per_motor is model.with_stiffness_compensation(0.01, (0.0, 0.0, 0.0, 0.0, 0.001))
+    reasons = []
+    for _ in range(2):  # at 1 mm/s the eigenvalues of M(v) are real on this body: no oscillation
+        with pytest.raises(AssumptionViolation) as err:
+            a.check_assumption(1e-3)
+        reasons.append((err.value.item, str(err.value)))
+    assert reasons[0] == reasons[1] and reasons[0][0] in "cd"
+    a.check_assumption(0.3)
+    copy = pickle.loads(pickle.dumps(model))
+    assert not {"_spectra", "_compensated"} & set(copy.__dict__)
+    np.testing.assert_array_equal(copy.K_o, model.K_o)
+    assert copy.check_assumption(0.3).eigenvalues.tolist() == model.check_assumption(0.3).eigenvalues.tolist()

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.linalg import solve_banded
+from scipy.linalg import LinAlgError
+from scipy.linalg.lapack import zgtsv
 from scipy.optimize import brentq
 
 from fliptail_control.theory.errors import InfeasibleTarget
@@ -81,19 +82,24 @@ def gait_harmonics(model: LocomotorModel, z: np.ndarray, omega: float) -> Rectif
 
 def periodic_solution_coefficients(h: RectifierHarmonics, N: int) -> np.ndarray:
     """V_{−N..N} of ℘(t) = Σ V_k e^{j2kωt}, truncated at |k| ≤ N (tridiagonal solve). The harmonics are checked
-    finite here (ValueError, as solve_banded's own check would), once instead of on every array it builds."""
+    finite here (ValueError, as solve_banded's own check would), once instead of on every array it builds.
+
+    The solve is LAPACK's zgtsv, the routine ``scipy.linalg.solve_banded((1, 1), ...)`` calls, called directly: the
+    same numbers, without the wrapper's checks and copies (two thirds of a design's time went to them)."""
     if not all(map(cmath.isfinite, (h.xi0, h.xi1, h.phi0, h.phi1, h.omega))):
         raise ValueError(f"the rectifier's harmonics must be finite, got {h}")
     k = np.arange(-N, N + 1)
-    ab = np.zeros((3, 2 * N + 1), dtype=complex)
-    ab[0, 1:] = np.conj(h.xi1)  # coefficient of V_{k+1} in row k
-    ab[1] = 1j * 2.0 * h.omega * k + h.xi0
-    ab[2, :-1] = h.xi1  # coefficient of V_{k−1} in row k
+    diagonal = 1j * 2.0 * h.omega * k + h.xi0
+    above = np.full(2 * N, np.conj(h.xi1), dtype=complex)  # coefficient of V_{k+1} in row k
+    below = np.full(2 * N, h.xi1, dtype=complex)  # coefficient of V_{k−1} in row k
     rhs = np.zeros(2 * N + 1, dtype=complex)
     rhs[N] = -h.phi0
     rhs[N + 1] = -h.phi1
     rhs[N - 1] = -np.conj(h.phi1)
-    return solve_banded((1, 1), ab, rhs, check_finite=False)
+    *_, x, info = zgtsv(below, diagonal, above, rhs, 1, 1, 1, 1)
+    if info > 0:
+        raise LinAlgError("singular matrix")
+    return x
 
 
 def periodic_mean(h: RectifierHarmonics, rtol: float = 1e-14) -> float:
