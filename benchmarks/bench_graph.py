@@ -11,7 +11,8 @@
    and TwistStamped objects, a second process answers each state with a JointState, as the controller does). For
    each: the share of steps without a command (the echo's: ticks whose state was not answered within one period),
    p50/p99 state-to-command latency, and the rate kept. Targets: share ≤ the echo's, p99 ≤ 1.2 × the echo's, the
-   rate ≥ 99.5 %.
+   rate ≥ 99.5 %. Each row also says how much of the machine's CPU the hypervisor gave to other guests meanwhile
+   (steal, /proc/stat): a realtime figure of a contended hour is not one of a quiet hour.
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
    average speed and amplitude error against the continuous-time design at 1 kHz, 200 Hz, 100 Hz.
 5. The MuJoCo world (issue 19): lockstep `fliptail up` steps/s on ``model=mujoco`` (rft, ellipsoid, and ellipsoid with
@@ -39,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from timing import Steal
 
 from fliptail_control.app.processes import node_command, stop_processes
 from fliptail_sim.ros.spinning import SPINNERS
@@ -223,16 +225,22 @@ def realtime_table(seconds_200: float, domain: int) -> None:
     """Realtime `fliptail up` at 200 Hz, 500 Hz and 1 kHz, each beside the timer echo at its rate, in this run."""
     print("\nrealtime, each beside a bare rclpy timer echo at the same rate run just before it (targets: missing ≤ the "
           "echo's late share, p99 ≤ 1.2 × the echo's, rate ≥ 99.5 %):", flush=True)
-    print("| rate | run | s | steps without a command | p50 ms | p99 ms | rate kept | targets |\n|---|---|---|---|---|---|---|---|")
+    print("| rate | run | s | steps without a command | p50 ms | p99 ms | rate kept | CPU stolen | targets |\n"
+          "|---|---|---|---|---|---|---|---|---|")
+    steal = Steal()
     for rate, seconds in ((200.0, seconds_200), (500.0, 20.0), (1000.0, 20.0)):
+        steal.start()
         echo = timer_echo(rate, seconds, domain + 1)
+        echo_stolen = steal.share()
+        steal.start()
         s = up(domain, "--mode", "realtime", "--control-rate", f"{rate:g}", "--duration", f"{seconds:g}")["simulator"]
+        stolen = steal.share()
         miss, p99, kept = float(s["missing_share"]), float(s["latency_p99_ms"]), float(s["rate_fraction"])
         met = [miss <= echo["missing"], p99 <= 1.2 * echo["p99"], kept >= 0.995]
         print(f"| {rate:g} Hz | timer echo | {seconds:g} | {100 * echo['missing']:.2f} % (late) | {echo['p50']:.3f} | "
-              f"{echo['p99']:.3f} | {100 * echo['rate']:.2f} % | |")
+              f"{echo['p99']:.3f} | {100 * echo['rate']:.2f} % | {100 * echo_stolen:.1f} % | |")
         print(f"| {rate:g} Hz | fliptail up | {seconds:g} | {100 * miss:.2f} % ({int(s['skipped'])} skipped) | "
-              f"{float(s['latency_p50_ms']):.3f} | {p99:.3f} | {100 * kept:.2f} % | "
+              f"{float(s['latency_p50_ms']):.3f} | {p99:.3f} | {100 * kept:.2f} % | {100 * stolen:.1f} % | "
               f"{'/'.join('met' if m else 'NOT met' for m in met)} |", flush=True)
 
 
