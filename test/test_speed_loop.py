@@ -205,3 +205,32 @@ def test_a_world_steeper_than_the_model_is_not_driven_round_a_limit_cycle(nomina
     assert len(late) >= 5 and all(abs(e.measured / 0.3 - 1.0) < 0.01 for e in late), [(e.t, e.measured) for e in late]
     assert whole_cycle_mean(tr.t, tr.v, loop.design.oscillation.period, 10) == pytest.approx(0.3, rel=0.01)
     assert loop.state()["on_target"] and loop.mode == "track"
+
+
+#: Two Monte Carlo worlds of the default exact map (indices 331 and 25, their seeds 412 and 106: mu_n, mu_t, kappa, m_o
+#: factors as the map draws them, to 4 digits) where the world's speed stays flat on the amplitude knob at κ_max.
+PLATEAU_WORLDS = [({"mu_n": 0.6249, "mu_t": 1.1199, "kappa": 0.8429, "m_o": 0.7026}, 412),
+                  ({"mu_n": 0.98, "mu_t": 0.6971, "kappa": 1.1811, "m_o": 1.2541}, 106)]
+
+
+@pytest.mark.parametrize(("factors", "seed"), PLATEAU_WORLDS, ids=["mc331", "mc25"])
+def test_a_plateau_on_the_amplitude_knob_starts_the_search_instead_of_a_slow_climb(nominal, factors, seed):
+    """In these exact worlds integral action on the amplitude knob (κ_eff at κ_max) climbed v_cmd from 0.35 to 0.41
+    m/s while the measured speed stayed within 0.284-0.298 m/s: every step capped by MAX_ALPHA_STEP, the target
+    reached only after 40-75 s, when a fall started a search that found it at a softer, larger gait (κ_eff 5.8-7.0,
+    α 2.55 rad); at 60 s the map had them 3.8 and 1.1 % short. Now four updates whose speed rose by less than
+    PLATEAU_SLOPE of v_cmd's rise start that search: a design at α ≥ 2.5 rad is in force before 20 s, and every
+    one-period measurement from 40 s on is within 1 % of the target."""
+    from fliptail_control.offline.robustness import world_of
+    from fliptail_control.offline.twin import Twin
+
+    d, _ = nominal
+    body = world_of(BASE, factors)
+    loop = SpeedLoop.from_design(d, 0.3, guide=Twin(BASE, 0.005))
+    tr = simulate(NonlinearFliptail(body), d.law(), random_initial_state(BASE.n, seed), 50.0, 0.005, 0.005,
+                  speed_loop=loop)
+    large = [e.t for e in tr.loop if e.alpha >= 2.5]
+    assert large and large[0] < 20.0, [(e.t, e.kappa_eff, e.alpha, e.measured) for e in tr.loop[:12]]
+    late = [e for e in tr.loop if e.t > 40.0]
+    assert len(late) >= 3 and all(abs(e.measured / 0.3 - 1.0) < 0.01 for e in late), [(e.t, e.measured) for e in late]
+    assert loop.state()["on_target"] and loop.mode == "track"

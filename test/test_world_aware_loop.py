@@ -154,14 +154,15 @@ def test_the_scouts_find_a_peak_a_compass_around_the_start_does_not(nominal):
 
 
 def test_the_integral_action_raises_the_amplitude_by_at_most_one_step_per_update(nominal):
-    """A world far slower than the target (the head swims a constant 0.1 m/s): the integral action climbs the path's
-    amplitude knob, by no more than MAX_ALPHA_STEP per update, up to the path's fast end."""
+    """A world far slower than the target (the head swims half the design speed less 0.05 m/s: 0.1 m/s at the nominal
+    design, 0.157 at the path's end; half the model's slope, so no plateau, PLATEAU_SLOPE): the integral action climbs
+    the path's amplitude knob, by no more than MAX_ALPHA_STEP per update, up to the path's fast end."""
     from fliptail_control.theory.speed_loop import MAX_ALPHA_STEP
 
     loop = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
     alphas = [nominal.alpha]
     for k in range(int(120.0 / 0.005)):
-        design = loop.observe(k * 0.005, 0.1)
+        design = loop.observe(k * 0.005, 0.5 * loop.design.oscillation.v_o - 0.05)
         if design is not None:
             alphas.append(design.alpha)
     steps = np.diff(alphas)
@@ -258,13 +259,13 @@ def test_a_held_gait_that_breaks_down_returns_to_the_home_path_and_the_next_sear
 
 
 def test_a_gait_that_breaks_at_the_paths_end_is_not_reported_as_the_worlds_best(nominal):
-    """A slow world whose speed rises with the loop's v_cmd to the path's end (0.1 + 0.05 (α − α_0) m/s above α_0,
-    never falling while the loop climbs), where, held, the gait breaks 10 s after the loop got there and swims
+    """A slow world whose speed rises with the loop's v_cmd to the path's end (0.1 + 0.5 (v_cmd − 0.3) m/s, half the
+    model's slope: no plateau; never falling while the loop climbs), where, held, the gait breaks 10 s after the loop got there and swims
     backwards (MuJoCo's planar head: 0.1267, 0.1241, then −0.018 m/s, until the loop reported "at most −0.1039 m/s").
     The loop holds the end; its report names the fastest speed it measured and the speed now, not the broken gait's
     speed as what the world swims at most."""
     loop = SpeedLoop.from_design(nominal, 0.3, alpha_max=3.0)
-    a0, end, dt = loop.path.alpha0, loop.path.high, 0.005
+    end, dt = loop.path.high, 0.005
     reached = None
     for k in range(int(90.0 / dt)):
         t = k * dt
@@ -272,9 +273,9 @@ def test_a_gait_that_breaks_at_the_paths_end_is_not_reported_as_the_worlds_best(
         if d.alpha >= end.alpha * (1 - 1e-9) and reached is None:
             reached = t
         broken = reached is not None and t > reached + 10.0
-        loop.observe(t, -0.1 if broken else 0.1 + 0.05 * max(0.0, d.alpha - a0))
+        loop.observe(t, -0.1 if broken else 0.1 + 0.5 * (d.oscillation.v_o - 0.3))
     assert reached is not None and loop.mode == "track" and loop.saturated == "high"
-    best = 0.1 + 0.05 * (end.alpha - a0)
+    best = 0.1 + 0.5 * (end.speed - 0.3)
     state = loop.state()
     assert state["measured_speed"] == pytest.approx(-0.1)
     assert state["reachable_speed"] == pytest.approx(best, rel=1e-3)

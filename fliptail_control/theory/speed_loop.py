@@ -93,6 +93,14 @@ WATCH, BREAKDOWN = 0.5, 0.7
 #: update before) is a breakdown under way, not a transient: it is measured at once, not postponed (on the exact body
 #: it grows over several periods, and a retreat within about 4 s brings the gait back).
 BREAKDOWN_FALL = 0.04
+#: A plateau: on the amplitude knob, over the last PLATEAU_UPDATES updates of integral action, all short of the target
+#: by more than ON_TARGET, v_cmd rose by more than ON_TARGET and the measured speed by less than PLATEAU_SLOPE of that
+#: rise. Then the path is not the way to the target either (on the exact body at κ_max the world's speed can stay
+#: flat over a radian of α while the model's rises: four worlds of the default exact map climbed 0.29-0.298 m/s for
+#: 30-40 s, each step capped at MAX_ALPHA_STEP, and reached 0.3 m/s only after a fall started a search that found it at
+#: a softer, larger gait): the loop searches as past a peak. Integral action at that slope would close 0.7 × 0.3 of the
+#: error per update at best.
+PLATEAU_UPDATES, PLATEAU_SLOPE = 4, 0.3
 
 
 class SpeedLoopState(TypedDict):
@@ -162,6 +170,8 @@ class SpeedLoop:
         self.best_seen: tuple[Design, float] | None = None  # the fastest design measured while tracking
         self.best_at_base: tuple[Design, float] | None = None  # the fastest measured at the path's base amplitude α_0
         self.last_measure: tuple[float, float] = (math.nan, math.nan)  # (v_cmd, measured) of the update before
+        #: (v_cmd, measured) of the last PLATEAU_UPDATES + 1 updates of integral action on one path (the plateau rule)
+        self.climb: deque[tuple[float, float]] = deque(maxlen=PLATEAU_UPDATES + 1)
         self._due = math.nan  # the next update proper (next_update may be a watch before it)
         #: what the searches learnt of this world: amplitude bounds (κ_b, α_hi) where gaits broke down or fell, handed
         #: to the next search; forgotten when the world changes (a held speed moved, a new identified world)
@@ -314,6 +324,7 @@ class SpeedLoop:
         self.v_cmd = float(design.oscillation.v_o)
         self.saturated = ""  # the path reaches the target (checked above)
         self.last_error, self.gain_now, self.last_measure, self.best_seen = math.nan, self.gain, (math.nan, math.nan), None
+        self.climb.clear()
         self.best_at_base = None
         self.updates += 1
         self._schedule(t, True)
@@ -359,6 +370,9 @@ class SpeedLoop:
         past_peak = (rise > 0.0 if raised else rise > ON_TARGET) and fell and self.measured < self.target * (1.0 - PEAK_DROP)
         if short and past_peak:  # the world's speed falls where the model's rises: search for the world's best
             return self._start_search(t, raised)
+        self.climb.append((self.v_cmd, self.measured))
+        if raised and self._on_plateau():  # the world's speed stays flat where the model's rises: search as well
+            return self._start_search(t, raised, fell=False)
         error = self.target - self.measured
         last, before, large = self.last_error, self.error_before, LARGE_ERROR * self.target
         flipped = not math.isnan(last) and error * last < 0.0
@@ -422,18 +436,29 @@ class SpeedLoop:
         best = self.best_seen
         return best if best is not None and self.measured < best[1] * (1.0 - PEAK_DROP) else None
 
+    def _on_plateau(self) -> bool:
+        """Whether the last PLATEAU_UPDATES updates climbed a plateau (:data:`PLATEAU_SLOPE`): all short of the target
+        by more than ON_TARGET, v_cmd up by more than ON_TARGET, the measured speed up by less than PLATEAU_SLOPE of
+        v_cmd's rise."""
+        if len(self.climb) <= PLATEAU_UPDATES:
+            return False
+        (v0, s0), (v1, s1) = self.climb[0], self.climb[-1]
+        short = all(m < self.target * (1.0 - ON_TARGET) for _, m in self.climb)
+        return short and v1 > v0 * (1.0 + ON_TARGET) and s1 - s0 < PLATEAU_SLOPE * (v1 - v0)
+
     def _raised_amplitude(self) -> bool:
         """Whether the design in force is on the amplitude knob: its α above the path's base α0."""
         return self.design.alpha > self.path.alpha0 * (1.0 + 1e-9)
 
-    def _start_search(self, t: float, raised: bool) -> Design | None:
+    def _start_search(self, t: float, raised: bool, fell: bool = True) -> Design | None:
         """The target is beyond the world's speed along the path: search for the world's best from the fastest
         design measured (:class:`~fliptail_control.theory.best_search.BestFinder`), or, on the amplitude knob, from
         the fastest design measured at the path's base amplitude α_0 (on the stiffness knob; the base design at κ_max
         when none was). There the speed that fell may be a gait breaking down, and the fastest design measured is often
         where it began, the one measured before it too (it grows over several periods: a retreat of one step is still
         inside it). The search swims its scouts (:func:`~fliptail_control.theory.best_search.scouts`: soft to stiff
-        designs at 1.5 α_0) after the start, before its compass."""
+        designs at 1.5 α_0) after the start, before its compass. ``fell``: the speed fell at the design in force (not
+        so on a plateau, :meth:`_on_plateau`), which bounds the amplitudes the search tries."""
         assert self.best_seen is not None
         start = self.best_seen[0]
         if raised:
@@ -445,8 +470,9 @@ class SpeedLoop:
                                  scouts(self.path.kappa_range, self.path.alpha0), self.learned)
         if self.path is self.home:
             self.home_start = start
-        # the design whose speed fell: not tried again, nor anything as stiff at its amplitude or above
-        self.finder.search.bound_amplitude(self.design.alpha, self.design.kappa_eff)
+        self.climb.clear()
+        if fell:  # the design whose speed fell: not tried again, nor anything as stiff at its amplitude or above
+            self.finder.search.bound_amplitude(self.design.alpha, self.design.kappa_eff)
         if self.guide is not None:
             guess = self.guide.guess(self.home.body, start, *self._guide_ranges(), self.finder.search.allowed)
             if guess is not None:  # a world whose fastest gait swims at the target holds it there
@@ -495,6 +521,7 @@ class SpeedLoop:
             self.learned = [] if why == "changed" else list(self.finder.search.bounds)
         self.mode, self.finder, self.saturated = "track", None, ""
         self.last_error, self.gain_now = math.nan, self.gain
+        self.climb.clear()
         if why == "breakdown":
             self.path = self.home
             v = self.path.clamp(float(self.home_start.oscillation.v_o) if self.home_start is not None
@@ -523,6 +550,7 @@ class SpeedLoop:
         self.target = target
         self.last_error = math.nan  # a new set point: a sign change of the error is no overshoot
         self.last_measure = (math.nan, math.nan)  # nor is the speed's fall toward a lower one a breakdown
+        self.climb.clear()  # nor a rise of v_cmd toward it part of a climb
         self.gain_now = self.gain
         t = self.last_t if not math.isnan(self.last_t) else 0.0
         return self._move(self.v_cmd + shift, t=t)
