@@ -40,7 +40,7 @@ from typing import TypedDict
 import numpy as np
 
 from fliptail_control.analysis.steady_state import period_mean, ripple_crossings
-from fliptail_control.theory.best_search import BestFinder, Guide, scouts
+from fliptail_control.theory.best_search import BestFinder, Guess, Guide, scouts
 from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, DEFAULT_KAPPA_RANGE, Design
 from fliptail_control.theory.design_path import DEFAULT_ALPHA_MIN, DesignPath, design_path
 from fliptail_control.theory.identification import WorldEstimate, WorldEstimator
@@ -98,8 +98,11 @@ BREAKDOWN_FALL = 0.04
 #: rise. Then the path is not the way to the target either (on the exact body at κ_max the world's speed can stay
 #: flat over a radian of α while the model's rises: four worlds of the default exact map climbed 0.29-0.298 m/s for
 #: 30-40 s, each step capped at MAX_ALPHA_STEP, and reached 0.3 m/s only after a fall started a search that found it at
-#: a softer, larger gait): the loop searches as past a peak. Integral action at that slope would close 0.7 × 0.3 of the
-#: error per update at best.
+#: a softer, larger gait): the loop searches as past a peak, when its guide (the world's twin) has a guess of the
+#: world's best to swim first. Integral action at that slope would close at most 0.7 × 0.3 of the error per update;
+#: a search without a guess measures probe after probe (a median 56 s on the exact map), longer than the climb, and
+#: in the bilinear map's slow worlds (the twin silent there) it left 21 runs searching at 60 s that had climbed to the
+#: path's end.
 PLATEAU_UPDATES, PLATEAU_SLOPE = 4, 0.3
 
 
@@ -369,10 +372,12 @@ class SpeedLoop:
         # radian, and a rise under ON_TARGET that brought a fall is still a step past the peak)
         past_peak = (rise > 0.0 if raised else rise > ON_TARGET) and fell and self.measured < self.target * (1.0 - PEAK_DROP)
         if short and past_peak:  # the world's speed falls where the model's rises: search for the world's best
-            return self._start_search(t, raised)
+            return self._start_search(t, self._prepare_search(t, raised))
         self.climb.append((self.v_cmd, self.measured))
-        if raised and self._on_plateau():  # the world's speed stays flat where the model's rises: search as well
-            return self._start_search(t, raised, fell=False)
+        if raised and self._on_plateau():  # the world's speed stays flat where the model's rises: search as well, when
+            self.climb.clear()  # the guide knows where (else climb on and look again PLATEAU_UPDATES later)
+            if (search := self._prepare_search(t, raised, fell=False))[2] is not None:
+                return self._start_search(t, search)
         error = self.target - self.measured
         last, before, large = self.last_error, self.error_before, LARGE_ERROR * self.target
         flipped = not math.isnan(last) and error * last < 0.0
@@ -450,33 +455,42 @@ class SpeedLoop:
         """Whether the design in force is on the amplitude knob: its α above the path's base α0."""
         return self.design.alpha > self.path.alpha0 * (1.0 + 1e-9)
 
-    def _start_search(self, t: float, raised: bool, fell: bool = True) -> Design | None:
-        """The target is beyond the world's speed along the path: search for the world's best from the fastest
-        design measured (:class:`~fliptail_control.theory.best_search.BestFinder`), or, on the amplitude knob, from
-        the fastest design measured at the path's base amplitude α_0 (on the stiffness knob; the base design at κ_max
-        when none was). There the speed that fell may be a gait breaking down, and the fastest design measured is often
-        where it began, the one measured before it too (it grows over several periods: a retreat of one step is still
-        inside it). The search swims its scouts (:func:`~fliptail_control.theory.best_search.scouts`: soft to stiff
-        designs at 1.5 α_0) after the start, before its compass. ``fell``: the speed fell at the design in force (not
-        so on a plateau, :meth:`_on_plateau`), which bounds the amplitudes the search tries."""
+    def _prepare_search(self, t: float, raised: bool, fell: bool = True) -> tuple[Design, BestFinder, Guess | None]:
+        """The search for the world's best that the loop would start now, and the guide's guess for it (None without
+        a guide, or when it has none), the loop's own state unchanged: (its start, its finder, the guess).
+
+        The target is beyond the world's speed along the path: the search starts from the fastest design measured
+        (:class:`~fliptail_control.theory.best_search.BestFinder`), or, on the amplitude knob, from the fastest design
+        measured at the path's base amplitude α_0 (on the stiffness knob; the base design at κ_max when none was).
+        There the speed that fell may be a gait breaking down, and the fastest design measured is often where it
+        began, the one measured before it too (it grows over several periods: a retreat of one step is still inside
+        it). The search swims its scouts (:func:`~fliptail_control.theory.best_search.scouts`: soft to stiff designs
+        at 1.5 α_0) after the start, before its compass. ``fell``: the speed fell at the design in force (not so on a
+        plateau, :meth:`_on_plateau`), which bounds the amplitudes the search tries."""
         assert self.best_seen is not None
         start = self.best_seen[0]
         if raised:
             start = self.best_at_base[0] if self.best_at_base is not None else self.path.design(self.path.high_knee.speed)
-        self.mode, self.saturated = "search", "high"
         # amplitudes beyond the model's fastest design (at κ_max) swim slower on the model too, and settle slowest
         alphas = (self.path.alpha_range[0], max(self.path.alpha0, self.path.high.alpha))
-        self.finder = BestFinder(self.path.body, start, self.path.kappa_range, alphas, t,
-                                 scouts(self.path.kappa_range, self.path.alpha0), self.learned)
+        finder = BestFinder(self.path.body, start, self.path.kappa_range, alphas, t,
+                            scouts(self.path.kappa_range, self.path.alpha0), self.learned)
+        if fell:  # the design whose speed fell: not tried again, nor anything as stiff at its amplitude or above
+            finder.search.bound_amplitude(self.design.alpha, self.design.kappa_eff)
+        guess = (self.guide.guess(self.home.body, start, *self._guide_ranges(), finder.search.allowed)
+                 if self.guide is not None else None)
+        return start, finder, guess
+
+    def _start_search(self, t: float, search: tuple[Design, BestFinder, Guess | None]) -> Design | None:
+        """Start the search :meth:`_prepare_search` made: its first design in force (the guide's guess, when it has
+        one)."""
+        start, self.finder, guess = search
+        self.mode, self.saturated = "search", "high"
         if self.path is self.home:
             self.home_start = start
         self.climb.clear()
-        if fell:  # the design whose speed fell: not tried again, nor anything as stiff at its amplitude or above
-            self.finder.search.bound_amplitude(self.design.alpha, self.design.kappa_eff)
-        if self.guide is not None:
-            guess = self.guide.guess(self.home.body, start, *self._guide_ranges(), self.finder.search.allowed)
-            if guess is not None:  # a world whose fastest gait swims at the target holds it there
-                self.finder.first(guess, t, self.target * (1.0 + ON_TARGET))
+        if guess is not None:  # a world whose fastest gait swims at the target holds it there
+            self.finder.first(guess, t, self.target * (1.0 + ON_TARGET))
         return self._put(self.finder.current, t)
 
     def _guide_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
