@@ -457,7 +457,8 @@ class SpeedLoop:
 
     def _prepare_search(self, t: float, raised: bool, fell: bool = True) -> tuple[Design, BestFinder, Guess | None]:
         """The search for the world's best that the loop would start now, and the guide's guess for it (None without
-        a guide, or when it has none), the loop's own state unchanged: (its start, its finder, the guess).
+        a guide, or when it has none), the loop's own state unchanged (the guide keeps what it said, which the loop's
+        state reports as ``guide``): (its start, its finder, the guess).
 
         The target is beyond the world's speed along the path: the search starts from the fastest design measured
         (:class:`~fliptail_control.theory.best_search.BestFinder`), or, on the amplitude knob, from the fastest design
