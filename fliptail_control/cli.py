@@ -9,13 +9,9 @@ beside its handler in :mod:`fliptail_control.commands`; this module only assembl
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
-
-from fliptail_control.app import output
-from fliptail_control.commands import compare, design, graph, runs, simulate, studies
-from fliptail_control.commands.common import Parser, package_version
-from fliptail_sim.validation import FliptailError
 
 
 def shared_options() -> argparse.ArgumentParser:
@@ -28,7 +24,10 @@ def shared_options() -> argparse.ArgumentParser:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command line: one subcommand per command, each with its handler."""
+    """The command line: one subcommand per command, each with its handler (importing every command's module)."""
+    from fliptail_control.commands import compare, design, graph, runs, simulate, studies
+    from fliptail_control.commands.common import Parser, package_version
+
     p = Parser(prog="fliptail", description="Natural-oscillation control of the fliptail swimmer.")
     p.add_argument("--version", action="version", version=f"fliptail {package_version()}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND",
@@ -58,9 +57,23 @@ def _negative_numbers_are_values(argv: list[str]) -> list[str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The ``fliptail`` entry point: parse, run the command, refuse bad input in one line; returns the exit status."""
-    parser = build_parser()
+    """The ``fliptail`` entry point: parse, run the command, refuse bad input in one line; returns the exit status.
+
+    A Ctrl-C while the commands' modules still import (numpy, scipy: most of the first second) ends with exit 130
+    and one line, as it does once a command runs, not with a traceback from inside an import. (A Ctrl-C before the
+    interpreter's own handler is in place, which with the PyPI ROS wheels includes their re-exec of the interpreter
+    at start-up, ends the process by the signal itself: no output, and a shell reports status 130 all the same.)"""
     args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser = build_parser()
+        from fliptail_control.app import output
+        from fliptail_control.commands.common import Parser
+        from fliptail_sim.validation import FliptailError
+    except KeyboardInterrupt:
+        print("fliptail: interrupted", file=sys.stderr)
+        if "--json" in args:
+            print(json.dumps({"error": "fliptail: interrupted", "status": 130}))
+        return 130
     Parser.json_errors = "--json" in args
     a = parser.parse_args(_negative_numbers_are_values(args))
     output.begin(bool(getattr(a, "json", False)), bool(getattr(a, "quiet", False)))
@@ -77,6 +90,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = 130
     finally:
         output.finish(code)
+    if a.command == "up":  # a stopped run leaves at once, past the interpreter's finalization (see leave_stopped)
+        from fliptail_control.app.up import leave_stopped
+
+        leave_stopped(code)
     return code
 
 

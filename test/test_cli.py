@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -223,3 +224,36 @@ def test_a_blocked_teardown_after_ctrl_c_still_ends_and_says_why(tmp_path):
     assert line.startswith("fliptail up: the teardown had not ended 40 s after the stop; leaving with exit 130")
     dump = Path(line.rsplit(" ", 1)[1]).read_text()
     assert dump.count("(most recent call first)") == 2 and "in <lambda>" in dump and "in leave_blocked_stop" in dump
+
+
+def test_a_stopped_up_leaves_past_a_blocked_finalization():
+    """After a stopped run's teardown, up leaves with the stop's code at once, its output flushed: a thread that would
+    hold the interpreter's exit (as a DDS participant's destruction can) does not (leave_stopped). Other codes return."""
+    code = ("import sys, threading, time\n"
+            "from fliptail_control.app.up import leave_stopped\n"
+            "threading.Thread(target=lambda: time.sleep(120), name='holds-exit').start()\n"
+            "leave_stopped(0)\n"
+            "print('report', end='')\n"
+            "print('stopped', end='', file=sys.stderr)\n"
+            "leave_stopped(130)\n")
+    start = time.monotonic()
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 130 and p.stdout == "report" and p.stderr == "stopped", (p.returncode, p.stdout, p.stderr)
+    assert time.monotonic() - start < 30
+
+
+def test_ctrl_c_while_the_commands_import_is_one_line_and_130(monkeypatch, capsys):
+    """A Ctrl-C in the first second, while the commands' modules import: exit 130 and one line (with --json, the
+    error document too), not a traceback from inside an import."""
+    from fliptail_control import cli
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["design", "--target-speed", "0.3"]) == 130
+    out, err = capsys.readouterr()
+    assert (out, err) == ("", "fliptail: interrupted\n")
+    assert cli.main(["design", "--json"]) == 130
+    out, err = capsys.readouterr()
+    assert json.loads(out) == {"error": "fliptail: interrupted", "status": 130} and err == "fliptail: interrupted\n"

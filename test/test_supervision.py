@@ -158,17 +158,21 @@ def test_a_diverging_run_and_an_early_end_exit_nonzero(procs, tmp_path):
 
 
 def test_ctrl_c_at_any_moment_is_clean(procs):
-    """SIGINT to fliptail up at random moments (starting, running, in a scenario step): exit 130, no traceback anywhere."""
+    """SIGINT to fliptail up at random moments (its interpreter starting, its modules importing, the nodes starting,
+    running): exit 130, no traceback anywhere, no node left.
+
+    Before the interpreter's own SIGINT handler is in place the signal ends the process by its default action
+    (status -2 here, 130 to a shell, no output), and nothing has been started yet. With the PyPI ROS wheels that
+    window is longer than an interpreter's start: their ``ros_wheels_bootstrapper.pth`` re-executes the interpreter
+    from site (strace: an execve about 0.6 s in, 1-2.5 s on a loaded machine, and the new image installs its handler
+    0.4 s later). That ending is accepted when it printed nothing and left no node."""
     rng = random.Random(7)
     for k in range(6):
         up = _up(procs, "--duration", "300", "--no-offline")
-        # from 1.5 s on: a SIGINT about 0.6 s after the start (1 s on a loaded machine) kills the process by the signal's
-        # default action (exit −2, no message), with the code of before issue 18 as with today's; not found yet (the
-        # closing note of 17 December 2026). Blocking SIGINT while the stack imports does not close it.
-        time.sleep(rng.uniform(1.5, 7.0))
+        time.sleep(rng.uniform(0.2, 2.0) if k < 2 else rng.uniform(1.5, 7.0))
         up.send_signal(signal.SIGINT)
         _, err = up.communicate(timeout=60)
-        assert up.returncode == 130, (k, up.returncode, err[-2000:])
+        assert up.returncode == 130 or (up.returncode == -signal.SIGINT and err == ""), (k, up.returncode, err[-3000:])
         assert "Traceback" not in err, err[-3000:]
         assert graph_pids(procs.domain, "_node") == []
         procs.procs.pop("up")

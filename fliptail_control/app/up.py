@@ -12,6 +12,7 @@ loop with its exits) and the teardown (:meth:`Run.teardown`).
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import os
 import shutil
@@ -55,10 +56,15 @@ if TYPE_CHECKING:
 
     from fliptail_control.app.monitor import Holds, Monitor
 
-__all__ = ["STOP_DEADLINE", "Run", "UpOptions", "foreign_hold", "leave_blocked_stop", "live_text", "no_design_reason", "up"]
+__all__ = ["BLOCKED_GRACE", "STOP_DEADLINE", "Run", "UpOptions", "foreign_hold", "leave_blocked_stop", "leave_stopped",
+           "live_text", "no_design_reason", "up"]
 
 #: wall seconds a Ctrl-C or SIGTERM may take to end ``up``: the children's stop (at most ~25 s) and the teardown
 STOP_DEADLINE = 40.0
+#: ... and, past it, the seconds after which a watchdog thread of the interpreter's own (faulthandler's, which needs no
+#: GIL) writes every thread's stack to stderr and ends the process with exit 1: the deadline's timer is a Python thread,
+#: and a teardown blocked inside a call into the ROS client library that holds the GIL would stop it too
+BLOCKED_GRACE = 10.0
 
 
 def leave_blocked_stop(code: int) -> None:
@@ -376,11 +382,26 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
         deadline.daemon = True
         if code in (130, 143):
             deadline.start()
+            faulthandler.dump_traceback_later(STOP_DEADLINE + BLOCKED_GRACE, exit=True)
         run.teardown()
         signal.signal(signal.SIGTERM, old)
         shutdown(context)
         deadline.cancel()
+        if code in (130, 143):
+            faulthandler.cancel_dump_traceback_later()
     return code
+
+
+def leave_stopped(code: int) -> None:
+    """End a process whose run was stopped (Ctrl-C, SIGTERM: ``code`` 130 or 143) at once, once its teardown is done
+    and its output written: the children are stopped, the run's files removed and the context shut down, so all that
+    is left is the interpreter's finalization, where the DDS participant's own destruction can block (a CI run of
+    ``test_ctrl_c_at_any_moment_is_clean`` printed "interrupted; stopping every node" and then neither ended nor hit
+    the teardown's deadline in 60 s). Other statuses return to the caller."""
+    if code in (130, 143):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
 
 
 def final_report(mon: Monitor, plan: Plan, applied: list[tuple[float, ScenarioStep]], seg_averages: list[float]) -> UpReport:
