@@ -142,7 +142,11 @@ def test_in_the_slow_exact_world_the_twin_guided_loop_holds_the_worlds_best_afte
 def test_a_confirmed_guess_at_the_target_is_held_there(nominal_design=DESIGN):
     """A world whose fastest gait swims at the target (the twin predicts 0.298 m/s for a 0.3 m/s target, and the
     world swims it at 0.3003): the search ends at the guess, and the loop holds it on target instead of tracking again
-    on a path whose speed falls as v_cmd rises (one thin exact world went round that cycle twice in 60 s)."""
+    on a path whose speed falls as v_cmd rises (one thin exact world went round that cycle twice in 60 s). Swum more
+    than 1 % above the target (0.3035 m/s), it is not at the target: integral action takes over. Swum under the
+    target (0.2975 m/s, within 1 % of it), it is held, and the loop reports the target out of reach at that speed:
+    no gait the world has shown swims at the target (the default exact map at --seed 1 ended Monte Carlo world 118
+    there, 1.13 % short over its last 10 periods, while the loop said "on target")."""
     from fliptail_control.theory.best_search import BestFinder
 
     guess = design_at_stiffness(MODEL, 7.4, 2.4)
@@ -150,12 +154,12 @@ def test_a_confirmed_guess_at_the_target_is_held_there(nominal_design=DESIGN):
     class Said:
         design, speed, settle, tolerance = guess, 0.298, 0.0, GUESS_TRUST
 
-    def finder(ceiling: float) -> tuple[BestFinder, str]:
+    def finder(ceiling: float, swum: float = 0.3003) -> tuple[BestFinder, str]:
         f = BestFinder(MODEL, nominal_design, (0.5, 10.0), (0.1, 3.0), 0.0)
         f.first(Said(), 0.0, ceiling)
         T = guess.oscillation.period
         tt = np.linspace(0.0, 30 * T, 3001)
-        vv = np.full_like(tt, 0.3003)
+        vv = np.full_like(tt, swum)
         action = "wait"
         while action == "wait":
             action, _ = f.tick(f.due, tt, vv, 0.3 * 0.99)
@@ -165,3 +169,18 @@ def test_a_confirmed_guess_at_the_target_is_held_there(nominal_design=DESIGN):
     assert action == "move" and held.mode == "hold" and held.search.best.design is guess
     tracked, action = finder(-np.inf)  # without the ceiling, a probe at the target hands back to integral action
     assert action == "retrack" and tracked.why == "reached"
+    above, action = finder(0.3 * 1.01, 0.3035)
+    assert action == "retrack" and above.why == "reached"
+
+    loop = SpeedLoop.from_design(nominal_design, 0.3)
+    for swum, on_target in ((0.3003, True), (0.2975, False)):
+        f, action = finder(0.3 * 1.01, swum)
+        assert action == "move" and f.mode == "hold" and f.at_peak
+        loop.finder, loop.mode, loop.saturated, loop.measured = f, "hold", "high", f.measured
+        st = loop.state()
+        assert st["on_target"] is on_target, st["message"]
+        if on_target:
+            assert st["message"].startswith("on target at this world's fastest gait") and st["reachable_speed"] is None
+        else:
+            assert st["message"].startswith("out of reach: this world swims at most 0.2975 m/s"), st["message"]
+            assert st["reachable_speed"] == pytest.approx(0.2975)

@@ -381,7 +381,7 @@ class BestFinder:
                 return "wait", None
             self.measured = v = period_mean(tt, vv, self.window_from, t)
             off = abs(v - self.held_speed) > HOLD_CHANGE * self.held_speed
-            reached_it = v >= reached and not self._at_peak()
+            reached_it = v >= reached and not self._at_peak(v)
             if reached_it or (off and self._off):
                 self.why = "reached" if reached_it else "changed"
                 return "retrack", None
@@ -403,16 +403,24 @@ class BestFinder:
             return "wait", None
         self.measured = v
         self.search.measured(v)
-        if v >= reached and not self._at_peak():
+        if v >= reached and not self._at_peak(v):
             self.why = "reached"
             return "retrack", None
         return self._next(t)
 
-    def _at_peak(self) -> bool:
-        """Whether the search ended at a guess the world confirmed whose predicted speed is under :attr:`ceiling`: the
-        world's fastest gait swims at the target, no faster, so tracking could only swim slower (on the design path
-        through it the speed falls as v_cmd rises, and integral action walks down it to the next search: one thin exact
-        world went round that cycle twice in 60 s). It is held, on target."""
+    def _at_peak(self, speed: float) -> bool:
+        """Whether the search ended at a guess the world confirmed whose predicted speed is under :attr:`ceiling`, and
+        whose measured ``speed`` is not above it either: the world's fastest gait swims at the target, no faster, so
+        tracking could only swim slower (on the design path through it the speed falls as v_cmd rises, and integral
+        action walks down it to the next search: one thin exact world went round that cycle twice in 60 s). It is
+        held. A gait that swims more than the ceiling is not at the target: tracking brings it down the path through
+        it, on the side where the speed rises with v_cmd."""
+        return self.at_peak and speed <= self.ceiling
+
+    @property
+    def at_peak(self) -> bool:
+        """Whether the search ended at the guide's guess, confirmed, predicted under :attr:`ceiling` (see
+        :meth:`_at_peak`): the design held is the world's fastest gait by the guide and by measurement."""
         g = self.search.guess
         return (g is not None and self.search.done and self.search.best.design is g[0]
                 and g[1] < self.ceiling)

@@ -574,6 +574,10 @@ class SpeedLoop:
         """What the loop says of itself (the designer's latched message carries it)."""
         err = 100 * (self.measured / self.target - 1) if not math.isnan(self.measured) else math.nan
         on = (not math.isnan(err)) and abs(err) < 100 * ON_TARGET
+        if self.mode == "hold" and self.finder is not None and self.finder.held_speed < self.target:
+            # a held gait is the world's fastest found (also at the guide's peak, BestFinder.at_peak): when it swims
+            # under the target, no fixed gait reaches it, and the loop says so however close it is
+            on = False
         search = self.finder.search if self.finder is not None else None
         fallen = self._fallen_from()
         best = search.best if search is not None and search.best.speed is not None else None
