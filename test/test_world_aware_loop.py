@@ -418,3 +418,18 @@ def test_a_world_that_changes_is_followed(nominal):
     # and stays there: every measurement of the last 20 s (whole ripple cycles of the gait) within 1 %
     late = [e.measured for e in tr.loop if e.t >= 90.0]
     assert late and all(abs(m / 0.3 - 1) < 0.01 for m in late), late
+
+
+def test_a_search_says_it_searches_before_its_first_probe_is_measured():
+    """Between a search's start and its first measurement the loop's state says it is searching and what it swims,
+    not that it holds the path's fastest design (which it said before, at the end of a 120 s run of the exact map's
+    Monte Carlo world 23, in a new search's first seconds)."""
+    loop = SpeedLoop.from_design(design_amplitude(MODEL, 0.3), 0.3)
+    loop.best_seen = (loop.design, 0.25)
+    loop.measured, loop.saturated = 0.25, "high"
+    loop._start_search(10.0, loop._prepare_search(10.0, raised=False))
+    st = loop.state()
+    d = loop.design
+    assert st["mode"] == "search" and not st["on_target"], st
+    assert st["message"] == ("the target 0.3 m/s is out of reach along the design path: searching for this world's fastest "
+                             f"gait (swimming its first probe, κ_eff {d.kappa_eff:.3g}, α {d.alpha:.3g} rad)"), st["message"]

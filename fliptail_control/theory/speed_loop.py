@@ -585,6 +585,10 @@ class SpeedLoop:
             msg = (f"the target {self.target:.4g} m/s is out of reach along the design path: searching for this world's "
                    f"fastest gait (best so far {best.speed:.4g} m/s at κ_eff {best.design.kappa_eff:.3g}, "
                    f"α {best.design.alpha:.3g} rad; {len(search.probes)} probes)")
+        elif self.mode == "search":  # its first probe (the twin's guess, or the start) not measured yet
+            msg = (f"the target {self.target:.4g} m/s is out of reach along the design path: searching for this world's "
+                   f"fastest gait (swimming its first probe, κ_eff {self.design.kappa_eff:.3g}, α {self.design.alpha:.3g} "
+                   f"rad)")
         elif self.mode == "hold" and best is not None and on:
             msg = (f"on target at this world's fastest gait (κ_eff {best.design.kappa_eff:.3g}, α {best.design.alpha:.3g} "
                    f"rad, the twin's guess): measured {self.measured:.4g} m/s ({err:+.2f} %)")
