@@ -433,3 +433,68 @@ def test_a_search_says_it_searches_before_its_first_probe_is_measured():
     assert st["mode"] == "search" and not st["on_target"], st
     assert st["message"] == ("the target 0.3 m/s is out of reach along the design path: searching for this world's fastest "
                              f"gait (swimming its first probe, κ_eff {d.kappa_eff:.3g}, α {d.alpha:.3g} rad)"), st["message"]
+
+
+def test_where_the_identified_path_falls_short_the_priority_chooses_speed_or_shape(nominal):
+    """A low-drag bilinear world (μ_n × 0.6): no natural oscillation of the identified body reaches 0.3 m/s (its design
+    path ends at 0.25 m/s), while the model's law still does, with a gait that is not the world's natural oscillation.
+    Priority "speed" (the default) keeps the model's design and holds the target; "shape" designs for the world all
+    the same: its fastest natural oscillation (the path's end on the world's own body, predicted by the consistency
+    condition of the true world), which the body swims with the design's shape, reported out of reach at that
+    speed."""
+    from fliptail_control.theory.design_path import design_path
+
+    world = world_of(MODEL, {"mu_n": 0.6})
+    x0 = random_initial_state(5, 0)
+    fast = SpeedLoop.from_design(nominal, 0.3, estimator=WorldEstimator(nominal.body, horizon=IDENTIFY_HORIZON))
+    tr = simulate(make_plant(world), nominal.law(), x0, 60.0, 0.005, 0.005, speed_loop=fast)
+    st = fast.state()
+    assert st["designed_for"] == "model" and st["on_target"] and fast.unreachable is not None, st["message"]
+    assert whole_cycle_mean(tr.t, tr.v, fast.period, 10) == pytest.approx(0.3, rel=5e-3)
+
+    loop = SpeedLoop.from_design(nominal, 0.3, estimator=WorldEstimator(nominal.body, horizon=IDENTIFY_HORIZON),
+                                 priority="shape")
+    tr = simulate(make_plant(world), nominal.law(), x0, 60.0, 0.005, 0.005, speed_loop=loop)
+    st = loop.state()
+    assert st["designed_for"] == "identified" and st["saturated"] == "high" and not st["on_target"], st["message"]
+    assert st["message"].startswith("out of reach: this world swims at most"), st["message"]
+    own = design_path(world, nominal.alpha, nominal.eta, nominal.method, loop.path.kappa_range, loop.path.alpha_range,
+                      nominal.k_c_motor).high  # the world's own fastest natural oscillation on the path
+    assert loop.design.oscillation.v_o == pytest.approx(own.speed, rel=0.01)
+    osc = loop.design.oscillation
+    prof = steady_profile(tr.t, tr.theta, osc.omega, 10, osc.amplitudes, osc.phases)
+    assert np.abs(prof.amplitude_error_pct).max() <= 5.0 and np.abs(prof.phase_error_deg).max() <= 5.0
+    swum = whole_cycle_mean(tr.t, tr.v, 2 * math.pi / prof.omega, 10)
+    assert swum == pytest.approx(own.speed, rel=0.01) and swum < 0.29  # the zero-order hold's share of 1 %
+    assert st["reachable_speed"] == pytest.approx(swum, rel=0.01)
+
+
+def test_an_identification_priority_is_speed_or_shape_and_needs_the_identification(nominal):
+    from fliptail_control.app.simulate import simulate_design
+    from fliptail_control.offline.robustness import MapSettings
+    from fliptail_sim.validation import ConfigError
+
+    with pytest.raises(ConfigError, match="identification priority 'gait': one of speed, shape"):
+        SpeedLoop.from_design(nominal, 0.3, priority="gait")
+    with pytest.raises(ConfigError, match="--identify-priority is the identification's: give --identify too"):
+        MapSettings(identify_priority="shape")
+    with pytest.raises(ConfigError, match="--identify-priority"):
+        MapSettings(identify=True, identify_priority="fast")
+    with pytest.raises(ConfigError, match="--identify-priority is the identification's: give --identify too"):
+        simulate_design(nominal, None, "bilinear", 1.0, 200.0, 0.005, 0, True, identify_priority="shape")
+
+
+def test_up_hands_the_priority_to_the_designer_and_its_offline_reference():
+    """``fliptail up --identify --identify-priority shape``: the designer's read-only identify_priority, and the same
+    setting in what the offline reference is run with (lockstep = offline); refused without --identify."""
+    from fliptail_control.app.up_plan import UpOptions, make_plan
+    from fliptail_sim.validation import ConfigError
+
+    plan = make_plan(UpOptions(speed_loop=True, identify=True, identify_priority="shape"), {"ROS_DOMAIN_ID": "0"})
+    assert plan.designer_over["identify_priority"] == "shape" and plan.settings["identify_priority"] == "shape"
+    plain = make_plan(UpOptions(speed_loop=True, identify=True), {"ROS_DOMAIN_ID": "0"})
+    assert "identify_priority" not in plain.designer_over
+    with pytest.raises(ConfigError, match="give --identify too"):
+        make_plan(UpOptions(speed_loop=True, identify_priority="shape"), {"ROS_DOMAIN_ID": "0"})
+    with pytest.raises(ConfigError, match="--identify-priority"):
+        make_plan(UpOptions(speed_loop=True, identify=True, identify_priority="both"), {"ROS_DOMAIN_ID": "0"})

@@ -69,7 +69,8 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
                 twin: bool = False) -> tuple[Trajectory, Design]:
     """The offline closed loop of a ``fliptail up`` run: same model, world, design, seed, control period, envelope,
     torque limit and speed loop
-    (``identify``: the loop identifies the world, as the designer's with ``identify``; ``twin``: its search is guided
+    (``identify``: the loop identifies the world, as the designer's with ``identify``, keeping what the settings'
+    ``identify_priority`` says; ``twin``: its search is guided
     by the world's twin, as the designer's with ``speed_loop_twin``) and the same controller
     (``controller``: the plan's ``law`` and ``tracking_bandwidth``; default law (12)).
 
@@ -86,7 +87,8 @@ def offline_run(settings: dict[str, Any], sim: dict[str, Any], duration: float, 
                                      float(settings["alpha_max"]), float(settings.get("speed_loop_gain", DEFAULT_GAIN)),
                                      int(settings.get("speed_loop_periods", DEFAULT_UPDATE_PERIODS)),
                                      WorldEstimator(body, horizon=IDENTIFY_HORIZON) if identify else None,
-                                     Twin(body, float(sim["control_period"])) if twin else None)
+                                     Twin(body, float(sim["control_period"])) if twin else None,
+                                     str(settings.get("identify_priority", "speed")))
     x0 = random_initial_state(body.n, int(sim.get("seed", 0)))
     tracking = (TrackingRule(d.model, float(controller["tracking_bandwidth"]))
                 if controller is not None and controller.get("law") == "tracking" else None)

@@ -51,18 +51,22 @@ def _estimate_at_end(loop: SpeedLoop | None) -> dict[str, Any] | None:
         return None
     est = loop.estimator.estimate()
     used = loop.identified is not None
-    return {"estimate": est.summary() if est is not None else None, "designed_for": used,
-            "why_not": None if used else not_designable(est, loop.model, loop.path.body)}
+    why = None if used else not_designable(est, loop.model, loop.path.body)
+    if not used and why is None and loop.unreachable is not None:
+        why = (f"the identified body's design path does not reach the target {loop.target:g} m/s, or there is none "
+               "(--identify-priority shape swims the path's end there)")
+    return {"estimate": est.summary() if est is not None else None, "designed_for": used, "why_not": why}
 
 
 def simulate_design(d: Design, world_spec: str | None, model: str, duration: float, control_rate: float,
                     plant_step: float, seed: int, speed_loop: bool,
                     progress: Callable[[float], None] | None = None, identify: bool = False, twin: bool = True,
                     world_changes: list[tuple[float, dict[str, float]]] | None = None, controller: str = "entrainment",
-                    tracking_bandwidth: float | None = None) -> SimulateRun:
+                    tracking_bandwidth: float | None = None, identify_priority: str = "speed") -> SimulateRun:
     """Run law (12) of ``d`` (``controller="tracking"``: the tracking baseline of theory/tracking.py, bandwidth
     ``tracking_bandwidth``) on the world from a random state (``seed``) and measure the last ≤ 10 whole periods;
-    ``identify``: the speed loop identifies the world and designs for it (theory/world_design.py); ``twin``: its search
+    ``identify``: the speed loop identifies the world and designs for it (theory/world_design.py; ``identify_priority``:
+    what it keeps where the identified body's path does not reach the target, PRIORITIES); ``twin``: its search
     for the world's fastest gait swims the twin's guess first (offline/twin.py; law (12) only);
     ``world_changes``: (sim time, world parameters) pairs, the world changing during the run as a scenario's
     ``world:`` steps change the simulator's."""
@@ -82,9 +86,11 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
             raise ConfigError("--speed-loop needs a sampled loop: give --control-rate > 0")
         estimator = WorldEstimator(d.body, horizon=IDENTIFY_HORIZON) if identify else None
         guide = Twin(d.body, period) if twin and controller == "entrainment" else None  # the twin simulates law (12)
-        loop = SpeedLoop.from_design(d, d.target_speed, estimator=estimator, guide=guide)
+        loop = SpeedLoop.from_design(d, d.target_speed, estimator=estimator, guide=guide, priority=identify_priority)
     elif identify:
         raise ConfigError("--identify is the speed loop's: give --speed-loop too")
+    if identify_priority != "speed" and not identify:
+        raise ConfigError("--identify-priority is the identification's: give --identify too")
     worlds, changed = [], simulated
     for t_change, values in sorted(world_changes or [], key=lambda c: c[0]):
         in_range("a world change's time", t_change, 0.0, duration, "s", ConfigError, hi_open=True)

@@ -25,6 +25,7 @@ from fliptail_control.policy.pairing import GAINS_WAIT_TIMEOUT
 from fliptail_control.policy.requests import DEFAULTS
 from fliptail_control.theory.strategies import STRATEGIES
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH
+from fliptail_control.theory.world_design import PRIORITIES
 from fliptail_sim import wire
 from fliptail_sim.envelope import TORQUE_LIMIT, TORQUE_LIMIT_RANGE
 from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT
@@ -74,6 +75,7 @@ class UpOptions:
     world: str | None = None  # key=value pairs or a YAML file: the simulated body, where it differs from the model
     speed_loop: bool = False
     identify: bool = False  # the designer identifies the world online
+    identify_priority: str = "speed"  # the designer's identify_priority (theory/world_design.py's PRIORITIES)
     twin: bool = True  # the speed loop's search swims the identified world's twin's guess first (law (12) only)
     respawn: tuple[str, ...] = ()  # children restarted, with the same command line, when they die
     controller: str | None = None  # the controller's law: entrainment (12) or tracking (default: the file's)
@@ -169,6 +171,11 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
     designer_over: dict[str, Any] = {k: sim_over[k] for k in ("control_period",) if k in sim_over}  # it designs within
     if options.identify:
         designer_over["identify"] = True
+    choice("--identify-priority", options.identify_priority, PRIORITIES, ConfigError)
+    if options.identify_priority != "speed":
+        if not options.identify:
+            raise ConfigError("--identify-priority is the identification's: give --identify too")
+        designer_over["identify_priority"] = settings["identify_priority"] = options.identify_priority
     controller = controller_settings(controller_file, options)
     if not twin_on(options, controller):  # the twin simulates law (12): not the tracking controller's world
         designer_over["speed_loop_twin"] = False

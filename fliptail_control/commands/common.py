@@ -55,6 +55,18 @@ def add_executor_arguments(q: argparse.ArgumentParser, unit: str) -> None:
                    help=f"wall seconds to reach the --scheduler before giving up (default {SCHEDULER_TIMEOUT:g})")
 
 
+def add_priority_argument(q: argparse.ArgumentParser) -> None:
+    """``--identify-priority``: what a loop that identifies its world keeps where the identified body's natural
+    oscillations do not reach the target (theory/world_design.py's PRIORITIES)."""
+    from fliptail_control.theory.world_design import PRIORITIES
+
+    q.add_argument("--identify-priority", choices=PRIORITIES, default="speed",
+                   help="with --identify, where no natural oscillation of the identified body reaches the target (low "
+                        "drag): speed keeps the model's design and reaches the target; shape swims the world's own "
+                        "natural oscillation at the identified path's end and reports the target out of reach "
+                        "(default speed)")
+
+
 def add_body_arguments(p: argparse.ArgumentParser) -> None:
     """Builder parameters of Section V.A (defaults reproduce Table I)."""
     d = FliptailParameters()

@@ -13,6 +13,7 @@ from fliptail_control.app import output
 from fliptail_control.commands.common import (
     Client,
     add_controller_options,
+    add_priority_argument,
     client_domain,
     format_design,
 )
@@ -38,7 +39,8 @@ def cmd_up(a: argparse.Namespace) -> int:
         params=Path(a.params) if a.params else None, duration=a.duration, scenario=Path(a.scenario) if a.scenario else None,
         domain_id=a.domain_id, mode=a.mode, control_rate=a.control_rate, seed=a.seed, model=a.model, quiet=a.quiet,
         offline=not a.no_offline, json=a.json, record=Path(a.record) if a.record else None, overwrite=a.overwrite,
-        report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop, identify=a.identify, twin=not a.no_twin,
+        report=Path(a.report) if a.report else None, world=a.world, speed_loop=a.speed_loop, identify=a.identify,
+        identify_priority=a.identify_priority, twin=not a.no_twin,
         respawn=tuple(x.strip() for x in a.respawn.split(",") if x.strip()),
         controller=a.controller, tracking_bandwidth=a.tracking_bandwidth, strict_realtime=a.strict_realtime,
         strategy=a.strategy,
@@ -190,6 +192,7 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     add_controller_options(q)
     q.add_argument("--identify", action="store_true",
                    help="the designer identifies the world online (m_o, μ_n, μ_t, κ), shown in status and the report")
+    add_priority_argument(q)
     q.add_argument("--no-twin", action="store_true",
                    help="the speed loop's search for a world's fastest gait measures without the twin's guess (the exact "
                         "body identified online and simulated, offline/twin.py)")

@@ -13,6 +13,7 @@ from fliptail_control.app import output
 from fliptail_control.commands.common import (
     add_controller_options,
     add_design_arguments,
+    add_priority_argument,
     design_from_args,
     format_design,
 )
@@ -49,7 +50,8 @@ def cmd_simulate(a: argparse.Namespace) -> int:
         run = simulate_design(d, a.world, a.model, a.duration, a.control_rate, a.plant_step, a.seed, a.speed_loop,
                               progress=lambda t: bar.update(t - bar.n), identify=a.identify, twin=not a.no_twin,
                               world_changes=[parse_world_change(x) for x in a.world_at],
-                              controller=a.controller or "entrainment", tracking_bandwidth=a.tracking_bandwidth)
+                              controller=a.controller or "entrainment", tracking_bandwidth=a.tracking_bandwidth,
+                              identify_priority=a.identify_priority)
     res = run.result
     if a.json:
         output.emit(res)
@@ -136,6 +138,7 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                         "does, e.g. 60:mu_n=0.3 (a scenario's world: step, offline)")
     q.add_argument("--identify", action="store_true",
                    help="the speed loop identifies the world online and designs for it once the estimate allows")
+    add_priority_argument(q)
     q.add_argument("--no-twin", action="store_true",
                    help="the speed loop's search for a world's fastest gait measures without the twin's guess (the exact "
                         "body identified online and simulated, offline/twin.py)")

@@ -44,7 +44,8 @@ def cmd_robustness(a: argparse.Namespace) -> int:
     ranges = {name: tuple(getattr(a, name)) for name in ("mu_n", "mu_t", "kappa", "m_o")}
     s = MapSettings(target_speed=a.speed, duration=a.duration, control_period=1.0 / rate, grid=tuple(a.grid),
                       samples=a.samples, seed=a.seed, ranges=ranges, tolerance=a.tolerance, chunk=a.chunk, model=a.model,
-                      alpha_max=a.alpha_max, identify=a.identify, twin=not a.no_twin, mujoco=_mujoco_world(a))
+                      alpha_max=a.alpha_max, identify=a.identify, identify_priority=a.identify_priority,
+                      twin=not a.no_twin, mujoco=_mujoco_world(a))
     doc = robustness(Path(a.out), s, a.scheduler, a.workers, floquet=not a.no_floquet,
                      scheduler_timeout=a.scheduler_timeout)
     output.emit(doc)
@@ -132,6 +133,9 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                    help="largest amplitude α (rad) the speed loop may command, as the designer's alpha_max (default 3)")
     q.add_argument("--identify", action="store_true",
                    help="the speed loop identifies each world online and designs for it once the estimate allows")
+    from fliptail_control.commands.common import add_priority_argument
+
+    add_priority_argument(q)
     q.add_argument("--no-twin", action="store_true",
                    help="the speed loop's search for a world's fastest gait measures without the identified world's "
                         "twin (offline/twin.py) guessing first")

@@ -40,7 +40,7 @@ from fliptail_control.theory.design import Design, design_amplitude
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.mismatch import world_mode
 from fliptail_control.theory.speed_loop import SpeedLoop
-from fliptail_control.theory.world_design import IDENTIFY_HORIZON
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON, PRIORITIES
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.plant import random_initial_state
@@ -71,6 +71,7 @@ class MapSettings:
     mujoco: dict[str, Any] | None = None  # a MuJoCo world's options (MujocoOptions by name; model mujoco only)
     alpha_max: float = 3.0  # the largest amplitude the speed loop may command (the designer's alpha_max)
     identify: bool = False  # the loop identifies the world and designs for it (theory/world_design.py)
+    identify_priority: str = "speed"  # where the identified body's path does not reach the target (PRIORITIES)
     twin: bool = True  # a search for the world's fastest gait swims the identified world's twin's guess first
 
     def __post_init__(self) -> None:
@@ -97,6 +98,9 @@ class MapSettings:
         if self.mujoco and self.model != "mujoco":
             raise ConfigError("MuJoCo world options need --model mujoco")
         in_range("--alpha-max", self.alpha_max, 0.01, 10.0, "rad", ConfigError)
+        choice("--identify-priority", self.identify_priority, PRIORITIES, ConfigError)
+        if self.identify_priority != "speed" and not self.identify:
+            raise ConfigError("--identify-priority is the identification's: give --identify too")
 
     @property
     def loops(self) -> int:
@@ -229,8 +233,8 @@ def run_chunk(cases: Sequence[Case], s: MapSettings) -> list[dict[str, Any]]:
             x0s.append(x0)
             estimator = WorldEstimator(nominal_body, horizon=IDENTIFY_HORIZON) if loop_on and s.identify else None
             guide = Twin(nominal_body, s.control_period) if loop_on and s.twin else None
-            loops.append(SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max, estimator=estimator, guide=guide)
-                         if loop_on else None)
+            loops.append(SpeedLoop.from_design(d, s.target_speed, alpha_max=s.alpha_max, estimator=estimator, guide=guide,
+                                               priority=s.identify_priority) if loop_on else None)
     res = simulate_batch(plants, laws, x0s, s.duration, s.control_period, s.control_period, loops)
     rows = []
     for k, case in enumerate(cases):

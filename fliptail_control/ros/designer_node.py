@@ -51,7 +51,7 @@ from fliptail_control.theory.design import Design, design_from_gains
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.law import GAIN_NAMES, EntrainmentGains
 from fliptail_control.theory.speed_loop import DEFAULT_GAIN, DEFAULT_UPDATE_PERIODS, SpeedLoop, SpeedLoopState
-from fliptail_control.theory.world_design import IDENTIFY_HORIZON
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON, PRIORITIES
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
@@ -118,6 +118,11 @@ class DesignerNode(Node):
             description="identify the world online (m_o, μ_n, μ_t, κ of the bilinear model) from the joint states, head "
                         "velocity and applied torques; the estimate goes out on ~/natural_oscillation and /diagnostics",
             read_only=True))
+        self.declare_parameter("identify_priority", "speed", ParameterDescriptor(
+            description="with identify: what the speed loop keeps where no natural oscillation of the identified body "
+                        "reaches the target (low drag): speed (the model's design, on target) or shape (the world's "
+                        "own natural oscillation at the identified design path's end, reported out of reach)",
+            additional_constraints=f"one of {', '.join(PRIORITIES)}", read_only=True))
         self.declare_parameter("speed_loop_twin", True, ParameterDescriptor(
             description="speed loop: when the target is out of reach, the search for the world's fastest gait swims "
                         "first the fastest design of the world's twin (the exact body identified from the streams and "
@@ -138,6 +143,9 @@ class DesignerNode(Node):
         self._adopting = False
         self._adopt_design_in_force(float(self.get_parameter("push_timeout").value))
         self.identify = bool(self.get_parameter("identify").value)
+        self.priority = str(self.get_parameter("identify_priority").value)
+        if self.priority not in PRIORITIES:
+            raise ConfigError(f"identify_priority {self.priority!r}: one of {', '.join(PRIORITIES)}")
         self.twin = bool(self.get_parameter("speed_loop_twin").value)
         self.world = WorldWatch(self, self.body) if self.identify else None
         #: the paired state streams the loop is fed from: the identification's, or the twin's own while the loop runs
@@ -320,7 +328,7 @@ class DesignerNode(Node):
         guide = Twin(self.body, self.limits.control_period) if self.twin else None
         self.loop = SpeedLoop.from_design(self.design, self.target, (float(settings["kappa_min"]), float(settings["kappa_max"])),
                                           float(settings["alpha_max"]), float(vals["speed_loop_gain"]),
-                                          int(vals["speed_loop_periods"]), estimator, guide)
+                                          int(vals["speed_loop_periods"]), estimator, guide, self.priority)
         self._wire_loop()
 
     def _stop_loop(self) -> None:

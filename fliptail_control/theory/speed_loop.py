@@ -44,7 +44,7 @@ from fliptail_control.theory.best_search import BestFinder, Guess, Guide, scouts
 from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, DEFAULT_KAPPA_RANGE, Design
 from fliptail_control.theory.design_path import DEFAULT_ALPHA_MIN, DesignPath, design_path
 from fliptail_control.theory.identification import WorldEstimate, WorldEstimator
-from fliptail_control.theory.world_design import REDESIGN_CHANGE, body_change, designable_body
+from fliptail_control.theory.world_design import PRIORITIES, REDESIGN_CHANGE, body_change, designable_body
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, in_range, integer, positive
 
@@ -143,11 +143,14 @@ class SpeedLoop:
 
     def __init__(self, path: DesignPath, design: Design, target: float, gain: float = DEFAULT_GAIN,
                  update_periods: int = DEFAULT_UPDATE_PERIODS, estimator: WorldEstimator | None = None,
-                 guide: Guide | None = None) -> None:
+                 guide: Guide | None = None, priority: str = "speed") -> None:
         self.path = path
         self.home = path  # the path the loop began on (or made for the world as identified): a breakdown returns here
         self.model = path.body  # the body the loop was told about
         self.estimator = estimator  # when set, the loop designs for the world as identified (theory/world_design.py)
+        if priority not in PRIORITIES:
+            raise ConfigError(f"identification priority {priority!r}: one of {', '.join(PRIORITIES)}")
+        self.priority = priority  # what the loop keeps where the identified body's path does not reach the target
         self.guide = guide  # when set, a search swims its guess of the world's fastest design first (the twin)
         self.identified: WorldEstimate | None = None  # the estimate the design in force is for
         self._unusable: FliptailParameters | None = None  # an identified body with no design path
@@ -187,19 +190,27 @@ class SpeedLoop:
     def from_design(cls, design: Design, target: float, kappa_range: tuple[float, float] = DEFAULT_KAPPA_RANGE,
                     alpha_max: float = DEFAULT_ALPHA_MAX, gain: float = DEFAULT_GAIN,
                     update_periods: int = DEFAULT_UPDATE_PERIODS,
-                    estimator: WorldEstimator | None = None, guide: Guide | None = None) -> SpeedLoop:
+                    estimator: WorldEstimator | None = None, guide: Guide | None = None,
+                    priority: str = "speed") -> SpeedLoop:
         """The loop from the design in force, on the design path through it: κ_eff in ``kappa_range`` at the design's
         α, then α from DEFAULT_ALPHA_MIN up to ``alpha_max`` (widened to hold the design's own α). The one way every
         caller (designer node, offline runs, studies, benchmarks) builds it. With an ``estimator``
         (:class:`~fliptail_control.theory.identification.WorldEstimator`, fed by :meth:`sample`) it designs for the
         world as identified once the estimate allows it (:func:`~fliptail_control.theory.world_design.designable_body`);
         with a ``guide`` (:class:`~fliptail_control.offline.twin.Twin`, fed by :meth:`sample` too) a search for the
-        world's fastest gait swims the guide's guess first."""
+        world's fastest gait swims the guide's guess first. ``priority`` (:data:`PRIORITIES`): what the loop keeps
+        where no natural oscillation of the identified body reaches the target (see :meth:`_for_world`)."""
         d = design
         path = design_path(d.body, d.alpha, d.eta, d.method, (float(kappa_range[0]), float(kappa_range[1])),
                            (min(DEFAULT_ALPHA_MIN, d.alpha), max(float(alpha_max), d.alpha)), d.k_c_motor)
         path.high, path.low  # noqa: B018  (the ends are found now, not during a run: a redesign stays in ms)
-        return cls(path, d, target, gain, update_periods, estimator, guide)
+        return cls(path, d, target, gain, update_periods, estimator, guide, priority)
+
+    @property
+    def unreachable(self) -> FliptailParameters | None:
+        """The last identified body the loop did not design for because its design path does not reach the target
+        (priority "speed"), or None."""
+        return self._unusable
 
     @property
     def period(self) -> float:
@@ -303,7 +314,14 @@ class SpeedLoop:
     def _for_world(self, t: float) -> Design | None:
         """Design for the world as identified, when the estimate allows it and the identified body's path reaches the
         target: the path through the design's α on that body, at v_cmd = the target (the model now is the world),
-        the integral's history dropped."""
+        the integral's history dropped.
+
+        Where the identified body's path does not reach the target (a low-drag world: its natural oscillations swim
+        slower than the target, while the model's law, whose gait is not the world's natural oscillation, still
+        reaches it), :attr:`priority` decides: "speed" keeps the model's design and its integral action; "shape"
+        designs for the world all the same, at the path's end (its fastest natural oscillation, or its slowest),
+        which the loop then holds and reports out of reach: the gait is the world's own natural oscillation, the
+        speed what that oscillation swims."""
         if self.estimator is None:
             return None
         estimate = self.estimator.estimate()
@@ -313,9 +331,10 @@ class SpeedLoop:
         p, d = self.path, self.design
         try:
             path = design_path(body, p.alpha0, d.eta, d.method, p.kappa_range, p.alpha_range, p.k_c_motor)
-            if path.clamp(self.target)[1]:
+            v, beyond = path.clamp(self.target)
+            if beyond and self.priority == "speed":
                 raise FliptailError(f"the target {self.target:g} m/s is beyond the identified body's design path")
-            design = path.design(self.target)
+            design = path.design(v)
         except FliptailError:
             # no design path on that body, or none that reaches the target (in a low-drag world the model's law,
             # whose gait is not the world's natural oscillation, can swim faster than any natural oscillation of the
@@ -325,7 +344,7 @@ class SpeedLoop:
         self.path, self.identified, self.design = path, estimate, design
         self.home, self.learned, self.home_start = path, [], None
         self.v_cmd = float(design.oscillation.v_o)
-        self.saturated = ""  # the path reaches the target (checked above)
+        self.saturated = beyond  # "" where the path reaches the target; else its end, held ("shape")
         self.last_error, self.gain_now, self.last_measure, self.best_seen = math.nan, self.gain, (math.nan, math.nan), None
         self.climb.clear()
         self.best_at_base = None

@@ -23,8 +23,8 @@ from fliptail_control.theory.identification import PARAMETERS, WorldEstimate
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import FliptailError
 
-__all__ = ["IDENTIFY_HORIZON", "IDENTIFY_RANGES", "IDENTIFY_RESIDUAL", "IDENTIFY_STD", "REDESIGN_CHANGE", "body_change", "designable_body",
-           "in_ranges", "not_designable"]
+__all__ = ["IDENTIFY_HORIZON", "IDENTIFY_RANGES", "IDENTIFY_RESIDUAL", "IDENTIFY_STD", "PRIORITIES", "REDESIGN_CHANGE",
+           "body_change", "designable_body", "in_ranges", "not_designable"]
 
 IDENTIFY_STD = 0.01
 #: The estimator's sliding window in the loop (s): short enough to follow a world that changes (the estimate is the
@@ -32,6 +32,11 @@ IDENTIFY_STD = 0.01
 IDENTIFY_HORIZON = 10.0
 IDENTIFY_RESIDUAL = 0.02
 REDESIGN_CHANGE = 0.01
+#: What a loop that identifies its world keeps where no natural oscillation of the identified body reaches the target
+#: (a low-drag world; the model's law still does, with a gait that is not the world's natural oscillation): "speed"
+#: (the default) keeps the model's design and reaches the target; "shape" designs for the world all the same, swims
+#: its natural oscillation at the identified path's end and reports the target out of reach.
+PRIORITIES = ("speed", "shape")
 #: The bodies the identified design may be for: each parameter as a factor of the model's (μ_t of μ_n, since the
 #: model's may be 0). The controller declares the same ranges and refuses gains for a body outside them.
 IDENTIFY_RANGES: dict[str, tuple[float, float]] = {"m_o": (0.25, 4.0), "mu_n": (0.25, 4.0), "mu_t": (0.0, 1.0),
