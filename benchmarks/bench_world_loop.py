@@ -15,6 +15,9 @@
 The maps take minutes each on the 2-core machine; ``--samples`` and ``--grid`` shrink them.
 
 Run: .venv/bin/python benchmarks/bench_world_loop.py [--samples 419] [--grid 9 9] [--worlds 20] [--out DIR]
+
+``--cases DIR/cases.csv`` checks only item 2, over every out-of-reach run of a map ``fliptail robustness --model
+nonlinear`` made (its own duration and seed).
 """
 
 from __future__ import annotations
@@ -66,19 +69,26 @@ def print_map(name: str, rows: list[dict], seconds: float, loop_on: bool) -> Non
           f"{se['max_abs']:.3f} | {within} | {out} | {shape} | {shape_id} | {seconds:.0f} s |")
 
 
-def worlds_best(rows: list[dict], count: int, s: MapSettings, which: str) -> None:
-    """The exact-body map's out-of-reach runs against ``fliptail reach`` in the same worlds."""
+def world_best(factors: dict[str, float], control_period: float) -> float:
+    """The speed of the fastest fixed design ``fliptail reach`` finds in the exact world of ``factors`` (NaN: none)."""
+    best = reach_map(FliptailParameters(), world_of(FliptailParameters(), factors),
+                     ReachSettings(model="nonlinear", control_period=control_period)).best
+    return best.speed if best is not None else math.nan
+
+
+def worlds_best(rows: list[dict], count: int | None, s: MapSettings, which: str, workers: int = 1) -> None:
+    """The exact-body map's out-of-reach runs (the first ``count``, None: all) against ``fliptail reach`` in the same
+    worlds, ``workers`` worlds at a time."""
     picked = [r for r in rows if r["speed_loop"] and r.get("out_of_reach") and r["diverged_at_s"] is None][:count]
     print(f"\n{which}: {len(picked)} out-of-reach runs of the exact-body map against the world's best fixed design (fliptail reach, "
           "no loop; target: the run ends within 5 % of it)\n")
     print("| μ_n | μ_t | κ | m_o | loop ends at m/s | world's best m/s | ratio |")
     print("|---|---|---|---|---|---|---|")
     ratios = []
-    for r in picked:
-        factors = {k: r[f"{k}_factor"] for k in ("mu_n", "mu_t", "kappa", "m_o")}
-        best = reach_map(FliptailParameters(), world_of(FliptailParameters(), factors),
-                         ReachSettings(model="nonlinear", control_period=s.control_period)).best
-        b = best.speed if best is not None else math.nan
+    worlds = [{k: r[f"{k}_factor"] for k in ("mu_n", "mu_t", "kappa", "m_o")} for r in picked]
+    with ProcessPoolExecutor(max(1, workers)) as ex:
+        bests = list(ex.map(world_best, worlds, [s.control_period] * len(worlds), chunksize=4))
+    for r, factors, b in zip(picked, worlds, bests, strict=True):
         ratios.append(r["average_speed"] / b)
         print(f"| {factors['mu_n']:.3f} | {factors['mu_t']:.3f} | {factors['kappa']:.3f} | {factors['m_o']:.3f} | "
               f"{r['average_speed']:.4f} | {b:.4f} | {ratios[-1]:.3f} |")
@@ -112,6 +122,18 @@ def changing_world() -> None:
           f"(target ≤ 20); final {loop.state()['message']}")
 
 
+def read_cases(path: Path) -> list[dict]:
+    """A robustness map's cases.csv, with the columns :func:`worlds_best` reads typed."""
+    rows = []
+    with path.open() as fh:
+        for r in csv.DictReader(fh):
+            rows.append({**r, "speed_loop": r["speed_loop"] == "True", "out_of_reach": r["out_of_reach"] == "True",
+                         "diverged_at_s": float(r["diverged_at_s"]) if r["diverged_at_s"] else None,
+                         "average_speed": float(r["average_speed"]) if r["average_speed"] else math.nan,
+                         **{f"{k}_factor": float(r[f"{k}_factor"]) for k in ("mu_n", "mu_t", "kappa", "m_o")}})
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--samples", type=int, default=419)
@@ -122,7 +144,14 @@ def main() -> int:
                     help="s per run of the exact-body map (default 150: the search for the world's best takes up to a "
                          "minute after the loop finds the peak)")
     ap.add_argument("--out", default=None, help="write each map's rows as CSV here")
+    ap.add_argument("--cases", default=None, metavar="CSV",
+                    help="only check an exact-body map made by fliptail robustness --model nonlinear (its cases.csv): "
+                         "every out-of-reach run against fliptail reach in its world")
     a = ap.parse_args()
+    if a.cases:
+        rows = read_cases(Path(a.cases))
+        worlds_best(rows, None, MapSettings(model="nonlinear"), f"{a.cases}", a.workers)
+        return 0
     out = Path(a.out or tempfile.mkdtemp(prefix="bench_world_loop-"))
     out.mkdir(parents=True, exist_ok=True)
     print("| map, speed loop | runs | entrained | diverged | speed error % median / p95 / max | within 1 % | out of reach "
@@ -142,8 +171,8 @@ def main() -> int:
         if not identify and twin:
             print_map(f"{name}, off", rows, seconds, False)
         print_map(f"{name}, on", rows, seconds, True)
-    worlds_best(maps["exact, no twin"][0], a.worlds, maps["exact, no twin"][1], "the loop without the twin")
-    worlds_best(maps["exact"][0], a.worlds, maps["exact"][1], "the loop with the twin")
+    worlds_best(maps["exact, no twin"][0], a.worlds, maps["exact, no twin"][1], "the loop without the twin", a.workers)
+    worlds_best(maps["exact"][0], a.worlds, maps["exact"][1], "the loop with the twin", a.workers)
     changing_world()
     print(f"\nrows: {out}")
     return 0
