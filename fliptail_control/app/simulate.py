@@ -23,7 +23,7 @@ from fliptail_control.theory.design import Design
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH, TrackingRule
-from fliptail_control.theory.world_design import IDENTIFY_HORIZON, not_designable
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON, checked_priority, not_designable
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.mujoco_world import MujocoPlant
 from fliptail_sim.validation import ConfigError, choice, in_range
@@ -89,8 +89,7 @@ def simulate_design(d: Design, world_spec: str | None, model: str, duration: flo
         loop = SpeedLoop.from_design(d, d.target_speed, estimator=estimator, guide=guide, priority=identify_priority)
     elif identify:
         raise ConfigError("--identify is the speed loop's: give --speed-loop too")
-    if identify_priority != "speed" and not identify:
-        raise ConfigError("--identify-priority is the identification's: give --identify too")
+    checked_priority(identify_priority, identify)
     worlds, changed = [], simulated
     for t_change, values in sorted(world_changes or [], key=lambda c: c[0]):
         in_range("a world change's time", t_change, 0.0, duration, "s", ConfigError, hi_open=True)

@@ -56,7 +56,7 @@ if TYPE_CHECKING:
 
     from fliptail_control.app.monitor import Holds, Monitor
 
-__all__ = ["BLOCKED_GRACE", "STOP_DEADLINE", "Run", "UpOptions", "foreign_hold", "leave_blocked_stop", "leave_stopped",
+__all__ = ["BLOCKED_GRACE", "STOPPED", "STOP_DEADLINE", "Run", "UpOptions", "foreign_hold", "leave_blocked_stop", "leave_stopped",
            "live_text", "no_design_reason", "up"]
 
 #: wall seconds a Ctrl-C or SIGTERM may take to end ``up``: the children's stop (at most ~25 s) and the teardown
@@ -65,6 +65,8 @@ STOP_DEADLINE = 40.0
 #: GIL) writes every thread's stack to stderr and ends the process with exit 1: the deadline's timer is a Python thread,
 #: and a teardown blocked inside a call into the ROS client library that holds the GIL would stop it too
 BLOCKED_GRACE = 10.0
+#: the exit statuses of a stopped run: Ctrl-C (SIGINT), SIGTERM
+STOPPED = (130, 143)
 
 
 def leave_blocked_stop(code: int) -> None:
@@ -380,14 +382,14 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     finally:
         deadline = threading.Timer(STOP_DEADLINE, leave_blocked_stop, (code,))  # a stop must end: if teardown blocks
         deadline.daemon = True
-        if code in (130, 143):
+        if code in STOPPED:
             deadline.start()
             faulthandler.dump_traceback_later(STOP_DEADLINE + BLOCKED_GRACE, exit=True)
         run.teardown()
         signal.signal(signal.SIGTERM, old)
         shutdown(context)
         deadline.cancel()
-        if code in (130, 143):
+        if code in STOPPED:
             faulthandler.cancel_dump_traceback_later()
     return code
 
@@ -398,7 +400,7 @@ def leave_stopped(code: int) -> None:
     is left is the interpreter's finalization, where the DDS participant's own destruction can block (a CI run of
     ``test_ctrl_c_at_any_moment_is_clean`` printed "interrupted; stopping every node" and then neither ended nor hit
     the teardown's deadline in 60 s). Other statuses return to the caller."""
-    if code in (130, 143):
+    if code in STOPPED:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)

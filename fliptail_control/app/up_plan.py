@@ -25,7 +25,7 @@ from fliptail_control.policy.pairing import GAINS_WAIT_TIMEOUT
 from fliptail_control.policy.requests import DEFAULTS
 from fliptail_control.theory.strategies import STRATEGIES
 from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAULT_BANDWIDTH
-from fliptail_control.theory.world_design import PRIORITIES
+from fliptail_control.theory.world_design import checked_priority
 from fliptail_sim import wire
 from fliptail_sim.envelope import TORQUE_LIMIT, TORQUE_LIMIT_RANGE
 from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT
@@ -171,10 +171,7 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
     designer_over: dict[str, Any] = {k: sim_over[k] for k in ("control_period",) if k in sim_over}  # it designs within
     if options.identify:
         designer_over["identify"] = True
-    choice("--identify-priority", options.identify_priority, PRIORITIES, ConfigError)
-    if options.identify_priority != "speed":
-        if not options.identify:
-            raise ConfigError("--identify-priority is the identification's: give --identify too")
+    if checked_priority(options.identify_priority, options.identify) != "speed":
         designer_over["identify_priority"] = settings["identify_priority"] = options.identify_priority
     controller = controller_settings(controller_file, options)
     if not twin_on(options, controller):  # the twin simulates law (12): not the tracking controller's world

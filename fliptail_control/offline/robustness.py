@@ -40,7 +40,7 @@ from fliptail_control.theory.design import Design, design_amplitude
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.mismatch import world_mode
 from fliptail_control.theory.speed_loop import SpeedLoop
-from fliptail_control.theory.world_design import IDENTIFY_HORIZON, PRIORITIES
+from fliptail_control.theory.world_design import IDENTIFY_HORIZON, checked_priority
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.model import LocomotorModel
 from fliptail_sim.plant import random_initial_state
@@ -98,9 +98,7 @@ class MapSettings:
         if self.mujoco and self.model != "mujoco":
             raise ConfigError("MuJoCo world options need --model mujoco")
         in_range("--alpha-max", self.alpha_max, 0.01, 10.0, "rad", ConfigError)
-        choice("--identify-priority", self.identify_priority, PRIORITIES, ConfigError)
-        if self.identify_priority != "speed" and not self.identify:
-            raise ConfigError("--identify-priority is the identification's: give --identify too")
+        checked_priority(self.identify_priority, self.identify)
 
     @property
     def loops(self) -> int:

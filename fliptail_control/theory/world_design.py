@@ -21,10 +21,10 @@ from __future__ import annotations
 
 from fliptail_control.theory.identification import PARAMETERS, WorldEstimate
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.validation import FliptailError
+from fliptail_sim.validation import ConfigError, FliptailError, choice
 
 __all__ = ["IDENTIFY_HORIZON", "IDENTIFY_RANGES", "IDENTIFY_RESIDUAL", "IDENTIFY_STD", "PRIORITIES", "REDESIGN_CHANGE",
-           "body_change", "designable_body", "in_ranges", "not_designable"]
+           "body_change", "checked_priority", "designable_body", "in_ranges", "not_designable"]
 
 IDENTIFY_STD = 0.01
 #: The estimator's sliding window in the loop (s): short enough to follow a world that changes (the estimate is the
@@ -41,6 +41,15 @@ PRIORITIES = ("speed", "shape")
 #: model's may be 0). The controller declares the same ranges and refuses gains for a body outside them.
 IDENTIFY_RANGES: dict[str, tuple[float, float]] = {"m_o": (0.25, 4.0), "mu_n": (0.25, 4.0), "mu_t": (0.0, 1.0),
                                                    "kappa": (0.25, 4.0)}
+
+
+def checked_priority(priority: str, identify: bool) -> str:
+    """``priority`` (``--identify-priority``), refused with the reason unless it is one of :data:`PRIORITIES` and,
+    other than the default "speed", comes with the identification (``identify``) it is a setting of."""
+    choice("--identify-priority", priority, PRIORITIES, ConfigError)
+    if priority != "speed" and not identify:
+        raise ConfigError("--identify-priority is the identification's: give --identify too")
+    return priority
 
 
 def body_change(a: FliptailParameters, b: FliptailParameters) -> float:
