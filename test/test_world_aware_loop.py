@@ -74,6 +74,63 @@ def test_a_start_measured_high_once_is_swum_again_before_the_search_narrows(nomi
     assert search.best.design.alpha > a0 + 0.5, search.best.design.alpha
 
 
+def test_a_best_swum_again_competes_with_every_design_measured_not_only_its_round(nominal):
+    """The start's first measurement is far too high (0.30 against a true 0.10: a gait that breaks down when swum
+    again), a scout swims 0.21, and every neighbour of the start swims 0.12. When the start is swum again, the mean of
+    its two measurements (0.20) is under the scout's speed, which was measured before the compass's round: the scout
+    becomes the best, and the search ends at the scouts' peak, not at a neighbour of the start (the fault of the
+    default exact map's grid cell 8 at 180 s: 0.187 held where `fliptail reach` finds 0.218)."""
+    kr = (0.5, 10.0)
+    scouted = scouts(kr, nominal.alpha)
+    peak = scouted[0]  # the softest scout
+    starts = []
+
+    def speed(d):
+        if d is nominal:
+            starts.append(d)
+            return 0.30 if len(starts) == 1 else 0.10
+        if abs(d.kappa_eff - peak[0]) < 1e-9 and abs(d.alpha - peak[1]) < 1e-9:
+            return 0.21
+        near_peak = math.hypot((d.kappa_eff - peak[0]) / 10.0, (d.alpha - peak[1]) / 3.0) < 0.25
+        return 0.20 if near_peak else 0.12
+
+    search = CompassSearch(MODEL, nominal, kr, (0.1, 3.0), scouted)
+    while (probe := search.next_probe()) is not None:
+        search.measured(speed(probe))
+    assert len(starts) == 2
+    assert search.best.speed == pytest.approx(0.21)
+    assert search.best.design.kappa_eff == pytest.approx(peak[0]) and search.best.design.alpha == pytest.approx(peak[1])
+
+
+def test_a_design_known_before_the_search_competes_with_the_guess_and_the_start(nominal):
+    """A design the loop measured at 0.25 m/s while it tracked (``known``): a guide's guess that swims as its guide
+    predicted (0.22) but slower than that is not held; the start (0.20) is measured next, and the known design is the
+    best the compass goes on from. Its neighbours are all slower, so the search ends there. Without ``known`` the
+    guess is held at once."""
+    from fliptail_control.theory.best_search import Probe
+    from fliptail_control.theory.design import design_at_stiffness
+
+    known = design_at_stiffness(MODEL, 9.0, 1.4)
+    guess = design_at_stiffness(MODEL, 6.0, 1.2)
+
+    def speed(d):
+        return {id(guess): 0.22, id(nominal): 0.20, id(known): 0.25}.get(id(d), 0.15)
+
+    ends = []
+    for told in ([], [Probe(known, 0.25)]):
+        search = CompassSearch(MODEL, nominal, (0.5, 10.0), (0.1, 3.0), known=told)
+        search.first(guess, 0.22)
+        swum = []
+        while (probe := search.next_probe()) is not None:
+            swum.append(probe)
+            search.measured(speed(probe))
+        ends.append((search.best, swum))
+    (held, swum_alone), (best, swum) = ends
+    assert swum_alone == [guess] and held.design is guess
+    assert swum[:2] == [guess, nominal] and len(swum) > 2
+    assert best.design is known and best.speed == pytest.approx(0.25)
+
+
 def _periods_to_measure(finder, level):
     """Tick ``finder`` at its due times with a head speed constant over each period of the probe in force (``level(k)``
     in its k-th measured period, the settling period at level(0)) until the probe's measurement is complete; returns

@@ -12,7 +12,8 @@ its start it swims a few scouts once each (soft to stiff designs at a larger amp
 best is often several steps away, past slower gaits). From the best design measured so far it tries the four
 neighbours κ_eff ± Δκ, α ± Δα, one at a time, in turn. A probe that beats the best by more than ``IMPROVEMENT``
 becomes the best and its direction is tried again first (the pattern); the first time all four fail, the best is
-swum again (its speed becomes the mean of both measurements, and a neighbour that now beats it becomes the best);
+swum again (its speed becomes the mean of both measurements, and any other design measured that now beats it becomes
+the best);
 when all four fail, both steps halve; when both are below their floors, the search ends at the best, which the loop
 then holds. Probes outside κ_eff's range or α's, or with no consistent design on the model, are skipped without
 swimming them.
@@ -20,8 +21,9 @@ swimming them.
 A guide (:class:`Guide`: the world's twin, :mod:`fliptail_control.offline.twin`, which identifies the exact body and
 simulates the grid's fixed designs in it) may name a first probe (:meth:`CompassSearch.first`): the guess is swum
 before the start, measured from when the guide says it settles, and when it swims within GUESS_TRUST of the speed the
-guide predicted, the search ends there. Otherwise the search goes on as without it (the start, the scouts, the
-compass), the guess one more design measured. The world has the last word; the guide only says what to measure first.
+guide predicted, and no design the loop measured before the search (``known``) swam faster, the search ends there.
+Otherwise the search goes on as without it (the start, the scouts, the compass), the guess one more design measured.
+The world has the last word; the guide only says what to measure first.
 
 Why a search on measurements and not a rule that only halts: the fastest fixed design of a slow exact world is often
 off the path (``fliptail reach --model nonlinear --world mu_n=0.25``: the best cell is κ_eff 4, α 1.8 rad, 0.229
@@ -160,11 +162,13 @@ class CompassSearch:
     ``measured(v)`` reports the pending probe's speed. ``scouts`` ((κ_eff, α) pairs, :func:`scouts`) are swum once
     each after the start, before the compass; a scout off the ranges or the bounds, or with no design, is skipped.
     ``bounds``: amplitude bounds (κ_b, α_hi) known before the search (a search before it in the same world).
+    ``known``: designs measured before the search (by the loop while it tracked) with their speeds; they compete with
+    the guess and the start (:meth:`measured`), and with a best swum again, as the probes measured do.
     """
 
     def __init__(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
                  alpha_range: tuple[float, float], scouts: Sequence[tuple[float, float]] = (),
-                 bounds: Sequence[tuple[float, float]] = ()) -> None:
+                 bounds: Sequence[tuple[float, float]] = (), known: Sequence[Probe] = ()) -> None:
         self.body = body
         self.kappa_range = (float(kappa_range[0]), float(kappa_range[1]))
         self.alpha_range = (float(alpha_range[0]), float(alpha_range[1]))
@@ -173,6 +177,7 @@ class CompassSearch:
         self.floor = (LAST_STEP[0] * dk, LAST_STEP[1] * da)
         self.best = Probe(start, None)  # the start is measured first, as a probe
         self.probes: list[Probe] = []
+        self.known = [q for q in known if q.speed is not None]  # measured before the search: they compete as probes
         self.pending: Design | None = start
         self._direction = 0  # index into DIRECTIONS of the next neighbour to try
         self._failed = 0  # neighbours tried (or skipped) since the best last changed or the steps last halved
@@ -278,6 +283,21 @@ class CompassSearch:
         self._failed += 1
         self._direction = (self._direction + 1) % len(DIRECTIONS)
 
+    @staticmethod
+    def _beaten(probe: Probe, rivals: Sequence[Probe]) -> bool:
+        """Whether a rival swam faster than ``probe`` by more than IMPROVEMENT."""
+        assert probe.speed is not None
+        return any(q.speed is not None and q.speed > probe.speed * (1.0 + IMPROVEMENT) for q in rivals)
+
+    @staticmethod
+    def _faster(probe: Probe, rivals: Sequence[Probe]) -> Probe:
+        """The fastest of ``rivals`` when it swam faster than ``probe`` by more than IMPROVEMENT, else ``probe``."""
+        measured = [q for q in rivals if q.speed is not None]
+        if not measured:
+            return probe
+        rival = max(measured, key=lambda q: q.speed or -math.inf)
+        return rival if CompassSearch._beaten(probe, [rival]) else probe
+
     def measured(self, speed: float) -> bool:
         """The pending probe swam at ``speed``: it becomes the best if it beats it. Returns whether it did."""
         if self.pending is None:
@@ -286,20 +306,20 @@ class CompassSearch:
         probe = Probe(self.pending, float(speed))
         self.probes.append(probe)
         self.pending = None
-        if self._guessing:  # the guess: held when it swims as predicted, else the start next
-            assert self.guess is not None
+        if self._guessing:  # the guess: held when it swims as predicted and no design known swam faster, else the
+            assert self.guess is not None  # start next
             self._guessing = False
-            if speed >= (1.0 - self._tolerance) * self.guess[1]:
+            if speed >= (1.0 - self._tolerance) * self.guess[1] and not self._beaten(probe, self.known):
                 self.best, self.done = probe, True
                 return True
             self._guessed = probe
             self.pending = self.best.design
             return False
-        if self._guessed is not None and self.best.speed is None:  # the start, after a guess that swam slower
-            guessed, self._guessed = self._guessed, None
-            assert guessed.speed is not None
-            self.best = guessed if guessed.speed > float(speed) * (1.0 + IMPROVEMENT) else probe
-            return self.best is guessed
+        if self.best.speed is None:  # the start: the best, unless the guess or a design known swam faster
+            rivals = [*self.known, *([self._guessed] if self._guessed is not None else [])]
+            self._guessed = None
+            self.best = self._faster(probe, rivals)
+            return self.best is probe
         if self._scouting:  # a scout: the best if it beats it; the compass has not begun
             self._scouting = False
             if self.best.speed is not None and speed > self.best.speed * (1.0 + IMPROVEMENT):
@@ -310,13 +330,18 @@ class CompassSearch:
             assert self.best.speed is not None
             mean = 0.5 * (self.best.speed + float(speed))
             self.best = Probe(self.best.design, mean)
-            rival = max(self._round, key=lambda q: q.speed or -math.inf)
-            if rival.speed is not None and rival.speed > mean * (1.0 + IMPROVEMENT):
-                self.best = rival
+            # every design measured competes, not only this round's: a scout or an earlier round's probe may swim
+            # faster than a best measured high once (default exact map at 180 s, grid cell 8: the start measured
+            # 0.2195 m/s, then 0.1018 when swum again; the fastest other probe was a scout, 0.2147, not in the round,
+            # and the search held a neighbour at 0.187 where `fliptail reach` finds 0.218)
+            rivals = [q for q in (*self.known, *self.probes) if q.design is not self.best.design]
+            self.best = self._faster(self.best, rivals)
+            if self.best.design is not probe.design:
                 self._failed, self._round = 0, []
                 return True
             return False
-        if self.best.speed is None or speed > self.best.speed * (1.0 + IMPROVEMENT):
+        assert self.best.speed is not None
+        if speed > self.best.speed * (1.0 + IMPROVEMENT):
             self.best = probe
             self._failed, self._round = 0, []  # the same direction is tried again first
             return True
@@ -336,8 +361,8 @@ class BestFinder:
 
     def __init__(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
                  alpha_range: tuple[float, float], t: float, scouts: Sequence[tuple[float, float]] = (),
-                 bounds: Sequence[tuple[float, float]] = ()) -> None:
-        self.search = CompassSearch(body, start, kappa_range, alpha_range, scouts, bounds)
+                 bounds: Sequence[tuple[float, float]] = (), known: Sequence[Probe] = ()) -> None:
+        self.search = CompassSearch(body, start, kappa_range, alpha_range, scouts, bounds, known)
         self.mode = "search"
         self.current = start
         self.window_from = t + SETTLE * start.oscillation.period  # where the current measurement starts

@@ -40,7 +40,7 @@ from typing import TypedDict
 import numpy as np
 
 from fliptail_control.analysis.steady_state import period_mean, ripple_crossings
-from fliptail_control.theory.best_search import BestFinder, Guess, Guide, scouts
+from fliptail_control.theory.best_search import BestFinder, Guess, Guide, Probe, scouts
 from fliptail_control.theory.design import DEFAULT_ALPHA_MAX, DEFAULT_KAPPA_RANGE, Design
 from fliptail_control.theory.design_path import DEFAULT_ALPHA_MIN, DesignPath, design_path
 from fliptail_control.theory.identification import WorldEstimate, WorldEstimator
@@ -493,8 +493,14 @@ class SpeedLoop:
             start = self.best_at_base[0] if self.best_at_base is not None else self.path.design(self.path.high_knee.speed)
         # amplitudes beyond the model's fastest design (at κ_max) swim slower on the model too, and settle slowest
         alphas = (self.path.alpha_range[0], max(self.path.alpha0, self.path.high.alpha))
+        # on a plateau nothing fell, and the fastest design measured swims as measured: it competes with the guess and
+        # the start (a guess slower than it is not the world's best). Not so where the speed fell: on the amplitude knob
+        # the fastest design measured can be a gait breaking down (default exact map at 180 s, Monte Carlo 417: the path
+        # swam 0.274 m/s at κ_eff 10, α 1.47 rad and fell past it; as a rival of the twin's guess, 0.260 at α 1.25, it
+        # became the best, broke down when held, and the next search held 0.213)
+        known = [Probe(*self.best_seen)] if not fell and self.best_seen[0] is not start else []
         finder = BestFinder(self.path.body, start, self.path.kappa_range, alphas, t,
-                            scouts(self.path.kappa_range, self.path.alpha0), self.learned)
+                            scouts(self.path.kappa_range, self.path.alpha0), self.learned, known)
         if fell:  # the design whose speed fell: not tried again, nor anything as stiff at its amplitude or above
             finder.search.bound_amplitude(self.design.alpha, self.design.kappa_eff)
         guess = (self.guide.guess(self.home.body, start, *self._guide_ranges(), finder.search.allowed)
