@@ -138,6 +138,7 @@ def test_json_contract_of_every_command(tmp_path):
         (("set-speed", "nan"), 2),
         (("set-speed", "0.25", "--timeout", "1", "--domain-id", "231"), 1),
         (("status", "--timeout", "1", "--domain-id", "231"), 1),
+        (("status", "--settle", "5", "--timeout", "1"), 2),  # listening longer than it waits
     ]
     for args, status in cases:
         p = run(*args, "--json", check=False)

@@ -180,7 +180,7 @@ def _argv(rng: random.Random) -> list[str]:
                "up": ["--duration", "--control-rate", "--seed", "--world", "--scenario", "--params", "--respawn", "--domain-id",
                       "--mode", "--model"],
                "set-speed": ["--alpha", "--timeout", "--strategy", "--domain-id"],
-               "status": ["--timeout", "--domain-id"],
+               "status": ["--timeout", "--domain-id", "--settle"],
                "record": ["--split-seconds", "--storage", "--topics"],
                "study": ["--alphas", "--duration", "--eta", "--kappa"]}.get(cmd, ["--x"])
     argv = [cmd] if cmd else []

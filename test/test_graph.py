@@ -238,7 +238,9 @@ def _status_ignores_a_foreign_publisher(procs) -> None:
         named = False
         for _ in range(4):
             diag_pub.publish(DiagnosticArray(status=[forged]))
-            p = procs.cli("status", "--json", "--timeout", "10")
+            # discovery on two loaded cores can take more than status's default 0.6 s to list a new participant's
+            # publisher (a fresh-clone CI run named none in four calls): listen longer, as a user there would
+            p = procs.cli("status", "--json", "--timeout", "10", "--settle", "2")
             assert p.returncode == 0, p.stderr
             st = json.loads(p.stdout)
             assert st["verified"] is True

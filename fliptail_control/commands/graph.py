@@ -19,10 +19,11 @@ from fliptail_control.commands.common import (
 )
 from fliptail_control.theory.describe import loop_text, world_text
 from fliptail_control.theory.strategies import STRATEGIES
-from fliptail_sim.validation import ConfigError, positive
+from fliptail_sim.validation import ConfigError, in_range, positive
 from fliptail_sim.worlds import MODELS
 
-#: ``fliptail status`` names the publishers of the latched topics no sooner than this after it joined (wall s): the
+#: ``fliptail status`` names the publishers of the latched topics no sooner than this after it joined (wall s; its
+#: ``--settle`` option, up to its ``--timeout``): the
 #: graph's own latched messages can arrive before discovery has listed a foreign publisher (a fresh participant
 #: hears of the others within a few of Fast DDS's 200 ms announcements; a fresh-clone CI run on two loaded cores
 #: missed a foreign publisher in four status calls in a row that returned as soon as the graph's messages were in).
@@ -106,6 +107,7 @@ def cmd_status(a: argparse.Namespace) -> int:
     from fliptail_sim import wire
 
     timeout = positive("--timeout", a.timeout, "s", ConfigError)
+    settle = in_range("--settle", a.settle, 0.0, timeout, "s (at most --timeout)", ConfigError)
     key = wire.read_run_key(client_domain(a))
     with Client(a, "fliptail_status") as client:
         joined = time.monotonic()
@@ -120,7 +122,7 @@ def cmd_status(a: argparse.Namespace) -> int:
             print(text, file=sys.stderr)
             output.error(text, 1)
             return 1
-        if (left := DISCOVERY_SETTLE - (time.monotonic() - joined)) > 0.0:
+        if (left := settle - (time.monotonic() - joined)) > 0.0:
             client.spin_for(left)  # a foreign publisher discovery has not listed yet
         # an unsigned message came in from a publisher discovery has not named yet: wait (at most NAMING_WAIT) to name it
         # (a fresh-clone CI run under load named none in four status calls 0.6 s after joining)
@@ -224,4 +226,9 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
                               help="also switch the outer speed loop off (the design in force stays)")
         q.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the graph (default $ROS_DOMAIN_ID)")
         q.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the graph (default 30)")
+        if name == "status":
+            q.add_argument("--settle", type=float, default=DISCOVERY_SETTLE, metavar="S",
+                           help=f"seconds after joining that status listens for other publishers of the graph's latched "
+                                f"topics before it reports (default {DISCOVERY_SETTLE:g}; discovery on a loaded machine "
+                                f"can take longer, and a publisher it has not listed is not named)")
         q.set_defaults(func=func)
