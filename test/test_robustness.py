@@ -18,7 +18,7 @@ import pytest
 
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.closed_loop import Trajectory, simulate
-from fliptail_control.offline.robustness import MapSettings, entrained, make_cases
+from fliptail_control.offline.robustness import MEASURES, MapSettings, entrained, make_cases
 from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.design_path import design_path
 from fliptail_control.theory.speed_loop import SpeedLoop
@@ -172,6 +172,31 @@ def test_heatmap_marks_runs_that_left_the_envelope_or_drift(tmp_path):
     assert labels == [["not entrained (1)"], ["left the envelope (1)", "not entrained (1)"]]
 
 
+def test_the_summary_and_report_split_the_runs_the_loop_reported_out_of_reach(tmp_path):
+    """Loop on, the runs reported out of reach are counted (and those still searching among them), and the speed error
+    of the others is summarised apart, with how many end more than 1 % off; the report says it, and says what the
+    loop knew of its world."""
+    from fliptail_control.offline.robustness import summarize, write_report
+
+    errors = [0.2, -0.5, 1.5, -30.0, -12.0, math.nan]  # the last two out of reach: one searching, one left the envelope
+    modes = ["track", "track", "track", "hold", "search", "hold"]
+    rows = [{"speed_loop": on, "entrained": True, "diverged_at_s": None, "speed_error_pct": e,
+             "frequency_shift_pct": 0.0, "out_of_reach": on and k >= 3, "loop_mode": modes[k] if on else "",
+             **{name: 0.0 for name in MEASURES[2:]}}
+            for on in (False, True) for k, e in enumerate(errors)]
+    on = summarize(rows)["loop_on"]
+    assert (on["out_of_reach"], on["searching"], on["off_target"]) == (3, 1, 1)
+    assert on["reached_speed_error_pct"]["max_abs"] == pytest.approx(1.5)
+    assert on["reached_speed_error_pct"]["median_abs"] == pytest.approx(0.5)
+    assert on["speed_error_pct"]["max_abs"] == pytest.approx(30.0)  # over every run, as before
+    assert "out_of_reach" not in summarize(rows)["loop_off"]
+    write_report(tmp_path / "r.md", summarize(rows), MapSettings(identify=True, identify_priority="shape"), None)
+    text = (tmp_path / "r.md").read_text()
+    assert "3 runs reported the target out of reach (1 still searching" in text
+    assert "the other 3: speed error median / p95 / max abs 0.500 / 1.400 / 1.500 %, 1 more than 1 % off" in text
+    assert "identifies the world and designs for it (priority shape)" in text
+
+
 def test_the_entrainment_criterion():
     t = np.arange(0, 30, 5e-3)
     n = 5
@@ -227,7 +252,8 @@ def test_robustness_command_local_and_on_a_dask_cluster(tmp_path):
     nl_off = next(r for r in nl_rows if r["kind"] == "grid" and r["speed_loop"] == "False")
     assert nl_off["diverged_at_s"] == "" and float(nl_off["speed_error_pct"]) < -5
     assert doc["summary"]["loop_on"]["runs"] == 12 and doc["nominal_floquet"]["continuous"]["largest_nontrivial_abs"] < 1
-    assert "| off | 12 |" in (tmp_path / "local" / "report.md").read_text()
+    report = (tmp_path / "local" / "report.md").read_text()
+    assert "| off | 12 |" in report and "designs for the model, and its search" in report
     # a smaller study on a Dask local cluster (distributed's client executor, two chunks): the rows of local processes
     from distributed import LocalCluster
 

@@ -120,6 +120,14 @@ WORLD_WORDS = {"bilinear": "bilinear model (1)-(2)", "nonlinear": "exact nonline
                "mujoco": "fliptail in MuJoCo"}
 
 
+def _loop_words(s: MapSettings) -> str:
+    """What the speed loop knows of its world, for the report."""
+    known = (f", identifies the world and designs for it (priority {s.identify_priority})" if s.identify
+             else ", designs for the model")
+    return known + (", and its search for a world's fastest gait swims the twin's guess first" if s.twin else
+                    ", and its search for a world's fastest gait measures without the twin")
+
+
 def _water(s: MapSettings) -> str:
     """A MuJoCo map's water and head, for the report (nothing for our own bodies)."""
     if s.model != "mujoco":
@@ -277,17 +285,32 @@ def _stats(values: Iterable[float]) -> dict[str, float]:
             "max_abs": float(np.max(np.abs(a))), "min": float(a.min()), "max": float(a.max())}
 
 
+#: A run of the loop that is not reported out of reach is on target when its speed error is at most this (%): the
+#: world-aware loop's target (issue 18: every run within 1 % of the target, or reported out of reach).
+ON_TARGET_PCT = 1.0
+
+
 def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Entrained and diverged counts and the speed-error statistics of the map's rows, loop off and on."""
+    """Entrained and diverged counts and the speed-error statistics of the map's rows, loop off and on; loop on, also
+    the runs the loop reported out of reach (``out_of_reach``, of which ``searching``: still searching for the world's
+    fastest gait at the end) and the speed error of the others (``reached_speed_error_pct``, and ``off_target``: how
+    many of them end more than ON_TARGET_PCT off)."""
     out: dict[str, Any] = {}
     for loop_on in (False, True):
         sel = [r for r in rows if r["speed_loop"] == loop_on]
-        out["loop_on" if loop_on else "loop_off"] = {
+        out["loop_on" if loop_on else "loop_off"] = m = {
             "runs": len(sel), "entrained": sum(1 for r in sel if r["entrained"]),
             "diverged": sum(1 for r in sel if r["diverged_at_s"] is not None),
             "speed_error_pct": _stats(r["speed_error_pct"] for r in sel),
             "frequency_shift_pct": _stats(r["frequency_shift_pct"] for r in sel),
             **{name: _stats(r[name] for r in sel) for name in MEASURES[2:]}}
+        if loop_on:
+            far = [r for r in sel if r["out_of_reach"]]
+            near = [r for r in sel if not r["out_of_reach"]]
+            m["out_of_reach"] = len(far)
+            m["searching"] = sum(1 for r in far if r["loop_mode"] == "search")
+            m["reached_speed_error_pct"] = _stats(r["speed_error_pct"] for r in near)
+            m["off_target"] = sum(1 for r in near if not abs(r["speed_error_pct"]) <= ON_TARGET_PCT)
     return out
 
 
@@ -357,7 +380,7 @@ def write_report(path: Path, summary: dict[str, Any], s: MapSettings, floquet: d
              f"Entrained: no divergence, and over the last {s.check_cycles} gait cycles the period and the amplitude "
              f"of θ_n change by less than {100 * s.tolerance:g} % from cycle to cycle. Worlds: the "
              f"{WORLD_WORDS[s.model]}{_water(s)}; the speed loop may "
-             f"command amplitudes up to α = {s.alpha_max:g} rad.", "",
+             f"command amplitudes up to α = {s.alpha_max:g} rad{_loop_words(s)}.", "",
              "Amplitude and phase errors are against the design in force at the end (worst joint); the last column "
              "measures the same shape (amplitude ratios to θ_n, phases) against the mode law (12) leaves in each "
              "world (theory/mismatch.py): the law cancels the model's skew Λ, not the world's.", "",
@@ -374,6 +397,14 @@ def write_report(path: Path, summary: dict[str, Any], s: MapSettings, floquet: d
                      f"{m['worst_phase_error_deg']['p95_abs']:.2f} | "
                      f"{m['world_mode_worst_shape_error_pct']['p95_abs']:.2f} / "
                      f"{m['world_mode_worst_phase_error_deg']['p95_abs']:.2f} |")
+    on = summary["loop_on"]
+    if "out_of_reach" in on:
+        se = on["reached_speed_error_pct"]
+        lines += ["", f"Speed loop on: {on['out_of_reach']} runs reported the target out of reach ({on['searching']} "
+                  "still searching for the world's fastest gait at the end, the others holding the fastest found or "
+                  f"tracking to it); the other {on['runs'] - on['out_of_reach']}: speed error median / p95 / max abs "
+                  f"{se['median_abs']:.3f} / {se['p95_abs']:.3f} / {se['max_abs']:.3f} %, {on['off_target']} more than "
+                  f"{ON_TARGET_PCT:g} % off (or with no speed)."]
     lines += ["", "Energy over the last 10 gait periods of each run that did not diverge (analysis/energy.py: net "
               "actuator power ⟨uᵀθ'⟩ of one chain, cost of transport E/(m g d) with its mass n m_o):", "",
               "| speed loop | mean power mW median / p95 / max | cost of transport median / p95 / max | J/m median | "
