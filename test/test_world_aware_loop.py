@@ -531,7 +531,7 @@ def test_an_identification_priority_is_speed_or_shape_and_needs_the_identificati
     from fliptail_control.offline.robustness import MapSettings
     from fliptail_sim.validation import ConfigError
 
-    with pytest.raises(ConfigError, match="identification priority 'gait': one of speed, shape"):
+    with pytest.raises(ConfigError, match="identification priority must be one of 'speed', 'shape', got 'gait'"):
         SpeedLoop.from_design(nominal, 0.3, priority="gait")
     with pytest.raises(ConfigError, match="--identify-priority is the identification's: give --identify too"):
         MapSettings(identify_priority="shape")

@@ -55,7 +55,7 @@ from fliptail_control.theory.world_design import IDENTIFY_HORIZON, PRIORITIES
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
-from fliptail_sim.validation import ConfigError, FliptailError
+from fliptail_sim.validation import ConfigError, FliptailError, choice
 
 CONTROLLER_DIAGNOSTICS = f"fliptail: {wire.CONTROLLER}"  # the controller's entry on /diagnostics
 
@@ -143,9 +143,8 @@ class DesignerNode(Node):
         self._adopting = False
         self._adopt_design_in_force(float(self.get_parameter("push_timeout").value))
         self.identify = bool(self.get_parameter("identify").value)
-        self.priority = str(self.get_parameter("identify_priority").value)
-        if self.priority not in PRIORITIES:
-            raise ConfigError(f"identify_priority {self.priority!r}: one of {', '.join(PRIORITIES)}")
+        self.priority = choice("identify_priority", str(self.get_parameter("identify_priority").value), PRIORITIES,
+                               ConfigError)
         self.twin = bool(self.get_parameter("speed_loop_twin").value)
         self.world = WorldWatch(self, self.body) if self.identify else None
         #: the paired state streams the loop is fed from: the identification's, or the twin's own while the loop runs

@@ -46,7 +46,7 @@ from fliptail_control.theory.design_path import DEFAULT_ALPHA_MIN, DesignPath, d
 from fliptail_control.theory.identification import WorldEstimate, WorldEstimator
 from fliptail_control.theory.world_design import PRIORITIES, REDESIGN_CHANGE, body_change, designable_body
 from fliptail_sim.fliptail import FliptailParameters
-from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, in_range, integer, positive
+from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, choice, in_range, integer, positive
 
 #: Defaults of the loop (README, "The speed loop", says how they were chosen).
 DEFAULT_GAIN = 0.7
@@ -148,9 +148,8 @@ class SpeedLoop:
         self.home = path  # the path the loop began on (or made for the world as identified): a breakdown returns here
         self.model = path.body  # the body the loop was told about
         self.estimator = estimator  # when set, the loop designs for the world as identified (theory/world_design.py)
-        if priority not in PRIORITIES:
-            raise ConfigError(f"identification priority {priority!r}: one of {', '.join(PRIORITIES)}")
-        self.priority = priority  # what the loop keeps where the identified body's path does not reach the target
+        # what the loop keeps where the identified body's path does not reach the target
+        self.priority = choice("identification priority", priority, PRIORITIES, ConfigError)
         self.guide = guide  # when set, a search swims its guess of the world's fastest design first (the twin)
         self.identified: WorldEstimate | None = None  # the estimate the design in force is for
         self._unusable: FliptailParameters | None = None  # an identified body with no design path
