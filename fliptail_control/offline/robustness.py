@@ -399,12 +399,13 @@ def write_report(path: Path, summary: dict[str, Any], s: MapSettings, floquet: d
                      f"{m['world_mode_worst_phase_error_deg']['p95_abs']:.2f} |")
     on = summary["loop_on"]
     if "out_of_reach" in on:
-        se = on["reached_speed_error_pct"]
+        se, others = on["reached_speed_error_pct"], on["runs"] - on["out_of_reach"]
+        rest = (f"the other {others}: speed error median / p95 / max abs {se['median_abs']:.3f} / {se['p95_abs']:.3f} / "
+                f"{se['max_abs']:.3f} %, {on['off_target']} more than {ON_TARGET_PCT:g} % off (or with no speed)"
+                if others else "no other run")
         lines += ["", f"Speed loop on: {on['out_of_reach']} runs reported the target out of reach ({on['searching']} "
                   "still searching for the world's fastest gait at the end, the others holding the fastest found or "
-                  f"tracking to it); the other {on['runs'] - on['out_of_reach']}: speed error median / p95 / max abs "
-                  f"{se['median_abs']:.3f} / {se['p95_abs']:.3f} / {se['max_abs']:.3f} %, {on['off_target']} more than "
-                  f"{ON_TARGET_PCT:g} % off (or with no speed)."]
+                  f"tracking to it); {rest}."]
     lines += ["", "Energy over the last 10 gait periods of each run that did not diverge (analysis/energy.py: net "
               "actuator power ⟨uᵀθ'⟩ of one chain, cost of transport E/(m g d) with its mass n m_o):", "",
               "| speed loop | mean power mW median / p95 / max | cost of transport median / p95 / max | J/m median | "
