@@ -13,6 +13,8 @@ import json
 import sys
 from collections.abc import Sequence
 
+from fliptail_control.app import interrupt
+
 
 def shared_options() -> argparse.ArgumentParser:
     """The parent parser of every command: ``--json`` and ``--quiet``."""
@@ -56,6 +58,23 @@ def _negative_numbers_are_values(argv: list[str]) -> list[str]:
     return out
 
 
+def _interrupted_importing(args: Sequence[str]) -> int:
+    """Say that the command line was interrupted before its command ran (the JSON document too): exit status 130."""
+    print("fliptail: interrupted", file=sys.stderr)
+    if "--json" in args:
+        print(json.dumps({"error": "fliptail: interrupted", "status": 130}))
+    return 130
+
+
+def _interrupted(command: str) -> int:
+    """Say that ``command`` was interrupted (stderr, and the JSON document): exit status 130."""
+    from fliptail_control.app import output
+
+    print(f"fliptail {command}: interrupted", file=sys.stderr)
+    output.error(f"fliptail {command}: interrupted", 130)
+    return 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``fliptail`` entry point: parse, run the command, refuse bad input in one line; returns the exit status.
 
@@ -64,16 +83,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     interpreter's own handler is in place, which with the PyPI ROS wheels includes their re-exec of the interpreter
     at start-up, ends the process by the signal itself: no output, and a shell reports status 130 all the same.)"""
     args = list(sys.argv[1:] if argv is None else argv)
+    # a Ctrl-C is remembered, whatever swallows its KeyboardInterrupt (app/interrupt.py); up takes SIGINT even where
+    # the parent left it ignored (a background job of a script), from here on, as up.py does once it runs
+    if args[:1] == ["up"]:
+        interrupt.take()
+    else:
+        interrupt.install()
     try:
         parser = build_parser()
         from fliptail_control.app import output
         from fliptail_control.commands.common import Parser
         from fliptail_sim.validation import FliptailError
+        interrupt.check()
+    except Exception:
+        if not interrupt.interrupted():
+            raise  # a bug keeps its traceback
+        # an import a Ctrl-C cut short, whose KeyboardInterrupt a library swallowed: a later import then fails (one
+        # run: "partially initialized module 'numba.core.types' has no attribute 'misc'")
+        return _interrupted_importing(args)
     except KeyboardInterrupt:
-        print("fliptail: interrupted", file=sys.stderr)
-        if "--json" in args:
-            print(json.dumps({"error": "fliptail: interrupted", "status": 130}))
-        return 130
+        return _interrupted_importing(args)
     Parser.json_errors = "--json" in args
     a = parser.parse_args(_negative_numbers_are_values(args))
     output.begin(bool(getattr(a, "json", False)), bool(getattr(a, "quiet", False)))
@@ -88,12 +117,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         output.error(f"fliptail {a.command}: interrupted", 130)
         code = 130
+    except Exception:
+        if not interrupt.interrupted():
+            raise  # a bug keeps its traceback
+        # the error of an interrupted import or call (a C extension reports a KeyboardInterrupt as an ImportError)
+        code = _interrupted(a.command)
     finally:
+        if interrupt.interrupted() and code not in interrupt.STOPPED:  # the command went on past a swallowed Ctrl-C
+            code = _interrupted(a.command)
         output.finish(code)
     if a.command == "up":  # a stopped run leaves at once, past the interpreter's finalization (see leave_stopped)
-        from fliptail_control.app.up import leave_stopped
-
-        leave_stopped(code)
+        interrupt.leave_stopped(code)
     return code
 
 

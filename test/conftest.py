@@ -1,9 +1,17 @@
+import signal
 import time
 
 import numpy as np
 import pytest
 
 from fliptail_sim import FliptailParameters
+
+# The graph tests send SIGINT to `fliptail up` as a terminal's Ctrl-C would. A runner that starts the suite in the
+# background (a non-interactive shell's `cmd &`) leaves SIGINT ignored, an ignored SIGINT is inherited across exec,
+# and one that reaches `up` before its `main` takes SIGINT is discarded by the kernel (a fresh-clone CI run, started
+# that way: SIGINT at 0.78 s, and `up` ran its full 300 s to exit 0). The children get SIGINT as a terminal leaves it.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture

@@ -231,7 +231,7 @@ def test_a_stopped_up_leaves_past_a_blocked_finalization():
     """After a stopped run's teardown, up leaves with the stop's code at once, its output flushed: a thread that would
     hold the interpreter's exit (as a DDS participant's destruction can) does not (leave_stopped). Other codes return."""
     code = ("import sys, threading, time\n"
-            "from fliptail_control.app.up import leave_stopped\n"
+            "from fliptail_control.app.interrupt import leave_stopped\n"
             "threading.Thread(target=lambda: time.sleep(120), name='holds-exit').start()\n"
             "leave_stopped(0)\n"
             "print('report', end='')\n"
@@ -258,3 +258,88 @@ def test_ctrl_c_while_the_commands_import_is_one_line_and_130(monkeypatch, capsy
     assert cli.main(["design", "--json"]) == 130
     out, err = capsys.readouterr()
     assert json.loads(out) == {"error": "fliptail: interrupted", "status": 130} and err == "fliptail: interrupted\n"
+
+
+def _swallowed_ctrl_c() -> None:
+    """A SIGINT to this process whose KeyboardInterrupt something swallows, as a finalizer ("Exception ignored in")
+    or a C extension's initialisation can."""
+    import signal
+
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(1.0)  # the handler runs here, and raises
+    except BaseException:  # the point: what a library does with it
+        pass
+
+
+def test_a_ctrl_c_that_a_library_swallows_still_ends_the_command_with_130(monkeypatch, capsys):
+    """A Ctrl-C while the commands import, whose KeyboardInterrupt is swallowed: the command does not run, one line
+    and 130. One swallowed while a command runs: the command's result is not passed off as a success (130, the JSON
+    document says interrupted). An error after a Ctrl-C (a C extension reports the interrupt as an ImportError) is the
+    interruption too. A fresh-clone CI run saw `fliptail up` run its full 300 s and exit 0 after a SIGINT at 0.78 s."""
+    import signal
+
+    from fliptail_control import cli
+    from fliptail_control.app import interrupt
+    from fliptail_control.commands import design
+
+    handler = signal.getsignal(signal.SIGINT)
+    real_parser = cli.build_parser
+    try:
+        monkeypatch.setitem(interrupt._seen, "sigint", False)
+
+        def parser_swallowing():
+            _swallowed_ctrl_c()
+            return real_parser()
+
+        monkeypatch.setattr(cli, "build_parser", parser_swallowing)
+        assert cli.main(["design", "--speed", "0.3"]) == 130
+        out, err = capsys.readouterr()
+        assert (out, err) == ("", "fliptail: interrupted\n")
+
+        monkeypatch.setitem(interrupt._seen, "sigint", False)
+
+        def parser_broken_by_it():  # the import cut short, then another that finds the module half made
+            _swallowed_ctrl_c()
+            raise AttributeError("partially initialized module 'numba.core.types' has no attribute 'misc'")
+
+        monkeypatch.setattr(cli, "build_parser", parser_broken_by_it)
+        assert cli.main(["design", "--json"]) == 130
+        out, err = capsys.readouterr()
+        assert json.loads(out) == {"error": "fliptail: interrupted", "status": 130} and err == "fliptail: interrupted\n"
+        monkeypatch.setattr(cli, "build_parser", real_parser)
+
+        monkeypatch.setitem(interrupt._seen, "sigint", False)
+        ran = []
+
+        def command_swallowing(a):
+            _swallowed_ctrl_c()
+            ran.append(a.command)
+            return 0
+
+        monkeypatch.setattr(design, "cmd_design", command_swallowing)
+        assert cli.main(["design", "--speed", "0.3", "--json"]) == 130 and ran == ["design"]
+        out, err = capsys.readouterr()
+        assert json.loads(out) == {"error": "fliptail design: interrupted", "status": 130}
+        assert err == "fliptail design: interrupted\n"
+
+        monkeypatch.setitem(interrupt._seen, "sigint", False)
+
+        def command_failing(a):
+            _swallowed_ctrl_c()
+            raise ImportError("generic_type: type already registered")
+
+        monkeypatch.setattr(design, "cmd_design", command_failing)
+        assert cli.main(["design", "--speed", "0.3"]) == 130
+        assert capsys.readouterr().err == "fliptail design: interrupted\n"
+
+        monkeypatch.setitem(interrupt._seen, "sigint", False)  # without a Ctrl-C, the same error is a bug: its traceback
+
+        def command_broken(a):
+            raise ImportError("generic_type: type already registered")
+
+        monkeypatch.setattr(design, "cmd_design", command_broken)
+        with pytest.raises(ImportError, match="already registered"):
+            cli.main(["design", "--speed", "0.3"])
+    finally:
+        signal.signal(signal.SIGINT, handler)

@@ -43,3 +43,37 @@ def test_children_stop_group_by_group_and_each_group_at_once(tmp_path):
     assert got["controller"] - got["simulator"] >= 0.35 and got["recorder"] - got["designer"] >= 0.35, got
     # within a group, at once: not one exit (0.4 s) apart
     assert abs(got["controller"] - got["designer"]) < 0.2, got
+
+
+def test_a_stop_that_comes_while_a_child_starts_leaves_the_child_known(monkeypatch):
+    """A SIGINT while a child starts (blocked there, so pending) is raised as KeyboardInterrupt once the signals are
+    unblocked, and by then the child is recorded: the teardown that follows finds it and stops it (recorded after the
+    unblock, a Ctrl-C 0.9 s into ``fliptail up`` left a simulator running that nobody stopped)."""
+    import signal
+    import subprocess
+
+    import pytest
+
+    real = subprocess.Popen
+
+    def popen_under_a_ctrl_c(*args, **kw):
+        os.kill(os.getpid(), signal.SIGINT)  # blocked by Children.start: it stays pending
+        return real(*args, **kw)
+
+    from fliptail_control.app import interrupt
+
+    handler = signal.getsignal(signal.SIGINT)
+    monkeypatch.setitem(interrupt._seen, "sigint", False)
+    interrupt.take()  # as fliptail up has it
+    children = Children(dict(os.environ))
+    try:
+        monkeypatch.setattr(subprocess, "Popen", popen_under_a_ctrl_c)
+        with pytest.raises(KeyboardInterrupt):
+            children.start("simulator", [sys.executable, "-c", "import time; time.sleep(60)"])
+        monkeypatch.setattr(subprocess, "Popen", real)
+        assert "simulator" in children.procs and children.procs["simulator"].poll() is None
+    finally:
+        signal.signal(signal.SIGINT, handler)
+        for p in children.procs.values():  # its signals blocked (as a node's are until it starts): SIGKILL
+            p.kill()
+            p.wait(10)

@@ -13,6 +13,8 @@ import sys
 import time
 from collections.abc import Iterable, Sequence
 
+from fliptail_control.app import interrupt
+
 #: The escalation every stop goes through: a clean shutdown, then a firmer one, then a kill.
 STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
 
@@ -56,15 +58,19 @@ class Children:
     def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
         """Start a child with SIGINT and SIGTERM blocked: a stop that comes while its interpreter still starts stays
         pending until :mod:`fliptail_sim.ros.start` is ready to take it quietly (a signal mask is inherited through
-        fork and exec; the handlers are not)."""
+        fork and exec; the handlers are not). A stop that comes while the child starts is raised (KeyboardInterrupt)
+        once it is recorded (:func:`~fliptail_control.app.interrupt.deferred`), so that the teardown it leads to finds
+        the child: a Ctrl-C 0.9 s into ``fliptail up`` left a simulator running that nobody stopped, holding up's output
+        pipes open."""
         stops = {signal.SIGINT, signal.SIGTERM}
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
-        try:
-            p = subprocess.Popen(cmd, env=self.env, start_new_session=True)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
-        self.procs[name] = p
-        self.commands[name] = cmd
+        with interrupt.deferred():
+            old = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+            try:
+                p = subprocess.Popen(cmd, env=self.env, start_new_session=True)
+                self.procs[name] = p
+                self.commands[name] = cmd
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
         return p
 
     def restart(self, name: str) -> subprocess.Popen:

@@ -27,8 +27,9 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from fliptail_control.app import output
+from fliptail_control.app import interrupt, output
 from fliptail_control.app.config import ScenarioStep, pop_due
+from fliptail_control.app.interrupt import STOPPED
 from fliptail_control.app.processes import Children, node_command
 from fliptail_control.app.report import UpReport, offline_reference, report_lines, segments_of
 from fliptail_control.app.up_output import StallWatch, UpOutput, fail, foreign_hold, live_text
@@ -56,7 +57,7 @@ if TYPE_CHECKING:
 
     from fliptail_control.app.monitor import Holds, Monitor
 
-__all__ = ["BLOCKED_GRACE", "STOPPED", "STOP_DEADLINE", "Run", "UpOptions", "foreign_hold", "leave_blocked_stop", "leave_stopped",
+__all__ = ["BLOCKED_GRACE", "STOP_DEADLINE", "Run", "UpOptions", "foreign_hold", "leave_blocked_stop",
            "live_text", "no_design_reason", "up"]
 
 #: wall seconds a Ctrl-C or SIGTERM may take to end ``up``: the children's stop (at most ~25 s) and the teardown
@@ -65,8 +66,6 @@ STOP_DEADLINE = 40.0
 #: GIL) writes every thread's stack to stderr and ends the process with exit 1: the deadline's timer is a Python thread,
 #: and a teardown blocked inside a call into the ROS client library that holds the GIL would stop it too
 BLOCKED_GRACE = 10.0
-#: the exit statuses of a stopped run: Ctrl-C (SIGINT), SIGTERM
-STOPPED = (130, 143)
 
 
 def leave_blocked_stop(code: int) -> None:
@@ -222,6 +221,7 @@ class Run:
         watch = StallWatch(stall_after=2 * float(self.plan.sim.get("hold_timeout", 60.0)) + 10.0)
         while True:
             mon.spin_once(0.05)
+            interrupt.check()
             ended = self._child_ended()
             if ended is not None:
                 return ended
@@ -361,15 +361,16 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
 
     def on_term(signum: int, _frame: object) -> None:
         stopping["sig"] = signum
-        raise KeyboardInterrupt
+        interrupt.stop()
 
     # Ctrl-C is ours whatever the parent left us: a SIGINT inherited as ignored or blocked would never reach us
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    interrupt.take()  # KeyboardInterrupt, and remembered: a Ctrl-C swallowed since the start still stops the run
     old = signal.signal(signal.SIGTERM, on_term)
     code = 0
     run = Run(plan, out, context)
     try:
+        interrupt.check()  # before any node starts
         run.launch()
         code = run.supervise()
         out.end_live()
@@ -392,18 +393,6 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
         if code in STOPPED:
             faulthandler.cancel_dump_traceback_later()
     return code
-
-
-def leave_stopped(code: int) -> None:
-    """End a process whose run was stopped (Ctrl-C, SIGTERM: ``code`` 130 or 143) at once, once its teardown is done
-    and its output written: the children are stopped, the run's files removed and the context shut down, so all that
-    is left is the interpreter's finalization, where the DDS participant's own destruction can block (a CI run of
-    ``test_ctrl_c_at_any_moment_is_clean`` printed "interrupted; stopping every node" and then neither ended nor hit
-    the teardown's deadline in 60 s). Other statuses return to the caller."""
-    if code in STOPPED:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
 
 
 def final_report(mon: Monitor, plan: Plan, applied: list[tuple[float, ScenarioStep]], seg_averages: list[float]) -> UpReport:
