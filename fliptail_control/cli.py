@@ -114,9 +114,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(text, file=sys.stderr)
         output.error(text, 2)
         code = 2
-    except KeyboardInterrupt:
-        output.error(f"fliptail {a.command}: interrupted", 130)
-        code = 130
+    except KeyboardInterrupt:  # one line, as a refusal is (up, which stops its nodes first, has said so too)
+        code = _interrupted(a.command)
     except Exception:
         if not interrupt.interrupted():
             raise  # a bug keeps its traceback

@@ -333,6 +333,15 @@ def test_a_ctrl_c_that_a_library_swallows_still_ends_the_command_with_130(monkey
         assert cli.main(["design", "--speed", "0.3"]) == 130
         assert capsys.readouterr().err == "fliptail design: interrupted\n"
 
+        monkeypatch.setitem(interrupt._seen, "sigint", False)
+
+        def command_interrupted(a):  # a Ctrl-C that nothing swallowed: the same one line
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(design, "cmd_design", command_interrupted)
+        assert cli.main(["design", "--speed", "0.3"]) == 130
+        assert capsys.readouterr().err == "fliptail design: interrupted\n"
+
         monkeypatch.setitem(interrupt._seen, "sigint", False)  # without a Ctrl-C, the same error is a bug: its traceback
 
         def command_broken(a):
