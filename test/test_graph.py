@@ -145,7 +145,10 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
     up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--json", "--duration", str(duration),
                             "--no-offline"])
     err: list[str] = []
-    _drain(up.stderr, err)
+    out_lines: list[str] = []
+    # both streams read by their own threads to the end (communicate would read stderr beside the drain and close it
+    # under it: "I/O operation on closed file" in the drain thread, and lines lost to either reader)
+    drains = (_drain(up.stderr, err), _drain(up.stdout, out_lines))
     cli_line, ros2_line = _second_terminal(err)
     assert f"ROS_DOMAIN_ID={procs.domain} " in cli_line and ros2_line.endswith("ros2 param set /fliptail/designer target_speed 0.26")
     procs.wait_sim_time(10.0)
@@ -186,7 +189,10 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
     assert clock == [("BEST_EFFORT", "VOLATILE")], clock
     rec.send_signal(signal.SIGINT)
     assert rec.wait(timeout=60) == 0, rec.stderr.read()[-2000:]
-    out = up.communicate(timeout=600)[0]
+    up.wait(timeout=600)
+    for drain in drains:
+        drain.join(timeout=30)
+    out = "".join(out_lines)
     assert up.returncode == 0, "".join(err)[-3000:]
     rep = json.loads(out)
     assert rep["target_speed"] == pytest.approx(0.2)
