@@ -322,7 +322,7 @@ class CompassSearch:
             return self.best is probe
         if self._scouting:  # a scout: the best if it beats it; the compass has not begun
             self._scouting = False
-            if self.best.speed is not None and speed > self.best.speed * (1.0 + IMPROVEMENT):
+            if self.best.speed is not None and self._beaten(self.best, [probe]):
                 self.best = probe
                 return True
             return False
@@ -340,8 +340,7 @@ class CompassSearch:
                 self._failed, self._round = 0, []
                 return True
             return False
-        assert self.best.speed is not None
-        if speed > self.best.speed * (1.0 + IMPROVEMENT):
+        if self._beaten(self.best, [probe]):
             self.best = probe
             self._failed, self._round = 0, []  # the same direction is tried again first
             return True
