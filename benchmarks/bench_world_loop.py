@@ -34,7 +34,7 @@ import numpy as np
 
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
 from fliptail_control.offline.reach import ReachSettings, reach_map
-from fliptail_control.offline.robustness import MapSettings, run_map, summarize, world_of
+from fliptail_control.offline.robustness import FACTORS, MapSettings, run_map, summarize, world_of
 from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
@@ -59,7 +59,7 @@ def print_map(name: str, rows: list[dict], seconds: float, loop_on: bool) -> Non
     sel = [r for r in rows if r["speed_loop"] == loop_on]
     m = summarize(rows)["loop_on" if loop_on else "loop_off"]
     se = m["speed_error_pct"]
-    out = sum(1 for r in sel if r.get("out_of_reach"))
+    out = m.get("out_of_reach", 0)  # loop on only: a run with the loop off is never out of reach
     within = sum(1 for r in sel if math.isfinite(r["speed_error_pct"]) and abs(r["speed_error_pct"]) < 1.0)
     ident = [r for r in sel if r.get("designed_for") == "identified"]
     shape = f"{_p95([r['worst_amplitude_error_pct'] for r in sel]):.1f} % / {_p95([r['worst_phase_error_deg'] for r in sel]):.1f}°"
@@ -85,7 +85,7 @@ def worlds_best(rows: list[dict], count: int | None, s: MapSettings, which: str,
     print("| μ_n | μ_t | κ | m_o | loop ends at m/s | world's best m/s | ratio |")
     print("|---|---|---|---|---|---|---|")
     ratios = []
-    worlds = [{k: r[f"{k}_factor"] for k in ("mu_n", "mu_t", "kappa", "m_o")} for r in picked]
+    worlds = [{k: r[f"{k}_factor"] for k in FACTORS} for r in picked]
     with ProcessPoolExecutor(max(1, workers)) as ex:
         bests = list(ex.map(world_best, worlds, [s.control_period] * len(worlds), chunksize=4))
     for r, factors, b in zip(picked, worlds, bests, strict=True):
@@ -130,7 +130,7 @@ def read_cases(path: Path) -> list[dict]:
             rows.append({**r, "speed_loop": r["speed_loop"] == "True", "out_of_reach": r["out_of_reach"] == "True",
                          "diverged_at_s": float(r["diverged_at_s"]) if r["diverged_at_s"] else None,
                          "average_speed": float(r["average_speed"]) if r["average_speed"] else math.nan,
-                         **{f"{k}_factor": float(r[f"{k}_factor"]) for k in ("mu_n", "mu_t", "kappa", "m_o")}})
+                         **{f"{k}_factor": float(r[f"{k}_factor"]) for k in FACTORS}})
     return rows
 
 
