@@ -230,8 +230,15 @@ class DesignerNode(Node):
 
     def _check_first_controller(self, design: Design) -> None:
         """Push the design in force again when the controller's gain parameters (the last set pushed, whatever its
-        barrier) are not ``design``'s, and ``design`` is still in force (a push since has set them anyway)."""
-        values = self.link.gains_in_force(1.0)
+        barrier) are not ``design``'s, and ``design`` is still in force (a push since has set them anyway). A stop that
+        comes while it asks (the context going down under the service call) ends it quietly: a fresh-clone CI run's
+        Ctrl-C at that moment printed this thread's traceback."""
+        try:
+            values = self.link.gains_in_force(1.0)
+        except Exception as exc:
+            if spinning.interrupted(exc, self.context):
+                return
+            raise
         if values is None or design is not self.design or self._same_gains(values):
             return
         self.get_logger().info("the controller's gains are not the design in force (a controller that started after "
