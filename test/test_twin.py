@@ -184,3 +184,98 @@ def test_a_confirmed_guess_at_the_target_is_held_there(nominal_design=DESIGN):
         else:
             assert st["message"].startswith("out of reach: this world swims at most 0.2975 m/s"), st["message"]
             assert st["reachable_speed"] == pytest.approx(0.2975)
+
+
+def test_a_gait_is_periodic_in_the_twin_only_when_every_start_swims_it_alike():
+    """:func:`twin._together`: the starts' mean speed; periodic only when each start is and their speeds agree to
+    TWIN_WANDER; the spread is the larger of a start's own and the starts' disagreement."""
+    from fliptail_control.offline.twin import TWIN_WANDER, Steady, _together
+
+    calm = [Steady(0.20, 3.0, True, 0.01), Steady(0.201, 5.0, True, 0.004), Steady(0.199, 4.0, True, 0.006)]
+    st = _together(calm)
+    assert st is not None and st.periodic and st.speed == pytest.approx(0.2) and st.settle == 5.0
+    assert st.spread == pytest.approx(0.01)
+    apart = 1.5 * TWIN_WANDER  # each start periodic, but they disagree (grid cell 0's chaotic gait below)
+    chaotic = [Steady(0.2, 3.0, True, 0.01), Steady(0.2 * (1 - apart), 3.0, True, 0.01), Steady(0.2, 3.0, True, 0.01)]
+    st = _together(chaotic)
+    assert st is not None and not st.periodic
+    assert st.spread == pytest.approx(0.2 * apart / st.speed)
+    assert _together([calm[0], None]) is None  # a start that does not swim (it diverged)
+
+
+EXACT_MAP = {  # worlds of the default exact map (`fliptail robustness --model nonlinear`), their factors on the model
+    "grid cell 0": {"mu_n": 0.5, "kappa": 0.7},
+    "Monte Carlo 417": {"mu_n": 1.4520073955698587, "mu_t": 2.9538449299489566, "kappa": 1.0615845798608157,
+                        "m_o": 1.2447028567041571},
+}
+
+
+@pytest.mark.parametrize("name", EXACT_MAP)
+def test_the_twin_guided_loop_ends_within_5_percent_of_the_worlds_best_in_60_s(name):
+    """Two out-of-reach worlds of the default exact map that the twin used to send astray, against ``fliptail
+    reach``'s fastest fixed design in each (no loop, no twin):
+
+    - grid cell 0: the twin's fastest design (κ_eff 4.19, α 2.01 rad) swam periodically at 0.247 m/s from its one start,
+      and the world, started the same way, wandered and fell to 0.14. The gait is chaotic: started one or two control
+      periods later, the twin swims it at 0.18-0.21 with its periods spread 30-115 %. Each of the fastest designs is
+      now swum from three starts (TWIN_VERIFY, TWIN_LATER). The run was still searching at 60 s, at 0.936 × the best.
+    - Monte Carlo 417: the guess made where the path's gait fell holds κ_eff 9.47, α 1.25 rad at 0.259 m/s (0.944 ×).
+      From that gait, held, κ_eff 10, α 1.36 swims 0.274. Holding, the loop asks the twin again (LOOKS).
+    """
+    from fliptail_control.offline.reach import ReachSettings, reach_map
+    from fliptail_control.offline.robustness import world_of
+
+    w = world_of(MODEL, EXACT_MAP[name])
+    best = reach_map(MODEL, w, ReachSettings(model="nonlinear")).best
+    assert best is not None
+    twin = Twin(MODEL, 0.005)
+    loop = SpeedLoop.from_design(DESIGN, 0.3, guide=twin)
+    tr = simulate(NonlinearFliptail(w), DESIGN.law(), random_initial_state(MODEL.n, 0), 60.0, 0.005, 0.005,
+                  speed_loop=loop)  # a DivergenceError here fails the test
+    st = loop.state()
+    assert st["mode"] == "hold" and "out of reach: this world swims at most" in st["message"], st["message"]
+    final = whole_cycle_mean(tr.t, tr.v, loop.period, 10)
+    assert final >= 0.95 * best.speed, (final, best.speed, st["message"])
+
+
+def test_holding_its_best_the_search_swims_a_later_guess_and_keeps_the_faster():
+    """BestFinder.look_again and CompassSearch.again on synthetic speeds: a later guess predicted faster than the held
+    speed by more than IMPROVEMENT is swum; confirmed (within its tolerance of the prediction) and faster, it is held;
+    swum slower than predicted, the best so far is held again; predicted no faster, nothing is swum. At most LOOKS."""
+    from fliptail_control.theory.best_search import IMPROVEMENT, LOOKS, BestFinder
+
+    held = design_at_stiffness(MODEL, 9.5, 1.25)
+    later = design_at_stiffness(MODEL, 10.0, 1.36)
+
+    class Later:
+        design, settle, tolerance = later, 0.0, GUESS_TRUST
+
+        def __init__(self, speed: float) -> None:
+            self.speed = speed
+
+    def holding() -> BestFinder:
+        f = BestFinder(MODEL, held, (0.5, 10.0), (0.1, 3.0), 0.0)
+        f.search.done, f.search.pending = True, None
+        f.search.best = type(f.search.best)(held, 0.259)
+        f.mode, f.held_speed, f.measured = "hold", 0.259, 0.259
+        return f
+
+    def measure(f: BestFinder, v: float) -> str:
+        T = f.current.oscillation.period
+        tt = np.linspace(0.0, 60 * T, 6001)
+        action = "wait"
+        while action == "wait":
+            action, _ = f.tick(f.due, tt, np.full_like(tt, v), 0.297)
+        return action
+
+    f = holding()
+    assert f.may_look and f.look_again(Later(0.274), 0.0) == ("move", later) and f.mode == "search"
+    assert measure(f, 0.2741) == "move" and f.mode == "hold" and f.search.best.design is later
+    assert f.held_speed == pytest.approx(0.2741)
+    f = holding()
+    f.look_again(Later(0.274), 0.0)
+    assert measure(f, 0.274 * (1 - 2 * GUESS_TRUST)) == "move" and f.search.best.design is held and f.current is held
+    f = holding()
+    assert f.look_again(Later(0.259 * (1 + 0.5 * IMPROVEMENT)), 0.0) == ("wait", None) and f.mode == "hold"
+    f.looks = LOOKS
+    assert not f.may_look

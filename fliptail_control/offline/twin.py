@@ -7,8 +7,10 @@ target is out of reach are still searching. The exact body's equations are linea
 already samples; when the estimate fits (residual under TWIN_RESIDUAL, every parameter known to TWIN_STD), the
 twin simulates that world under the fixed designs of a grid over the search's two knobs, from the world's state now,
 as ``fliptail reach`` does (:func:`~fliptail_control.offline.reach.reach_map`), and the search swims the fastest of
-them first (:class:`~fliptail_control.theory.best_search.CompassSearch`'s ``guess``). The world has the last word:
-the guess is held only when it swims as the twin said.
+them first (:class:`~fliptail_control.theory.best_search.CompassSearch`'s ``guess``). The fastest of them are swum
+again from a little later (TWIN_VERIFY, TWIN_LATER): a chaotic gait can swim periodically from one start, and the world
+does not start where the twin did to the last digit. The world has the last word: the guess is held only when it swims
+as the twin said.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
@@ -56,6 +59,13 @@ TWIN_DURATION, TWIN_PERIODS = 20.0, 8.0
 TWIN_WANDER, TWIN_PERIODIC_PRICE = 0.02, 0.03
 #: ... and when it settles within TWIN_SETTLE s of the switch (its measurement in the world waits that long).
 TWIN_SETTLE = 8.0
+#: The TWIN_VERIFY fastest designs are swum again from the states TWIN_LATER control periods later (the torque held
+#: meanwhile: the guess put in force a little later); a design is periodic only when every start is, and the starts'
+#: speeds agree to TWIN_WANDER. On the exact body in slow water some gaits are chaotic: one start of the twin swims
+#: periodically at 0.247 m/s where the world, started the same way to 1e-4 in κ, wanders from 0.02 to 0.24 m/s
+#: (default exact map, grid cell 0: the starts one and two periods later swim 0.18 and 0.21 m/s, spread 30-115 %).
+TWIN_VERIFY = 6
+TWIN_LATER = (1, 2)
 
 
 class Steady(NamedTuple):
@@ -213,6 +223,10 @@ class Twin:
             near = [(b.kappa_eff + i * dk, b.alpha + j * da) for i in (-1, 0, 1) for j in (-1, 0, 1) if i or j]
             runs += self._swim(plant, x0, _designs(body, start, [(k, a) for k, a in near
                                                                  if kappa_range[0] <= k <= kappa_range[1] and allowed(k, a)]))
+        simulated = len(runs)
+        if best is not None:
+            runs = self._verified(plant, x0, self._blocks[-1][2][-1], runs)
+            simulated += len(runs) * len(TWIN_LATER)
             best = _pick(runs)
         if best is None:
             self.why = "no design of the grid swims in the identified world"
@@ -220,10 +234,25 @@ class Twin:
         design, st = best
         # a gait whose periods spread (not periodic: the exact body in slow water) is confirmed within its own spread
         tolerance = min(max(GUESS_TRUST, st.spread), TWIN_TOLERANCE_MAX)
-        self.last = TwinGuess(design, st.speed, estimate, len(runs), st.settle, tolerance)
+        self.last = TwinGuess(design, st.speed, estimate, simulated, st.settle, tolerance)
         self.seconds = time.perf_counter() - started
         self.why = ""
         return self.last
+
+    def _verified(self, plant: NonlinearFliptail, x0: FloatArray, tau: FloatArray,
+                  runs: list[tuple[Design, Steady | None]]) -> list[tuple[Design, Steady | None]]:
+        """The TWIN_VERIFY fastest of ``runs``, each swum again from the states TWIN_LATER control periods after ``x0``
+        (``tau`` held) and judged over every start (:func:`_together`); the others are left out."""
+        swum = sorted(((d, r) for d, r in runs if r is not None), key=lambda dr: -dr[1].speed)[:TWIN_VERIFY]
+        designs = [d for d, _ in swum]
+        starts: list[list[Steady | None]] = [[r] for _, r in swum]
+        x, dt, at = x0, self.control_period, 0
+        for later in TWIN_LATER:
+            while at < later:
+                x, at = plant.advance(x, tau, dt, dt), at + 1
+            for member, (_, again) in zip(starts, self._swim(plant, x, designs), strict=True):
+                member.append(again)
+        return [(d, _together(member)) for d, member in zip(designs, starts, strict=True)]
 
     def _swim(self, plant: NonlinearFliptail, x0: FloatArray,
               designs: list[Design]) -> list[tuple[Design, Steady | None]]:
@@ -234,6 +263,20 @@ class Twin:
                              self.control_period, self.control_period)
         return [(d, _steady(tr.t, tr.v, d.oscillation.period) if left is None else None)
                 for d, tr, left in zip(designs, res.trajectories, res.diverged_at, strict=True)]
+
+
+def _together(starts: Sequence[Steady | None]) -> Steady | None:
+    """One design's :class:`Steady` from several starts: the mean speed, periodic when every start is and their speeds
+    agree to TWIN_WANDER, the latest settling, the largest spread (of a start's periods, or between the starts); None
+    when a start does not swim."""
+    if any(s is None for s in starts):
+        return None
+    swum = [s for s in starts if s is not None]
+    speeds = [s.speed for s in swum]
+    speed = float(np.mean(speeds))
+    apart = (max(speeds) - min(speeds)) / abs(speed)
+    return Steady(speed, max(s.settle for s in swum), all(s.periodic for s in swum) and apart <= TWIN_WANDER,
+                  max(apart, *(s.spread for s in swum)))
 
 
 def _pick(runs: list[tuple[Design, Steady | None]]) -> tuple[Design, Steady] | None:

@@ -23,7 +23,9 @@ simulates the grid's fixed designs in it) may name a first probe (:meth:`Compass
 before the start, measured from when the guide says it settles, and when it swims within GUESS_TRUST of the speed the
 guide predicted, and no design the loop measured before the search (``known``) swam faster, the search ends there.
 Otherwise the search goes on as without it (the start, the scouts, the compass), the guess one more design measured.
-The world has the last word; the guide only says what to measure first.
+Holding its best under the target, the loop may ask the guide again from the held gait (:meth:`BestFinder.look_again`,
+LOOKS): a guess predicted faster than the held speed is swum as one more probe (:meth:`CompassSearch.again`). The world
+has the last word; the guide only says what to measure next.
 
 Why a search on measurements and not a rule that only halts: the fastest fixed design of a slow exact world is often
 off the path (``fliptail reach --model nonlinear --world mu_n=0.25``: the best cell is κ_eff 4, α 1.8 rad, 0.229
@@ -45,7 +47,7 @@ from fliptail_control.theory.design import Design, design_at_stiffness
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.validation import FliptailError, FloatArray
 
-__all__ = ["GUESS_TRUST", "IMPROVEMENT", "Allowed", "BestFinder", "CompassSearch", "Guess", "Guide", "Probe", "scouts"]
+__all__ = ["GUESS_TRUST", "IMPROVEMENT", "LOOKS", "Allowed", "BestFinder", "CompassSearch", "Guess", "Guide", "Probe", "scouts"]
 
 #: A probe is better when it swims faster than the best by more than this (relative): above the scatter of a
 #: 4-period mean on the exact body in slow water (whose gait is not periodic: its one-period means wander by ±2.5 %).
@@ -79,6 +81,12 @@ HOLD_CHANGE = 0.08
 BOUND_MARGIN = 0.5
 #: ... and at least this far below it (rad): a breakdown shows a few hundredths of a radian above where it begins.
 BOUND_MIN = 0.1
+#: Holding its best, the search asks its guide again, at most this many times, from the held gait (the world's state
+#: the guide simulates is then a steady gait, not the one that fell): a guess predicted to swim faster than the held
+#: speed by more than IMPROVEMENT is swum as one more probe (:meth:`BestFinder.look_again`). Default exact map, Monte
+#: Carlo 417: the first guess, made from the state where the path's gait fell, holds κ_eff 9.47, α 1.25 rad at 0.259
+#: m/s; from that gait, held, κ_eff 10, α 1.36 rad swims 0.274 (``fliptail reach``: 0.274 at α 1.40, from rest).
+LOOKS = 2
 #: The four directions (dκ, dα), in the order they are tried from a fresh best: more amplitude, less stiffness, more
 #: stiffness, less amplitude (on a slow exact world the path ends stiff and large, the peak lies softer and larger).
 DIRECTIONS: tuple[tuple[int, int], ...] = ((0, 1), (-1, 0), (1, 0), (0, -1))
@@ -192,6 +200,7 @@ class CompassSearch:
         #: (κ_b, α_hi): no probe at κ_eff ≥ κ_b above α_hi (a gait fell or broke down there; :meth:`bound_amplitude`)
         self.bounds: list[tuple[float, float]] = [(float(k), float(a)) for k, a in bounds]
         self.done = False
+        self._looking: tuple[float, float] | None = None  # a later guess pending (:meth:`again`): (predicted, tolerance)
 
     def first(self, design: Design, predicted: float, tolerance: float = GUESS_TRUST) -> None:
         """Swim ``design`` (a guide's guess, predicted to swim at ``predicted``) before the start: when it swims at
@@ -201,6 +210,15 @@ class CompassSearch:
         self.guess = (design, float(predicted))
         self._tolerance = max(GUESS_TRUST, float(tolerance))
         self.pending, self._guessing = design, True
+
+    def again(self, design: Design, predicted: float, tolerance: float = GUESS_TRUST) -> None:
+        """The search has ended; swim ``design`` (a guide's later guess, predicted at ``predicted``) as one more probe:
+        it becomes the best when it swims at least (1 − ``tolerance``) × that and beats the best (:meth:`_beaten`); the
+        search then ends again, at the best."""
+        if not self.done or self.pending is not None:
+            raise RuntimeError("a later guess is swum only once the search has ended")
+        self.done, self.pending = False, design
+        self._looking = (float(predicted), max(GUESS_TRUST, float(tolerance)))
 
     def allowed(self, kappa: float, alpha: float) -> bool:
         """Whether (κ_eff, α) is inside the ranges and under every amplitude bound at its stiffness."""
@@ -306,6 +324,13 @@ class CompassSearch:
         probe = Probe(self.pending, float(speed))
         self.probes.append(probe)
         self.pending = None
+        if self._looking is not None:  # a later guess: the best when confirmed and faster; the search ends either way
+            predicted, tolerance = self._looking
+            self._looking, self.done = None, True
+            if speed >= (1.0 - tolerance) * predicted and self._beaten(self.best, [probe]):
+                self.best = probe
+                return True
+            return False
         if self._guessing:  # the guess: held when it swims as predicted and no design known swam faster, else the
             assert self.guess is not None  # start next
             self._guessing = False
@@ -371,6 +396,7 @@ class BestFinder:
         self._off = False  # the last hold window was off the held speed
         self._periods = 0  # whole periods measured of the design in force
         self._last = math.nan  # the last one-period mean
+        self.looks = 0  # later guesses swum (:meth:`look_again`)
         #: why the finder answered "retrack": "reached" (a probe or the held gait swam at the target), "changed" (the
         #: held gait's speed moved by HOLD_CHANGE twice: the world changed), "breakdown" (the held gait broke down)
         self.why = ""
@@ -431,6 +457,26 @@ class BestFinder:
             self.why = "reached"
             return "retrack", None
         return self._next(t)
+
+    @property
+    def may_look(self) -> bool:
+        """Whether the loop may ask its guide again now: holding, a whole measurement of the held gait just ended (the
+        gait steady, its speed under ``target``), fewer than LOOKS later guesses swum."""
+        return (self.mode == "hold" and self._periods == 0 and not self._off and self.looks < LOOKS
+                and math.isfinite(self.measured))
+
+    def look_again(self, guess: Guess, t: float) -> tuple[str, Design | None]:
+        """Swim a guide's later ``guess`` (made from the held gait) when it is predicted faster than the held speed by
+        more than IMPROVEMENT: ``("move", its design)``, the search a probe long again (:meth:`CompassSearch.again`);
+        else ``("wait", None)``, holding on."""
+        self.looks += 1
+        if guess.design is self.search.best.design or guess.speed <= self.held_speed * (1.0 + IMPROVEMENT):
+            return "wait", None
+        self.search.again(guess.design, guess.speed, guess.tolerance)
+        self.mode, self.current = "search", guess.design
+        self.window_from, self._periods = t + max(SETTLE * guess.design.oscillation.period, guess.settle), 0
+        self._last = math.nan
+        return "move", guess.design
 
     def _at_peak(self, speed: float) -> bool:
         """Whether the search ended at a guess the world confirmed whose predicted speed is under :attr:`ceiling`, and

@@ -355,7 +355,10 @@ class SpeedLoop:
         tt = np.fromiter(self._t, float)
         vv = np.fromiter(self._v, float)
         if self.finder is not None:
-            return self._act(t, *self.finder.tick(t, tt, vv, self.target * (1.0 - ON_TARGET)))
+            action = self.finder.tick(t, tt, vv, self.target * (1.0 - ON_TARGET))
+            if action[0] == "wait" and self.guide is not None and self.finder.may_look:
+                action = self._look_again(t)
+            return self._act(t, *action)
         if (redesigned := self._for_world(t)) is not None:
             return redesigned
         T = self.period
@@ -517,6 +520,19 @@ class SpeedLoop:
         if guess is not None:  # a world whose fastest gait swims at the target holds it there
             self.finder.first(guess, t, self.target * (1.0 + ON_TARGET))
         return self._put(self.finder.current, t)
+
+    def _look_again(self, t: float) -> tuple[str, Design | None]:
+        """Holding the fastest gait found, under the target: the guide's guess from the held gait
+        (:meth:`~fliptail_control.theory.best_search.BestFinder.look_again`, :data:`~fliptail_control.theory.best_search.LOOKS`)."""
+        assert self.finder is not None and self.guide is not None
+        if self.finder.held_speed >= self.target * (1.0 - ON_TARGET):
+            return "wait", None
+        search = self.finder.search
+        guess = self.guide.guess(self.home.body, search.best.design, *self._guide_ranges(), search.allowed)
+        if guess is None:
+            self.finder.looks += 1
+            return "wait", None
+        return self.finder.look_again(guess, t)
 
     def _guide_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """The knobs' ranges a guide looks over: the home path's κ_eff range, α up to the amplitude of its fastest design
