@@ -374,15 +374,20 @@ def test_a_realtime_run_short_of_its_rate_exits_4_under_strict_realtime(up_run):
     assert "SHORT of its rate" in up_run.err and "--strict-realtime" in up_run.err
 
 
-def test_up_stops_every_child_on_sigint(procs):
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_up_stops_every_child_on_sigint_or_sigterm(procs, sig, code):
+    """Ctrl-C or SIGTERM mid-run: every child stopped, exit 128 + the signal (a shell's convention), no traceback."""
     from graph_helpers import graph_pids
 
     up = procs.up("--duration", "1000", "--no-offline")
     procs.wait_sim_time(2.0)
     assert len(graph_pids(procs.domain, "_node")) == 3
-    up.send_signal(signal.SIGINT)
-    assert up.wait(timeout=30) == 130
+    up.send_signal(sig)
+    assert up.wait(timeout=30) == code
     assert graph_pids(procs.domain, "_node") == []
+    err = up.stderr.read()
+    assert "Traceback" not in err, err[-3000:]
+    assert ("interrupted; stopping every node" in err) is (sig == signal.SIGINT), err[-3000:]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

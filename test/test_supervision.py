@@ -86,9 +86,10 @@ def test_respawns_keep_the_design_in_force_and_reentrain(procs, tmp_path):
     assert rep["target_speed"] == pytest.approx(0.22)
     waited = [float(x) for x in re.findall(r"no torque command for ([0-9.]+) s: applying zero torque", err)]
     # lockstep_command_timeout (WAIT), checked every 50 ms: on a quiet machine WAIT; the bound only catches a broken
-    # watchdog (a loaded 2-core machine showed 0.61 s for 0.5, and 1.01 s in a fresh-clone CI run while the
-    # respawned controller's interpreter started beside five busy processes; the stepping unit tests check the rule)
-    assert waited and WAIT <= waited[-1] <= WAIT + 1.5, waited
+    # watchdog (a loaded 2-core machine showed 0.61 s for 0.5, 1.01 s in a fresh-clone CI run while the respawned
+    # controller's interpreter started beside five busy processes, and 2.2 s in another, the simulator starved of
+    # the cores that long; the stepping unit tests check the rule to the step)
+    assert waited and WAIT <= waited[-1] <= WAIT + 3.0, waited
     back = re.findall(r"torque commands are back at t = ([0-9.]+) s after ([0-9.]+) s of zero torque", err)
     assert back, err[-3000:]
     t_back = float(back[-1][0])
@@ -173,7 +174,7 @@ def test_ctrl_c_at_any_moment_is_clean(procs):
         up.send_signal(signal.SIGINT)
         _, err = up.communicate(timeout=60)
         assert up.returncode == 130 or (up.returncode == -signal.SIGINT and err == ""), (k, up.returncode, err[-3000:])
-        assert "Traceback" not in err, err[-3000:]
+        assert "Traceback" not in err, err[max(0, err.find("Traceback") - 2000):]  # from before the first traceback on
         assert graph_pids(procs.domain, "_node") == []
         procs.procs.pop("up")
 

@@ -152,7 +152,7 @@ def test_a_confirmed_guess_at_the_target_is_held_there(nominal_design=DESIGN):
     guess = design_at_stiffness(MODEL, 7.4, 2.4)
 
     class Said:
-        design, speed, settle, tolerance = guess, 0.298, 0.0, GUESS_TRUST
+        design, speed, settle, tolerance, steady = guess, 0.298, 0.0, GUESS_TRUST, True
 
     def finder(ceiling: float, swum: float = 0.3003) -> tuple[BestFinder, str]:
         f = BestFinder(MODEL, nominal_design, (0.5, 10.0), (0.1, 3.0), 0.0)
@@ -250,8 +250,8 @@ def test_holding_its_best_the_search_swims_a_later_guess_and_keeps_the_faster():
     class Later:
         design, settle, tolerance = later, 0.0, GUESS_TRUST
 
-        def __init__(self, speed: float) -> None:
-            self.speed = speed
+        def __init__(self, speed: float, steady: bool = True) -> None:
+            self.speed, self.steady = speed, steady
 
     def holding() -> BestFinder:
         f = BestFinder(MODEL, held, (0.5, 10.0), (0.1, 3.0), 0.0)
@@ -277,5 +277,7 @@ def test_holding_its_best_the_search_swims_a_later_guess_and_keeps_the_faster():
     assert measure(f, 0.274 * (1 - 2 * GUESS_TRUST)) == "move" and f.search.best.design is held and f.current is held
     f = holding()
     assert f.look_again(Later(0.259 * (1 + 0.5 * IMPROVEMENT)), 0.0) == ("wait", None) and f.mode == "hold"
+    f = holding()  # a later guess the guide did not see swim steadily: the confirmed held gait stays
+    assert f.look_again(Later(0.274, steady=False), 0.0) == ("wait", None) and f.mode == "hold"
     f.looks = LOOKS
     assert not f.may_look

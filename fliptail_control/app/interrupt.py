@@ -14,14 +14,15 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
+from typing import Any
 
 #: the exit statuses of a stopped run: Ctrl-C (SIGINT), SIGTERM
 STOPPED = (130, 143)
-#: whether a SIGINT came since the handler was installed
-_seen = {"sigint": False}
+#: whether a SIGINT came since the handler was installed; whether a SIGTERM came since :func:`take_sigterm`
+_seen = {"sigint": False, "sigterm": False}
 #: how deep in :func:`deferred` the main thread is, and whether a stop came there
 _defer = {"depth": 0, "pending": False}
 
@@ -38,6 +39,24 @@ def on_sigint(_signum: int, _frame: FrameType | None) -> None:
     """The SIGINT handler: remember it, and raise KeyboardInterrupt as Python's own handler does (:func:`stop`)."""
     _seen["sigint"] = True
     stop()
+
+
+def on_sigterm(_signum: int, _frame: FrameType | None) -> None:
+    """The SIGTERM handler of a command that takes it (``fliptail up``): remembered, and a stop as Ctrl-C's."""
+    _seen["sigterm"] = True
+    stop()
+
+
+def take_sigterm() -> Callable[[int, FrameType | None], Any] | int | None:
+    """SIGTERM stops the command from now on as Ctrl-C does (:func:`on_sigterm`; :func:`terminated` says which came);
+    returns the handler it replaced, for the caller to put back."""
+    _seen["sigterm"] = False
+    return signal.signal(signal.SIGTERM, on_sigterm)
+
+
+def terminated() -> bool:
+    """Whether a SIGTERM came since :func:`take_sigterm`."""
+    return _seen["sigterm"]
 
 
 @contextmanager

@@ -357,16 +357,10 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
     context = rclpy.context.Context()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", plan.graph.discovery)  # this process's own, like its children's
     ros_init_for_client(context, plan.graph.domain)
-    stopping: dict[str, int | None] = {"sig": None}
-
-    def on_term(signum: int, _frame: object) -> None:
-        stopping["sig"] = signum
-        interrupt.stop()
-
     # Ctrl-C is ours whatever the parent left us: a SIGINT inherited as ignored or blocked would never reach us
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     interrupt.take()  # KeyboardInterrupt, and remembered: a Ctrl-C swallowed since the start still stops the run
-    old = signal.signal(signal.SIGTERM, on_term)
+    old = interrupt.take_sigterm()
     code = 0
     run = Run(plan, out, context)
     try:
@@ -377,9 +371,9 @@ def up(options: UpOptions, environ: Mapping[str, str] | None = None) -> int:
         if code == 0:
             code = run.report()
     except KeyboardInterrupt:
-        if stopping["sig"] is None:
+        if not interrupt.terminated():
             print("\nfliptail up: interrupted; stopping every node", file=sys.stderr)
-        code = 130 if stopping["sig"] is None else 143
+        code = 143 if interrupt.terminated() else 130
     finally:
         deadline = threading.Timer(STOP_DEADLINE, leave_blocked_stop, (code,))  # a stop must end: if teardown blocks
         deadline.daemon = True

@@ -101,6 +101,7 @@ class TwinGuess:
     simulated: int  # designs simulated
     settle: float  # s after the switch until the twin's one-period means stay within TWIN_WANDER of its speed
     tolerance: float  # the shortfall under its speed a measurement in the world still confirms it (relative)
+    steady: bool  # periodic from every start, settled within TWIN_SETTLE
 
 
 @lru_cache(maxsize=4096)
@@ -234,7 +235,8 @@ class Twin:
         design, st = best
         # a gait whose periods spread (not periodic: the exact body in slow water) is confirmed within its own spread
         tolerance = min(max(GUESS_TRUST, st.spread), TWIN_TOLERANCE_MAX)
-        self.last = TwinGuess(design, st.speed, estimate, simulated, st.settle, tolerance)
+        self.last = TwinGuess(design, st.speed, estimate, simulated, st.settle, tolerance,
+                              st.periodic and st.settle <= TWIN_SETTLE)
         self.seconds = time.perf_counter() - started
         self.why = ""
         return self.last

@@ -118,6 +118,11 @@ class Guess(Protocol):
         """How far under its speed a measurement in the world still confirms the guess (relative, ≥ GUESS_TRUST)."""
         ...
 
+    @property
+    def steady(self) -> bool:
+        """Whether the guide saw the guess swim periodically and settle soon (a later guess is swum only then)."""
+        ...
+
 
 class Guide(Protocol):
     """What may guide a search (the identified world's twin, :mod:`fliptail_control.offline.twin`): it takes the
@@ -467,10 +472,14 @@ class BestFinder:
 
     def look_again(self, guess: Guess, t: float) -> tuple[str, Design | None]:
         """Swim a guide's later ``guess`` (made from the held gait) when it is predicted faster than the held speed by
-        more than IMPROVEMENT: ``("move", its design)``, the search a probe long again (:meth:`CompassSearch.again`);
-        else ``("wait", None)``, holding on."""
+        more than IMPROVEMENT, and the guide saw it swim steadily (``steady``: a wandering gait's speed depends on the
+        state it starts from, and the held gait is one the world has confirmed; default exact map at --seed 1, Monte
+        Carlo 199: held at 0.1827 m/s, 0.999 × ``fliptail reach``'s best, a later guess predicted 0.1882 at a gait that
+        settled only after 19 s in the twin swam 0.147 at 60 s): ``("move", its design)``, the search a probe long
+        again (:meth:`CompassSearch.again`); else ``("wait", None)``, holding on."""
         self.looks += 1
-        if guess.design is self.search.best.design or guess.speed <= self.held_speed * (1.0 + IMPROVEMENT):
+        if (not guess.steady or guess.design is self.search.best.design
+                or guess.speed <= self.held_speed * (1.0 + IMPROVEMENT)):
             return "wait", None
         self.search.again(guess.design, guess.speed, guess.tolerance)
         self.mode, self.current = "search", guess.design
