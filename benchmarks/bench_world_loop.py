@@ -6,8 +6,9 @@
    speed error median / p95 / max, runs reported out of reach, the worst joint's shape error p95 against the design
    in force (over all runs, and over the runs designed for the identified world). The exact-body map's runs last
    ``--exact-duration`` s.
-2. The world's best, checked on ``--worlds`` of each exact-body map's out-of-reach runs: the loop's final speed
-   against the fastest fixed design ``fliptail reach`` finds in the same world (no loop; target: within 5 %).
+2. The world's best, checked on ``--worlds`` of the bilinear map's and each exact-body map's out-of-reach runs: the
+   loop's final speed against the fastest fixed design ``fliptail reach`` finds in the same world (no loop; target:
+   within 5 %).
 3. The changing world (μ_n × 0.6 at t = 60 s, bilinear, loop and identification on): periods until the one-period
    average is back within 1 % of the target (target ≤ 15), seconds until the estimate is within 3 % of the new μ_n
    (target ≤ 20).
@@ -16,14 +17,15 @@ The maps take minutes each on the 2-core machine; ``--samples`` and ``--grid`` s
 
 Run: .venv/bin/python benchmarks/bench_world_loop.py [--samples 419] [--grid 9 9] [--worlds 20] [--out DIR]
 
-``--cases DIR/cases.csv`` checks only item 2, over every out-of-reach run of a map ``fliptail robustness --model
-nonlinear`` made (its own duration and seed).
+``--cases DIR/cases.csv`` checks only item 2, over every out-of-reach run of a map ``fliptail robustness [--model
+nonlinear]`` made (its own model, duration and seed).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import tempfile
 import time
@@ -69,25 +71,35 @@ def print_map(name: str, rows: list[dict], seconds: float, loop_on: bool) -> Non
           f"{se['max_abs']:.3f} | {within} | {out} | {shape} | {shape_id} | {seconds:.0f} s |")
 
 
-def world_best(factors: dict[str, float], control_period: float) -> float:
-    """The speed of the fastest fixed design ``fliptail reach`` finds in the exact world of ``factors`` (NaN: none)."""
-    best = reach_map(FliptailParameters(), world_of(FliptailParameters(), factors),
-                     ReachSettings(model="nonlinear", control_period=control_period)).best
+def world_best(factors: dict[str, float], control_period: float, model: str = "nonlinear",
+               alpha_range: tuple[float, float] | None = None) -> float:
+    """The speed of the fastest fixed design ``fliptail reach`` finds in the world of ``factors`` on ``model`` (the
+    exact body, or the bilinear one; NaN: none), over ``reach``'s own grid or over α in ``alpha_range`` (its α points
+    0.2 rad apart, as in ``reach``'s grid)."""
+    s = ReachSettings(model=model, control_period=control_period)
+    if alpha_range is not None:
+        s = ReachSettings(model=model, control_period=control_period, alpha_range=alpha_range,
+                          grid=(s.grid[0], 1 + round((alpha_range[1] - alpha_range[0]) / 0.2)))
+    best = reach_map(FliptailParameters(), world_of(FliptailParameters(), factors), s).best
     return best.speed if best is not None else math.nan
 
 
-def worlds_best(rows: list[dict], count: int | None, s: MapSettings, which: str, workers: int = 1) -> None:
-    """The exact-body map's out-of-reach runs (the first ``count``, None: all) against ``fliptail reach`` in the same
-    worlds, ``workers`` worlds at a time."""
+def worlds_best(rows: list[dict], count: int | None, s: MapSettings, which: str, workers: int = 1,
+                alpha_range: tuple[float, float] | None = None) -> None:
+    """A map's out-of-reach runs (the first ``count``, None: all) against ``fliptail reach`` in the same worlds, on the
+    map's model, ``workers`` worlds at a time."""
     picked = [r for r in rows if r["speed_loop"] and r.get("out_of_reach") and r["diverged_at_s"] is None][:count]
-    print(f"\n{which}: {len(picked)} out-of-reach runs of the exact-body map against the world's best fixed design (fliptail reach, "
-          "no loop; target: the run ends within 5 % of it)\n")
+    body = "exact-body" if s.model == "nonlinear" else f"{s.model}"
+    over = f"α {alpha_range[0]:g}-{alpha_range[1]:g} rad" if alpha_range else "its own grid"
+    print(f"\n{which}: {len(picked)} out-of-reach runs of the {body} map against the world's best fixed design (fliptail reach "
+          f"over {over}, no loop; target: the run ends within 5 % of it)\n")
     print("| μ_n | μ_t | κ | m_o | loop ends at m/s | world's best m/s | ratio |")
     print("|---|---|---|---|---|---|---|")
     ratios = []
     worlds = [{k: r[f"{k}_factor"] for k in FACTORS} for r in picked]
     with ProcessPoolExecutor(max(1, workers)) as ex:
-        bests = list(ex.map(world_best, worlds, [s.control_period] * len(worlds), chunksize=4))
+        bests = list(ex.map(world_best, worlds, [s.control_period] * len(worlds), [s.model] * len(worlds),
+                            [alpha_range] * len(worlds), chunksize=4))
     for r, factors, b in zip(picked, worlds, bests, strict=True):
         ratios.append(r["average_speed"] / b)
         print(f"| {factors['mu_n']:.3f} | {factors['mu_t']:.3f} | {factors['kappa']:.3f} | {factors['m_o']:.3f} | "
@@ -145,12 +157,19 @@ def main() -> int:
                          "minute after the loop finds the peak)")
     ap.add_argument("--out", default=None, help="write each map's rows as CSV here")
     ap.add_argument("--cases", default=None, metavar="CSV",
-                    help="only check an exact-body map made by fliptail robustness --model nonlinear (its cases.csv): "
-                         "every out-of-reach run against fliptail reach in its world")
+                    help="only check a map made by fliptail robustness (its cases.csv; the model from the summary.json "
+                         "beside it): every out-of-reach run against fliptail reach in its world")
+    ap.add_argument("--reach-alpha", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="the world's best over these amplitudes (rad; e.g. 0.6 3 for every α up to the designer's "
+                         "alpha_max), not fliptail reach's own 0.6-1.8")
     a = ap.parse_args()
+    ra = tuple(a.reach_alpha) if a.reach_alpha else None
     if a.cases:
         rows = read_cases(Path(a.cases))
-        worlds_best(rows, None, MapSettings(model="nonlinear"), f"{a.cases}", a.workers)
+        summary = Path(a.cases).with_name("summary.json")
+        settings = json.loads(summary.read_text())["settings"] if summary.exists() else {}
+        s = MapSettings(model=settings.get("model", "nonlinear"), control_period=settings.get("control_period", 0.005))
+        worlds_best(rows, None, s, f"{a.cases}", a.workers, ra)
         return 0
     out = Path(a.out or tempfile.mkdtemp(prefix="bench_world_loop-"))
     out.mkdir(parents=True, exist_ok=True)
@@ -171,8 +190,9 @@ def main() -> int:
         if not identify and twin:
             print_map(f"{name}, off", rows, seconds, False)
         print_map(f"{name}, on", rows, seconds, True)
-    worlds_best(maps["exact, no twin"][0], a.worlds, maps["exact, no twin"][1], "the loop without the twin", a.workers)
-    worlds_best(maps["exact"][0], a.worlds, maps["exact"][1], "the loop with the twin", a.workers)
+    worlds_best(maps["bilinear"][0], a.worlds, maps["bilinear"][1], "the bilinear loop", a.workers, ra)
+    worlds_best(maps["exact, no twin"][0], a.worlds, maps["exact, no twin"][1], "the loop without the twin", a.workers, ra)
+    worlds_best(maps["exact"][0], a.worlds, maps["exact"][1], "the loop with the twin", a.workers, ra)
     changing_world()
     print(f"\nrows: {out}")
     return 0

@@ -213,7 +213,7 @@ EXACT_MAP = {  # worlds of the default exact map (`fliptail robustness --model n
 @pytest.mark.parametrize("name", EXACT_MAP)
 def test_the_twin_guided_loop_ends_within_5_percent_of_the_worlds_best_in_60_s(name):
     """Two out-of-reach worlds of the default exact map that the twin used to send astray, against ``fliptail
-    reach``'s fastest fixed design in each (no loop, no twin):
+    reach``'s fastest fixed design in each (no loop, no twin; κ_eff 1-10, α 0.6-3 rad):
 
     - grid cell 0: the twin's fastest design (κ_eff 4.19, α 2.01 rad) swam periodically at 0.247 m/s from its one start,
       and the world, started the same way, wandered and fell to 0.14. The gait is chaotic: started one or two control
@@ -224,9 +224,11 @@ def test_the_twin_guided_loop_ends_within_5_percent_of_the_worlds_best_in_60_s(n
     """
     from fliptail_control.offline.reach import ReachSettings, reach_map
     from fliptail_control.offline.robustness import world_of
+    from fliptail_control.theory.design import DEFAULT_ALPHA_MAX
 
     w = world_of(MODEL, EXACT_MAP[name])
-    best = reach_map(MODEL, w, ReachSettings(model="nonlinear")).best
+    # every amplitude up to the designer's alpha_max, 0.2 rad apart (``fliptail reach``'s own grid stops at 1.8 rad)
+    best = reach_map(MODEL, w, ReachSettings(model="nonlinear", alpha_range=(0.6, DEFAULT_ALPHA_MAX), grid=(10, 13))).best
     assert best is not None
     twin = Twin(MODEL, 0.005)
     loop = SpeedLoop.from_design(DESIGN, 0.3, guide=twin)
