@@ -401,7 +401,7 @@ class BestFinder:
         self._off = False  # the last hold window was off the held speed
         self._periods = 0  # whole periods measured of the design in force
         self._last = math.nan  # the last one-period mean
-        self.looks = 0  # later guesses swum (:meth:`look_again`)
+        self.looks = 0  # later guesses asked for (:meth:`look_again`; the loop counts a look with no guess too)
         #: why the finder answered "retrack": "reached" (a probe or the held gait swam at the target), "changed" (the
         #: held gait's speed moved by HOLD_CHANGE twice: the world changed), "breakdown" (the held gait broke down)
         self.why = ""
@@ -465,8 +465,9 @@ class BestFinder:
 
     @property
     def may_look(self) -> bool:
-        """Whether the loop may ask its guide again now: holding, a whole measurement of the held gait just ended (the
-        gait steady, its speed under ``target``), fewer than LOOKS later guesses swum."""
+        """Whether the loop may ask its guide again now: holding, a whole measurement of the held gait just ended on
+        its held speed (the gait steady), fewer than LOOKS later guesses asked for (the loop asks only under its
+        target, :meth:`~fliptail_control.theory.speed_loop.SpeedLoop._look_again`)."""
         return (self.mode == "hold" and self._periods == 0 and not self._off and self.looks < LOOKS
                 and math.isfinite(self.measured))
 
