@@ -30,6 +30,7 @@ import math
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -78,8 +79,7 @@ def world_best(factors: dict[str, float], control_period: float, model: str = "n
     0.2 rad apart, as in ``reach``'s grid)."""
     s = ReachSettings(model=model, control_period=control_period)
     if alpha_range is not None:
-        s = ReachSettings(model=model, control_period=control_period, alpha_range=alpha_range,
-                          grid=(s.grid[0], 1 + round((alpha_range[1] - alpha_range[0]) / 0.2)))
+        s = replace(s, alpha_range=alpha_range, grid=(s.grid[0], 1 + round((alpha_range[1] - alpha_range[0]) / 0.2)))
     best = reach_map(FliptailParameters(), world_of(FliptailParameters(), factors), s).best
     return best.speed if best is not None else math.nan
 

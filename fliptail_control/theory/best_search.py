@@ -401,7 +401,7 @@ class BestFinder:
         self._off = False  # the last hold window was off the held speed
         self._periods = 0  # whole periods measured of the design in force
         self._last = math.nan  # the last one-period mean
-        self.looks = 0  # later guesses asked for (:meth:`look_again`; the loop counts a look with no guess too)
+        self.looks = 0  # later guesses asked for (:meth:`look_again`, with the guide's answer or none)
         #: why the finder answered "retrack": "reached" (a probe or the held gait swam at the target), "changed" (the
         #: held gait's speed moved by HOLD_CHANGE twice: the world changed), "breakdown" (the held gait broke down)
         self.why = ""
@@ -471,15 +471,16 @@ class BestFinder:
         return (self.mode == "hold" and self._periods == 0 and not self._off and self.looks < LOOKS
                 and math.isfinite(self.measured))
 
-    def look_again(self, guess: Guess, t: float) -> tuple[str, Design | None]:
+    def look_again(self, guess: Guess | None, t: float) -> tuple[str, Design | None]:
         """Swim a guide's later ``guess`` (made from the held gait) when it is predicted faster than the held speed by
         more than IMPROVEMENT, and the guide saw it swim steadily (``steady``: a wandering gait's speed depends on the
         state it starts from, and the held gait is one the world has confirmed; default exact map at --seed 1, Monte
         Carlo 199: held at 0.1827 m/s, 0.999 × ``fliptail reach``'s best, a later guess predicted 0.1882 at a gait that
         settled only after 19 s in the twin swam 0.147 at 60 s): ``("move", its design)``, the search a probe long
-        again (:meth:`CompassSearch.again`); else ``("wait", None)``, holding on."""
+        again (:meth:`CompassSearch.again`); else (or with no ``guess``: the guide had none) ``("wait", None)``,
+        holding on. Every call counts as one of the LOOKS."""
         self.looks += 1
-        if (not guess.steady or guess.design is self.search.best.design
+        if (guess is None or not guess.steady or guess.design is self.search.best.design
                 or guess.speed <= self.held_speed * (1.0 + IMPROVEMENT)):
             return "wait", None
         self.search.again(guess.design, guess.speed, guess.tolerance)

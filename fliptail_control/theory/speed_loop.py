@@ -528,11 +528,8 @@ class SpeedLoop:
         if self.finder.held_speed >= self.target * (1.0 - ON_TARGET):
             return "wait", None
         search = self.finder.search
-        guess = self.guide.guess(self.home.body, search.best.design, *self._guide_ranges(), search.allowed)
-        if guess is None:
-            self.finder.looks += 1
-            return "wait", None
-        return self.finder.look_again(guess, t)
+        return self.finder.look_again(self.guide.guess(self.home.body, search.best.design, *self._guide_ranges(),
+                                                       search.allowed), t)
 
     def _guide_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """The knobs' ranges a guide looks over: the home path's κ_eff range, α up to the amplitude of its fastest design
