@@ -191,11 +191,14 @@ class Twin:
         return _designs(body, start, grid)
 
     def guess(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
-              alpha_range: tuple[float, float], allowed: Allowed) -> TwinGuess | None:
+              alpha_range: tuple[float, float], allowed: Allowed, near: bool = False) -> TwinGuess | None:
         """The fastest of the grid's designs of ``body`` (the loop's, with ``start``'s η, method and k_c,i) that
         ``allowed`` lets the search swim, in the world as identified, from its state now, then of the eight half a
         grid step around it (TWIN_REFINE); None when the world is not identified well enough or no design swims
-        (:attr:`why`)."""
+        (:attr:`why`). ``near``: only the eight half a grid step around ``start`` (a later look from the gait held,
+        ``start``: the grid's fastest was swum when the search began; default exact map, Monte Carlo 417: held κ_eff
+        9.47, α 1.25 rad at 0.259 m/s, its neighbour κ_eff 9.97, α 1.36 swims 0.274 in the world), 20 simulations
+        with the later starts instead of the grid's 120 to 140."""
         started = time.perf_counter()
         estimate = self.world()
         if estimate is None:
@@ -205,7 +208,10 @@ class Twin:
         except FliptailError as exc:
             self.why = f"the estimate is not a body: {exc}"
             return None
-        designs = [d for d in self.prepare(body, start, kappa_range, alpha_range) if allowed(d.kappa_eff, d.alpha)]
+        if near:
+            designs = _designs(body, start, _around(start, kappa_range, alpha_range, allowed))
+        else:
+            designs = [d for d in self.prepare(body, start, kappa_range, alpha_range) if allowed(d.kappa_eff, d.alpha)]
         if not designs:
             self.why = "no design of the grid is allowed"
             return None
@@ -216,14 +222,8 @@ class Twin:
         last = np.concatenate((self._blocks[-1][1][-1][:2 * n + 1], [0.0]))
         x0 = plant.advance(last, self._blocks[-1][2][-1], self.control_period, self.control_period)
         runs = self._swim(plant, x0, designs)
-        if (best := _pick(runs)) is not None and TWIN_REFINE:
-            a_lo, a_hi = _alpha_grid(alpha_range)
-            dk = (kappa_range[1] - kappa_range[0]) / (TWIN_GRID[0] - 1) / 2.0
-            da = (a_hi - a_lo) / (TWIN_GRID[1] - 1) / 2.0
-            b = best[0]
-            near = [(b.kappa_eff + i * dk, b.alpha + j * da) for i in (-1, 0, 1) for j in (-1, 0, 1) if i or j]
-            runs += self._swim(plant, x0, _designs(body, start, [(k, a) for k, a in near
-                                                                 if kappa_range[0] <= k <= kappa_range[1] and allowed(k, a)]))
+        if (best := _pick(runs)) is not None and TWIN_REFINE and not near:
+            runs += self._swim(plant, x0, _designs(body, start, _around(best[0], kappa_range, alpha_range, allowed)))
         simulated = len(runs)
         if best is not None:
             runs = self._verified(plant, x0, self._blocks[-1][2][-1], runs)
@@ -291,6 +291,17 @@ def _pick(runs: list[tuple[Design, Steady | None]]) -> tuple[Design, Steady] | N
     reliable = [(d, r) for d, r in swim
                 if r.periodic and r.settle <= TWIN_SETTLE and r.speed >= (1.0 - TWIN_PERIODIC_PRICE) * fastest]
     return max(reliable or swim, key=lambda dr: dr[1].speed)
+
+
+def _around(design: Design, kappa_range: tuple[float, float], alpha_range: tuple[float, float],
+            allowed: Allowed) -> list[tuple[float, float]]:
+    """The (κ_eff, α) of the eight half a grid step (TWIN_GRID over the ranges) around ``design``, κ_eff inside its
+    range, those ``allowed``."""
+    a_lo, a_hi = _alpha_grid(alpha_range)
+    dk = (kappa_range[1] - kappa_range[0]) / (TWIN_GRID[0] - 1) / 2.0
+    da = (a_hi - a_lo) / (TWIN_GRID[1] - 1) / 2.0
+    near = [(design.kappa_eff + i * dk, design.alpha + j * da) for i in (-1, 0, 1) for j in (-1, 0, 1) if i or j]
+    return [(k, a) for k, a in near if kappa_range[0] <= k <= kappa_range[1] and allowed(k, a)]
 
 
 def _alpha_grid(alpha_range: tuple[float, float]) -> tuple[float, float]:

@@ -134,7 +134,9 @@ class Guide(Protocol):
     def break_window(self) -> None: ...
 
     def guess(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
-              alpha_range: tuple[float, float], allowed: Allowed) -> Guess | None: ...
+              alpha_range: tuple[float, float], allowed: Allowed, near: bool = False) -> Guess | None:
+        """``near``: only designs close to ``start`` (a later look from the gait held, :meth:`BestFinder.look_again`)."""
+        ...
 
     def said(self) -> str:
         """Its last guess, or why it had none, for the loop's state."""

@@ -529,7 +529,7 @@ class SpeedLoop:
             return "wait", None
         search = self.finder.search
         return self.finder.look_again(self.guide.guess(self.home.body, search.best.design, *self._guide_ranges(),
-                                                       search.allowed), t)
+                                                       search.allowed, near=True), t)
 
     def _guide_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """The knobs' ranges a guide looks over: the home path's κ_eff range, α up to the amplitude of its fastest design
