@@ -141,8 +141,12 @@ def test_json_contract_of_every_command(tmp_path):
         (("status", "--settle", "5", "--timeout", "1"), 2),  # listening longer than it waits
     ]
     for args, status in cases:
+        started = time.monotonic()
         p = run(*args, "--json", check=False)
+        took = time.monotonic() - started
         assert p.returncode == status, (args, p.returncode, p.stderr[-2000:])
+        if args[0] == "set-speed" and status == 1:  # --timeout bounds its waits for the graph (it waited 5 s more for
+            assert took < 6.0, (args, took)  # the latched design whatever --timeout said: 6.8 s for --timeout 1)
         assert "Traceback" not in p.stderr, (args, p.stderr[-3000:])
         doc = _one_document(p)
         if status == 0:

@@ -139,9 +139,11 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
     from fliptail_control.runs.run_analysis import load_run
 
     # lockstep runs at several times real time (about 6.8 since the streams are CDR bytes): the CLI calls before the
-    # set-speed take about 25 s of wall time, in which it swims to t = 170 s; room for them and for the new design's
-    # settling, at up to about 9.5 times real time
-    duration = 300.0
+    # set-speed took about 25 s of wall time, in which it swam to t = 170 s; since `fliptail status` leaves the
+    # simulation library unimported (0.6 s of CPU against 1.9) they take 15 s, to t = 67 s (22 Dec 2026, alone). Room
+    # for them at up to 2.5 times that, and for the new design's settling
+    duration = 220.0
+    started = time.monotonic()
     up = procs.start("up", [sys.executable, "-m", "fliptail_control.cli", "up", "--json", "--duration", str(duration),
                             "--no-offline"])
     err: list[str] = []
@@ -182,6 +184,8 @@ def test_second_terminal_set_speed_recording_and_descriptors(procs, tmp_path):
     assert design["target_speed"] == pytest.approx(0.2)
     t_set = float(procs.sim()["sim_time"])
     assert t_set < duration - 30 * design["period_s"], f"set-speed took effect at t = {t_set} s, too late to judge the new design"
+    print(f"\n  second terminal: set-speed took effect at t = {t_set:.1f} s of {duration:g}, "
+          f"{time.monotonic() - started:.1f} s of wall time after up started")
     problems = _describe_every_parameter(procs.domain, [wire.SIMULATOR_NODE, wire.CONTROLLER_NODE, wire.DESIGNER_NODE,
                                                         wire.RECORDER_NODE])
     assert problems == [], problems

@@ -16,7 +16,7 @@ from graph_helpers import PARAMS, ROOT, fig8_scenario
 
 from fliptail_control.analysis.steady_state import settle_time, whole_cycle_mean
 from fliptail_control.app.config import load_parameters
-from fliptail_control.app.report import offline_run
+from fliptail_control.app.offline_reference import offline_run
 from fliptail_control.runs.run_analysis import analyze, load_run
 from fliptail_control.theory.design import design_at_stiffness
 from fliptail_sim import FliptailParameters, wire

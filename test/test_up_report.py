@@ -46,7 +46,7 @@ def test_the_offline_reference_has_the_simulators_limits():
     the law and its envelope stops the run (a parameter file that narrows either must not leave the reference on the
     defaults)."""
     from fliptail_control.app.config import load_parameters
-    from fliptail_control.app.report import offline_run
+    from fliptail_control.app.offline_reference import offline_run
     from fliptail_sim import wire
 
     settings = load_parameters(PARAMS, wire.DESIGNER_NODE)

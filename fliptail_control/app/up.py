@@ -30,8 +30,9 @@ import yaml
 from fliptail_control.app import interrupt, output
 from fliptail_control.app.config import ScenarioStep, pop_due
 from fliptail_control.app.interrupt import STOPPED
+from fliptail_control.app.offline_reference import offline_reference
 from fliptail_control.app.processes import Children, node_command
-from fliptail_control.app.report import UpReport, offline_reference, report_lines, segments_of
+from fliptail_control.app.report import UpReport, report_lines, segments_of
 from fliptail_control.app.up_output import StallWatch, UpOutput, fail, foreign_hold, live_text
 from fliptail_control.app.up_plan import (
     DESIGN_WAIT,

@@ -69,14 +69,15 @@ def cmd_set_speed(a: argparse.Namespace) -> int:
     timeout = positive("--timeout", a.timeout, "s", ConfigError)
     with Client(a, "fliptail_set_speed") as client:
         latest = client.latest(wire.DESIGN)
-        client.spin_until(lambda: latest.msg is not None, 5.0)
+        # the design latched before the request (its count tells the new design from it): up to --timeout, at most 5 s
+        client.spin_until(lambda: latest.msg is not None, min(timeout, 5.0))
         before = latest.count
         ok, why = client.set_designer(values, timeout=timeout)
         if not ok:
             output.emit({"accepted": False, "reason": why, "error": f"fliptail set-speed: refused: {why}", "status": 1})
             print(f"fliptail set-speed: refused: {why}", file=sys.stderr)
             return 1
-        client.spin_until(lambda: latest.count > before, 5.0)
+        client.spin_until(lambda: latest.count > before, min(timeout, 5.0))
         design = latest.values()
         if a.json:
             output.emit({"accepted": True, "design": design})
