@@ -37,7 +37,7 @@ import numpy as np
 
 from fliptail_control.offline.closed_loop import random_initial_state, simulate
 from fliptail_control.offline.reach import ReachSettings, reach_map
-from fliptail_control.offline.robustness import FACTORS, MapSettings, run_map, summarize, world_of
+from fliptail_control.offline.robustness import FACTORS, MapSettings, error_stats, run_map, summarize, world_of
 from fliptail_control.theory.design import design_amplitude
 from fliptail_control.theory.identification import WorldEstimator
 from fliptail_control.theory.speed_loop import SpeedLoop
@@ -47,8 +47,7 @@ from fliptail_sim.worlds import changed_world, make_plant
 
 
 def _p95(values: list[float]) -> float:
-    a = np.array([x for x in values if math.isfinite(x)])
-    return float(np.percentile(np.abs(a), 95)) if a.size else math.nan
+    return error_stats(values)["p95_abs"]
 
 
 def map_rows(s: MapSettings, workers: int) -> tuple[list[dict], float]:
@@ -168,7 +167,7 @@ def main() -> int:
         rows = read_cases(Path(a.cases))
         summary = Path(a.cases).with_name("summary.json")
         settings = json.loads(summary.read_text())["settings"] if summary.exists() else {}
-        s = MapSettings(model=settings.get("model", "nonlinear"), control_period=settings.get("control_period", 0.005))
+        s = MapSettings(model=settings.get("model", "nonlinear"), control_period=settings.get("control_period", MapSettings.control_period))
         worlds_best(rows, None, s, f"{a.cases}", a.workers, ra)
         return 0
     out = Path(a.out or tempfile.mkdtemp(prefix="bench_world_loop-"))

@@ -277,7 +277,8 @@ def run_map(s: MapSettings, executor: Executor, progress: Callable[[int], None] 
 
 # ---------------------------------------------------------------------------- summary and files
 
-def _stats(values: Iterable[float]) -> dict[str, float]:
+def error_stats(values: Iterable[float]) -> dict[str, float]:
+    """Median, p95 and max of the absolute values, min and max, over the finite ``values`` (NaN when none)."""
     a = np.array([x for x in values if math.isfinite(x)])
     if a.size == 0:
         return {"median_abs": math.nan, "p95_abs": math.nan, "max_abs": math.nan, "min": math.nan, "max": math.nan}
@@ -301,15 +302,15 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         out["loop_on" if loop_on else "loop_off"] = m = {
             "runs": len(sel), "entrained": sum(1 for r in sel if r["entrained"]),
             "diverged": sum(1 for r in sel if r["diverged_at_s"] is not None),
-            "speed_error_pct": _stats(r["speed_error_pct"] for r in sel),
-            "frequency_shift_pct": _stats(r["frequency_shift_pct"] for r in sel),
-            **{name: _stats(r[name] for r in sel) for name in MEASURES[2:]}}
+            "speed_error_pct": error_stats(r["speed_error_pct"] for r in sel),
+            "frequency_shift_pct": error_stats(r["frequency_shift_pct"] for r in sel),
+            **{name: error_stats(r[name] for r in sel) for name in MEASURES[2:]}}
         if loop_on:
             far = [r for r in sel if r["out_of_reach"]]
             near = [r for r in sel if not r["out_of_reach"]]
             m["out_of_reach"] = len(far)
             m["searching"] = sum(1 for r in far if r["loop_mode"] == "search")
-            m["reached_speed_error_pct"] = _stats(r["speed_error_pct"] for r in near)
+            m["reached_speed_error_pct"] = error_stats(r["speed_error_pct"] for r in near)
             m["off_target"] = sum(1 for r in near if not abs(r["speed_error_pct"]) <= ON_TARGET_PCT)
     return out
 
