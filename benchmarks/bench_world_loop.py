@@ -72,15 +72,16 @@ def print_map(name: str, rows: list[dict], seconds: float, loop_on: bool) -> Non
 
 
 def world_best(factors: dict[str, float], control_period: float, model: str = "nonlinear",
-               alpha_range: tuple[float, float] | None = None) -> float:
-    """The speed of the fastest fixed design ``fliptail reach`` finds in the world of ``factors`` on ``model`` (the
-    exact body, or the bilinear one; NaN: none), over ``reach``'s own grid or over α in ``alpha_range`` (its α points
-    0.2 rad apart, as in ``reach``'s grid)."""
+               alpha_range: tuple[float, float] | None = None) -> tuple[float, float]:
+    """The speeds of the fastest fixed design ``fliptail reach`` finds in the world of ``factors`` on ``model`` (the
+    exact body, or the bilinear one; NaN: none) and of the fastest periodic one (``ReachMap.best_periodic``), over
+    ``reach``'s own grid or over α in ``alpha_range`` (its α points 0.2 rad apart, as in ``reach``'s grid)."""
     s = ReachSettings(model=model, control_period=control_period)
     if alpha_range is not None:
         s = replace(s, alpha_range=alpha_range, grid=(s.grid[0], 1 + round((alpha_range[1] - alpha_range[0]) / 0.2)))
-    best = reach_map(FliptailParameters(), world_of(FliptailParameters(), factors), s).best
-    return best.speed if best is not None else math.nan
+    rmap = reach_map(FliptailParameters(), world_of(FliptailParameters(), factors), s)
+    best, periodic = rmap.best, rmap.best_periodic
+    return (best.speed if best is not None else math.nan, periodic.speed if periodic is not None else math.nan)
 
 
 def worlds_best(rows: list[dict], count: int | None, s: MapSettings, which: str, workers: int = 1,
@@ -92,21 +93,23 @@ def worlds_best(rows: list[dict], count: int | None, s: MapSettings, which: str,
     over = f"α {alpha_range[0]:g}-{alpha_range[1]:g} rad" if alpha_range else "its own grid"
     print(f"\n{which}: {len(picked)} out-of-reach runs of the {body} map against the world's best fixed design (fliptail reach "
           f"over {over}, no loop; target: the run ends within 5 % of it)\n")
-    print("| μ_n | μ_t | κ | m_o | loop ends at m/s | world's best m/s | ratio |")
-    print("|---|---|---|---|---|---|---|")
-    ratios = []
+    print("| μ_n | μ_t | κ | m_o | loop ends at m/s | world's best m/s | ratio | fastest periodic gait m/s | ratio |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    ratios, to_periodic = [], []
     worlds = [{k: r[f"{k}_factor"] for k in FACTORS} for r in picked]
     with ProcessPoolExecutor(max(1, workers)) as ex:
         bests = list(ex.map(world_best, worlds, [s.control_period] * len(worlds), [s.model] * len(worlds),
                             [alpha_range] * len(worlds), chunksize=4))
-    for r, factors, b in zip(picked, worlds, bests, strict=True):
+    for r, factors, (b, bp) in zip(picked, worlds, bests, strict=True):
         ratios.append(r["average_speed"] / b)
+        to_periodic.append(r["average_speed"] / bp)
         print(f"| {factors['mu_n']:.3f} | {factors['mu_t']:.3f} | {factors['kappa']:.3f} | {factors['m_o']:.3f} | "
-              f"{r['average_speed']:.4f} | {b:.4f} | {ratios[-1]:.3f} |")
-    if ratios:
-        a = np.array(ratios)
-        print(f"\nwithin 5 % of the world's best: {int(np.sum(a >= 0.95))} of {a.size} (worst ratio {a.min():.3f}, median "
-              f"{np.median(a):.3f})")
+              f"{r['average_speed']:.4f} | {b:.4f} | {ratios[-1]:.3f} | {bp:.4f} | {to_periodic[-1]:.3f} |")
+    for what, values in (("the world's best", ratios), ("the fastest periodic gait (one-period means within 2 %)", to_periodic)):
+        a = np.array(values)
+        if a.size:
+            print(f"\nwithin 5 % of {what}: {int(np.sum(a >= 0.95))} of {a.size} (worst ratio {np.nanmin(a):.3f}, "
+                  f"median {np.nanmedian(a):.3f})")
 
 
 def changing_world() -> None:

@@ -7,6 +7,8 @@ import math
 import subprocess
 import sys
 
+import pytest
+
 from fliptail_control.offline.reach import ReachSettings, reach_map, write_reach
 from fliptail_sim import FliptailParameters
 
@@ -43,3 +45,21 @@ def test_the_command_says_how_fast_the_world_swims(tmp_path):
                         "--out", str(tmp_path), "--quiet"], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert "this world swims at most" in p.stdout and "reach.png" in p.stdout
+
+
+def test_a_fast_gait_that_wanders_is_not_the_fastest_periodic_one():
+    """The default exact map's Monte Carlo world 37, where the loop held κ_eff 10, α 1.36 rad at 0.2728 m/s and reach
+    over α up to α_max finds 0.3043 at α 2.8: that gait's one-period means wander. An independent run of it (160 s,
+    one-period means over windows of its design period from t = 0) swam 0.3045 over 20-40 s with means from 0.2985 to
+    0.3156, 3.6 % off, against 0.2728 to 0.2729 at α 1.358. reach marks it: not periodic, and the fastest periodic gait
+    of the two is α 1.4."""
+    from fliptail_control.offline.robustness import MapSettings, make_cases, world_of
+
+    (case,) = [c for c in make_cases(MapSettings(model="nonlinear")) if c.kind == "monte_carlo" and c.index == 37]
+    rmap = reach_map(MODEL, world_of(MODEL, case.factors),
+                     ReachSettings(model="nonlinear", grid=(1, 2), kappa_range=(10.0, 10.5), alpha_range=(1.4, 2.8)))
+    calm, wide = rmap.cells
+    assert wide.speed == pytest.approx(0.3043, rel=0.01) and wide.speed > calm.speed
+    assert 0.025 < wide.wander < 0.05 and not wide.periodic
+    assert calm.periodic and calm.wander < 0.01
+    assert rmap.best is wide and rmap.best_periodic is calm

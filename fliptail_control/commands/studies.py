@@ -93,6 +93,12 @@ def cmd_reach(a: argparse.Namespace) -> int:
     print("no design swims here" if best is None else
           f"this world swims at most {best.speed:.4f} m/s: κ_eff {best.kappa_eff:.3g}, α {best.alpha:.3g} rad "
           f"(designed for {best.v_design:.4f} m/s on the model)")
+    periodic = rmap.best_periodic
+    if best is not None and not best.periodic:  # the speed loop holds periodic gaits only
+        print(f"  its one-period means wander by up to {100 * best.wander:.1f} %; "
+              + ("no gait here is periodic" if periodic is None else
+                 f"the fastest periodic gait: {periodic.speed:.4f} m/s at κ_eff {periodic.kappa_eff:.3g}, "
+                 f"α {periodic.alpha:.3g} rad"))
     print("wrote " + ", ".join(doc["files"].values()))
     return 0
 

@@ -20,13 +20,18 @@ from typing import Any
 import numpy as np
 
 from fliptail_control.analysis.figures import FigureInfo
-from fliptail_control.analysis.steady_state import whole_cycle_mean
+from fliptail_control.analysis.steady_state import period_mean, whole_cycle_mean
 from fliptail_control.offline.batch import simulate_batch
+from fliptail_control.offline.twin import TWIN_WANDER
 from fliptail_control.theory.design import Design, design_at_stiffness
 from fliptail_sim.fliptail import FliptailParameters
 from fliptail_sim.plant import random_initial_state
 from fliptail_sim.validation import ConfigError, FliptailError, in_range, increasing_pair, integer
 from fliptail_sim.worlds import MODELS, make_plant
+
+#: Each cell's speed is the mean over whole ripple cycles of its last REACH_PERIODS design periods, and its wander is
+#: measured over as many one-period means.
+REACH_PERIODS = 10
 
 __all__ = ["ReachCell", "ReachMap", "ReachSettings", "reach_map", "write_reach"]
 
@@ -66,6 +71,14 @@ class ReachCell:
     v_design: float  # NaN: no consistent design on the model here
     speed: float  # NaN: no design, or the run left the envelope or has no whole cycles
     diverged_at_s: float | None
+    # the largest relative deviation of the last REACH_PERIODS one-design-period means from the speed (NaN: no speed)
+    wander: float = math.nan
+
+    @property
+    def periodic(self) -> bool:
+        """Whether the gait is periodic as the twin judges one: every one-period mean within TWIN_WANDER of the speed
+        (the exact body in slow water has fast gaits whose one-period means wander by ±3-40 % about a steady mean)."""
+        return math.isfinite(self.wander) and self.wander <= TWIN_WANDER
 
 
 @dataclass(frozen=True)
@@ -81,6 +94,13 @@ class ReachMap:
         """The cell with the highest steady speed."""
         swimming = [c for c in self.cells if math.isfinite(c.speed)]
         return max(swimming, key=lambda c: c.speed) if swimming else None
+
+    @property
+    def best_periodic(self) -> ReachCell | None:
+        """The cell with the highest steady speed among the periodic gaits (:attr:`ReachCell.periodic`): the fastest
+        natural oscillation the world holds, which the speed loop's search looks for."""
+        periodic = [c for c in self.cells if math.isfinite(c.speed) and c.periodic]
+        return max(periodic, key=lambda c: c.speed) if periodic else None
 
 
 def _design(body: FliptailParameters, kappa_eff: float, alpha: float, eta: float) -> Design | None:
@@ -98,7 +118,7 @@ def reach_map(model: FliptailParameters, world: FliptailParameters, s: ReachSett
     knobs = [(float(k), float(a)) for k in kappas for a in alphas]
     designs = [_design(model, k, a, s.eta) for k, a in knobs]
     runnable = [i for i, d in enumerate(designs) if d is not None]
-    speeds: dict[int, tuple[float, float | None]] = {}
+    speeds: dict[int, tuple[float, float | None, float]] = {}
     if runnable:
         # a MuJoCo plant holds state beyond the stack's, so each run gets its own (the batch then runs them one by one)
         plants = ([make_plant(world, s.model, s.options) for _ in runnable] if s.model == "mujoco"
@@ -108,13 +128,24 @@ def reach_map(model: FliptailParameters, world: FliptailParameters, s: ReachSett
                              [x0] * len(runnable), s.duration, s.control_period, s.control_period)
         for i, tr, left in zip(runnable, res.trajectories, res.diverged_at, strict=True):
             period = designs[i].oscillation.period  # type: ignore[union-attr]
-            speeds[i] = (math.nan if left is not None else whole_cycle_mean(tr.t, tr.v, period, 10), left)
+            speed = math.nan if left is not None else whole_cycle_mean(tr.t, tr.v, period, REACH_PERIODS)
+            speeds[i] = (speed, left, _wander(tr.t, tr.v, period, speed))
     cells = []
     for i, (k, a) in enumerate(knobs):
         d = designs[i]
-        speed, left = speeds.get(i, (math.nan, None))
-        cells.append(ReachCell(k, a, d.oscillation.v_o if d is not None else math.nan, float(speed), left))
+        speed, left, wander = speeds.get(i, (math.nan, None, math.nan))
+        cells.append(ReachCell(k, a, d.oscillation.v_o if d is not None else math.nan, float(speed), left, wander))
     return ReachMap(s, world, cells)
+
+
+def _wander(t: np.ndarray, v: np.ndarray, period: float, speed: float) -> float:
+    """The largest relative deviation of the last REACH_PERIODS one-``period`` means of ``v`` from ``speed`` (NaN
+    without a speed or that many periods)."""
+    if not math.isfinite(speed) or t[-1] - t[0] < REACH_PERIODS * period:
+        return math.nan
+    end = float(t[-1])
+    means = [period_mean(t, v, end - (k + 1) * period, end - k * period) for k in range(REACH_PERIODS)]
+    return float(max(abs(m - speed) for m in means) / abs(speed))
 
 
 def heatmap(path: Path, rmap: ReachMap) -> FigureInfo:
@@ -162,7 +193,9 @@ def write_reach(out: Path, rmap: ReachMap) -> dict[str, Any]:
     fig = heatmap(out / "reach.png", rmap)
     best = rmap.best
     summary = {"world": {k: getattr(rmap.world, k) for k in rmap.world.FIELDS}, "settings": asdict(rmap.settings),
-               "best": asdict(best) if best is not None else None, "cells": len(rmap.cells),
+               "best": asdict(best) if best is not None else None,
+               "best_periodic": asdict(rmap.best_periodic) if rmap.best_periodic is not None else None,
+               "cells": len(rmap.cells),
                "swimming": sum(math.isfinite(c.speed) for c in rmap.cells),
                "left_the_envelope": sum(c.diverged_at_s is not None for c in rmap.cells),
                "files": {"csv": str(out / "reach.csv"), "heatmap": fig["path"], "json": str(out / "reach.json")}}
