@@ -191,10 +191,10 @@ def write_reach(out: Path, rmap: ReachMap) -> dict[str, Any]:
         for c in rmap.cells:
             w.writerow(asdict(c))
     fig = heatmap(out / "reach.png", rmap)
-    best = rmap.best
+    best, periodic = rmap.best, rmap.best_periodic
     summary = {"world": {k: getattr(rmap.world, k) for k in rmap.world.FIELDS}, "settings": asdict(rmap.settings),
                "best": asdict(best) if best is not None else None,
-               "best_periodic": asdict(rmap.best_periodic) if rmap.best_periodic is not None else None,
+               "best_periodic": asdict(periodic) if periodic is not None else None,
                "cells": len(rmap.cells),
                "swimming": sum(math.isfinite(c.speed) for c in rmap.cells),
                "left_the_envelope": sum(c.diverged_at_s is not None for c in rmap.cells),
