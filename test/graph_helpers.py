@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -71,17 +73,23 @@ class Watch:
 
 
 class Procs:
-    """Processes started by a test; ``close`` stops all of them (SIGINT, then SIGTERM, SIGKILL)."""
+    """Processes started by a test; ``close`` stops all of them (SIGINT, then SIGTERM, SIGKILL).
+
+    A node's output goes to a file of its own (:meth:`log`), not to a pipe: nobody reads a node's pipe while the test
+    runs, and a node that had written 64 KiB into one would block in its next log line. The files are removed at
+    ``close`` unless FLIPTAIL_KEEP_TEST_LOGS is set (then their directory is printed)."""
 
     def __init__(self, domain: int) -> None:
         self.domain = domain
         self.env = graph_env(domain)
         self.procs: dict[str, subprocess.Popen] = {}
         self._watch: Watch | None = None
+        self.logdir = Path(tempfile.mkdtemp(prefix=f"fliptail-test-{domain}-"))
 
     def start(self, name: str, cmd: list[str], **kw) -> subprocess.Popen:
-        p = subprocess.Popen(cmd, env=self.env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True, **kw)
+        kw.setdefault("stdout", subprocess.PIPE)
+        kw.setdefault("stderr", subprocess.PIPE)
+        p = subprocess.Popen(cmd, env=self.env, start_new_session=True, text=True, **kw)
         self.procs[name] = p
         return p
 
@@ -89,7 +97,14 @@ class Procs:
         args = node_command(module, ["--params-file", str(PARAMS)])
         for p in params:
             args += ["-p", p]
-        return self.start(name, args)
+        with open(self.logdir / f"{name}.log", "w") as out:  # the child keeps its own descriptor
+            return self.start(name, args, stdout=out, stderr=subprocess.STDOUT)
+
+    def log(self, name: str, chars: int = 3000) -> str:
+        """The last ``chars`` characters node ``name`` has written (stdout and stderr), for a failing assertion."""
+        path = self.logdir / f"{name}.log"
+        text = path.read_text(errors="replace") if path.exists() else ""
+        return f"--- {name}'s last output ---\n{text[-chars:]}"
 
     def up(self, *args: str) -> subprocess.Popen:
         """``fliptail up`` on this domain, quiet, as process "up"."""
@@ -155,6 +170,10 @@ class Procs:
             for s in (p.stdout, p.stderr):
                 if s:
                     s.close()
+        if os.environ.get("FLIPTAIL_KEEP_TEST_LOGS"):
+            print(f"\nthe nodes' output of domain {self.domain}: {self.logdir}")
+        else:
+            shutil.rmtree(self.logdir, ignore_errors=True)
 
 
 def graph_pids(domain: int, module: str = "fliptail") -> list[int]:

@@ -426,7 +426,7 @@ def test_a_hostile_client_changes_nothing_it_should_not(graph, capsys):
         if res.results[0].successful or time.monotonic() > end:
             break
         time.sleep(1.0)
-    assert res.results[0].successful, res.results[0].reason
+    assert res.results[0].successful, "\n".join([res.results[0].reason, procs.log("designer"), procs.log("controller2")])
     t_back = float(sim_values(client)["sim_time"])
     final = procs.wait_sim_time(t_back + 30.0, timeout=300)
     with capsys.disabled():

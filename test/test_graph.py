@@ -405,7 +405,7 @@ def test_nodes_stop_cleanly_on_a_signal_mid_run(procs, sig):
     for name in ("simulator", "controller"):
         p = procs.procs[name]
         assert p.wait(timeout=30) == 0, f"{name}: exit {p.returncode}"
-        err = p.stderr.read()
+        err = procs.log(name, chars=10**9)
         assert "Traceback" not in err, err[-3000:]
 
 

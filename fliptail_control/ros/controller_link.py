@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
@@ -25,7 +26,7 @@ class ControllerLink:
     """The designer's line to the controller's ``set_parameters_atomically``: a node and an executor of its own
     on a thread, so that the designer can wait for the answer inside one of its own callbacks."""
 
-    def __init__(self, context: Context) -> None:
+    def __init__(self, context: Context, on_error: Callable[[str, BaseException], None] | None = None) -> None:
         # on the wall clock whatever the parameter file says (``/**`` sets use_sim_time): a node with sim time
         # subscribes /clock, and in lockstep /clock comes several hundred times a wall second; the link only calls
         # services, and waking its executor for every tick cost the designer 16 % of a core
@@ -33,6 +34,7 @@ class ControllerLink:
                          parameter_overrides=[Parameter("use_sim_time", value=False)])
         self.client = self.node.create_client(SetParametersAtomically, CONTROLLER_SET)
         self.getter = self.node.create_client(GetParameters, f"{wire.CONTROLLER_NODE}/get_parameters")
+        self._on_error = on_error
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self._stop = threading.Event()
@@ -40,13 +42,19 @@ class ControllerLink:
         self._thread.start()
 
     def _spin(self) -> None:
+        """Spin the link's node until :meth:`close`. An error inside a spin is handed to ``on_error`` and the spinning
+        goes on: a thread that ended on it would leave the link deaf, every push "not answered" from then on, until the
+        designer was restarted (without ``on_error`` the error is raised, and the thread ends)."""
         while not self._stop.is_set() and self.node.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if self.node.context.ok() and not self._stop.is_set():
+            except Exception as exc:
+                if not self.node.context.ok() or self._stop.is_set():
+                    return
+                if self._on_error is None:
                     raise
-                return
+                self._on_error("the designer's line to the controller", exc)
+                time.sleep(0.05)  # an error that repeats at every spin must not take a core
 
     def ready(self) -> bool:
         """Whether the controller's set service is discovered."""

@@ -139,7 +139,7 @@ class DesignerNode(Node):
         self.loop: SpeedLoop | None = None
         self.loop_sub: Any = None
         self.controller_seen = False
-        self.link = ControllerLink(self.context)
+        self.link = ControllerLink(self.context, on_error=self.containment.error)
         self._adopting = False
         self._adopt_design_in_force(float(self.get_parameter("push_timeout").value))
         self.identify = bool(self.get_parameter("identify").value)
