@@ -24,6 +24,22 @@ def procs():
     p.close()
 
 
+@pytest.fixture
+def context(monkeypatch):
+    """An rclpy context of this process on a private localhost-only domain, without signal handlers (tests that run
+    nodes in-process: test_spinning, test_controller_link)."""
+    import rclpy
+    from graph_helpers import private_domain
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=private_domain(), signal_handler_options=SignalHandlerOptions.NO)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
 @pytest.fixture(scope="session")
 def up_runs(request, tmp_path_factory):
     """Every ``@pytest.mark.up_run`` run of this session's selected tests, run to its end, two at a time

@@ -22,15 +22,6 @@ from fliptail_sim.ros.spinning import SPINNERS, interrupted, make_executor, spin
 HOT, COLD, LATE = "/spin_test/hot", "/spin_test/cold", "/spin_test/late"
 
 
-@pytest.fixture
-def context(monkeypatch):
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=private_domain(), signal_handler_options=SignalHandlerOptions.NO)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 class Peer:
     """A second node on its own thread: publishers and a client."""
 
