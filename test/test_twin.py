@@ -115,6 +115,38 @@ def test_a_guess_that_swims_slower_than_predicted_is_one_more_design_measured():
     assert search.best.speed >= 0.985 * 0.23 and abs(search.best.design.kappa_eff - 4.0) <= 1.0
 
 
+def test_a_later_look_swims_the_grid_designs_the_bounds_left_out_only_when_asked(monkeypatch):
+    """:meth:`Twin.guess` with ``near``: the eight neighbours of the held design that ``allowed`` lets through; with
+    ``beyond``, also the grid's designs ``beyond`` lets through and ``allowed`` does not (CompassSearch.in_ranges
+    against its amplitude bounds), and none twice."""
+    tr = swim(NonlinearFliptail(world({"mu_n": 0.5})), 12.0)
+    twin = Twin(MODEL, 0.005)
+    twin.sample_block(tr.t, np.column_stack((tr.theta, tr.dtheta, tr.v)), tr.tau)
+    search = CompassSearch(MODEL, DESIGN, (0.5, 10.0), (0.1, 2.0))
+    search.best = type(search.best)(DESIGN, 0.2)
+    search.bound_amplitude(1.6, 8.0)  # nothing at κ_eff ≥ 8 above about 1.46 rad
+    ranges = ((0.5, 10.0), (0.1, 2.0))
+    assert not search.allowed(10.0, 2.0) and search.in_ranges(10.0, 2.0) and not search.in_ranges(10.0, 2.1)
+    swum: list[list[tuple[float, float]]] = []
+    real = Twin._swim
+
+    def recorded(self, plant, x0, designs):
+        swum.append([(d.kappa_eff, d.alpha) for d in designs])
+        return real(self, plant, x0, designs)
+
+    monkeypatch.setattr(Twin, "_swim", recorded)
+    twin.guess(MODEL, DESIGN, *ranges, search.allowed, near=True)
+    near = swum[0]
+    assert 1 <= len(near) <= 8 and all(search.allowed(k, a) for k, a in near)
+    swum.clear()
+    twin.guess(MODEL, DESIGN, *ranges, search.allowed, near=True, beyond=search.in_ranges)
+    first = swum[0]
+    grid = [(d.kappa_eff, d.alpha) for d in twin.prepare(MODEL, DESIGN, *ranges)]
+    left_out = [(k, a) for k, a in grid if not search.allowed(k, a)]
+    assert left_out and all(k >= 8.0 - 1e-9 for k, _ in left_out)
+    assert first == near + left_out
+
+
 def test_in_the_slow_exact_world_the_twin_guided_loop_holds_the_worlds_best_after_one_probe(slow_exact_reach):
     """The issue's slow exact world (μ_n 0.25): the loop finds the speed's peak along its path, the twin identifies
     the world from the last 10 s and simulates the grid, and its guess swims as predicted: held from about 10 s on,
@@ -207,6 +239,8 @@ EXACT_MAP = {  # worlds of the default exact map (`fliptail robustness --model n
     "grid cell 0": {"mu_n": 0.5, "kappa": 0.7},
     "Monte Carlo 417": {"mu_n": 1.4520073955698587, "mu_t": 2.9538449299489566, "kappa": 1.0615845798608157,
                         "m_o": 1.2447028567041571},
+    "Monte Carlo 37": {"mu_n": 0.9153840373712246, "mu_t": 2.489411955834308, "kappa": 0.7059727364843751,
+                       "m_o": 0.9190276946549624},
 }
 
 
@@ -221,6 +255,11 @@ def test_the_twin_guided_loop_ends_within_5_percent_of_the_worlds_best_in_60_s(n
       now swum from three starts (TWIN_VERIFY, TWIN_LATER). The run was still searching at 60 s, at 0.936 × the best.
     - Monte Carlo 417: the guess made where the path's gait fell holds κ_eff 9.47, α 1.25 rad at 0.259 m/s (0.944 ×).
       From that gait, held, κ_eff 10, α 1.36 swims 0.274. Holding, the loop asks the twin again (LOOKS).
+    - Monte Carlo 37: at κ_eff 10 the world swims periodically up to α 1.5 rad (0.278 m/s), wanders between 1.6 and
+      2.4 rad (one-period means from -0.06 to 0.24), and swims periodically again from 2.5 rad (0.287-0.304). The path
+      fell into that band, and the search's amplitude bound left out everything above it at κ_eff 10: the loop held
+      κ_eff 10, α 1.36 at 0.273 (0.896 ×). A later look now swims, in the twin, the grid's designs the bounds left out
+      too; κ_eff 10, α 2.55 swims steadily there, and the world confirms it.
     """
     from fliptail_control.offline.reach import ReachSettings, reach_map
     from fliptail_control.offline.robustness import world_of
@@ -283,3 +322,17 @@ def test_holding_its_best_the_search_swims_a_later_guess_and_keeps_the_faster():
     assert f.look_again(Later(0.274, steady=False), 0.0) == ("wait", None) and f.mode == "hold"
     f.looks = LOOKS
     assert not f.may_look
+
+    # a later guess the world confirms at the target (0.2741 ≥ the 0.297 that counts as reached here): predicted under
+    # the ceiling (the target + 1 %), it is the world's fastest gait and held there; with no ceiling the loop tracks
+    # again from it (and on the exact body integral action pushes it past the speed's peak: Monte Carlo 34, --seed 1)
+    for ceiling, action, mode in ((0.275, "move", "hold"), (-np.inf, "retrack", "search")):
+        f = holding()
+        f.look_again(Later(0.274), 0.0, ceiling)
+        T = f.current.oscillation.period
+        tt = np.linspace(0.0, 60 * T, 6001)
+        got = "wait"
+        while got == "wait":
+            got, _ = f.tick(f.due, tt, np.full_like(tt, 0.2741), 0.27)
+        assert (got, f.mode) == (action, mode), (ceiling, got, f.mode)
+        assert f.at_peak is (mode == "hold")

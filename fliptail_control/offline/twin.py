@@ -191,14 +191,19 @@ class Twin:
         return _designs(body, start, grid)
 
     def guess(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
-              alpha_range: tuple[float, float], allowed: Allowed, near: bool = False) -> TwinGuess | None:
+              alpha_range: tuple[float, float], allowed: Allowed, near: bool = False,
+              beyond: Allowed | None = None) -> TwinGuess | None:
         """The fastest of the grid's designs of ``body`` (the loop's, with ``start``'s η, method and k_c,i) that
         ``allowed`` lets the search swim, in the world as identified, from its state now, then of the eight half a
         grid step around it (TWIN_REFINE); None when the world is not identified well enough or no design swims
         (:attr:`why`). ``near``: only the eight half a grid step around ``start`` (a later look from the gait held,
         ``start``: the grid's fastest was swum when the search began; default exact map, Monte Carlo 417: held κ_eff
         9.47, α 1.25 rad at 0.259 m/s, its neighbour κ_eff 9.97, α 1.36 swims 0.274 in the world), 20 simulations
-        with the later starts instead of the grid's 120 to 140."""
+        with the later starts instead of the grid's 120 to 140. ``beyond`` (with ``near``): the grid's designs it lets
+        through that ``allowed`` does not are swum too, the designs the search's amplitude bounds left out (default
+        exact map, Monte Carlo 37: at κ_eff 10 the world wanders from α 1.6 to 2.4 rad and swims periodically again
+        above, 0.287 m/s at 2.5; the bound set where the path fell into the band left all of it out, and the loop held
+        α 1.36 at 0.273; from that gait the twin swims κ_eff 10, α 2.55 steadily at 0.295, and so does the world)."""
         started = time.perf_counter()
         estimate = self.world()
         if estimate is None:
@@ -210,6 +215,9 @@ class Twin:
             return None
         if near:
             designs = _designs(body, start, _around(start, kappa_range, alpha_range, allowed))
+            if beyond is not None:
+                designs += [d for d in self.prepare(body, start, kappa_range, alpha_range)
+                            if beyond(d.kappa_eff, d.alpha) and not allowed(d.kappa_eff, d.alpha)]
         else:
             designs = [d for d in self.prepare(body, start, kappa_range, alpha_range) if allowed(d.kappa_eff, d.alpha)]
         if not designs:

@@ -134,8 +134,11 @@ class Guide(Protocol):
     def break_window(self) -> None: ...
 
     def guess(self, body: FliptailParameters, start: Design, kappa_range: tuple[float, float],
-              alpha_range: tuple[float, float], allowed: Allowed, near: bool = False) -> Guess | None:
-        """``near``: only designs close to ``start`` (a later look from the gait held, :meth:`BestFinder.look_again`)."""
+              alpha_range: tuple[float, float], allowed: Allowed, near: bool = False,
+              beyond: Allowed | None = None) -> Guess | None:
+        """``near``: only designs close to ``start`` (a later look from the gait held, :meth:`BestFinder.look_again`),
+        and those ``beyond`` lets through that ``allowed`` does not (the designs the search's amplitude bounds left
+        out, :meth:`CompassSearch.in_ranges`)."""
         ...
 
     def said(self) -> str:
@@ -227,10 +230,14 @@ class CompassSearch:
         self.done, self.pending = False, design
         self._looking = (float(predicted), max(GUESS_TRUST, float(tolerance)))
 
+    def in_ranges(self, kappa: float, alpha: float) -> bool:
+        """Whether (κ_eff, α) is inside the knobs' ranges, whatever the amplitude bounds."""
+        (k_lo, k_hi), (a_lo, a_hi) = self.kappa_range, self.alpha_range
+        return k_lo - 1e-12 <= kappa <= k_hi + 1e-12 and a_lo - 1e-12 <= alpha <= a_hi + 1e-12
+
     def allowed(self, kappa: float, alpha: float) -> bool:
         """Whether (κ_eff, α) is inside the ranges and under every amplitude bound at its stiffness."""
-        (k_lo, k_hi), (a_lo, a_hi) = self.kappa_range, self.alpha_range
-        if not (k_lo - 1e-12 <= kappa <= k_hi + 1e-12 and a_lo - 1e-12 <= alpha <= a_hi + 1e-12):
+        if not self.in_ranges(kappa, alpha):
             return False
         return not any(kappa >= k_b - 1e-12 and alpha > a_hi_b + 1e-12 for k_b, a_hi_b in self.bounds)
 
@@ -336,6 +343,7 @@ class CompassSearch:
             self._looking, self.done = None, True
             if speed >= (1.0 - tolerance) * predicted and self._beaten(self.best, [probe]):
                 self.best = probe
+                self.guess = (probe.design, predicted)  # the guide's answer, confirmed: the guess the search ended at
                 return True
             return False
         if self._guessing:  # the guess: held when it swims as predicted and no design known swam faster, else the
@@ -473,19 +481,21 @@ class BestFinder:
         return (self.mode == "hold" and self._periods == 0 and not self._off and self.looks < LOOKS
                 and math.isfinite(self.measured))
 
-    def look_again(self, guess: Guess | None, t: float) -> tuple[str, Design | None]:
+    def look_again(self, guess: Guess | None, t: float, ceiling: float = -math.inf) -> tuple[str, Design | None]:
         """Swim a guide's later ``guess`` (made from the held gait) when it is predicted faster than the held speed by
         more than IMPROVEMENT, and the guide saw it swim steadily (``steady``: a wandering gait's speed depends on the
         state it starts from, and the held gait is one the world has confirmed; default exact map at --seed 1, Monte
         Carlo 199: held at 0.1827 m/s, 0.999 × ``fliptail reach``'s best, a later guess predicted 0.1882 at a gait that
         settled only after 19 s in the twin swam 0.147 at 60 s): ``("move", its design)``, the search a probe long
         again (:meth:`CompassSearch.again`); else (or with no ``guess``: the guide had none) ``("wait", None)``,
-        holding on. Every call counts as one of the LOOKS."""
+        holding on. Every call counts as one of the LOOKS. ``ceiling``: as :meth:`first`'s, for the later guess (a
+        later guess the world confirms becomes the search's guess: :attr:`at_peak`)."""
         self.looks += 1
         if (guess is None or not guess.steady or guess.design is self.search.best.design
                 or guess.speed <= self.held_speed * (1.0 + IMPROVEMENT)):
             return "wait", None
         self.search.again(guess.design, guess.speed, guess.tolerance)
+        self.ceiling = max(self.ceiling, float(ceiling))
         self.mode, self.current = "search", guess.design
         self.window_from, self._periods = t + max(SETTLE * guess.design.oscillation.period, guess.settle), 0
         self._last = math.nan
@@ -502,8 +512,12 @@ class BestFinder:
 
     @property
     def at_peak(self) -> bool:
-        """Whether the search ended at the guide's guess, confirmed, predicted under :attr:`ceiling` (see
-        :meth:`_at_peak`): the design held is the world's fastest gait by the guide and by measurement."""
+        """Whether the search ended at the guide's guess (the first, or a later one: :meth:`look_again`), confirmed,
+        predicted under :attr:`ceiling` (see :meth:`_at_peak`): the design held is the world's fastest gait by the
+        guide and by measurement. A later guess needs it as much as the first: default exact map at --seed 1, Monte
+        Carlo 34, held at 0.288 m/s, a later look swam κ_eff 10, α 1.68 rad at 0.2987 (on target within 1 %); tracked
+        from there, integral action pushed the amplitude past the speed's peak, the gait fell, and the loop went round
+        search, hold and look again, 2.7 % under the target at 60 s."""
         g = self.search.guess
         return (g is not None and self.search.done and self.search.best.design is g[0]
                 and g[1] < self.ceiling)

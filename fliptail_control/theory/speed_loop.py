@@ -522,14 +522,18 @@ class SpeedLoop:
         return self._put(self.finder.current, t)
 
     def _look_again(self, t: float) -> tuple[str, Design | None]:
-        """Holding the fastest gait found, under the target: the guide's guess from the held gait
-        (:meth:`~fliptail_control.theory.best_search.BestFinder.look_again`, :data:`~fliptail_control.theory.best_search.LOOKS`)."""
+        """Holding the fastest gait found, under the target: the guide's guess from the held gait, among its neighbours
+        and the designs the search's amplitude bounds left out (a band where the gait breaks down can have periodic
+        gaits above it; the guess is swum only when the guide saw it swim steadily, and held only when the world
+        confirms it: :meth:`~fliptail_control.theory.best_search.BestFinder.look_again`,
+        :data:`~fliptail_control.theory.best_search.LOOKS`)."""
         assert self.finder is not None and self.guide is not None
         if self.finder.held_speed >= self.target * (1.0 - ON_TARGET):
             return "wait", None
         search = self.finder.search
         return self.finder.look_again(self.guide.guess(self.home.body, search.best.design, *self._guide_ranges(),
-                                                       search.allowed, near=True), t)
+                                                       search.allowed, near=True, beyond=search.in_ranges), t,
+                                      self.target * (1.0 + ON_TARGET))
 
     def _guide_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """The knobs' ranges a guide looks over: the home path's κ_eff range, α up to the amplitude of its fastest design
