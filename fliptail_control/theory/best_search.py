@@ -24,8 +24,9 @@ before the start, measured from when the guide says it settles, and when it swim
 guide predicted, and no design the loop measured before the search (``known``) swam faster, the search ends there.
 Otherwise the search goes on as without it (the start, the scouts, the compass), the guess one more design measured.
 Holding its best under the target, the loop may ask the guide again from the held gait (:meth:`BestFinder.look_again`,
-LOOKS): a guess predicted faster than the held speed is swum as one more probe (:meth:`CompassSearch.again`). The world
-has the last word; the guide only says what to measure next.
+LOOKS), over the held design's neighbours and the designs the amplitude bounds left out (the guide looks past a bound,
+the compass never does): a guess the guide saw swim steadily, predicted faster than the held speed, is swum as one more
+probe (:meth:`CompassSearch.again`). The world has the last word; the guide only says what to measure next.
 
 Why a search on measurements and not a rule that only halts: the fastest fixed design of a slow exact world is often
 off the path (``fliptail reach --model nonlinear --world mu_n=0.25``: the best cell is κ_eff 4, α 1.8 rad, 0.229
