@@ -509,6 +509,13 @@ class SpeedLoop:
                  if self.guide is not None else None)
         return start, finder, guess
 
+    @property
+    def _peak_ceiling(self) -> float:
+        """The speed under which a guide's guess, predicted and confirmed, is held as the world's fastest gait even
+        when it swims at the target (:attr:`~fliptail_control.theory.best_search.BestFinder.at_peak`): the target's
+        on-target band's top, the first guess's and a later guess's alike."""
+        return self.target * (1.0 + ON_TARGET)
+
     def _start_search(self, t: float, search: tuple[Design, BestFinder, Guess | None]) -> Design | None:
         """Start the search :meth:`_prepare_search` made: its first design in force (the guide's guess, when it has
         one)."""
@@ -518,7 +525,7 @@ class SpeedLoop:
             self.home_start = start
         self.climb.clear()
         if guess is not None:  # a world whose fastest gait swims at the target holds it there
-            self.finder.first(guess, t, self.target * (1.0 + ON_TARGET))
+            self.finder.first(guess, t, self._peak_ceiling)
         return self._put(self.finder.current, t)
 
     def _look_again(self, t: float) -> tuple[str, Design | None]:
@@ -533,7 +540,7 @@ class SpeedLoop:
         search = self.finder.search
         return self.finder.look_again(self.guide.guess(self.home.body, search.best.design, *self._guide_ranges(),
                                                        search.allowed, near=True, beyond=search.in_ranges), t,
-                                      self.target * (1.0 + ON_TARGET))
+                                      self._peak_ceiling)
 
     def _guide_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """The knobs' ranges a guide looks over: the home path's κ_eff range, α up to the amplitude of its fastest design
