@@ -41,6 +41,7 @@ from typing import Literal
 import numpy as np
 
 from fliptail_sim.envelope import TORQUE_LIMIT, Envelope
+from fliptail_sim.latency import LatencyHistogram
 from fliptail_sim.plant import Plant
 from fliptail_sim.state import position, speed
 from fliptail_sim.validation import FloatArray
@@ -151,7 +152,7 @@ class Stepper:
         self.resumed: tuple[float, float] | None = None  # set when commands return after a timeout
         self.last_valid_cmd: tuple[int, FloatArray] | None = None  # (stamp ns, τ)
         self.pending_cmd: FloatArray | None = None  # realtime: the answer to the current state
-        self.latency: deque[float] = deque(maxlen=5000)  # wall s from a state's first publication to its first answer
+        self.latency = LatencyHistogram()  # wall s from a state's first publication to its first answer, the whole run
         self.sent_wall: dict[int, float] = {}
         self.last_answered_ns = -1
         self.wait_start = clock()
@@ -236,7 +237,7 @@ class Stepper:
             return Verdict.REJECTED, reason
         sent = self.sent_wall.get(stamp_ns)
         if sent is not None and stamp_ns > self.last_answered_ns:
-            self.latency.append(self.clock() - sent)  # every first answer, on time or not
+            self.latency.add(self.clock() - sent)  # every first answer, on time or not
             self.last_answered_ns = stamp_ns
         if stamp_ns != self.stamp_ns or self.held:
             # an answer to an earlier state: a repeat (lockstep re-send) or too late (realtime)
@@ -446,8 +447,7 @@ class Stepper:
 
     def status_values(self) -> dict[str, object]:
         """Counters, speeds and loop statistics (SI units; latencies in ms)."""
-        lat = np.fromiter(self.latency, float, len(self.latency)) * 1e3
-        p50, p99 = (float(x) for x in np.percentile(lat, (50, 99))) if lat.size else (math.nan, math.nan)
+        p50, p99 = (1e3 * self.latency.percentile(q) for q in (50, 99))
         avg, window = self.average_speed()
         n = self.n
         vals: dict[str, object] = dict(self.counts)

@@ -51,6 +51,9 @@ CLOCK = "/clock"
 DESIGN = f"{DESIGNER_NODE}/natural_oscillation"
 SIM_STATUS = f"{SIMULATOR_NODE}/status"
 MARKERS = f"{SIMULATOR_NODE}/markers"
+#: The simulator's last states, once at the end of a run (fliptail_sim.trail; latched, not recorded by default: a bag
+#: has the streams it repeats).
+SIM_TRAIL = f"{SIMULATOR_NODE}/trail"
 DIAGNOSTICS = "/diagnostics"
 
 #: The frame the head position and the markers are expressed in.

@@ -61,7 +61,7 @@ def test_the_offline_reference_has_the_simulators_limits():
 
 
 def test_the_monitor_drains_what_arrives_and_stops_when_it_is_quiet(monkeypatch):
-    """The end of a run: the monitor keeps taking messages while they come (here one per spin for 0.2 s, then none)
+    """The end of a run: the monitor keeps taking messages while they come (here a status per spin for 0.2 s, then none)
     and returns DRAIN_QUIET after the last one, long before DRAIN_LONGEST; a queue that never falls quiet ends at
     DRAIN_LONGEST. On a virtual clock that each spin advances by its timeout."""
     from fliptail_control.app import monitor as monitor_module
@@ -72,17 +72,17 @@ def test_the_monitor_drains_what_arrives_and_stops_when_it_is_quiet(monkeypatch)
 
     def drained(arrivals_for: float) -> tuple[int, float]:
         m = Monitor.__new__(Monitor)  # the drain's logic only: no ROS node
-        m.received, m.status, m.design = 0, SimpleNamespace(count=0), SimpleNamespace(count=0)
+        m.status, m.design = SimpleNamespace(count=0), SimpleNamespace(count=0)
         start = clock.now
 
         def spin_once(timeout: float = 0.05) -> None:
             clock.now += timeout
             if clock.now - start < arrivals_for:
-                m.received += 1
+                m.status.count += 1
 
         m.spin_once = spin_once  # type: ignore[method-assign]
         m.drain()
-        return m.received, clock.now - start
+        return m.status.count, clock.now - start
 
     taken, took = drained(0.2)
     assert taken in (9, 10)  # one per 0.02 s spin while they came (the clock sums 0.02 s steps: 0.2 may fall short)

@@ -36,7 +36,6 @@ from fliptail_control.app.report import UpReport, report_lines, segments_of
 from fliptail_control.app.up_output import StallWatch, UpOutput, fail, foreign_hold, live_text
 from fliptail_control.app.up_plan import (
     DESIGN_WAIT,
-    EARLY_JOINT_PERIODS,
     MAX_RESPAWNS,
     NODE_MODULES,
     STOP_ORDER,
@@ -142,7 +141,7 @@ class Run:
             *common, "--params-file", law_file, "-p", f"wait_for_command_readers:={2 if record else 1}"]))
         streams = streams_read(plan.options, plan.controller)
         readers = 1 + (1 if streams else 0)  # the controller, the designer's paired streams (identification, the loop's
-        # twin; this monitor reads the joints only for the final window)
+        # twin; this monitor reads none: the final window comes as the simulator's trail)
         if record:
             children.start("recorder", node_command(NODE_MODULES["recorder"], [
                 "-p", f"bag:={record}", "-p", "use_sim_time:=true", "-p", f"overwrite:={str(plan.options.overwrite).lower()}"]))
@@ -170,15 +169,7 @@ class Run:
                                    "is above)")
         self.runs = runs = Holds(plan.duration, plan.lockstep, self.pending)
         runs.design_changed(mon)
-        release: dict[str, Any] = runs.sim_parameters(mon)
-        if runs.joint_time <= 0.0:
-            mon.watch_joints()  # a run shorter than the final window: read the joints throughout
-            runs.joints_ready = True
-            # a reader before t = 0 counts among the matched ones the simulator starts on: count it, so that it
-            # does not stand in for the recorder's
-            release["wait_for_subscribers"] = int(sim_over["wait_for_subscribers"]) + 1
-            release["wait_for_velocity_readers"] = int(sim_over["wait_for_velocity_readers"]) + 1
-        self._release_simulator(release)
+        self._release_simulator(runs.sim_parameters(mon))
         runs.sent = runs.sim_parameters(mon)
         self.seen_design = mon.design.count
 
@@ -237,8 +228,6 @@ class Run:
                 out.end_live()
                 return fail(f"fliptail up: the simulator has not advanced for {stalled:.0f} s of wall time at t = {t:.3f} "
                             "s; stopping the graph", 1)
-            if mon.joint_sub is None and t > 0.0 and t >= runs.joint_time - EARLY_JOINT_PERIODS * runs.period:
-                mon.watch_joints()  # discovered while the loop runs on, so that the hold at joint_time is short
             if not self.plan.lockstep or (mon.held and t != runs.handled):  # lockstep acts only at a hold, at its time
                 self._act(t)
             out.live_line(self.live)
@@ -268,15 +257,10 @@ class Run:
         return fail(f"fliptail up: the {name} exited with status {status}; stopping the others", 1)
 
     def _act(self, t: float) -> None:
-        """At a hold (lockstep) or on the way (realtime): the joint reader, the scenario steps due, the hold's release."""
+        """At a hold (lockstep) or on the way (realtime): the scenario steps due, the hold's release."""
         assert self.mon is not None and self.runs is not None
         mon, runs, lockstep = self.mon, self.runs, self.plan.lockstep
         acted = False
-        if not runs.joints_ready and t >= runs.joint_time - (0.0 if lockstep else 1.0):
-            mon.watch_joints()
-            mon.spin_until(lambda: mon.joint_sub.get_publisher_count() > 0, 10.0)
-            runs.joints_ready = True
-            acted = True
         for step in pop_due(self.pending, t):  # every step due now, in order (two may share a time)
             seg_average = mon.average  # the ending segment's last 10 periods
             count = mon.design.count
@@ -314,6 +298,9 @@ class Run:
         assert self.mon is not None
         mon, plan = self.mon, self.plan
         mon.spin_until(lambda: mon.values().get("sim_time") is not None and mon.t >= plan.duration - 1e-9, 5.0)
+        if not mon.take_trail(plan.duration, float(plan.sim["control_period"])):
+            self.out.say("fliptail up: warning: the simulator's trail (the final window) did not come within 5 s; the "
+                         "report has no joint errors, whole-cycle average or energy")
         mon.drain()
         report = final_report(mon, plan, self.applied, self.seg_averages)
         for line in report_lines(report, float(plan.sim["control_period"])):

@@ -38,9 +38,6 @@ NODE_MODULES: dict[str, str] = {
     "simulator": "fliptail_sim.ros.simulator_node",
     "recorder": "fliptail_control.ros.recorder_node",
 }
-#: Periods before the final window at which the monitor starts reading the joints and the head speed: discovery takes
-#: a while, and the whole-cycle average of the last 10 periods needs the cycles before them (a world's gait may be slower).
-EARLY_JOINT_PERIODS = 12.0
 #: Children ``--respawn`` may name, and how often each may be restarted in one run.
 RESPAWNABLE = ("controller", "designer")
 MAX_RESPAWNS = 5

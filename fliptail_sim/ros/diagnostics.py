@@ -29,6 +29,30 @@ def signed_values(key: bytes | None, name: str, message: str, values: dict[str, 
     return [KeyValue(key=k, value=v) for k, v in wire.signed_pairs(key, name, message, wire.encode_values(values))]
 
 
+class SlackTimer:
+    """A periodic publication that, ``deferred``, waits for the node's slack: the timer marks it due and the node runs
+    it at its next :meth:`in_slack`; one still due at the next tick (no slack for a whole period) runs then."""
+
+    def __init__(self, run: Callable[[], object], deferred: bool) -> None:
+        self.run, self.deferred, self.due = run, deferred, False
+
+    def tick(self) -> None:
+        """The timer's callback."""
+        if self.deferred and not self.due:
+            self.due = True
+            return
+        self.due = False
+        self.run()
+
+    def in_slack(self) -> bool:
+        """Run it if it is due; whether it was."""
+        if not self.due:
+            return False
+        self.due = False
+        self.run()
+        return True
+
+
 class Diagnostics:
     """The node's entry on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, about once a second), as
     rqt_robot_monitor and Foxglove's diagnostics panel read it.
@@ -39,7 +63,10 @@ class Diagnostics:
     listener tells a restarted node from the one before it even while DDS still lists the old one.
     """
 
-    def __init__(self, node: Node, report: Callable[[], tuple[bytes, str, dict[str, object]]], period: float = 1.0) -> None:
+    def __init__(self, node: Node, report: Callable[[], tuple[bytes, str, dict[str, object]]], period: float = 1.0,
+                 deferred: bool = False) -> None:
+        """``deferred``: the timer only marks the entry due, and the node publishes it in its slack
+        (:meth:`in_slack`); an entry still due at the next tick is published then."""
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.node = node
@@ -49,10 +76,15 @@ class Diagnostics:
         self.instance = f"{os.getpid()}-{time.time_ns():x}"
         self.key = run_key()
         self.pub = node.create_publisher(DiagnosticArray, wire.DIAGNOSTICS, wire.DIAGNOSTICS_QOS.profile())
-        wall_timer(node, period, self._tick)
+        self.slack = SlackTimer(self._tick, deferred)
+        wall_timer(node, period, self.slack.tick)
+
+    def in_slack(self) -> bool:
+        """Publish the entry if it is due (``deferred``); whether it was."""
+        return self.slack.in_slack()
 
     def _tick(self) -> None:
-        """The timer's callback: a stop that lands in it ends it quietly (as :meth:`Containment.guard` does)."""
+        """The timer's publication: a stop that lands in it ends it quietly (as :meth:`Containment.guard` does)."""
         try:
             self.publish()
         except KeyboardInterrupt:

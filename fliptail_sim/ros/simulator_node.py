@@ -11,6 +11,7 @@ node turns messages into its calls and its states into messages.
 
 from __future__ import annotations
 
+import array
 import math
 import os
 import time
@@ -25,6 +26,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import MarkerArray
 
 from fliptail_sim import cdr, wire
@@ -34,9 +36,11 @@ from fliptail_sim.mujoco_world import MujocoPlant
 from fliptail_sim.plant import make_state, random_initial_state
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
+from fliptail_sim.ros.diagnostics import SlackTimer
 from fliptail_sim.ros.markers import body_markers, clear_markers
 from fliptail_sim.state import dtheta, position, speed, theta
 from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT, MODES, TORQUE_LIMIT, Envelope, Stepper, SteppingConfig, Verdict
+from fliptail_sim.trail import TRAIL_SECONDS_MAX, Trail, trail_columns
 from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, choice
 from fliptail_sim.worlds import MODELS, WORLD_PARAMETERS, changed_world, hand_over, make_plant
 
@@ -110,6 +114,9 @@ def declare_parameters(node: Node) -> None:
                                                             "state, until the value is moved on (0 = never)"))
     node.declare_parameter("hold_timeout", 60.0, rc.float_range(0.1, 3600.0, "wall s a hold may last before the run goes on "
                                                                       "(read-only: no client can lengthen it)", ro))
+    node.declare_parameter("trail_seconds", 0.0, rc.float_range(
+        0.0, TRAIL_SECONDS_MAX, "sim s of the latest published states kept and sent once on ~/trail when the run "
+        "reaches its duration (0 = none; fliptail up reads its report's final window from it)"))
     node.declare_parameter("status_period", 1.0, rc.float_range(0.01, 60.0, "wall s between ~/status messages", ro))
     node.declare_parameter("duration", 0.0, rc.float_range(0.0, 1e7, "simulated seconds, 0 = run until stopped", ro))
     node.declare_parameter("theta_max", d.theta_max, rc.float_range(0.1, 100.0, "envelope: largest |θ_i|, rad", ro))
@@ -181,6 +188,7 @@ class SimulatorNode(Node):
         self.markers_follow = bool(gp("markers_follow_head").value)
         self.next_marker_ns = 0
         self.missing_limit = float(gp("realtime_missing_limit").value)
+        self.trail = Trail(self.n, config.period, float(gp("trail_seconds").value))
         self._reader_counts(int(gp("wait_for_subscribers").value), int(gp("wait_for_velocity_readers").value))
         self.released = not bool(gp("start_held").value)  # start_held: t = 0 waits for hold_at to be set
         try:
@@ -204,6 +212,7 @@ class SimulatorNode(Node):
         self.pub_clock = rc.publisher(self, Clock, wire.CLOCK, wire.TOPICS_BY_NAME[wire.CLOCK].qos.profile())
         self.pub_status = rc.publisher(self, DiagnosticStatus, "~/status", rc.LATCHED_QOS)
         self.pub_markers = rc.publisher(self, MarkerArray, "~/markers", wire.MARKER_QOS.profile())
+        self.pub_trail = rc.publisher(self, Float64MultiArray, "~/trail", rc.LATCHED_QOS)
         self.state_cdr, self.velocity_cdr = cdr.JointStateWriter(self.names), cdr.TwistWriter(wire.WORLD_FRAME)
         # the controller's commands: n efforts, its signature (or no frame) in frame_id, read at fixed offsets
         self.command_cdr = cdr.JointStateReader(self.names, wire.SIGNATURE_LENGTH if self.command_key else 0, (0, 0, self.n))
@@ -217,8 +226,11 @@ class SimulatorNode(Node):
         else:
             self.tick_timer = rc.wall_timer(self, config.period, guard("realtime tick", self._realtime_tick))
             self.grid0 = 0  # realtime: steady ns of step 0 on the timer's grid (one period before step 1 is due)
-        rc.wall_timer(self, float(gp("status_period").value), guard("status", self._publish_status))
-        self.diagnostics = rc.Diagnostics(self, self._diagnose)
+        # realtime: ~/status and /diagnostics (about 0.25 ms of CPU each) wait for the slack after a step's command, so
+        # that they do not hold up the next tick or the command they would overlap (SlackTimer)
+        self.status_timer = SlackTimer(self._publish_status, deferred=mode == "realtime")
+        rc.wall_timer(self, float(gp("status_period").value), guard("status", self.status_timer.tick))
+        self.diagnostics = rc.Diagnostics(self, self._diagnose, deferred=mode == "realtime")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"{mode} simulation of the {self.model_kind} fliptail, n = {self.n}, κ = {body.kappa:g}, μ_n = {body.mu_n:g}, "
@@ -258,6 +270,8 @@ class SimulatorNode(Node):
                                                                        cfg.lockstep_command_timeout)))
         if "average_window" in changes:
             st.set_average_window(float(changes["average_window"]))
+        if "trail_seconds" in changes:
+            self.trail.resize(float(changes["trail_seconds"]))
         self.missing_limit = float(changes.get("realtime_missing_limit", self.missing_limit))
         if waits:
             self._reader_counts(*(waits.get(k, int(self.get_parameter(k).value))
@@ -286,6 +300,7 @@ class SimulatorNode(Node):
         # as bytes (fliptail_sim.cdr): the same CDR as the messages, a third of rclpy's CPU per publish
         self.pub_vel.publish(self.velocity_cdr.serialize(ns, v))
         self.pub_state.publish(self.state_cdr.serialize(ns, th, dth, st.tau))
+        self.trail.add(ns, v, th, st.tau)
 
     def _on_command(self, raw: bytes) -> None:
         try:
@@ -303,6 +318,8 @@ class SimulatorNode(Node):
             self.get_logger().warning(f"{verdict.value} torque command (stamp {cmd.stamp_ns * 1e-9:.9f} s): {reason}; it does not "
                                       f"reach the plant{note}")
         self._after_step()
+        if verdict is Verdict.QUEUED and not self.status_timer.in_slack():  # one of the two per slack at most
+            self.diagnostics.in_slack()
 
     def _held_line(self, held_for: float) -> str:
         st = self.stepper
@@ -375,9 +392,13 @@ class SimulatorNode(Node):
                 self._publish_status()
             return
         if not self.finished:
+            if self.trail.seconds > 0:
+                self.pub_trail.publish(trail_message(self.trail.rows(), self.n))
             final = self._publish_status()
+            rt = (f"; state to command p50 {final['latency_p50_ms']:.3f} ms, p99 {final['latency_p99_ms']:.3f} ms, "
+                  f"{100 * st.missing_share():.2f} % of the steps without a command" if st.config.mode == "realtime" else "")
             self.get_logger().info(f"reached the duration {st.config.duration:g} s after {st.counts['steps']} steps "
-                                   f"({final['steps_per_second']} steps/s, {final['cpu_per_step_us']} µs of CPU per step)")
+                                   f"({final['steps_per_second']} steps/s, {final['cpu_per_step_us']} µs of CPU per step{rt})")
             self.finished = True
 
     # ---------------------------------------------------------------- status
@@ -439,11 +460,22 @@ class SimulatorNode(Node):
         super().destroy_node()
 
 
+def trail_message(rows: FloatArray, n: int) -> Float64MultiArray:
+    """The trail's rows (:mod:`fliptail_sim.trail`) as a Float64MultiArray: dimension 0 the steps, dimension 1 the
+    columns, labelled with their names (t, v, theta_1.., tau_1..), row-major."""
+    cols = trail_columns(n)
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label="steps", size=len(rows), stride=len(rows) * len(cols)),
+                      MultiArrayDimension(label=",".join(cols), size=len(cols), stride=len(cols))]
+    msg.data = array.array("d", np.ascontiguousarray(rows, dtype=float).tobytes())
+    return msg
+
+
 def _spin(node: SimulatorNode) -> None:
     spinning.spin_node(node, node.spinner, lambda: node.finished)
     if node.finished:
         # deliver the last states and the final status to every reader before the process goes
-        for pub in (node.pub_state, node.pub_vel, node.pub_status):
+        for pub in (node.pub_state, node.pub_vel, node.pub_trail, node.pub_status):
             pub.wait_for_all_acked(Duration(seconds=2.0))
 
 
