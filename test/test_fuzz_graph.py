@@ -99,6 +99,8 @@ def fuzz_parameters(client: Client, rng: random.Random, tally: Tally, per_node: 
                 res = client.call(node, SetParameters, "set_parameters", SetParameters.Request(parameters=msgs))
                 results = list(res.results)
             after = client.get(node, asked) if asked else {}
+            # a name twice in one request (set_parameters sets each in turn): one refused, another accepted
+            accepted = {m.name for m, r in zip(msgs, results, strict=True) if r.successful}
             for m, r in zip(msgs, results, strict=True):
                 tally.tried += 1
                 if r.successful:
@@ -107,7 +109,7 @@ def fuzz_parameters(client: Client, rng: random.Random, tally: Tally, per_node: 
                 assert r.reason.strip(), f"{node}: {m.name!r} refused without a reason"
                 tally.refused += 1
                 tally.contained += "malformed request" in r.reason or "not a ParameterType" in r.reason
-                if m.name in before:
+                if m.name in before and m.name not in accepted:
                     same = before[m.name] == after[m.name] or (isinstance(before[m.name], float) and math.isnan(before[m.name])
                                                                and math.isnan(after[m.name]))  # type: ignore[arg-type]
                     assert same, f"{node}: refused {m.name!r} but it changed from {before[m.name]!r} to {after[m.name]!r}"

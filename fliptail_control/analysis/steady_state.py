@@ -178,6 +178,12 @@ def ripple_crossings(t: np.ndarray, v: np.ndarray, period: float) -> np.ndarray:
     return tc
 
 
+def whole_cycle_span(periods: float = 10.0) -> float:
+    """How many gait periods before the end of a record :func:`whole_cycle_mean` over ``periods`` reads (its ripple
+    crossings are found in that span: a record that starts later gives other crossings, to the last digits)."""
+    return 1.6 * periods + 3.0
+
+
 def whole_cycle_mean(t: FloatArray, v: FloatArray, period: float, periods: float = 10.0) -> float:
     """The mean of v over the last ``periods`` gait periods of whole ripple cycles (two per gait period).
 
@@ -188,7 +194,7 @@ def whole_cycle_mean(t: FloatArray, v: FloatArray, period: float, periods: float
     """
     t = np.asarray(t, dtype=float)
     v = np.asarray(v, dtype=float)
-    w = t >= t[-1] - (1.6 * periods + 3.0) * period
+    w = t >= t[-1] - whole_cycle_span(periods) * period
     tc = ripple_crossings(t[w], v[w], period)
     cycles = round(2 * periods)
     if tc.size <= cycles:

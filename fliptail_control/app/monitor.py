@@ -17,7 +17,7 @@ import numpy as np
 from rclpy.context import Context
 from std_msgs.msg import Float64MultiArray
 
-from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean
+from fliptail_control.analysis.steady_state import steady_profile, whole_cycle_mean, whole_cycle_span
 from fliptail_control.app.config import ScenarioStep
 from fliptail_control.app.report import JointErrors
 from fliptail_control.app.up_plan import GraphUnreachable
@@ -28,9 +28,9 @@ from fliptail_sim.ros.spinning import QuietWatch
 from fliptail_sim.trail import trail_columns
 from fliptail_sim.validation import FliptailError
 
-#: Gait periods of the design the simulator's trail keeps: the final 10 of the report, and a margin (the whole-cycle
-#: mean needs a crossing before the window; a world's gait may be a little slower than the design's).
-TRAIL_PERIODS = 15
+#: Gait periods of the design the simulator's trail keeps: all that the whole-cycle mean of the final 10 reads (so that
+#: it is the offline loop's to the last digit), and three more (a world's gait may be a little slower than the design's).
+TRAIL_PERIODS = math.ceil(whole_cycle_span(10)) + 3
 #: The end of a run: the monitor takes what arrived until nothing has for DRAIN_QUIET s, at most DRAIN_LONGEST s (a
 #: fixed 0.5 s wait before, 0.4 s of every run's exit).
 DRAIN_QUIET, DRAIN_LONGEST = 0.1, 0.5

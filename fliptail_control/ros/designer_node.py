@@ -58,6 +58,9 @@ from fliptail_sim.ros import spinning
 from fliptail_sim.validation import ConfigError, FliptailError, choice
 
 CONTROLLER_DIAGNOSTICS = f"fliptail: {wire.CONTROLLER}"  # the controller's entry on /diagnostics
+#: Sim seconds between the identified world's publications with the design (identify: true). In sim time: a wall-clock
+#: timer left a lockstep run 25 s long, 2 s of wall time on a fast machine, with no estimate in its report.
+WORLD_PUBLISH_PERIOD = 5.0
 
 
 
@@ -149,7 +152,10 @@ class DesignerNode(Node):
         self.world = WorldWatch(self, self.body) if self.identify else None
         #: the paired state streams the loop is fed from: the identification's, or the twin's own while the loop runs
         self.streams: WorldWatch | None = self.world
-        self.world_published = 0.0
+        self.world_published = -math.inf  # sim time of the estimate last published (WorldWatch.updated)
+        self.estimate_published = False  # whether that publication carried an estimate ("not yet" before the first)
+        if self.world is not None:
+            self.world.on_estimate = self._publish_world
         self.pub = self.create_publisher(DiagnosticStatus, "~/natural_oscillation", rc.LATCHED_QOS)
         self._follow: dict[str, Any] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -161,7 +167,6 @@ class DesignerNode(Node):
                                  wire.DIAGNOSTICS_QOS.profile())
         guard = self.containment.guard
         rc.wall_timer(self, 0.2, guard("controller watch", self._watch_controller))
-        rc.wall_timer(self, 5.0, guard("identified world", self._publish_world))
         self.refused = 0
         self._log_push, self._log_refusal = rc.Throttle(5.0), rc.Throttle(1.0)
         self.diagnostics = rc.Diagnostics(self, self._diagnose)
@@ -281,11 +286,16 @@ class DesignerNode(Node):
         """Publish the design in force on the latched ``~/natural_oscillation``."""
         world = self.world.summary() if self.world is not None else None
         self.pub.publish(design_message(self.design, self.target, self.loop_state(), self.foreign, self.key, world))
-        self.world_published = self.world.updated if self.world is not None else 0.0
+        self.world_published = self.world.updated if self.world is not None else -math.inf
+        self.estimate_published = self.world is not None and self.world.estimate is not None
 
     def _publish_world(self) -> None:
-        """A new estimate of the world goes out with the design in force (at most every 5 s)."""
-        if self.world is not None and self.world.updated > self.world_published:
+        """A new estimate of the world goes out with the design in force: the first one at once, then one every
+        WORLD_PUBLISH_PERIOD s of sim time (a run whose sim time went back, a new one, at once again)."""
+        w = self.world
+        if w is None or w.estimate is None:
+            return
+        if not self.estimate_published or not 0.0 <= w.updated - self.world_published < WORLD_PUBLISH_PERIOD:
             self.publish_design()
 
     def _log_design(self, what: str) -> None:

@@ -10,7 +10,7 @@ again on discovery and a second copy of the streams.
 
 from __future__ import annotations
 
-import time
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -28,7 +28,8 @@ from fliptail_sim.ros import plumbing as rc
 
 __all__ = ["WorldWatch"]
 
-#: Wall seconds between estimates (a least-squares solve over the horizon each time).
+#: Sim seconds between estimates (a least-squares solve over the horizon each time): in sim time, so that a lockstep
+#: run many times faster than the wall clock is identified as often per simulated second as a realtime one.
 ESTIMATE_PERIOD = 1.0
 
 
@@ -40,7 +41,8 @@ class WorldWatch:
         #: the designer's own estimate (``identify``); without it the watch only feeds the sinks (the loop's twin)
         self.estimator = WorldEstimator(geometry, horizon=horizon) if identify else None
         self.estimate: WorldEstimate | None = None
-        self.updated = 0.0  # wall time of the last estimate
+        self.updated = -math.inf  # sim time of the last estimate (a sample earlier than it: a new run, estimate again)
+        self.on_estimate: Callable[[], None] | None = None  # told of every estimate
         self.sink: Callable[[float, Any, Any], None] | None = None  # also fed every sample (the speed loop's)
         self.sink_gap: Callable[[], None] | None = None  # and told of every gap
         self.sink_velocity: Callable[[float, float], None] | None = None  # and every paired state's head speed, after
@@ -103,10 +105,12 @@ class WorldWatch:
             self._last = (ns, msg, v)
         if self.sink_velocity is not None:
             self.sink_velocity(wire.seconds(ns), v)
-        now = time.monotonic()
-        if self.estimator is not None and now - self.updated >= ESTIMATE_PERIOD:
+        now = wire.seconds(ns)
+        if self.estimator is not None and not 0.0 <= now - self.updated < ESTIMATE_PERIOD:
             self.updated = now
             self.estimate = self.estimator.estimate()
+            if self.on_estimate is not None:
+                self.on_estimate()
 
     def losses(self) -> dict[str, int]:
         """What the estimator and the loop did not get: ``gaps`` (times a state went missing between two paired ones:
