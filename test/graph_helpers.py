@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -105,6 +106,19 @@ class Procs:
         path = self.logdir / f"{name}.log"
         text = path.read_text(errors="replace") if path.exists() else ""
         return f"--- {name}'s last output ---\n{text[-chars:]}"
+
+    def exit_status(self, name: str, timeout: float) -> int:
+        """The exit status of node ``name`` once it ends; one that has not ended within ``timeout`` s is asked for its
+        threads' stacks (SIGUSR1: fliptail_sim.ros.running registers faulthandler for it) and the assertion carries
+        them with its output."""
+        p = self.procs[name]
+        try:
+            return p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGUSR1)
+            time.sleep(1.0)
+            raise AssertionError(f"the {name} did not end within {timeout:g} s; its stacks are at the end of its "
+                                 f"output:\n{self.log(name, chars=20000)}") from None
 
     def up(self, *args: str) -> subprocess.Popen:
         """``fliptail up`` on this domain, quiet, as process "up"."""

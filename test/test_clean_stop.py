@@ -50,3 +50,32 @@ def test_a_stop_inside_a_callback_prints_nothing(kind):
     assert p.returncode == 0, p.stderr
     assert "FATAL" not in p.stderr and "Error occurred at" not in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert "spin ended 0" in p.stdout  # a stop is not counted as a contained error
+
+
+def test_a_node_asked_for_its_stacks_writes_them_and_goes_on():
+    """``kill -USR1`` on a node (fliptail_sim.ros.running registers faulthandler for it): every thread's stack on its
+    stderr, and the node runs on to a clean Ctrl-C. The graph tests ask a node that does not end for it."""
+    import signal
+    import time
+
+    from fliptail_control.app.processes import node_command
+
+    p = subprocess.Popen(node_command("fliptail_control.ros.controller_node", []), env=graph_env(private_domain()),
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        assert p.stderr is not None
+        first = []
+        for line in iter(p.stderr.readline, ""):  # until it is up (the handler is registered before rclpy.init)
+            first.append(line)
+            if "armed" in line:
+                break
+        p.send_signal(signal.SIGUSR1)
+        time.sleep(1.0)
+        alive = p.poll() is None
+        p.send_signal(signal.SIGINT)
+        err = "".join(first) + p.communicate(timeout=30)[1]
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert alive and p.returncode == 0, err[-3000:]
+    assert "Current thread" in err and "controller_node.py" in err, err[-3000:]

@@ -347,11 +347,14 @@ def test_fig8_scenario_speeds(up_run):
 
 def test_realtime_mode_keeps_wall_clock_pace(procs):
     t0 = time.monotonic()
-    rep = _up(procs, "--mode", "realtime", "--duration", "12", "--no-offline")
+    rep = _up(procs, "--mode", "realtime", "--duration", "15", "--no-offline")
     wall = time.monotonic() - t0
     s = rep["simulator"]
-    assert s["mode"] == "realtime" and s["steps"] == 2400
-    assert wall >= 12.0  # it cannot run faster than real time
+    assert s["mode"] == "realtime" and s["steps"] == 3000
+    assert wall >= 15.0  # it cannot run faster than real time
+    # the final window came as the simulator's trail (up reads no stream): joint errors, energy, whole-cycle mean
+    assert rep["joint_errors"] is not None and rep["energy"] is not None, rep
+    assert rep["average_speed_whole_cycles"] == pytest.approx(rep["average_speed_last_10_periods"], rel=0.01)
     # every tick either had its answer (commands) or not (missing); answers that came after their
     # tick are counted late or stale, and none is counted that was not sent (how many are on time
     # depends on the machine's load: the benchmark reports it)
@@ -403,8 +406,7 @@ def test_nodes_stop_cleanly_on_a_signal_mid_run(procs, sig):
     for name in ("simulator", "controller"):
         procs.procs[name].send_signal(sig)
     for name in ("simulator", "controller"):
-        p = procs.procs[name]
-        assert p.wait(timeout=30) == 0, f"{name}: exit {p.returncode}"
+        assert procs.exit_status(name, 30) == 0, f"{name}: exit {procs.procs[name].returncode}"
         err = procs.log(name, chars=10**9)
         assert "Traceback" not in err, err[-3000:]
 

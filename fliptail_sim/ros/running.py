@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import gc
 import os
 import signal
@@ -41,6 +42,9 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, spi
     from fliptail_sim.ros.spinning import interrupted, note_stop, shutdown
 
     use_fastdds_profile()
+    # `kill -USR1 <pid>` writes every thread's stack to the node's stderr (faulthandler needs no GIL: it works on a
+    # node blocked inside the ROS client library too) and the node goes on
+    faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
     if drain_on_stop:
         from rclpy.signals import SignalHandlerOptions
 
