@@ -26,8 +26,7 @@ class LatencyHistogram:
     """Counts of latencies (s) on log-spaced bins; :meth:`percentile` over all of them."""
 
     def __init__(self) -> None:
-        self._decades = math.log10(HIGHEST / LOWEST)
-        self.counts = np.zeros(round(self._decades * BINS_PER_DECADE), dtype=np.int64)
+        self.counts = np.zeros(round(math.log10(HIGHEST / LOWEST) * BINS_PER_DECADE), dtype=np.int64)
         self.count = 0
 
     def add(self, seconds: float) -> None:

@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from fliptail_sim import wire
 from fliptail_sim.validation import ConfigError, FloatArray, in_range
 
 __all__ = ["TRAIL_SECONDS_MAX", "Trail", "trail_columns"]
@@ -38,7 +39,7 @@ class Trail:
         self.n, self.period = n, period
         self._rows = np.empty((0, 2 + 2 * n))
         self._next = 0  # the slot the next row goes to
-        self._count = 0  # rows written, all told
+        self._count = 0  # rows written since the last resize (at least the buffer's size: it is full)
         self._last_ns: int | None = None
         self.resize(seconds)
 
@@ -67,7 +68,7 @@ class Trail:
             self._next = (self._next - 1) % size
             self._count -= 1
         row = self._rows[self._next]
-        row[0], row[1] = ns * 1e-9, v
+        row[0], row[1] = wire.seconds(ns), v
         row[2:2 + self.n] = theta
         row[2 + self.n:] = tau
         self._next = (self._next + 1) % size

@@ -169,8 +169,8 @@ class Run:
                                    "is above)")
         self.runs = runs = Holds(plan.duration, plan.lockstep, self.pending)
         runs.design_changed(mon)
-        self._release_simulator(runs.sim_parameters(mon))
         runs.sent = runs.sim_parameters(mon)
+        self._release_simulator(runs.sent)
         self.seen_design = mon.design.count
 
     def _release_simulator(self, values: dict[str, Any]) -> None:
@@ -299,8 +299,9 @@ class Run:
         mon, plan = self.mon, self.plan
         mon.spin_until(lambda: mon.values().get("sim_time") is not None and mon.t >= plan.duration - 1e-9, 5.0)
         if not mon.take_trail(plan.duration, float(plan.sim["control_period"])):
-            self.out.say("fliptail up: warning: the simulator's trail (the final window) did not come within 5 s; the "
-                         "report has no joint errors, whole-cycle average or energy")
+            dropped = f" ({mon.trails_ignored} that did not end at t = {plan.duration:g} s dropped)" if mon.trails_ignored else ""
+            self.out.say(f"fliptail up: warning: the simulator's trail (the final window) did not come within 5 s{dropped}; "
+                         "the report has no joint errors, whole-cycle average or energy")
         mon.drain()
         report = final_report(mon, plan, self.applied, self.seg_averages)
         for line in report_lines(report, float(plan.sim["control_period"])):
