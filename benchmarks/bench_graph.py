@@ -12,7 +12,9 @@
    each: the share of steps without a command (the echo's: ticks whose state was not answered within one period),
    p50/p99 state-to-command latency, and the rate kept. Targets: share ≤ the echo's, p99 ≤ 1.2 × the echo's, the
    rate ≥ 99.5 %. Each row also says how much of the machine's CPU the hypervisor gave to other guests meanwhile
-   (steal, /proc/stat): a realtime figure of a contended hour is not one of a quiet hour.
+   (steal, /proc/stat): a realtime figure of a contended hour is not one of a quiet hour. With ``--thread-priority N``
+   each rate is run again with both processes of the echo and `up`'s simulator and controller under SCHED_FIFO at N
+   (as a robot runs its control loop), each against the echo at the same priority.
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
    average speed and amplitude error against the continuous-time design at 1 kHz, 200 Hz, 100 Hz.
 5. The MuJoCo world (issue 19): lockstep `fliptail up` steps/s on ``model=mujoco`` (rft, ellipsoid, and ellipsoid with
@@ -22,7 +24,7 @@
    torque commands published from another process (serialized beforehand), per round. Target: ≥ 0.8.
 
 Run: .venv/bin/python benchmarks/bench_graph.py [--lockstep-seconds 30] [--repeats 2] [--realtime-seconds 60]
-     [--flood-rounds 3] [--only lockstep|realtime|period|mujoco|flood]
+     [--flood-rounds 3] [--thread-priority N] [--only lockstep|realtime|period|mujoco|flood]
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -209,39 +212,53 @@ def echo_rate(count: int, domain: int) -> float:
         stop(b)
 
 
-def timer_echo(rate: float, seconds: float, domain: int) -> dict[str, float]:
-    """The bare rclpy timer echo at ``rate`` for ``seconds``: ticks/s, late share, latency p50/p99 (ms)."""
-    b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0"], env=env(domain), start_new_session=True)
+def fifo(priority: int) -> Callable[[], None] | None:
+    """A ``preexec_fn`` that puts the child (and every thread it starts) under SCHED_FIFO at ``priority`` (0: none)."""
+    if not priority:
+        return None
+    return lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+
+
+def timer_echo(rate: float, seconds: float, domain: int, priority: int = 0) -> dict[str, float]:
+    """The bare rclpy timer echo at ``rate`` for ``seconds``: ticks/s, late share, latency p50/p99 (ms); both processes
+    under SCHED_FIFO at ``priority`` (0: the default scheduler)."""
+    b = subprocess.Popen([sys.executable, "-c", ECHO, "b", "0"], env=env(domain), start_new_session=True,
+                         preexec_fn=fifo(priority))
     try:
         out = subprocess.run([sys.executable, "-c", TIMER_ECHO, str(rate), str(seconds)], env=env(domain),
-                             capture_output=True, text=True, timeout=600, check=True)
+                             capture_output=True, text=True, timeout=600, check=True, preexec_fn=fifo(priority))
     finally:
         stop(b)
     rate_s, late, p50, p99 = (float(x) for x in out.stdout.split())
     return {"rate": rate_s / rate, "missing": late, "p50": p50, "p99": p99}
 
 
-def realtime_table(seconds_200: float, domain: int) -> None:
-    """Realtime `fliptail up` at 200 Hz, 500 Hz and 1 kHz, each beside the timer echo at its rate, in this run."""
+def realtime_table(seconds_200: float, domain: int, priority: int = 0) -> None:
+    """Realtime `fliptail up` at 200 Hz, 500 Hz and 1 kHz, each beside the timer echo at its rate, in this run; with
+    ``priority``, then both again with the echo's two processes and `up`'s control pair (``--thread-priority``) under
+    SCHED_FIFO at it."""
     print("\nrealtime, each beside a bare rclpy timer echo at the same rate run just before it (targets: missing ≤ the "
           "echo's late share, p99 ≤ 1.2 × the echo's, rate ≥ 99.5 %):", flush=True)
-    print("| rate | run | s | steps without a command | p50 ms | p99 ms | rate kept | CPU stolen | targets |\n"
-          "|---|---|---|---|---|---|---|---|---|")
+    print("| rate | scheduler | run | s | steps without a command | p50 ms | p99 ms | rate kept | CPU stolen | targets |\n"
+          "|---|---|---|---|---|---|---|---|---|---|")
     steal = Steal()
     for rate, seconds in ((200.0, seconds_200), (500.0, 20.0), (1000.0, 20.0)):
-        steal.start()
-        echo = timer_echo(rate, seconds, domain + 1)
-        echo_stolen = steal.share()
-        steal.start()
-        s = up(domain, "--mode", "realtime", "--control-rate", f"{rate:g}", "--duration", f"{seconds:g}")["simulator"]
-        stolen = steal.share()
-        miss, p99, kept = float(s["missing_share"]), float(s["latency_p99_ms"]), float(s["rate_fraction"])
-        met = [miss <= echo["missing"], p99 <= 1.2 * echo["p99"], kept >= 0.995]
-        print(f"| {rate:g} Hz | timer echo | {seconds:g} | {100 * echo['missing']:.2f} % (late) | {echo['p50']:.3f} | "
-              f"{echo['p99']:.3f} | {100 * echo['rate']:.2f} % | {100 * echo_stolen:.1f} % | |")
-        print(f"| {rate:g} Hz | fliptail up | {seconds:g} | {100 * miss:.2f} % ({int(s['skipped'])} skipped) | "
-              f"{float(s['latency_p50_ms']):.3f} | {p99:.3f} | {100 * kept:.2f} % | {100 * stolen:.1f} % | "
-              f"{'/'.join('met' if m else 'NOT met' for m in met)} |", flush=True)
+        for prio in (0, priority) if priority else (0,):
+            sched = f"FIFO {prio}" if prio else "default"
+            steal.start()
+            echo = timer_echo(rate, seconds, domain + 1, prio)
+            echo_stolen = steal.share()
+            steal.start()
+            s = up(domain, "--mode", "realtime", "--control-rate", f"{rate:g}", "--duration", f"{seconds:g}",
+                   *(("--thread-priority", str(prio)) if prio else ()))["simulator"]
+            stolen = steal.share()
+            miss, p99, kept = float(s["missing_share"]), float(s["latency_p99_ms"]), float(s["rate_fraction"])
+            met = [miss <= echo["missing"], p99 <= 1.2 * echo["p99"], kept >= 0.995]
+            print(f"| {rate:g} Hz | {sched} | timer echo | {seconds:g} | {100 * echo['missing']:.2f} % (late) | "
+                  f"{echo['p50']:.3f} | {echo['p99']:.3f} | {100 * echo['rate']:.2f} % | {100 * echo_stolen:.1f} % | |")
+            print(f"| {rate:g} Hz | {sched} | fliptail up | {seconds:g} | {100 * miss:.2f} % ({int(s['skipped'])} skipped) | "
+                  f"{float(s['latency_p50_ms']):.3f} | {p99:.3f} | {100 * kept:.2f} % | {100 * stolen:.1f} % | "
+                  f"{'/'.join('met' if m else 'NOT met' for m in met)} |", flush=True)
 
 
 def params_with_spinner(spinner: str, folder: Path) -> Path:
@@ -339,12 +356,14 @@ def main() -> None:
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--domain-id", type=int, default=171)
     ap.add_argument("--flood-rounds", type=int, default=3)
+    ap.add_argument("--thread-priority", type=int, default=0, metavar="N",
+                    help="realtime: run every rate again with the echo and up's control pair under SCHED_FIFO at N")
     ap.add_argument("--only", choices=["lockstep", "realtime", "period", "mujoco", "flood"], help="run only this part")
     a = ap.parse_args()
     if a.only in (None, "lockstep"):
         lockstep_table(a)
     if a.only in (None, "realtime"):
-        realtime_table(a.realtime_seconds, a.domain_id + 4)
+        realtime_table(a.realtime_seconds, a.domain_id + 4, a.thread_priority)
     if a.only in (None, "period"):
         period_table()
     if a.only in (None, "mujoco"):

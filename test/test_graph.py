@@ -345,9 +345,37 @@ def test_fig8_scenario_speeds(up_run):
         assert not math.isnan(seg["average_speed_last_10_periods"])
 
 
+def _schedulers(domain: int) -> dict[str, set[tuple[int, int]]]:
+    """(policy, priority) of every thread of each node process on ``domain``, by node module, read from the kernel."""
+    from graph_helpers import graph_pids
+
+    seen: dict[str, set[tuple[int, int]]] = {}
+    for pid in graph_pids(domain, "_node"):
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+        module = next(a.rsplit(".", 1)[-1] for a in argv if a.endswith("_node"))
+        for tid in (int(t) for t in os.listdir(f"/proc/{pid}/task")):
+            try:
+                seen.setdefault(module, set()).add((os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority))
+            except ProcessLookupError:
+                pass
+    return seen
+
+
 def test_realtime_mode_keeps_wall_clock_pace(procs):
+    """Realtime at 200 Hz with the control pair at a real-time priority (issue 21: ``--thread-priority``), as a robot
+    runs it: every thread of the simulator and the controller under SCHED_FIFO where the system allows it (else the
+    default scheduler, and the run goes on), the designer under the default one; the pace kept."""
+    from test_priority import fifo_permitted
+
     t0 = time.monotonic()
-    rep = _up(procs, "--mode", "realtime", "--duration", "15", "--no-offline")
+    p = procs.up("--json", "--mode", "realtime", "--duration", "15", "--no-offline", "--thread-priority", "5")
+    procs.wait_sim_time(3.0)
+    control = {(os.SCHED_FIFO, 5)} if fifo_permitted(5) else {(os.SCHED_OTHER, 0)}
+    assert _schedulers(procs.domain) == {"simulator_node": control, "controller_node": control,
+                                         "designer_node": {(os.SCHED_OTHER, 0)}}
+    out, err = p.communicate(timeout=600)
+    assert p.returncode == 0, err[-3000:]
+    rep = json.loads(out)
     wall = time.monotonic() - t0
     s = rep["simulator"]
     assert s["mode"] == "realtime" and s["steps"] == 3000

@@ -28,6 +28,7 @@ from fliptail_control.theory.tracking import BANDWIDTH_RANGE, CONTROLLERS, DEFAU
 from fliptail_control.theory.world_design import checked_priority
 from fliptail_sim import wire
 from fliptail_sim.envelope import TORQUE_LIMIT, TORQUE_LIMIT_RANGE
+from fliptail_sim.ros.priority import PRIORITY_RANGE
 from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT
 from fliptail_sim.validation import ConfigError, FliptailError, choice, in_range, integer
 
@@ -78,6 +79,7 @@ class UpOptions:
     controller: str | None = None  # the controller's law: entrainment (12) or tracking (default: the file's)
     tracking_bandwidth: float | None = None  # the tracking law's ω_c / ω (default: the file's)
     strict_realtime: bool = False  # exit 4 when a realtime run fell behind the wall clock or missed too many commands
+    thread_priority: int | None = None  # the simulator's and controller's SCHED_FIFO priority (0: the default scheduler)
     strategy: str | None = None  # the designer's strategy (default: the file's); the controller starts on it too
 
 
@@ -171,6 +173,9 @@ def make_plan(options: UpOptions, environ: Mapping[str, str] | None = None) -> P
     if checked_priority(options.identify_priority, options.identify) != "speed":
         designer_over["identify_priority"] = settings["identify_priority"] = options.identify_priority
     controller = controller_settings(controller_file, options)
+    if options.thread_priority is not None:  # the control pair only: the designer, up and a recorder are not in the loop
+        sim_over["thread_priority"] = sim["thread_priority"] = controller["thread_priority"] = integer(
+            "--thread-priority", options.thread_priority, *PRIORITY_RANGE, ConfigError)
     if not twin_on(options, controller):  # the twin simulates law (12): not the tracking controller's world
         designer_over["speed_loop_twin"] = False
     if options.strategy is not None:

@@ -44,7 +44,7 @@ def cmd_up(a: argparse.Namespace) -> int:
         identify_priority=a.identify_priority, twin=not a.no_twin,
         respawn=tuple(x.strip() for x in a.respawn.split(",") if x.strip()),
         controller=a.controller, tracking_bandwidth=a.tracking_bandwidth, strict_realtime=a.strict_realtime,
-        strategy=a.strategy,
+        strategy=a.strategy, thread_priority=a.thread_priority,
     ))
 
 
@@ -183,6 +183,10 @@ def add_parsers(sub: Any, parents: list[argparse.ArgumentParser]) -> None:
     q.add_argument("--strict-realtime", action="store_true",
                    help="realtime: exit 4 when the run fell behind the wall clock (below 99.5 %% of the rate) or more of "
                         "its steps than the simulator's realtime_missing_limit (default 1 %%) went without a command")
+    q.add_argument("--thread-priority", type=int, default=None, metavar="N",
+                   help="the simulator's and controller's thread_priority: 1-99 runs every thread of both under "
+                        "SCHED_FIFO at N, as a robot runs its control loop (needs CAP_SYS_NICE or `ulimit -r N`; "
+                        "refused by the system: a warning and the default scheduler); 0 (the default): the default scheduler")
     q.add_argument("--seed", type=int, default=None, help="seed of the initial state (default: the file's)")
     q.add_argument("--model", choices=MODELS, default=None, help="the simulated body (default: the file's)")
     q.add_argument("--world", default=None, metavar="SPEC",

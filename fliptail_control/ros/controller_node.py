@@ -136,6 +136,7 @@ class ControllerNode(Node):
         self.cpu_at_first: tuple[float, int] | None = None  # (process CPU s, answered) at the first answer
         self._log_refusal, self._log_gains, self._log_state = rc.Throttle(1.0), rc.Throttle(5.0), rc.Throttle(5.0)
         self.spinner = rc.declare_spinner(self)
+        self.thread_priority = rc.declare_thread_priority(self)  # the priority in force
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.names = wire.joint_names(self.law.n)
         try:

@@ -135,6 +135,23 @@ def declare_spinner(node: Node, default: str = "events") -> str:
     return choice("spinner", value, SPINNERS, ConfigError)
 
 
+def declare_thread_priority(node: Node) -> int:
+    """The read-only ``thread_priority`` parameter (:mod:`fliptail_sim.ros.priority`), applied to the node's process:
+    the priority in force (0 when none was asked or the system refused it: a WARN says why)."""
+    from fliptail_sim.ros.priority import PRIORITY_RANGE, apply_thread_priority, process_threads
+
+    value = int(node.declare_parameter("thread_priority", 0, int_range(
+        *PRIORITY_RANGE, "0: the default scheduler; 1-99: SCHED_FIFO at this priority for every thread of the process "
+        "(the control pair on a robot; needs CAP_SYS_NICE or an RLIMIT_RTPRIO at least this)", True)).value)
+    refused = apply_thread_priority(value)
+    if refused is not None:
+        node.get_logger().warning(refused)
+        return 0
+    if value:
+        node.get_logger().info(f"SCHED_FIFO at priority {value} for the {len(process_threads())} threads of the process")
+    return value
+
+
 def declare_body(node: Node, writable: tuple[str, ...] = ()) -> FliptailParameters:
     """Declare the body parameters of Section V.A (read-only but those in ``writable``) and build the body from
     them."""

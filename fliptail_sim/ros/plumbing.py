@@ -16,6 +16,7 @@ from fliptail_sim.ros.parameters import (
     contain_parameter_services,
     declare_body,
     declare_spinner,
+    declare_thread_priority,
     float_range,
     int_range,
     parameter_refusal,
@@ -23,5 +24,6 @@ from fliptail_sim.ros.parameters import (
 from fliptail_sim.ros.running import run_node
 
 __all__ = ["LATCHED_QOS", "STREAM_QOS", "Containment", "Diagnostics", "Throttle", "body_from_node", "choice_descriptor",
-           "contain_parameter_services", "declare_body", "declare_spinner", "float_range", "int_range", "parameter_refusal",
+           "contain_parameter_services", "declare_body", "declare_spinner",
+           "declare_thread_priority", "float_range", "int_range", "parameter_refusal",
            "publisher", "run_key", "run_node", "signed_values", "stamp_from_ns", "subscription", "wall_timer", "warn_throttled"]

@@ -163,6 +163,7 @@ class SimulatorNode(Node):
         body = rc.declare_body(self, writable=WORLD_PARAMETERS)  # the world may change during a run
         declare_parameters(self)
         self.spinner = rc.declare_spinner(self)
+        self.thread_priority = rc.declare_thread_priority(self)  # the priority in force
 
         gp = self.get_parameter
         self.model_kind = choice("model", gp("model").value, MODELS, ConfigError)
