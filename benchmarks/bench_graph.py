@@ -13,8 +13,9 @@
    p50/p99 state-to-command latency, and the rate kept. Targets: share ≤ the echo's, p99 ≤ 1.2 × the echo's, the
    rate ≥ 99.5 %. Each row also says how much of the machine's CPU the hypervisor gave to other guests meanwhile
    (steal, /proc/stat): a realtime figure of a contended hour is not one of a quiet hour. With ``--thread-priority N``
-   each rate is run again with both processes of the echo and `up`'s simulator and controller under SCHED_FIFO at N
-   (as a robot runs its control loop), each against the echo at the same priority.
+   (default 20; 0: not; left out where the system refuses SCHED_FIFO) each rate is run again with both processes of
+   the echo and `up`'s simulator and controller under SCHED_FIFO at N (as a robot runs its control loop), each
+   against the echo at the same priority.
 3. The control period's effect on the limit cycle (offline loop = lockstep, bit for bit):
    average speed and amplitude error against the continuous-time design at 1 kHz, 200 Hz, 100 Hz.
 5. The MuJoCo world (issue 19): lockstep `fliptail up` steps/s on ``model=mujoco`` (rft, ellipsoid, and ellipsoid with
@@ -24,7 +25,7 @@
    torque commands published from another process (serialized beforehand), per round. Target: ≥ 0.8.
 
 Run: .venv/bin/python benchmarks/bench_graph.py [--lockstep-seconds 30] [--repeats 2] [--realtime-seconds 60]
-     [--flood-rounds 3] [--thread-priority N] [--only lockstep|realtime|period|mujoco|flood]
+     [--flood-rounds 3] [--thread-priority 20] [--only lockstep|realtime|period|mujoco|flood]
 """
 
 from __future__ import annotations
@@ -219,6 +220,12 @@ def fifo(priority: int) -> Callable[[], None] | None:
     return lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
 
 
+def fifo_permitted(priority: int) -> bool:
+    """Whether a child process here may take SCHED_FIFO at ``priority``."""
+    probe = f"import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param({priority}))"
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
 def timer_echo(rate: float, seconds: float, domain: int, priority: int = 0) -> dict[str, float]:
     """The bare rclpy timer echo at ``rate`` for ``seconds``: ticks/s, late share, latency p50/p99 (ms); both processes
     under SCHED_FIFO at ``priority`` (0: the default scheduler)."""
@@ -241,6 +248,10 @@ def realtime_table(seconds_200: float, domain: int, priority: int = 0) -> None:
           "echo's late share, p99 ≤ 1.2 × the echo's, rate ≥ 99.5 %):", flush=True)
     print("| rate | scheduler | run | s | steps without a command | p50 ms | p99 ms | rate kept | CPU stolen | targets |\n"
           "|---|---|---|---|---|---|---|---|---|---|")
+    if priority and not fifo_permitted(priority):
+        print(f"(SCHED_FIFO at {priority} is refused on this system, so the rows under it are left out: see the README, "
+              f"\"the control pair at a robot's priority\")", flush=True)
+        priority = 0
     steal = Steal()
     for rate, seconds in ((200.0, seconds_200), (500.0, 20.0), (1000.0, 20.0)):
         for prio in (0, priority) if priority else (0,):
@@ -356,8 +367,9 @@ def main() -> None:
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--domain-id", type=int, default=171)
     ap.add_argument("--flood-rounds", type=int, default=3)
-    ap.add_argument("--thread-priority", type=int, default=0, metavar="N",
-                    help="realtime: run every rate again with the echo and up's control pair under SCHED_FIFO at N")
+    ap.add_argument("--thread-priority", type=int, default=20, metavar="N",
+                    help="realtime: run every rate again with the echo and up's control pair under SCHED_FIFO at N "
+                         "(default 20; 0: not; skipped, with a line that says so, where the system refuses it)")
     ap.add_argument("--only", choices=["lockstep", "realtime", "period", "mujoco", "flood"], help="run only this part")
     a = ap.parse_args()
     if a.only in (None, "lockstep"):
