@@ -76,10 +76,13 @@ def test_a_refusal_midway_moves_the_threads_back(monkeypatch):
 
     monkeypatch.setattr(priority, "process_threads", lambda: [11, 12, 13, 14])
     monkeypatch.setattr(os, "sched_setscheduler", fake)
+    monkeypatch.setattr(os, "sched_getscheduler", lambda tid: os.SCHED_BATCH if tid == 12 else os.SCHED_OTHER)
+    monkeypatch.setattr(os, "sched_getparam", lambda tid: os.sched_param(0))
     why = priority.apply_thread_priority(30)
     assert why is not None and "SCHED_FIFO at priority 30 refused" in why and "Operation not permitted" in why
     assert "RLIMIT_RTPRIO of at least 30" in why
-    assert calls == [(11, os.SCHED_FIFO, 30), (12, os.SCHED_FIFO, 30), (11, os.SCHED_OTHER, 0), (12, os.SCHED_OTHER, 0)]
+    # each moved thread gets back what it had (12 ran under SCHED_BATCH)
+    assert calls == [(11, os.SCHED_FIFO, 30), (12, os.SCHED_FIFO, 30), (11, os.SCHED_OTHER, 0), (12, os.SCHED_BATCH, 0)]
 
 
 @pytest.mark.parametrize("bad", [-1, 100])

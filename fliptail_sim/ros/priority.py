@@ -31,24 +31,25 @@ def apply_thread_priority(priority: int) -> str | None:
     """Put every thread of this process under SCHED_FIFO at ``priority`` (0: leave the scheduler alone).
 
     Returns None when it is in force (or 0 was asked), else why the system refused, with what would allow it; a
-    refusal changes nothing (the threads moved before it are moved back to the default scheduler)."""
+    refusal changes nothing (the threads moved before it get their own policy and priority back)."""
     lo, hi = PRIORITY_RANGE
     if not lo <= priority <= hi:
         raise ValueError(f"thread_priority must be {lo} (the default scheduler) to {hi} (SCHED_FIFO), got {priority}")
     if priority == 0:
         return None
-    moved: list[int] = []
+    moved: list[tuple[int, int, int]] = []  # (thread, its policy before, its priority before)
     try:
         for tid in process_threads():
             try:
+                before = (tid, os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
             except ProcessLookupError:
                 continue  # the thread ended meanwhile
-            moved.append(tid)
+            moved.append(before)
     except OSError as exc:
-        for tid in moved:
+        for tid, policy, prio in moved:
             try:
-                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                os.sched_setscheduler(tid, policy, os.sched_param(prio))
             except OSError:
                 pass
         return (f"SCHED_FIFO at priority {priority} refused by the system ({exc.strerror or exc}): the node runs under "
