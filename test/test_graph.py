@@ -378,6 +378,8 @@ def test_realtime_mode_keeps_wall_clock_pace(procs):
     rep = json.loads(out)
     wall = time.monotonic() - t0
     s = rep["simulator"]
+    assert s["thread_priority"] == (5 if control == {(os.SCHED_FIFO, 5)} else 0), s  # the priority in force
+    assert ("--thread-priority 5 was refused" in err) is (s["thread_priority"] == 0), err[-2000:]
     assert s["mode"] == "realtime" and s["steps"] == 3000
     assert wall >= 15.0  # it cannot run faster than real time
     # the final window came as the simulator's trail (up reads no stream): joint errors, energy, whole-cycle mean

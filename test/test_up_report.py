@@ -89,3 +89,14 @@ def test_the_monitor_drains_what_arrives_and_stops_when_it_is_quiet(monkeypatch)
     assert took == pytest.approx(0.2 + DRAIN_QUIET, abs=0.03) and took < DRAIN_LONGEST
     _, took = drained(10.0)
     assert took == pytest.approx(DRAIN_LONGEST, abs=1e-9)
+
+
+@pytest.mark.parametrize(("prio", "says"), [(0, "under the default scheduler"), (20, "under SCHED_FIFO 20")])
+def test_a_realtime_line_names_the_scheduler_the_simulator_ran_under(prio, says):
+    from fliptail_control.app.report import realtime_text
+
+    s = {"mode": "realtime", "rate_fraction": 1.0, "missing_share": 0.0013, "skipped": 4, "realtime_missing_limit": 0.01,
+         "thread_priority": prio}
+    line = realtime_text(s, 0.002)
+    assert line.startswith(f"realtime at 500 Hz {says}: 100.00 % of the rate kept, 0.13 % of the steps without a command")
+    assert line.endswith(": kept up")

@@ -140,7 +140,9 @@ def realtime_text(s: dict[str, Any], control_period: float) -> str:
     fell short (the simulator's ``realtime_shortfalls``)."""
     short = s.get("realtime_shortfalls") or []
     share, limit = float(s.get("missing_share", math.nan)), float(s.get("realtime_missing_limit", math.nan))
-    head = (f"realtime at {1 / control_period:g} Hz: {100 * float(s.get('rate_fraction', math.nan)):.2f} % of the rate kept, "
-            f"{100 * share:.2f} % of the steps without a command ({int(s.get('skipped', 0))} skipped to keep pace; "
-            f"limit {100 * limit:g} %)")
+    prio = int(s.get("thread_priority", 0) or 0)
+    sched = f"SCHED_FIFO {prio}" if prio else "the default scheduler"
+    head = (f"realtime at {1 / control_period:g} Hz under {sched}: {100 * float(s.get('rate_fraction', math.nan)):.2f} % "
+            f"of the rate kept, {100 * share:.2f} % of the steps without a command ({int(s.get('skipped', 0))} skipped to "
+            f"keep pace; limit {100 * limit:g} %)")
     return head + (": SHORT of its rate: " + "; ".join(short) if short else ": kept up")

@@ -304,6 +304,10 @@ class Run:
                          "the report has no joint errors, whole-cycle average or energy")
         mon.drain()
         report = final_report(mon, plan, self.applied, self.seg_averages)
+        asked, got = plan.options.thread_priority or 0, int((report.get("simulator") or {}).get("thread_priority") or 0)
+        if asked and got != asked:
+            self.out.say(f"fliptail up: warning: --thread-priority {asked} was refused by the system; the simulator ran "
+                         "under the default scheduler (its log says why and what would allow it)")
         for line in report_lines(report, float(plan.sim["control_period"])):
             self.out.say(line)
         text = json.dumps(report, indent=2, allow_nan=True)

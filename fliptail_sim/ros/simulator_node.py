@@ -407,7 +407,7 @@ class SimulatorNode(Node):
         """The stepper's status values, with the simulated world and what was contained."""
         vals = self.stepper.status_values()
         vals.update(realtime_shortfalls=self.stepper.realtime_shortfalls(self.missing_limit),
-                    realtime_missing_limit=self.missing_limit,
+                    realtime_missing_limit=self.missing_limit, thread_priority=self.thread_priority,
                     model=self.model_kind, world={k: getattr(self.body, k) for k in self.body.FIELDS},
                     world_changes=self.world_changes, **self.containment.counts)
         plant = self.stepper.plant
