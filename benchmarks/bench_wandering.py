@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from fliptail_control.analysis.steady_state import period_mean
+from fliptail_control.analysis.steady_state import window_means
 from fliptail_control.offline import robustness
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.reach import REACH_PERIODS, ReachSettings, reach_map
@@ -39,8 +39,8 @@ SETTLE = 40.0  # s of each run left out before its 10-period windows
 
 def windows(t: np.ndarray, v: np.ndarray, period: float, start: float) -> list[float]:
     """The means of v over consecutive REACH_PERIODS-period windows ending at the record's end, back to ``start``."""
-    end, span = float(t[-1]), REACH_PERIODS * period
-    return [period_mean(t, v, end - (j + 1) * span, end - j * span) for j in range(int((end - start) / span))][::-1]
+    span = REACH_PERIODS * period
+    return [float(m) for m in window_means(t, v, span, int((t[-1] - start) / span))]
 
 
 def loop_end(case: robustness.Case, s: robustness.MapSettings) -> tuple[dict[str, Any], np.ndarray]:

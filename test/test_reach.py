@@ -7,6 +7,7 @@ import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from fliptail_control.offline.reach import ReachSettings, reach_map, write_reach
@@ -63,3 +64,15 @@ def test_a_fast_gait_that_wanders_is_not_the_fastest_periodic_one():
     assert 0.025 < wide.wander < 0.05 and not wide.periodic
     assert calm.periodic and calm.wander < 0.01
     assert rmap.best is wide and rmap.best_periodic is calm
+
+
+@pytest.mark.parametrize("from_end", [True, False])
+def test_window_means_are_the_means_of_consecutive_windows_in_time_order(from_end):
+    """The one home of "the means of consecutive windows" (reach's wander, the twin's periods, bench_wandering's
+    10-period means): on v = 1 + 2 t sampled unevenly, the mean over [a, b] is 1 + (a + b) exactly."""
+    from fliptail_control.analysis.steady_state import window_means
+
+    t = np.sort(np.concatenate([[0.0, 10.0], np.random.default_rng(3).uniform(0.0, 10.0, 400)]))
+    got = window_means(t, 1.0 + 2.0 * t, 1.5, 4, from_end=from_end)
+    starts = [4.0, 5.5, 7.0, 8.5] if from_end else [0.0, 1.5, 3.0, 4.5]
+    np.testing.assert_allclose(got, [1.0 + (a + a + 1.5) for a in starts], rtol=1e-12)

@@ -135,6 +135,16 @@ def period_mean(t: np.ndarray, v: np.ndarray, t0: float, t1: float) -> float:
     return float(np.trapezoid(vv, tt) / (t1 - t0))
 
 
+def window_means(t: np.ndarray, v: np.ndarray, window: float, count: int, from_end: bool = True) -> np.ndarray:
+    """The means (:func:`period_mean`) of v over ``count`` consecutive windows of ``window`` s, in time order: the last
+    ``count`` before the record's end (``from_end``), or the first ``count`` from its start. One-period means judge
+    whether a gait is periodic (the twin, ``fliptail reach``'s ``wander``); 10-period means judge a wandering one."""
+    if from_end:
+        end = float(t[-1])
+        return np.array([period_mean(t, v, end - (k + 1) * window, end - k * window) for k in range(count)][::-1])
+    return np.array([period_mean(t, v, t[0] + k * window, t[0] + (k + 1) * window) for k in range(count)])
+
+
 def local_mean(t: np.ndarray, v: np.ndarray, window: float) -> np.ndarray:
     """The mean of v over a window of length ``window`` around every sample: centred, and shifted inwards at the
     ends of the record so that it keeps its length (a window cut to half would hold half a ripple cycle)."""

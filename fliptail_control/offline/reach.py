@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from fliptail_control.analysis.figures import FigureInfo
-from fliptail_control.analysis.steady_state import period_mean, whole_cycle_mean
+from fliptail_control.analysis.steady_state import whole_cycle_mean, window_means
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.offline.twin import TWIN_WANDER
 from fliptail_control.theory.design import Design, design_at_stiffness
@@ -143,9 +143,8 @@ def _wander(t: np.ndarray, v: np.ndarray, period: float, speed: float) -> float:
     without a speed or that many periods)."""
     if not math.isfinite(speed) or t[-1] - t[0] < REACH_PERIODS * period:
         return math.nan
-    end = float(t[-1])
-    means = [period_mean(t, v, end - (k + 1) * period, end - k * period) for k in range(REACH_PERIODS)]
-    return float(max(abs(m - speed) for m in means) / abs(speed))
+    means = window_means(t, v, period, REACH_PERIODS)
+    return float(np.max(np.abs(means - speed)) / abs(speed))
 
 
 def heatmap(path: Path, rmap: ReachMap) -> FigureInfo:

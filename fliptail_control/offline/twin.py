@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fliptail_control.analysis.steady_state import period_mean, whole_cycle_mean
+from fliptail_control.analysis.steady_state import whole_cycle_mean, window_means
 from fliptail_control.offline.batch import simulate_batch
 from fliptail_control.theory.best_search import GUESS_TRUST, Allowed
 from fliptail_control.theory.design import Design, design_at_stiffness
@@ -83,7 +83,7 @@ def _steady(t: FloatArray, v: FloatArray, period: float) -> Steady | None:
     if not math.isfinite(speed):
         return None
     count = int((t[-1] - t[0]) / period)
-    means = np.array([period_mean(t, v, t[0] + k * period, t[0] + (k + 1) * period) for k in range(count)])
+    means = window_means(t, v, period, count, from_end=False)
     off = np.abs(means - speed) > TWIN_WANDER * abs(speed)
     late = np.nonzero(off)[0]
     tail = means[-int(TWIN_PERIODS):]
