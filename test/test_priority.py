@@ -98,3 +98,41 @@ def test_up_gives_the_priority_to_the_control_pair_only():
     assert plan.sim_over["thread_priority"] == 20 and plan.controller["thread_priority"] == 20
     assert "thread_priority" not in plan.designer_over
     assert "thread_priority" not in make_plan(UpOptions(mode="realtime"), environ={}).sim_over
+
+
+class _Node:
+    """What declare_thread_priority asks of a node: a parameter's declaration and a logger."""
+
+    def __init__(self, value: int) -> None:
+        self.value, self.lines = value, []
+
+    def declare_parameter(self, name, default, descriptor):
+        assert name == "thread_priority" and default == 0 and descriptor.read_only
+        return type("P", (), {"value": self.value})()
+
+    def get_logger(self):
+        node = self
+        return type("L", (), {"warning": lambda _s, m: node.lines.append(("WARN", m)),
+                              "info": lambda _s, m: node.lines.append(("INFO", m))})()
+
+
+def test_a_node_refused_its_priority_says_so_and_reports_the_default_scheduler(monkeypatch):
+    from fliptail_sim.ros import parameters
+
+    monkeypatch.setattr(priority, "apply_thread_priority", lambda p: f"SCHED_FIFO at priority {p} refused by the system")
+    node = _Node(20)
+    assert parameters.declare_thread_priority(node) == (20, 0)
+    assert node.lines == [("WARN", "SCHED_FIFO at priority 20 refused by the system")]
+    assert parameters.priority_note(20, 0) == "thread_priority 20 refused by the system: the default scheduler"
+    assert parameters.priority_note(20, 20) is None and parameters.priority_note(0, 0) is None
+
+
+def test_a_node_granted_its_priority_says_so(monkeypatch):
+    from fliptail_sim.ros import parameters
+
+    monkeypatch.setattr(priority, "apply_thread_priority", lambda p: None)
+    node = _Node(20)
+    assert parameters.declare_thread_priority(node) == (20, 20)
+    assert node.lines and node.lines[0][0] == "INFO" and "SCHED_FIFO at priority 20" in node.lines[0][1]
+    quiet = _Node(0)
+    assert parameters.declare_thread_priority(quiet) == (0, 0) and quiet.lines == []

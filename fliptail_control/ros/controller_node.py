@@ -136,7 +136,7 @@ class ControllerNode(Node):
         self.cpu_at_first: tuple[float, int] | None = None  # (process CPU s, answered) at the first answer
         self._log_refusal, self._log_gains, self._log_state = rc.Throttle(1.0), rc.Throttle(5.0), rc.Throttle(5.0)
         self.spinner = rc.declare_spinner(self)
-        self.thread_priority = rc.declare_thread_priority(self)  # the priority in force
+        self.thread_priority_asked, self.thread_priority = rc.declare_thread_priority(self)  # asked, in force
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.names = wire.joint_names(self.law.n)
         try:
@@ -300,7 +300,8 @@ class ControllerNode(Node):
                                      "omega": g.omega, "eta": g.eta,
                                      "alpha": self.alpha, "gains_due_at": self.pairing.gains_due_at,
                                      "parked": self.pairing.parked is not None, "signed": self.command_key is not None,
-                                     "barrier_timeouts": self.pairing.barrier_timeouts, **self.counts,
+                                     "barrier_timeouts": self.pairing.barrier_timeouts,
+                                     "thread_priority": self.thread_priority, **self.counts,
                                      **self.containment.counts}
         notes = []
         if self.counts["refused_gain_sets"]:
@@ -310,6 +311,8 @@ class ControllerNode(Node):
         if self.counts["limited"] > 0.01 * max(1, self.counts["answered"]):  # as the simulator warns of its saturation
             notes.append(f"{100 * self.counts['limited'] / self.counts['answered']:.1f} % of the commands scaled down to "
                          f"command_limit {self.command_limit:g} N·m")
+        if (note := rc.priority_note(self.thread_priority_asked, self.thread_priority)) is not None:
+            notes.append(note)
         if self.containment.counts["refused_requests"] or self.containment.counts["contained_errors"]:
             notes.append(f"{self.containment.counts['refused_requests']} requests refused, "
                          f"{self.containment.counts['contained_errors']} errors contained")

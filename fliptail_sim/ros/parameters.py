@@ -135,9 +135,9 @@ def declare_spinner(node: Node, default: str = "events") -> str:
     return choice("spinner", value, SPINNERS, ConfigError)
 
 
-def declare_thread_priority(node: Node) -> int:
+def declare_thread_priority(node: Node) -> tuple[int, int]:
     """The read-only ``thread_priority`` parameter (:mod:`fliptail_sim.ros.priority`), applied to the node's process:
-    the priority in force (0 when none was asked or the system refused it: a WARN says why)."""
+    (the priority asked, the priority in force: 0 when none was asked or the system refused it, and a WARN says why)."""
     from fliptail_sim.ros.priority import PRIORITY_RANGE, apply_thread_priority, process_threads
 
     value = int(node.declare_parameter("thread_priority", 0, int_range(
@@ -146,10 +146,15 @@ def declare_thread_priority(node: Node) -> int:
     refused = apply_thread_priority(value)
     if refused is not None:
         node.get_logger().warning(refused)
-        return 0
+        return value, 0
     if value:
         node.get_logger().info(f"SCHED_FIFO at priority {value} for the {len(process_threads())} threads of the process")
-    return value
+    return value, value
+
+
+def priority_note(asked: int, in_force: int) -> str | None:
+    """The /diagnostics note (a WARN) of a ``thread_priority`` the system refused, or None."""
+    return f"thread_priority {asked} refused by the system: the default scheduler" if asked != in_force else None
 
 
 def declare_body(node: Node, writable: tuple[str, ...] = ()) -> FliptailParameters:

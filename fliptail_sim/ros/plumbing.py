@@ -20,10 +20,11 @@ from fliptail_sim.ros.parameters import (
     float_range,
     int_range,
     parameter_refusal,
+    priority_note,
 )
 from fliptail_sim.ros.running import run_node
 
 __all__ = ["LATCHED_QOS", "STREAM_QOS", "Containment", "Diagnostics", "Throttle", "body_from_node", "choice_descriptor",
            "contain_parameter_services", "declare_body", "declare_spinner",
-           "declare_thread_priority", "float_range", "int_range", "parameter_refusal",
+           "declare_thread_priority", "float_range", "int_range", "parameter_refusal", "priority_note",
            "publisher", "run_key", "run_node", "signed_values", "stamp_from_ns", "subscription", "wall_timer", "warn_throttled"]

@@ -163,7 +163,7 @@ class SimulatorNode(Node):
         body = rc.declare_body(self, writable=WORLD_PARAMETERS)  # the world may change during a run
         declare_parameters(self)
         self.spinner = rc.declare_spinner(self)
-        self.thread_priority = rc.declare_thread_priority(self)  # the priority in force
+        self.thread_priority_asked, self.thread_priority = rc.declare_thread_priority(self)  # asked, in force
 
         gp = self.get_parameter
         self.model_kind = choice("model", gp("model").value, MODELS, ConfigError)
@@ -434,6 +434,8 @@ class SimulatorNode(Node):
             notes.append(f"{c['rejected']} malformed and {c['foreign']} foreign commands refused")
         if c["hold_timeouts"]:
             notes.append(f"{c['hold_timeouts']} holds expired")
+        if (note := rc.priority_note(self.thread_priority_asked, self.thread_priority)) is not None:
+            notes.append(note)
         if st.held and (held_for := st.clock() - st.hold_start) > self.hold_warn_after:
             notes.append(self._held_line(held_for))
         state = "finished" if st.done else ("held" if st.held else ("waiting for its readers" if not st.started else "running"))
