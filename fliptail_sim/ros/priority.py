@@ -9,7 +9,8 @@ take the messages in as well as the executor's, and the threads it starts later 
 Linux grants SCHED_FIFO to a process with CAP_SYS_NICE (root) or an RLIMIT_RTPRIO at least the priority
 (``ulimit -r``, or ``@realtime - rtprio 99`` in /etc/security/limits.conf). The kernel's real-time throttling (95 % of
 each second by default, /proc/sys/kernel/sched_rt_runtime_us) keeps a runaway FIFO thread from taking a core whole.
-The README ("Realtime at a robot's priority") gives what it changes, measured beside the bare echo.
+The README ("the control pair at a robot's priority", under "The graph at a robot's rates") gives what it
+changes, measured beside the bare echo.
 """
 
 from __future__ import annotations

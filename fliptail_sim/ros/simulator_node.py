@@ -163,7 +163,6 @@ class SimulatorNode(Node):
         body = rc.declare_body(self, writable=WORLD_PARAMETERS)  # the world may change during a run
         declare_parameters(self)
         self.spinner = rc.declare_spinner(self)
-        self.thread_priority_asked, self.thread_priority = rc.declare_thread_priority(self)  # asked, in force
 
         gp = self.get_parameter
         self.model_kind = choice("model", gp("model").value, MODELS, ConfigError)
@@ -179,6 +178,8 @@ class SimulatorNode(Node):
         with np.errstate(all="ignore"):
             make_plant(body, self.model_kind, self.mujoco_options).advance(x0, np.zeros(self.n), config.period,
                                                                           config.plant_step)
+        # the loop's priority once the start-up work is done (SCHED_FIFO for the kernels' compile would hold a core)
+        self.thread_priority_asked, self.thread_priority = rc.declare_thread_priority(self)  # asked, in force
         self.stepper = Stepper(plant, x0, config, self._publish_state,
                                average_window=float(gp("average_window").value))
         self.stepper.hold_at = float(gp("hold_at").value)
