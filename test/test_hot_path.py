@@ -49,8 +49,7 @@ def test_the_trail_message_reads_back_column_by_column_and_a_foreign_array_is_re
     pytest.importorskip("std_msgs")
     from std_msgs.msg import Float64MultiArray
 
-    from fliptail_control.app.monitor import trail_rows
-    from fliptail_sim.ros.simulator_node import trail_message
+    from fliptail_sim.ros.trail_message import trail_message, trail_rows
 
     trail = Trail(3, 0.005, 1.0)
     rng = np.random.default_rng(3)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from rclpy.context import Context
@@ -25,7 +25,7 @@ from fliptail_control.ros.graph_client import GraphClient
 from fliptail_sim import wire
 from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros.spinning import QuietWatch
-from fliptail_sim.trail import trail_columns
+from fliptail_sim.ros.trail_message import TrailRows, trail_rows
 from fliptail_sim.validation import FliptailError
 
 #: Gait periods of the design the simulator's trail keeps: all that the whole-cycle mean of the final 10 reads (so that
@@ -148,28 +148,6 @@ class Monitor(GraphClient):
             return None
         assert prof.amplitude_error_pct is not None and prof.phase_error_deg is not None
         return {"amplitude_error_pct": prof.amplitude_error_pct.tolist(), "phase_error_deg": prof.phase_error_deg.tolist()}
-
-
-class TrailRows(NamedTuple):
-    """A trail's columns (:mod:`fliptail_sim.trail`): sim times, head speeds, joint angles and torques by row."""
-    t: np.ndarray
-    v: np.ndarray
-    theta: np.ndarray
-    tau: np.ndarray
-
-
-def trail_rows(msg: Float64MultiArray) -> TrailRows:
-    """The columns of a trail message (the simulator's ``trail_message``); ValueError when it is not one."""
-    dims = msg.layout.dim
-    if len(dims) != 2 or dims[0].label != "steps":
-        raise ValueError("not a trail: its layout is not (steps, columns)")
-    cols = dims[1].label.split(",")
-    rows, width = int(dims[0].size), int(dims[1].size)
-    n = (width - 2) // 2
-    if width < 4 or cols != trail_columns(n) or len(msg.data) != rows * width or rows < 1:
-        raise ValueError(f"not a trail: columns {dims[1].label!r}, {len(msg.data)} values for {rows} × {width}")
-    a = np.asarray(msg.data, dtype=float).reshape(rows, width)
-    return TrailRows(a[:, 0], a[:, 1], a[:, 2:2 + n], a[:, 2 + n:])
 
 
 class Holds:

@@ -11,7 +11,6 @@ node turns messages into its calls and its states into messages.
 
 from __future__ import annotations
 
-import array
 import math
 import os
 import time
@@ -26,7 +25,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from fliptail_sim import cdr, wire
@@ -38,9 +37,10 @@ from fliptail_sim.ros import plumbing as rc
 from fliptail_sim.ros import spinning
 from fliptail_sim.ros.diagnostics import SlackTimer
 from fliptail_sim.ros.markers import body_markers, clear_markers
+from fliptail_sim.ros.trail_message import trail_message
 from fliptail_sim.state import dtheta, position, speed, theta
 from fliptail_sim.stepping import LOCKSTEP_COMMAND_TIMEOUT, MODES, TORQUE_LIMIT, Envelope, Stepper, SteppingConfig, Verdict
-from fliptail_sim.trail import TRAIL_SECONDS_MAX, Trail, trail_columns
+from fliptail_sim.trail import TRAIL_SECONDS_MAX, Trail
 from fliptail_sim.validation import ConfigError, FliptailError, FloatArray, choice
 from fliptail_sim.worlds import MODELS, WORLD_PARAMETERS, changed_world, hand_over, make_plant
 
@@ -462,17 +462,6 @@ class SimulatorNode(Node):
             self.pub_markers.publish(clear_markers(self.get_clock().now().to_msg()))
             self.pub_markers.wait_for_all_acked(Duration(seconds=0.5))
         super().destroy_node()
-
-
-def trail_message(rows: FloatArray, n: int) -> Float64MultiArray:
-    """The trail's rows (:mod:`fliptail_sim.trail`) as a Float64MultiArray: dimension 0 the steps, dimension 1 the
-    columns, labelled with their names (t, v, theta_1.., tau_1..), row-major."""
-    cols = trail_columns(n)
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label="steps", size=len(rows), stride=len(rows) * len(cols)),
-                      MultiArrayDimension(label=",".join(cols), size=len(cols), stride=len(cols))]
-    msg.data = array.array("d", np.ascontiguousarray(rows, dtype=float).tobytes())
-    return msg
 
 
 def _spin(node: SimulatorNode) -> None:
